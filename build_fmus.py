@@ -1,0 +1,188 @@
+"""Build every servo-cosim FMU into ``dist/``.
+
+Usage::
+
+    python build_fmus.py [--dest DIR] [NAME ...]
+
+Each FMU is a pythonfmu slave from ``fmu_src/`` bundled with the core package
+it wraps and with ``fmu_src/core_slave.py``. pythonfmu writes no units, so
+after building, the SI unit of every Real variable (taken from the same core
+declarations the slave registers) is written into ``modelDescription.xml``
+together with the ``UnitDefinitions`` in base units.
+"""
+import argparse
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+ROOT = Path(__file__).resolve().parent
+DIST = ROOT / "dist"
+FMU_SRC = ROOT / "fmu_src"
+SUPPORT = FMU_SRC / "core_slave.py"
+
+# model identifier -> (slave script, core package bundled with it)
+FMUS = {
+    "FrictionJoint": ("friction_joint_slave.py", "plant"),
+    "FuzzyFrictionController": ("fuzzy_friction_controller_slave.py", "controller"),
+    "ReferenceTrajectory": ("reference_trajectory_slave.py", "controller"),
+}
+
+# unit -> exponents of the SI base units (kg, m, s, rad), for UnitDefinitions
+BASE_UNITS = {
+    "1": {},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "Hz": {"s": -1},
+}
+
+
+def sources_of(name):
+    """Files whose change makes the FMU ``name`` stale.
+
+    Parameters
+    ----------
+    name : str
+        Model identifier, a key of ``FMUS``.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    script, package = FMUS[name]
+    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve()]
+    files += sorted((ROOT / package).rglob("*.py"))
+    return files
+
+
+def is_stale(name, dest=DIST):
+    """True when ``dest/<name>.fmu`` is missing or older than one of its sources."""
+    fmu = Path(dest) / f"{name}.fmu"
+    if not fmu.exists():
+        return True
+    built = fmu.stat().st_mtime
+    return any(source.stat().st_mtime > built for source in sources_of(name))
+
+
+def slave_class(name):
+    """Import the slave class of FMU ``name`` (to read its variable declarations)."""
+    script, _ = FMUS[name]
+    sys.path.insert(0, str(FMU_SRC))
+    try:
+        module = __import__(Path(script).stem)
+    finally:
+        sys.path.remove(str(FMU_SRC))
+    return getattr(module, name)
+
+
+def variables_of(name):
+    """FMI variables of FMU ``name``, in value-reference order (see ``core_slave.variable_specs``)."""
+    cls = slave_class(name)
+    from core_slave import variable_specs  # importable now: slave_class put fmu_src/ on the path
+
+    return variable_specs(cls.core_class, cls.parameters_class)
+
+
+def add_units(fmu_path, name):
+    """Write ``unit`` attributes and ``UnitDefinitions`` into the FMU's model description.
+
+    Parameters
+    ----------
+    fmu_path : pathlib.Path
+        The FMU archive, rewritten in place.
+    name : str
+        Model identifier, a key of ``FMUS``.
+    """
+    unit_of = {spec.name: spec.unit for spec in variables_of(name)
+               if spec.type_name == "Real" and spec.unit}
+    with zipfile.ZipFile(fmu_path) as archive:
+        members = {info.filename: archive.read(info.filename) for info in archive.infolist()}
+    root = ElementTree.fromstring(members["modelDescription.xml"])
+    used = set()
+    for variable in root.iter("ScalarVariable"):
+        unit = unit_of.get(variable.get("name"))
+        real = variable.find("Real")
+        if unit is not None and real is not None:
+            if unit not in BASE_UNITS:
+                raise ValueError(f"{name}: variable {variable.get('name')} has unit {unit!r}, "
+                                 f"which build_fmus.BASE_UNITS does not define; add it there")
+            real.set("unit", unit)
+            used.add(unit)
+    definitions = ElementTree.Element("UnitDefinitions")
+    for unit in sorted(used):
+        element = ElementTree.SubElement(definitions, "Unit", name=unit)
+        ElementTree.SubElement(element, "BaseUnit", {k: str(v) for k, v in BASE_UNITS[unit].items()})
+    root.insert(0, definitions)  # UnitDefinitions comes first in fmi2ModelDescription
+    ElementTree.indent(root)
+    members["modelDescription.xml"] = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
+    with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for member, data in members.items():
+            archive.writestr(member, data)
+
+
+def build(names=None, dest=DIST):
+    """Build the named FMUs (all by default) into ``dest``.
+
+    Parameters
+    ----------
+    names : iterable of str, optional
+        Model identifiers; default every FMU in ``FMUS``.
+    dest : str or pathlib.Path
+        Output folder, created when missing.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The FMUs written.
+    """
+    from pythonfmu import FmuBuilder
+
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    names = list(FMUS) if names is None else list(names)
+    unknown = [n for n in names if n not in FMUS]
+    if unknown:
+        raise ValueError(f"unknown FMU {', '.join(unknown)}; choose from {', '.join(FMUS)}")
+    for path in (str(ROOT), str(FMU_SRC)):
+        if path not in sys.path:
+            sys.path.insert(0, path)
+    built = []
+    for name in names:
+        script, package = FMUS[name]
+        with tempfile.TemporaryDirectory(prefix=".build_", dir=dest) as staging:
+            fmu = FmuBuilder.build_FMU(
+                FMU_SRC / script, dest=staging,
+                project_files=[ROOT / package, SUPPORT],
+                needsExecutionTool="true",
+                canHandleVariableCommunicationStepSize="true",
+                canBeInstantiatedOnlyOncePerProcess="false",
+            )
+            add_units(Path(fmu), name)
+            target = dest / f"{name}.fmu"
+            Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
+        built.append(target)
+    return built
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", metavar="NAME", help=f"FMUs to build (default all: {', '.join(FMUS)})")
+    parser.add_argument("--dest", default=str(DIST), help="output folder (default dist/)")
+    args = parser.parse_args(argv)
+    try:
+        for path in build(args.names or None, args.dest):
+            print(f"built {path}")
+    except ValueError as error:
+        parser.error(str(error))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""pythonfmu slaves, one per FMU; built by build_fmus.py."""

@@ -1,0 +1,158 @@
+"""Map a core object's declared ports and parameters to FMI 2.0 variables.
+
+Every FMU of servo-cosim is a thin pythonfmu slave around a pure-Python core
+(``plant.FrictionJoint``, ``controller.FuzzyFrictionController``,
+``controller.ReferenceTrajectory``). A core declares, in one place each:
+
+* ``INPUTS``: tuples ``(name, unit, description, start)``,
+* ``OUTPUTS``: tuples ``(name, unit, description)``,
+* its parameters dataclass, whose fields carry ``metadata={"unit": ...,
+  "description": ...}`` and, for arrays, ``"size": N``.
+
+:func:`variable_specs` turns those declarations into the FMI variable list;
+:class:`CoreSlave` registers exactly that list with pythonfmu, and
+``build_fmus.py`` reads the same list to write units into
+``modelDescription.xml``. There is no second list to keep in sync.
+
+This module runs inside the FMUs: standard library and pythonfmu only.
+"""
+from dataclasses import dataclass, fields
+from typing import Optional
+
+from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+
+
+@dataclass(frozen=True)
+class VariableSpec:
+    """One FMI scalar variable derived from a core declaration.
+
+    Attributes
+    ----------
+    name : str
+        FMI name, e.g. ``"tau"`` or ``"rule_velocity[3]"`` (structured naming).
+    causality : str
+        ``"parameter"``, ``"input"`` or ``"output"``.
+    type_name : str
+        ``"Real"`` or ``"Integer"``.
+    unit : str
+        SI unit in FMI notation (``"N.m"``, ``"rad/s"``); ``""`` for none.
+    description : str
+        One-line description.
+    attribute : str
+        Parameter field or core attribute that holds the value.
+    index : int or None
+        Position in a list parameter (0-based), None for scalars.
+    start : float or int or None
+        Start value of an input (parameters take theirs from the dataclass).
+    """
+
+    name: str
+    causality: str
+    type_name: str
+    unit: str
+    description: str
+    attribute: str
+    index: Optional[int] = None
+    start: Optional[float] = None
+
+
+def fmi_name(field_name):
+    """FMI name of a parameter field: a trailing underscore (``lambda_``) is dropped."""
+    return field_name[:-1] if field_name.endswith("_") else field_name
+
+
+def variable_specs(core_class, parameters_class):
+    """List the FMI variables of a core, in value-reference order.
+
+    Parameters
+    ----------
+    core_class : type
+        Core class with ``INPUTS`` and ``OUTPUTS`` declarations.
+    parameters_class : type
+        Dataclass of the core's parameters.
+
+    Returns
+    -------
+    list of VariableSpec
+        Inputs, then outputs, then parameters (arrays expanded to
+        ``name[1]`` .. ``name[size]``).
+    """
+    specs = []
+    for name, unit, description, start in core_class.INPUTS:
+        specs.append(VariableSpec(name, "input", "Real", unit, description, name, start=start))
+    for name, unit, description in core_class.OUTPUTS:
+        specs.append(VariableSpec(name, "output", "Real", unit, description, name))
+    defaults = parameters_class()
+    for f in fields(parameters_class):
+        unit = f.metadata["unit"]
+        description = f.metadata["description"]
+        value = getattr(defaults, f.name)
+        if isinstance(value, list):
+            element_type = "Integer" if value and isinstance(value[0], int) and not isinstance(value[0], bool) else "Real"
+            for i in range(f.metadata["size"]):
+                specs.append(VariableSpec(
+                    f"{fmi_name(f.name)}[{i + 1}]", "parameter", element_type, unit,
+                    f"{description} (element {i + 1})", f.name, index=i))
+        else:
+            type_name = "Integer" if isinstance(value, int) and not isinstance(value, bool) else "Real"
+            specs.append(VariableSpec(fmi_name(f.name), "parameter", type_name, unit, description, f.name))
+    return specs
+
+
+class CoreSlave(Fmi2Slave):
+    """pythonfmu slave that exposes one core object; subclasses name the core.
+
+    A subclass sets ``core_class``, ``parameters_class`` and the FMU's
+    ``description``; its class name is the FMU's model identifier. The slave
+    holds no physics: parameters are written into ``core.parameters``, inputs
+    into core attributes, ``core.reset()`` runs when initialization ends and
+    ``core.step(h)`` on every doStep.
+    """
+
+    core_class = None
+    parameters_class = None
+    author = "servo-cosim"
+    license = "MIT"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.start_time = 0.0
+        self.core = self.core_class(self.parameters_class())
+        for spec in variable_specs(self.core_class, self.parameters_class):
+            self.register_variable(self._fmi_variable(spec))
+
+    def _fmi_variable(self, spec):
+        """Build the pythonfmu variable for ``spec`` with its getter and setter."""
+        core = self.core
+        variable_type = Real if spec.type_name == "Real" else Integer
+        cast = float if spec.type_name == "Real" else int
+        if spec.causality == "input":
+            return variable_type(
+                spec.name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                description=spec.description, start=spec.start,
+                getter=lambda: getattr(core, spec.attribute),
+                setter=lambda value: setattr(core, spec.attribute, cast(value)))
+        if spec.causality == "output":
+            return variable_type(
+                spec.name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                initial=Fmi2Initial.exact, description=spec.description,
+                getter=lambda: getattr(core, spec.attribute))
+        if spec.index is None:
+            getter = lambda: getattr(core.parameters, spec.attribute)
+            setter = lambda value: setattr(core.parameters, spec.attribute, cast(value))
+        else:
+            getter = lambda: getattr(core.parameters, spec.attribute)[spec.index]
+            setter = lambda value: getattr(core.parameters, spec.attribute).__setitem__(spec.index, cast(value))
+        return variable_type(
+            spec.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+            description=spec.description, getter=getter, setter=setter)
+
+    def setup_experiment(self, start_time, stop_time, tolerance):
+        self.start_time = start_time
+
+    def exit_initialization_mode(self):
+        self.core.reset()
+
+    def do_step(self, current_time, step_size):
+        self.core.step(step_size)
+        return True

@@ -1,0 +1,22 @@
+"""FMU ``FrictionJoint``: the friction-laden robot joint of method.md section 1.
+
+Inputs ``tau``, ``tau_load``; outputs ``q``, ``qd``, ``qdd``,
+``friction_torque``, ``bristle_state``, ``q_measured``; the parameters are the
+fields of :class:`plant.JointParameters`. After ``doStep(t, h)`` the outputs
+belong to ``t + h``; the inputs are held constant over ``[t, t + h]``.
+"""
+from pythonfmu.default_experiment import DefaultExperiment
+
+from core_slave import CoreSlave
+from plant import FrictionJoint as JointCore
+from plant import JointParameters
+
+
+class FrictionJoint(CoreSlave):
+    """Robot joint J q'' = tau + tau_load - F with a selectable friction law."""
+
+    core_class = JointCore
+    parameters_class = JointParameters
+    description = ("Robot joint with friction (static/Karnopp, Dahl, LuGre, local TS, GMS), "
+                   "stiff-accurate internal integration, encoder quantization")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)

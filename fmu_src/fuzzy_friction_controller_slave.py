@@ -1,0 +1,23 @@
+"""FMU ``FuzzyFrictionController``: the fuzzy friction observer-compensator.
+
+Inputs ``q_ref``, ``qd_ref``, ``qdd_ref``, ``q``, ``qd``; outputs ``tau``,
+``z_hat``, ``friction_estimate``, ``tracking_error``; the parameters are the
+fields of :class:`controller.ControllerParameters`. A sampled controller with a
+zero-order hold: ``doStep(t, h)`` samples the inputs at ``t`` and afterwards
+``tau`` is the torque to hold over ``[t, t + h]`` (run it before the plant).
+"""
+from pythonfmu.default_experiment import DefaultExperiment
+
+from core_slave import CoreSlave
+from controller import ControllerParameters
+from controller import FuzzyFrictionController as ControllerCore
+
+
+class FuzzyFrictionController(CoreSlave):
+    """Takagi-Sugeno friction observer plus PD tracking law, with baseline modes."""
+
+    core_class = ControllerCore
+    parameters_class = ControllerParameters
+    description = ("Fuzzy (Takagi-Sugeno) friction observer-compensator with PD tracking law; "
+                   "baselines: PD only, fuzzy model, static feed-forward, LuGre observer")
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
