@@ -8,9 +8,12 @@ Each FMU is a pythonfmu slave from ``fmu_src/`` bundled with the core package
 it wraps and with ``fmu_src/core_slave.py``. pythonfmu writes no units, so
 after building, the SI unit of every Real variable (taken from the same core
 declarations the slave registers) is written into ``modelDescription.xml``
-together with the ``UnitDefinitions`` in base units.
+together with the ``UnitDefinitions`` in base units, and the outputs are
+declared free of direct feedthrough.
 """
 import argparse
+import functools
+import importlib.util
 import sys
 import tempfile
 import zipfile
@@ -36,6 +39,7 @@ BASE_UNITS = {
     "rad/s": {"rad": 1, "s": -1},
     "rad/s2": {"rad": 1, "s": -2},
     "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m/s": {"kg": 1, "m": 2, "s": -3},
     "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
     "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
     "kg.m2": {"kg": 1, "m": 2},
@@ -72,12 +76,20 @@ def is_stale(name, dest=DIST):
     return any(source.stat().st_mtime > built for source in sources_of(name))
 
 
+@functools.lru_cache(maxsize=None)
 def slave_class(name):
-    """Import the slave class of FMU ``name`` (to read its variable declarations)."""
+    """Import the slave class of FMU ``name`` (to read its variable declarations).
+
+    The module is loaded under a private name: pythonfmu's runtime replaces the
+    ``sys.modules`` entry of a slave module when an FMU is instantiated in this
+    process, so importing it by its plain name is not reliable.
+    """
     script, _ = FMUS[name]
-    sys.path.insert(0, str(FMU_SRC))
+    sys.path.insert(0, str(FMU_SRC))  # for the slave's own ``import core_slave``
     try:
-        module = __import__(Path(script).stem)
+        spec = importlib.util.spec_from_file_location(f"_servo_cosim_{Path(script).stem}", FMU_SRC / script)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
     finally:
         sys.path.remove(str(FMU_SRC))
     return getattr(module, name)
@@ -91,8 +103,13 @@ def variables_of(name):
     return variable_specs(cls.core_class, cls.parameters_class)
 
 
-def add_units(fmu_path, name):
-    """Write ``unit`` attributes and ``UnitDefinitions`` into the FMU's model description.
+def annotate_model_description(fmu_path, name):
+    """Write units and output dependencies into the FMU's model description.
+
+    Adds ``unit`` to every Real variable and the ``UnitDefinitions`` in base
+    units, and declares that no output depends directly on an input
+    (``dependencies=""``): outputs change only in doStep, so a host sees no
+    algebraic loop when it closes the plant-controller loop.
 
     Parameters
     ----------
@@ -120,7 +137,11 @@ def add_units(fmu_path, name):
     for unit in sorted(used):
         element = ElementTree.SubElement(definitions, "Unit", name=unit)
         ElementTree.SubElement(element, "BaseUnit", {k: str(v) for k, v in BASE_UNITS[unit].items()})
-    root.insert(0, definitions)  # UnitDefinitions comes first in fmi2ModelDescription
+    # the schema orders CoSimulation, then UnitDefinitions, then the rest
+    position = list(root).index(root.find("CoSimulation")) + 1
+    root.insert(position, definitions)
+    for unknown in root.find("ModelStructure").find("Outputs"):
+        unknown.set("dependencies", "")
     ElementTree.indent(root)
     members["modelDescription.xml"] = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
     with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as archive:
@@ -165,7 +186,7 @@ def build(names=None, dest=DIST):
                 canHandleVariableCommunicationStepSize="true",
                 canBeInstantiatedOnlyOncePerProcess="false",
             )
-            add_units(Path(fmu), name)
+            annotate_model_description(Path(fmu), name)
             target = dest / f"{name}.fmu"
             Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
         built.append(target)

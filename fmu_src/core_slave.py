@@ -22,6 +22,21 @@ from typing import Optional
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 
 
+# pythonfmu 0.7 re-executes the slave module at every fmi2Instantiate to find the
+# slave class, then releases a reference to the module's namespace that it never
+# took (findClass in PySlaveInstance.cpp calls Py_DECREF on the borrowed result of
+# PyModule_GetDict; upstream issue NTNU-IHB/PythonFMU#228). A few instances later
+# the namespace is freed under the live module and the host crashes. Every slave
+# module calls hold_namespace(globals()) at module level: that line runs once per
+# instantiation, just before the stray release, so the counts balance.
+_HELD_NAMESPACES = []
+
+
+def hold_namespace(namespace):
+    """Keep one extra reference to a slave module's namespace (see above)."""
+    _HELD_NAMESPACES.append(namespace)
+
+
 @dataclass(frozen=True)
 class VariableSpec:
     """One FMI scalar variable derived from a core declaration.

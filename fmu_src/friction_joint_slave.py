@@ -7,9 +7,12 @@ belong to ``t + h``; the inputs are held constant over ``[t, t + h]``.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
-from core_slave import CoreSlave
+from core_slave import CoreSlave, hold_namespace
 from plant import FrictionJoint as JointCore
 from plant import JointParameters
+
+
+hold_namespace(globals())  # works around a pythonfmu 0.7 reference-count bug, see core_slave
 
 
 class FrictionJoint(CoreSlave):

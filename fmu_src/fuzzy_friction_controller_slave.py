@@ -8,9 +8,12 @@ zero-order hold: ``doStep(t, h)`` samples the inputs at ``t`` and afterwards
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
-from core_slave import CoreSlave
+from core_slave import CoreSlave, hold_namespace
 from controller import ControllerParameters
 from controller import FuzzyFrictionController as ControllerCore
+
+
+hold_namespace(globals())  # works around a pythonfmu 0.7 reference-count bug, see core_slave
 
 
 class FuzzyFrictionController(CoreSlave):

@@ -6,9 +6,12 @@ outputs belong to ``t + h``.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
-from core_slave import CoreSlave
+from core_slave import CoreSlave, hold_namespace
 from controller import ReferenceTrajectory as TrajectoryCore
 from controller import TrajectoryParameters
+
+
+hold_namespace(globals())  # works around a pythonfmu 0.7 reference-count bug, see core_slave
 
 
 class ReferenceTrajectory(CoreSlave):
