@@ -1,0 +1,49 @@
+"""Controller and reference-trajectory cores of servo-cosim (pure Python, standard library only).
+
+These cores run inside FMI 2.0 co-simulation FMUs (see ``fmu_src/``):
+
+* :class:`FuzzyFrictionController` with :class:`ControllerParameters`: the
+  paper's Takagi-Sugeno friction observer-compensator (method.md sections
+  2-3) plus baseline modes, sampled with a zero-order hold (timing contract in
+  :mod:`controller.core`);
+* :class:`ReferenceTrajectory` with :class:`TrajectoryParameters`: the paper's
+  eq. 13 and the identification profiles (:mod:`controller.trajectory`).
+
+The continuous-time laws are pure functions in :mod:`controller.fuzzy`,
+:mod:`controller.laws` and :mod:`controller.stability`.
+"""
+from .core import FuzzyFrictionController
+from .fuzzy import (PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels, memberships,
+                    rule_interval, scheduled)
+from .laws import (control_torque, exact_linear_step, filtered_error, lugre_friction_estimate,
+                   lugre_observer_rate, observer_rate, static_friction, stribeck_level)
+from .parameters import DEFAULT_RULE_ALPHA, DEFAULT_RULE_GAIN, MAX_RULES, ControllerParameters
+from .stability import error_dynamics_matrix, error_poles, schedule_report
+from .trajectory import ReferenceTrajectory, TrajectoryParameters
+
+__all__ = [
+    "ControllerParameters",
+    "FuzzyFrictionController",
+    "TrajectoryParameters",
+    "ReferenceTrajectory",
+    "PAPER_RULE_VELOCITY",
+    "PAPER_FRICTION_LEVEL",
+    "DEFAULT_RULE_ALPHA",
+    "DEFAULT_RULE_GAIN",
+    "MAX_RULES",
+    "alphas_from_levels",
+    "memberships",
+    "rule_interval",
+    "scheduled",
+    "filtered_error",
+    "observer_rate",
+    "control_torque",
+    "stribeck_level",
+    "static_friction",
+    "lugre_observer_rate",
+    "lugre_friction_estimate",
+    "exact_linear_step",
+    "error_dynamics_matrix",
+    "error_poles",
+    "schedule_report",
+]

@@ -1,0 +1,339 @@
+"""Sampled fuzzy friction observer-compensator (method.md section 3).
+
+Timing contract
+---------------
+The controller is a sampled system with a zero-order hold on its output.
+``step(h)`` at time ``t``:
+
+1. samples its inputs ``q_ref(t), qd_ref(t), qdd_ref(t), q(t), qd(t)``;
+2. forms the velocity ``v(t)`` (the ``qd`` input, or the filtered derivative
+   of ``q`` when ``velocity_source = 2``), ``e(t) = q_ref - q`` and
+   ``r(t) = (qd_ref - v) + lambda e``;
+3. computes ``tau(t)`` from these samples and from the estimate ``z_hat(t)``;
+4. advances the observer to ``z_hat(t + h)`` by the exact exponential update
+   for ``alpha, v, r`` frozen over the step (``observer_discretization = 1``;
+   option 2 below refines this prediction when the next sample arrives).
+
+After ``step(h)`` the output ``tau`` is the torque to hold over ``[t, t+h]``,
+``tracking_error`` is the ``e(t)`` that produced it, ``friction_estimate`` is
+the compensation term inside that ``tau`` (before saturation) and ``z_hat``
+is the estimate ``z_hat(t)`` that was used; ``z_hat(t + h)`` is kept as
+internal state for the next step. Before the first step after ``reset()``,
+``tau = 0``, ``friction_estimate = 0``, ``tracking_error = 0`` and
+``z_hat = z_hat0``. The master runs the controller before the plant in each
+communication step, so the plant applies exactly this ``tau`` over
+``[t, t+h]``: there is no hidden extra delay (the only delay is the
+zero-order hold itself).
+
+Modes (same ``K`` and ``lambda`` in every mode; ``v`` is the velocity used)
+------------------------------------------------------------------------------
+1. PD only: ``tau = J q_r'' + K r``.
+2. Fuzzy model compensation without injection: observer with ``L = 0``,
+   ``tau = J q_r'' + K r + sigma0 z_hat + d0 v``.
+3. Fuzzy observer-compensator (default): ``z_hat' = alpha(v) z_hat + v + L(v) r``
+   with scheduled ``alpha(v), L(v)``, same ``tau`` as mode 2.
+4. Static Stribeck feed-forward on the reference velocity:
+   ``tau = J q_r'' + K r + F_ss(q_r')``, ``F_ss(v) = sgn(v) g(v) + sigma2 v``.
+5. LuGre observer of Canudas de Wit et al. (1995) with fixed gain ``k``:
+   ``z_hat' = v - sigma0 |v| z_hat / g(v) + k r`` (exact update for frozen
+   ``v``, pole ``-sigma0 |v| / g(v)``),
+   ``tau = J q_r'' + K r + sigma0 z_hat + sigma1 z_hat' + sigma2 v``.
+
+In modes 1 and 4 the observer is not run and ``z_hat`` stays at ``z_hat0``.
+With ``tau_max > 0`` the torque is clipped to ``[-tau_max, tau_max]``.
+
+Observer discretization (``observer_discretization``)
+------------------------------------------------------
+1. (default, method.md) Zero-order hold: with ``a`` and ``u`` frozen at their
+   samples, ``z_hat(t+h) = exp(a h) z_hat + (exp(a h) - 1)/a u`` (limit
+   ``h u`` at ``a = 0``), computed with ``expm1``; the torque uses ``z_hat(t)``.
+2. Ramp input with hold-interval mean, an option for better accuracy at a
+   given step: when the sample at ``t`` arrives, the step from ``t - h`` is
+   completed exactly for ``u`` linear between the two samples (adds
+   ``h c(a h) (u(t) - u(t-h))``, ``c(x) = (e^x - 1 - x)/x^2``), and the torque
+   compensates the model's mean friction over the coming hold interval,
+   ``sigma0 zbar + d0 v`` with ``zbar = (exp(a h) - 1)/(a h) z_hat + h c(a h) u``
+   (mode 5: ``sigma0 zbar + sigma1 (z_hat(t+h) - z_hat(t))/h + sigma2 v``).
+   Still causal (uses samples up to ``t``); ``z_hat`` and
+   ``friction_estimate`` keep their meaning. Against a LuGre joint on the
+   paper's trajectory at 1 kHz it cut the RMS error of mode 5 about 3x and
+   of mode 3 by 20-30 %; against the controller's own TS model about 4x.
+
+Sampling note: at 1 kHz the hold lag of the compensation ``sigma0 z_hat``
+acts, in presliding, like roughly ``sigma0 h`` (about 1 N.m.s/rad, ten times
+``K``) of extra damping, so near ``v = 0`` the sampled loop is much slower
+than the continuous design predicts (slowest sampled pole about -1 1/s
+instead of -18.8 1/s). Once ``sqrt(sigma0/J) h`` approaches 2 (``h`` = 2 ms
+with the defaults) the zero-order-hold compensation destabilizes the
+presliding mode: the sampled linear loop at ``v = 0`` has a pole of modulus
+1.4, and a hold test against the TS model ends in a limit cycle (modes 2
+and 3; mode 5 has the same structure). Option 2 kept that test stable up to
+3 ms. Keep ``h <= 1 ms`` with the default gains.
+
+Velocity filter (``velocity_source = 2``): ``v_f = wc s / (s + wc) q`` with
+``wc = 2 pi velocity_filter_cutoff``, realised as ``v_f = wc (q - x)``,
+``x' = wc (q - x)``; ``x`` is advanced from the previous sample to the current
+one exactly for a position linear between the samples, so a constant velocity
+is reproduced exactly. The filter starts at rest (``v_f = 0``) at the first
+sample.
+
+Standard library only: this module runs inside the controller FMU.
+"""
+from bisect import bisect_right
+import math
+
+from .laws import ramp_filter_step, ramp_weight
+from .parameters import ControllerParameters
+
+__all__ = ["FuzzyFrictionController"]
+
+_STATE_VERSION = 1
+
+
+class FuzzyFrictionController:
+    """Stateful shell around the laws of :mod:`controller.laws`.
+
+    Parameters
+    ----------
+    parameters : ControllerParameters, optional
+        Defaults to the paper's design (mode 3). Read on :meth:`reset`.
+
+    Attributes
+    ----------
+    q_ref, qd_ref, qdd_ref, q, qd : float
+        Inputs [rad, rad/s, rad/s2, rad, rad/s], sampled by :meth:`step`.
+    tau, z_hat, friction_estimate, tracking_error : float
+        Outputs [N.m, rad, N.m, rad] (see the module's timing contract).
+    velocity : float
+        Velocity used in the last step [rad/s] (diagnostic, not an FMU output).
+    """
+
+    INPUTS = (
+        ("q_ref", "rad", "Reference position", 0.0),
+        ("qd_ref", "rad/s", "Reference velocity", 0.0),
+        ("qdd_ref", "rad/s2", "Reference acceleration", 0.0),
+        ("q", "rad", "Measured joint position", 0.0),
+        ("qd", "rad/s", "Measured joint velocity", 0.0),
+    )
+    OUTPUTS = (
+        ("tau", "N.m", "Motor torque to hold over the next communication step"),
+        ("z_hat", "rad", "Friction state estimate used for tau"),
+        ("friction_estimate", "N.m", "Friction compensation term inside tau"),
+        ("tracking_error", "rad", "Tracking error e = q_ref - q that produced tau"),
+    )
+
+    def __init__(self, parameters=None):
+        self.parameters = parameters if parameters is not None else ControllerParameters()
+        for name, _unit, _description, start in self.INPUTS:
+            setattr(self, name, float(start))
+        self._configured = False
+        self._initial_state(float(self.parameters.z_hat0))
+
+    # -- set-up -------------------------------------------------------------
+
+    def _configure(self):
+        """Validate the parameters and precompute what depends only on them."""
+        p = self.parameters
+        p.validate()
+        n = int(p.n_rules)
+        self._mode = int(p.mode)
+        self._J = float(p.J)
+        self._K = float(p.K)
+        self._lambda = float(p.lambda_)
+        self._sigma0 = float(p.sigma0)
+        self._d0 = float(p.d0)
+        self._n = n
+        velocity = [float(x) for x in p.rule_velocity[:n]]
+        alpha = [float(x) for x in p.rule_alpha[:n]]
+        gain = [0.0] * n if self._mode == 2 else [float(x) for x in p.rule_gain[:n]]
+        self._rule_velocity = velocity
+        self._rule_alpha = alpha
+        self._rule_gain = gain
+        # Per-interval slopes so that scheduling is one bisect and two fused
+        # multiply-adds per step.
+        self._inv_width = [1.0 / (velocity[i + 1] - velocity[i]) for i in range(n - 1)]
+        self._alpha_slope = [alpha[i + 1] - alpha[i] for i in range(n - 1)]
+        self._gain_slope = [gain[i + 1] - gain[i] for i in range(n - 1)]
+        self._sigma1 = float(p.sigma1)
+        self._sigma2 = float(p.sigma2)
+        self._Fc_pos = float(p.Fc_pos)
+        self._dF_pos = float(p.Fs_pos) - float(p.Fc_pos)
+        self._Fc_neg = float(p.Fc_neg)
+        self._dF_neg = float(p.Fs_neg) - float(p.Fc_neg)
+        self._inv_vs = 1.0 / float(p.vs)
+        self._delta = float(p.stribeck_exponent)
+        self._lugre_gain = float(p.lugre_gain)
+        self._tau_max = float(p.tau_max)
+        self._velocity_source = int(p.velocity_source)
+        self._ramp = int(p.observer_discretization) == 2
+        self._wc = 2.0 * math.pi * float(p.velocity_filter_cutoff)
+        self._configured = True
+
+    def _initial_state(self, z_hat0):
+        self.tau = 0.0
+        self.z_hat = z_hat0
+        self.friction_estimate = 0.0
+        self.tracking_error = 0.0
+        self.velocity = 0.0
+        self._z_next = z_hat0
+        self._filter_x = 0.0
+        self._q_prev = 0.0
+        self._h_prev = 0.0
+        self._filter_started = False
+        self._u_prev = 0.0
+        self._ramp_gain = 0.0
+
+    def reset(self):
+        """Validate the parameters and return to the initial state (outputs as before a first step).
+
+        Raises
+        ------
+        ValueError
+            If a parameter is invalid (see :meth:`ControllerParameters.validate`).
+        """
+        self._configure()
+        self._initial_state(float(self.parameters.z_hat0))
+
+    # -- one sample ---------------------------------------------------------
+
+    def _stribeck(self, v):
+        """Controller's own Stribeck level g(v) [N.m]."""
+        if v >= 0.0:
+            return self._Fc_pos + self._dF_pos * math.exp(-(v * self._inv_vs) ** self._delta)
+        return self._Fc_neg + self._dF_neg * math.exp(-(-v * self._inv_vs) ** self._delta)
+
+    def step(self, h):
+        """Sample the inputs at t, output tau for [t, t+h], advance the estimate to t+h.
+
+        Parameters
+        ----------
+        h : float
+            Communication step [s], >= 0.
+        """
+        if not self._configured:
+            self.reset()
+        q = self.q
+        if self._velocity_source == 1:
+            v = self.qd
+        else:
+            wc = self._wc
+            if self._filter_started:
+                if self._h_prev > 0.0:
+                    self._filter_x = ramp_filter_step(self._filter_x, self._q_prev, q, wc, self._h_prev)
+            else:
+                self._filter_x = q  # start at rest
+                self._filter_started = True
+            v = wc * (q - self._filter_x)
+            self._q_prev = q
+            self._h_prev = h
+        self.velocity = v
+
+        e = self.q_ref - q
+        r = self.qd_ref - v + self._lambda * e
+        tau = self._J * self.qdd_ref + self._K * r
+        mode = self._mode
+        if mode == 3 or mode == 2 or mode == 5:
+            # Observer z_hat' = a z_hat + u: fuzzy (a = alpha(v), u = v + L(v) r)
+            # or LuGre (a = -sigma0 |v| / g(v), u = v + k r).
+            if mode == 5:
+                a = -self._sigma0 * abs(v) / self._stribeck(v)
+                u = v + self._lugre_gain * r
+            else:
+                velocity = self._rule_velocity
+                k = bisect_right(velocity, v) - 1
+                if k < 0:
+                    a = self._rule_alpha[0]
+                    gain = self._rule_gain[0]
+                elif k >= self._n - 1:
+                    a = self._rule_alpha[-1]
+                    gain = self._rule_gain[-1]
+                else:
+                    w = (v - velocity[k]) * self._inv_width[k]
+                    a = self._rule_alpha[k] + w * self._alpha_slope[k]
+                    gain = self._rule_gain[k] + w * self._gain_slope[k]
+                u = v + gain * r
+            z_hat = self._z_next
+            if self._ramp:
+                # Complete the previous step for an input linear between samples.
+                z_hat += self._ramp_gain * (u - self._u_prev)
+                self._u_prev = u
+            x = a * h
+            if x == 0.0:
+                em1 = 0.0
+                phi = h
+            else:
+                em1 = math.expm1(x)
+                phi = em1 / a
+            z_next = z_hat + em1 * z_hat + phi * u
+            self._z_next = z_next
+            if self._ramp and h > 0.0:
+                # Compensate the model's mean friction over the hold interval.
+                c2 = h * ramp_weight(x)
+                self._ramp_gain = c2
+                z_comp = (phi / h) * z_hat + c2 * u
+                rate = (z_next - z_hat) / h
+            else:
+                self._ramp_gain = 0.0
+                z_comp = z_hat
+                rate = a * z_hat + u
+            if mode == 5:
+                friction = self._sigma0 * z_comp + self._sigma1 * rate + self._sigma2 * v
+            else:
+                friction = self._sigma0 * z_comp + self._d0 * v
+        elif mode == 4:
+            z_hat = self._z_next
+            v_ref = self.qd_ref
+            if v_ref > 0.0:
+                friction = self._stribeck(v_ref) + self._sigma2 * v_ref
+            elif v_ref < 0.0:
+                friction = -self._stribeck(v_ref) + self._sigma2 * v_ref
+            else:
+                friction = 0.0
+        else:  # mode 1
+            z_hat = self._z_next
+            friction = 0.0
+        tau += friction
+        tau_max = self._tau_max
+        if tau_max > 0.0:
+            if tau > tau_max:
+                tau = tau_max
+            elif tau < -tau_max:
+                tau = -tau_max
+        self.tau = tau
+        self.z_hat = z_hat
+        self.friction_estimate = friction
+        self.tracking_error = e
+
+    # -- state --------------------------------------------------------------
+
+    def get_state(self):
+        """Everything needed to continue exactly, as a flat JSON-serializable tuple.
+
+        Contains inputs, outputs and internal state (not the parameters, which
+        the owner keeps; :meth:`set_state` re-reads them).
+        """
+        return (
+            _STATE_VERSION,
+            self.q_ref, self.qd_ref, self.qdd_ref, self.q, self.qd,
+            self.tau, self.z_hat, self.friction_estimate, self.tracking_error, self.velocity,
+            self._z_next, self._filter_x, self._q_prev, self._h_prev, int(self._filter_started),
+            self._u_prev, self._ramp_gain,
+        )
+
+    def set_state(self, state):
+        """Restore a state from :meth:`get_state` (parameters are taken as they are now).
+
+        Raises
+        ------
+        ValueError
+            If ``state`` has the wrong length or version, or a parameter is invalid.
+        """
+        state = tuple(state)
+        if len(state) != 18 or state[0] != _STATE_VERSION:
+            raise ValueError(f"not a FuzzyFrictionController state (version {_STATE_VERSION}, 18 entries): {state!r}")
+        self._configure()
+        (self.q_ref, self.qd_ref, self.qdd_ref, self.q, self.qd,
+         self.tau, self.z_hat, self.friction_estimate, self.tracking_error, self.velocity,
+         self._z_next, self._filter_x, self._q_prev, self._h_prev) = (float(x) for x in state[1:15])
+        self._filter_started = bool(state[15])
+        self._u_prev, self._ramp_gain = float(state[16]), float(state[17])

@@ -1,0 +1,130 @@
+"""Local stability of the default gain schedule (method.md section 3), with numpy."""
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from controller import ControllerParameters, error_dynamics_matrix, error_poles, schedule_report
+
+P = ControllerParameters()
+N = P.n_rules
+VEL = np.array(P.rule_velocity[:N])
+ALPHA = np.array(P.rule_alpha[:N])
+GAIN = np.array(P.rule_gain[:N])
+
+
+def A(alpha, L, p=P):
+    return np.array([[alpha, -p.lambda_ * L, -L], [0.0, 0.0, 1.0],
+                     [p.sigma0 / p.J, -p.K * p.lambda_ / p.J, -p.K / p.J]])
+
+
+def velocity_grid(points_per_interval=2000):
+    return np.unique(np.concatenate([np.linspace(VEL[i], VEL[i + 1], points_per_interval) for i in range(N - 1)]))
+
+
+def damping_and_rate(matrix):
+    ev = np.linalg.eigvals(matrix)
+    return np.min(-ev.real / np.abs(ev)), np.min(-ev.real)
+
+
+def test_matrix_is_the_method_md_matrix():
+    assert np.array_equal(np.array(error_dynamics_matrix(-3.0, 0.01, P.J, P.K, P.lambda_, P.sigma0)), A(-3.0, 0.01))
+
+
+def test_default_schedule_is_stable_and_damped_on_every_rule():
+    for alpha, L in zip(ALPHA, GAIN):
+        damping, rate = damping_and_rate(A(alpha, L))
+        assert rate > 18.0
+        assert damping > 0.6
+
+
+def test_default_schedule_is_stable_and_damped_between_rules():
+    # Frozen-velocity error matrix A(alpha(v), L(v)) on a fine velocity grid.
+    worst_damping, slowest_rate = np.inf, np.inf
+    for v in velocity_grid():
+        damping, rate = damping_and_rate(A(np.interp(v, VEL, ALPHA), np.interp(v, VEL, GAIN)))
+        worst_damping, slowest_rate = min(worst_damping, damping), min(slowest_rate, rate)
+    assert slowest_rate == pytest.approx(18.77, abs=0.01)  # at v = 0
+    assert 0.6 < worst_damping < 0.63
+    report = schedule_report(P, points_per_interval=2000)
+    assert report["stable"]
+    assert report["min_damping"] == pytest.approx(worst_damping, abs=1e-6)
+    assert report["slowest_rate"] == pytest.approx(slowest_rate, abs=1e-6)
+
+
+def test_paper_eq12_pairings_are_stable_too():
+    # A(alpha_i, L(v)) and A(alpha_{i+1}, L(v)): stable for any L >= 0 (Routh), less damped.
+    for i in range(N - 1):
+        for v in np.linspace(VEL[i], VEL[i + 1], 300):
+            L = np.interp(v, VEL, GAIN)
+            for alpha in (ALPHA[i], ALPHA[i + 1]):
+                assert np.max(np.linalg.eigvals(A(alpha, L)).real) < 0.0
+    assert schedule_report(P, points_per_interval=300, paper_eq12=True)["stable"]
+
+
+def test_method_md_design_numbers_at_alpha_zero():
+    for L, slowest, damping in ((0.001, 9.29, 0.883), (0.003, 18.77, 0.649)):
+        d, rate = damping_and_rate(A(0.0, L))
+        assert rate == pytest.approx(slowest, abs=0.01)
+        assert d == pytest.approx(damping, abs=0.001)
+    ev = np.linalg.eigvals(A(0.0, 0.1))
+    pair = ev[np.abs(ev.imag) > 1.0]
+    assert pair.real == pytest.approx([-38.0, -38.0], abs=1.0)
+    assert np.abs(pair.imag) == pytest.approx([312.0, 312.0], abs=2.0)
+    assert np.min(-ev.real / np.abs(ev)) == pytest.approx(0.12, abs=0.005)
+    # L = 0 leaves the alpha = 0 rule marginal: a pole at s = 0.
+    assert np.max(np.linalg.eigvals(A(0.0, 0.0)).real) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_paper_gain_column_in_paper_sign_destabilizes_the_zero_velocity_rule():
+    # The paper writes "- l r" in the observer, i.e. L = -l; its l = 0.01 at v = 0.
+    assert np.max(np.linalg.eigvals(A(0.0, -0.01)).real) > 0.0
+
+
+def test_pure_python_poles_match_numpy():
+    rng = np.random.default_rng(7)
+    # (Multiple roots, e.g. (s + 50)^2 at L = 0, are ill-conditioned for any method: left out.)
+    cases = [(0.0, 1e-5), (0.0, 0.003), (-24.5, 0.003), (-13066.7, 1.0), (-65333.3, 1e-5), (-80.0, 1e-5)]
+    cases += [(-10 ** rng.uniform(-3, 5), 10 ** rng.uniform(-6, 1)) for _ in range(300)]
+    for alpha, L in cases:
+        ours = np.array(error_poles(alpha, L, P.J, P.K, P.lambda_, P.sigma0))
+        ref = np.linalg.eigvals(A(alpha, L))
+        for s in ref:  # match each numpy eigenvalue to the nearest of ours
+            assert np.min(np.abs(ours - s)) <= 1e-6 * max(1.0, abs(s))
+
+
+def sampled_loop_matrix(alpha, L, h, p=P):
+    """Sampled closed loop at frozen velocity: TS plant under zero-order hold, mode-3 controller.
+
+    State [z, q, v, z_hat]; regulation to q_r = 0 (e = -q).
+    """
+    Ac = np.array([[alpha, 0.0, 1.0], [0.0, 0.0, 1.0], [-p.sigma0 / p.J, 0.0, -p.d0 / p.J]])
+    B = np.array([0.0, 0.0, 1.0 / p.J])
+    M = np.zeros((4, 4))
+    M[:3, :3], M[:3, 3] = Ac * h, B * h
+    E = expm(M)
+    Phi, Gamma = E[:3, :3], E[:3, 3]
+    phi = np.expm1(alpha * h) / alpha if alpha != 0.0 else h
+    u = np.array([0.0, -L * p.lambda_, 1.0 - L, 0.0])  # v + L r with r = -v - lambda q
+    torque = np.array([0.0, -p.K * p.lambda_, -p.K + p.d0, p.sigma0])
+    D = np.zeros((4, 4))
+    D[:3, :3] = Phi
+    D[:3, :] += np.outer(Gamma, torque)
+    D[3, :] = phi * u
+    D[3, 3] += np.exp(alpha * h)
+    return D
+
+
+def test_sampled_loop_is_stable_at_1_kHz():
+    for v in velocity_grid(150):
+        alpha, L = np.interp(v, VEL, ALPHA), np.interp(v, VEL, GAIN)
+        moduli = np.abs(np.linalg.eigvals(sampled_loop_matrix(alpha, L, 1e-3)))
+        if alpha == 0.0:
+            # z - q is invariant at alpha = 0 (eigenvalue 1): not an error mode.
+            moduli = np.delete(moduli, np.argmin(np.abs(moduli - 1.0)))
+        assert np.max(moduli) < 1.0
+
+
+def test_sampled_loop_at_2_ms_loses_the_presliding_mode():
+    # Documented limit: sqrt(sigma0/J) h near 2 destabilizes the hold-lagged compensation.
+    moduli = np.abs(np.linalg.eigvals(sampled_loop_matrix(0.0, 0.003, 2e-3)))
+    assert np.max(moduli) > 1.2

@@ -1,0 +1,196 @@
+"""Reference trajectory: profiles, analytic derivatives, timing, state, validation."""
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from controller import ReferenceTrajectory, TrajectoryParameters
+from controller.trajectory import paper_profile, triangle_wave
+
+H = 1e-3
+
+
+def make(**overrides):
+    trajectory = ReferenceTrajectory(TrajectoryParameters(**overrides))
+    trajectory.reset()
+    return trajectory
+
+
+def check_derivatives(trajectory, times, dt=1e-6, rel=1e-6, abs_=1e-9):
+    """Central differences of q and qd against the analytic qd and qdd."""
+    for t in times:
+        q_m, qd_m, _, _ = trajectory.evaluate(t - dt)
+        q_p, qd_p, _, _ = trajectory.evaluate(t + dt)
+        _, qd, qdd, _ = trajectory.evaluate(t)
+        assert (q_p - q_m) / (2 * dt) == pytest.approx(qd, rel=rel, abs=abs_), t
+        assert (qd_p - qd_m) / (2 * dt) == pytest.approx(qdd, rel=rel, abs=abs_ * 1e3), t
+
+
+def test_declarations_and_metadata():
+    assert ReferenceTrajectory.INPUTS == ()
+    assert [x[0] for x in ReferenceTrajectory.OUTPUTS] == ["q_ref", "qd_ref", "qdd_ref", "tau_ref"]
+    defaults = TrajectoryParameters()
+    for f in dataclasses.fields(TrajectoryParameters):
+        assert f.metadata["unit"] and f.metadata["description"]
+        value = getattr(defaults, f.name)
+        if isinstance(value, list):
+            assert f.metadata["size"] == 16 and len(value) == 16 and all(type(x) is float for x in value)
+        elif f.name in ("profile", "n_segments"):
+            assert type(value) is int
+        else:
+            assert type(value) is float, f.name
+
+
+def test_paper_profile_is_eq_13():
+    trajectory = make()
+    for t in np.linspace(0.0, 100.0, 1001):
+        q, _, _, tau = trajectory.evaluate(t)
+        assert q == pytest.approx(math.sin(2 * math.pi * 0.1 * t) * math.sin(2 * math.pi * 0.1 * t / 10.0),
+                                  abs=1e-15)
+        assert tau == 0.0
+    # 100 s envelope period, many reversals at many speeds.
+    qd = np.array([trajectory.evaluate(t)[1] for t in np.arange(0.0, 100.0, 0.01)])
+    assert np.count_nonzero(np.diff(np.sign(qd)) != 0) >= 18
+    a = 2 * math.pi * 0.1
+    assert trajectory.evaluate(0.0)[:3] == pytest.approx((0.0, 0.0, 2 * a * (a / 10.0)))
+
+
+def test_paper_profile_derivatives():
+    check_derivatives(make(), np.linspace(0.1, 99.9, 97))
+    check_derivatives(make(amplitude=0.3, frequency=0.5, envelope_ratio=4.0, offset=2.0),
+                      np.linspace(0.1, 20.0, 41))
+    q, qd, qdd = paper_profile(1.3, 2.0, 0.2, 5.0)
+    assert make(amplitude=2.0, frequency=0.2, envelope_ratio=5.0).evaluate(1.3)[:3] == (q, qd, qdd)
+
+
+def test_sine_profile():
+    trajectory = make(profile=2, amplitude=0.4, frequency=2.0, offset=-0.1)
+    t = 0.123
+    q, qd, qdd, tau = trajectory.evaluate(t)
+    w = 2 * math.pi * 2.0
+    assert (q, qd, qdd) == pytest.approx((-0.1 + 0.4 * math.sin(w * t), 0.4 * w * math.cos(w * t),
+                                          -0.4 * w * w * math.sin(w * t)))
+    assert tau == 0.0
+    check_derivatives(trajectory, np.linspace(0.01, 2.0, 50))
+
+
+def segment_trajectory(**overrides):
+    settings = dict(profile=3, n_segments=4, segment_velocity=[0.01, -0.02, 0.2, 0.001] + [0.0] * 12,
+                    segment_duration=2.0, transition_time=0.5, offset=0.1)
+    settings.update(overrides)
+    return make(**settings)
+
+
+def test_segments_hold_their_velocity():
+    trajectory = segment_trajectory()
+    for k, v in enumerate([0.01, -0.02, 0.2, 0.001]):
+        for tau in (0.5, 1.0, 1.999):
+            _, qd, qdd, _ = trajectory.evaluate(2.0 * k + tau)
+            assert qd == pytest.approx(v, abs=1e-15) and qdd == 0.0
+    # After the last segment: back to rest, position held.
+    q_end = trajectory.evaluate(8.5)[0]
+    for t in (8.5, 9.0, 50.0):
+        q, qd, qdd, _ = trajectory.evaluate(t)
+        assert (qd, qdd) == (0.0, 0.0) and q == pytest.approx(q_end, abs=1e-15)
+    assert trajectory.evaluate(-1.0) == (0.1, 0.0, 0.0, 0.0)
+
+
+def test_segments_are_smooth_and_consistent():
+    trajectory = segment_trajectory()
+    times = np.linspace(0.0, 10.0, 200001)
+    values = np.array([trajectory.evaluate(t)[:3] for t in times])
+    dt = times[1] - times[0]
+    # Position is the integral of velocity, velocity the integral of acceleration (trapezoid rule).
+    q_int = 0.1 + np.concatenate([[0.0], np.cumsum((values[1:, 1] + values[:-1, 1]) / 2 * dt)])
+    v_int = np.concatenate([[0.0], np.cumsum((values[1:, 2] + values[:-1, 2]) / 2 * dt)])
+    assert np.max(np.abs(q_int - values[:, 0])) < 1e-9
+    assert np.max(np.abs(v_int - values[:, 1])) < 1e-7
+    # Continuous position, velocity and acceleration: no jumps between samples.
+    assert np.max(np.abs(np.diff(values[:, 0]))) < 0.2 * dt * 1.01
+    assert np.max(np.abs(np.diff(values[:, 1]))) < 1.0 * dt  # |qdd| <= 1.5 |dv| / T = 0.66
+    assert np.max(np.abs(np.diff(values[:, 2]))) < 1e-3
+    check_derivatives(trajectory, [0.1, 0.3, 2.2, 4.4, 6.49, 8.25, 8.6])
+
+
+def test_segments_without_transition_have_continuous_position():
+    trajectory = segment_trajectory(transition_time=0.0)
+    assert trajectory.evaluate(2.0 - 1e-12)[0] == pytest.approx(trajectory.evaluate(2.0)[0], abs=1e-12)
+    assert trajectory.evaluate(2.0 - 1e-9)[1] == 0.01 and trajectory.evaluate(2.0)[1] == -0.02
+    assert trajectory.evaluate(1.0)[0] == pytest.approx(0.1 + 0.01)
+
+
+def test_torque_triangle():
+    trajectory = make(profile=4, torque_amplitude=0.04, torque_period=20.0)
+    for t, expected in ((0.0, 0.0), (5.0, 0.04), (2.5, 0.02), (10.0, 0.0), (15.0, -0.04), (20.0, 0.0),
+                        (25.0, 0.04), (17.5, -0.02)):
+        q, qd, qdd, tau = trajectory.evaluate(t)
+        assert tau == pytest.approx(expected, abs=1e-15)
+        assert (q, qd, qdd) == (0.0, 0.0, 0.0)
+    taus = np.array([triangle_wave(t, 0.04, 20.0) for t in np.linspace(0, 40, 40001)])
+    assert np.max(np.abs(np.diff(taus))) <= 4 * 0.04 / 20.0 * 1e-3 * 1.0001  # slope 4A/P, continuous
+
+
+def test_step_profile():
+    trajectory = make(profile=5, step_height=0.01, step_time=0.5, offset=0.2)
+    assert trajectory.evaluate(0.4999) == (0.2, 0.0, 0.0, 0.0)
+    assert trajectory.evaluate(0.5) == pytest.approx((0.21, 0.0, 0.0, 0.0), abs=1e-15)
+    assert trajectory.evaluate(3.0)[0] == pytest.approx(0.21, abs=1e-15)
+
+
+def test_timing_reset_and_step():
+    trajectory = ReferenceTrajectory(TrajectoryParameters(profile=2, amplitude=1.0, frequency=1.0))
+    trajectory.reset(0.25)
+    assert trajectory.time == 0.25
+    assert trajectory.q_ref == pytest.approx(1.0)  # outputs at the start time
+    trajectory.step(0.25)
+    assert trajectory.time == 0.5
+    assert (trajectory.q_ref, trajectory.qd_ref, trajectory.qdd_ref, trajectory.tau_ref) == trajectory.evaluate(0.5)
+
+
+def test_time_accumulates_without_drift():
+    trajectory = make()
+    for _ in range(100000):
+        trajectory.step(H)
+    assert trajectory.time == pytest.approx(100.0, abs=2e-14)
+    assert trajectory.q_ref == pytest.approx(0.0, abs=1e-12)
+
+
+def test_state_round_trip():
+    trajectory = segment_trajectory()
+    for _ in range(1234):
+        trajectory.step(H)
+    state = json.loads(json.dumps(trajectory.get_state()))
+    other = ReferenceTrajectory(dataclasses.replace(trajectory.parameters))
+    other.set_state(state)
+    for _ in range(3000):
+        trajectory.step(H)
+        other.step(H)
+        assert (other.time, other.q_ref, other.qd_ref, other.qdd_ref) == \
+            (trajectory.time, trajectory.q_ref, trajectory.qd_ref, trajectory.qdd_ref)
+    with pytest.raises(ValueError):
+        other.set_state((2, 0.0))
+
+
+@pytest.mark.parametrize("name,value", [
+    ("profile", 0), ("profile", 6), ("frequency", 0.0), ("envelope_ratio", -1.0), ("n_segments", 0),
+    ("n_segments", 17), ("segment_duration", 0.0), ("transition_time", -0.1), ("transition_time", 5.0),
+    ("torque_period", 0.0), ("amplitude", math.nan), ("step_time", math.inf), ("profile", 1.5),
+])
+def test_validate_rejects_each_bad_parameter(name, value):
+    p = TrajectoryParameters(**{name: value})
+    with pytest.raises(ValueError, match=rf"\b{name}\b") as info:
+        p.validate()
+    assert repr(value) in str(info.value)
+    with pytest.raises(ValueError):
+        ReferenceTrajectory(p).reset()
+
+
+def test_validate_checks_segment_entries():
+    p = TrajectoryParameters()
+    p.segment_velocity[3] = math.nan
+    with pytest.raises(ValueError, match=r"segment_velocity\[4\]"):
+        p.validate()
+    with pytest.raises(ValueError, match="start_time"):
+        ReferenceTrajectory().reset(math.nan)
