@@ -1,0 +1,166 @@
+"""The ``servo-cosim`` command line: ``build``, ``list`` and ``run``.
+
+Exit status: 0 success, 2 a user error (bad arguments or scenario file),
+1 a simulation or build failed, 130 interrupted (Ctrl-C; partial results are
+written and marked incomplete).
+"""
+import argparse
+from pathlib import Path
+import sys
+import time
+import traceback
+
+from . import bundled_scenarios
+from .scenario import ORDERINGS, ScenarioError, _closest, load
+
+__all__ = ["main", "format_table"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog="servo-cosim",
+        description="Friction-compensation co-simulation: build the FMUs, list and run scenarios.")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    build = commands.add_parser("build", parents=[common], help="build the FMUs into dist/")
+    build.add_argument("names", nargs="*", metavar="NAME", help="FMUs to build (default all)")
+    build.add_argument("--dest", help="output folder (default dist/ of the project)")
+    build.set_defaults(handler=_build)
+
+    listing = commands.add_parser("list", parents=[common], help="list the bundled scenarios")
+    listing.set_defaults(handler=_list)
+
+    run = commands.add_parser("run", parents=[common], help="run a scenario (a bundled name or a .toml file)")
+    run.add_argument("scenario", metavar="NAME_OR_FILE")
+    run.add_argument("--out", help="output folder (default results/<scenario>/ in the current directory)")
+    run.add_argument("--stop-time", type=float, metavar="T", help="override the stop time [s]")
+    run.add_argument("--step", type=float, metavar="H", help="override the communication step [s]")
+    run.add_argument("--ordering", choices=ORDERINGS, help="override the ordering")
+    run.add_argument("--jobs", type=_positive_int, metavar="N",
+                     help="parallel processes (default min(runs, CPUs); 1 runs in this process)")
+    run.add_argument("--runs", metavar="NAME[,NAME...]", help="run only these runs")
+    run.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    run.add_argument("--verbose", action="store_true", help="print every FMU log message, not only warnings")
+    run.set_defaults(handler=_run)
+    return parser
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def _build(args):
+    import build_fmus
+    dest = Path(args.dest) if args.dest else build_fmus.DIST
+    unknown = [n for n in args.names if n not in build_fmus.FMUS]
+    if unknown:
+        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{_closest(unknown[0], build_fmus.FMUS)}; "
+                                        f"choose from {', '.join(build_fmus.FMUS)}")
+    for path in build_fmus.build(args.names or None, dest):
+        print(f"built {path}")
+    return EXIT_OK
+
+
+def _list(args):
+    for name in bundled_scenarios():
+        try:
+            scenario = load(name)
+            line = f"{scenario.description}  [{len(scenario.runs)} run{'s' * (len(scenario.runs) > 1)}, " \
+                   f"{scenario.experiment.stop - scenario.experiment.start:g} s]"
+        except ScenarioError as error:
+            line = f"(broken: {error})"
+        print(f"{name:18s} {line}")
+    return EXIT_OK
+
+
+def _fmt(value, spec=".3e"):
+    return "-" if value is None else format(value, spec)
+
+
+def format_table(summary):
+    """The metrics table printed after ``servo-cosim run`` (errors in rad)."""
+    baseline = (summary.get("metrics") or {}).get("baseline") or "baseline"
+    header = (f"{'run':20s} {'mode':>5s} {'RMS error':>11s} {'max error':>11s} {'reversal pk':>11s} "
+              f"{'RMS(' + baseline + ')/RMS':>18s}  status")
+    lines = [header, "-" * len(header)]
+    for entry in summary["runs"]:
+        ratio = entry["improvement_over_pd"]
+        status = "ok" if entry["complete"] else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}"
+        mode = "-" if entry["mode"] is None else str(entry["mode"])
+        lines.append(f"{entry['name']:20s} {mode:>5s} {_fmt(entry['rms_error']):>11s} "
+                     f"{_fmt(entry['max_error']):>11s} {_fmt(entry['reversal_peak_error']):>11s} "
+                     f"{_fmt(ratio, '.2f'):>18s}  {status}")
+    return "\n".join(lines)
+
+
+def _run(args):
+    from .fmus import load_system
+    from .runner import run_scenario
+
+    started = time.perf_counter()
+    scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering)
+    runs = None
+    if args.runs:
+        runs = [name.strip() for name in args.runs.split(",") if name.strip()]
+        known = [run.name for run in scenario.runs]
+        for name in runs:
+            if name not in known:
+                raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{_closest(name, known)}; "
+                                                             f"runs: {', '.join(known)}")
+    try:
+        system = load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
+    except ScenarioError:
+        raise
+    except Exception as error:  # building an FMU failed: not the user's scenario
+        if args.debug:
+            traceback.print_exc()
+        print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    out_dir = Path(args.out) if args.out else Path("results") / scenario.name
+    outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
+                           forward_level=0 if args.verbose else 1, echo=print)
+    print()
+    print(format_table(outcome.summary))
+    print()
+    for entry in outcome.summary["runs"]:
+        if entry["message"] and entry["status"] == "failed":
+            print(f"servo-cosim: {entry['message']}", file=sys.stderr)
+    figures = f", {len(outcome.figures)} figures" if outcome.figures else ""
+    print(f"wrote {sum(1 for e in outcome.summary['runs'] if e['csv'])} CSV files, summary.json{figures} "
+          f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
+    if outcome.interrupted:
+        print("servo-cosim: interrupted; the results are partial (summary.json: \"complete\": false)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_FAILED if outcome.failed else EXIT_OK
+
+
+def main(argv=None):
+    """Entry point of the ``servo-cosim`` console script; returns the exit status."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except ScenarioError as error:
+        if args.debug:
+            traceback.print_exc()
+        print(f"servo-cosim: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("servo-cosim: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,596 @@
+"""Step one run of a scenario: the co-simulation master, on fmpy's ``FMU2Slave``.
+
+Timing (the contract the tests check)
+-------------------------------------
+Communication points are ``t_k = start + k h``. At step ``k`` every
+component does ``doStep(t_k, h)`` once; before that, its connected inputs are
+set from the latest outputs of their sources:
+
+* Gauss-Seidel (default): components step in declared order and a component
+  reads what the components before it have just produced. With the order
+  ``controller, plant, reference`` the controller samples ``q_ref(t_k)`` and
+  ``q(t_k)``, the plant then applies the new torque over ``[t_k, t_k+1]``
+  (no extra delay) and the reference steps last, to ``t_k+1``.
+* Jacobi: every input is set from the outputs at ``t_k`` first, then every
+  component steps (as libcosim does): the plant applies the torque computed
+  one step earlier.
+
+A connection with ``delay = N`` delivers the value the ordering would deliver
+N steps later (the value it would have delivered N steps earlier); before the
+run has N values it delivers the source's initial output. A Gauss-Seidel run
+with ``delay = 1`` on the torque is therefore the Jacobi run.
+
+Recording: row ``k`` (time ``t_k``) holds the outputs at ``t_k`` and the
+inputs the component received for the step that starts at ``t_k``; the last
+row has no following step, so its input columns are NaN. With a decimation
+``d`` only the rows ``k = 0, d, 2d, ...`` are kept. The metric signals
+(reference, position, reference velocity) are kept at every step.
+
+Speed: per FMU and step the loop makes one ``fmi2SetReal`` of all its
+connected inputs, one ``fmi2DoStep`` and one ``fmi2GetReal`` of the outputs
+anyone needs, calling the FMU's C functions directly (through the library
+fmpy's ``FMU2Slave`` loaded) on value-reference arrays and buffers prepared
+once, and checking each status. All values live in one ctypes array
+(``store``): ``fmi2GetReal`` writes a component's outputs into its slice, a
+gather copies sources into input slices, and ``fmi2SetReal`` reads them from
+there. Recording copies from the same array into numpy arrays allocated for
+the whole run; the CSV is written at the end.
+"""
+from collections import deque
+import ctypes
+from dataclasses import dataclass, field
+import operator
+import time
+
+import numpy as np
+from fmpy import calloc, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from .fmus import Unpacked
+from .scenario import VariableRef
+
+__all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate"]
+
+#: fmi2Status values by number.
+STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+_FATAL = 4
+
+# -- FMU log messages ----------------------------------------------------------------------------
+# fmpy calls one C logger per callbacks structure; it is created once per process and
+# forwards to the master that is running (a process runs one master at a time).
+_active_master = None
+_callbacks = None
+
+
+def _log_message(environment, instance_name, status, category, message):
+    if _active_master is not None:
+        decode = lambda b: b.decode("utf-8", "replace") if b else ""
+        _active_master._on_log(decode(instance_name), status, decode(category), decode(message))
+
+
+def _process_callbacks():
+    """The fmi2CallbackFunctions every instance of this process gets (logger included)."""
+    global _callbacks
+    if _callbacks is None:
+        from fmpy.logging import addLoggerProxy
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(_log_message)
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(callbacks))  # formats the C variadic message before Python sees it
+        _callbacks = callbacks
+    return _callbacks
+
+
+class _Failure(Exception):
+    """An FMI call of one component returned Discard, Error or Fatal (or raised)."""
+
+    def __init__(self, index, function, status, t, detail=""):
+        super().__init__(function)
+        self.index, self.function, self.status, self.t, self.detail = index, function, status, t, detail
+
+
+@dataclass
+class RunResult:
+    """The outcome of one run.
+
+    Attributes
+    ----------
+    name : str
+        Run name.
+    status : str
+        ``"ok"``, ``"failed"`` (an FMU failed; see ``message``) or
+        ``"interrupted"`` (stopped on request, e.g. Ctrl-C).
+    message : str
+        Empty when ok; otherwise names the FMU, the time and its log.
+    columns : list of str
+        ``"time"`` then the recorded ``component.variable`` names.
+    data : numpy.ndarray
+        Recorded rows (decimated), shape ``(rows, len(columns))``; time [s].
+    signals : dict
+        Full-rate metric signals (``"time"``, ``"reference"``, ``"position"``,
+        ``"reference_velocity"``) as numpy arrays, up to the last step done.
+    steps_done, n_steps : int
+        Communication steps completed and planned.
+    wall_time, cpu_time : float
+        Seconds of wall-clock and of this process's CPU time spent in the run
+        (initialization included; the FMUs run in this process).
+    log : list of str
+        The FMUs' log messages, ``"[instance] LEVEL: text"``.
+    freed : dict
+        Component -> True when its instance was freed, False when FMI forbids
+        any further call (after fmi2Fatal).
+    """
+
+    name: str
+    status: str
+    message: str
+    columns: list
+    data: np.ndarray
+    signals: dict
+    steps_done: int
+    n_steps: int
+    wall_time: float
+    cpu_time: float = 0.0
+    log: list = field(default_factory=list)
+    freed: dict = field(default_factory=dict)
+
+    @property
+    def complete(self):
+        return self.status == "ok"
+
+
+class _Recorder:
+    """Recorded rows and full-rate metric signals, copied out of the store after each step.
+
+    Row ``k / d`` holds the outputs at ``t_k`` and the inputs received for the
+    step from ``t_k`` (see the module doc); the arrays are allocated once for
+    the whole run.
+    """
+
+    def __init__(self, master, n_steps, decimation):
+        system, position = master.system, master.position
+        self.store_np, self.d = master.store_np, decimation
+        self.names = [str(ref) for ref in master.record]
+        slots = [position[(ref.component, ref.variable)] for ref in master.record]
+        self.is_input = np.array([system.variable(ref).causality == "input" for ref in master.record], bool)
+        self.out_idx = np.array([p for p, i in zip(slots, self.is_input) if not i], np.intp)
+        self.in_idx = np.array([p for p, i in zip(slots, self.is_input) if i], np.intp)
+        rows = n_steps // decimation + 1
+        self.rec_out = np.full((rows, len(self.out_idx)), np.nan)
+        self.rec_in = np.full((rows, len(self.in_idx)), np.nan)
+        self.signal_names = list(master.signal_refs)
+        self.sig_idx = np.array([position[(r.component, r.variable)] for r in master.signal_refs.values()], np.intp)
+        self.signals = np.full((n_steps + 1, len(self.sig_idx)), np.nan)
+        # skip np.take for empty selections: record() runs at every step
+        self.has_out, self.has_in, self.has_sig = len(self.out_idx) > 0, len(self.in_idx) > 0, len(self.sig_idx) > 0
+
+    def initial(self):
+        """The outputs at the start time, row 0."""
+        self.rec_out[0] = self.store_np[self.out_idx]
+        self.signals[0] = self.store_np[self.sig_idx]
+
+    def record(self, k):
+        """After step ``k``: inputs of step ``k`` into row k/d, outputs at t_k+1 into row (k+1)/d."""
+        d = self.d
+        if self.has_in and k % d == 0:
+            np.take(self.store_np, self.in_idx, out=self.rec_in[k // d])
+        if self.has_out and (k + 1) % d == 0:
+            np.take(self.store_np, self.out_idx, out=self.rec_out[(k + 1) // d])
+        if self.has_sig:
+            np.take(self.store_np, self.sig_idx, out=self.signals[k + 1])
+
+    def results(self, experiment, k_done):
+        """``(columns, data, signals)`` of the first ``k_done`` steps (see :class:`RunResult`)."""
+        d = self.d
+        out_rows = k_done // d + 1
+        in_rows = (k_done - 1) // d + 1 if k_done else 0  # rows whose step was taken
+        data = np.full((out_rows, 1 + len(self.names)), np.nan)
+        data[:, 0] = experiment.start + np.arange(out_rows) * d * experiment.step
+        data[:, 1 + np.flatnonzero(~self.is_input)] = self.rec_out[:out_rows]
+        data[:in_rows, 1 + np.flatnonzero(self.is_input)] = self.rec_in[:in_rows]
+        signals = {"time": experiment.start + np.arange(k_done + 1) * experiment.step}
+        signals.update({name: self.signals[:k_done + 1, i] for i, name in enumerate(self.signal_names)})
+        return ["time"] + self.names, data, signals
+
+
+class Master:
+    """Runs one run of a bound scenario.
+
+    Parameters
+    ----------
+    system : scenarios.scenario.System
+        The scenario bound to its FMUs.
+    run : str
+        Name of the run (selects its parameter values).
+    unzip_dirs : dict
+        FMU path -> folder where it is extracted (:class:`scenarios.fmus.Unpacked`).
+    forward : callable, optional
+        Receives each FMU log line at or above ``forward_level`` (default: none).
+    forward_level : int
+        Lowest fmi2Status forwarded: 0 everything, 1 warnings and worse.
+    """
+
+    LOG_LINES = 10000  # kept per run; the failure message quotes the last few of the failing FMU
+
+    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1):
+        self.system = system
+        self.run_name = run
+        self.unzip_dirs = unzip_dirs
+        self.forward = forward
+        self.forward_level = forward_level
+        self.order = list(system.components)
+        self.log = deque(maxlen=self.LOG_LINES)
+        self.instance_log = {name: deque(maxlen=20) for name in self.order}
+
+    def _on_log(self, instance, status, category, message):
+        level = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else f"status {status}"
+        line = f"[{instance}] {level}: {message}" + (f" ({category})" if category and status >= 1 else "")
+        self.log.append(line)
+        if instance in self.instance_log:
+            self.instance_log[instance].append(line)
+        if self.forward is not None and status >= self.forward_level:
+            self.forward(f"{self.run_name}: {line}")
+
+    # -- layout ------------------------------------------------------------------------------------
+
+    def _layout(self):
+        """Give every value the run exchanges or records a slot in one array (``store``)."""
+        system, scenario = self.system, self.system.scenario
+        # outputs to fetch, per component: first those needed at every step (sources of
+        # connections, metric signals), then those only recorded, fetched on recorded rows only
+        needed = {name: [] for name in self.order}
+
+        def need(ref):
+            if ref.variable not in needed[ref.component]:
+                needed[ref.component].append(ref.variable)
+
+        for connection in scenario.connections:
+            need(connection.source)
+        metrics = scenario.metrics
+        signal_refs = {}
+        if metrics is not None:
+            signal_refs = {"reference": metrics.reference, "position": metrics.position,
+                           "reference_velocity": metrics.reference_velocity}
+            for ref in signal_refs.values():
+                need(ref)
+        every_step = {name: len(variables) for name, variables in needed.items()}
+        record = scenario.record or [ref for name, c in system.components.items()
+                                     for ref in _outputs(name, c)]
+        for ref in record:
+            if system.variable(ref).causality == "output":
+                need(ref)
+
+        position = {}  # VariableRef-like (component, variable) -> index in store
+        slots = 0
+        out_slices = {}
+        for name in self.order:
+            out_slices[name] = (slots, len(needed[name]))
+            for variable in needed[name]:
+                position[(name, variable)] = slots
+                slots += 1
+        inputs = {name: [] for name in self.order}
+        for connection in scenario.connections:
+            inputs[connection.target.component].append(connection)
+        in_slices = {}
+        for name in self.order:
+            in_slices[name] = (slots, len(inputs[name]))
+            for connection in inputs[name]:
+                position[(name, connection.target.variable)] = slots
+                slots += 1
+        # recorded inputs without a connection hold their start value all run long
+        constant_inputs = []
+        for ref in record:
+            if (ref.component, ref.variable) not in position:
+                position[(ref.component, ref.variable)] = slots
+                constant_inputs.append((slots, ref))
+                slots += 1
+
+        self.store = (ctypes.c_double * (slots + 1))()  # a spare slot keeps empty slices inside it
+        self.store_np = np.ctypeslib.as_array(self.store)
+        self.position = position
+        self.needed, self.every_step, self.inputs = needed, every_step, inputs
+        self.out_slices, self.in_slices = out_slices, in_slices
+        self.constant_inputs = constant_inputs
+        self.record = record
+        self.signal_refs = signal_refs
+
+    def _plan(self, instances):
+        """Per component, what one step needs, prepared once.
+
+        Returns
+        -------
+        list of tuple
+            ``(index, handle, doStep, setReal, getReal, input value references
+            (address), input slice of the store (gather target), its address,
+            number of inputs, gather, delay lines, output value references
+            (address), output slice of the store (address), number of outputs
+            fetched at every step, number fetched on recorded rows)``.
+            ``gather(store)`` returns the sources' values in input order.
+        """
+        store = self.store
+        plan = []
+        self.delay_lines = []  # (deque, source slot, delay), filled once the initial outputs are in
+        self._buffers = []
+        for index, name in enumerate(self.order):
+            fmu = instances[name]
+            variables = self.system.components[name].variables
+            out_start, n_out = self.out_slices[name]
+            in_start, n_in = self.in_slices[name]
+            out_vr = (ctypes.c_uint * max(n_out, 1))(*[variables[v].value_reference for v in self.needed[name]])
+            in_vr = (ctypes.c_uint * max(n_in, 1))(
+                *[variables[c.target.variable].value_reference for c in self.inputs[name]])
+            out_view = (ctypes.c_double * max(n_out, 1)).from_buffer(store, out_start * 8)
+            in_view = (ctypes.c_double * n_in).from_buffer(store, in_start * 8) if n_in else None
+            gather, delayed = None, []
+            if n_in:
+                sources = [self.position[(c.source.component, c.source.variable)] for c in self.inputs[name]]
+                gather = (operator.itemgetter(*sources) if n_in > 1
+                          else (lambda values, i=sources[0]: (values[i],)))
+                for slot, connection in enumerate(self.inputs[name]):
+                    if connection.delay:
+                        line = deque(maxlen=connection.delay + 1)
+                        delayed.append((in_start + slot, line))
+                        self.delay_lines.append((line, sources[slot], connection.delay))
+            self._buffers += [in_vr, out_vr, in_view, out_view]  # the plan holds only their addresses
+            plan.append((index, fmu.component, fmu._functions["fmi2DoStep"],
+                         _by_address(fmu, "fmi2SetReal"), _by_address(fmu, "fmi2GetReal"),
+                         ctypes.addressof(in_vr), in_view, ctypes.addressof(in_view) if n_in else 0, n_in,
+                         gather, delayed, ctypes.addressof(out_vr), ctypes.addressof(out_view),
+                         self.every_step[name], n_out))
+        return plan
+
+    # -- set-up and tear-down ------------------------------------------------------------------
+
+    def _instantiate(self, instances, initialized):
+        system, experiment = self.system, self.system.experiment
+        callbacks = _process_callbacks()
+        for index, name in enumerate(self.order):
+            component = system.components[name]
+            try:
+                fmu = FMU2Slave(guid=component.guid, modelIdentifier=component.model_identifier,
+                                unzipDirectory=self.unzip_dirs[component.fmu_path], instanceName=name)
+            except Exception as error:
+                raise _Failure(index, "loading the shared library", None, experiment.start, str(error))
+            try:
+                fmu.instantiate(callbacks=callbacks, loggingOn=True)
+            except Exception as error:
+                fmu.freeLibrary()
+                raise _Failure(index, "fmi2Instantiate", None, experiment.start, str(error))
+            instances[name] = fmu
+        for index, name in enumerate(self.order):
+            fmu = instances[name]
+            self._call(index, "fmi2SetupExperiment",
+                       lambda: fmu.setupExperiment(startTime=experiment.start, stopTime=experiment.stop))
+            self._call(index, "fmi2EnterInitializationMode", fmu.enterInitializationMode)
+            initialized.add(name)
+            self._set_values(index, fmu, system.values[self.run_name][name])
+        for index, name in enumerate(self.order):
+            self._call(index, "fmi2ExitInitializationMode", instances[name].exitInitializationMode)
+
+    def _call(self, index, function, call):
+        try:
+            call()
+        except FMICallException as error:
+            raise _Failure(index, function, error.status, self.system.experiment.start)
+
+    def _set_values(self, index, fmu, settings):
+        """Set parameter and start values, one batched call per FMI type."""
+        setters = {"Real": ("fmi2SetReal", fmu.setReal), "Integer": ("fmi2SetInteger", fmu.setInteger),
+                   "Enumeration": ("fmi2SetInteger", fmu.setInteger),
+                   "Boolean": ("fmi2SetBoolean", fmu.setBoolean), "String": ("fmi2SetString", fmu.setString)}
+        by_type = {}
+        for variable, value in settings:
+            by_type.setdefault(variable.type, []).append((variable.value_reference, value))
+        for kind, pairs in by_type.items():
+            function, setter = setters[kind]
+            self._call(index, function, lambda: setter([vr for vr, _ in pairs], [v for _, v in pairs]))
+
+    def _free(self, instances, initialized, failed):
+        """Terminate and free every instance FMI still allows calls to.
+
+        ``failed`` maps the failing component to its fmi2Status. After
+        fmi2Fatal no function of any instance of that FMU may be called
+        (FMI 2.0, section 2.1.3), so those are left alone; after fmi2Error
+        only fmi2FreeInstance (or fmi2Reset) is allowed.
+        """
+        fatal_models = {self.system.components[name].model_identifier
+                        for name, status in failed.items() if status == _FATAL}
+        freed = {}
+        for name in self.order:
+            fmu = instances.get(name)
+            if fmu is None:
+                continue
+            if fmu.modelIdentifier in fatal_models:
+                freed[name] = False
+                continue
+            try:
+                if name in initialized and (failed.get(name) or 0) < 3:
+                    fmu.fmi2Terminate(fmu.component)
+            except FMICallException:
+                pass  # an instance that cannot terminate is still freed
+            fmu.freeInstance()
+            freed[name] = True
+        return freed
+
+    # -- the run ------------------------------------------------------------------------------
+
+    def run(self, progress=None, should_stop=None, chunk=500):
+        """Initialize, step from start to stop, free the instances.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with the fraction done (0..1) every ``chunk`` steps.
+        should_stop : callable, optional
+            Polled every ``chunk`` steps; True stops the run as "interrupted".
+        chunk : int
+            Steps between progress reports and stop checks.
+
+        Returns
+        -------
+        RunResult
+            Never raises for an FMU failure: ``status`` is "failed" and
+            ``message`` names the FMU, the FMI function, the time and the
+            FMU's last log messages.
+        """
+        global _active_master
+        experiment = self.system.experiment
+        n_steps = experiment.n_steps
+        started, started_cpu = time.perf_counter(), time.process_time()
+        self._layout()
+        recorder = _Recorder(self, n_steps, self.system.scenario.decimation)
+        instances, initialized, failed = {}, set(), {}
+        status, message, k_done = "ok", "", 0
+        previous, _active_master = _active_master, self
+        try:
+            self._instantiate(instances, initialized)
+            for slot, ref in self.constant_inputs:
+                self.store[slot] = float(self.system.value(self.run_name, ref) or 0.0)
+            plan = self._plan(instances)
+            for index, handle, _, _, get_real, _, _, _, _, _, _, out_refs, out_values, _, n_out in plan:
+                code = get_real(handle, out_refs, n_out, out_values) if n_out else 0
+                if code > 1:
+                    raise _Failure(index, "fmi2GetReal", code, experiment.start)
+            for line, source, delay in self.delay_lines:
+                line.extend([self.store[source]] * delay)  # until N values exist: the initial output
+            recorder.initial()
+            step = self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel
+            while k_done < n_steps:
+                k_end = min(k_done + chunk, n_steps)
+                step(plan, recorder.record, k_done, k_end)
+                k_done = k_end
+                if progress is not None:
+                    progress(k_done / n_steps)
+                if should_stop is not None and should_stop() and k_done < n_steps:
+                    status, message = "interrupted", f"stopped at t = {experiment.time(k_done):.6g} s on request"
+                    break
+        except _Failure as failure:
+            status, message = "failed", self._failure_message(failure)
+            failed[self.order[failure.index]] = failure.status
+            k_done = getattr(failure, "k", k_done)
+        finally:
+            freed = self._free(instances, initialized, failed)
+            _active_master = previous
+        columns, data, signals = recorder.results(experiment, k_done)
+        return RunResult(name=self.run_name, status=status, message=message, columns=columns, data=data,
+                         signals=signals, steps_done=k_done, n_steps=n_steps,
+                         wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,
+                         log=list(self.log), freed=freed)
+
+    def _step_gauss_seidel(self, plan, record, k0, k1):
+        """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps."""
+        store, d = self.store, self.system.scenario.decimation
+        start, h = self.system.experiment.start, self.system.experiment.step
+        for k in range(k0, k1):
+            t = start + k * h
+            row = (k + 1) % d == 0  # the outputs at t_k+1 are recorded: fetch the record-only ones too
+            for (index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, gather, delayed,
+                 out_refs, out_values, n_every, n_all) in plan:
+                if n_in:
+                    in_view[:] = gather(store)
+                    for slot, line in delayed:
+                        line.append(store[slot])
+                        store[slot] = line[0]
+                    status = set_real(handle, in_refs, n_in, in_values)
+                    if status > 1:
+                        self._raise(index, "fmi2SetReal", status, t, k)
+                status = do_step(handle, t, h, 1)
+                if status > 1:
+                    self._raise(index, "fmi2DoStep", status, t, k)
+                n_out = n_all if row else n_every
+                if n_out:
+                    status = get_real(handle, out_refs, n_out, out_values)
+                    if status > 1:
+                        self._raise(index, "fmi2GetReal", status, t + h, k)
+            record(k)
+
+    def _step_jacobi(self, plan, record, k0, k1):
+        """Steps ``k0 .. k1-1``: every input is set from the outputs at t_k, then all step."""
+        store, d = self.store, self.system.scenario.decimation
+        start, h = self.system.experiment.start, self.system.experiment.step
+        for k in range(k0, k1):
+            t = start + k * h
+            row = (k + 1) % d == 0
+            for (_, _, _, _, _, _, in_view, _, n_in, gather, delayed, _, _, _, _) in plan:
+                if n_in:
+                    in_view[:] = gather(store)
+                    for slot, line in delayed:
+                        line.append(store[slot])
+                        store[slot] = line[0]
+            for (index, handle, do_step, set_real, get_real, in_refs, _, in_values, n_in, _, _,
+                 out_refs, out_values, n_every, n_all) in plan:
+                if n_in:
+                    status = set_real(handle, in_refs, n_in, in_values)
+                    if status > 1:
+                        self._raise(index, "fmi2SetReal", status, t, k)
+                status = do_step(handle, t, h, 1)
+                if status > 1:
+                    self._raise(index, "fmi2DoStep", status, t, k)
+                n_out = n_all if row else n_every
+                if n_out:
+                    status = get_real(handle, out_refs, n_out, out_values)
+                    if status > 1:
+                        self._raise(index, "fmi2GetReal", status, t + h, k)
+            record(k)
+
+    @staticmethod
+    def _raise(index, function, status, t, k):
+        failure = _Failure(index, function, status, t)
+        failure.k = k  # steps fully done before the failing one
+        raise failure
+
+    def _failure_message(self, failure):
+        name = self.order[failure.index]
+        component = self.system.components[name]
+        what = (f"returned fmi2{STATUS_NAMES[failure.status]} from {failure.function}"
+                if failure.status is not None else f"failed in {failure.function}: {failure.detail}")
+        lines = list(self.instance_log[name])
+        log = ("; its log: " + " | ".join(line.split("] ", 1)[-1].replace("\n", " ") for line in lines[-5:])
+               if lines else "; it logged nothing")
+        return (f"run '{self.run_name}': FMU '{name}' ({component.model_identifier}, {component.fmu_path.name}) "
+                f"{what} at t = {failure.t:.6g} s{log}")
+
+
+def _by_address(fmu, name):
+    """The FMU's ``name`` (fmi2GetReal or fmi2SetReal) taking its arrays as plain addresses.
+
+    fmpy declares the arrays as ``POINTER`` arguments, whose conversion costs
+    about 1 us a call; this second handle on the same C function takes
+    ``void*`` (ints from ``ctypes.addressof``), computed once in the plan.
+    """
+    function = fmu.dll[name]  # a new function object: fmpy's own keeps its declaration
+    function.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+    function.restype = ctypes.c_int
+    return function
+
+
+def _outputs(name, component):
+    """Every output of a component, as VariableRefs (the default record)."""
+    return [VariableRef(name, v.name) for v in component.variables.values() if v.causality == "output"]
+
+
+def simulate(system, run=None, unzip_dirs=None, **options):
+    """Run one run of a bound system (extracting its FMUs when ``unzip_dirs`` is not given).
+
+    Parameters
+    ----------
+    system : scenarios.scenario.System
+    run : str, optional
+        Run name; default the scenario's principal run.
+    unzip_dirs : dict, optional
+        From :class:`scenarios.fmus.Unpacked`; default extract to a temporary folder.
+    **options
+        Passed to :class:`Master` (``forward``, ``forward_level``).
+
+    Returns
+    -------
+    RunResult
+    """
+    run = run or system.scenario.principal_run
+    if unzip_dirs is not None:
+        return Master(system, run, unzip_dirs, **options).run()
+    with Unpacked(system) as unpacked:
+        return Master(system, run, unpacked.dirs, **options).run()

@@ -1,0 +1,61 @@
+"""Tracking metrics of method.md section 6, computed at the full communication rate.
+
+The error is the true tracking error ``e = q_ref - q`` of the reference and
+the plant's true position (not the quantized measurement) at every
+communication point of the run, not only at the recorded (decimated) rows.
+"""
+import numpy as np
+
+__all__ = ["tracking_error", "run_metrics", "improvement"]
+
+
+def tracking_error(signals):
+    """``e = reference - position`` [rad] at every communication point.
+
+    Parameters
+    ----------
+    signals : dict
+        ``RunResult.signals``: numpy arrays ``"reference"`` and ``"position"``.
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    return signals["reference"] - signals["position"]
+
+
+def run_metrics(signals, spec):
+    """RMS error, max error after the transient and peak error in the reversal windows.
+
+    Parameters
+    ----------
+    signals : dict
+        ``RunResult.signals``: ``"time"`` [s], ``"reference"`` [rad],
+        ``"position"`` [rad], ``"reference_velocity"`` [rad/s].
+    spec : scenarios.scenario.MetricsSpec
+        ``transient`` [s] is excluded from the max and reversal errors (the
+        start-up transient, e.g. from an initial bristle deflection);
+        ``reversal_velocity`` [rad/s]: the samples with ``|qd_ref|`` below
+        it form the reversal windows.
+
+    Returns
+    -------
+    dict
+        ``rms_error``, ``max_error``, ``reversal_peak_error`` [rad]; None when
+        the run has no sample (after the transient, or in a reversal window).
+    """
+    e = tracking_error(signals)
+    if e.size == 0:
+        return {"rms_error": None, "max_error": None, "reversal_peak_error": None}
+    after = signals["time"] >= signals["time"][0] + spec.transient
+    reversal = after & (np.abs(signals["reference_velocity"]) < spec.reversal_velocity)
+    peak = lambda mask: float(np.max(np.abs(e[mask]))) if mask.any() else None
+    return {"rms_error": float(np.sqrt(np.mean(e * e))), "max_error": peak(after),
+            "reversal_peak_error": peak(reversal)}
+
+
+def improvement(baseline_rms, rms):
+    """``RMS(baseline) / RMS(run)``; None when either is missing or the run's error is zero."""
+    if baseline_rms is None or rms is None or rms == 0.0:
+        return None
+    return baseline_rms / rms

@@ -1,0 +1,324 @@
+"""Run every run of a scenario, in parallel processes when there are several, and write the results.
+
+Output folder: one ``<run>.csv`` per run (plus ``<run>.log`` when its FMUs
+logged anything), ``summary.json`` and the figures of :mod:`scenarios.plots`.
+
+Parallel runs use a ``ProcessPoolExecutor`` with the *spawn* start method:
+each worker process loads its own FMU instances from the folders the parent
+extracted once. Workers ignore Ctrl-C; the parent catches it, sets a shared
+stop flag that every master polls, and the interrupted runs return what they
+have, which is written and marked ``"complete": false``.
+"""
+from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+import multiprocessing
+import os
+from pathlib import Path
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+from .fmus import Unpacked
+from .master import Master, RunResult
+from .metrics import improvement, run_metrics
+from .progress import ProgressBar
+from .results import write_csv, write_summary
+
+__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode"]
+
+
+def available_cpus():
+    """CPUs this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@dataclass
+class Outcome:
+    """What :func:`run_scenario` did.
+
+    Attributes
+    ----------
+    summary : dict
+        The content of ``summary.json``.
+    results : dict
+        Run name -> :class:`scenarios.master.RunResult` (``data`` dropped once written).
+    out_dir : pathlib.Path
+    jobs : int
+        Worker processes used (1: the runs ran in this process).
+    interrupted, failed : bool
+        Some run was interrupted / failed.
+    figures : list of pathlib.Path
+    """
+
+    summary: dict
+    results: dict
+    out_dir: Path
+    jobs: int
+    interrupted: bool
+    failed: bool
+    figures: list = field(default_factory=list)
+
+
+def _stderr_line(line):
+    print(line, file=sys.stderr, flush=True)
+
+
+def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None, should_stop=None):
+    """Run one run, write its CSV (and log), return the result without the recorded rows.
+
+    Parameters
+    ----------
+    system : scenarios.scenario.System
+    run : str
+    unzip_dirs : dict
+        From :class:`scenarios.fmus.Unpacked`.
+    out_dir : pathlib.Path
+    forward_level : int
+        Lowest fmi2Status of the FMU log messages printed on stderr.
+    progress, should_stop : callable, optional
+        See :meth:`scenarios.master.Master.run`.
+
+    Returns
+    -------
+    scenarios.master.RunResult
+        With ``data`` set to None (it is in ``<out_dir>/<run>.csv``).
+    """
+    master = Master(system, run, unzip_dirs, forward=_stderr_line, forward_level=forward_level)
+    result = master.run(progress=progress, should_stop=should_stop)
+    out_dir = Path(out_dir)
+    write_csv(out_dir / f"{run}.csv", result.columns, result.data)
+    if result.log:
+        (out_dir / f"{run}.log").write_text("\n".join(result.log) + "\n")
+    result.data = None
+    return result
+
+
+# -- worker processes -----------------------------------------------------------------------------
+_worker_progress = None
+_worker_stop = None
+
+
+def _init_worker(progress, stop):
+    global _worker_progress, _worker_stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C through `stop`
+    _worker_progress, _worker_stop = progress, stop
+
+
+def _worker_task(system, run, index, unzip_dirs, out_dir, forward_level):
+    def progress(fraction):
+        _worker_progress[index] = fraction
+    return execute_run(system, run, unzip_dirs, out_dir, forward_level, progress, _worker_stop.is_set)
+
+
+@contextmanager
+def _ctrl_c_sets(flag):
+    """While inside, the first Ctrl-C calls ``flag()`` instead of raising; a second one raises."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGINT, previous)
+        print("\ninterrupted: stopping the runs and writing partial results (Ctrl-C again to abort)",
+              file=sys.stderr, flush=True)
+        flag()
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _not_run(system, run, why):
+    empty = np.zeros((0, 1))
+    return RunResult(name=run, status="interrupted", message=why, columns=["time"], data=empty,
+                     signals={}, steps_done=0, n_steps=system.experiment.n_steps, wall_time=0.0)
+
+
+def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
+    stop = threading.Event()
+    fractions = [0.0] * len(runs)
+    results = {}
+    with _ctrl_c_sets(stop.set):
+        for index, run in enumerate(runs):
+            if stop.is_set():
+                results[run] = _not_run(system, run, "not started: interrupted")
+                continue
+
+            def progress(fraction, index=index):
+                fractions[index] = fraction
+                bar.update(fractions)
+            results[run] = execute_run(system, run, dirs, out_dir, forward_level, progress, stop.is_set)
+    return results
+
+
+def _run_parallel(system, runs, dirs, out_dir, forward_level, bar, jobs):
+    context = multiprocessing.get_context("spawn")  # no fork of a process that holds FMU libraries
+    shared = context.Array("d", len(runs), lock=False)
+    stop = context.Event()
+    results, broken = {}, []
+    with _ctrl_c_sets(stop.set):
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker,
+                                 initargs=(shared, stop)) as pool:
+            futures = {pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level): run
+                       for index, run in enumerate(runs)}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+                bar.update(shared[:])
+                if stop.is_set():
+                    for future in pending:
+                        future.cancel()  # those not started yet
+            for future, run in futures.items():
+                if future.cancelled():
+                    results[run] = _not_run(system, run, "not started: interrupted")
+                    continue
+                try:
+                    results[run] = future.result()
+                except BrokenProcessPool:
+                    broken.append(run)
+        # A worker that dies (an FMU crashed the process) takes the pool and every run still in
+        # it down. Retry those one by one in a fresh process each: the others complete, the
+        # culprit fails on its own.
+        for run in broken:
+            results[run] = _run_isolated(system, run, runs.index(run), dirs, out_dir, forward_level,
+                                         context, shared, stop)
+    return results
+
+
+def _run_isolated(system, run, index, dirs, out_dir, forward_level, context, shared, stop):
+    """One run in a process of its own; a crash of that process fails this run only."""
+    if stop.is_set():
+        return _not_run(system, run, "not started: interrupted")
+    with ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_init_worker,
+                             initargs=(shared, stop)) as pool:
+        try:
+            return pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level).result()
+        except BrokenProcessPool:
+            result = _not_run(system, run, f"run '{run}': its process died during the run (an FMU crashed "
+                                           f"the process; exit without an FMI status); see the FMU log above")
+            result.status = "failed"
+            return result
+
+
+def run_mode(system, run):
+    """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
+    metrics = system.scenario.metrics
+    if metrics is None or metrics.mode is None:
+        return None
+    return system.value(run, metrics.mode)
+
+
+def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_level=1, echo=None,
+                 progress_stream=None):
+    """Run the runs of a bound scenario and write CSVs, ``summary.json`` and figures.
+
+    Parameters
+    ----------
+    system : scenarios.scenario.System
+    out_dir : str or pathlib.Path
+        Created when missing.
+    jobs : int, optional
+        Worker processes; default ``min(number of runs, available CPUs)``.
+        With 1 (or a single run) the runs execute in this process.
+    runs : list of str, optional
+        Names of the runs to execute; default all, in file order.
+    plots : bool
+        Write the figures of :mod:`scenarios.plots`.
+    forward_level : int
+        Lowest fmi2Status of FMU log messages printed on stderr (1 warnings).
+    echo : callable, optional
+        Receives progress messages (one line each).
+    progress_stream : file, optional
+        Where the progress bar goes (default stderr, drawn only on a terminal).
+
+    Returns
+    -------
+    Outcome
+    """
+    echo = echo or (lambda line: None)
+    scenario = system.scenario
+    names = list(runs) if runs else [run.name for run in scenario.runs]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in names:  # files of an earlier run of the same name would pass for this one's
+        for suffix in (".csv", ".log", ".png"):
+            (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
+    jobs = max(1, min(len(names), jobs or available_cpus()))
+    bar = ProgressBar(scenario.name, len(names), stream=progress_stream)
+    experiment = system.experiment
+    started = time.perf_counter()
+    if jobs > 1:
+        echo(f"{scenario.name}: {len(names)} runs in {jobs} parallel processes, "
+             f"{experiment.n_steps} steps of {experiment.step:g} s each")
+    else:
+        echo(f"{scenario.name}: {len(names)} run{'s' if len(names) > 1 else ''} in this process, "
+             f"{experiment.n_steps} steps of {experiment.step:g} s each")
+    with Unpacked(system) as unpacked:
+        if jobs > 1:
+            results = _run_parallel(system, names, unpacked.dirs, out_dir, forward_level, bar, jobs)
+        else:
+            results = _run_serial(system, names, unpacked.dirs, out_dir, forward_level, bar)
+    bar.update([1.0 if results[n].complete else results[n].steps_done / max(results[n].n_steps, 1)
+                for n in names], force=True)
+    bar.clear()
+
+    summary = _summary(system, names, results, out_dir, time.perf_counter() - started)
+    write_summary(out_dir / "summary.json", summary)
+    outcome = Outcome(summary=summary, results=results, out_dir=out_dir, jobs=jobs,
+                      interrupted=any(r.status == "interrupted" for r in results.values()),
+                      failed=any(r.status == "failed" for r in results.values()))
+    if plots and scenario.metrics is not None:
+        from .plots import write_figures
+        outcome.figures = write_figures(system, summary, results, out_dir)
+    return outcome
+
+
+def _summary(system, names, results, out_dir, wall_time):
+    scenario, experiment = system.scenario, system.experiment
+    entries = []
+    for name in names:
+        result = results[name]
+        entry = {"name": name, "mode": run_mode(system, name)}
+        if scenario.metrics is not None and result.status != "failed" and result.steps_done > 0:
+            entry.update(run_metrics(result.signals, scenario.metrics))
+        else:
+            entry.update({"rms_error": None, "max_error": None, "reversal_peak_error": None})
+        entry["improvement_over_pd"] = None
+        entry.update({"status": result.status, "complete": result.complete,
+                      "steps_done": result.steps_done, "n_steps": result.n_steps,
+                      "wall_time": round(result.wall_time, 3), "cpu_time": round(result.cpu_time, 3),
+                      "message": result.message,
+                      "csv": f"{name}.csv" if (out_dir / f"{name}.csv").exists() else None,
+                      "description": scenario.run(name).description})
+        entries.append(entry)
+    baseline = scenario.metrics.baseline if scenario.metrics is not None else None
+    base = next((e for e in entries if e["name"] == baseline), None)
+    for entry in entries:
+        if base is not None:
+            entry["improvement_over_pd"] = improvement(base["rms_error"], entry["rms_error"])
+    return {
+        "scenario": scenario.name,
+        "file": str(scenario.path),
+        "experiment": {"start": experiment.start, "stop": experiment.stop, "step": experiment.step,
+                       "ordering": experiment.ordering, "decimation": scenario.decimation},
+        "metrics": None if scenario.metrics is None else {
+            "error": f"{scenario.metrics.reference} - {scenario.metrics.position}",
+            "transient": scenario.metrics.transient,
+            "reversal_velocity": scenario.metrics.reversal_velocity,
+            "reversal_signal": str(scenario.metrics.reference_velocity),
+            "baseline": baseline},
+        "complete": all(e["complete"] for e in entries),
+        "wall_time": round(wall_time, 3),
+        "runs": entries,
+    }

@@ -1,0 +1,743 @@
+"""Load a scenario file (TOML) and check it, first on its own, then against the FMUs.
+
+A scenario file has these tables (every key is checked; an unknown one is an
+error that names it and lists the allowed keys)::
+
+    description = "one line shown by `servo-cosim list`"
+    principal_run = "fuzzy_observer"      # optional; default the first run
+
+    [experiment]
+    start = 0.0                           # s
+    stop = 100.0                          # s
+    step = 0.001                          # s, fixed communication step
+    ordering = "gauss-seidel"             # or "jacobi"
+
+    [components.controller]               # declared order = Gauss-Seidel order
+    fmu = "FuzzyFrictionController"       # a servo-cosim FMU, or a path "x.fmu"
+    parameters = { mode = 3, K = 0.1 }    # parameters and input start values
+
+    [[connections]]
+    from = "controller.tau"               # an output
+    to = "plant.tau"                      # an input
+    delay = 0                             # optional, in communication steps
+
+    [record]
+    variables = ["reference.q_ref", "plant.q"]   # default: every output
+    decimation = 10                       # keep every 10th step (default 1)
+
+    [metrics]                             # optional, method.md section 6
+    reference = "reference.q_ref"
+    position = "plant.q"
+    reference_velocity = "reference.qd_ref"
+    transient = 1.0                       # s excluded from max and reversal errors
+    reversal_velocity = 0.02              # rad/s: |qd_ref| below it is a reversal window
+    baseline = "pd_only"                  # run whose RMS error the others are divided by
+    mode = "controller.mode"              # parameter reported as each run's "mode"
+
+    [[runs]]
+    name = "pd_only"
+    description = "PD only (paper Fig. 7)"
+    parameters = { controller.mode = 1 }  # component -> {variable: value}
+
+Array parameters may be given as a TOML array (``rule_gain = [0, 0.1]``), which
+sets ``rule_gain[1]``, ``rule_gain[2]`` ...; single elements are set with a
+quoted key (``"rule_gain[3]" = 0.01``).
+
+:func:`load` does the checks that need no FMU (structure, types, names of
+components and runs); :func:`bind` reads each FMU's ``modelDescription.xml``
+and checks every variable name, causality and type. Both raise
+:class:`ScenarioError`, whose text is one line naming the file, the key and
+the expected form.
+"""
+from dataclasses import dataclass, field
+import difflib
+import math
+from pathlib import Path
+import re
+import tomllib
+
+from . import BUNDLED_DIR, bundled_scenarios
+
+__all__ = [
+    "ORDERINGS",
+    "ScenarioError",
+    "VariableRef",
+    "Component",
+    "Connection",
+    "Experiment",
+    "MetricsSpec",
+    "Run",
+    "Scenario",
+    "Variable",
+    "BoundComponent",
+    "System",
+    "find_scenario",
+    "load",
+    "bind",
+]
+
+ORDERINGS = ("gauss-seidel", "jacobi")
+
+TOP_KEYS = {
+    "description": 'a one-line string, e.g. description = "step response"',
+    "principal_run": 'the name of one of the [[runs]], e.g. principal_run = "fuzzy_observer"',
+    "experiment": "a table [experiment] with start, stop, step, ordering",
+    "components": "tables [components.NAME] with fmu and parameters",
+    "connections": 'an array of tables [[connections]] with from = "comp.output", to = "comp.input"',
+    "record": "a table [record] with variables and decimation",
+    "metrics": "a table [metrics] (see scenarios/scenario.py)",
+    "runs": 'an array of tables [[runs]] with name, description, parameters',
+}
+EXPERIMENT_KEYS = {
+    "start": "start time in s, e.g. start = 0.0",
+    "stop": "stop time in s, e.g. stop = 10.0",
+    "step": "communication step in s, e.g. step = 0.001",
+    "ordering": 'ordering = "gauss-seidel" or ordering = "jacobi"',
+}
+COMPONENT_KEYS = {
+    "fmu": 'fmu = "FrictionJoint" (a servo-cosim FMU) or fmu = "path/to/model.fmu"',
+    "parameters": "a table of parameter values, e.g. parameters = { J = 0.001 }",
+}
+CONNECTION_KEYS = {
+    "from": 'from = "component.output"',
+    "to": 'to = "component.input"',
+    "delay": "delay = N, a whole number of communication steps >= 0",
+}
+RECORD_KEYS = {
+    "variables": 'variables = ["component.variable", ...]',
+    "decimation": "decimation = N, keep every N-th step (N >= 1)",
+}
+METRICS_KEYS = {
+    "reference": 'reference = "reference.q_ref" (reference position output)',
+    "position": 'position = "plant.q" (true position output)',
+    "reference_velocity": 'reference_velocity = "reference.qd_ref"',
+    "transient": "transient = 1.0, start-up time in s excluded from max and reversal errors",
+    "reversal_velocity": "reversal_velocity = 0.02, |qd_ref| in rad/s below which a sample is in a reversal window",
+    "baseline": 'baseline = "pd_only", the run the improvement ratios refer to',
+    "mode": 'mode = "controller.mode", the parameter reported as each run\'s mode',
+}
+RUN_KEYS = {
+    "name": 'name = "pd_only" (letters, digits, _ and -)',
+    "description": 'description = "one line"',
+    "parameters": "parameters = { component.variable = value, ... }",
+}
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
+
+
+class ScenarioError(Exception):
+    """A scenario that cannot run as written: one line naming the file, the key and the fix.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path or None
+        The scenario file.
+    key : str or None
+        Dotted key of the offending value, e.g. ``"experiment.step"`` or
+        ``"connections[3].to"``.
+    message : str
+        What is wrong and the expected form.
+    """
+
+    def __init__(self, path, key, message):
+        self.path = None if path is None else str(path)
+        self.key = key
+        self.message = message
+        parts = [p for p in (self.path, key) if p]
+        super().__init__(": ".join(parts + [message]))
+
+
+def _closest(word, choices):
+    """`` (did you mean 'x'?)`` for the closest of ``choices``, or ``""``."""
+    choices = list(choices)
+    match = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
+    if not match and len(word) >= 3:  # an abbreviation such as "gauss" for "gauss-seidel"
+        match = [c for c in choices if c.lower().startswith(word.lower())][:1]
+    return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+def _kind(value):
+    """Name of a TOML value's type, as a user would say it."""
+    return {bool: "a boolean", int: "an integer", float: "a number with a decimal point", str: "a string",
+            list: "an array", dict: "a table"}.get(type(value), type(value).__name__)
+
+
+@dataclass(frozen=True)
+class VariableRef:
+    """``component.variable`` as written in a scenario file."""
+
+    component: str
+    variable: str
+
+    def __str__(self):
+        return f"{self.component}.{self.variable}"
+
+
+@dataclass
+class Component:
+    """One FMU instance: its name, the FMU as written and its parameter values."""
+
+    name: str
+    fmu: str
+    parameters: dict = field(default_factory=dict)
+
+
+@dataclass
+class Connection:
+    """Output ``source`` feeds input ``target``, ``delay`` communication steps late."""
+
+    source: VariableRef
+    target: VariableRef
+    delay: int = 0
+    key: str = ""  # where it is written, for messages
+
+
+@dataclass
+class Experiment:
+    """Fixed-step experiment: times in s, ``ordering`` one of :data:`ORDERINGS`."""
+
+    start: float
+    stop: float
+    step: float
+    ordering: str = "gauss-seidel"
+
+    @property
+    def n_steps(self):
+        """Number of communication steps from start to stop."""
+        return int(round((self.stop - self.start) / self.step))
+
+    def time(self, k):
+        """Communication point ``k`` [s] (computed, not accumulated: no drift)."""
+        return self.start + k * self.step
+
+
+@dataclass
+class MetricsSpec:
+    """What method.md section 6 measures and on which variables (see the module doc)."""
+
+    reference: VariableRef
+    position: VariableRef
+    reference_velocity: VariableRef
+    transient: float = 1.0
+    reversal_velocity: float = 0.02
+    baseline: str = None
+    mode: VariableRef = None
+
+
+@dataclass
+class Run:
+    """One run of a scenario: a name and parameter overrides ``{component: {variable: value}}``."""
+
+    name: str
+    description: str = ""
+    parameters: dict = field(default_factory=dict)
+
+
+@dataclass
+class Scenario:
+    """A scenario file after the checks that need no FMU (see :func:`load`)."""
+
+    name: str
+    path: Path
+    description: str
+    experiment: Experiment
+    components: dict  # name -> Component, in declared order
+    connections: list
+    record: list  # of VariableRef; empty means every output
+    decimation: int
+    metrics: MetricsSpec
+    runs: list
+    principal_run: str
+
+    def run(self, name):
+        """The :class:`Run` called ``name``."""
+        for run in self.runs:
+            if run.name == name:
+                return run
+        raise KeyError(name)
+
+
+# -- loading ---------------------------------------------------------------------------------------
+
+def find_scenario(source):
+    """Path of a scenario given as a bundled name or a file path.
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        ``"paper"`` (a bundled scenario) or a path to a ``.toml`` file.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    ScenarioError
+        Neither a file nor a bundled name; the message lists the bundled ones.
+    """
+    path = Path(source)
+    if path.is_file():
+        return path
+    names = bundled_scenarios()
+    if str(source) in names:
+        return BUNDLED_DIR / f"{source}.toml"
+    if path.suffix == ".toml" or len(path.parts) > 1:
+        raise ScenarioError(path, None, "no such scenario file")
+    raise ScenarioError(None, None, f"unknown scenario '{source}'{_closest(str(source), names)}; "
+                                    f"bundled scenarios: {', '.join(names)}; or give the path of a .toml file")
+
+
+class _Checker:
+    """Type and key checks that raise :class:`ScenarioError` for one file."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def fail(self, key, message):
+        raise ScenarioError(self.path, key, message)
+
+    def table(self, value, key, allowed, required=()):
+        """``value`` must be a table whose keys are all in ``allowed`` (dict key -> form)."""
+        where = key or "top level"
+        if not isinstance(value, dict):
+            self.fail(key, f"expected {allowed.get(key, 'a table')}; got {_kind(value)}")
+        for name in value:
+            if name not in allowed:
+                dotted = f"{key}.{name}" if key else name
+                self.fail(dotted, f"unknown key '{name}' in {where}{_closest(name, allowed)}; "
+                                  f"allowed keys: {', '.join(allowed)}")
+        for name in required:
+            if name not in value:
+                dotted = f"{key}.{name}" if key else name
+                self.fail(dotted, f"missing; expected {allowed[name]}")
+        return value
+
+    def number(self, value, key, form):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
+        return float(value)
+
+    def integer(self, value, key, form, minimum):
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
+        return value
+
+    def string(self, value, key, form):
+        if not isinstance(value, str):
+            self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
+        return value
+
+    def name(self, value, key, form):
+        self.string(value, key, form)
+        if not _NAME.match(value):
+            self.fail(key, f"'{value}' is not a valid name; use letters, digits, _ and - (expected {form})")
+        return value
+
+    def ref(self, value, key, form, components):
+        """A ``"component.variable"`` string whose component exists (the variable is checked by bind)."""
+        self.string(value, key, form)
+        component, dot, variable = value.partition(".")
+        if not dot or not component or not variable:
+            self.fail(key, f"'{value}' is not of the form component.variable; expected {form}")
+        if component not in components:
+            self.fail(key, f"unknown component '{component}'{_closest(component, components)}; "
+                           f"components: {', '.join(components)}")
+        return VariableRef(component, variable)
+
+
+def load(source, *, stop=None, step=None, ordering=None):
+    """Read and check a scenario file (everything that needs no FMU).
+
+    Parameters
+    ----------
+    source : str or pathlib.Path
+        A bundled scenario name (``"paper"``) or a path to a TOML file.
+    stop, step : float, optional
+        Override the experiment's stop time and communication step [s].
+    ordering : str, optional
+        Override the ordering, one of :data:`ORDERINGS`.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        On an unreadable file, a TOML syntax error, an unknown key, a value
+        of the wrong type, an unknown component or run.
+    """
+    path = find_scenario(source)
+    check = _Checker(path)
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(path, None, "not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+    check.table(document, None, TOP_KEYS, required=("experiment", "components"))
+
+    description = check.string(document.get("description", ""), "description", TOP_KEYS["description"])
+    experiment = _experiment(check, document["experiment"], stop, step, ordering)
+    components = _components(check, document["components"])
+    connections = _connections(check, document.get("connections", []), components)
+
+    record_table = check.table(document.get("record", {}), "record", RECORD_KEYS)
+    variables = record_table.get("variables", [])
+    if not isinstance(variables, list):
+        check.fail("record.variables", f"expected {RECORD_KEYS['variables']}; got {_kind(variables)}")
+    record = [check.ref(v, f"record.variables[{i + 1}]", "component.variable", components)
+              for i, v in enumerate(variables)]
+    if len(set(record)) != len(record):
+        duplicate = next(str(v) for v in record if record.count(v) > 1)
+        check.fail("record.variables", f"'{duplicate}' is listed twice")
+    decimation = check.integer(record_table.get("decimation", 1), "record.decimation",
+                               RECORD_KEYS["decimation"], 1)
+
+    runs = _runs(check, document.get("runs"), components)
+    run_names = [run.name for run in runs]
+    metrics = _metrics(check, document.get("metrics"), components, run_names)
+    principal = document.get("principal_run", run_names[0])
+    check.string(principal, "principal_run", TOP_KEYS["principal_run"])
+    if principal not in run_names:
+        check.fail("principal_run", f"no run named '{principal}'{_closest(principal, run_names)}; "
+                                    f"runs: {', '.join(run_names)}")
+    return Scenario(name=path.stem, path=path, description=description, experiment=experiment,
+                    components=components, connections=connections, record=record,
+                    decimation=decimation, metrics=metrics, runs=runs, principal_run=principal)
+
+
+def _experiment(check, table, stop, step, ordering):
+    check.table(table, "experiment", EXPERIMENT_KEYS, required=("stop", "step"))
+    # a value given on the command line is named as such in messages
+    stop_key = "experiment.stop" if stop is None else "experiment.stop (--stop-time)"
+    step_key = "experiment.step" if step is None else "experiment.step (--step)"
+    start = check.number(table.get("start", 0.0), "experiment.start", EXPERIMENT_KEYS["start"])
+    stop = check.number(table["stop"] if stop is None else stop, stop_key, EXPERIMENT_KEYS["stop"])
+    step = check.number(table["step"] if step is None else step, step_key, EXPERIMENT_KEYS["step"])
+    ordering = check.string(table.get("ordering", "gauss-seidel") if ordering is None else ordering,
+                            "experiment.ordering", EXPERIMENT_KEYS["ordering"])
+    if ordering not in ORDERINGS:
+        check.fail("experiment.ordering", f"unknown ordering '{ordering}'{_closest(ordering, ORDERINGS)}; "
+                                          f"expected {EXPERIMENT_KEYS['ordering']}")
+    if not step > 0.0:
+        check.fail(step_key, f"must be > 0 s; got {step!r}")
+    if not stop > start:
+        check.fail(stop_key, f"must be greater than start = {start!r} s; got {stop!r}")
+    n = (stop - start) / step
+    if abs(n - round(n)) > 1e-9 * max(1.0, n):
+        check.fail(stop_key, f"stop - start = {stop - start!r} s is not a whole number of steps of {step!r} s")
+    return Experiment(start, stop, step, ordering)
+
+
+def _components(check, table):
+    if not isinstance(table, dict) or not table:
+        check.fail("components", f"expected {TOP_KEYS['components']}, at least one")
+    components = {}
+    for name, body in table.items():
+        key = f"components.{name}"
+        check.name(name, key, "a component name")
+        check.table(body, key, COMPONENT_KEYS, required=("fmu",))
+        fmu = check.string(body["fmu"], f"{key}.fmu", COMPONENT_KEYS["fmu"])
+        parameters = _values(check, body.get("parameters", {}), f"{key}.parameters")
+        components[name] = Component(name, fmu, parameters)
+    return components
+
+
+def _values(check, table, key):
+    """A table ``{variable: value}``; values are checked against the FMU by :func:`bind`."""
+    if not isinstance(table, dict):
+        check.fail(key, f"expected a table of values, e.g. {{ J = 0.001 }}; got {_kind(table)}")
+    for name, value in table.items():
+        if isinstance(value, dict):
+            check.fail(f"{key}.{name}", f"expected a value (number, integer, boolean, string or array); "
+                                        f"got a table (a dotted key such as '{name}.x' ? quote names "
+                                        f"that contain dots)")
+    return dict(table)
+
+
+def _connections(check, entries, components):
+    if not isinstance(entries, list):
+        check.fail("connections", f"expected {TOP_KEYS['connections']}; got {_kind(entries)}")
+    connections, targets = [], {}
+    for i, body in enumerate(entries):
+        key = f"connections[{i + 1}]"
+        check.table(body, key, CONNECTION_KEYS, required=("from", "to"))
+        source = check.ref(body["from"], f"{key}.from", CONNECTION_KEYS["from"], components)
+        target = check.ref(body["to"], f"{key}.to", CONNECTION_KEYS["to"], components)
+        delay = check.integer(body.get("delay", 0), f"{key}.delay", CONNECTION_KEYS["delay"], 0)
+        if target in targets:
+            check.fail(f"{key}.to", f"input '{target}' already has a source ('{targets[target]}' in "
+                                    f"an earlier connection); an input takes exactly one source")
+        targets[target] = source
+        connections.append(Connection(source, target, delay, key))
+    return connections
+
+
+def _runs(check, entries, components):
+    if entries is None:
+        return [Run("default")]
+    if not isinstance(entries, list) or not entries:
+        check.fail("runs", f"expected {TOP_KEYS['runs']}, at least one")
+    runs = []
+    for i, body in enumerate(entries):
+        key = f"runs[{i + 1}]"
+        check.table(body, key, RUN_KEYS, required=("name",))
+        name = check.name(body["name"], f"{key}.name", RUN_KEYS["name"])
+        if any(run.name == name for run in runs):
+            check.fail(f"{key}.name", f"a run named '{name}' already exists; run names must be unique")
+        description = check.string(body.get("description", ""), f"{key}.description", RUN_KEYS["description"])
+        overrides = body.get("parameters", {})
+        if not isinstance(overrides, dict):
+            check.fail(f"{key}.parameters", f"expected {RUN_KEYS['parameters']}; got {_kind(overrides)}")
+        parameters = {}
+        for component, values in overrides.items():
+            where = f"{key}.parameters.{component}"
+            if component not in components:
+                check.fail(where, f"unknown component '{component}'{_closest(component, components)}; "
+                                  f"components: {', '.join(components)} (run parameters are written "
+                                  f"component.variable = value)")
+            if not isinstance(values, dict):
+                check.fail(where, f"expected a table of values, e.g. parameters = {{ {component}.x = 1 }}; "
+                                  f"got {_kind(values)}")
+            parameters[component] = _values(check, values, where)
+        runs.append(Run(name, description, parameters))
+    return runs
+
+
+def _metrics(check, table, components, run_names):
+    if table is None:
+        return None
+    check.table(table, "metrics", METRICS_KEYS, required=("reference", "position", "reference_velocity"))
+    refs = {name: check.ref(table[name], f"metrics.{name}", METRICS_KEYS[name], components)
+            for name in ("reference", "position", "reference_velocity")}
+    transient = check.number(table.get("transient", 1.0), "metrics.transient", METRICS_KEYS["transient"])
+    reversal = check.number(table.get("reversal_velocity", 0.02), "metrics.reversal_velocity",
+                            METRICS_KEYS["reversal_velocity"])
+    if transient < 0.0:
+        check.fail("metrics.transient", f"must be >= 0 s; got {transient!r}")
+    if not reversal > 0.0:
+        check.fail("metrics.reversal_velocity", f"must be > 0 rad/s; got {reversal!r}")
+    baseline = table.get("baseline", run_names[0])
+    check.string(baseline, "metrics.baseline", METRICS_KEYS["baseline"])
+    if baseline not in run_names:
+        check.fail("metrics.baseline", f"no run named '{baseline}'{_closest(baseline, run_names)}; "
+                                       f"runs: {', '.join(run_names)}")
+    mode = table.get("mode")
+    if mode is not None:
+        mode = check.ref(mode, "metrics.mode", METRICS_KEYS["mode"], components)
+    return MetricsSpec(transient=transient, reversal_velocity=reversal, baseline=baseline, mode=mode, **refs)
+
+
+# -- binding to the FMUs ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI scalar variable of a model description (the fields the master needs)."""
+
+    name: str
+    value_reference: int
+    type: str  # "Real", "Integer", "Enumeration", "Boolean", "String"
+    causality: str
+    variability: str
+    start: object = None
+
+
+@dataclass
+class BoundComponent:
+    """A component with its FMU file, identifiers and variables."""
+
+    name: str
+    fmu_path: Path
+    model_identifier: str
+    guid: str
+    variables: dict  # name -> Variable
+
+
+@dataclass
+class System:
+    """A scenario bound to its FMUs: everything a master needs, checked, picklable.
+
+    ``values[run_name][component]`` is the list of ``(Variable, value)`` to
+    set in initialization mode for that run, values already converted to the
+    variable's type.
+    """
+
+    scenario: Scenario
+    components: dict  # name -> BoundComponent, in declared order
+    values: dict
+
+    @property
+    def experiment(self):
+        return self.scenario.experiment
+
+    def variable(self, ref):
+        """The :class:`Variable` a :class:`VariableRef` names."""
+        return self.components[ref.component].variables[ref.variable]
+
+    def value(self, run, ref):
+        """The value ``run`` gives a parameter or input: its setting, else the FMU's start value.
+
+        Returns
+        -------
+        float, int, bool, str or None
+            None when neither the scenario nor the model description gives one.
+        """
+        for variable, value in self.values[run][ref.component]:
+            if variable.name == ref.variable:
+                return value
+        variable = self.variable(ref)
+        if variable.start is None:
+            return None
+        # fmpy gives start values as written in the XML: convert to the variable's type
+        if variable.type in ("Integer", "Enumeration"):
+            return int(variable.start)
+        if variable.type == "Real":
+            return float(variable.start)
+        return variable.start
+
+
+def _describe(variable):
+    return f"{variable.causality} {variable.type}"
+
+
+def bind(scenario, fmu_paths, model_descriptions):
+    """Check a scenario against its FMUs' model descriptions.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    fmu_paths : dict
+        Component name -> path of its FMU file.
+    model_descriptions : dict
+        Component name -> ``fmpy.model_description.ModelDescription``.
+
+    Returns
+    -------
+    System
+
+    Raises
+    ------
+    ScenarioError
+        Unknown variable (with the closest names), an output used as an
+        input or the reverse, a connection between different types, a
+        parameter value of the wrong type, a recorded parameter.
+    """
+    check = _Checker(scenario.path)
+    components = {}
+    for name, component in scenario.components.items():
+        md = model_descriptions[name]
+        if md.coSimulation is None:
+            check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU")
+        variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start)
+                     for v in md.modelVariables}
+        components[name] = BoundComponent(name, Path(fmu_paths[name]), md.coSimulation.modelIdentifier,
+                                          md.guid, variables)
+
+    def lookup(ref, key, causalities, role):
+        component = components[ref.component]
+        variable = component.variables.get(ref.variable)
+        if variable is None:
+            names = [v for v, var in component.variables.items() if var.causality in causalities]
+            check.fail(key, f"{component.model_identifier} ('{ref.component}') has no variable "
+                            f"'{ref.variable}'{_closest(ref.variable, names)}; its {role}s: {', '.join(names)}")
+        if variable.causality not in causalities:
+            check.fail(key, f"'{ref}' is {_describe(variable)}; expected {role}")
+        return variable
+
+    connected = {}
+    for connection in scenario.connections:
+        source = lookup(connection.source, f"{connection.key}.from", ("output",), "output")
+        target = lookup(connection.target, f"{connection.key}.to", ("input",), "input")
+        if source.type != "Real" or target.type != "Real":
+            check.fail(connection.key, f"'{connection.source}' ({source.type}) -> '{connection.target}' "
+                                       f"({target.type}): only Real connections are supported")
+        connected[connection.target] = connection.source
+    for i, ref in enumerate(scenario.record):
+        variable = lookup(ref, f"record.variables[{i + 1}]", ("output", "input"), "output or input")
+        if variable.type != "Real":
+            check.fail(f"record.variables[{i + 1}]", f"'{ref}' is {variable.type}; only Real variables "
+                                                     f"can be recorded")
+    if scenario.metrics is not None:
+        for name in ("reference", "position", "reference_velocity"):
+            variable = lookup(getattr(scenario.metrics, name), f"metrics.{name}", ("output",), "output")
+            if variable.type != "Real":
+                check.fail(f"metrics.{name}", f"'{getattr(scenario.metrics, name)}' is {variable.type}; "
+                                              f"expected a Real output")
+        if scenario.metrics.mode is not None:
+            lookup(scenario.metrics.mode, "metrics.mode", ("parameter",), "parameter")
+
+    values = {}
+    for run in scenario.runs:
+        per_component = {}
+        for name, component in components.items():
+            merged = [(f"components.{name}.parameters", scenario.components[name].parameters),
+                      (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {}))]
+            settings = {}
+            for key, table in merged:
+                for variable_name, value in table.items():
+                    for variable, converted in _expand(check, component, variable_name, value,
+                                                       f"{key}.{variable_name}", connected):
+                        settings[variable.name] = (variable, converted)
+            per_component[name] = list(settings.values())
+        values[run.name] = per_component
+    return System(scenario, components, values)
+
+
+def _expand(check, component, name, value, key, connected):
+    """``[(Variable, converted value)]`` for one ``name = value`` entry (arrays give several)."""
+    if isinstance(value, list):
+        elements = sorted((int(m.group(1)), v) for v_name, v in component.variables.items()
+                          if (m := re.fullmatch(re.escape(name) + r"\[(\d+)\]", v_name)))
+        if not elements:
+            if name in component.variables:
+                check.fail(key, f"'{name}' is a scalar; expected one value, got an array")
+            _unknown_settable(check, component, name, key)
+        if len(value) != len(elements):
+            check.fail(key, f"'{name}' has {len(elements)} elements ({name}[1]..{name}[{len(elements)}]); "
+                            f"got an array of {len(value)} values")
+        return [(variable, _convert(check, variable, x, f"{key}[{i + 1}]"))
+                for i, ((_, variable), x) in enumerate(zip(elements, value))]
+    variable = component.variables.get(name)
+    if variable is None:
+        _unknown_settable(check, component, name, key)
+    if variable.causality not in ("parameter", "input"):
+        check.fail(key, f"'{component.name}.{name}' is {_describe(variable)}; only parameters and "
+                        f"input start values can be set")
+    if variable.causality == "input" and VariableRef(component.name, name) in connected:
+        check.fail(key, f"input '{component.name}.{name}' is connected to "
+                        f"'{connected[VariableRef(component.name, name)]}'; it cannot also be set")
+    return [(variable, _convert(check, variable, value, key))]
+
+
+def _unknown_settable(check, component, name, key):
+    names = [v.name for v in component.variables.values() if v.causality in ("parameter", "input")]
+    arrays = sorted({n.split("[")[0] for n in names if n.endswith("]")})
+    hint = _closest(name, names + arrays)
+    check.fail(key, f"{component.model_identifier} ('{component.name}') has no parameter or input "
+                    f"'{name}'{hint}; its parameters and inputs: "
+                    f"{', '.join(n for n in names if not n.endswith(']'))}"
+                    + (f", arrays {', '.join(arrays)}" if arrays else ""))
+
+
+def _convert(check, variable, value, key):
+    """``value`` as the FMI type of ``variable``, or a clear error."""
+    kind = variable.type
+    if kind == "Real":
+        return check.number(value, key, f"a Real value for '{variable.name}', e.g. 0.5")
+    if kind in ("Integer", "Enumeration"):
+        if isinstance(value, bool) or not isinstance(value, int):
+            example = int(value) if isinstance(value, float) and value.is_integer() else 1
+            check.fail(key, f"'{variable.name}' is an {kind}; got {value!r} ({_kind(value)}); "
+                            f"write a whole number without a decimal point, e.g. {example}")
+        return value
+    if kind == "Boolean":
+        if not isinstance(value, bool):
+            check.fail(key, f"'{variable.name}' is a Boolean; got {value!r} ({_kind(value)}); write true or false")
+        return value
+    if kind == "String":
+        return check.string(value, key, f"a string for '{variable.name}'")
+    check.fail(key, f"'{variable.name}' has FMI type {kind}, which the master cannot set")
