@@ -17,6 +17,7 @@ Every FMU of servo-cosim is a thin pythonfmu slave around a pure-Python core
 This module runs inside the FMUs: standard library and pythonfmu only.
 """
 from dataclasses import dataclass, fields
+from functools import partial
 from typing import Optional
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -133,34 +134,85 @@ class CoreSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.start_time = 0.0
         self.core = self.core_class(self.parameters_class())
+        # value reference -> getter / setter, per FMI type: the get/set calls of
+        # every communication step go straight to them (see get_real).
+        self._getters = {"Real": {}, "Integer": {}}
+        self._setters = {"Real": {}, "Integer": {}}
         for spec in variable_specs(self.core_class, self.parameters_class):
-            self.register_variable(self._fmi_variable(spec))
+            variable = self._fmi_variable(spec)
+            self.register_variable(variable)
+            self._getters[spec.type_name][variable.value_reference] = variable.getter
+            if variable.setter is not None:
+                self._setters[spec.type_name][variable.value_reference] = variable.setter
 
     def _fmi_variable(self, spec):
-        """Build the pythonfmu variable for ``spec`` with its getter and setter."""
+        """Build the pythonfmu variable for ``spec`` with its getter and setter.
+
+        pythonfmu's runtime hands over Python floats for Real and ints for
+        Integer values, so inputs and scalar parameters are set with a plain
+        ``setattr``; accessors are ``functools.partial`` objects, cheaper to
+        call than lambdas on the per-step path.
+        """
         core = self.core
         variable_type = Real if spec.type_name == "Real" else Integer
-        cast = float if spec.type_name == "Real" else int
         if spec.causality == "input":
             return variable_type(
                 spec.name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                 description=spec.description, start=spec.start,
-                getter=lambda: getattr(core, spec.attribute),
-                setter=lambda value: setattr(core, spec.attribute, cast(value)))
+                getter=partial(getattr, core, spec.attribute),
+                setter=partial(setattr, core, spec.attribute))
         if spec.causality == "output":
             return variable_type(
                 spec.name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
                 initial=Fmi2Initial.exact, description=spec.description,
-                getter=lambda: getattr(core, spec.attribute))
+                getter=partial(getattr, core, spec.attribute))
+        parameters = core.parameters
         if spec.index is None:
-            getter = lambda: getattr(core.parameters, spec.attribute)
-            setter = lambda value: setattr(core.parameters, spec.attribute, cast(value))
+            getter = partial(getattr, parameters, spec.attribute)
+            setter = partial(setattr, parameters, spec.attribute)
         else:
-            getter = lambda: getattr(core.parameters, spec.attribute)[spec.index]
-            setter = lambda value: getattr(core.parameters, spec.attribute).__setitem__(spec.index, cast(value))
+            array = getattr(parameters, spec.attribute)
+            getter = partial(array.__getitem__, spec.index)
+            setter = partial(array.__setitem__, spec.index)
         return variable_type(
             spec.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
             description=spec.description, getter=getter, setter=setter)
+
+    def _not_a_variable(self, type_name, missing):
+        return TypeError(f"{self.modelName}: value reference {missing.args[0]} is not a "
+                         f"{type_name} variable that can be accessed this way")
+
+    # pythonfmu's own get/set check every variable's type on every call; these
+    # read the prebuilt tables instead (same values, about half the cost).
+    def get_real(self, vrs):
+        getters = self._getters["Real"]
+        try:
+            return [getters[vr]() for vr in vrs]
+        except KeyError as missing:
+            raise self._not_a_variable("Real", missing) from None
+
+    def get_integer(self, vrs):
+        getters = self._getters["Integer"]
+        try:
+            return [getters[vr]() for vr in vrs]
+        except KeyError as missing:
+            raise self._not_a_variable("Integer", missing) from None
+
+    def set_real(self, vrs, values):
+        setters = self._setters["Real"]
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except KeyError as missing:
+            raise self._not_a_variable("Real", missing) from None
+
+    def set_integer(self, vrs, values):
+        setters = self._setters["Integer"]
+        try:
+            for vr, value in zip(vrs, values):
+                setters[vr](int(value))
+        except KeyError as missing:
+            raise self._not_a_variable("Integer", missing) from None
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.start_time = start_time
