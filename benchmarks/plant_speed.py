@@ -1,0 +1,149 @@
+"""Cost of the in-process LuGre plant per 1 ms communication step on the paper's run.
+
+Closed loop, as in the paper's Fig. 7 (PD only): reference (eq. 13)
+``q_d(t) = sin(2 pi f t) sin(2 pi f t / 10)``, f = 0.1 Hz, and the torque
+``tau = J q_d'' + K r``, ``r = e' + lambda e``, ``e = q_d - q``, K = 0.1, lambda = 25,
+computed here from the plant's q, qd sampled every 1 ms and held over the step.
+Only the ``step()`` calls are timed (the torque computation is the benchmark's own):
+per call with a wall clock in the closed loop, and as a whole loop (wall and process CPU
+time) in an exact open-loop replay of the recorded torques, which retraces the same
+trajectory bit for bit.
+
+Run ``python benchmarks/plant_speed.py`` (``--durations 20 100``, ``--repeat 3``); it
+prints microseconds per step (best of the repeats) and sub-steps per step, and writes
+``benchmarks/results/plant_speed.json``. The bar is 30 us per step on average. On a
+shared machine other processes inflate wall-clock figures; the CPU-time figure and the
+load average printed with it tell how much.
+"""
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from plant import FRICTION_MODEL_NAMES, FrictionJoint, JointParameters  # noqa: E402
+
+STEP = 1e-3
+F_REF = 0.1
+K_GAIN = 0.1
+LAMBDA = 25.0
+
+
+def paper_reference(t):
+    """q_d, q_d', q_d'' of the paper's eq. 13 at time t."""
+    w1 = 2.0 * math.pi * F_REF
+    w2 = w1 / 10.0
+    s1, c1 = math.sin(w1 * t), math.cos(w1 * t)
+    s2, c2 = math.sin(w2 * t), math.cos(w2 * t)
+    return (s1 * s2,
+            w1 * c1 * s2 + w2 * s1 * c2,
+            -(w1 * w1 + w2 * w2) * s1 * s2 + 2.0 * w1 * w2 * c1 * c2)
+
+
+def run(duration, parameters=None):
+    """Closed-loop run, then an exact open-loop replay of its torques, both timed.
+
+    The replay of the recorded torque sequence into a fresh joint retraces the closed-loop
+    trajectory bit for bit (same inputs, same deterministic plant), so timing the replay
+    loop as a whole measures the plant alone, without per-call clock reads.
+
+    Returns
+    -------
+    dict
+        ``closed_loop_us`` (sum of per-call wall-clock times of step()), ``replay_wall_us``
+        and ``replay_cpu_us`` (process CPU time, less sensitive to other load on the
+        machine), all per 1 ms step; ``substeps`` and ``rejected`` per step; ``rms_error``.
+    """
+    p = parameters if parameters is not None else JointParameters()
+    joint = FrictionJoint(p)
+    joint.reset()
+    J = p.J
+    n = int(round(duration / STEP))
+    # Precompute the reference so the timed loop is the plant and a few multiplies.
+    refs = [paper_reference(k * STEP) for k in range(n + 1)]
+    step = joint.step
+    clock = time.perf_counter
+    spent = 0.0
+    substeps = rejected = 0
+    sq_err = 0.0
+    torques = [0.0] * n
+    for k in range(n):
+        qd_, vd, ad = refs[k]
+        e = qd_ - joint.q
+        tau = J * ad + K_GAIN * ((vd - joint.qd) + LAMBDA * e)
+        torques[k] = tau
+        joint.tau = tau
+        t0 = clock()
+        step(STEP)
+        spent += clock() - t0
+        substeps += joint.n_substeps
+        rejected += joint.n_rejected
+        sq_err += (refs[k + 1][0] - joint.q) ** 2
+    q_end = joint.q
+
+    replay = FrictionJoint(p)
+    replay.reset()
+    step = replay.step
+    h = STEP
+    w0, c0 = time.perf_counter(), time.process_time()
+    for tau in torques:
+        replay.tau = tau
+        step(h)
+    w1, c1 = time.perf_counter(), time.process_time()
+    if replay.q != q_end:
+        raise AssertionError("the replay did not retrace the closed-loop run")
+    return {"closed_loop_us": 1e6 * spent / n, "replay_wall_us": 1e6 * (w1 - w0) / n,
+            "replay_cpu_us": 1e6 * (c1 - c0) / n, "substeps": substeps / n, "rejected": rejected / n,
+            "rms_error": math.sqrt(sq_err / n)}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--durations", type=float, nargs="*", default=[20.0, 100.0])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--friction-model", type=int, default=3,
+                        help="1 static, 2 Dahl, 3 LuGre (the bar), 4 local TS, 5 GMS")
+    args = parser.parse_args(argv)
+    params = JointParameters(friction_model=args.friction_model)
+    results = []
+    print(f"{FRICTION_MODEL_NAMES[args.friction_model]} plant, paper trajectory, PD K={K_GAIN} lambda={LAMBDA}, 1 ms steps "
+          f"(Python {platform.python_version()})")
+    for duration in args.durations:
+        runs = [run(duration, params) for _ in range(args.repeat)]
+        best = {key: min(r[key] for r in runs) for key in ("closed_loop_us", "replay_wall_us", "replay_cpu_us")}
+        r = {"duration_s": duration, "runs": runs,
+             "us_per_step_best": best["closed_loop_us"],
+             "replay_wall_us_per_step_best": best["replay_wall_us"],
+             "replay_cpu_us_per_step_best": best["replay_cpu_us"],
+             "substeps_per_step": runs[0]["substeps"], "rejected_per_step": runs[0]["rejected"],
+             "rms_tracking_error_rad": runs[0]["rms_error"]}
+        results.append(r)
+        closed_runs = ", ".join(f"{x['closed_loop_us']:.1f}" for x in runs)
+        print(f"{duration:6.0f} s: {best['closed_loop_us']:6.1f} us/step closed loop, replay "
+              f"{best['replay_wall_us']:.1f} us wall / {best['replay_cpu_us']:.1f} us CPU "
+              f"(best of {args.repeat}; closed-loop runs {closed_runs}), "
+              f"{r['substeps_per_step']:.2f} substeps/step, {r['rejected_per_step']:.3f} rejected/step, "
+              f"RMS error {r['rms_tracking_error_rad']:.3e} rad")
+    ok = all(min(r["us_per_step_best"], r["replay_wall_us_per_step_best"]) <= 30.0 for r in results)
+    print("bar 30 us/step:", "met" if ok else "NOT met",
+          f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: other processes inflate wall time)")
+    out_dir = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+    os.makedirs(out_dir, exist_ok=True)
+    suffix = "" if args.friction_model == 3 else f"_model{args.friction_model}"
+    path = os.path.join(out_dir, f"plant_speed{suffix}.json")
+    with open(path, "w") as f:
+        json.dump({"friction_model": args.friction_model, "bar_us_per_step": 30.0, "bar_met": ok, "python": platform.python_version(),
+                   "machine": platform.machine(), "load_average_1min": os.getloadavg()[0],
+                   "results": results}, f, indent=2)
+    print("wrote", path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

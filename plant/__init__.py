@@ -1,0 +1,17 @@
+"""Plant core of servo-cosim: one robot joint with friction (method.md section 1).
+
+``J q'' = tau + tau_load - F`` with a selectable friction law (static/Karnopp, Dahl,
+LuGre, the paper's local Takagi-Sugeno model, generalized Maxwell-slip), integrated
+with an adaptive L-stable Rosenbrock method inside each communication step.
+
+Pure Python, standard library only: it runs inside the FrictionJoint FMU.
+"""
+from .parameters import (DAHL, FRICTION_MODEL_NAMES, GMS, GMS_MAX_ELEMENTS, LOCAL_TS, LUGRE, STATIC,
+                         TS_MAX_RULES, JointParameters)
+from .joint import FrictionJoint
+
+__all__ = [
+    "JointParameters", "FrictionJoint",
+    "STATIC", "DAHL", "LUGRE", "LOCAL_TS", "GMS", "FRICTION_MODEL_NAMES",
+    "TS_MAX_RULES", "GMS_MAX_ELEMENTS",
+]

@@ -1,0 +1,201 @@
+"""The joint as a stateful object: a thin shell around :mod:`plant.friction` and
+:mod:`plant.integrator`, with the interface the FMU wrapper (``fmu_src``) expects.
+
+Standard library only: this module runs inside the FMU.
+"""
+import copy
+import math
+
+from . import integrator
+from .friction import BRISTLE_RATES, static_friction
+from .parameters import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, JointParameters
+
+_STATE_VERSION = 1  # first entry of get_state(): layout version of the tuple
+
+_FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts it at once
+
+
+class FrictionJoint:
+    """One robot joint ``J q'' = tau + tau_load - F`` with a selectable friction law.
+
+    Set the inputs ``tau`` and ``tau_load`` [N.m] (plain float attributes), call
+    :meth:`step`; afterwards the outputs ``q``, ``qd``, ``qdd``, ``friction_torque``,
+    ``bristle_state`` and ``q_measured`` belong to the end of the step.
+    ``parameters`` (a :class:`JointParameters`) may be edited; changes take effect at
+    the next :meth:`reset`.
+
+    ``bristle_state`` is z [rad] for Dahl, LuGre and local TS, ``(sum F_i) / sigma0``
+    [rad] for GMS (the displacement a single spring of stiffness sigma0 would need
+    for the same elastic force), and 0 for the static law.
+
+    Diagnostics (not FMU outputs): ``n_substeps`` and ``n_rejected``, the accepted and
+    rejected internal sub-steps of the last :meth:`step`.
+    """
+
+    INPUTS = (
+        ("tau", "N.m", "Motor torque applied to the joint", 0.0),
+        ("tau_load", "N.m", "External load torque", 0.0),
+    )
+    OUTPUTS = (
+        ("q", "rad", "Joint position"),
+        ("qd", "rad/s", "Joint velocity"),
+        ("qdd", "rad/s2", "Joint acceleration with the inputs held"),
+        ("friction_torque", "N.m", "Friction torque F (opposes motion; J qdd = tau + tau_load - F)"),
+        ("bristle_state", "rad", "Bristle deflection z (GMS: sum of element forces / sigma0; 0 for the static law)"),
+        ("q_measured", "rad", "Encoder reading: q quantized to encoder_resolution (nearest multiple)"),
+    )
+
+    def __init__(self, parameters: JointParameters | None = None):
+        self.parameters = parameters if parameters is not None else JointParameters()
+        self.tau = 0.0
+        self.tau_load = 0.0
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Validate the parameters, set the state from q0, qd0, z0 and compute the outputs."""
+        self.parameters.validate()
+        # A private copy: edits of self.parameters take effect at the next reset only.
+        p = self._p = copy.deepcopy(self.parameters)
+        self._law = p.friction_model
+        self._constants = integrator.bristle_constants(p)
+        self._q = float(p.q0)
+        self._v = float(p.qd0)
+        self._z = float(p.z0)
+        self._h_sub = _FIRST_SUBSTEP
+        self._resolution = float(p.encoder_resolution)
+        # Velocities where the bristle right-hand side bends (see integrator.bristle_advance).
+        self._kinks = (tuple(p.ts_rule_velocity[:p.ts_n_rules]) if self._law == LOCAL_TS else (0.0,))
+        # Hybrid laws.
+        self._stuck = False
+        self._direction = 0  # static law: side of the last motion (+1 / -1), 0 = none yet
+        n = p.gms_n_elements
+        self._forces = [0.0] * n
+        self._slipping = [False] * n
+        if self._law == STATIC:
+            self._z = 0.0
+            if self._v == 0.0:
+                self._stuck = True
+            self._direction = 1 if self._v > 0.0 else (-1 if self._v < 0.0 else 0)
+        elif self._law == GMS:
+            g0 = min(p.Fs_pos, p.Fs_neg)
+            for i in range(n):
+                limit = p.gms_fraction[i] * g0
+                self._forces[i] = max(-limit, min(limit, p.gms_stiffness[i] * p.z0))
+        self.n_substeps = 0
+        self.n_rejected = 0
+        self._update_outputs()
+
+    def get_state(self) -> tuple:
+        """Everything needed to continue exactly, as a flat JSON-serializable tuple.
+
+        Layout: layout version (1), friction_model, q [rad], qd [rad/s], z [rad],
+        h_sub (next internal sub-step [s]), stuck (static law), direction (static law:
+        +1 / -1 / 0), tau, tau_load [N.m], n (GMS elements), the n element forces [N.m],
+        the n element slipping flags. Only ints, floats and bools.
+        """
+        return ((_STATE_VERSION, self._law, self._q, self._v, self._z, self._h_sub, self._stuck,
+                 self._direction, self.tau, self.tau_load, len(self._forces))
+                + tuple(self._forces) + tuple(self._slipping))
+
+    def set_state(self, state: tuple) -> None:
+        """Restore a state from :meth:`get_state` (same parameters) and recompute the outputs."""
+        state = tuple(state)
+        if len(state) < 11 or state[0] != _STATE_VERSION:
+            raise ValueError(f"not a FrictionJoint state: {state[:1]!r}")
+        if state[1] != self._law:
+            raise ValueError(f"state of friction_model {state[1]} given to a joint with friction_model {self._law}")
+        n = int(state[10])
+        if len(state) != 11 + 2 * n or n != len(self._forces):
+            raise ValueError(f"state has {n} GMS elements, the joint {len(self._forces)}")
+        (_, _, q, v, z, h_sub, stuck, direction, tau, tau_load, _) = state[:11]
+        self._q, self._v, self._z, self._h_sub = float(q), float(v), float(z), float(h_sub)
+        self._stuck, self._direction = bool(stuck), int(direction)
+        self.tau, self.tau_load = float(tau), float(tau_load)
+        self._forces = [float(x) for x in state[11:11 + n]]
+        self._slipping = [bool(x) for x in state[11 + n:]]
+        self._update_outputs()
+
+    # ------------------------------------------------------------------- step
+    def step(self, h: float) -> None:
+        """Advance from t to t + h with tau and tau_load held.
+
+        Afterwards the outputs belong to t + h; qdd is the acceleration at t + h with
+        the held inputs.
+
+        Parameters
+        ----------
+        h : float
+            Communication step [s], > 0 (any size; internal sub-steps adapt).
+        """
+        if not 0.0 < h < math.inf:
+            raise ValueError(f"h = {h!r} is out of range: the communication step must be finite and > 0 s")
+        tau_app = self.tau + self.tau_load
+        if not -math.inf < tau_app < math.inf:
+            raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
+        if self._law == LUGRE:
+            q, v, z, self._h_sub, self.n_substeps, self.n_rejected = integrator.lugre_advance(
+                self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants)
+            self._q = q
+            self._v = v
+            self._z = z
+            # Outputs inline (this is the hot path): F = sigma0 z + sigma1 z' + sigma2 v.
+            c = self._constants
+            s0 = c[1]
+            if v >= 0.0:
+                g = c[4] + c[5] * math.exp(-(v * c[8]) ** c[9])
+                zd = v - s0 * v / g * z
+            else:
+                g = c[6] + c[7] * math.exp(-(-v * c[8]) ** c[9])
+                zd = v + s0 * v / g * z
+            F = s0 * z + c[2] * zd + c[3] * v
+            self.q = q
+            self.qd = v
+            self.qdd = (tau_app - F) * c[0]
+            self.friction_torque = F
+            self.bristle_state = z
+            r = self._resolution
+            self.q_measured = q if r == 0.0 else r * math.floor(q / r + 0.5)
+            return
+        if self._law in (DAHL, LOCAL_TS):
+            (self._q, self._v, self._z, self._h_sub, self.n_substeps,
+             self.n_rejected) = integrator.bristle_advance(
+                self._q, self._v, self._z, self._h_sub, h, tau_app, BRISTLE_RATES[self._law], self._p,
+                self._kinks)
+        elif self._law == STATIC:
+            (self._q, self._v, self._stuck, self._direction, self._h_sub, self.n_substeps,
+             self.n_rejected) = integrator.static_advance(
+                self._q, self._v, self._stuck, self._direction, self._h_sub, h, tau_app, self._p)
+        else:
+            (self._q, self._v, self._h_sub, self.n_substeps,
+             self.n_rejected) = integrator.gms_advance(
+                self._q, self._v, self._forces, self._slipping, self._h_sub, h, tau_app, self._p)
+        self._update_outputs()
+
+    # ---------------------------------------------------------------- outputs
+    def _friction_now(self, tau_app):
+        """Friction torque [N.m] at the current state with the applied torque tau_app."""
+        p = self._p
+        v = self._v
+        if self._law in BRISTLE_RATES:
+            return BRISTLE_RATES[self._law](v, self._z, tau_app, p)[6]
+        if self._law == STATIC:
+            return static_friction(v, self._stuck, self._direction, tau_app, p)
+        return math.fsum(self._forces) + p.sigma2 * v
+
+    def _update_outputs(self):
+        p = self._p
+        tau_app = self.tau + self.tau_load
+        F = self._friction_now(tau_app)
+        self.q = self._q
+        self.qd = self._v
+        self.qdd = 0.0 if (self._law == STATIC and self._stuck) else (tau_app - F) / p.J
+        self.friction_torque = F
+        if self._law == GMS:
+            self.bristle_state = math.fsum(self._forces) / p.sigma0
+        elif self._law == STATIC:
+            self.bristle_state = 0.0
+        else:
+            self.bristle_state = self._z
+        r = self._resolution
+        self.q_measured = self._q if r == 0.0 else r * math.floor(self._q / r + 0.5)
