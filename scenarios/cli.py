@@ -10,7 +10,7 @@ import sys
 import time
 import traceback
 
-from . import bundled_scenarios
+from . import bundled_scenarios, design, identify
 from .scenario import ORDERINGS, ScenarioError, _closest, load
 
 __all__ = ["main", "format_table"]
@@ -47,6 +47,16 @@ def _parser():
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--verbose", action="store_true", help="print every FMU log message, not only warnings")
     run.set_defaults(handler=_run)
+
+    identify_parser = commands.add_parser(
+        "identify", parents=[common], help="identify the friction model on a plant FMU (method.md section 5)")
+    identify.add_arguments(identify_parser)
+    identify_parser.set_defaults(handler=identify.run)
+
+    design_parser = commands.add_parser(
+        "design", parents=[common], help="check or choose the observer gains by local stability (method.md section 3)")
+    design.add_arguments(design_parser)
+    design_parser.set_defaults(handler=design.run)
     return parser
 
 

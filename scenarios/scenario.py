@@ -97,6 +97,9 @@ EXPERIMENT_KEYS = {
 COMPONENT_KEYS = {
     "fmu": 'fmu = "FrictionJoint" (a servo-cosim FMU) or fmu = "path/to/model.fmu"',
     "parameters": "a table of parameter values, e.g. parameters = { J = 0.001 }",
+    "parameters_file": ('parameters_file = "parameters/identified_default.toml", a file written by '
+                        '`servo-cosim identify` or `design`, relative to the scenario file (else to the '
+                        'bundled scenarios folder)'),
 }
 CONNECTION_KEYS = {
     "from": 'from = "component.output"',
@@ -442,9 +445,30 @@ def _components(check, table):
         check.name(name, key, "a component name")
         check.table(body, key, COMPONENT_KEYS, required=("fmu",))
         fmu = check.string(body["fmu"], f"{key}.fmu", COMPONENT_KEYS["fmu"])
-        parameters = _values(check, body.get("parameters", {}), f"{key}.parameters")
+        parameters = {}
+        if "parameters_file" in body:
+            # the file's values first; the explicit parameters table wins over them
+            parameters.update(_parameter_file(check, body["parameters_file"], f"{key}.parameters_file"))
+        parameters.update(_values(check, body.get("parameters", {}), f"{key}.parameters"))
         components[name] = Component(name, fmu, parameters)
     return components
+
+
+def _parameter_file(check, relative, key):
+    """Values of an identified/designed parameter file, by FMI name (arrays expanded)."""
+    from .identify import load_parameter_file  # numpy-based design tools: load only when used
+
+    from . import BUNDLED_DIR
+
+    relative = check.string(relative, key, COMPONENT_KEYS["parameters_file"])
+    base = Path(check.path).parent if check.path is not None else Path.cwd()
+    path = base / relative
+    if not path.exists() and (BUNDLED_DIR / relative).exists():
+        path = BUNDLED_DIR / relative  # a copy of a bundled scenario keeps its bundled parameter file
+    try:
+        return load_parameter_file(path)
+    except ValueError as error:
+        check.fail(key, str(error))
 
 
 def _values(check, table, key):
