@@ -14,7 +14,8 @@ error that names it and lists the allowed keys)::
 
     [components.controller]               # declared order = Gauss-Seidel order
     fmu = "FuzzyFrictionController"       # a servo-cosim FMU, or a path "x.fmu"
-    parameters = { mode = 3, K = 0.1 }    # parameters and input start values
+    parameters_file = "parameters/identified_default.toml"  # optional: from identify/design
+    parameters = { mode = 3, K = 0.1 }    # parameters and input start values (win over the file)
 
     [[connections]]
     from = "controller.tau"               # an output
