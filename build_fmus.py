@@ -5,8 +5,10 @@ Usage::
     python build_fmus.py [--dest DIR] [NAME ...]
 
 Each FMU is a pythonfmu slave from ``fmu_src/`` bundled with the core package
-it wraps and with ``fmu_src/core_slave.py``. pythonfmu writes no units, so
-after building, the SI unit of every Real variable (taken from the same core
+it wraps and with ``fmu_src/core_slave.py``; its linux64 binary is our native
+layer (``fmu_src/native/``, compiled with gcc), which loads libpython and
+forwards every FMI call to pythonfmu's binary, so C hosts can load the FMU.
+pythonfmu writes no units, so after building, the SI unit of every Real variable (taken from the same core
 declarations the slave registers) is written into ``modelDescription.xml``
 together with the ``UnitDefinitions`` in base units, and the outputs are
 declared free of direct feedthrough.
@@ -19,6 +21,9 @@ import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
+
+from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
+from fmu_src.native_layer import NativeLayerError, add_native_layer
 
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "dist"
@@ -62,7 +67,7 @@ def sources_of(name):
     list of pathlib.Path
     """
     script, package = FMUS[name]
-    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve()]
+    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES]
     files += sorted((ROOT / package).rglob("*.py"))
     return files
 
@@ -187,6 +192,9 @@ def build(names=None, dest=DIST):
                 canBeInstantiatedOnlyOncePerProcess="false",
             )
             annotate_model_description(Path(fmu), name)
+            # after the annotation, which rewrites the archive (and would drop the
+            # binary's file mode): our native layer becomes the linux64 binary
+            add_native_layer(Path(fmu), name)
             target = dest / f"{name}.fmu"
             Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
         built.append(target)
@@ -201,7 +209,7 @@ def main(argv=None):
     try:
         for path in build(args.names or None, args.dest):
             print(f"built {path}")
-    except ValueError as error:
+    except (ValueError, NativeLayerError) as error:
         parser.error(str(error))
 
 

@@ -77,7 +77,12 @@ def _build(args):
     if unknown:
         raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{_closest(unknown[0], build_fmus.FMUS)}; "
                                         f"choose from {', '.join(build_fmus.FMUS)}")
-    for path in build_fmus.build(args.names or None, dest):
+    try:
+        built = build_fmus.build(args.names or None, dest)
+    except build_fmus.NativeLayerError as error:  # e.g. no gcc: the message names the fix
+        print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    for path in built:
         print(f"built {path}")
     return EXIT_OK
 
