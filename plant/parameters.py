@@ -131,9 +131,9 @@ class JointParameters:
         "N.m/s", "GMS attraction rate C of the slip law F_i' = sgn(v) C (a_i - F_i/s(v)), s(v) = sgn(v) g(v)"))
     rel_tol: float = field(default=1e-6, metadata=_meta(
         "1", "Relative local error tolerance of the internal integrator"))
-    abs_tol_q: float = field(default=3e-10, metadata=_meta(
+    abs_tol_q: float = field(default=1e-11, metadata=_meta(
         "rad", "Absolute local error tolerance on q, also used for z (GMS element forces: abs_tol_q * sigma0)"))
-    abs_tol_qd: float = field(default=3e-8, metadata=_meta(
+    abs_tol_qd: float = field(default=1e-9, metadata=_meta(
         "rad/s", "Absolute local error tolerance on qd"))
 
     def validate(self) -> None:
