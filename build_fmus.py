@@ -190,6 +190,10 @@ def build(names=None, dest=DIST):
                 needsExecutionTool="true",
                 canHandleVariableCommunicationStepSize="true",
                 canBeInstantiatedOnlyOncePerProcess="false",
+                # true: fmu_src/core_slave.py saves and restores the complete state
+                # (parameters, inputs, the cores' integrator and observer state) as JSON
+                canGetAndSetFMUstate="true",
+                canSerializeFMUstate="true",
             )
             annotate_model_description(Path(fmu), name)
             # after the annotation, which rewrites the archive (and would drop the

@@ -85,6 +85,10 @@ import math
 from .laws import ramp_filter_step, ramp_weight
 from .parameters import ControllerParameters
 
+# Largest communication step [s] the controller accepts: it is a 1 kHz servo law, and
+# a step of seconds is a mistake (a time in ms given as s) rather than a request.
+MAX_COMMUNICATION_STEP = 1.0
+
 __all__ = ["FuzzyFrictionController"]
 
 _STATE_VERSION = 1
@@ -196,6 +200,14 @@ class FuzzyFrictionController:
 
     # -- one sample ---------------------------------------------------------
 
+    def _non_finite_input(self):
+        """The message for inputs whose sum is not finite (see :meth:`step`)."""
+        values = [(name, getattr(self, name)) for name, *_ in self.INPUTS]
+        bad = [f"{name} = {value!r}" for name, value in values if not math.isfinite(value)]
+        if not bad:  # all finite, but their sum overflows
+            bad = [f"{name} = {value!r}" for name, value in values]
+        return f"{', '.join(bad)}: out of range, the inputs must be finite"
+
     def _stribeck(self, v):
         """Controller's own Stribeck level g(v) [N.m]."""
         if v >= 0.0:
@@ -208,25 +220,39 @@ class FuzzyFrictionController:
         Parameters
         ----------
         h : float
-            Communication step [s], >= 0.
+            Communication step [s], 0 < h <= MAX_COMMUNICATION_STEP.
+
+        Raises
+        ------
+        ValueError
+            If h or an input is out of range (not finite).
+        FloatingPointError
+            If the torque or the estimate overflows. A step is all or nothing: when
+            it raises, the controller is left exactly as it was before the call.
         """
+        if not 0.0 < h <= MAX_COMMUNICATION_STEP:
+            raise ValueError(f"h = {h!r} is out of range: the communication step must be > 0 and "
+                             f"<= {MAX_COMMUNICATION_STEP} s")
+        # A sum is finite only when every term is (a NaN or an inf term propagates).
+        if not -math.inf < self.q_ref + self.qd_ref + self.qdd_ref + self.q + self.qd < math.inf:
+            raise ValueError(self._non_finite_input())
         if not self._configured:
             self.reset()
         q = self.q
+        # Internal state is computed into locals and committed at the end.
+        filter_x, filter_started = self._filter_x, self._filter_started
+        u_prev, ramp_gain, z_next = self._u_prev, self._ramp_gain, self._z_next
         if self._velocity_source == 1:
             v = self.qd
         else:
             wc = self._wc
-            if self._filter_started:
+            if filter_started:
                 if self._h_prev > 0.0:
-                    self._filter_x = ramp_filter_step(self._filter_x, self._q_prev, q, wc, self._h_prev)
+                    filter_x = ramp_filter_step(filter_x, self._q_prev, q, wc, self._h_prev)
             else:
-                self._filter_x = q  # start at rest
-                self._filter_started = True
-            v = wc * (q - self._filter_x)
-            self._q_prev = q
-            self._h_prev = h
-        self.velocity = v
+                filter_x = q  # start at rest
+                filter_started = True
+            v = wc * (q - filter_x)
 
         e = self.q_ref - q
         r = self.qd_ref - v + self._lambda * e
@@ -252,11 +278,11 @@ class FuzzyFrictionController:
                     a = self._rule_alpha[k] + w * self._alpha_slope[k]
                     gain = self._rule_gain[k] + w * self._gain_slope[k]
                 u = v + gain * r
-            z_hat = self._z_next
+            z_hat = z_next
             if self._ramp:
                 # Complete the previous step for an input linear between samples.
-                z_hat += self._ramp_gain * (u - self._u_prev)
-                self._u_prev = u
+                z_hat += ramp_gain * (u - u_prev)
+                u_prev = u
             x = a * h
             if x == 0.0:
                 em1 = 0.0
@@ -265,15 +291,14 @@ class FuzzyFrictionController:
                 em1 = math.expm1(x)
                 phi = em1 / a
             z_next = z_hat + em1 * z_hat + phi * u
-            self._z_next = z_next
-            if self._ramp and h > 0.0:
+            if self._ramp:
                 # Compensate the model's mean friction over the hold interval.
                 c2 = h * ramp_weight(x)
-                self._ramp_gain = c2
+                ramp_gain = c2
                 z_comp = (phi / h) * z_hat + c2 * u
                 rate = (z_next - z_hat) / h
             else:
-                self._ramp_gain = 0.0
+                ramp_gain = 0.0
                 z_comp = z_hat
                 rate = a * z_hat + u
             if mode == 5:
@@ -281,7 +306,7 @@ class FuzzyFrictionController:
             else:
                 friction = self._sigma0 * z_comp + self._d0 * v
         elif mode == 4:
-            z_hat = self._z_next
+            z_hat = z_next
             v_ref = self.qd_ref
             if v_ref > 0.0:
                 friction = self._stribeck(v_ref) + self._sigma2 * v_ref
@@ -290,7 +315,7 @@ class FuzzyFrictionController:
             else:
                 friction = 0.0
         else:  # mode 1
-            z_hat = self._z_next
+            z_hat = z_next
             friction = 0.0
         tau += friction
         tau_max = self._tau_max
@@ -299,6 +324,18 @@ class FuzzyFrictionController:
                 tau = tau_max
             elif tau < -tau_max:
                 tau = -tau_max
+        if not -math.inf < tau + z_next + z_hat + friction < math.inf:
+            raise FloatingPointError(
+                f"the controller's torque or friction estimate overflows (tau = {tau!r} N.m, "
+                f"z_hat = {z_hat!r} rad) at q = {q!r} rad, q_ref = {self.q_ref!r} rad: the inputs "
+                f"or the gains are far out of scale")
+        # Commit: nothing above changed the controller.
+        self._filter_x, self._filter_started = filter_x, filter_started
+        if self._velocity_source != 1:
+            self._q_prev = q
+            self._h_prev = h
+        self._u_prev, self._ramp_gain, self._z_next = u_prev, ramp_gain, z_next
+        self.velocity = v
         self.tau = tau
         self.z_hat = z_hat
         self.friction_estimate = friction

@@ -161,6 +161,7 @@ class ControllerParameters:
             index), its value and the allowed range.
         """
         def fail(name, value, allowed):
+            name = name.replace("lambda_", "lambda")  # the name users see (FMI, scenario files)
             raise ValueError(f"ControllerParameters: {name} = {value!r} is invalid; allowed: {allowed}")
 
         for f in fields(self):

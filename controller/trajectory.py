@@ -64,6 +64,20 @@ DEFAULT_SEGMENT_VELOCITY = (0.001, -0.001, 0.002, -0.002, 0.005, -0.005, 0.01, -
                             0.02, -0.02, 0.05, -0.05, 0.1, -0.1, 0.2, -0.2)
 
 
+# Largest communication step [s]: the reference feeds a 1 kHz servo loop, and a step
+# of seconds is a mistake (a time in ms given as s) rather than a request.
+MAX_COMMUNICATION_STEP = 1.0
+
+# The parameters each profile's outputs depend on (named when an output is not finite).
+_PROFILE_PARAMETERS = {
+    1: ("amplitude", "frequency", "envelope_ratio", "offset"),
+    2: ("amplitude", "frequency", "offset"),
+    3: ("segment_velocity", "segment_duration", "transition_time", "offset"),
+    4: ("torque_amplitude", "torque_period", "offset"),
+    5: ("step_height", "offset"),
+}
+
+
 def _meta(unit, description, size=None):
     meta = {"unit": unit, "description": description}
     if size is not None:
@@ -312,16 +326,45 @@ class ReferenceTrajectory:
         self._configure()
         self.time = start_time
         self._carry = 0.0
-        self.q_ref, self.qd_ref, self.qdd_ref, self.tau_ref = self.evaluate(start_time)
+        self.q_ref, self.qd_ref, self.qdd_ref, self.tau_ref = self._finite_outputs(start_time)
 
     def step(self, h):
-        """Advance time by ``h`` [s]; the outputs then belong to the new time."""
+        """Advance time by ``h`` [s]; the outputs then belong to the new time.
+
+        Parameters
+        ----------
+        h : float
+            Communication step [s], 0 < h <= MAX_COMMUNICATION_STEP.
+
+        Raises
+        ------
+        ValueError
+            If h is out of range.
+        FloatingPointError
+            If an output is not finite (parameters far out of scale). A step is all
+            or nothing: when it raises, the state is as before the call.
+        """
+        if not 0.0 < h <= MAX_COMMUNICATION_STEP:
+            raise ValueError(f"h = {h!r} is out of range: the communication step must be > 0 and "
+                             f"<= {MAX_COMMUNICATION_STEP} s")
         # Kahan summation: the rounding of each addition is carried to the next.
         y = h - self._carry
         t = self.time + y
+        outputs = self._finite_outputs(t)
         self._carry = (t - self.time) - y
         self.time = t
-        self.q_ref, self.qd_ref, self.qdd_ref, self.tau_ref = self.evaluate(t)
+        self.q_ref, self.qd_ref, self.qdd_ref, self.tau_ref = outputs
+
+    def _finite_outputs(self, t):
+        """:meth:`evaluate` at ``t``, raising FloatingPointError when an output is not finite."""
+        outputs = self.evaluate(t)
+        if not -math.inf < sum(outputs) < math.inf:
+            p = self.parameters
+            used = ", ".join(f"{name} = {getattr(p, name)!r}" for name in _PROFILE_PARAMETERS[self._profile])
+            raise FloatingPointError(
+                f"ReferenceTrajectory: the outputs at t = {t!r} s are not finite {tuple(outputs)!r}; "
+                f"profile {self._profile} uses {used}: bring them to a physical scale")
+        return outputs
 
     def get_state(self):
         """Time, carry and outputs as a flat JSON-serializable tuple."""

@@ -18,9 +18,11 @@ This module runs inside the FMUs: standard library and pythonfmu only.
 """
 from dataclasses import dataclass, fields
 from functools import partial
+import json
 from typing import Optional
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
 
 
 # pythonfmu 0.7 re-executes the slave module at every fmi2Instantiate to find the
@@ -115,14 +117,28 @@ def variable_specs(core_class, parameters_class):
     return specs
 
 
+# Marks a serialized FMU state as one of ours (see CoreSlave._get_fmu_state).
+STATE_FORMAT = "servo-cosim FMU state 1"
+
+
 class CoreSlave(Fmi2Slave):
     """pythonfmu slave that exposes one core object; subclasses name the core.
 
     A subclass sets ``core_class``, ``parameters_class`` and the FMU's
     ``description``; its class name is the FMU's model identifier. The slave
     holds no physics: parameters are written into ``core.parameters``, inputs
-    into core attributes, ``core.reset()`` runs when initialization ends and
-    ``core.step(h)`` on every doStep.
+    into core attributes, the core starts (:meth:`_start_core`) when
+    initialization ends and ``core.step(h)`` runs on every doStep.
+
+    Errors. A user mistake (an invalid parameter, a non-finite input, a bad
+    step size, a call out of order) must not raise: pythonfmu turns any Python
+    exception into fmi2Fatal, which tells the host that every instance is
+    corrupt. The slave logs the mistake with status Error instead
+    (:meth:`_refuse`) and returns normally; the FMU's native layer
+    (fmu_src/native/fmi2_layer.c) returns fmi2Error for that call and keeps the
+    instance in the error state until fmi2Reset or fmi2SetFMUstate. A refused
+    doStep leaves the core exactly as it was (the cores' steps are all or
+    nothing), so a host can restore a saved state and go on.
     """
 
     core_class = None
@@ -134,16 +150,25 @@ class CoreSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.start_time = 0.0
         self.core = self.core_class(self.parameters_class())
+        self._initialized = False  # between fmi2ExitInitializationMode and fmi2Terminate
+        self._terminated = False
         # value reference -> getter / setter, per FMI type: the get/set calls of
-        # every communication step go straight to them (see get_real).
+        # every communication step go straight to them (see get_real). Inputs
+        # can always be set; parameters only before initialization ends.
         self._getters = {"Real": {}, "Integer": {}}
-        self._setters = {"Real": {}, "Integer": {}}
+        self._input_setters = {"Real": {}, "Integer": {}}
+        self._parameter_setters = {"Real": {}, "Integer": {}}
+        self._names = {}
         for spec in variable_specs(self.core_class, self.parameters_class):
             variable = self._fmi_variable(spec)
             self.register_variable(variable)
-            self._getters[spec.type_name][variable.value_reference] = variable.getter
-            if variable.setter is not None:
-                self._setters[spec.type_name][variable.value_reference] = variable.setter
+            vr = variable.value_reference
+            self._names[vr] = spec.name
+            self._getters[spec.type_name][vr] = variable.getter
+            if spec.causality == "input":
+                self._input_setters[spec.type_name][vr] = variable.setter
+            elif spec.causality == "parameter":
+                self._parameter_setters[spec.type_name][vr] = variable.setter
 
     def _fmi_variable(self, spec):
         """Build the pythonfmu variable for ``spec`` with its getter and setter.
@@ -178,9 +203,16 @@ class CoreSlave(Fmi2Slave):
             spec.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
             description=spec.description, getter=getter, setter=setter)
 
-    def _not_a_variable(self, type_name, missing):
-        return TypeError(f"{self.modelName}: value reference {missing.args[0]} is not a "
-                         f"{type_name} variable that can be accessed this way")
+    # -- errors -------------------------------------------------------------
+
+    def _refuse(self, function, problem):
+        """Report a user error of ``function`` (an FMI function name) without raising.
+
+        Logged with status Error, which the native layer turns into fmi2Error.
+        """
+        self.log(f"{self.modelName} '{self.instance_name}': {function}: {problem}", Fmi2Status.error)
+
+    # -- get / set ----------------------------------------------------------
 
     # pythonfmu's own get/set check every variable's type on every call; these
     # read the prebuilt tables instead (same values, about half the cost).
@@ -188,38 +220,174 @@ class CoreSlave(Fmi2Slave):
         getters = self._getters["Real"]
         try:
             return [getters[vr]() for vr in vrs]
-        except KeyError as missing:
-            raise self._not_a_variable("Real", missing) from None
+        except KeyError:
+            return self._get_slowly("Real", vrs, 0.0)
 
     def get_integer(self, vrs):
         getters = self._getters["Integer"]
         try:
             return [getters[vr]() for vr in vrs]
-        except KeyError as missing:
-            raise self._not_a_variable("Integer", missing) from None
+        except KeyError:
+            return self._get_slowly("Integer", vrs, 0)
+
+    def _get_slowly(self, type_name, vrs, placeholder):
+        """Values of ``vrs`` one by one, refusing value references that are not ``type_name``."""
+        getters = self._getters[type_name]
+        values = []
+        for vr in vrs:
+            if vr in getters:
+                values.append(getters[vr]())
+            else:
+                self._refuse(f"fmi2Get{type_name}", self._not_a_variable(type_name, vr))
+                values.append(placeholder)
+        return values
 
     def set_real(self, vrs, values):
-        setters = self._setters["Real"]
+        setters = self._input_setters["Real"]
         try:
             for vr, value in zip(vrs, values):
                 setters[vr](value)
-        except KeyError as missing:
-            raise self._not_a_variable("Real", missing) from None
+        except KeyError:
+            self._set_slowly("Real", vrs, values)
 
     def set_integer(self, vrs, values):
-        setters = self._setters["Integer"]
+        setters = self._input_setters["Integer"]
         try:
             for vr, value in zip(vrs, values):
                 setters[vr](int(value))
-        except KeyError as missing:
-            raise self._not_a_variable("Integer", missing) from None
+        except KeyError:
+            self._set_slowly("Integer", vrs, values)
+
+    def _set_slowly(self, type_name, vrs, values):
+        """Set ``vrs`` one by one: parameters only before initialization ends."""
+        inputs = self._input_setters[type_name]
+        parameters = self._parameter_setters[type_name]
+        convert = float if type_name == "Real" else int
+        function = f"fmi2Set{type_name}"
+        for vr, value in zip(vrs, values):
+            if vr in inputs:
+                inputs[vr](convert(value))
+            elif vr not in parameters:
+                self._refuse(function, self._not_a_variable(type_name, vr))
+            elif self._initialized or self._terminated:
+                self._refuse(function, f"{self._names[vr]} is a fixed parameter: set it before "
+                                       f"fmi2ExitInitializationMode (after fmi2Reset to change it)")
+            else:
+                parameters[vr](convert(value))
+
+    def _not_a_variable(self, type_name, vr):
+        if vr in self._names:
+            return (f"value reference {vr} ({self._names[vr]}) is not a {type_name} variable that "
+                    f"can be accessed this way; see modelDescription.xml for its type and causality")
+        return f"value reference {vr} is not a variable of this FMU; see modelDescription.xml"
+
+    # -- life cycle -----------------------------------------------------------
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.start_time = start_time
 
-    def exit_initialization_mode(self):
+    def _start_core(self):
+        """Validate the parameters and put the core in its initial state (may raise ValueError)."""
         self.core.reset()
 
+    def exit_initialization_mode(self):
+        if self._initialized or self._terminated:
+            self._refuse("fmi2ExitInitializationMode", "called twice; call fmi2Reset to start again")
+            return
+        try:
+            self._start_core()
+        except (ValueError, ArithmeticError) as problem:
+            self._refuse("fmi2ExitInitializationMode",
+                         f"{problem}. Set a valid value, then fmi2Reset and initialize again")
+            return
+        self._initialized = True
+
     def do_step(self, current_time, step_size):
-        self.core.step(step_size)
+        if not self._initialized:
+            self._refuse("fmi2DoStep", "called before fmi2ExitInitializationMode or after fmi2Terminate")
+            return True  # a falsy return would mean fmi2Discard
+        try:
+            self.core.step(step_size)
+        except (ValueError, ArithmeticError) as problem:
+            self._refuse("fmi2DoStep", f"at t = {current_time!r} s, refused and the state kept as it "
+                                       f"was: {problem}")
         return True
+
+    def terminate(self):
+        self._initialized = False
+        self._terminated = True
+
+    # -- FMU state (fmi2GetFMUstate / fmi2SetFMUstate and their serialization) ---
+
+    def _get_fmu_state(self):
+        """Everything needed to continue exactly: parameters, inputs and the core's internal state.
+
+        A plain dict of JSON values (pythonfmu serializes it with ``json``),
+        including the core's integrator and observer state from
+        ``core.get_state()``.
+        """
+        parameters = {f.name: _copied(getattr(self.core.parameters, f.name))
+                      for f in fields(self.parameters_class)}
+        return {
+            "format": STATE_FORMAT,
+            "model": self.modelName,
+            "initialized": self._initialized,
+            "terminated": self._terminated,
+            "start_time": self.start_time,
+            "parameters": parameters,
+            "inputs": {name: getattr(self.core, name) for name, *_ in self.core_class.INPUTS},
+            "core": list(self.core.get_state()) if self._initialized else None,
+        }
+
+    def _set_fmu_state(self, state):
+        problem = _state_problem(state, self.modelName)
+        if problem:
+            self._refuse("fmi2SetFMUstate", problem)
+            return
+        kept = self._get_fmu_state()
+        try:
+            self._restore(state)
+        except (ValueError, TypeError, KeyError, AttributeError, ArithmeticError) as error:
+            self._restore(kept)
+            self._refuse("fmi2SetFMUstate", f"the state does not fit this instance ({error}); "
+                                            f"nothing was changed")
+
+    def _restore(self, state):
+        parameters = self.core.parameters
+        for name, value in state["parameters"].items():
+            current = getattr(parameters, name)
+            if isinstance(current, list):
+                current[:] = value  # in place: the FMI accessors hold this list
+            else:
+                setattr(parameters, name, value)
+        self.start_time = state["start_time"]
+        if state["initialized"]:
+            self._start_core()
+            self.core.set_state(state["core"])
+        for name, value in state["inputs"].items():
+            setattr(self.core, name, value)
+        self._initialized = state["initialized"]
+        self._terminated = state["terminated"]
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        # pythonfmu calls this without an instance, and an exception here would be
+        # fmi2Fatal: undecodable bytes become a state that _set_fmu_state refuses.
+        try:
+            return json.loads(data.decode("utf-8"))
+        except ValueError as error:  # UnicodeDecodeError and JSONDecodeError included
+            return {"format": None, "problem": f"the serialized state cannot be read ({error})"}
+
+
+def _copied(value):
+    return list(value) if isinstance(value, list) else value
+
+
+def _state_problem(state, model):
+    """Why ``state`` is not a state of FMU ``model``, or None."""
+    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+        detail = state.get("problem") if isinstance(state, dict) else None
+        return detail or "not a servo-cosim FMU state"
+    if state.get("model") != model:
+        return f"a state of {state.get('model')}, not of {model}"
+    return None

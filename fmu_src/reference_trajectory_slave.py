@@ -22,6 +22,6 @@ class ReferenceTrajectory(CoreSlave):
     description = "Reference trajectory generator (paper eq. 13 and identification profiles)"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=100.0, step_size=0.001)
 
-    def exit_initialization_mode(self):
+    def _start_core(self):
         # The profile is a function of absolute time: start where the experiment starts.
         self.core.reset(self.start_time)

@@ -78,6 +78,20 @@ KINK_AIM_LIMIT = 0.98
 KINK_MIN_STEP = 1e-12  # [s]
 KINK_MIN_RETAKE = 2e-12  # [s]
 H_MIN = 1e-14  # [s] a sub-step below this raises FloatingPointError (never seen)
+# Accepted sub-steps allowed in one communication step. A sound joint at h <= 10 ms
+# needs at most a few hundred; more means the loop has diverged or the parameters give
+# dynamics far faster than the step. Raising then (about 0.2 s of work) keeps a host
+# from hanging in a step that would take hours.
+MAX_SUBSTEPS = 100000
+
+
+def too_many_substeps(h, v):
+    """The error raised when one communication step exceeds :data:`MAX_SUBSTEPS`."""
+    return FloatingPointError(
+        f"the joint needed more than {MAX_SUBSTEPS} internal sub-steps in one communication step "
+        f"of {h!r} s (v = {v:.6g} rad/s): the loop has diverged or the parameters make the "
+        f"joint far faster than the step (check J, sigma0, sigma1); use a smaller step or "
+        f"stabilize the controller")
 
 
 def bristle_constants(p):
@@ -246,6 +260,8 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             z = zn
             left -= hs
             n_acc += 1
+            if n_acc > MAX_SUBSTEPS:
+                raise too_many_substeps(h, v)
             if err < 1e-4:
                 fac = FAC_MAX
             else:
@@ -357,6 +373,8 @@ def bristle_advance(q, v, z, h_sub, h, tau_app, rates, p, kinks=(0.0,)):
             v, z = vn, zn
             left -= hs
             n_acc += 1
+            if n_acc > MAX_SUBSTEPS:
+                raise too_many_substeps(h, v)
             hn = hs * fac
             if hs < h_sub and left <= 0.0:
                 hn = max(h_sub, hn)  # shortened to end on t + h: keep the proposal
@@ -483,6 +501,8 @@ def _hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances):
                 raise FloatingPointError(f"sub-step fell below {H_MIN} s at v = {v}")
             continue
         n_acc += 1
+        if n_acc > MAX_SUBSTEPS:
+            raise too_many_substeps(h, v)
         if switched(v, xs, vn, xn):
             # Bisect the sub-step length for the switch time; keep the state past it.
             lo, hi = 0.0, hs
@@ -557,6 +577,8 @@ def static_advance(q, v, stuck, direction, h_sub, h, tau_app, p):
         covered += dt
         n_acc += na
         n_rej += nr
+        if n_acc > MAX_SUBSTEPS:
+            raise too_many_substeps(h, v)
         if not event:
             break
         if holds:
@@ -614,6 +636,8 @@ def gms_advance(q, v, forces, slipping, h_sub, h, tau_app, p):
         covered += dt
         n_acc += na
         n_rej += nr
+        if n_acc > MAX_SUBSTEPS:
+            raise too_many_substeps(h, v)
         if not event:
             break
         n_events += 1

@@ -14,6 +14,10 @@ _STATE_VERSION = 1  # first entry of get_state(): layout version of the tuple
 
 _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts it at once
 
+# Largest communication step [s] a joint accepts: a servo loop samples at 1 kHz or so,
+# and a step of seconds is a mistake (a time in ms given as s) rather than a request.
+MAX_COMMUNICATION_STEP = 1.0
+
 
 class FrictionJoint:
     """One robot joint ``J q'' = tau + tau_load - F`` with a selectable friction law.
@@ -121,24 +125,32 @@ class FrictionJoint:
         """Advance from t to t + h with tau and tau_load held.
 
         Afterwards the outputs belong to t + h; qdd is the acceleration at t + h with
-        the held inputs.
+        the held inputs. A step is all or nothing: when it raises, the joint is left
+        exactly as it was before the call.
 
         Parameters
         ----------
         h : float
-            Communication step [s], > 0 (any size; internal sub-steps adapt).
+            Communication step [s], 0 < h <= MAX_COMMUNICATION_STEP (internal
+            sub-steps adapt).
+
+        Raises
+        ------
+        ValueError
+            If h or the inputs are out of range (not finite).
+        FloatingPointError
+            If the integration fails: the numbers overflow, or more than
+            ``integrator.MAX_SUBSTEPS`` sub-steps are needed (a diverged loop).
         """
-        if not 0.0 < h < math.inf:
-            raise ValueError(f"h = {h!r} is out of range: the communication step must be finite and > 0 s")
+        if not 0.0 < h <= MAX_COMMUNICATION_STEP:
+            raise ValueError(f"h = {h!r} is out of range: the communication step must be > 0 and "
+                             f"<= {MAX_COMMUNICATION_STEP} s")
         tau_app = self.tau + self.tau_load
         if not -math.inf < tau_app < math.inf:
             raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
         if self._law == LUGRE:
-            q, v, z, self._h_sub, self.n_substeps, self.n_rejected = integrator.lugre_advance(
+            q, v, z, h_sub, n_substeps, n_rejected = integrator.lugre_advance(
                 self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants)
-            self._q = q
-            self._v = v
-            self._z = z
             # Outputs inline (this is the hot path): F = sigma0 z + sigma1 z' + sigma2 v.
             c = self._constants
             s0 = c[1]
@@ -149,28 +161,45 @@ class FrictionJoint:
                 g = c[6] + c[7] * math.exp(-(-v * c[8]) ** c[9])
                 zd = v + s0 * v / g * z
             F = s0 * z + c[2] * zd + c[3] * v
-            self.q = q
-            self.qd = v
-            self.qdd = (tau_app - F) * c[0]
-            self.friction_torque = F
-            self.bristle_state = z
+            qdd = (tau_app - F) * c[0]
+            if not -math.inf < qdd < math.inf:  # F is finite when qdd is
+                raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "
+                                         f"tau + tau_load = {tau_app!r} N.m")
             r = self._resolution
-            self.q_measured = q if r == 0.0 else r * math.floor(q / r + 0.5)
+            q_measured = q if r == 0.0 else r * math.floor(q / r + 0.5)
+            # Commit: nothing above changed the joint.
+            self._q = self.q = q
+            self._v = self.qd = v
+            self._z = self.bristle_state = z
+            self._h_sub = h_sub
+            self.n_substeps = n_substeps
+            self.n_rejected = n_rejected
+            self.qdd = qdd
+            self.friction_torque = F
+            self.q_measured = q_measured
             return
-        if self._law in (DAHL, LOCAL_TS):
-            (self._q, self._v, self._z, self._h_sub, self.n_substeps,
-             self.n_rejected) = integrator.bristle_advance(
-                self._q, self._v, self._z, self._h_sub, h, tau_app, BRISTLE_RATES[self._law], self._p,
-                self._kinks)
-        elif self._law == STATIC:
-            (self._q, self._v, self._stuck, self._direction, self._h_sub, self.n_substeps,
-             self.n_rejected) = integrator.static_advance(
-                self._q, self._v, self._stuck, self._direction, self._h_sub, h, tau_app, self._p)
-        else:
-            (self._q, self._v, self._h_sub, self.n_substeps,
-             self.n_rejected) = integrator.gms_advance(
-                self._q, self._v, self._forces, self._slipping, self._h_sub, h, tau_app, self._p)
-        self._update_outputs()
+        saved = self.get_state()
+        try:
+            if self._law in (DAHL, LOCAL_TS):
+                (self._q, self._v, self._z, self._h_sub, self.n_substeps,
+                 self.n_rejected) = integrator.bristle_advance(
+                    self._q, self._v, self._z, self._h_sub, h, tau_app, BRISTLE_RATES[self._law], self._p,
+                    self._kinks)
+            elif self._law == STATIC:
+                (self._q, self._v, self._stuck, self._direction, self._h_sub, self.n_substeps,
+                 self.n_rejected) = integrator.static_advance(
+                    self._q, self._v, self._stuck, self._direction, self._h_sub, h, tau_app, self._p)
+            else:
+                (self._q, self._v, self._h_sub, self.n_substeps,
+                 self.n_rejected) = integrator.gms_advance(
+                    self._q, self._v, self._forces, self._slipping, self._h_sub, h, tau_app, self._p)
+            self._update_outputs()
+            if not -math.inf < self.qdd < math.inf or not -math.inf < self.bristle_state < math.inf:
+                raise FloatingPointError(f"the joint's acceleration overflows at v = {self._v!r} rad/s, "
+                                         f"tau + tau_load = {tau_app!r} N.m")
+        except ArithmeticError:
+            self.set_state(saved)  # also restores the outputs
+            raise
 
     # ---------------------------------------------------------------- outputs
     def _friction_now(self, tau_app):

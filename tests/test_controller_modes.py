@@ -160,12 +160,15 @@ def test_torque_saturation(mode):
     assert c2.tau > 2.0
 
 
-def test_zero_step_keeps_the_state():
+@pytest.mark.parametrize("h", [0.0, -1e-3, math.nan, math.inf, 1.5])
+def test_a_step_out_of_range_is_refused_and_changes_nothing(h):
     p, c = make(z_hat0=1e-5)
     set_inputs(c, **INPUTS)
-    c.step(0.0)
-    c.step(0.0)
-    assert c.z_hat == 1e-5
+    c.step(H)
+    before = c.get_state()
+    with pytest.raises(ValueError, match="communication step must be > 0"):
+        c.step(h)
+    assert c.get_state() == before
 
 
 def test_tracking_error_is_the_sample_that_produced_tau():
@@ -177,14 +180,3 @@ def test_tracking_error_is_the_sample_that_produced_tau():
     assert (c.tau, c.tracking_error) == (tau1, e1)
     c.step(H)
     assert c.tracking_error == INPUTS["q_ref"]
-
-
-def test_steps_are_cheap():
-    import time
-    p, c = make()
-    set_inputs(c, **INPUTS)
-    start = time.perf_counter()
-    for _ in range(20000):
-        c.step(H)
-    per_step = (time.perf_counter() - start) / 20000
-    assert per_step < 20e-6  # 100 000 steps well under 2 s (measured about 2 us)

@@ -1,0 +1,148 @@
+"""Drive one servo-cosim FMU through fmpy and classify every FMI call's status.
+
+Used by the lifecycle and property tests. :class:`Driver` wraps an fmpy
+``FMU2Slave`` whose logger records every message, and turns each call into an
+outcome: ``"ok"``, or ``"error"`` with the messages logged during the call.
+Any other status (Warning, Discard, Fatal) fails the test at once: the FMUs
+promise OK or a clean fmi2Error for every input.
+"""
+import ctypes
+import itertools
+import math
+
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
+
+_libc = ctypes.CDLL(None)
+_libc.calloc.restype = ctypes.c_void_p
+_libc.free.argtypes = (ctypes.c_void_p,)
+_calloc = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
+_free = fmi2CallbackFreeMemoryTYPE(_libc.free)
+
+OK, ERROR = "ok", "error"
+
+# fmpy's logger proxy is one per process: every instance gets the same callbacks,
+# and messages are routed to their Driver by instance name.
+_drivers = {}
+_callbacks = None
+_serial = itertools.count()
+
+
+def _route(environment, instance_name, status, category, message):
+    driver = _drivers.get(instance_name.decode("utf-8", "replace") if instance_name else "")
+    if driver is not None:
+        driver.messages.append((status, message.decode("utf-8", "replace") if message else ""))
+
+
+def _process_callbacks():
+    global _callbacks
+    if _callbacks is None:
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(_route)
+        callbacks.allocateMemory = _calloc
+        callbacks.freeMemory = _free
+        addLoggerProxy(ctypes.byref(callbacks))
+        _callbacks = callbacks
+    return _callbacks
+STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class UnexpectedStatus(AssertionError):
+    """An FMI call ended in a status other than OK or Error."""
+
+
+class Driver:
+    """One instance of an FMU, with named access to its variables.
+
+    Parameters
+    ----------
+    model_description : fmpy.model_description.ModelDescription
+    unzip_dir : str
+        Folder of the extracted FMU.
+    instance_name : str
+    """
+
+    def __init__(self, model_description, unzip_dir, instance_name="probe"):
+        self.md = model_description
+        self.variables = {v.name: v for v in model_description.modelVariables}
+        self.messages = []  # (status, text) of every message logged so far
+        self.instance_name = f"{instance_name}-{next(_serial)}"
+        _drivers[self.instance_name] = self
+        self.slave = FMU2Slave(guid=model_description.guid, unzipDirectory=unzip_dir,
+                               modelIdentifier=model_description.coSimulation.modelIdentifier,
+                               instanceName=self.instance_name)
+        self.slave.instantiate(callbacks=_process_callbacks(), loggingOn=False)
+
+    # -- calls ---------------------------------------------------------------------
+
+    def call(self, function, *args):
+        """Call ``FMU2Slave.<function>(*args)``; return ``(outcome, messages, result)``.
+
+        Raises UnexpectedStatus for any status but OK and Error.
+        """
+        first = len(self.messages)
+        try:
+            result = getattr(self.slave, function)(*args)
+            outcome = OK
+        except FMICallException as failure:
+            if failure.status != 3:
+                raise UnexpectedStatus(
+                    f"{function}{args!r} returned fmi2{STATUS_NAMES.get(failure.status, failure.status)}; "
+                    f"log: {self.messages[first:]}") from None
+            outcome, result = ERROR, None
+        return outcome, [text for _, text in self.messages[first:]], result
+
+    def ok(self, function, *args):
+        """Call and require fmi2OK; return the result."""
+        outcome, messages, result = self.call(function, *args)
+        assert outcome == OK, f"{function}{args!r} failed: {messages}"
+        return result
+
+    def start(self, parameters=(), start_time=0.0):
+        """setupExperiment, enterInitializationMode, set ``parameters`` (name -> value), exit.
+
+        Returns the outcome and messages of fmi2ExitInitializationMode.
+        """
+        self.ok("setupExperiment", None, start_time)
+        self.ok("enterInitializationMode")
+        for name, value in dict(parameters).items():
+            self.ok(*self.setter(name, value))
+        outcome, messages, _ = self.call("exitInitializationMode")
+        return outcome, messages
+
+    # -- variables -------------------------------------------------------------------
+
+    def setter(self, name, value):
+        """The (function, vrs, values) of setting variable ``name``."""
+        variable = self.variables[name]
+        if variable.type == "Integer":
+            return "setInteger", [variable.valueReference], [int(value)]
+        return "setReal", [variable.valueReference], [float(value)]
+
+    def names(self, causality):
+        return [v.name for v in self.md.modelVariables if v.causality == causality]
+
+    def get(self, names):
+        """Values of Real variables ``names`` (list of float)."""
+        return self.ok("getReal", [self.variables[n].valueReference for n in names])
+
+    def outputs(self):
+        return dict(zip(self.names("output"), self.get(self.names("output"))))
+
+    def set_inputs(self, values):
+        """Set inputs (name -> float) in one fmi2SetReal; return the outcome and messages."""
+        names = list(values)
+        outcome, messages, _ = self.call("setReal", [self.variables[n].valueReference for n in names],
+                                         [values[n] for n in names])
+        return outcome, messages
+
+    def free(self):
+        self.slave.terminate()
+        self.slave.freeInstance()
+        del _drivers[self.instance_name]
+
+
+def all_finite(values):
+    return all(math.isfinite(x) for x in values)

@@ -1,0 +1,263 @@
+"""The FMUs' life cycle and their answers to misuse, through fmpy.
+
+Every user mistake ends in fmi2Error with a logged message that names the
+variable and the allowed range, never in fmi2Fatal; a refused doStep leaves
+the instance as it was, so a saved state can be restored and the run goes on;
+reset, several instances and get/set FMU state behave as FMI 2.0 says.
+"""
+import math
+
+import pytest
+from fmpy import extract, read_model_description
+
+import build_fmus
+from fmi_driver import ERROR, OK, Driver, all_finite
+
+H = 1e-3
+
+# Inputs that make each FMU do something non-trivial (reference: none).
+DRIVE = {
+    "FrictionJoint": lambda k: {"tau": 0.07 * math.sin(2 * math.pi * 2.0 * k * H), "tau_load": 0.0},
+    "FuzzyFrictionController": lambda k: {
+        "q_ref": 0.1 * math.sin(k * H), "qd_ref": 0.1 * math.cos(k * H), "qdd_ref": -0.1 * math.sin(k * H),
+        "q": 0.09 * math.sin(k * H), "qd": 0.11 * math.cos(k * H)},
+    "ReferenceTrajectory": lambda k: {},
+}
+# Parameters that reach the internal state a plain run leaves untouched.
+RICH = {
+    "FrictionJoint": [{"friction_model": m} for m in (1, 2, 3, 4, 5)],
+    "FuzzyFrictionController": [
+        {"mode": 3, "velocity_source": 2, "observer_discretization": 2},
+        {"mode": 5, "observer_discretization": 2},
+        {"mode": 4}],
+    "ReferenceTrajectory": [{"profile": 1}, {"profile": 3}],
+}
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    """FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
+    stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
+    if stale:
+        build_fmus.build(stale)
+    out = {}
+    for name in build_fmus.FMUS:
+        path = str(build_fmus.DIST / f"{name}.fmu")
+        out[name] = (read_model_description(path), extract(path, str(tmp_path_factory.mktemp(name))))
+    return out
+
+
+def driver(fmus, name, instance="probe"):
+    return Driver(*fmus[name], instance_name=instance)
+
+
+def run(d, k0, n):
+    """Step ``n`` times from step index k0 with the FMU's drive; return the output rows."""
+    rows = []
+    for k in range(k0, k0 + n):
+        assert d.set_inputs(DRIVE[d.md.modelName](k))[0] == OK if DRIVE[d.md.modelName](k) else True
+        d.ok("doStep", k * H, H)
+        rows.append(d.get(d.names("output")))
+    return rows
+
+
+CASES = [(name, parameters) for name in build_fmus.FMUS for parameters in RICH[name]]
+IDS = [f"{name}-{'-'.join(f'{k}{v}' for k, v in p.items())}" for name, p in CASES]
+
+
+@pytest.mark.parametrize("name, parameters", CASES, ids=IDS)
+def test_restoring_a_saved_state_reproduces_the_continuation_exactly(fmus, name, parameters):
+    d = driver(fmus, name)
+    assert d.start(parameters)[0] == OK
+    run(d, 0, 150)
+    saved = d.ok("getFMUstate")
+    first = run(d, 150, 150)
+    d.ok("setFMUstate", saved)
+    assert run(d, 150, 150) == first
+    # Serialized into bytes and restored in a second, fresh instance.
+    other = driver(fmus, name, "other")
+    other.ok("setFMUstate", other.ok("deSerializeFMUstate", d.ok("serializeFMUstate", saved)))
+    assert run(other, 150, 150) == first
+    d.ok("freeFMUstate", saved)
+    d.free()
+    other.free()
+
+
+@pytest.mark.parametrize("name, parameters", CASES, ids=IDS)
+def test_a_run_after_reset_equals_a_fresh_run(fmus, name, parameters):
+    fresh = driver(fmus, name, "fresh")
+    assert fresh.start(parameters)[0] == OK
+    expected = run(fresh, 0, 120)
+    d = driver(fmus, name)
+    assert d.start({**parameters, **({"J": 0.002} if "J" in d.variables else {})})[0] == OK
+    run(d, 0, 77)
+    d.ok("reset")
+    assert d.start(parameters)[0] == OK
+    assert run(d, 0, 120) == expected
+    fresh.free()
+    d.free()
+
+
+@pytest.mark.parametrize("name", list(build_fmus.FMUS))
+def test_instances_of_one_fmu_do_not_share_state(fmus, name):
+    parameters = RICH[name]
+    solo = []
+    for p in parameters[:2]:
+        d = driver(fmus, name)
+        assert d.start(p)[0] == OK
+        solo.append(run(d, 0, 60))
+        d.free()
+    a, b = driver(fmus, name, "a"), driver(fmus, name, "b")
+    assert a.start(parameters[0])[0] == OK
+    assert b.start(parameters[1])[0] == OK
+    rows_a, rows_b = [], []
+    for k in range(60):  # interleaved, step by step
+        rows_a += run(a, k, 1)
+        rows_b += run(b, k, 1)
+    assert (rows_a, rows_b) == (solo[0], solo[1])
+    a.free()
+    b.free()
+
+
+# (FMU, parameters, fragments the message must contain)
+BAD_PARAMETERS = [
+    ("FrictionJoint", {"J": 0.0}, ["J = 0.0", "> 0"]),
+    ("FrictionJoint", {"J": -1.0}, ["J = -1.0"]),
+    ("FrictionJoint", {"J": math.nan}, ["J = nan", "finite"]),
+    ("FrictionJoint", {"sigma0": math.inf}, ["sigma0 = inf", "finite"]),
+    ("FrictionJoint", {"sigma0": 0.0}, ["sigma0 = 0.0", "> 0"]),
+    ("FrictionJoint", {"Fc_pos": -0.01}, ["Fc_pos = -0.01", ">= 0"]),
+    ("FrictionJoint", {"Fs_neg": 0.01}, ["Fs_neg = 0.01", ">= Fc_neg"]),
+    ("FrictionJoint", {"vs": 0.0}, ["vs = 0.0"]),
+    ("FrictionJoint", {"friction_model": 9}, ["friction_model = 9", "LuGre"]),
+    ("FrictionJoint", {"ts_rule_velocity[3]": -0.5}, ["ts_rule_velocity"]),
+    ("FuzzyFrictionController", {"mode": 0}, ["mode = 0"]),
+    ("FuzzyFrictionController", {"n_rules": 1}, ["n_rules = 1"]),
+    ("FuzzyFrictionController", {"n_rules": 16}, ["n_rules = 16"]),
+    ("FuzzyFrictionController", {"rule_velocity[4]": -0.5}, ["rule_velocity", "increasing"]),
+    ("FuzzyFrictionController", {"K": math.nan}, ["K = nan"]),
+    ("FuzzyFrictionController", {"J": -0.001}, ["J = -0.001"]),
+    ("FuzzyFrictionController", {"Fs_pos": 0.001}, ["Fs_pos = 0.001"]),
+    ("FuzzyFrictionController", {"vs": -0.02}, ["vs = -0.02"]),
+    ("FuzzyFrictionController", {"velocity_source": 3}, ["velocity_source = 3"]),
+    ("ReferenceTrajectory", {"profile": 6}, ["profile = 6"]),
+    ("ReferenceTrajectory", {"frequency": 0.0}, ["frequency = 0.0", "> 0"]),
+    ("ReferenceTrajectory", {"amplitude": math.inf}, ["amplitude = inf"]),
+    ("ReferenceTrajectory", {"n_segments": 0}, ["n_segments = 0"]),
+]
+
+
+@pytest.mark.parametrize("name, parameters, fragments", BAD_PARAMETERS,
+                         ids=[f"{n}-{list(p)[0]}={list(p.values())[0]}" for n, p, _ in BAD_PARAMETERS])
+def test_an_invalid_parameter_is_an_error_that_names_it(fmus, name, parameters, fragments):
+    d = driver(fmus, name)
+    outcome, messages = d.start(parameters)
+    assert outcome == ERROR
+    text = " | ".join(messages)
+    for fragment in fragments:
+        assert fragment in text
+    # The instance stays in the error state until reset, and can still be cleaned up.
+    assert d.call("doStep", 0.0, H)[0] == ERROR
+    assert d.call("terminate")[0] == OK
+    d.ok("reset")
+    assert d.start()[0] == OK
+    run(d, 0, 5)
+    d.free()
+
+
+@pytest.mark.parametrize("name", list(build_fmus.FMUS))
+@pytest.mark.parametrize("h", [0.0, -H, math.nan, math.inf, 5.0])
+def test_a_bad_communication_step_is_refused(fmus, name, h):
+    d = driver(fmus, name)
+    assert d.start()[0] == OK
+    run(d, 0, 3)
+    before = d.outputs()
+    outcome, messages, _ = d.call("doStep", 3 * H, h)
+    assert outcome == ERROR
+    assert any("communication step must be > 0" in m for m in messages)
+    assert d.outputs() == before
+    d.free()
+
+
+NON_FINITE_INPUTS = [(name, variable, value)
+                     for name in ("FrictionJoint", "FuzzyFrictionController")
+                     for variable in DRIVE[name](0)
+                     for value in (math.nan, math.inf, -math.inf)]
+
+
+@pytest.mark.parametrize("name, variable, value", NON_FINITE_INPUTS,
+                         ids=[f"{n}-{v}={x}" for n, v, x in NON_FINITE_INPUTS])
+def test_a_non_finite_input_is_refused_and_a_saved_state_recovers(fmus, name, variable, value):
+    reference = driver(fmus, name, "reference")
+    assert reference.start()[0] == OK
+    expected = run(reference, 0, 40)
+    d = driver(fmus, name)
+    assert d.start()[0] == OK
+    run(d, 0, 20)
+    saved = d.ok("getFMUstate")
+    before = d.outputs()
+    assert d.set_inputs({**DRIVE[name](20), variable: value})[0] == OK
+    outcome, messages, _ = d.call("doStep", 20 * H, H)
+    assert outcome == ERROR
+    assert any(variable in m and "finite" in m for m in messages), messages
+    assert d.outputs() == before  # the refused step changed nothing
+    d.ok("setFMUstate", saved)  # leaves the error state
+    assert run(d, 20, 20) == expected[20:]
+    reference.free()
+    d.free()
+
+
+@pytest.mark.parametrize("name", list(build_fmus.FMUS))
+def test_calls_out_of_order_and_wrong_references_are_errors(fmus, name):
+    d = driver(fmus, name)
+    outcome, messages, _ = d.call("doStep", 0.0, H)
+    assert outcome == ERROR and any("before fmi2ExitInitializationMode" in m for m in messages)
+    d.ok("reset")
+    assert d.start()[0] == OK
+    parameter = d.names("parameter")[0]
+    outcome, messages, _ = d.call(*d.setter(parameter, 1))
+    assert outcome == ERROR and any(f"{parameter} is a fixed parameter" in m for m in messages)
+    d.ok("reset")
+    assert d.start()[0] == OK
+    outcome, messages, _ = d.call("getReal", [99999])
+    assert outcome == ERROR and any("value reference 99999" in m for m in messages)
+    d.ok("reset")
+    assert d.start()[0] == OK
+    integer = next(v for v in d.md.modelVariables if v.type == "Integer")
+    outcome, messages, _ = d.call("setReal", [integer.valueReference], [1.0])
+    assert outcome == ERROR and any(f"({integer.name}) is not a Real variable" in m for m in messages)
+    d.free()
+
+
+def test_a_foreign_or_damaged_state_is_refused_without_harm(fmus):
+    joint = driver(fmus, "FrictionJoint")
+    controller = driver(fmus, "FuzzyFrictionController")
+    assert joint.start()[0] == OK and controller.start()[0] == OK
+    run(joint, 0, 10)
+    before = joint.outputs()
+    foreign = controller.ok("serializeFMUstate", controller.ok("getFMUstate"))
+    outcome, messages, _ = joint.call("setFMUstate", joint.ok("deSerializeFMUstate", foreign))
+    assert outcome == ERROR and any("a state of FuzzyFrictionController" in m for m in messages), messages
+    joint.ok("reset")
+    assert joint.start()[0] == OK
+    outcome, messages, _ = joint.call("setFMUstate", joint.ok("deSerializeFMUstate", b"\xff{not json"))
+    assert outcome == ERROR and any("cannot be read" in m for m in messages)
+    joint.ok("reset")
+    assert joint.start()[0] == OK
+    run(joint, 0, 10)
+    assert joint.outputs() == before
+    joint.free()
+    controller.free()
+
+
+def test_a_step_that_needs_too_many_sub_steps_is_an_error_not_a_hang(fmus):
+    # Tolerances near round-off over a long step: about a million sub-steps would be
+    # needed; the joint gives up after integrator.MAX_SUBSTEPS and keeps its state.
+    d = driver(fmus, "FrictionJoint")
+    assert d.start({"rel_tol": 1e-12, "abs_tol_q": 1e-18, "abs_tol_qd": 1e-18})[0] == OK
+    assert d.set_inputs({"tau": 0.1})[0] == OK
+    before = d.outputs()
+    outcome, messages, _ = d.call("doStep", 0.0, 0.5)
+    assert outcome == ERROR and any("internal sub-steps" in m for m in messages), messages
+    assert d.outputs() == before
+    d.free()
