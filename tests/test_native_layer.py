@@ -407,8 +407,12 @@ def test_c_host_reports_a_missing_libpython(servo_fmus, host, tmp_path):
     md = read_model_description(str(fmu))
     result, rows = run_host(host, extract(str(fmu), str(tmp_path / "unzipped")), md, 1e-3, 1, {}, [2])
     assert result.returncode == 4, result.stderr  # fmi2Instantiate returned NULL
-    assert ("FrictionJoint needs libpython3.99.so.1.0 (Python 3.99) at /nonexistent/lib/libpython3.99.so.1.0: "
-            "install Python 3.99 or rebuild the FMU with `python build_fmus.py`") in result.stderr
+    assert ("FrictionJoint needs CPython 3.99 with its shared library libpython3.99.so.1.0 on the host: "
+            "it could not be loaded from /nonexistent/lib/libpython3.99.so.1.0, nor as libpython3.99.so.1.0 "
+            "or libpython3.99.so from the library search path") in result.stderr
+    assert ("Install CPython 3.99 with its shared library (a build with --enable-shared; Debian/Ubuntu: "
+            "`apt-get install libpython3.99`)") in result.stderr
+    assert "rebuild the FMU with `python build_fmus.py`" in result.stderr
     assert "log Error" in result.stderr
 
 

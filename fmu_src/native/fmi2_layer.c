@@ -165,13 +165,18 @@ static int load_libpython(void)
     }
     const char *name = strrchr(LAYER_LIBPYTHON_PATH, '/');
     name = name ? name + 1 : (LAYER_LIBPYTHON_SONAME[0] ? LAYER_LIBPYTHON_SONAME : "libpython");
+    /* Say what the host lacks (the Python version and its shared library) before what was tried. */
     snprintf(runtime.problem, sizeof runtime.problem,
-             "%s needs %s (Python %s) at %s: install Python %s or rebuild the FMU with "
-             "`python build_fmus.py` (also tried %s on the library search path; dlopen said: %s)",
-             runtime.model_identifier, name, LAYER_PYTHON_VERSION,
-             LAYER_LIBPYTHON_PATH[0] ? LAYER_LIBPYTHON_PATH : "(no path recorded)", LAYER_PYTHON_VERSION,
+             "%s needs CPython %s with its shared library %s on the host: it could not be loaded from "
+             "%s, nor as %s or %s from the library search path (dlopen said: %s). Install CPython %s with its "
+             "shared library (a build with --enable-shared; Debian/Ubuntu: `apt-get install libpython%s`) "
+             "and, if its lib folder is not a standard one, add it to LD_LIBRARY_PATH; or rebuild the FMU "
+             "with `python build_fmus.py` using the host's CPython",
+             runtime.model_identifier, LAYER_PYTHON_VERSION, name,
+             LAYER_LIBPYTHON_PATH[0] ? LAYER_LIBPYTHON_PATH : "(no path recorded)",
              LAYER_LIBPYTHON_SONAME[0] ? LAYER_LIBPYTHON_SONAME : name,
-             first_error[0] ? first_error : "nothing to try");
+             LAYER_LIBPYTHON_LINKNAME[0] ? LAYER_LIBPYTHON_LINKNAME : name,
+             first_error[0] ? first_error : "nothing to try", LAYER_PYTHON_VERSION, LAYER_PYTHON_VERSION);
     return -1;
 }
 
