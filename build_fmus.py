@@ -11,9 +11,12 @@ forwards every FMI call to pythonfmu's binary, so C hosts can load the FMU.
 pythonfmu writes no units, so after building, the SI unit of every Real variable (taken from the same core
 declarations the slave registers) is written into ``modelDescription.xml``
 together with the ``UnitDefinitions`` in base units, and the outputs are
-declared free of direct feedthrough.
+declared free of direct feedthrough. Each FMU gets its HTML page
+(``documentation/index.html``, from ``fmu_src/documentation.py``), written
+also to ``dist/documentation/<name>.html``.
 """
 import argparse
+import ast
 import functools
 import importlib.util
 import sys
@@ -22,8 +25,9 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
+from fmu_src import documentation
+from fmu_src.native_layer import INNER_SUFFIX, PLATFORM, NativeLayerError, add_native_layer, python_runtime
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
-from fmu_src.native_layer import NativeLayerError, add_native_layer
 
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "dist"
@@ -67,15 +71,15 @@ def sources_of(name):
     list of pathlib.Path
     """
     script, package = FMUS[name]
-    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES]
+    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__)]
     files += sorted((ROOT / package).rglob("*.py"))
     return files
 
 
 def is_stale(name, dest=DIST):
-    """True when ``dest/<name>.fmu`` is missing or older than one of its sources."""
+    """True when ``dest/<name>.fmu`` or its page is missing, or older than one of its sources."""
     fmu = Path(dest) / f"{name}.fmu"
-    if not fmu.exists():
+    if not fmu.exists() or not page_path(name, dest).exists():
         return True
     built = fmu.stat().st_mtime
     return any(source.stat().st_mtime > built for source in sources_of(name))
@@ -108,6 +112,37 @@ def variables_of(name):
     return variable_specs(cls.core_class, cls.parameters_class)
 
 
+def fmi_unit(spec):
+    """The unit ``modelDescription.xml`` gets for ``spec``: Real variables only, ``""`` for none."""
+    return spec.unit if spec.type_name == "Real" else ""
+
+
+def start_value(core, spec):
+    """Start value of ``spec`` in a freshly built ``core`` (as pythonfmu reads it at build time)."""
+    if spec.causality == "input":
+        return spec.start
+    value = getattr(core if spec.causality == "output" else core.parameters, spec.attribute)
+    return value if spec.index is None else value[spec.index]
+
+
+def page_path(name, dest=DIST):
+    """Where the documentation page of FMU ``name`` is written next to the FMUs."""
+    return Path(dest) / "documentation" / f"{name}.html"
+
+
+def documentation_page(name):
+    """The HTML page of FMU ``name`` (see ``fmu_src/documentation.py``), from its declarations."""
+    import pythonfmu
+
+    cls = slave_class(name)
+    core = cls.core_class(cls.parameters_class())  # what the slave builds, so its start values
+    variables = [(spec, fmi_unit(spec), start_value(core, spec)) for spec in variables_of(name)]
+    script, _ = FMUS[name]
+    slave_doc = ast.get_docstring(ast.parse((FMU_SRC / script).read_text(encoding="utf-8")))
+    return documentation.render_page(name, cls, slave_doc, variables, python_runtime(),
+                                     pythonfmu.__version__, INNER_SUFFIX, PLATFORM)
+
+
 def annotate_model_description(fmu_path, name):
     """Write units and output dependencies into the FMU's model description.
 
@@ -123,8 +158,7 @@ def annotate_model_description(fmu_path, name):
     name : str
         Model identifier, a key of ``FMUS``.
     """
-    unit_of = {spec.name: spec.unit for spec in variables_of(name)
-               if spec.type_name == "Real" and spec.unit}
+    unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name) if fmi_unit(spec)}
     with zipfile.ZipFile(fmu_path) as archive:
         members = {info.filename: archive.read(info.filename) for info in archive.infolist()}
     root = ElementTree.fromstring(members["modelDescription.xml"])
@@ -184,9 +218,13 @@ def build(names=None, dest=DIST):
     for name in names:
         script, package = FMUS[name]
         with tempfile.TemporaryDirectory(prefix=".build_", dir=dest) as staging:
+            page = documentation_page(name)
+            pages = Path(staging) / "documentation"  # pythonfmu copies it into the FMU's documentation/
+            pages.mkdir()
+            (pages / Path(documentation.PAGE).name).write_text(page, encoding="utf-8")
             fmu = FmuBuilder.build_FMU(
                 FMU_SRC / script, dest=staging,
-                project_files=[ROOT / package, SUPPORT],
+                project_files=[ROOT / package, SUPPORT], documentation_folder=pages,
                 needsExecutionTool="true",
                 canHandleVariableCommunicationStepSize="true",
                 canBeInstantiatedOnlyOncePerProcess="false",
@@ -197,6 +235,8 @@ def build(names=None, dest=DIST):
             add_native_layer(Path(fmu), name)
             target = dest / f"{name}.fmu"
             Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
+            page_path(name, dest).parent.mkdir(exist_ok=True)
+            (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))
         built.append(target)
     return built
 

@@ -5,6 +5,10 @@ Inputs ``q_ref``, ``qd_ref``, ``qdd_ref``, ``q``, ``qd``; outputs ``tau``,
 fields of :class:`controller.ControllerParameters`. A sampled controller with a
 zero-order hold: ``doStep(t, h)`` samples the inputs at ``t`` and afterwards
 ``tau`` is the torque to hold over ``[t, t + h]`` (run it before the plant).
+
+The default gains are designed for a communication step of 1 ms: keep the step
+at 1 ms or below. From 2 ms on, the held friction compensation destabilizes
+the presliding mode (modes 2 and 3; see :mod:`controller.core`).
 """
 from pythonfmu.default_experiment import DefaultExperiment
 

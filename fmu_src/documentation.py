@@ -1,0 +1,164 @@
+"""The HTML page of one FMU: ``documentation/index.html`` inside it.
+
+FMI 2.0 reserves the FMU's ``documentation/`` folder for documentation, with
+``index.html`` as its entry point (tools such as Dymola, OMEdit and FMPy's
+GUI open it). :func:`render_page` writes that page from what the build
+already knows: the slave's description and docstrings, the core's docstring
+summary, the variable list of ``core_slave.variable_specs`` (with the unit and
+start value the model description gets), the default experiment, and the
+Python runtime the native layer loads (``native_layer.PythonRuntime``).
+``build_fmus.py`` passes these in; nothing here keeps its own list.
+
+The page is plain HTML with a little inline CSS and no JavaScript; every
+text is escaped. This module runs at build time only (standard library).
+"""
+import html
+import re
+import sys
+
+PAGE = "documentation/index.html"  # inside the FMU
+
+_STYLE = """
+body { font-family: sans-serif; max-width: 72em; margin: 1em auto; padding: 0 1em; line-height: 1.4; }
+table { border-collapse: collapse; margin: 0.5em 0 1em; }
+th, td { border: 1px solid #bbb; padding: 0.2em 0.5em; text-align: left; vertical-align: top; }
+thead th { background: #eee; }
+code { background: #f4f4f4; padding: 0 0.2em; }
+.lead { font-size: 1.1em; }
+"""
+
+# ``literal`` and :role:`target` in docstrings become <code>
+_INLINE = re.compile(r"``(.+?)``|:[a-z]+:`~?(.+?)`")
+
+
+def _inline(text):
+    """Escape ``text`` for HTML; docstring literals and cross-references become ``<code>``."""
+    out, end = [], 0
+    for match in _INLINE.finditer(text):
+        out.append(html.escape(text[end:match.start()]))
+        out.append(f"<code>{html.escape(match.group(1) or match.group(2))}</code>")
+        end = match.end()
+    out.append(html.escape(text[end:]))
+    return "".join(out)
+
+
+def _paragraphs(text):
+    """Paragraphs (separated by blank lines) of a docstring, each joined into one line."""
+    blocks = re.split(r"\n\s*\n", (text or "").strip())
+    return [" ".join(line.strip() for line in block.splitlines()) for block in blocks if block.strip()]
+
+
+def _value(value):
+    """A start value as text: the shortest repr that reads back to the same number."""
+    return "" if value is None else repr(value)
+
+
+def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfmu_version,
+                inner_suffix, platform="linux64"):
+    """The documentation page of one FMU.
+
+    Parameters
+    ----------
+    model_name : str
+        Model identifier, e.g. ``"FrictionJoint"``.
+    slave_class : type
+        The ``core_slave.CoreSlave`` subclass (``description``,
+        ``default_experiment``, ``core_class`` and its docstrings are used).
+    slave_doc : str
+        Docstring of the slave module: its first paragraph says what the FMU
+        is, the others its ports and timing contract.
+    variables : list of (VariableSpec, str, float or int or None)
+        Every FMI variable in value-reference order, with the unit written
+        into ``modelDescription.xml`` (``""`` for none) and its start value.
+    runtime : native_layer.PythonRuntime
+        The libpython the FMU's native layer loads.
+    pythonfmu_version : str
+        e.g. ``"0.7.0"``.
+    inner_suffix : str
+        File-name suffix of pythonfmu's binary behind the layer
+        (``native_layer.INNER_SUFFIX``).
+    platform : str
+        FMI platform folder of the layer.
+
+    Returns
+    -------
+    str
+        The HTML page.
+    """
+    core = slave_class.core_class
+    core_module = sys.modules[core.__module__]
+    paragraphs = _paragraphs(slave_doc)
+    core_summary = " ".join(_paragraphs(core_module.__doc__)[:1] + _paragraphs(core.__doc__)[:1])
+    experiment = slave_class.default_experiment
+    v = html.escape(runtime.version)
+    lines = [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        f"<title>{html.escape(model_name)}: servo-cosim FMU</title>",
+        f"<style>{_STYLE}</style>",
+        "</head>",
+        "<body>",
+        f"<h1>{html.escape(model_name)}</h1>",
+        f'<p class="lead">{_inline(slave_class.description)}</p>',
+        "<h2>What it is</h2>",
+        *(f"<p>{_inline(text)}</p>" for text in paragraphs[:1] + _paragraphs(slave_class.__doc__)),
+        f"<p>Core (plain Python in <code>resources/</code>): <code>{html.escape(core.__module__)}."
+        f"{html.escape(core.__qualname__)}</code>. {_inline(core_summary)}</p>",
+        "<p>An FMI 2.0 co-simulation FMU built by servo-cosim's <code>build_fmus.py</code>.</p>",
+        "<h2>Ports and timing</h2>",
+        *(f"<p>{_inline(text)}</p>" for text in paragraphs[1:]),
+        "<p>No output depends directly on an input (<code>modelDescription.xml</code> declares empty "
+        "<code>dependencies</code>): a new input value changes the outputs only at the next "
+        "<code>fmi2DoStep</code>, so connecting the FMUs in a loop makes no algebraic loop.</p>",
+        "<h2>Default experiment</h2>",
+        '<table id="default-experiment">',
+        "<thead><tr><th>start time [s]</th><th>stop time [s]</th><th>step size [s]</th></tr></thead>",
+        f"<tbody><tr><td>{_value(experiment.start_time)}</td><td>{_value(experiment.stop_time)}</td>"
+        f'<td id="step-size">{_value(experiment.step_size)}</td></tr></tbody>',
+        "</table>",
+        "<h2>Runtime needs</h2>",
+        '<table id="runtime">',
+        f'<tr><th>Platform</th><td><span id="platform">{html.escape(platform)}</span> only: '
+        f"<code>binaries/{html.escape(platform)}/{html.escape(model_name)}.so</code> is servo-cosim's "
+        f"native FMI layer, "
+        f"which forwards every call to pythonfmu's binary "
+        f"<code>{html.escape(model_name + inner_suffix)}</code>. The <code>win64</code> binary is "
+        f"pythonfmu's own, without the layer.</td></tr>",
+        f'<tr><th>Python</th><td>CPython <span id="python-version">{v}</span> (also recorded in '
+        f"<code>resources/python_version.txt</code>) with its shared library and its standard library. "
+        f"In a host process that already runs Python (fmpy, libcosimpy) the layer loads nothing and the "
+        f"FMU runs in the host's interpreter, which should then be CPython {v} as well (the layer does "
+        "not check it).</td></tr>",
+        "<tr><th>Shared library</th><td>In a host process without Python (a C or C++ tool) the layer "
+        "loads, the first that works: <ol>"
+        f'<li><code id="libpython-path">{html.escape(runtime.libpython_path)}</code>, the build '
+        "interpreter's (when the interpreter "
+        f"<code>{html.escape(runtime.executable or 'none recorded')}</code> is there too, the layer names "
+        "it as the program, so Python finds its standard library);</li>"
+        f'<li><code id="libpython-soname">{html.escape(runtime.soname)}</code> on the default library '
+        "search path (<code>LD_LIBRARY_PATH</code>, the <code>ldconfig</code> cache), then "
+        f"<code>{html.escape(runtime.linkname)}</code>; Python then finds its standard library by its own "
+        f"rules (from the first <code>python3</code> on the <code>PATH</code>), which must be CPython {v}."
+        "</li></ol>"
+        f"When none loads, <code>fmi2Instantiate</code> returns NULL and logs, with status fmi2Error, "
+        f"that the FMU needs CPython {v} with its shared library and how to install it "
+        f"(Debian/Ubuntu: <code>apt-get install libpython{v}</code>).</td></tr>",
+        "<tr><th>Packages</th><td>None to install: the Python code in <code>resources/</code> uses the "
+        "standard library only, and pythonfmu's Python runtime is bundled in "
+        "<code>resources/pythonfmu/</code>.</td></tr>",
+        f'<tr><th>Built with</th><td>pythonfmu <span id="pythonfmu-version">'
+        f"{html.escape(pythonfmu_version)}</span></td></tr>",
+        "</table>",
+        "<h2>Variables</h2>",
+        '<table id="variables">',
+        "<thead><tr><th>name</th><th>causality</th><th>type</th><th>unit</th><th>start</th>"
+        "<th>description</th></tr></thead>",
+        "<tbody>",
+    ]
+    for spec, unit, start in variables:
+        cells = (spec.name, spec.causality, spec.type_name, unit, _value(start), spec.description)
+        lines.append("<tr>" + "".join(f"<td>{html.escape(cell)}</td>" for cell in cells) + "</tr>")
+    lines += ["</tbody>", "</table>", "</body>", "</html>", ""]
+    return "\n".join(lines)
