@@ -112,6 +112,7 @@ class FuzzyFrictionController:
         Velocity used in the last step [rad/s] (diagnostic, not an FMU output).
     """
 
+    MAX_COMMUNICATION_STEP = MAX_COMMUNICATION_STEP  # [s], the largest step accepted
     INPUTS = (
         ("q_ref", "rad", "Reference position", 0.0),
         ("qd_ref", "rad/s", "Reference velocity", 0.0),

@@ -219,6 +219,7 @@ class ReferenceTrajectory:
         Outputs [rad, rad/s, rad/s2, N.m].
     """
 
+    MAX_COMMUNICATION_STEP = MAX_COMMUNICATION_STEP  # [s], the largest step accepted
     INPUTS = ()
     OUTPUTS = (
         ("q_ref", "rad", "Reference position"),

@@ -112,6 +112,20 @@ def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfm
         "<p>No output depends directly on an input (<code>modelDescription.xml</code> declares empty "
         "<code>dependencies</code>): a new input value changes the outputs only at the next "
         "<code>fmi2DoStep</code>, so connecting the FMUs in a loop makes no algebraic loop.</p>",
+        "<h2>Errors and saved states</h2>",
+        "<p>A mistake of the host is answered with <code>fmi2Error</code> and a logged message (status "
+        "Error, sent even with logging off) that names the variable, its value and the allowed range, "
+        "never with <code>fmi2Fatal</code>: invalid parameters at "
+        "<code>fmi2ExitInitializationMode</code>; at <code>fmi2DoStep</code> a non-finite input, a "
+        f"communication step outside (0, {_value(core.MAX_COMMUNICATION_STEP)}] s, or numbers "
+        "that overflow. A refused <code>fmi2DoStep</code> leaves the instance exactly as it was. After "
+        "an error the instance refuses further changes until <code>fmi2Reset</code> or "
+        "<code>fmi2SetFMUstate</code>; reads, <code>fmi2Terminate</code> and "
+        "<code>fmi2FreeInstance</code> still work.</p>",
+        "<p><code>canGetAndSetFMUstate</code> and <code>canSerializeFMUstate</code> are true: a saved "
+        "state holds the parameters, the inputs and the core's internal integrator and observer state, "
+        "so restoring it reproduces the continuation exactly, also in another instance or process "
+        "(the serialized form is JSON).</p>",
         "<h2>Default experiment</h2>",
         '<table id="default-experiment">',
         "<thead><tr><th>start time [s]</th><th>stop time [s]</th><th>step size [s]</th></tr></thead>",

@@ -36,6 +36,7 @@ class FrictionJoint:
     rejected internal sub-steps of the last :meth:`step`.
     """
 
+    MAX_COMMUNICATION_STEP = MAX_COMMUNICATION_STEP  # [s], the largest step accepted
     INPUTS = (
         ("tau", "N.m", "Motor torque applied to the joint", 0.0),
         ("tau_load", "N.m", "External load torque", 0.0),

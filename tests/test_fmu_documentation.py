@@ -180,6 +180,8 @@ class _FakeExperiment:
 class _FakeCore:
     """A <core> & "friends" summary."""
 
+    MAX_COMMUNICATION_STEP = 1.0
+
 
 class _FakeSlave:
     """Slave <b>docstring</b> & more."""
