@@ -155,9 +155,9 @@ class CoreSlave(Fmi2Slave):
         # value reference -> getter / setter, per FMI type: the get/set calls of
         # every communication step go straight to them (see get_real). Inputs
         # can always be set; parameters only before initialization ends.
-        self._getters = {"Real": {}, "Integer": {}}
-        self._input_setters = {"Real": {}, "Integer": {}}
-        self._parameter_setters = {"Real": {}, "Integer": {}}
+        self._getters = {"Real": {}, "Integer": {}, "Boolean": {}, "String": {}}
+        self._input_setters = {"Real": {}, "Integer": {}, "Boolean": {}, "String": {}}
+        self._parameter_setters = {"Real": {}, "Integer": {}, "Boolean": {}, "String": {}}
         self._names = {}
         for spec in variable_specs(self.core_class, self.parameters_class):
             variable = self._fmi_variable(spec)
@@ -262,7 +262,7 @@ class CoreSlave(Fmi2Slave):
         """Set ``vrs`` one by one: parameters only before initialization ends."""
         inputs = self._input_setters[type_name]
         parameters = self._parameter_setters[type_name]
-        convert = float if type_name == "Real" else int
+        convert = {"Real": float, "Integer": int}.get(type_name, str)
         function = f"fmi2Set{type_name}"
         for vr, value in zip(vrs, values):
             if vr in inputs:
@@ -274,6 +274,20 @@ class CoreSlave(Fmi2Slave):
                                        f"fmi2ExitInitializationMode (after fmi2Reset to change it)")
             else:
                 parameters[vr](convert(value))
+
+    # There are no Boolean or String variables: pythonfmu's own accessors would
+    # raise (fmi2Fatal) for any value reference.
+    def get_boolean(self, vrs):
+        return self._get_slowly("Boolean", vrs, False)
+
+    def get_string(self, vrs):
+        return self._get_slowly("String", vrs, "")
+
+    def set_boolean(self, vrs, values):
+        self._set_slowly("Boolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set_slowly("String", vrs, values)
 
     def _not_a_variable(self, type_name, vr):
         if vr in self._names:

@@ -226,6 +226,12 @@ def test_calls_out_of_order_and_wrong_references_are_errors(fmus, name):
     integer = next(v for v in d.md.modelVariables if v.type == "Integer")
     outcome, messages, _ = d.call("setReal", [integer.valueReference], [1.0])
     assert outcome == ERROR and any(f"({integer.name}) is not a Real variable" in m for m in messages)
+    for function, args in [("getBoolean", ([0],)), ("setBoolean", ([0], [True])),
+                           ("getString", ([0],)), ("setString", ([0], ["x"]))]:
+        d.ok("reset")
+        assert d.start()[0] == OK
+        outcome, messages, _ = d.call(function, *args)
+        assert outcome == ERROR and any("is not a Boolean" in m or "is not a String" in m for m in messages)
     d.free()
 
 
