@@ -101,6 +101,22 @@ TOY_SOURCES = {
 
 
 @pytest.fixture(scope="session")
+def extracted_fmus(tmp_path_factory):
+    """servo-cosim FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
+    import build_fmus
+    from fmpy import extract, read_model_description
+
+    stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
+    if stale:
+        build_fmus.build(stale)
+    out = {}
+    for name in build_fmus.FMUS:
+        path = str(build_fmus.DIST / f"{name}.fmu")
+        out[name] = (read_model_description(path), extract(path, str(tmp_path_factory.mktemp(name))))
+    return out
+
+
+@pytest.fixture(scope="session")
 def toy_fmus(tmp_path_factory):
     """``{"ToyController": path, "ToyPlant": path, "ToyClock": path}`` of freshly built FMUs."""
     from pythonfmu import FmuBuilder

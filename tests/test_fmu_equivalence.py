@@ -2,7 +2,6 @@
 import math
 
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 import build_fmus
@@ -11,16 +10,8 @@ STEP = 1e-3  # communication step [s]
 
 
 @pytest.fixture(scope="module")
-def unzipped(tmp_path_factory):
-    """FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
-    stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
-    if stale:
-        build_fmus.build(stale)
-    out = {}
-    for name in build_fmus.FMUS:
-        path = str(build_fmus.DIST / f"{name}.fmu")
-        out[name] = (read_model_description(path), extract(path, str(tmp_path_factory.mktemp(name))))
-    return out
+def unzipped(extracted_fmus):
+    return extracted_fmus
 
 
 def set_core_parameter(core, spec, value):

@@ -8,8 +8,6 @@ reset, several instances and get/set FMU state behave as FMI 2.0 says.
 import math
 
 import pytest
-from fmpy import extract, read_model_description
-
 import build_fmus
 from fmi_driver import ERROR, OK, Driver, all_finite
 
@@ -35,16 +33,8 @@ RICH = {
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    """FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
-    stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
-    if stale:
-        build_fmus.build(stale)
-    out = {}
-    for name in build_fmus.FMUS:
-        path = str(build_fmus.DIST / f"{name}.fmu")
-        out[name] = (read_model_description(path), extract(path, str(tmp_path_factory.mktemp(name))))
-    return out
+def fmus(extracted_fmus):
+    return extracted_fmus
 
 
 def driver(fmus, name, instance="probe"):

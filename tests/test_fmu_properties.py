@@ -21,7 +21,6 @@ import re
 
 from hypothesis import HealthCheck, given, settings, strategies as st
 import pytest
-from fmpy import extract, read_model_description
 
 import build_fmus
 from fmi_driver import ERROR, OK, Driver, all_finite
@@ -30,16 +29,9 @@ SPECIAL = [0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf]
 
 
 @pytest.fixture(scope="module")
-def drivers(tmp_path_factory):
+def drivers(extracted_fmus):
     """FMU name -> one Driver, reused across examples through fmi2Reset."""
-    stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
-    if stale:
-        build_fmus.build(stale)
-    out = {}
-    for name in build_fmus.FMUS:
-        path = str(build_fmus.DIST / f"{name}.fmu")
-        md = read_model_description(path)
-        out[name] = Driver(md, extract(path, str(tmp_path_factory.mktemp(name))), "property")
+    out = {name: Driver(*extracted_fmus[name], instance_name="property") for name in build_fmus.FMUS}
     yield out
     for d in out.values():
         d.free()
