@@ -3,8 +3,9 @@
 Timing (the contract the tests check)
 -------------------------------------
 Communication points are ``t_k = start + k h``. At step ``k`` every
-component does ``doStep(t_k, h)`` once; before that, its connected inputs are
-set from the latest outputs of their sources:
+component does ``doStep(t_k, h)`` once (with the default clock, see below);
+before that, its connected inputs are set from the latest outputs of their
+sources:
 
 * Gauss-Seidel (default): components step in declared order and a component
   reads what the components before it have just produced. With the order
@@ -19,6 +20,16 @@ A connection with ``delay = N`` delivers the value the ordering would deliver
 N steps later (the value it would have delivered N steps earlier); before the
 run has N values it delivers the source's initial output. A Gauss-Seidel run
 with ``delay = 1`` on the torque is therefore the Jacobi run.
+
+Clock: ``clock="seconds"`` (default) computes ``t_k = start + k h`` in
+floating point and gives every doStep the same ``h``. ``clock="nanoseconds"``
+keeps time as libcosim does, on an integer nanosecond clock: ``t_k = (start_ns
++ k h_ns) / 1e9`` and doStep gets ``t_k+1 - t_k``, which differs from ``h`` by
+an ulp at most steps (a 1 ms grid: 4992 of the first 5000). Both are valid
+FMI; they feed the FMUs different round-off, and the paper loop amplifies
+round-off at slow velocity reversals to about 1e-6 rad. With
+``clock="nanoseconds"`` and Jacobi ordering the master reproduces libcosim's
+fixed-step algorithm bit for bit (``tests/test_ssp.py``).
 
 Recording: row ``k`` (time ``t_k``) holds the outputs at ``t_k`` and the
 inputs the component received for the step that starts at ``t_k``; the last
@@ -51,7 +62,11 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from .fmus import Unpacked
 from .scenario import VariableRef
 
-__all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate"]
+__all__ = ["STATUS_NAMES", "CLOCKS", "RunResult", "Master", "simulate", "whole_nanoseconds",
+           "communication_grid"]
+
+#: The master's clocks (see the module doc): floating-point seconds, or libcosim's nanoseconds.
+CLOCKS = ("seconds", "nanoseconds")
 
 #: fmi2Status values by number.
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -82,6 +97,65 @@ def _process_callbacks():
         addLoggerProxy(ctypes.byref(callbacks))  # formats the C variadic message before Python sees it
         _callbacks = callbacks
     return _callbacks
+
+
+def whole_nanoseconds(seconds):
+    """``seconds`` [s] as the whole number of nanoseconds libcosim's clock holds.
+
+    libcosim converts a time to nanoseconds by truncating ``seconds * 1e9``
+    and back by dividing by 1e9; a value survives that round trip only if it
+    is a whole number of nanoseconds.
+
+    Returns
+    -------
+    int
+        Nanoseconds.
+
+    Raises
+    ------
+    ValueError
+        ``seconds`` is not a whole number of nanoseconds (the message names
+        the nearest value that is).
+    """
+    nanoseconds = round(seconds * 1e9)
+    if int(seconds * 1e9) != nanoseconds or nanoseconds / 1e9 != seconds:
+        raise ValueError(f"{seconds!r} s is not a whole number of nanoseconds, which libcosim's clock "
+                         f"needs (it would hold {int(seconds * 1e9)} ns); use e.g. {nanoseconds / 1e9!r}")
+    return nanoseconds
+
+
+def communication_grid(experiment, clock="seconds"):
+    """Communication points and the step sizes doStep gets, for one of :data:`CLOCKS`.
+
+    Parameters
+    ----------
+    experiment : scenarios.scenario.Experiment
+    clock : str
+        ``"seconds"``: ``t_k = start + k h``, every step ``h``.
+        ``"nanoseconds"``: libcosim's ``t_k = (start_ns + k h_ns) / 1e9`` and
+        steps ``t_k+1 - t_k``.
+
+    Returns
+    -------
+    times : numpy.ndarray
+        ``t_k`` [s], shape ``(n_steps + 1,)``.
+    steps : numpy.ndarray
+        The communication step size of step ``k`` [s], shape ``(n_steps,)``.
+
+    Raises
+    ------
+    ValueError
+        Unknown clock, or (nanoseconds) a start or step that is not a whole
+        number of nanoseconds.
+    """
+    k = np.arange(experiment.n_steps + 1)
+    if clock == "seconds":
+        return experiment.start + k * experiment.step, np.full(experiment.n_steps, experiment.step)
+    if clock == "nanoseconds":
+        ticks = whole_nanoseconds(experiment.start) + k * whole_nanoseconds(experiment.step)
+        times = ticks / 1e9  # int64 / float: one correctly rounded division, as in libcosim
+        return times, np.diff(times)
+    raise ValueError(f"unknown clock {clock!r}; expected one of {', '.join(CLOCKS)}")
 
 
 class _Failure(Exception):
@@ -182,16 +256,16 @@ class _Recorder:
         if self.has_sig:
             np.take(self.store_np, self.sig_idx, out=self.signals[k + 1])
 
-    def results(self, experiment, k_done):
-        """``(columns, data, signals)`` of the first ``k_done`` steps (see :class:`RunResult`)."""
+    def results(self, times, k_done):
+        """``(columns, data, signals)`` of the first ``k_done`` steps, ``times`` the t_k [s] (see :class:`RunResult`)."""
         d = self.d
         out_rows = k_done // d + 1
         in_rows = (k_done - 1) // d + 1 if k_done else 0  # rows whose step was taken
         data = np.full((out_rows, 1 + len(self.names)), np.nan)
-        data[:, 0] = experiment.start + np.arange(out_rows) * d * experiment.step
+        data[:, 0] = times[:out_rows * d:d]
         data[:, 1 + np.flatnonzero(~self.is_input)] = self.rec_out[:out_rows]
         data[:in_rows, 1 + np.flatnonzero(self.is_input)] = self.rec_in[:in_rows]
-        signals = {"time": experiment.start + np.arange(k_done + 1) * experiment.step}
+        signals = {"time": times[:k_done + 1].copy()}
         signals.update({name: self.signals[:k_done + 1, i] for i, name in enumerate(self.signal_names)})
         return ["time"] + self.names, data, signals
 
@@ -211,12 +285,22 @@ class Master:
         Receives each FMU log line at or above ``forward_level`` (default: none).
     forward_level : int
         Lowest fmi2Status forwarded: 0 everything, 1 warnings and worse.
+    clock : str
+        One of :data:`CLOCKS`: how the communication points and step sizes
+        are computed (see the module doc); ``"nanoseconds"`` reproduces libcosim.
+
+    Raises
+    ------
+    ValueError
+        An unknown clock, or a start or step the nanosecond clock cannot hold.
     """
 
     LOG_LINES = 10000  # kept per run; the failure message quotes the last few of the failing FMU
 
-    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1):
+    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1, clock="seconds"):
         self.system = system
+        self.times, self.steps = communication_grid(system.experiment, clock)
+        self.clock = clock
         self.run_name = run
         self.unzip_dirs = unzip_dirs
         self.forward = forward
@@ -474,7 +558,7 @@ class Master:
         finally:
             freed = self._free(instances, initialized, failed)
             _active_master = previous
-        columns, data, signals = recorder.results(experiment, k_done)
+        columns, data, signals = recorder.results(self.times, k_done)
         return RunResult(name=self.run_name, status=status, message=message, columns=columns, data=data,
                          signals=signals, steps_done=k_done, n_steps=n_steps,
                          wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,
@@ -483,9 +567,7 @@ class Master:
     def _step_gauss_seidel(self, plan, record, k0, k1):
         """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps."""
         store, d = self.store, self.system.scenario.decimation
-        start, h = self.system.experiment.start, self.system.experiment.step
-        for k in range(k0, k1):
-            t = start + k * h
+        for k, t, h in zip(range(k0, k1), self.times[k0:k1].tolist(), self.steps[k0:k1].tolist()):
             row = (k + 1) % d == 0  # the outputs at t_k+1 are recorded: fetch the record-only ones too
             for (index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, gather, delayed,
                  out_refs, out_values, n_every, n_all) in plan:
@@ -510,9 +592,7 @@ class Master:
     def _step_jacobi(self, plan, record, k0, k1):
         """Steps ``k0 .. k1-1``: every input is set from the outputs at t_k, then all step."""
         store, d = self.store, self.system.scenario.decimation
-        start, h = self.system.experiment.start, self.system.experiment.step
-        for k in range(k0, k1):
-            t = start + k * h
+        for k, t, h in zip(range(k0, k1), self.times[k0:k1].tolist(), self.steps[k0:k1].tolist()):
             row = (k + 1) % d == 0
             for (_, _, _, _, _, _, in_view, _, n_in, gather, delayed, _, _, _, _) in plan:
                 if n_in:
@@ -583,7 +663,7 @@ def simulate(system, run=None, unzip_dirs=None, **options):
     unzip_dirs : dict, optional
         From :class:`scenarios.fmus.Unpacked`; default extract to a temporary folder.
     **options
-        Passed to :class:`Master` (``forward``, ``forward_level``).
+        Passed to :class:`Master` (``forward``, ``forward_level``, ``clock``).
 
     Returns
     -------

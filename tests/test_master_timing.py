@@ -10,20 +10,23 @@ import numpy as np
 import pytest
 
 from scenarios.fmus import load_system
-from scenarios.master import simulate
-from scenarios.scenario import load
+from scenarios.master import communication_grid, simulate
+from scenarios.scenario import Experiment, load
 
 H, GAIN, Y0, OMEGA = 0.01, 5.0, 0.25, 3.0
 
 
-def expected(n, jacobi=False, delay=0):
+def expected(n, jacobi=False, delay=0, times=None):
     """Expected recorded table: time, clock.r, plant.y, controller.u, controller.e, controller.r,
-    controller.y, plant.u (the record order of the toy scenario)."""
+    controller.y, plant.u (the record order of the toy scenario).
+
+    ``times``: the communication points the master uses (default ``k H``); step k is
+    ``times[k+1] - times[k]``."""
     r, y, u_out, e_out = 0.0, Y0, 0.0, 0.0
     line = [0.0] * delay
     table = np.full((n + 1, 8), np.nan)
     for k in range(n + 1):
-        t = 0.0 + k * H
+        t = 0.0 + k * H if times is None else times[k]
         table[k, :5] = (t, r, y, u_out, e_out)   # outputs at t_k
         if k == n:
             break
@@ -33,8 +36,9 @@ def expected(n, jacobi=False, delay=0):
         line.append(u_previous if jacobi else u_out)
         u_in = line.pop(0)
         table[k, 5:] = (r_in, y_in, u_in)        # inputs received for the step from t_k
-        y = y + H * u_in
-        r = math.sin(OMEGA * (t + H))
+        h = H if times is None else times[k + 1] - times[k]
+        y = y + h * u_in
+        r = math.sin(OMEGA * (t + h))
     return table
 
 
@@ -42,7 +46,7 @@ def run(toy_scenario, **options):
     scenario = load(toy_scenario(**{k: v for k, v in options.items() if k in ("ordering", "delay", "stop")}))
     if "decimation" in options:
         scenario.decimation = options["decimation"]
-    result = simulate(load_system(scenario), "fast")
+    result = simulate(load_system(scenario), "fast", clock=options.get("clock", "seconds"))
     assert result.status == "ok", result.message
     return result
 
@@ -101,3 +105,27 @@ def test_decimation_keeps_every_nth_row_and_full_rate_signals(toy_scenario):
     assert len(decimated.signals["position"]) == 101
     np.testing.assert_array_equal(decimated.signals["position"], full.data[:, 2])
     np.testing.assert_array_equal(decimated.signals["time"], full.data[:, 0])
+
+
+@pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
+def test_nanosecond_clock_steps_between_libcosims_time_points(toy_scenario, ordering):
+    # libcosim: t_k = (k * 10 000 000 ns) / 1e9, and doStep gets t_k+1 - t_k
+    times = [k * 10_000_000 / 1e9 for k in range(101)]
+    steps = np.diff(times)
+    assert np.count_nonzero(steps != H) > 50  # they differ from H in the last bit at most steps
+    result = run(toy_scenario, ordering=ordering, clock="nanoseconds")
+    np.testing.assert_array_equal(result.data, expected(100, jacobi=ordering == "jacobi", times=times))
+    np.testing.assert_array_equal(result.signals["time"], times)
+    # the FMUs do see the difference
+    assert not np.array_equal(result.data[:, 2], run(toy_scenario, ordering=ordering).data[:, 2])
+
+
+def test_nanosecond_clock_refuses_times_it_cannot_hold():
+    with pytest.raises(ValueError, match="not a whole number of nanoseconds"):
+        communication_grid(Experiment(0.0, 1.0, 1.0 / 3.0), "nanoseconds")
+    with pytest.raises(ValueError, match="not a whole number of nanoseconds"):
+        communication_grid(Experiment(1e-10, 1.0 + 1e-10, 0.001), "nanoseconds")
+    with pytest.raises(ValueError, match="unknown clock 'wall'"):
+        communication_grid(Experiment(0.0, 1.0, 0.001), "wall")
+    times, steps = communication_grid(Experiment(0.0, 1.0, 0.001), "nanoseconds")
+    assert times[-1] == 1.0 and len(steps) == 1000 and times[337] == 0.337
