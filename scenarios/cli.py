@@ -1,4 +1,4 @@
-"""The ``servo-cosim`` command line: ``build``, ``list`` and ``run``.
+"""The ``servo-cosim`` command line: ``build``, ``list``, ``run``, ``export-ssp``, ``identify``, ``design``.
 
 Exit status: 0 success, 2 a user error (bad arguments or scenario file),
 1 a simulation or build failed, 130 interrupted (Ctrl-C; partial results are
@@ -47,6 +47,24 @@ def _parser():
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--verbose", action="store_true", help="print every FMU log message, not only warnings")
     run.set_defaults(handler=_run)
+
+    export = commands.add_parser(
+        "export-ssp", parents=[common], help="write one run of a scenario as an SSP 1.0 package (e.g. for libcosim)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Write one run of a scenario as an SSP 1.0 package: SystemStructure.ssd (components, "
+                    "connections, the fixed step as libcosim's osp:FixedStepAlgorithm), the FMUs and the "
+                    "run's parameter values (.ssv) under resources/.",
+        epilog="SSP has no step ordering and no connection delay. A fixed-step SSP master such as libcosim\n"
+               "steps Jacobi (every component from the outputs of the previous communication point): a\n"
+               "Gauss-Seidel scenario such as paper then runs as with --ordering jacobi (the plant applies\n"
+               "each torque one step later), and a connection with a delay is connected directly. libcosim\n"
+               "also counts time in whole nanoseconds, so its run equals servo-cosim's Jacobi run to\n"
+               "round-off (bit for bit with the master's clock=\"nanoseconds\", see scenarios/master.py).")
+    export.add_argument("scenario", metavar="NAME_OR_FILE")
+    export.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
+    export.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write (replaced atomically)")
+    export.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
+    export.set_defaults(handler=_export_ssp)
 
     identify_parser = commands.add_parser(
         "identify", parents=[common], help="identify the friction model on a plant FMU (method.md section 5)")
@@ -159,6 +177,31 @@ def _run(args):
               file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_FAILED if outcome.failed else EXIT_OK
+
+
+def _export_ssp(args):
+    from .fmus import load_system
+    from .ssp import caveats, check_request, export_ssp
+
+    scenario = load(args.scenario)
+    run = check_request(scenario, args.run, args.out)  # before any FMU is built
+    try:
+        system = load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
+    except ScenarioError:
+        raise
+    except Exception as error:  # building an FMU failed: not the user's scenario
+        if args.debug:
+            traceback.print_exc()
+        print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    out = export_ssp(system, args.out, run)
+    experiment = system.experiment
+    print(f"wrote {out}: scenario {scenario.name}, run {run}, {len(system.components)} components, "
+          f"{len(scenario.connections)} connections, {experiment.start:g}-{experiment.stop:g} s at a fixed "
+          f"step of {experiment.step:g} s")
+    for note in caveats(system):
+        print(f"note: {note}")
+    return EXIT_OK
 
 
 def main(argv=None):
