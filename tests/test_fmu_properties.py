@@ -19,7 +19,7 @@ import math
 import os
 import re
 
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, event, given, settings, strategies as st
 import pytest
 
 import build_fmus
@@ -78,6 +78,7 @@ def exercise(d, parameters, steps):
     d.ok("reset")
     outcome, messages = d.start(parameters)
     if outcome == ERROR:
+        event("refused at initialization")
         assert messages, "fmi2Error at initialization without a message"
         named = parameter_names(d)
         assert any(re.search(rf"\b{re.escape(n)}(\[\d+\])? = ", m) for m in messages for n in named), messages
@@ -93,9 +94,11 @@ def exercise(d, parameters, steps):
             assert all_finite(after), dict(zip(outputs, after))
             t += h
         else:
+            event("a doStep refused")
             assert messages, "fmi2Error at doStep without a message"
             assert [repr(x) for x in after] == [repr(x) for x in before]  # refused: nothing changed
             return
+    event("every doStep accepted")
 
 
 def example_settings(n):
