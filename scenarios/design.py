@@ -88,6 +88,7 @@ from controller.parameters import DEFAULT_RULE_GAIN, MAX_RULES, ControllerParame
 from controller.stability import error_dynamics_matrix, schedule_report
 
 from .identify import CONTROLLER_COMMENTS, CONTROLLER_TABLE, read_parameter_file, write_parameter_file
+from .results import save_figure
 
 __all__ = [
     "PAPER_SIGN_GAIN",
@@ -711,7 +712,7 @@ def plot_damping_maps(p, schedules, path, kind, settings):
     which = "very low velocities (paper Fig. 4)" if kind == "low" else "higher velocities (paper Fig. 5)"
     figure.suptitle(f"Error dynamics A(alpha, L) at {which}: K = {p.K:g}, lambda = {p.lambda_:g}, "
                     f"sigma0 = {p.sigma0:.4g}, J = {p.J:g}", fontsize=11)
-    figure.savefig(path, dpi=100)
+    save_figure(figure, path, dpi=100)
     plt.close(figure)
 
 
@@ -742,7 +743,7 @@ def plot_schedule(p, schedules, path, settings):
     top.legend(fontsize=8)
     bottom.legend(fontsize=8)
     figure.suptitle("Frozen-velocity check of the gain schedules, blended pole and gain", fontsize=11)
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 

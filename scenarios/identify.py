@@ -95,6 +95,8 @@ from controller.fuzzy import PAPER_RULE_VELOCITY, alphas_from_levels
 from controller.parameters import MAX_RULES, ControllerParameters
 from controller.trajectory import MAX_SEGMENTS
 
+from .results import atomic_write, save_figure
+
 __all__ = [
     "DEFAULT_SLOW_VELOCITIES",
     "DEFAULT_FAST_VELOCITIES",
@@ -957,7 +959,8 @@ def write_parameter_file(path, header, tables, comments=None):
     path.parent.mkdir(parents=True, exist_ok=True)
     text = "\n".join(lines) + "\n"
     tomllib.loads(text)  # never write a file the loaders cannot read
-    path.write_text(text, encoding="utf-8")
+    with atomic_write(path) as handle:
+        handle.write(text)
 
 
 def read_parameter_file(path):
@@ -1106,7 +1109,7 @@ def plot_presliding(result, path):
     axis.axvline(0.0, color="0.8", linewidth=0.5)
     axis.grid(True, linewidth=0.3)
     axis.legend(fontsize=8, loc="lower right")
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 
@@ -1149,7 +1152,7 @@ def plot_stribeck(result, path):
     figure.suptitle(f"Friction levels (paper Fig. 2): Fs+ {s.Fs_pos:.3g}, Fs- {s.Fs_neg:.3g}, "
                     f"Fc+ {s.Fc_pos:.3g}, Fc- {s.Fc_neg:.3g} N.m, vs {s.vs:.3g} rad/s, d0 {result.d0:.3g} N.m.s/rad",
                     fontsize=10)
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 

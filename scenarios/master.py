@@ -34,7 +34,8 @@ once, and checking each status. All values live in one ctypes array
 (``store``): ``fmi2GetReal`` writes a component's outputs into its slice, a
 gather copies sources into input slices, and ``fmi2SetReal`` reads them from
 there. Recording copies from the same array into numpy arrays allocated for
-the whole run; the CSV is written at the end.
+the whole run; a ``rows`` callback receives the finished rows after every
+chunk of steps (the runner streams them to the CSV).
 """
 from collections import deque
 import ctypes
@@ -122,6 +123,10 @@ class RunResult:
     freed : dict
         Component -> True when its instance was freed, False when FMI forbids
         any further call (after fmi2Fatal).
+    phase : str
+        Where a failed run failed: ``"setup"`` before the first doStep
+        (instantiation, initialization, parameter values, initial outputs),
+        ``"step"`` while stepping; ``""`` when it did not fail.
     """
 
     name: str
@@ -136,6 +141,7 @@ class RunResult:
     cpu_time: float = 0.0
     log: list = field(default_factory=list)
     freed: dict = field(default_factory=dict)
+    phase: str = ""
 
     @property
     def complete(self):
@@ -182,15 +188,25 @@ class _Recorder:
         if self.has_sig:
             np.take(self.store_np, self.sig_idx, out=self.signals[k + 1])
 
+    def rows(self, experiment, first, k_done, final):
+        """Rows ``first ..`` after ``k_done`` steps: the finished ones, or all of them when ``final``.
+
+        A row is finished once the step from its time is taken (its inputs are
+        in); the last row of a run keeps NaN inputs. Returns an array of shape
+        ``(rows, 1 + recorded variables)``.
+        """
+        d = self.d
+        in_rows = (k_done - 1) // d + 1 if k_done else 0  # rows whose step was taken
+        last = k_done // d + 1 if final else in_rows
+        data = np.full((max(last - first, 0), 1 + len(self.names)), np.nan)
+        data[:, 0] = experiment.start + np.arange(first, max(last, first)) * d * experiment.step
+        data[:, 1 + np.flatnonzero(~self.is_input)] = self.rec_out[first:last]
+        data[:max(in_rows - first, 0), 1 + np.flatnonzero(self.is_input)] = self.rec_in[first:in_rows]
+        return data
+
     def results(self, experiment, k_done):
         """``(columns, data, signals)`` of the first ``k_done`` steps (see :class:`RunResult`)."""
-        d = self.d
-        out_rows = k_done // d + 1
-        in_rows = (k_done - 1) // d + 1 if k_done else 0  # rows whose step was taken
-        data = np.full((out_rows, 1 + len(self.names)), np.nan)
-        data[:, 0] = experiment.start + np.arange(out_rows) * d * experiment.step
-        data[:, 1 + np.flatnonzero(~self.is_input)] = self.rec_out[:out_rows]
-        data[:in_rows, 1 + np.flatnonzero(self.is_input)] = self.rec_in[:in_rows]
+        data = self.rows(experiment, 0, k_done, final=True)
         signals = {"time": experiment.start + np.arange(k_done + 1) * experiment.step}
         signals.update({name: self.signals[:k_done + 1, i] for i, name in enumerate(self.signal_names)})
         return ["time"] + self.names, data, signals
@@ -417,7 +433,7 @@ class Master:
 
     # -- the run ------------------------------------------------------------------------------
 
-    def run(self, progress=None, should_stop=None, chunk=500):
+    def run(self, progress=None, should_stop=None, chunk=500, rows=None):
         """Initialize, step from start to stop, free the instances.
 
         Parameters
@@ -428,6 +444,10 @@ class Master:
             Polled every ``chunk`` steps; True stops the run as "interrupted".
         chunk : int
             Steps between progress reports and stop checks.
+        rows : callable, optional
+            Called as ``rows(columns, data)`` with the rows finished since the
+            last call, after every ``chunk`` steps and once at the end however
+            the run ends; the calls' ``data`` stacked are ``RunResult.data``.
 
         Returns
         -------
@@ -443,7 +463,7 @@ class Master:
         self._layout()
         recorder = _Recorder(self, n_steps, self.system.scenario.decimation)
         instances, initialized, failed = {}, set(), {}
-        status, message, k_done = "ok", "", 0
+        status, message, k_done, phase, sent = "ok", "", 0, "", 0
         previous, _active_master = _active_master, self
         try:
             self._instantiate(instances, initialized)
@@ -457,11 +477,16 @@ class Master:
             for line, source, delay in self.delay_lines:
                 line.extend([self.store[source]] * delay)  # until N values exist: the initial output
             recorder.initial()
+            columns = ["time"] + recorder.names
             step = self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel
             while k_done < n_steps:
                 k_end = min(k_done + chunk, n_steps)
                 step(plan, recorder.record, k_done, k_end)
                 k_done = k_end
+                if rows is not None:
+                    block = recorder.rows(experiment, sent, k_done, final=False)
+                    sent += len(block)
+                    rows(columns, block)
                 if progress is not None:
                     progress(k_done / n_steps)
                 if should_stop is not None and should_stop() and k_done < n_steps:
@@ -470,15 +495,18 @@ class Master:
         except _Failure as failure:
             status, message = "failed", self._failure_message(failure)
             failed[self.order[failure.index]] = failure.status
+            phase = "step" if hasattr(failure, "k") else "setup"  # k: set once stepping has begun
             k_done = getattr(failure, "k", k_done)
         finally:
             freed = self._free(instances, initialized, failed)
             _active_master = previous
         columns, data, signals = recorder.results(experiment, k_done)
+        if rows is not None:
+            rows(columns, data[sent:])
         return RunResult(name=self.run_name, status=status, message=message, columns=columns, data=data,
                          signals=signals, steps_done=k_done, n_steps=n_steps,
                          wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,
-                         log=list(self.log), freed=freed)
+                         log=list(self.log), freed=freed, phase=phase)
 
     def _step_gauss_seidel(self, plan, record, k0, k1):
         """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps."""

@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
 from .metrics import tracking_error  # noqa: E402
+from .results import save_figure  # noqa: E402
 
 __all__ = ["write_figures", "plot_run", "plot_comparison"]
 
@@ -55,7 +56,7 @@ def plot_run(signals, entry, names, path):
     bottom.legend(loc="upper right", fontsize=8)
     bottom.grid(True, linewidth=0.3)
     figure.suptitle(_title(entry), fontsize=11)
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 
@@ -84,7 +85,7 @@ def plot_comparison(signal_sets, entries, path):
     bottom.set_ylabel("RMS tracking error [rad]")
     bottom.set_title("RMS error per run (label: RMS(baseline) / RMS(run))", fontsize=10)
     bottom.grid(True, axis="y", linewidth=0.3)
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 

@@ -1,16 +1,168 @@
-"""Result files: one CSV per run (header row, ``time`` first) and ``summary.json``."""
+"""Result files: one CSV per run (header row, ``time`` first) and ``summary.json``.
+
+Every output file of servo-cosim (CSV, ``summary.json``, figures, parameter
+files) is written through :func:`atomic_write`: into a temporary file in the
+same folder, renamed over the target when complete. A writer that stops half
+way (an exception, Ctrl-C) leaves the previous file as it was and no
+temporary file behind, so a file at its final name is always whole. This
+guards against interrupted processes, not against power loss (no fsync).
+
+A run's CSV is streamed (:class:`CsvWriter`): whole rows are appended and
+flushed after every block of steps, into the temporary file, which becomes
+``<run>.csv`` when the run ends, however it ends. If the process is killed
+outright, the rows written so far are in ``.<run>.csv.<random>.tmp``.
+"""
+from contextlib import contextmanager
+import io
 import json
 import math
 import os
 from pathlib import Path
+import tempfile
 
 import numpy as np
 
-__all__ = ["write_csv", "read_csv", "write_summary"]
+__all__ = ["atomic_write", "save_figure", "CsvWriter", "write_csv", "read_csv", "write_summary"]
+
+# 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
+CSV_FORMAT = "%.12g"
+
+
+def _umask():
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_MODE = 0o666 & ~_umask()  # what a plain open() would give the file
+
+
+def _temporary(path, binary):
+    """``(file object, temporary path)`` beside ``path``, with a plain file's permissions."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(handle, _MODE)  # mkstemp makes it private (0600)
+    except (AttributeError, OSError):  # no fchmod (Windows) or a file system without modes
+        pass
+    if binary:
+        return os.fdopen(handle, "wb"), Path(temporary)
+    return os.fdopen(handle, "w", encoding="utf-8", newline="\n"), Path(temporary)
+
+
+@contextmanager
+def atomic_write(path, binary=False):
+    """Write ``path`` all at once: yield a file in the same folder, rename it to ``path`` at the end.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The target; its folder is created when missing.
+    binary : bool
+        Yield a binary file (e.g. for ``figure.savefig(handle, format="png")``);
+        default a UTF-8 text file.
+
+    Yields
+    ------
+    file object
+        Write the whole content to it. When the ``with`` body raises (or
+        is interrupted), the temporary file is removed and ``path`` keeps
+        its previous content.
+    """
+    path = Path(path)
+    handle, temporary = _temporary(path, binary)
+    try:
+        with handle:
+            yield handle
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
+
+
+def save_figure(figure, path, **options):
+    """``figure.savefig`` through :func:`atomic_write`; the format follows the suffix of ``path`` (PNG ...).
+
+    Parameters
+    ----------
+    figure : matplotlib.figure.Figure
+    path : str or pathlib.Path
+    **options
+        Passed to ``savefig`` (``dpi`` ...).
+    """
+    path = Path(path)
+    with atomic_write(path, binary=True) as handle:
+        figure.savefig(handle, format=path.suffix.lstrip(".") or "png", **options)
+
+
+class CsvWriter:
+    """A run's CSV, streamed: a header, then blocks of whole rows, each flushed at once.
+
+    The rows go to a temporary file beside ``path`` (see the module doc);
+    :meth:`close` renames it to ``path``. Use as a context manager: on a
+    normal exit or a ``KeyboardInterrupt`` the whole rows written so far
+    become ``path`` (the run is marked incomplete in ``summary.json``); on
+    any other exception (e.g. a full disk) nothing is published and ``path``
+    is left as it was.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.rows = 0
+        self._handle, self._temporary = _temporary(self.path, binary=False)
+        self._good = 0  # bytes of whole rows in the file
+
+    def write(self, columns, data):
+        """Append rows (the header first, on the first call).
+
+        Parameters
+        ----------
+        columns : list of str
+            ``"time"`` then ``component.variable`` names.
+        data : numpy.ndarray
+            Shape ``(rows, len(columns))``; NaN is written as ``nan``.
+        """
+        text = io.StringIO()
+        if self._good == 0:
+            text.write(",".join(columns) + "\n")
+        np.savetxt(text, data, delimiter=",", fmt=CSV_FORMAT)
+        self._handle.write(text.getvalue())
+        self._handle.flush()
+        self._good = self._handle.tell()
+        self.rows += len(data)
+
+    def close(self):
+        """Publish the rows written so far as ``path`` (a partial last block is cut off)."""
+        if self._handle.closed:
+            return
+        self._handle.truncate(self._good)
+        self._handle.close()
+        if self._good == 0:  # not even a header: nothing to publish
+            self._temporary.unlink(missing_ok=True)
+            return
+        os.replace(self._temporary, self.path)
+
+    def discard(self):
+        """Remove the temporary file; ``path`` keeps its previous content."""
+        self._handle.close()
+        self._temporary.unlink(missing_ok=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, trace):
+        if kind is None or issubclass(kind, KeyboardInterrupt):
+            self.close()
+        else:
+            self.discard()
 
 
 def write_csv(path, columns, data):
-    """Write recorded rows with a header row.
+    """Write recorded rows with a header row, atomically.
 
     Parameters
     ----------
@@ -20,14 +172,13 @@ def write_csv(path, columns, data):
     data : numpy.ndarray
         Shape ``(rows, len(columns))``; NaN is written as ``nan``.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
-    np.savetxt(path, data, delimiter=",", header=",".join(columns), comments="", fmt="%.12g")
+    with atomic_write(path) as handle:
+        handle.write(",".join(columns) + "\n")
+        np.savetxt(handle, data, delimiter=",", fmt=CSV_FORMAT)
 
 
 def read_csv(path):
-    """Read a CSV written by :func:`write_csv`.
+    """Read a CSV written by :func:`write_csv` or :class:`CsvWriter`.
 
     Returns
     -------
@@ -54,8 +205,5 @@ def _finite_or_none(value):
 
 def write_summary(path, summary):
     """Write ``summary.json`` atomically (a partial file never replaces a good one)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = path.with_suffix(".json.tmp")
-    staging.write_text(json.dumps(_finite_or_none(summary), indent=2) + "\n")
-    os.replace(staging, path)
+    with atomic_write(path) as handle:
+        handle.write(json.dumps(_finite_or_none(summary), indent=2) + "\n")

@@ -8,6 +8,15 @@ each worker process loads its own FMU instances from the folders the parent
 extracted once. Workers ignore Ctrl-C; the parent catches it, sets a shared
 stop flag that every master polls, and the interrupted runs return what they
 have, which is written and marked ``"complete": false``.
+
+Ctrl-C while runs execute only ever sets that flag (the master polls it every
+500 steps and frees its instances): a KeyboardInterrupt raised inside a
+Python FMU's code would come back as fmi2Fatal and fail the run instead. The
+third Ctrl-C gives up waiting and raises KeyboardInterrupt (for an FMU that
+never returns). A run's CSV is streamed as it runs (:class:`scenarios.results.CsvWriter`);
+``summary.json`` is written before the runs, marking every run ``"running"``
+and the scenario incomplete, and replaced at the end, so a process that dies
+never leaves the summary of an earlier run of the same folder in place.
 """
 from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
 from concurrent.futures.process import BrokenProcessPool
@@ -27,7 +36,8 @@ from .fmus import Unpacked
 from .master import Master, RunResult
 from .metrics import improvement, run_metrics
 from .progress import ProgressBar
-from .results import write_csv, write_summary
+from .results import CsvWriter, atomic_write, write_summary
+from .scenario import ScenarioError
 
 __all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode"]
 
@@ -71,8 +81,17 @@ def _stderr_line(line):
     print(line, file=sys.stderr, flush=True)
 
 
+def _warnings_line(line):
+    """Print an FMU's warnings live; its errors come with the run's failure message, which quotes them."""
+    level = line.split("] ", 1)[-1]  # "<run>: [<instance>] <level>: <text>", see Master._on_log
+    if not level.startswith(("Error:", "Fatal:")):
+        _stderr_line(line)
+
+
 def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None, should_stop=None):
-    """Run one run, write its CSV (and log), return the result without the recorded rows.
+    """Run one run, stream its CSV, write its log; return the result without the recorded rows.
+
+    A run that failed before its first step gets no CSV.
 
     Parameters
     ----------
@@ -82,7 +101,8 @@ def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None
         From :class:`scenarios.fmus.Unpacked`.
     out_dir : pathlib.Path
     forward_level : int
-        Lowest fmi2Status of the FMU log messages printed on stderr.
+        Lowest fmi2Status of the FMU log messages printed on stderr; at 1
+        and above the Error and Fatal ones are left to the failure message.
     progress, should_stop : callable, optional
         See :meth:`scenarios.master.Master.run`.
 
@@ -91,12 +111,16 @@ def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None
     scenarios.master.RunResult
         With ``data`` set to None (it is in ``<out_dir>/<run>.csv``).
     """
-    master = Master(system, run, unzip_dirs, forward=_stderr_line, forward_level=forward_level)
-    result = master.run(progress=progress, should_stop=should_stop)
+    forward = _stderr_line if forward_level < 1 else _warnings_line
+    master = Master(system, run, unzip_dirs, forward=forward, forward_level=forward_level)
     out_dir = Path(out_dir)
-    write_csv(out_dir / f"{run}.csv", result.columns, result.data)
+    with CsvWriter(out_dir / f"{run}.csv") as csv:
+        result = master.run(progress=progress, should_stop=should_stop, rows=csv.write)
+        if result.phase == "setup":  # it never stepped: no rows to keep
+            csv.discard()
     if result.log:
-        (out_dir / f"{run}.log").write_text("\n".join(result.log) + "\n")
+        with atomic_write(out_dir / f"{run}.log") as handle:
+            handle.write("\n".join(result.log) + "\n")
     result.data = None
     return result
 
@@ -113,6 +137,9 @@ def _init_worker(progress, stop):
 
 
 def _worker_task(system, run, index, unzip_dirs, out_dir, forward_level):
+    if _worker_stop.is_set():  # queued before Ctrl-C, picked up after it
+        return _not_run(system, run, "not started: interrupted")
+
     def progress(fraction):
         _worker_progress[index] = fraction
     return execute_run(system, run, unzip_dirs, out_dir, forward_level, progress, _worker_stop.is_set)
@@ -120,28 +147,38 @@ def _worker_task(system, run, index, unzip_dirs, out_dir, forward_level):
 
 @contextmanager
 def _ctrl_c_sets(flag):
-    """While inside, the first Ctrl-C calls ``flag()`` instead of raising; a second one raises."""
+    """While inside, Ctrl-C calls ``flag()`` instead of raising; the third one raises KeyboardInterrupt.
+
+    Yields a one-element list: the number of Ctrl-C presses so far.
+    """
+    presses = [0]
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield presses
         return
     previous = signal.getsignal(signal.SIGINT)
 
     def handler(signum, frame):
-        signal.signal(signal.SIGINT, previous)
-        print("\ninterrupted: stopping the runs and writing partial results (Ctrl-C again to abort)",
-              file=sys.stderr, flush=True)
-        flag()
+        presses[0] += 1
+        if presses[0] == 1:
+            print("\ninterrupted: stopping the runs and writing partial results", file=sys.stderr, flush=True)
+            flag()
+        elif presses[0] == 2:
+            print("still stopping: each run stops within 500 steps; Ctrl-C once more to abort without "
+                  "waiting", file=sys.stderr, flush=True)
+        else:
+            signal.signal(signal.SIGINT, previous)
+            raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, handler)
     try:
-        yield
+        yield presses
     finally:
         signal.signal(signal.SIGINT, previous)
 
 
-def _not_run(system, run, why):
+def _not_run(system, run, why, status="interrupted"):
     empty = np.zeros((0, 1))
-    return RunResult(name=run, status="interrupted", message=why, columns=["time"], data=empty,
+    return RunResult(name=run, status=status, message=why, columns=["time"], data=empty,
                      signals={}, steps_done=0, n_steps=system.experiment.n_steps, wall_time=0.0)
 
 
@@ -149,7 +186,7 @@ def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
     stop = threading.Event()
     fractions = [0.0] * len(runs)
     results = {}
-    with _ctrl_c_sets(stop.set):
+    with _ctrl_c_sets(stop.set) as presses:
         for index, run in enumerate(runs):
             if stop.is_set():
                 results[run] = _not_run(system, run, "not started: interrupted")
@@ -158,8 +195,47 @@ def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
             def progress(fraction, index=index):
                 fractions[index] = fraction
                 bar.update(fractions)
-            results[run] = execute_run(system, run, dirs, out_dir, forward_level, progress, stop.is_set)
+            result = execute_run(system, run, dirs, out_dir, forward_level, progress, stop.is_set)
+            if presses[0] >= 3 and result.status == "failed":
+                # the abort's KeyboardInterrupt landed in a Python FMU, which turned it into fmi2Fatal
+                result.status, result.message = "interrupted", f"aborted with Ctrl-C: {result.message}"
+            results[run] = result
     return results
+
+
+@contextmanager
+def _ctrl_c_held():
+    """Hold SIGINT back while inside: worker processes started here inherit the mask and never see it.
+
+    (A worker still importing when a terminal's Ctrl-C reaches the whole
+    process group would otherwise die with a KeyboardInterrupt traceback
+    before its initializer can ignore SIGINT.) A Ctrl-C meanwhile reaches
+    this process's handler on the way out.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: the initializer's SIG_IGN must do
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+@contextmanager
+def _pool(context, jobs, shared, stop):
+    """A pool of worker processes; left by an exception (the abort of Ctrl-C), it kills them, never orphans them."""
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker,
+                               initargs=(shared, stop))
+    try:
+        yield pool
+    except BaseException:
+        # the workers ignore SIGINT and may be busy in an FMU; Python < 3.14 has no public way to stop them
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_parallel(system, runs, dirs, out_dir, forward_level, bar, jobs):
@@ -168,10 +244,10 @@ def _run_parallel(system, runs, dirs, out_dir, forward_level, bar, jobs):
     stop = context.Event()
     results, broken = {}, []
     with _ctrl_c_sets(stop.set):
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker,
-                                 initargs=(shared, stop)) as pool:
-            futures = {pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level): run
-                       for index, run in enumerate(runs)}
+        with _pool(context, jobs, shared, stop) as pool:
+            with _ctrl_c_held():  # submit starts the worker processes
+                futures = {pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level): run
+                           for index, run in enumerate(runs)}
             pending = set(futures)
             while pending:
                 done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
@@ -200,15 +276,41 @@ def _run_isolated(system, run, index, dirs, out_dir, forward_level, context, sha
     """One run in a process of its own; a crash of that process fails this run only."""
     if stop.is_set():
         return _not_run(system, run, "not started: interrupted")
-    with ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_init_worker,
-                             initargs=(shared, stop)) as pool:
+    with _pool(context, 1, shared, stop) as pool:
         try:
-            return pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level).result()
+            with _ctrl_c_held():
+                future = pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level)
+            return future.result()
         except BrokenProcessPool:
             result = _not_run(system, run, f"run '{run}': its process died during the run (an FMU crashed "
                                            f"the process; exit without an FMI status); see the FMU log above")
             result.status = "failed"
             return result
+
+
+def _check_memory(system, runs, jobs):
+    """Refuse a run whose recorded values cannot fit in memory (rather than die of it midway).
+
+    A master keeps its recorded rows and the full-rate metric signals in
+    memory for the whole run; the parent keeps every run's signals for the
+    summary and the figures. Allow at most half the machine's memory.
+    """
+    try:
+        physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):  # not a POSIX system: no check
+        return
+    scenario, experiment = system.scenario, system.experiment
+    n, d = experiment.n_steps, scenario.decimation
+    signals = 4 if scenario.metrics is not None else 1  # time, reference, position, reference velocity
+    recorded = len(scenario.record) or sum(v.causality == "output" for c in system.components.values()
+                                           for v in c.variables.values())
+    per_run = 8 * ((n + 1) * signals + 2 * (n // d + 1) * (recorded + 1))  # float64; rows twice (record, CSV)
+    need = jobs * per_run + 8 * (n + 1) * signals * len(runs)
+    if need > physical / 2:
+        raise ScenarioError(scenario.path, "experiment",
+                            f"{n} steps of {experiment.step:g} s need about {need / 1e9:.3g} GB of memory for "
+                            f"the recorded values; this machine has {physical / 1e9:.3g} GB; shorten the run "
+                            f"(stop, --stop-time), lengthen the step or raise record.decimation")
 
 
 def run_mode(system, run):
@@ -245,16 +347,28 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     Returns
     -------
     Outcome
+
+    Raises
+    ------
+    scenarios.scenario.ScenarioError
+        The recorded values of the runs would not fit in memory (checked
+        before anything is written).
     """
     echo = echo or (lambda line: None)
     scenario = system.scenario
     names = list(runs) if runs else [run.name for run in scenario.runs]
+    jobs = max(1, min(len(names), jobs or available_cpus()))
+    _check_memory(system, names, jobs)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in names:  # files of an earlier run of the same name would pass for this one's
         for suffix in (".csv", ".log", ".png"):
             (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
-    jobs = max(1, min(len(names), jobs or available_cpus()))
+            for leftover in out_dir.glob(f".{name}{suffix}.*.tmp"):  # of a process that was killed
+                leftover.unlink(missing_ok=True)
+    running = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
+                                            "the end of the runs)", status="running") for name in names}
+    write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0))
     bar = ProgressBar(scenario.name, len(names), stream=progress_stream)
     experiment = system.experiment
     started = time.perf_counter()

@@ -9,7 +9,10 @@ simple enough to predict step by step in the tests:
   that produced ``u``).
 * ``ToyPlant``: input ``u``; ``y(t + h) = y(t) + h u``; it can fail on
   purpose at ``fail_time`` (``fail_mode`` 1 raises -> fmi2Fatal, 2 returns
-  False -> fmi2Discard, 3 crashes the process), logging a message first.
+  False -> fmi2Discard, 3 crashes the process), logging a message first;
+  it rejects ``|y0| > 100`` when leaving initialization (-> fmi2Fatal, the
+  message names the value and the range); ``step_delay`` [s] makes each
+  step sleep that long in the FMU's Python code (a slow FMU).
 * ``ToyClock``: no input; after ``doStep(t, h)`` output ``r = sin(omega (t + h))``.
 """
 import textwrap
@@ -45,6 +48,7 @@ TOY_SOURCES = {
         from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
         from pythonfmu.enums import Fmi2Status
         import sys
+        import time
         # pythonfmu 0.7 drops a reference to this namespace at each instantiation (see
         # fmu_src/core_slave.py, hold_namespace): keep one more, in a module that lives on.
         sys.__dict__.setdefault("toyfmu_namespaces", []).append(globals())
@@ -52,20 +56,24 @@ TOY_SOURCES = {
         class ToyPlant(Fmi2Slave):
             def __init__(self, **kwargs):
                 super().__init__(**kwargs)
-                self.u = self.y = self.y0 = 0.0
+                self.u = self.y = self.y0 = self.step_delay = 0.0
                 self.fail_time, self.fail_mode = -1.0, 0
                 self.register_variable(Real("u", causality=Fmi2Causality.input))
                 self.register_variable(Real("y", causality=Fmi2Causality.output))
-                for name in ("y0", "fail_time"):
+                for name in ("y0", "fail_time", "step_delay"):
                     self.register_variable(Real(name, causality=Fmi2Causality.parameter,
                                                 variability=Fmi2Variability.fixed))
                 self.register_variable(Integer("fail_mode", causality=Fmi2Causality.parameter,
                                                variability=Fmi2Variability.fixed))
 
             def exit_initialization_mode(self):
+                if abs(self.y0) > 100.0:
+                    raise ValueError(f"y0 = {self.y0} is out of range: allowed -100..100")
                 self.y = self.y0
 
             def do_step(self, t, h):
+                if self.step_delay > 0.0:
+                    time.sleep(self.step_delay)
                 if self.fail_mode and t >= self.fail_time:
                     self.log(f"toy plant gives up at t = {t:.3f}", Fmi2Status.error)
                     if self.fail_mode == 1:
