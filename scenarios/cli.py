@@ -1,10 +1,12 @@
 """The ``servo-cosim`` command line: ``build``, ``list`` and ``run``.
 
-Exit status: 0 success, 2 a user error (bad arguments or scenario file),
-1 a simulation or build failed, 130 interrupted (Ctrl-C; partial results are
-written and marked incomplete).
+Exit status: 0 success, 2 a user error (bad arguments or scenario file, or
+an FMU that rejects its set-up before the first step), 1 a simulation or
+build failed, 130 interrupted (Ctrl-C; partial results are written and
+marked incomplete).
 """
 import argparse
+import os
 from pathlib import Path
 import sys
 import time
@@ -43,7 +45,8 @@ def _parser():
     run.add_argument("--jobs", type=_positive_int, metavar="N",
                      help="parallel processes (default min(runs, CPUs); 1 runs in this process)")
     run.add_argument("--runs", metavar="NAME[,NAME...]", help="run only these runs")
-    run.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
+    run.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs, used as they are "
+                                       "(default dist/, built when stale)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     run.add_argument("--verbose", action="store_true", help="print every FMU log message, not only warnings")
     run.set_defaults(handler=_run)
@@ -119,20 +122,67 @@ def format_table(summary):
     return "\n".join(lines)
 
 
+def _selected_runs(scenario, text):
+    """The run names of ``--runs`` (None: all), each checked."""
+    if text is None:
+        return None
+    known = [run.name for run in scenario.runs]
+    runs = [name.strip() for name in text.split(",") if name.strip()]
+    if not runs:
+        raise ScenarioError(scenario.path, "--runs", f"no run name given; runs: {', '.join(known)}")
+    for name in runs:
+        if name not in known:
+            raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{_closest(name, known)}; "
+                                                         f"runs: {', '.join(known)}")
+        if runs.count(name) > 1:
+            raise ScenarioError(scenario.path, "--runs", f"'{name}' is listed twice; give each run once")
+    return runs
+
+
+def _check_out_dir(path):
+    """``--out`` must be a folder this process can write in, or one it can create (checked before any run)."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing == path and not path.is_dir():
+        raise ScenarioError(None, "--out", f"{path} is a file, not a folder; give a folder for the results")
+    if not existing.is_dir():
+        raise ScenarioError(None, "--out", f"cannot create the folder {path}: {existing} is a file; "
+                                           f"give a folder for the results")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ScenarioError(None, "--out", f"cannot write in {existing} (permission denied); "
+                                           f"give a folder you can write to")
+
+
+def _failure_lines(outcome, path):
+    """One stderr line per failure; runs that failed at set-up alike share one line."""
+    lines, setup = [], {}
+    for entry in outcome.summary["runs"]:
+        result = outcome.results[entry["name"]]
+        if result.status != "failed":
+            continue
+        if result.phase != "setup":
+            lines.append(f"servo-cosim: {result.message}")
+            continue
+        text = result.message.removeprefix(f"run '{result.name}': ")
+        setup.setdefault(text, []).append(result.name)
+    for text, names in setup.items():
+        which = ("every run" if len(names) == len(outcome.results) > 1 else
+                 f"run{'s' * (len(names) > 1)} {', '.join(repr(name) for name in names)}")
+        lines.append(f"servo-cosim: error: {path}: {which}: {text} (at set-up, before the first step: "
+                     f"check the parameter values)")
+    return lines
+
+
 def _run(args):
     from .fmus import load_system
     from .runner import run_scenario
 
     started = time.perf_counter()
     scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering)
-    runs = None
-    if args.runs:
-        runs = [name.strip() for name in args.runs.split(",") if name.strip()]
-        known = [run.name for run in scenario.runs]
-        for name in runs:
-            if name not in known:
-                raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{_closest(name, known)}; "
-                                                             f"runs: {', '.join(known)}")
+    runs = _selected_runs(scenario, args.runs)
+    out_dir = Path(args.out) if args.out else Path("results") / scenario.name
+    _check_out_dir(out_dir)
     try:
         system = load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
     except ScenarioError:
@@ -142,15 +192,19 @@ def _run(args):
             traceback.print_exc()
         print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
         return EXIT_FAILED
-    out_dir = Path(args.out) if args.out else Path("results") / scenario.name
-    outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
-                           forward_level=0 if args.verbose else 1, echo=print)
+    try:
+        outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
+                               forward_level=0 if args.verbose else 1, echo=print)
+    except OSError as error:  # e.g. a full disk: the results could not be written
+        if args.debug:
+            traceback.print_exc()
+        print(f"servo-cosim: error: cannot write the results: {error}", file=sys.stderr)
+        return EXIT_FAILED
     print()
     print(format_table(outcome.summary))
     print()
-    for entry in outcome.summary["runs"]:
-        if entry["message"] and entry["status"] == "failed":
-            print(f"servo-cosim: {entry['message']}", file=sys.stderr)
+    for line in _failure_lines(outcome, scenario.path):
+        print(line, file=sys.stderr)
     figures = f", {len(outcome.figures)} figures" if outcome.figures else ""
     print(f"wrote {sum(1 for e in outcome.summary['runs'] if e['csv'])} CSV files, summary.json{figures} "
           f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
@@ -158,6 +212,8 @@ def _run(args):
         print("servo-cosim: interrupted; the results are partial (summary.json: \"complete\": false)",
               file=sys.stderr)
         return EXIT_INTERRUPTED
+    if any(result.status == "failed" and result.phase == "setup" for result in outcome.results.values()):
+        return EXIT_USAGE  # the FMU refused the scenario's values: a configuration error
     return EXIT_FAILED if outcome.failed else EXIT_OK
 
 

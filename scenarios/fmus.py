@@ -2,14 +2,20 @@
 
 ``fmu = "FrictionJoint"`` (a model identifier of ``build_fmus.FMUS``) means
 ``dist/FrictionJoint.fmu``, built first when it is missing or older than its
-sources; ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
+sources; with an explicit folder (``--fmu-dir``) it means the FMU in that
+folder, used as it is (never built or overwritten there).
+``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
+
+Every FMU is checked before any is instantiated: a zip archive with a
+readable FMI 2.0 ``modelDescription.xml``, co-simulation, with a binary for
+this platform.
 """
 from pathlib import Path
 import shutil
 import sys
 import tempfile
 
-from fmpy import extract, read_model_description
+from fmpy import extract, platform, read_model_description, supported_platforms
 
 from .scenario import ScenarioError, _closest, bind
 
@@ -34,9 +40,11 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     ----------
     scenario : scenarios.scenario.Scenario
     fmu_dir : str or pathlib.Path, optional
-        Folder of the servo-cosim FMUs; default ``build_fmus.DIST`` (``dist/``).
+        Folder of ready-built servo-cosim FMUs, used as they are; default
+        ``build_fmus.DIST`` (``dist/``).
     build : bool
-        Build a servo-cosim FMU that is missing or older than its sources.
+        Build a servo-cosim FMU of ``dist/`` that is missing or older than
+        its sources (never one of ``fmu_dir``).
     echo : callable, optional
         Receives one line per FMU built.
 
@@ -52,6 +60,10 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     """
     builder = _build_fmus()
     dest = Path(fmu_dir) if fmu_dir is not None else builder.DIST
+    build = build and fmu_dir is None  # a folder the user names holds FMUs they built: leave it alone
+    if fmu_dir is not None and not dest.is_dir():
+        raise ScenarioError(None, "--fmu-dir", f"{dest} is not a folder; give the folder of the FMUs "
+                                               f"(`servo-cosim build --dest DIR` makes one)")
     paths, stale = {}, []
     for name, component in scenario.components.items():
         key = f"components.{name}.fmu"
@@ -68,8 +80,10 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                 if component.fmu not in stale:
                     stale.append(component.fmu)
             elif not paths[name].is_file():
-                raise ScenarioError(scenario.path, key, f"FMU file not found: {paths[name]} "
-                                                        f"(run `servo-cosim build`)")
+                where = f"--fmu-dir {fmu_dir}: " if fmu_dir is not None else ""
+                fix = f"servo-cosim build --dest {dest}" if fmu_dir is not None else "servo-cosim build"
+                raise ScenarioError(scenario.path, key, f"{where}FMU file not found: {paths[name]} "
+                                                        f"(run `{fix}`)")
         else:
             raise ScenarioError(scenario.path, key, f"unknown FMU '{component.fmu}'"
                                                     f"{_closest(component.fmu, builder.FMUS)}; expected one of "
@@ -91,11 +105,20 @@ def load_system(scenario, fmu_dir=None, build=True, echo=None):
     paths = locate(scenario, fmu_dir, build, echo)
     descriptions = {}
     for name, path in paths.items():
+        key = f"components.{name}.fmu"
         try:
             descriptions[name] = read_model_description(str(path), validate=False)
+            platforms = supported_platforms(str(path))
         except Exception as error:  # fmpy raises plain Exceptions for broken archives
-            raise ScenarioError(scenario.path, f"components.{name}.fmu",
-                                f"cannot read {path}: {error}") from None
+            raise ScenarioError(scenario.path, key, f"cannot read {path} as an FMU ({error}); expected an "
+                                                    f"FMI 2.0 FMU, a zip archive with a modelDescription.xml") from None
+        version = descriptions[name].fmiVersion
+        if version != "2.0":
+            raise ScenarioError(scenario.path, key, f"{path} is an FMI {version} FMU; servo-cosim runs FMI 2.0 "
+                                                    f"co-simulation FMUs")
+        if descriptions[name].coSimulation is not None and platform not in platforms:
+            raise ScenarioError(scenario.path, key, f"{path} has no binary for this platform ({platform}); "
+                                                    f"it has: {', '.join(platforms) or 'none'}")
     return bind(scenario, paths, descriptions)
 
 
@@ -110,10 +133,15 @@ class Unpacked:
     def __init__(self, system):
         self.root = tempfile.mkdtemp(prefix="servo-cosim-")
         self.dirs = {}
-        for component in system.components.values():
-            path = component.fmu_path
-            if path not in self.dirs:
-                self.dirs[path] = extract(str(path), unzipdir=str(Path(self.root) / f"{len(self.dirs)}_{path.stem}"))
+        try:
+            for component in system.components.values():
+                path = component.fmu_path
+                if path not in self.dirs:
+                    self.dirs[path] = extract(str(path),
+                                              unzipdir=str(Path(self.root) / f"{len(self.dirs)}_{path.stem}"))
+        except BaseException:  # Ctrl-C or a broken archive half way: no folder left behind
+            self.close()
+            raise
 
     def __enter__(self):
         return self

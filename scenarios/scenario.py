@@ -44,11 +44,19 @@ Array parameters may be given as a TOML array (``rule_gain = [0, 0.1]``), which
 sets ``rule_gain[1]``, ``rule_gain[2]`` ...; single elements are set with a
 quoted key (``"rule_gain[3]" = 0.01``).
 
-:func:`load` does the checks that need no FMU (structure, types, names of
-components and runs); :func:`bind` reads each FMU's ``modelDescription.xml``
-and checks every variable name, causality and type. Both raise
-:class:`ScenarioError`, whose text is one line naming the file, the key and
-the expected form.
+:func:`load` does the checks that need no FMU (structure, types, finite
+numbers, ``start < stop``, ``0 < step <= stop - start`` on the step grid,
+names of components and runs, one source per input, the parameter file);
+:func:`bind` reads each FMU's ``modelDescription.xml`` and checks every
+variable name, causality and type: connections go from an output to an
+input, settings go to parameters or unconnected inputs (not constants), a
+value has the variable's FMI type (an Integer is a whole number that fits
+32 bits), within the range the FMU declares. Both run before any FMU is
+instantiated and raise :class:`ScenarioError`, whose text is one line naming
+the file, the key and the expected form.
+
+An output may feed an input of its own component: like any connection, the
+input then receives the output as it was before the component's step.
 """
 from dataclasses import dataclass, field
 import difflib
@@ -179,11 +187,17 @@ class VariableRef:
 
 @dataclass
 class Component:
-    """One FMU instance: its name, the FMU as written and its parameter values."""
+    """One FMU instance: its name, the FMU as written and its parameter values.
+
+    ``origins`` maps a parameter that came from the ``parameters_file`` (and
+    not the ``parameters`` table, which wins) to where it is written, for
+    messages.
+    """
 
     name: str
     fmu: str
     parameters: dict = field(default_factory=dict)
+    origins: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -283,11 +297,13 @@ def find_scenario(source):
     path = Path(source)
     if path.is_file():
         return path
+    if path.is_dir():
+        raise ScenarioError(path, None, "is a folder; give a scenario .toml file or a bundled scenario name")
     names = bundled_scenarios()
     if str(source) in names:
         return BUNDLED_DIR / f"{source}.toml"
     if path.suffix == ".toml" or len(path.parts) > 1:
-        raise ScenarioError(path, None, "no such scenario file")
+        raise ScenarioError(path, None, "no such scenario file (`servo-cosim list` shows the bundled ones)")
     raise ScenarioError(None, None, f"unknown scenario '{source}'{_closest(str(source), names)}; "
                                     f"bundled scenarios: {', '.join(names)}; or give the path of a .toml file")
 
@@ -318,8 +334,10 @@ class _Checker:
         return value
 
     def number(self, value, key, form):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
+        if not math.isfinite(value):
+            self.fail(key, f"expected {form}; got {value!r}, which is not a finite number")
         return float(value)
 
     def integer(self, value, key, form, minimum):
@@ -431,6 +449,9 @@ def _experiment(check, table, stop, step, ordering):
         check.fail(step_key, f"must be > 0 s; got {step!r}")
     if not stop > start:
         check.fail(stop_key, f"must be greater than start = {start!r} s; got {stop!r}")
+    if step > stop - start:
+        check.fail(step_key, f"{step!r} s is longer than the run (stop - start = {stop - start!r} s); "
+                             f"choose a step that divides it")
     n = (stop - start) / step
     if abs(n - round(n)) > 1e-9 * max(1.0, n):
         check.fail(stop_key, f"stop - start = {stop - start!r} s is not a whole number of steps of {step!r} s")
@@ -446,18 +467,20 @@ def _components(check, table):
         check.name(name, key, "a component name")
         check.table(body, key, COMPONENT_KEYS, required=("fmu",))
         fmu = check.string(body["fmu"], f"{key}.fmu", COMPONENT_KEYS["fmu"])
-        parameters = {}
+        parameters, origins = {}, {}
         if "parameters_file" in body:
             # the file's values first; the explicit parameters table wins over them
-            parameters.update(_parameter_file(check, body["parameters_file"], f"{key}.parameters_file"))
-        parameters.update(_values(check, body.get("parameters", {}), f"{key}.parameters"))
-        components[name] = Component(name, fmu, parameters)
+            parameters, origins = _parameter_file(check, body["parameters_file"], f"{key}.parameters_file")
+        explicit = _values(check, body.get("parameters", {}), f"{key}.parameters")
+        parameters.update(explicit)
+        origins = {k: v for k, v in origins.items() if k not in explicit}
+        components[name] = Component(name, fmu, parameters, origins)
     return components
 
 
 def _parameter_file(check, relative, key):
-    """Values of an identified/designed parameter file, by FMI name (arrays expanded)."""
-    from .identify import load_parameter_file  # numpy-based design tools: load only when used
+    """Values of an identified/designed parameter file, by FMI name (arrays expanded), and their origins."""
+    from .identify import CONTROLLER_TABLE, load_parameter_file  # numpy-based tools: load only when used
 
     from . import BUNDLED_DIR
 
@@ -466,10 +489,14 @@ def _parameter_file(check, relative, key):
     path = base / relative
     if not path.exists() and (BUNDLED_DIR / relative).exists():
         path = BUNDLED_DIR / relative  # a copy of a bundled scenario keeps its bundled parameter file
+    if not path.is_file():
+        check.fail(key, f"no such parameter file: {path} (a relative path starts at the scenario file's "
+                        f"folder)")
     try:
-        return load_parameter_file(path)
+        values = load_parameter_file(path)
     except ValueError as error:
         check.fail(key, str(error))
+    return values, {name: f"{key}: {path} [{CONTROLLER_TABLE}] {name}" for name in values}
 
 
 def _values(check, table, key):
@@ -569,6 +596,8 @@ class Variable:
     causality: str
     variability: str
     start: object = None
+    min: object = None  # declared range, as written in the XML (None: none declared)
+    max: object = None
 
 
 @dataclass
@@ -649,15 +678,19 @@ def bind(scenario, fmu_paths, model_descriptions):
     ScenarioError
         Unknown variable (with the closest names), an output used as an
         input or the reverse, a connection between different types, a
-        parameter value of the wrong type, a recorded parameter.
+        parameter value of the wrong type or outside its declared range (or
+        beyond 32 bits for an Integer), a constant set, a recorded parameter,
+        an FMU that is not for co-simulation.
     """
     check = _Checker(scenario.path)
     components = {}
     for name, component in scenario.components.items():
         md = model_descriptions[name]
         if md.coSimulation is None:
-            check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU")
-        variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start)
+            check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU (model exchange "
+                                                 f"only); servo-cosim runs FMI 2.0 co-simulation FMUs")
+        variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
+                                      v.min, v.max)
                      for v in md.modelVariables}
         components[name] = BoundComponent(name, Path(fmu_paths[name]), md.coSimulation.modelIdentifier,
                                           md.guid, variables)
@@ -702,10 +735,12 @@ def bind(scenario, fmu_paths, model_descriptions):
             merged = [(f"components.{name}.parameters", scenario.components[name].parameters),
                       (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {}))]
             settings = {}
+            origins = scenario.components[name].origins
             for key, table in merged:
                 for variable_name, value in table.items():
+                    where = origins.get(variable_name) if table is scenario.components[name].parameters else None
                     for variable, converted in _expand(check, component, variable_name, value,
-                                                       f"{key}.{variable_name}", connected):
+                                                       where or f"{key}.{variable_name}", connected):
                         settings[variable.name] = (variable, converted)
             per_component[name] = list(settings.values())
         values[run.name] = per_component
@@ -732,10 +767,22 @@ def _expand(check, component, name, value, key, connected):
     if variable.causality not in ("parameter", "input"):
         check.fail(key, f"'{component.name}.{name}' is {_describe(variable)}; only parameters and "
                         f"input start values can be set")
+    if variable.variability == "constant":
+        check.fail(key, f"'{component.name}.{name}' is a constant of the FMU; it cannot be set")
     if variable.causality == "input" and VariableRef(component.name, name) in connected:
         check.fail(key, f"input '{component.name}.{name}' is connected to "
                         f"'{connected[VariableRef(component.name, name)]}'; it cannot also be set")
     return [(variable, _convert(check, variable, value, key))]
+
+
+def _in_range(check, variable, value, key):
+    """``value``, if inside the range the model description declares for ``variable`` (min, max)."""
+    low = None if variable.min is None else float(variable.min)
+    high = None if variable.max is None else float(variable.max)
+    if (low is not None and value < low) or (high is not None and value > high):
+        declared = f"{variable.min if low is not None else '-inf'}..{variable.max if high is not None else 'inf'}"
+        check.fail(key, f"{value!r} is outside the range the FMU declares for '{variable.name}': {declared}")
+    return value
 
 
 def _unknown_settable(check, component, name, key):
@@ -752,13 +799,17 @@ def _convert(check, variable, value, key):
     """``value`` as the FMI type of ``variable``, or a clear error."""
     kind = variable.type
     if kind == "Real":
-        return check.number(value, key, f"a Real value for '{variable.name}', e.g. 0.5")
+        return _in_range(check, variable, check.number(value, key, f"a Real value for '{variable.name}', e.g. 0.5"),
+                         key)
     if kind in ("Integer", "Enumeration"):
         if isinstance(value, bool) or not isinstance(value, int):
             example = int(value) if isinstance(value, float) and value.is_integer() else 1
             check.fail(key, f"'{variable.name}' is an {kind}; got {value!r} ({_kind(value)}); "
                             f"write a whole number without a decimal point, e.g. {example}")
-        return value
+        if not -2 ** 31 <= value < 2 ** 31:  # fmi2Integer is 32 bits: ctypes would silently wrap it
+            check.fail(key, f"'{variable.name}' is an {kind} (32 bits); {value} is outside "
+                            f"{-2 ** 31}..{2 ** 31 - 1}")
+        return _in_range(check, variable, value, key)
     if kind == "Boolean":
         if not isinstance(value, bool):
             check.fail(key, f"'{variable.name}' is a Boolean; got {value!r} ({_kind(value)}); write true or false")

@@ -1,10 +1,20 @@
-"""A malformed scenario file gets one clear line naming the file, the key and the expected form."""
+"""Bad input gets one clear line naming the file, the key and the fix, exit status 2 and no traceback.
+
+Scenario files (structure, types, variables against the FMUs' model
+descriptions), FMU files, command-line options, and values an FMU rejects
+when it is set up (before the first step).
+"""
+import json
+from pathlib import Path
+import re
+import sys
+
 import pytest
 
 from scenarios.cli import main
 from scenarios.fmus import load_system
 from scenarios.scenario import ScenarioError, load
-from scenarios import bundled_scenarios
+from scenarios import BUNDLED_DIR, bundled_scenarios
 
 # (replace this, with that) in the toy scenario -> fragments the message must contain
 CASES = {
@@ -76,6 +86,48 @@ CASES = {
     "TOML syntax": (
         "[experiment]", "[experiment",
         ["TOML syntax error: Expected ']' at the end of a table declaration (at line 3, column 12)"]),
+    "a boolean for a Real": (
+        "gain = 5.0", "gain = true",
+        ["components.controller.parameters.gain: expected a Real value for 'gain', e.g. 0.5; got True (a boolean)"]),
+    "a boolean for an Integer": (
+        "controller.gain = 1.0 }", "controller.gain = 1.0, plant.fail_mode = true }",
+        ["runs[1].parameters.plant.fail_mode: 'fail_mode' is an Integer; got True (a boolean)"]),
+    "an Integer beyond 32 bits": (
+        "controller.gain = 1.0 }", "controller.gain = 1.0, plant.fail_mode = 4294967297 }",
+        ["runs[1].parameters.plant.fail_mode: 'fail_mode' is an Integer (32 bits); 4294967297 is outside "
+         "-2147483648..2147483647"]),
+    "a non-finite Real": (
+        "gain = 5.0", "gain = nan",
+        ["components.controller.parameters.gain: expected a Real value for 'gain', e.g. 0.5; got nan, "
+         "which is not a finite number"]),
+    "an infinite stop time": (
+        "stop = 1.0", "stop = inf",
+        ["experiment.stop: expected stop time in s, e.g. stop = 10.0; got inf, which is not a finite number"]),
+    "stop before start": (
+        "stop = 1.0", "start = 2.0\nstop = 1.0",
+        ["experiment.stop: must be greater than start = 2.0 s; got 1.0"]),
+    "a zero step": (
+        "step = 0.01", "step = 0.0",
+        ["experiment.step: must be > 0 s; got 0.0"]),
+    "a step longer than the run": (
+        "step = 0.01", "step = 2.0",
+        ["experiment.step: 2.0 s is longer than the run (stop - start = 1.0 s); choose a step that divides it"]),
+    "an output as destination": (
+        'to = "controller.y"', 'to = "plant.y"',
+        ["connections[2].to: 'plant.y' is output Real; expected input"]),
+    "a connection to a parameter": (
+        'to = "controller.y"', 'to = "controller.gain"',
+        ["connections[2].to: 'controller.gain' is parameter Real; expected input"]),
+    "a parameter as source": (
+        'from = "plant.y"', 'from = "plant.y0"',
+        ["connections[2].from: 'plant.y0' is parameter Real; expected output"]),
+    "unknown recorded variable": (
+        '"plant.u"]', '"plant.uu"]',
+        ["record.variables[7]: ToyPlant ('plant') has no variable 'uu' (did you mean 'u'?)"]),
+    "missing parameters_file": (
+        "parameters = { gain = 5.0 }", 'parameters_file = "nosuch.toml"\nparameters = { gain = 5.0 }',
+        ["components.controller.parameters_file: no such parameter file: ",
+         "nosuch.toml (a relative path starts at the scenario file's folder)"]),
 }
 
 
@@ -155,3 +207,203 @@ def test_bad_override_values_name_the_option(toy_scenario, capsys):
     assert "experiment.step (--step): must be > 0 s; got 0.0" in capsys.readouterr().err
     assert main(["run", str(path), "--runs", "fsat"]) == 2
     assert f"{path}: --runs: no run named 'fsat' (did you mean 'fast'?); runs: slow, fast" in capsys.readouterr().err
+
+
+def run_cli(capsys, *args):
+    """``(exit status, stderr)`` of ``servo-cosim run ...``; stdout is dropped."""
+    status = main(["run", *map(str, args)])
+    return status, capsys.readouterr().err
+
+
+def test_parameters_file_with_an_unknown_key_names_the_file(toy_scenario, capsys):
+    path = bad_file(toy_scenario, "parameters = { gain = 5.0 }",
+                    'parameters_file = "tuned.toml"\nparameters = { gain = 5.0 }')
+    tuned = path.parent / "tuned.toml"
+    tuned.write_text("[controller]\ngian = 2.0\n")
+    status, err = run_cli(capsys, path, "--out", path.parent / "out")
+    assert status == 2 and "Traceback" not in err
+    assert err == (f"servo-cosim: error: {path}: components.controller.parameters_file: {tuned} [controller] gian: "
+                   f"ToyController ('controller') has no parameter or input 'gian' (did you mean 'gain'?); its "
+                   f"parameters and inputs: r, y, gain\n")
+
+
+def test_parameters_table_wins_over_the_parameters_file(toy_scenario):
+    path = bad_file(toy_scenario, "parameters = { gain = 5.0 }",
+                    'parameters_file = "tuned.toml"\nparameters = { gain = 5.0 }')
+    (path.parent / "tuned.toml").write_text("[controller]\ngain = 3.0\n")
+    system = load_system(load(path), build=False)
+    assert system.value("fast", load(path).metrics.mode) == 5.0
+
+
+def _rewrite(source, target, change):
+    """Copy the FMU archive ``source`` to ``target``, passing each member through ``change(name, data)``."""
+    import zipfile
+    with zipfile.ZipFile(source) as old, zipfile.ZipFile(target, "w") as new:
+        for info in old.infolist():
+            data = change(info.filename, old.read(info.filename))
+            if data is not None:
+                new.writestr(info, data)
+    return target
+
+
+def _model_exchange_only(name, data):
+    import re
+    if name != "modelDescription.xml":
+        return data
+    return re.sub(rb"<CoSimulation\b[^>]*?(/>|>.*?</CoSimulation>)", b'<ModelExchange modelIdentifier="ToyPlant"/>',
+                  data, flags=re.S)
+
+
+def _without_this_platform(name, data):
+    from fmpy import platform
+    return None if name.startswith(f"binaries/{platform}/") else data
+
+
+def _text_file(fmu, target):
+    target.write_text("not an FMU")
+    return target
+
+
+def _truncated(fmu, target):
+    target.write_bytes(fmu.read_bytes()[:2000])
+    return target
+
+
+BROKEN_FMUS = {
+    "a text file": (_text_file,
+                    "(File is not a zip file); expected an FMI 2.0 FMU, a zip archive with a modelDescription.xml"),
+    "a truncated copy": (_truncated, "(File is not a zip file); expected an FMI 2.0 FMU"),
+    "a zip without modelDescription.xml": (
+        lambda fmu, target: _rewrite(fmu, target, lambda n, d: None if n == "modelDescription.xml" else d),
+        "There is no item named 'modelDescription.xml' in the archive"),
+    "a model exchange FMU": (lambda fmu, target: _rewrite(fmu, target, _model_exchange_only),
+                             "is not a co-simulation FMU (model exchange only); servo-cosim runs FMI 2.0 "
+                             "co-simulation FMUs"),
+    "no binary for this platform": (lambda fmu, target: _rewrite(fmu, target, _without_this_platform),
+                                    "has no binary for this platform"),
+}
+
+
+@pytest.mark.parametrize("case", BROKEN_FMUS)
+def test_a_broken_fmu_is_refused_before_any_instance(toy_scenario, toy_fmus, case, capsys):
+    make, fragment = BROKEN_FMUS[case]
+    path = toy_scenario()
+    broken = make(toy_fmus["ToyPlant"], path.parent / "Broken.fmu")
+    path.write_text(path.read_text().replace(str(toy_fmus["ToyPlant"]), str(broken)))
+    out = path.parent / "out"
+    status, err = run_cli(capsys, path, "--out", out)
+    assert status == 2
+    assert err.startswith(f"servo-cosim: error: {path}: components.plant.fmu: ") and err.count("\n") == 1
+    assert fragment in err and "Traceback" not in err
+    assert not out.exists()  # refused before anything ran or was written
+
+
+def test_debug_shows_the_traceback_of_an_fmu_error(toy_scenario, toy_fmus, capsys):
+    path = toy_scenario()
+    broken = path.parent / "Broken.fmu"
+    broken.write_text("not an FMU")
+    path.write_text(path.read_text().replace(str(toy_fmus["ToyPlant"]), str(broken)))
+    status, err = run_cli(capsys, path, "--debug")
+    assert status == 2
+    assert "Traceback" in err and err.endswith("expected an FMI 2.0 FMU, a zip archive with a modelDescription.xml\n")
+
+
+def test_fmu_dir_without_the_fmu_is_an_error_and_is_left_alone(tmp_path, capsys):
+    empty = tmp_path / "fmus"
+    empty.mkdir()
+    status, err = run_cli(capsys, "step", "--fmu-dir", empty, "--out", tmp_path / "out")
+    assert status == 2 and "Traceback" not in err
+    assert err == (f"servo-cosim: error: {BUNDLED_DIR / 'step.toml'}: components.controller.fmu: --fmu-dir {empty}: "
+                   f"FMU file not found: {empty / 'FuzzyFrictionController.fmu'} (run `servo-cosim build --dest "
+                   f"{empty}`)\n")
+    assert list(empty.iterdir()) == []  # nothing built into a folder the user named
+    status, err = run_cli(capsys, "step", "--fmu-dir", tmp_path / "nowhere")
+    assert status == 2 and f"--fmu-dir: {tmp_path / 'nowhere'} is not a folder" in err
+
+
+def test_out_that_cannot_hold_the_results(toy_scenario, tmp_path, capsys):
+    path = toy_scenario()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    status, err = run_cli(capsys, path, "--out", a_file)
+    assert status == 2 and err == f"servo-cosim: error: --out: {a_file} is a file, not a folder; give a folder " \
+                                  f"for the results\n"
+    status, err = run_cli(capsys, path, "--out", a_file / "sub")
+    assert status == 2 and err == (f"servo-cosim: error: --out: cannot create the folder {a_file / 'sub'}: "
+                                   f"{a_file} is a file; give a folder for the results\n")
+    locked = Path("/proc/self")  # a folder nobody, not even root, can create files in
+    if sys.platform.startswith("linux") and locked.is_dir():
+        status, err = run_cli(capsys, path, "--out", locked / "out")
+        assert status == 2 and err == (f"servo-cosim: error: --out: cannot write in {locked} (permission denied); "
+                                       f"give a folder you can write to\n")
+
+
+def test_bad_runs_option(toy_scenario, capsys):
+    path = toy_scenario()
+    for text in ("", ", ,"):
+        status, err = run_cli(capsys, path, "--runs", text)
+        assert status == 2 and err == f"servo-cosim: error: {path}: --runs: no run name given; runs: slow, fast\n"
+    status, err = run_cli(capsys, path, "--runs", "fast,slow,fast")
+    assert status == 2 and err == f"servo-cosim: error: {path}: --runs: 'fast' is listed twice; give each run once\n"
+
+
+def test_a_folder_given_as_scenario(tmp_path, capsys):
+    status, err = run_cli(capsys, tmp_path)
+    assert status == 2
+    assert err == f"servo-cosim: error: {tmp_path}: is a folder; give a scenario .toml file or a bundled scenario name\n"
+
+
+def test_a_run_too_long_for_the_memory_is_refused_before_it_starts(toy_scenario, tmp_path, capsys):
+    out = tmp_path / "out"
+    status, err = run_cli(capsys, toy_scenario(), "--stop-time", "1e9", "--out", out)  # 1e11 steps
+    assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "experiment: 100000000000 steps of 0.01 s need about" in err
+    assert "GB of memory for the recorded values; this machine has" in err
+    assert not out.exists()
+
+
+def test_a_value_the_fmu_rejects_at_set_up_exits_2_with_its_log(toy_scenario, tmp_path, capsys):
+    path = bad_file(toy_scenario, "y0 = 0.25", "y0 = 500.0")
+    out = tmp_path / "out"
+    status, err = run_cli(capsys, path, "--out", out, "--jobs", "1", "--no-plots")
+    assert status == 2
+    # one line for both runs: the component, the FMI function, the FMU's own message
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"servo-cosim: error: {path}: every run: FMU 'plant' (ToyPlant, ToyPlant.fmu) returned "
+                          f"fmi2Fatal from fmi2ExitInitializationMode at t = 0 s; its log: ")
+    assert "y0 = 500.0 is out of range: allowed -100..100" in err
+    assert err.endswith("(at set-up, before the first step: check the parameter values)\n")
+    summary = json.loads((out / "summary.json").read_text())
+    assert [(e["status"], e["steps_done"], e["csv"]) for e in summary["runs"]] == [("failed", 0, None)] * 2
+    assert not list(out.glob("*.csv"))
+
+
+def test_a_value_one_run_sets_names_that_run(toy_scenario, tmp_path, capsys):
+    path = toy_scenario(extra="parameters = { plant.y0 = -101.0 }")
+    status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--jobs", "2", "--no-plots")
+    assert status == 2 and err.count("\n") == 1
+    assert err.startswith(f"servo-cosim: error: {path}: run 'fast': FMU 'plant' (ToyPlant, ToyPlant.fmu) returned ")
+    assert "y0 = -101.0 is out of range" in err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert [e["status"] for e in summary["runs"]] == ["ok", "failed"]
+
+
+def test_a_failure_at_the_first_step_is_a_simulation_failure(toy_scenario, tmp_path, capsys):
+    path = toy_scenario(extra="parameters = { plant.fail_mode = 2, plant.fail_time = 0.0 }")
+    status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--jobs", "1", "--no-plots")
+    assert status == 1
+    assert "servo-cosim: run 'fast': FMU 'plant' (ToyPlant, ToyPlant.fmu) returned fmi2Discard from fmi2DoStep " \
+           "at t = 0 s" in err
+
+
+def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
+    text = (BUNDLED_DIR / "step.toml").read_text()
+    path = tmp_path / "step.toml"
+    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = -1.0 }')
+                    .replace("parameters/identified_default.toml", str(BUNDLED_DIR / "parameters/identified_default.toml")))
+    status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--stop-time", "0.01", "--runs", "pd_only",
+                          "--no-plots")
+    assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"servo-cosim: error: {path}: run 'pd_only': FMU 'plant' (FrictionJoint, "
+                          f"FrictionJoint.fmu) returned fmi2")
+    assert re.search(r"\bJ\b[^;]*-1", err.split("its log: ", 1)[1]), err  # the FMU names the value
