@@ -6,7 +6,6 @@ build failed, 130 interrupted (Ctrl-C; partial results are written and
 marked incomplete).
 """
 import argparse
-import os
 from pathlib import Path
 import sys
 import time
@@ -139,21 +138,6 @@ def _selected_runs(scenario, text):
     return runs
 
 
-def _check_out_dir(path):
-    """``--out`` must be a folder this process can write in, or one it can create (checked before any run)."""
-    existing = path
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if existing == path and not path.is_dir():
-        raise ScenarioError(None, "--out", f"{path} is a file, not a folder; give a folder for the results")
-    if not existing.is_dir():
-        raise ScenarioError(None, "--out", f"cannot create the folder {path}: {existing} is a file; "
-                                           f"give a folder for the results")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise ScenarioError(None, "--out", f"cannot write in {existing} (permission denied); "
-                                           f"give a folder you can write to")
-
-
 def _failure_lines(outcome, path):
     """One stderr line per failure; runs that failed at set-up alike share one line."""
     lines, setup = [], {}
@@ -176,13 +160,14 @@ def _failure_lines(outcome, path):
 
 def _run(args):
     from .fmus import load_system
+    from .results import check_output_folder
     from .runner import run_scenario
 
     started = time.perf_counter()
     scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering)
     runs = _selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
-    _check_out_dir(out_dir)
+    check_output_folder(out_dir)  # before building or running anything
     try:
         system = load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
     except ScenarioError:

@@ -88,7 +88,8 @@ from controller.parameters import DEFAULT_RULE_GAIN, MAX_RULES, ControllerParame
 from controller.stability import error_dynamics_matrix, schedule_report
 
 from .identify import CONTROLLER_COMMENTS, CONTROLLER_TABLE, read_parameter_file, write_parameter_file
-from .results import save_figure
+from .results import check_output_folder, save_figure
+from .scenario import ScenarioError
 
 __all__ = [
     "PAPER_SIGN_GAIN",
@@ -882,9 +883,10 @@ def run(args):
                               sample_period=args.sample_period, bandwidth=args.bandwidth,
                               max_gain=args.max_gain, points_per_interval=args.points, criterion=args.criterion)
     try:
+        check_output_folder(args.out)
         settings.check()
         p, has_gains = model_from_file(args.params)
-    except ValueError as error:
+    except (ValueError, ScenarioError) as error:
         print(f"servo-cosim design: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     n = int(p.n_rules)

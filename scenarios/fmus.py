@@ -19,7 +19,7 @@ from fmpy import extract, platform, read_model_description, supported_platforms
 
 from .scenario import ScenarioError, _closest, bind
 
-__all__ = ["known_fmus", "locate", "load_system", "Unpacked"]
+__all__ = ["known_fmus", "locate", "load_system", "read_fmu", "Unpacked"]
 
 
 def _build_fmus():
@@ -103,23 +103,42 @@ def load_system(scenario, fmu_dir=None, build=True, echo=None):
     scenarios.scenario.System
     """
     paths = locate(scenario, fmu_dir, build, echo)
-    descriptions = {}
-    for name, path in paths.items():
-        key = f"components.{name}.fmu"
-        try:
-            descriptions[name] = read_model_description(str(path), validate=False)
-            platforms = supported_platforms(str(path))
-        except Exception as error:  # fmpy raises plain Exceptions for broken archives
-            raise ScenarioError(scenario.path, key, f"cannot read {path} as an FMU ({error}); expected an "
-                                                    f"FMI 2.0 FMU, a zip archive with a modelDescription.xml") from None
-        version = descriptions[name].fmiVersion
-        if version != "2.0":
-            raise ScenarioError(scenario.path, key, f"{path} is an FMI {version} FMU; servo-cosim runs FMI 2.0 "
-                                                    f"co-simulation FMUs")
-        if descriptions[name].coSimulation is not None and platform not in platforms:
-            raise ScenarioError(scenario.path, key, f"{path} has no binary for this platform ({platform}); "
-                                                    f"it has: {', '.join(platforms) or 'none'}")
+    descriptions = {name: read_fmu(path, scenario.path, f"components.{name}.fmu") for name, path in paths.items()}
     return bind(scenario, paths, descriptions)
+
+
+def read_fmu(path, scenario_path=None, key=None):
+    """The model description of an FMU file, checked: FMI 2.0, and for co-simulation a binary for this platform.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+    scenario_path : pathlib.Path, optional
+        The scenario file, for messages; ``key`` is the key that names the FMU.
+
+    Returns
+    -------
+    fmpy.model_description.ModelDescription
+
+    Raises
+    ------
+    ScenarioError
+        Not a zip archive, no readable ``modelDescription.xml``, not FMI 2.0,
+        no binary for this platform. (Co-simulation is checked by ``bind``.)
+    """
+    try:
+        description = read_model_description(str(path), validate=False)
+        platforms = supported_platforms(str(path))
+    except Exception as error:  # fmpy raises plain Exceptions for broken archives
+        raise ScenarioError(scenario_path, key, f"cannot read {path} as an FMU ({error}); expected an FMI 2.0 "
+                                                f"FMU, a zip archive with a modelDescription.xml") from None
+    if description.fmiVersion != "2.0":
+        raise ScenarioError(scenario_path, key, f"{path} is an FMI {description.fmiVersion} FMU; servo-cosim "
+                                                f"runs FMI 2.0 co-simulation FMUs")
+    if description.coSimulation is not None and platform not in platforms:
+        raise ScenarioError(scenario_path, key, f"{path} has no binary for this platform ({platform}); "
+                                                f"it has: {', '.join(platforms) or 'none'}")
+    return description
 
 
 class Unpacked:

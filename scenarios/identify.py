@@ -95,7 +95,7 @@ from controller.fuzzy import PAPER_RULE_VELOCITY, alphas_from_levels
 from controller.parameters import MAX_RULES, ControllerParameters
 from controller.trajectory import MAX_SEGMENTS
 
-from .results import atomic_write, save_figure
+from .results import atomic_write, check_output_folder, save_figure
 
 __all__ = [
     "DEFAULT_SLOW_VELOCITIES",
@@ -300,13 +300,14 @@ class Rig:
         Raises
         ------
         scenarios.scenario.ScenarioError
-            The FMU lacks a variable or a value has the wrong type.
+            The FMU lacks a variable, a value has the wrong type, or the FMU
+            rejected its set-up (before the first step).
         RuntimeError
-            The co-simulation failed (the message names the FMU and time).
+            The co-simulation failed while stepping (the message names the FMU and time).
         """
         from .fmus import Unpacked, load_system
         from .master import Master
-        from .scenario import Component, Connection, Experiment, Run, Scenario, VariableRef
+        from .scenario import Component, Connection, Experiment, Run, Scenario, ScenarioError, VariableRef
 
         def ref(text):
             component, _, variable = text.partition(".")
@@ -332,6 +333,8 @@ class Rig:
             for path, folder in unpacked.dirs.items():
                 self._dirs.setdefault(path, folder)
         result = Master(system, "experiment", self._dirs).run()
+        if result.status != "ok" and result.phase == "setup":  # e.g. a --plant-param value the FMU refuses
+            raise ScenarioError(None, None, f"the identification co-simulation could not start: {result.message}")
         if result.status != "ok":
             raise RuntimeError(f"identification co-simulation failed: {result.message}")
         return {name: result.data[:, i] for i, name in enumerate(result.columns)}
@@ -339,16 +342,14 @@ class Rig:
     def describe_plant(self):
         """Read the plant FMU's variables (names -> causality); sets ``plant_fmu_path``."""
         if self.plant_variables is None:
-            from fmpy import read_model_description
-
-            from .fmus import locate
+            from .fmus import locate, read_fmu
             from .scenario import Component, Experiment, Run, Scenario
 
             scenario = Scenario("identify", Path.cwd() / "identify.toml", "", Experiment(0.0, 1.0, 1.0),
                                 {"plant": Component("plant", self.plant, {})}, [], [], 1, None,
                                 [Run("experiment")], "experiment")
             path = locate(scenario, fmu_dir=self.fmu_dir)["plant"]
-            description = read_model_description(str(path), validate=False)
+            description = read_fmu(path, None, "--plant")
             self.plant_fmu_path = path
             self.plant_variables = {v.name: v.causality for v in description.modelVariables}
         return self.plant_variables
@@ -1245,6 +1246,7 @@ def run(args):
                         inertia=args.inertia, rule_velocity=tuple(args.rule_velocities))
     velocity_output = None if args.velocity_output.lower() == "none" else args.velocity_output
     try:
+        check_output_folder(args.out)  # before the identification runs, not after
         settings.check()
         with Rig(args.plant, plant_parameters, args.torque_input, args.position_output, velocity_output,
                  args.fmu_dir) as rig:

@@ -22,10 +22,42 @@ import tempfile
 
 import numpy as np
 
-__all__ = ["atomic_write", "save_figure", "CsvWriter", "write_csv", "read_csv", "write_summary"]
+__all__ = ["check_output_folder", "atomic_write", "save_figure", "CsvWriter", "write_csv", "read_csv",
+           "write_summary"]
 
 # 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
 CSV_FORMAT = "%.12g"
+
+
+def check_output_folder(path, option="--out"):
+    """Check, before any work, that ``path`` is a folder this process can write in or create.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    option : str
+        The command-line option that gave it, for the message.
+
+    Raises
+    ------
+    scenarios.scenario.ScenarioError
+        ``path`` is a file, lies under a file, or its nearest existing
+        folder is not writable.
+    """
+    from .scenario import ScenarioError
+
+    path = Path(path)
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing == path and not path.is_dir():
+        raise ScenarioError(None, option, f"{path} is a file, not a folder; give a folder for the results")
+    if not existing.is_dir():
+        raise ScenarioError(None, option, f"cannot create the folder {path}: {existing} is a file; "
+                                          f"give a folder for the results")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ScenarioError(None, option, f"cannot write in {existing} (permission denied); "
+                                          f"give a folder you can write to")
 
 
 def _umask():

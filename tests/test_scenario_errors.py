@@ -407,3 +407,34 @@ def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
     assert err.startswith(f"servo-cosim: error: {path}: run 'pd_only': FMU 'plant' (FrictionJoint, "
                           f"FrictionJoint.fmu) returned fmi2")
     assert re.search(r"\bJ\b[^;]*-1", err.split("its log: ", 1)[1]), err  # the FMU names the value
+
+
+def test_identify_and_design_check_out_before_any_work(tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    assert main(["identify", "--out", str(a_file)]) == 2
+    assert capsys.readouterr().err == (f"servo-cosim identify: error: --out: {a_file} is a file, not a folder; "
+                                       f"give a folder for the results\n")
+    params = BUNDLED_DIR / "parameters" / "identified_default.toml"
+    assert main(["design", "--params", str(params), "--out", str(a_file / "sub")]) == 2
+    assert capsys.readouterr().err == (f"servo-cosim design: error: --out: cannot create the folder {a_file / 'sub'}: "
+                                       f"{a_file} is a file; give a folder for the results\n")
+
+
+def test_identify_with_a_broken_plant_fmu(tmp_path, capsys):
+    broken = tmp_path / "Broken.fmu"
+    broken.write_text("not an FMU")
+    assert main(["identify", "--plant", str(broken), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.endswith(f"servo-cosim identify: error: --plant: cannot read {broken} as an FMU (File is not a zip "
+                        f"file); expected an FMI 2.0 FMU, a zip archive with a modelDescription.xml\n")
+
+
+def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
+    assert main(["identify", "--plant-param", "J=-1", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("servo-cosim identify: error: the identification co-simulation could not start: "
+                          "run 'experiment': FMU 'plant' (FrictionJoint, FrictionJoint.fmu) returned fmi2")
+    assert not (tmp_path / "out").exists()
