@@ -2,6 +2,8 @@
 import os
 from pathlib import Path
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -144,19 +146,32 @@ def test_streamed_csv_failing_otherwise_leaves_the_previous_file(tmp_path):
     assert target.read_text() == "time,a\n0,9\n" and leftovers(tmp_path) == []
 
 
-def test_an_interrupted_fmu_build_keeps_the_previous_fmu(tmp_path, monkeypatch):
-    import build_fmus
-    [fmu] = build_fmus.build(["ReferenceTrajectory"], tmp_path)
-    before = fmu.read_bytes()
+BUILD_INTERRUPTED = """
+import sys
+import build_fmus
+dest = sys.argv[1]
+build_fmus.build(["ReferenceTrajectory"], dest)
+with open(dest + "/before", "wb") as handle:
+    handle.write(open(dest + "/ReferenceTrajectory.fmu", "rb").read())
 
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
+def interrupted(*args, **kwargs):
+    raise KeyboardInterrupt
 
-    monkeypatch.setattr(build_fmus, "add_native_layer", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        build_fmus.build(["ReferenceTrajectory"], tmp_path)
-    assert fmu.read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ReferenceTrajectory.fmu"]  # no staging folder left
+build_fmus.add_native_layer = interrupted  # Ctrl-C during the last stage of the build
+try:
+    build_fmus.build(["ReferenceTrajectory"], dest)
+except KeyboardInterrupt:
+    sys.exit(0)
+sys.exit(1)
+"""
+
+
+def test_an_interrupted_fmu_build_keeps_the_previous_fmu(tmp_path):
+    # in a fresh process: pythonfmu's builder is not reliable in a process that has run FMUs
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    subprocess.run([sys.executable, "-c", BUILD_INTERRUPTED, str(tmp_path)], check=True, env=env, timeout=600)
+    assert (tmp_path / "ReferenceTrajectory.fmu").read_bytes() == (tmp_path / "before").read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ReferenceTrajectory.fmu", "before"]  # no staging left
 
 
 def test_every_output_file_goes_through_the_helper():
