@@ -171,4 +171,8 @@ class Unpacked:
     def close(self):
         # A Python FMU keeps its resources folder on sys.path; remove our entries with the folder.
         sys.path[:] = [p for p in sys.path if not p.startswith(self.root)]
-        shutil.rmtree(self.root, ignore_errors=True)
+        try:
+            shutil.rmtree(self.root, ignore_errors=True)
+        except KeyboardInterrupt:  # another Ctrl-C during the clean-up: finish it, then stop
+            shutil.rmtree(self.root, ignore_errors=True)
+            raise

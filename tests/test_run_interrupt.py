@@ -217,3 +217,23 @@ def test_an_earlier_summary_is_replaced_before_the_runs(toy_scenario, tmp_path, 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False
     assert [(e["name"], e["status"]) for e in summary["runs"]] == [("slow", "running"), ("fast", "running")]
+
+
+def test_a_ctrl_c_during_the_clean_up_still_removes_the_extracted_fmus(toy_scenario, monkeypatch):
+    import scenarios.fmus as fmus
+    system = load_system(load(toy_scenario()))
+    unpacked = Unpacked(system)
+    root = Path(unpacked.root)
+    assert root.is_dir()
+    real_rmtree, calls = fmus.shutil.rmtree, []
+
+    def interrupted_once(path, **options):
+        calls.append(path)
+        if len(calls) == 1:
+            raise KeyboardInterrupt  # Ctrl-C pressed again while the folder is being removed
+        real_rmtree(path, **options)
+
+    monkeypatch.setattr(fmus.shutil, "rmtree", interrupted_once)
+    with pytest.raises(KeyboardInterrupt):
+        unpacked.close()
+    assert not root.exists() and len(calls) == 2
