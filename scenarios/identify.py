@@ -95,6 +95,8 @@ from controller.fuzzy import PAPER_RULE_VELOCITY, alphas_from_levels
 from controller.parameters import MAX_RULES, ControllerParameters
 from controller.trajectory import MAX_SEGMENTS
 
+from .results import atomic_write, check_output_folder, save_figure
+
 __all__ = [
     "DEFAULT_SLOW_VELOCITIES",
     "DEFAULT_FAST_VELOCITIES",
@@ -298,13 +300,14 @@ class Rig:
         Raises
         ------
         scenarios.scenario.ScenarioError
-            The FMU lacks a variable or a value has the wrong type.
+            The FMU lacks a variable, a value has the wrong type, or the FMU
+            rejected its set-up (before the first step).
         RuntimeError
-            The co-simulation failed (the message names the FMU and time).
+            The co-simulation failed while stepping (the message names the FMU and time).
         """
         from .fmus import Unpacked, load_system
         from .master import Master
-        from .scenario import Component, Connection, Experiment, Run, Scenario, VariableRef
+        from .scenario import Component, Connection, Experiment, Run, Scenario, ScenarioError, VariableRef
 
         def ref(text):
             component, _, variable = text.partition(".")
@@ -330,6 +333,8 @@ class Rig:
             for path, folder in unpacked.dirs.items():
                 self._dirs.setdefault(path, folder)
         result = Master(system, "experiment", self._dirs).run()
+        if result.status != "ok" and result.phase == "setup":  # e.g. a --plant-param value the FMU refuses
+            raise ScenarioError(None, None, f"the identification co-simulation could not start: {result.message}")
         if result.status != "ok":
             raise RuntimeError(f"identification co-simulation failed: {result.message}")
         return {name: result.data[:, i] for i, name in enumerate(result.columns)}
@@ -337,16 +342,14 @@ class Rig:
     def describe_plant(self):
         """Read the plant FMU's variables (names -> causality); sets ``plant_fmu_path``."""
         if self.plant_variables is None:
-            from fmpy import read_model_description
-
-            from .fmus import locate
+            from .fmus import locate, read_fmu
             from .scenario import Component, Experiment, Run, Scenario
 
             scenario = Scenario("identify", Path.cwd() / "identify.toml", "", Experiment(0.0, 1.0, 1.0),
                                 {"plant": Component("plant", self.plant, {})}, [], [], 1, None,
                                 [Run("experiment")], "experiment")
             path = locate(scenario, fmu_dir=self.fmu_dir)["plant"]
-            description = read_model_description(str(path), validate=False)
+            description = read_fmu(path, None, "--plant")
             self.plant_fmu_path = path
             self.plant_variables = {v.name: v.causality for v in description.modelVariables}
         return self.plant_variables
@@ -957,7 +960,8 @@ def write_parameter_file(path, header, tables, comments=None):
     path.parent.mkdir(parents=True, exist_ok=True)
     text = "\n".join(lines) + "\n"
     tomllib.loads(text)  # never write a file the loaders cannot read
-    path.write_text(text, encoding="utf-8")
+    with atomic_write(path) as handle:
+        handle.write(text)
 
 
 def read_parameter_file(path):
@@ -1106,7 +1110,7 @@ def plot_presliding(result, path):
     axis.axvline(0.0, color="0.8", linewidth=0.5)
     axis.grid(True, linewidth=0.3)
     axis.legend(fontsize=8, loc="lower right")
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 
@@ -1149,7 +1153,7 @@ def plot_stribeck(result, path):
     figure.suptitle(f"Friction levels (paper Fig. 2): Fs+ {s.Fs_pos:.3g}, Fs- {s.Fs_neg:.3g}, "
                     f"Fc+ {s.Fc_pos:.3g}, Fc- {s.Fc_neg:.3g} N.m, vs {s.vs:.3g} rad/s, d0 {result.d0:.3g} N.m.s/rad",
                     fontsize=10)
-    figure.savefig(path, dpi=110)
+    save_figure(figure, path, dpi=110)
     plt.close(figure)
 
 
@@ -1242,6 +1246,7 @@ def run(args):
                         inertia=args.inertia, rule_velocity=tuple(args.rule_velocities))
     velocity_output = None if args.velocity_output.lower() == "none" else args.velocity_output
     try:
+        check_output_folder(args.out)  # before the identification runs, not after
         settings.check()
         with Rig(args.plant, plant_parameters, args.torque_input, args.position_output, velocity_output,
                  args.fmu_dir) as rig:

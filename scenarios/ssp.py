@@ -47,15 +47,14 @@ reversals. A start time or step that is not a whole number of nanoseconds
 would run with a different step in libcosim, so the export refuses it.
 """
 from dataclasses import dataclass
-import os
 from pathlib import Path
-import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 
 from fmpy import read_model_description
 
 from .master import whole_nanoseconds
+from .results import atomic_write
 from .scenario import ScenarioError, _closest
 
 __all__ = ["NAMESPACES", "OSP_ANNOTATION_TYPE", "SSD_NAME", "SspLayout", "check_request", "layout", "caveats",
@@ -364,23 +363,12 @@ def export_ssp(system, out, run=None):
     members += [(archive_name, _xml_bytes(parameter_set(system, run, name)))
                 for name, archive_name in places.parameter_sets.items()]
 
-    temporary = None
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        handle, temporary = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-        with os.fdopen(handle, "wb") as stream, zipfile.ZipFile(stream, "w") as archive:
+        with atomic_write(out, binary=True) as stream, zipfile.ZipFile(stream, "w") as archive:
             for name, data in members:
                 archive.writestr(name, data, compress_type=zipfile.ZIP_DEFLATED)
             for path, name in places.fmus.items():
                 archive.write(path, name, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp makes it private; give it a new file's mode
-        os.replace(temporary, out)
-    except BaseException as error:
-        if temporary is not None:
-            Path(temporary).unlink(missing_ok=True)
-        if isinstance(error, OSError):
-            raise ScenarioError(None, "--out", f"cannot write '{out}': {error.strerror or error}") from None
-        raise
+    except OSError as error:
+        raise ScenarioError(None, "--out", f"cannot write '{out}': {error.strerror or error}") from None
     return out
