@@ -17,6 +17,10 @@ simple enough to predict step by step in the tests:
 """
 import textwrap
 
+# An FMU loaded in this process puts its resources/ folder, with a bundled copy of
+# pythonfmu's Python package but no binaries, on sys.path. Importing pythonfmu's
+# builder first keeps the installed package the one every later build uses.
+import pythonfmu.builder  # noqa: F401
 import pytest
 
 TOY_SOURCES = {
