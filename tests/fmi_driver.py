@@ -6,47 +6,35 @@ outcome: ``"ok"``, or ``"error"`` with the messages logged during the call.
 Any other status (Warning, Discard, Fatal) fails the test at once: the FMUs
 promise OK or a clean fmi2Error for every input.
 """
-import ctypes
 import itertools
 import math
 
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave
 
-_libc = ctypes.CDLL(None)
-_libc.calloc.restype = ctypes.c_void_p
-_libc.free.argtypes = (ctypes.c_void_p,)
-_calloc = fmi2CallbackAllocateMemoryTYPE(_libc.calloc)
-_free = fmi2CallbackFreeMemoryTYPE(_libc.free)
+from scenarios import master
 
 OK, ERROR = "ok", "error"
 
-# fmpy's logger proxy is one per process: every instance gets the same callbacks,
-# and messages are routed to their Driver by instance name.
+# fmpy's logger proxy keeps one Python logger per process (the last one given to
+# addLoggerProxy), so the drivers share the master's callbacks and logger: while a
+# driver calls its FMU it stands in for the running master, and messages are
+# routed to their Driver by instance name.
 _drivers = {}
-_callbacks = None
 _serial = itertools.count()
 
 
-def _route(environment, instance_name, status, category, message):
-    driver = _drivers.get(instance_name.decode("utf-8", "replace") if instance_name else "")
-    if driver is not None:
-        driver.messages.append((status, message.decode("utf-8", "replace") if message else ""))
+class _Router:
+    """Takes the place of scenarios.master's running master for the logger."""
+
+    @staticmethod
+    def _on_log(instance_name, status, category, message):
+        driver = _drivers.get(instance_name)
+        if driver is not None:
+            driver.messages.append((status, message))
 
 
-def _process_callbacks():
-    global _callbacks
-    if _callbacks is None:
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(_route)
-        callbacks.allocateMemory = _calloc
-        callbacks.freeMemory = _free
-        addLoggerProxy(ctypes.byref(callbacks))
-        _callbacks = callbacks
-    return _callbacks
-STATUS_NAMES = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+_ROUTER = _Router()
 
 
 class UnexpectedStatus(AssertionError):
@@ -73,7 +61,11 @@ class Driver:
         self.slave = FMU2Slave(guid=model_description.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=model_description.coSimulation.modelIdentifier,
                                instanceName=self.instance_name)
-        self.slave.instantiate(callbacks=_process_callbacks(), loggingOn=False)
+        previous, master._active_master = master._active_master, _ROUTER
+        try:
+            self.slave.instantiate(callbacks=master._process_callbacks(), loggingOn=False)
+        finally:
+            master._active_master = previous
 
     # -- calls ---------------------------------------------------------------------
 
@@ -83,6 +75,7 @@ class Driver:
         Raises UnexpectedStatus for any status but OK and Error.
         """
         first = len(self.messages)
+        previous, master._active_master = master._active_master, _ROUTER
         try:
             result = getattr(self.slave, function)(*args)
             outcome = OK
@@ -92,6 +85,8 @@ class Driver:
                     f"{function}{args!r} returned fmi2{STATUS_NAMES.get(failure.status, failure.status)}; "
                     f"log: {self.messages[first:]}") from None
             outcome, result = ERROR, None
+        finally:
+            master._active_master = previous
         return outcome, [text for _, text in self.messages[first:]], result
 
     def ok(self, function, *args):
