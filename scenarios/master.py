@@ -74,10 +74,14 @@ STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _FATAL = 4
 
 # -- FMU log messages ----------------------------------------------------------------------------
-# fmpy calls one C logger per callbacks structure; it is created once per process and
-# forwards to the master that is running (a process runs one master at a time).
+# fmpy formats the C variadic messages in a native proxy that holds ONE Python logger
+# for the whole process: the last one handed to addLoggerProxy. The master's logger
+# forwards to the master that is running (a process runs one master at a time), and
+# every call of _process_callbacks takes the proxy back, since any other fmpy user in
+# the process (an FMU2Slave instantiated without callbacks, say) replaces its logger.
 _active_master = None
 _callbacks = None
+_reclaim = None  # the structure whose registration made _log_message the proxy's logger
 
 
 def _log_message(environment, instance_name, status, category, message):
@@ -86,17 +90,24 @@ def _log_message(environment, instance_name, status, category, message):
         _active_master._on_log(decode(instance_name), status, decode(category), decode(message))
 
 
+_LOGGER = fmi2CallbackLoggerTYPE(_log_message)
+
+
 def _process_callbacks():
     """The fmi2CallbackFunctions every instance of this process gets (logger included)."""
-    global _callbacks
+    global _callbacks, _reclaim
+    from fmpy.logging import addLoggerProxy
     if _callbacks is None:
-        from fmpy.logging import addLoggerProxy
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(_log_message)
+        callbacks.logger = _LOGGER
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(callbacks))  # formats the C variadic message before Python sees it
+        addLoggerProxy(ctypes.byref(callbacks))  # now points at the proxy
         _callbacks = callbacks
+    # A structure whose logger is not yet the proxy re-registers _log_message.
+    _reclaim = fmi2CallbackFunctions()
+    _reclaim.logger = _LOGGER
+    addLoggerProxy(ctypes.byref(_reclaim))
     return _callbacks
 
 

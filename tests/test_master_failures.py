@@ -89,3 +89,19 @@ def test_a_crashing_fmu_fails_its_own_run_only(toy_scenario, tmp_path):
     assert slow["status"] == "ok" and slow["complete"] and slow["rms_error"] > 0
     assert fast["status"] == "failed" and "its process died during the run" in fast["message"]
     assert outcome.failed
+
+
+def test_the_fmu_log_reaches_the_master_after_another_fmpy_user_took_the_logger(toy_scenario, toy_fmus):
+    # fmpy's native message formatter holds one Python logger per process: an FMU2Slave
+    # instantiated with fmpy's default callbacks takes it over.
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = str(toy_fmus["ToyClock"])
+    md = read_model_description(path)
+    other = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="bystander")
+    other.instantiate()
+    result = simulate(failing_system(toy_scenario, 1), "fast")
+    assert "toy plant gives up at t = 0.300" in result.message
+    other.freeInstance()
