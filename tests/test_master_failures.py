@@ -97,6 +97,7 @@ def test_the_fmu_log_reaches_the_master_after_another_fmpy_user_took_the_logger(
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
+    assert simulate(failing_system(toy_scenario, 0), "fast").status == "ok"  # the master's logger is set up
     path = str(toy_fmus["ToyClock"])
     md = read_model_description(path)
     other = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
