@@ -92,17 +92,11 @@ def test_a_crashing_fmu_fails_its_own_run_only(toy_scenario, tmp_path):
 
 
 def test_the_fmu_log_reaches_the_master_after_another_fmpy_user_took_the_logger(toy_scenario, toy_fmus):
-    # fmpy's native message formatter holds one Python logger per process: an FMU2Slave
-    # instantiated with fmpy's default callbacks takes it over.
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
+    # fmpy's native message formatter holds one Python logger per process: fmpy's own
+    # simulate_fmu with a logger of its caller takes it over.
+    import fmpy
 
     assert simulate(failing_system(toy_scenario, 0), "fast").status == "ok"  # the master's logger is set up
-    path = str(toy_fmus["ToyClock"])
-    md = read_model_description(path)
-    other = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName="bystander")
-    other.instantiate()
+    fmpy.simulate_fmu(str(toy_fmus["ToyClock"]), stop_time=0.02, output_interval=0.01, logger=lambda *args: None)
     result = simulate(failing_system(toy_scenario, 1), "fast")
     assert "toy plant gives up at t = 0.300" in result.message
-    other.freeInstance()
