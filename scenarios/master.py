@@ -28,18 +28,27 @@ row has no following step, so its input columns are NaN. With a decimation
 
 Speed: per FMU and step the loop makes one ``fmi2SetReal`` of all its
 connected inputs, one ``fmi2DoStep`` and one ``fmi2GetReal`` of the outputs
-anyone needs, calling the FMU's C functions directly (through the library
-fmpy's ``FMU2Slave`` loaded) on value-reference arrays and buffers prepared
-once, and checking each status. All values live in one ctypes array
+anyone needs, calling the FMU's C functions directly (on the library fmpy's
+``FMU2Slave`` loaded), with no ``argtypes``, on ctypes arguments built once
+(the time is one ``c_double`` updated per step), and checking each status.
+The FMI functions of a pythonfmu FMU are called through a ``ctypes.PyDLL``
+view, which keeps the GIL over the call (pythonfmu takes it at every call
+anyway); any other FMU's are called through a ``ctypes.CDLL`` view, which
+releases it (:func:`_keeps_gil`). All values live in one ctypes array
 (``store``): ``fmi2GetReal`` writes a component's outputs into its slice, a
 gather copies sources into input slices, and ``fmi2SetReal`` reads them from
-there. Recording copies from the same array into numpy arrays allocated for
-the whole run; the CSV is written at the end.
+there. Recording copies the whole store after each step into a buffer of one
+chunk of steps; once per chunk the recorded rows and the metric signals are
+taken out of it into numpy arrays allocated for the whole run; the CSV is
+written at the end. Progress reports and stop checks come between chunks,
+whose length follows the measured speed so that a check comes about every
+:data:`POLL_INTERVAL` seconds of wall time (at most every ``chunk`` steps).
 """
 from collections import deque
 import ctypes
 from dataclasses import dataclass, field
 import operator
+import os
 import time
 
 import numpy as np
@@ -56,6 +65,11 @@ __all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate"]
 #: fmi2Status values by number.
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _FATAL = 4
+
+#: Target wall time of one chunk of steps [s]: progress reports and stop checks come this often.
+POLL_INTERVAL = 0.05
+#: Steps in the first chunk, before the speed is known.
+_FIRST_CHUNK = 10
 
 # -- FMU log messages ----------------------------------------------------------------------------
 # fmpy calls one C logger per callbacks structure; it is created once per process and
@@ -143,14 +157,28 @@ class RunResult:
 
 
 class _Recorder:
-    """Recorded rows and full-rate metric signals, copied out of the store after each step.
+    """Recorded rows and full-rate metric signals, taken from snapshots of the store.
 
-    Row ``k / d`` holds the outputs at ``t_k`` and the inputs received for the
-    step from ``t_k`` (see the module doc); the arrays are allocated once for
-    the whole run.
+    After each step the loop copies the whole store into one row of
+    ``snapshots`` (one ``numpy`` row assignment, cheaper than picking the
+    recorded slots at every step); :meth:`take` then moves a chunk of steps
+    into the arrays, allocated once for the whole run. Row ``k / d`` holds the
+    outputs at ``t_k`` and the inputs received for the step from ``t_k`` (see
+    the module doc).
+
+    Parameters
+    ----------
+    master : Master
+        Laid out (``store_np``, ``position``, ``record``, ``signal_refs``).
+    n_steps : int
+        Steps of the run.
+    decimation : int
+        ``d``: rows ``k = 0, d, 2d, ...`` are kept.
+    chunk : int
+        Most steps between two :meth:`take` calls (rows of ``snapshots``).
     """
 
-    def __init__(self, master, n_steps, decimation):
+    def __init__(self, master, n_steps, decimation, chunk):
         system, position = master.system, master.position
         self.store_np, self.d = master.store_np, decimation
         self.names = [str(ref) for ref in master.record]
@@ -164,23 +192,33 @@ class _Recorder:
         self.signal_names = list(master.signal_refs)
         self.sig_idx = np.array([position[(r.component, r.variable)] for r in master.signal_refs.values()], np.intp)
         self.signals = np.full((n_steps + 1, len(self.sig_idx)), np.nan)
-        # skip np.take for empty selections: record() runs at every step
-        self.has_out, self.has_in, self.has_sig = len(self.out_idx) > 0, len(self.in_idx) > 0, len(self.sig_idx) > 0
+        self.snapshots = np.empty((max(1, min(chunk, n_steps)), len(self.store_np)))
 
     def initial(self):
         """The outputs at the start time, row 0."""
         self.rec_out[0] = self.store_np[self.out_idx]
         self.signals[0] = self.store_np[self.sig_idx]
 
-    def record(self, k):
-        """After step ``k``: inputs of step ``k`` into row k/d, outputs at t_k+1 into row (k+1)/d."""
-        d = self.d
-        if self.has_in and k % d == 0:
-            np.take(self.store_np, self.in_idx, out=self.rec_in[k // d])
-        if self.has_out and (k + 1) % d == 0:
-            np.take(self.store_np, self.out_idx, out=self.rec_out[(k + 1) // d])
-        if self.has_sig:
-            np.take(self.store_np, self.sig_idx, out=self.signals[k + 1])
+    def take(self, k0, k1):
+        """Steps ``k0 .. k1-1`` from ``snapshots[0 : k1-k0]`` (the store after each of them).
+
+        After step ``k``: its inputs go to row ``k/d`` (when ``d`` divides
+        ``k``), the outputs at ``t_k+1`` to row ``(k+1)/d`` (when ``d``
+        divides ``k+1``) and the metric signals to ``signals[k+1]``.
+        """
+        if k1 <= k0:
+            return
+        d, block = self.d, self.snapshots[:k1 - k0]
+        self.signals[k0 + 1:k1 + 1] = block[:, self.sig_idx]
+        first_in = k0 + (-k0) % d  # first step with d | k
+        if first_in < k1:
+            picked = block[first_in - k0::d]
+            self.rec_in[first_in // d:first_in // d + len(picked)] = picked[:, self.in_idx]
+        first_out = k0 + (-(k0 + 1)) % d  # first step with d | k + 1
+        if first_out < k1:
+            picked = block[first_out - k0::d]
+            row = (first_out + 1) // d
+            self.rec_out[row:row + len(picked)] = picked[:, self.out_idx]
 
     def results(self, experiment, k_done):
         """``(columns, data, signals)`` of the first ``k_done`` steps (see :class:`RunResult`)."""
@@ -300,20 +338,30 @@ class Master:
     def _plan(self, instances):
         """Per component, what one step needs, prepared once.
 
+        Every argument of the FMI calls is a ctypes object built here, so the
+        calls need no ``argtypes`` conversion (see :func:`_fmi_functions`);
+        the time argument is ``self.time_arg``, updated at every step.
+
         Returns
         -------
         list of tuple
-            ``(index, handle, doStep, setReal, getReal, input value references
-            (address), input slice of the store (gather target), its address,
-            number of inputs, gather, delay lines, output value references
-            (address), output slice of the store (address), number of outputs
-            fetched at every step, number fetched on recorded rows)``.
+            ``(index, handle, doStep, setReal, getReal, input value
+            references, input slice of the store (gather target and
+            fmi2SetReal values), number of inputs, gather, delay lines,
+            output value references, output slice of the store, number of
+            outputs fetched at every step, number fetched on recorded rows)``.
+            ``handle`` is a ``c_void_p``, the references and slices ctypes
+            arrays, the numbers ``c_size_t`` or None for none.
             ``gather(store)`` returns the sources' values in input order.
         """
         store = self.store
         plan = []
         self.delay_lines = []  # (deque, source slot, delay), filled once the initial outputs are in
-        self._buffers = []
+        self.time_arg = ctypes.c_double(self.system.experiment.start)
+        self.step_arg = ctypes.c_double(self.system.experiment.step)
+        self.no_state_reset = ctypes.c_int(1)  # fmi2True: the master never restores an FMU state
+        self.keeps_gil = {}
+        count = lambda n: ctypes.c_size_t(n) if n else None
         for index, name in enumerate(self.order):
             fmu = instances[name]
             variables = self.system.components[name].variables
@@ -334,12 +382,11 @@ class Master:
                         line = deque(maxlen=connection.delay + 1)
                         delayed.append((in_start + slot, line))
                         self.delay_lines.append((line, sources[slot], connection.delay))
-            self._buffers += [in_vr, out_vr, in_view, out_view]  # the plan holds only their addresses
-            plan.append((index, fmu.component, fmu._functions["fmi2DoStep"],
-                         _by_address(fmu, "fmi2SetReal"), _by_address(fmu, "fmi2GetReal"),
-                         ctypes.addressof(in_vr), in_view, ctypes.addressof(in_view) if n_in else 0, n_in,
-                         gather, delayed, ctypes.addressof(out_vr), ctypes.addressof(out_view),
-                         self.every_step[name], n_out))
+            self.keeps_gil[name] = _keeps_gil(fmu)
+            do_step, set_real, get_real = _fmi_functions(fmu, self.keeps_gil[name])
+            plan.append((index, ctypes.c_void_p(fmu.component), do_step, set_real, get_real,
+                         in_vr, in_view, count(n_in), gather, delayed, out_vr, out_view,
+                         count(self.every_step[name]), count(n_out)))
         return plan
 
     # -- set-up and tear-down ------------------------------------------------------------------
@@ -423,11 +470,15 @@ class Master:
         Parameters
         ----------
         progress : callable, optional
-            Called with the fraction done (0..1) every ``chunk`` steps.
+            Called with the fraction done (0..1) after every chunk of steps.
         should_stop : callable, optional
-            Polled every ``chunk`` steps; True stops the run as "interrupted".
+            Polled after every chunk of steps; True stops the run as
+            "interrupted".
         chunk : int
-            Steps between progress reports and stop checks.
+            Most steps in one chunk. A chunk is shorter when the steps are
+            slow: its length is set from the speed of the chunk before, so
+            that a chunk lasts about :data:`POLL_INTERVAL` seconds (a run that
+            slows down, e.g. diverging, still answers a stop request quickly).
 
         Returns
         -------
@@ -439,9 +490,10 @@ class Master:
         global _active_master
         experiment = self.system.experiment
         n_steps = experiment.n_steps
+        chunk = max(1, int(chunk))
         started, started_cpu = time.perf_counter(), time.process_time()
         self._layout()
-        recorder = _Recorder(self, n_steps, self.system.scenario.decimation)
+        recorder = _Recorder(self, n_steps, self.system.scenario.decimation, chunk)
         instances, initialized, failed = {}, set(), {}
         status, message, k_done = "ok", "", 0
         previous, _active_master = _active_master, self
@@ -450,17 +502,27 @@ class Master:
             for slot, ref in self.constant_inputs:
                 self.store[slot] = float(self.system.value(self.run_name, ref) or 0.0)
             plan = self._plan(instances)
-            for index, handle, _, _, get_real, _, _, _, _, _, _, out_refs, out_values, _, n_out in plan:
-                code = get_real(handle, out_refs, n_out, out_values) if n_out else 0
+            for index, handle, _, _, get_real, _, _, _, _, _, out_refs, out_values, _, n_out in plan:
+                code = get_real(handle, out_refs, n_out, out_values) if n_out is not None else 0
                 if code > 1:
                     raise _Failure(index, "fmi2GetReal", code, experiment.start)
             for line, source, delay in self.delay_lines:
                 line.extend([self.store[source]] * delay)  # until N values exist: the initial output
             recorder.initial()
             step = self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel
+            length = min(chunk, _FIRST_CHUNK)
             while k_done < n_steps:
-                k_end = min(k_done + chunk, n_steps)
-                step(plan, recorder.record, k_done, k_end)
+                k_end = min(k_done + length, n_steps)
+                begun = time.perf_counter()
+                try:
+                    step(plan, recorder.snapshots, k_done, k_end)
+                except _Failure as failure:
+                    recorder.take(k_done, failure.k)  # the steps done before the failing one
+                    raise
+                recorder.take(k_done, k_end)
+                spent = time.perf_counter() - begun
+                # the next chunk lasts about POLL_INTERVAL at this chunk's speed
+                length = max(1, min(chunk, int(POLL_INTERVAL * (k_end - k_done) / spent) if spent > 0 else chunk))
                 k_done = k_end
                 if progress is not None:
                     progress(k_done / n_steps)
@@ -480,61 +542,71 @@ class Master:
                          wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,
                          log=list(self.log), freed=freed)
 
-    def _step_gauss_seidel(self, plan, record, k0, k1):
-        """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps."""
-        store, d = self.store, self.system.scenario.decimation
-        start, h = self.system.experiment.start, self.system.experiment.step
-        for k in range(k0, k1):
-            t = start + k * h
-            row = (k + 1) % d == 0  # the outputs at t_k+1 are recorded: fetch the record-only ones too
-            for (index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, gather, delayed,
-                 out_refs, out_values, n_every, n_all) in plan:
-                if n_in:
-                    in_view[:] = gather(store)
-                    for slot, line in delayed:
-                        line.append(store[slot])
-                        store[slot] = line[0]
-                    status = set_real(handle, in_refs, n_in, in_values)
-                    if status > 1:
-                        self._raise(index, "fmi2SetReal", status, t, k)
-                status = do_step(handle, t, h, 1)
-                if status > 1:
-                    self._raise(index, "fmi2DoStep", status, t, k)
-                n_out = n_all if row else n_every
-                if n_out:
-                    status = get_real(handle, out_refs, n_out, out_values)
-                    if status > 1:
-                        self._raise(index, "fmi2GetReal", status, t + h, k)
-            record(k)
+    def _step_gauss_seidel(self, plan, snapshots, k0, k1):
+        """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps.
 
-    def _step_jacobi(self, plan, record, k0, k1):
-        """Steps ``k0 .. k1-1``: every input is set from the outputs at t_k, then all step."""
-        store, d = self.store, self.system.scenario.decimation
+        After step ``k`` the store is copied into ``snapshots[k - k0]``.
+        """
+        store, store_np, d = self.store, self.store_np, self.system.scenario.decimation
         start, h = self.system.experiment.start, self.system.experiment.step
+        t_arg, h_arg, last = self.time_arg, self.step_arg, self.no_state_reset
         for k in range(k0, k1):
             t = start + k * h
-            row = (k + 1) % d == 0
-            for (_, _, _, _, _, _, in_view, _, n_in, gather, delayed, _, _, _, _) in plan:
-                if n_in:
-                    in_view[:] = gather(store)
+            t_arg.value = t
+            row = (k + 1) % d == 0  # the outputs at t_k+1 are recorded: fetch the record-only ones too
+            for (index, handle, do_step, set_real, get_real, in_refs, in_values, n_in, gather, delayed,
+                 out_refs, out_values, n_every, n_all) in plan:
+                if n_in is not None:
+                    in_values[:] = gather(store)
                     for slot, line in delayed:
                         line.append(store[slot])
                         store[slot] = line[0]
-            for (index, handle, do_step, set_real, get_real, in_refs, _, in_values, n_in, _, _,
-                 out_refs, out_values, n_every, n_all) in plan:
-                if n_in:
                     status = set_real(handle, in_refs, n_in, in_values)
                     if status > 1:
                         self._raise(index, "fmi2SetReal", status, t, k)
-                status = do_step(handle, t, h, 1)
+                status = do_step(handle, t_arg, h_arg, last)
                 if status > 1:
                     self._raise(index, "fmi2DoStep", status, t, k)
                 n_out = n_all if row else n_every
-                if n_out:
+                if n_out is not None:
                     status = get_real(handle, out_refs, n_out, out_values)
                     if status > 1:
                         self._raise(index, "fmi2GetReal", status, t + h, k)
-            record(k)
+            snapshots[k - k0] = store_np
+
+    def _step_jacobi(self, plan, snapshots, k0, k1):
+        """Steps ``k0 .. k1-1``: every input is set from the outputs at t_k, then all step.
+
+        After step ``k`` the store is copied into ``snapshots[k - k0]``.
+        """
+        store, store_np, d = self.store, self.store_np, self.system.scenario.decimation
+        start, h = self.system.experiment.start, self.system.experiment.step
+        t_arg, h_arg, last = self.time_arg, self.step_arg, self.no_state_reset
+        for k in range(k0, k1):
+            t = start + k * h
+            t_arg.value = t
+            row = (k + 1) % d == 0
+            for (_, _, _, _, _, _, in_values, n_in, gather, delayed, _, _, _, _) in plan:
+                if n_in is not None:
+                    in_values[:] = gather(store)
+                    for slot, line in delayed:
+                        line.append(store[slot])
+                        store[slot] = line[0]
+            for (index, handle, do_step, set_real, get_real, in_refs, in_values, n_in, _, _,
+                 out_refs, out_values, n_every, n_all) in plan:
+                if n_in is not None:
+                    status = set_real(handle, in_refs, n_in, in_values)
+                    if status > 1:
+                        self._raise(index, "fmi2SetReal", status, t, k)
+                status = do_step(handle, t_arg, h_arg, last)
+                if status > 1:
+                    self._raise(index, "fmi2DoStep", status, t, k)
+                n_out = n_all if row else n_every
+                if n_out is not None:
+                    status = get_real(handle, out_refs, n_out, out_values)
+                    if status > 1:
+                        self._raise(index, "fmi2GetReal", status, t + h, k)
+            snapshots[k - k0] = store_np
 
     @staticmethod
     def _raise(index, function, status, t, k):
@@ -554,17 +626,56 @@ class Master:
                 f"{what} at t = {failure.t:.6g} s{log}")
 
 
-def _by_address(fmu, name):
-    """The FMU's ``name`` (fmi2GetReal or fmi2SetReal) taking its arrays as plain addresses.
+def _keeps_gil(fmu):
+    """True when the FMU's FMI functions may be called with the GIL held (a ``ctypes.PyDLL`` view).
 
-    fmpy declares the arrays as ``POINTER`` arguments, whose conversion costs
-    about 1 us a call; this second handle on the same C function takes
-    ``void*`` (ints from ``ctypes.addressof``), computed once in the plan.
+    ctypes releases the GIL around a call into a ``CDLL`` function and
+    re-acquires it afterwards; pythonfmu's binary takes it back at once
+    (``PyGILState_Ensure``) to run the slave, so for a pythonfmu FMU the
+    release buys nothing and costs two GIL hand-overs per call. Any other
+    FMU keeps the release: holding the GIL over a native FMU's call would stop
+    the process's other Python threads for the whole call, and deadlock if
+    the FMU waits for one of its own threads that logs through the master's
+    (Python) logger.
+
+    An FMU counts as pythonfmu's when it has ``resources/slavemodule.txt``
+    (pythonfmu's slave module file) and its binary calls
+    ``PyGILState_Ensure``: the library fmpy loaded, or, behind the native
+    layer of servo-cosim's FMUs, pythonfmu's binary next to it
+    (``<id>_pythonfmu.so``). The binary is checked, not only the file, since
+    a user can point a scenario at any FMU.
     """
-    function = fmu.dll[name]  # a new function object: fmpy's own keeps its declaration
-    function.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
-    function.restype = ctypes.c_int
-    return function
+    unzipped = getattr(fmu, "unzipDirectory", None)
+    library = getattr(fmu.dll, "_name", None)
+    if not unzipped or not library or not os.path.isfile(os.path.join(unzipped, "resources", "slavemodule.txt")):
+        return False
+    stem, extension = os.path.splitext(library)
+    for path in (library, stem + "_pythonfmu" + extension):
+        try:
+            with open(path, "rb") as f:
+                if b"\0PyGILState_Ensure\0" in f.read():  # an imported symbol's name, in .dynstr
+                    return True
+        except OSError:
+            continue
+    return False
+
+
+def _fmi_functions(fmu, keeps_gil):
+    """``(fmi2DoStep, fmi2SetReal, fmi2GetReal)`` of the FMU's library, for calls on ctypes objects.
+
+    New function objects on the library fmpy loaded (fmpy's own keep their
+    declarations), from a ``ctypes.PyDLL`` view when ``keeps_gil`` (see
+    :func:`_keeps_gil`), else a ``ctypes.CDLL`` one. They have no
+    ``argtypes``: every argument is a ctypes object of the right C type
+    (``c_void_p``, arrays, ``c_size_t``, ``c_double``, ``c_int``; see
+    :meth:`Master._plan`), passed as it is, which saves ctypes' conversion of
+    each argument (about 1 us a call). ``restype`` is ``c_int`` (fmi2Status).
+    """
+    view = (ctypes.PyDLL if keeps_gil else ctypes.CDLL)(fmu.dll._name, handle=fmu.dll._handle)
+    functions = tuple(view[name] for name in ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal"))
+    for function in functions:
+        function.restype = ctypes.c_int
+    return functions
 
 
 def _outputs(name, component):
