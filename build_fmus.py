@@ -11,7 +11,8 @@ forwards every FMI call to pythonfmu's binary, so C hosts can load the FMU.
 pythonfmu writes no units, so after building, the SI unit of every Real variable (taken from the same core
 declarations the slave registers) is written into ``modelDescription.xml``
 together with the ``UnitDefinitions`` in base units, and the outputs are
-declared free of direct feedthrough.
+declared free of direct feedthrough. Building into ``dist/`` also compiles the
+co-simulation master's C stepping loop there (``scenarios/native/stepping.c``).
 """
 import argparse
 import functools
@@ -167,7 +168,8 @@ def build(names=None, dest=DIST):
     Returns
     -------
     list of pathlib.Path
-        The FMUs written.
+        The FMUs written. Building into ``DIST`` also compiles the master's
+        C stepping loop there (``scenarios.stepping``).
     """
     from pythonfmu import FmuBuilder
 
@@ -198,6 +200,9 @@ def build(names=None, dest=DIST):
             target = dest / f"{name}.fmu"
             Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
         built.append(target)
+    if Path(dest).resolve() == DIST.resolve():
+        from scenarios import stepping
+        stepping.build()  # the master's C stepping loop lives in dist/ too
     return built
 
 

@@ -2,7 +2,7 @@
 
 ``fmu = "FrictionJoint"`` (a model identifier of ``build_fmus.FMUS``) means
 ``dist/FrictionJoint.fmu``, built first when it is missing or older than its
-sources; ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
+sources (so is the master's C stepping loop, ``dist/libservo_stepping.so``); ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
 """
 from pathlib import Path
 import shutil
@@ -36,9 +36,12 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     fmu_dir : str or pathlib.Path, optional
         Folder of the servo-cosim FMUs; default ``build_fmus.DIST`` (``dist/``).
     build : bool
-        Build a servo-cosim FMU that is missing or older than its sources.
+        Build a servo-cosim FMU that is missing or older than its sources,
+        and the master's C stepping loop (:mod:`scenarios.stepping`) when it
+        is missing or stale.
     echo : callable, optional
-        Receives one line per FMU built.
+        Receives one line per FMU built (and one when the stepping loop
+        could not be built).
 
     Returns
     -------
@@ -78,6 +81,9 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
         if echo:
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")
         builder.build(stale, dest)
+    if build:
+        from . import stepping
+        stepping.ensure_built(echo)  # the master's C loop; without it runs step in Python
     return paths
 
 

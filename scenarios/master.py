@@ -57,6 +57,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
+from . import stepping
 from .fmus import Unpacked
 from .scenario import VariableRef
 
@@ -136,6 +137,9 @@ class RunResult:
     freed : dict
         Component -> True when its instance was freed, False when FMI forbids
         any further call (after fmi2Fatal).
+    stepping : str
+        The loop that stepped the run: ``"C"`` (:mod:`scenarios.stepping`)
+        or ``"Python"``; the results are the same.
     """
 
     name: str
@@ -150,6 +154,7 @@ class RunResult:
     cpu_time: float = 0.0
     log: list = field(default_factory=list)
     freed: dict = field(default_factory=dict)
+    stepping: str = "Python"
 
     @property
     def complete(self):
@@ -249,12 +254,18 @@ class Master:
         Receives each FMU log line at or above ``forward_level`` (default: none).
     forward_level : int
         Lowest fmi2Status forwarded: 0 everything, 1 warnings and worse.
+    native_loop : bool
+        Step with the C loop of :mod:`scenarios.stepping` when its library is
+        built and every FMI function in the plan is the FMU's own C function;
+        False always steps in Python. Both give the same results.
     """
 
     LOG_LINES = 10000  # kept per run; the failure message quotes the last few of the failing FMU
 
-    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1):
+    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1, native_loop=True):
         self.system = system
+        self.native_loop = native_loop
+        self.native_loop_problem = None if native_loop else "not asked for (native_loop=False)"
         self.run_name = run
         self.unzip_dirs = unzip_dirs
         self.forward = forward
@@ -495,7 +506,7 @@ class Master:
         self._layout()
         recorder = _Recorder(self, n_steps, self.system.scenario.decimation, chunk)
         instances, initialized, failed = {}, set(), {}
-        status, message, k_done = "ok", "", 0
+        status, message, k_done, loop = "ok", "", 0, None
         previous, _active_master = _active_master, self
         try:
             self._instantiate(instances, initialized)
@@ -509,7 +520,11 @@ class Master:
             for line, source, delay in self.delay_lines:
                 line.extend([self.store[source]] * delay)  # until N values exist: the initial output
             recorder.initial()
-            step = self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel
+            if self.native_loop:
+                # held GIL over a chunk only when every FMU takes it anyway (see _keeps_gil)
+                loop, self.native_loop_problem = stepping.NativeLoop.create(self, plan, all(self.keeps_gil.values()))
+            step = (loop.step if loop is not None
+                    else self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel)
             length = min(chunk, _FIRST_CHUNK)
             while k_done < n_steps:
                 k_end = min(k_done + length, n_steps)
@@ -540,7 +555,7 @@ class Master:
         return RunResult(name=self.run_name, status=status, message=message, columns=columns, data=data,
                          signals=signals, steps_done=k_done, n_steps=n_steps,
                          wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,
-                         log=list(self.log), freed=freed)
+                         log=list(self.log), freed=freed, stepping="C" if loop is not None else "Python")
 
     def _step_gauss_seidel(self, plan, snapshots, k0, k1):
         """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps.
