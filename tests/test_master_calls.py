@@ -2,7 +2,8 @@
 
 The master calls a pythonfmu FMU's functions with the GIL held (a
 ``ctypes.PyDLL`` view) and any other FMU's with it released (``CDLL``); the
-two must give the same numbers. Steps run in chunks whose length follows the
+two must give the same numbers, from the Python loop and from the C loop
+(tests/test_stepping.py compares the two loops). Steps run in chunks whose length follows the
 measured speed; the recorded results must not depend on where the chunks
 end, and slow steps must shorten the chunks so a stop request is seen soon.
 """
@@ -19,13 +20,14 @@ from scenarios.master import Master, _keeps_gil
 from scenarios.scenario import load
 
 
-def run_toy(toy_scenario, chunk=500, **options):
+def run_toy(toy_scenario, chunk=500, native_loop=True, **options):
     scenario = load(toy_scenario(**{k: v for k, v in options.items() if k in ("ordering", "delay", "stop")}))
     scenario.decimation = options.get("decimation", 1)
     system = load_system(scenario)
     with Unpacked(system) as unpacked:
-        result = Master(system, "fast", unpacked.dirs).run(chunk=chunk)
+        result = Master(system, "fast", unpacked.dirs, native_loop=native_loop).run(chunk=chunk)
     assert result.status == "ok", result.message
+    assert result.stepping == ("C" if native_loop else "Python")
     return result
 
 
@@ -94,34 +96,39 @@ def test_a_pythonfmu_binary_without_the_slave_module_file_releases_the_gil(tmp_p
     assert not _keeps_gil(fake_fmu(folder, library))
 
 
+@pytest.mark.parametrize("native_loop", [False, True], ids=["python loop", "C loop"])
 @pytest.mark.parametrize("ordering, delay", [("gauss-seidel", 0), ("gauss-seidel", 2), ("jacobi", 0)])
-def test_calls_with_the_gil_released_give_the_same_results(toy_scenario, monkeypatch, ordering, delay):
-    kept = run_toy(toy_scenario, ordering=ordering, delay=delay)
+def test_calls_with_the_gil_released_give_the_same_results(toy_scenario, monkeypatch, ordering, delay,
+                                                           native_loop):
+    kept = run_toy(toy_scenario, native_loop=native_loop, ordering=ordering, delay=delay)
     monkeypatch.setattr(master_module, "_keeps_gil", lambda fmu: False)
-    released = run_toy(toy_scenario, ordering=ordering, delay=delay)
+    released = run_toy(toy_scenario, native_loop=native_loop, ordering=ordering, delay=delay)
     assert_same(released, kept)
 
 
-def test_the_paper_loop_with_the_gil_released_gives_the_same_results(monkeypatch):
+@pytest.mark.parametrize("native_loop", [False, True], ids=["python loop", "C loop"])
+def test_the_paper_loop_with_the_gil_released_gives_the_same_results(monkeypatch, native_loop):
     system = load_system(load("paper", stop=0.3))
     with Unpacked(system) as unpacked:
-        kept = Master(system, "fuzzy_observer", unpacked.dirs).run()
+        kept = Master(system, "fuzzy_observer", unpacked.dirs, native_loop=native_loop).run()
         monkeypatch.setattr(master_module, "_keeps_gil", lambda fmu: False)
-        released = Master(system, "fuzzy_observer", unpacked.dirs).run()
+        released = Master(system, "fuzzy_observer", unpacked.dirs, native_loop=native_loop).run()
     assert kept.status == released.status == "ok"
     assert_same(released, kept)
 
 
 # -- chunks ---------------------------------------------------------------------------------------
 
+@pytest.mark.parametrize("native_loop", [False, True], ids=["python loop", "C loop"])
 @pytest.mark.parametrize("ordering, delay", [("gauss-seidel", 0), ("gauss-seidel", 3), ("jacobi", 1)])
-def test_results_do_not_depend_on_where_the_chunks_end(toy_scenario, ordering, delay):
+def test_results_do_not_depend_on_where_the_chunks_end(toy_scenario, ordering, delay, native_loop):
     # decimation 7 against chunks of 1, 3, 10 and 500 steps: rows and chunk ends fall everywhere
-    runs = [run_toy(toy_scenario, chunk=chunk, ordering=ordering, delay=delay, decimation=7)
+    runs = [run_toy(toy_scenario, chunk=chunk, native_loop=native_loop, ordering=ordering, delay=delay,
+                    decimation=7)
             for chunk in (500, 1, 3, 10)]
     for other in runs[1:]:
         assert_same(other, runs[0])
-    full = run_toy(toy_scenario, ordering=ordering, delay=delay)
+    full = run_toy(toy_scenario, native_loop=native_loop, ordering=ordering, delay=delay)
     np.testing.assert_array_equal(runs[0].data, full.data[::7])
     np.testing.assert_array_equal(runs[0].signals["position"], full.signals["position"])
 
