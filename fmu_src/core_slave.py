@@ -18,6 +18,7 @@ This module runs inside the FMUs: standard library and pythonfmu only.
 """
 from dataclasses import dataclass, fields
 from functools import partial
+import operator
 from typing import Optional
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -129,6 +130,7 @@ class CoreSlave(Fmi2Slave):
     parameters_class = None
     author = "servo-cosim"
     license = "MIT"
+    _CACHED_TUPLES = 64  # reference tuples cached per slave by get_real (a master uses a few)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -138,12 +140,19 @@ class CoreSlave(Fmi2Slave):
         # every communication step go straight to them (see get_real).
         self._getters = {"Real": {}, "Integer": {}}
         self._setters = {"Real": {}, "Integer": {}}
+        # inputs and outputs are plain attributes of the core: value reference -> name
+        self._port_attribute = {}
+        # tuple of value references -> (operator.attrgetter, several), for get_real
+        # calls that read ports only (every communication step's calls)
+        self._port_readers = {}
         for spec in variable_specs(self.core_class, self.parameters_class):
             variable = self._fmi_variable(spec)
             self.register_variable(variable)
             self._getters[spec.type_name][variable.value_reference] = variable.getter
             if variable.setter is not None:
                 self._setters[spec.type_name][variable.value_reference] = variable.setter
+            if spec.causality in ("input", "output"):
+                self._port_attribute[variable.value_reference] = spec.attribute
 
     def _fmi_variable(self, spec):
         """Build the pythonfmu variable for ``spec`` with its getter and setter.
@@ -183,13 +192,26 @@ class CoreSlave(Fmi2Slave):
                          f"{type_name} variable that can be accessed this way")
 
     # pythonfmu's own get/set check every variable's type on every call; these
-    # read the prebuilt tables instead (same values, about half the cost).
+    # read the prebuilt tables instead (same values, about half the cost). A
+    # master reads the same few tuples of ports at every step: after the first
+    # call, get_real reads such a tuple with one operator.attrgetter (1.5 % of
+    # a paper step, counted with callgrind). set_real gains nothing that way,
+    # and writing through the core's __dict__ would cost more: it makes every
+    # attribute access of the core's step slower.
     def get_real(self, vrs):
+        reader = self._port_readers.get(tuple(vrs))
+        if reader is not None:
+            getter, several = reader
+            return list(getter(self.core)) if several else [getter(self.core)]
         getters = self._getters["Real"]
         try:
-            return [getters[vr]() for vr in vrs]
+            values = [getters[vr]() for vr in vrs]
         except KeyError as missing:
             raise self._not_a_variable("Real", missing) from None
+        names = [self._port_attribute.get(vr) for vr in vrs]
+        if names and None not in names and len(self._port_readers) < self._CACHED_TUPLES:
+            self._port_readers[tuple(vrs)] = (operator.attrgetter(*names), len(names) > 1)
+        return values
 
     def get_integer(self, vrs):
         getters = self._getters["Integer"]
