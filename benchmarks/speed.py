@@ -6,7 +6,7 @@ joint with z0 = 3e-5 rad, the controller's identified parameters, run
 
 (a) the three FMUs of ``dist/`` through the servo-cosim master
     (:class:`scenarios.master.Master`, the code ``servo-cosim run`` runs for
-    each run), one run in this process;
+    each run, with its C stepping loop when built), one run in this process;
 (b) the same Python cores (``plant.FrictionJoint``,
     ``controller.FuzzyFrictionController``, ``controller.ReferenceTrajectory``)
     stepped directly, no FMI: same order (controller, plant, reference), same
@@ -31,33 +31,38 @@ and (c) back to back, ratios are taken within one repetition (the median is
 printed) and the load average is printed with the results.
 
 Profile of (a), by layers, each a closed-loop run of the 10 s cut with the
-same data flow, the layers interleaved and repeated; a layer's cost is the
-sum over its 500-step chunks of the chunk's smallest CPU time across the
-repetitions (:func:`chunk_estimate`; the median is printed beside it):
+same data flow, the layers interleaved and repeated, every master run in
+fixed 500-step chunks (:func:`fixed_chunks`); a layer's cost is the sum over
+its 500-step chunks of the chunk's smallest CPU time across the repetitions
+(:func:`chunk_estimate`; the median is printed beside it):
 
 * (b), split between the cores by a pass with a timer around each ``step``;
 * the slaves: the FMUs' Python classes (``fmu_src``, ``CoreSlave``)
   instantiated in this process and driven through ``set_real`` / ``do_step``
   / ``get_real`` with fresh argument lists, no FMI: (slaves - cores) is the
   Python side of the FMI calls;
-* the FMI calls only: the FMUs loaded and instantiated by the master, the
-  eight ``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` calls of a step made
-  the master's way, the outputs written straight where the next
+* the FMI calls from Python: the FMUs loaded and instantiated by the master,
+  the eight ``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` calls of a step
+  made the way the master's Python loop makes them (no ``argtypes``, ctypes
+  objects, ``PyDLL``), the outputs written straight where the next
   ``fmi2SetReal`` reads them (no copies, checks or recording): (FMI calls -
-  slaves) is pythonfmu's C++ layer (and the native layer) plus ctypes; a
-  no-op C function called the same way (:func:`ctypes_floor`) gives the
-  ctypes part;
-* the master's loop (timed from its progress callbacks): (master loop - FMI
-  calls) is the master's bookkeeping (gather, status checks, recording);
+  slaves) is pythonfmu's C++ layer, the native layer and ctypes; a no-op C
+  function called the same way (:func:`ctypes_floor`) gives the ctypes part;
+* the master's Python loop (``native_loop=False``, timed from its progress
+  callbacks): (Python loop - FMI calls) is its bookkeeping (gather, status
+  checks, snapshot row);
+* the master's C loop (the default, ``scenarios/native/stepping.c``): (C loop
+  - slaves) is pythonfmu's C++ layer, the native layer and the C loop;
 * ``Master.run`` as a whole: the rest is instantiation, set-up and freeing.
 
-Prototypes of changes to the master (``scenarios/master.py``) and the slave
-(``fmu_src/core_slave.py``), replayed here without editing them, each
-checked to record exactly what the master records: FMI functions called
-without ``argtypes`` on prebuilt ctypes arguments, ``PyDLL`` handles that keep
-the GIL, one-row snapshot recording, a cached fast path in the slaves'
-get/set, and the Gauss-Seidel loop in C (:data:`_C_LOOP`, compiled with gcc,
-one ctypes call per 500 steps).
+``--instructions`` also counts the instructions per step of these layers
+with valgrind's callgrind (:func:`instruction_counts`), which the load of a
+shared machine does not move.
+
+Master variants (:data:`VARIANTS`): the stepping loop in C or in Python, each
+with the GIL kept over the FMI calls (``ctypes.PyDLL``, what the master does
+for pythonfmu FMUs) or released (``ctypes.CDLL``, what it does for any other
+FMU), each checked to record exactly what the master records.
 
 Run ``python benchmarks/speed.py`` (about 1 minute on a quiet 2-core machine,
 2-4 when it is loaded), ``--quick`` (the 10 s cut only) or ``--full`` (adds
@@ -68,15 +73,14 @@ asserts on timing.
 import argparse
 from contextlib import contextmanager
 import ctypes
-import functools
 import gc
 import hashlib
 import json
 import math
-import operator
 import os
 import platform
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -89,8 +93,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from scipy.integrate import solve_ivp  # noqa: E402
-
 import build_fmus  # noqa: E402
 from controller import ControllerParameters, FuzzyFrictionController, ReferenceTrajectory  # noqa: E402
 from controller import TrajectoryParameters  # noqa: E402
@@ -98,7 +100,7 @@ from fmu_src.core_slave import variable_specs  # noqa: E402
 from plant import FrictionJoint, JointParameters  # noqa: E402
 from scenarios import master as master_module  # noqa: E402
 from scenarios.fmus import Unpacked, load_system  # noqa: E402
-from scenarios.master import Master, _Recorder  # noqa: E402
+from scenarios.master import Master  # noqa: E402
 from scenarios.scenario import load  # noqa: E402
 
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
@@ -134,9 +136,10 @@ def load_average():
 
 
 def source_fingerprint():
-    """Short SHA-256 of the sources the numbers depend on (cores, slave, master), to tell runs apart."""
+    """Short SHA-256 of the sources the numbers depend on (cores, slave, master, C loop), to tell runs apart."""
     groups = {"plant": ["plant"], "controller": ["controller"], "fmu_src/core_slave.py": ["fmu_src/core_slave.py"],
-              "scenarios/master.py": ["scenarios/master.py"]}
+              "scenarios/master.py": ["scenarios/master.py"],
+              "stepping": ["scenarios/stepping.py", "scenarios/native/stepping.c"]}
     out = {}
     for name, paths in groups.items():
         digest = hashlib.sha256()
@@ -234,7 +237,7 @@ def make_cores(system, run):
 def step_cores(cores, n, h, stamps=None):
     """(b): ``n`` closed-loop steps of the cores; returns ``(q, q_ref, qd_ref)`` at every step.
 
-    ``stamps``, a list, receives the CPU time at every :data:`CHUNK` steps.
+    ``stamps``, a list, receives ``(step, cpu time)`` at every :data:`CHUNK` steps.
     """
     c, p, r = cores["controller"], cores["plant"], cores["reference"]
     q, q_ref, qd_ref = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
@@ -242,7 +245,7 @@ def step_cores(cores, n, h, stamps=None):
     c_step, p_step, r_step = c.step, p.step, r.step
     stamp = (stamps if stamps is not None else []).append
     for k0 in range(0, n, CHUNK):
-        stamp(time.process_time())
+        stamp((k0, time.process_time()))
         for k in range(k0, min(k0 + CHUNK, n)):
             c.q_ref = r.q_ref
             c.qd_ref = r.qd_ref
@@ -256,7 +259,7 @@ def step_cores(cores, n, h, stamps=None):
             q[k + 1] = p.q
             q_ref[k + 1] = r.q_ref
             qd_ref[k + 1] = r.qd_ref
-    stamp(time.process_time())
+    stamp((n, time.process_time()))
     return q, q_ref, qd_ref
 
 
@@ -384,6 +387,7 @@ class ScipyLoop:
 
     def run(self, n, h):
         """``n`` samples of ``h``; returns ``(q, q_ref)`` at every sample and the solver's counts."""
+        from scipy.integrate import solve_ivp  # here: the callgrind workers need no scipy
         y = self.y0.copy()
         z_hat = self.z_hat0
         q_out, q_ref_out = np.empty(n + 1), np.empty(n + 1)
@@ -426,31 +430,48 @@ SCIPY_VARIANTS = {
 
 # -- (a): the FMUs through the master -----------------------------------------------------------
 
-def run_master(system, dirs, run=RUN):
+def run_master(system, dirs, run=RUN, **options):
     """(a): one ``Master.run``; wall/CPU of the whole run and of its stepping loop alone.
 
-    The loop is timed between the master's progress callbacks (every 500
-    steps): ``loop_*`` are per step, ``setup_*`` the time before the first
-    step (instantiation, parameters, initialization), ``teardown_*`` after
-    the last (freeing the instances).
+    The loop is timed between the master's progress callbacks (after every
+    chunk of steps): ``loop_*`` are per step from the end of the first chunk
+    to the last, ``setup_*`` the time before the first step (instantiation,
+    parameters, initialization), ``teardown_*`` after the last (freeing the
+    instances). ``stamps`` holds ``(steps done, cpu time)`` at every callback.
+    ``options`` go to :class:`scenarios.master.Master` (``native_loop``).
     """
+    n = system.experiment.n_steps
     stamps = []
     clock = Clock()
-    result = Master(system, run, dirs).run(
-        progress=lambda fraction: stamps.append((time.perf_counter(), time.process_time())))
+    result = Master(system, run, dirs, **options).run(
+        progress=lambda fraction: stamps.append((round(fraction * n), time.perf_counter(), time.process_time())))
     wall, cpu = clock.stop()
     if result.status != "ok":
         raise RuntimeError(result.message)
-    n = result.n_steps
-    first = min(500, n)
-    steps = n - first
-    loop_wall = (stamps[-1][0] - stamps[0][0]) / steps if steps else wall / n
-    loop_cpu = (stamps[-1][1] - stamps[0][1]) / steps if steps else cpu / n
+    (k0, wall0, cpu0), (k1, wall1, cpu1) = stamps[0], stamps[-1]
+    loop_wall = (wall1 - wall0) / (k1 - k0) if k1 > k0 else wall / n
+    loop_cpu = (cpu1 - cpu0) / (k1 - k0) if k1 > k0 else cpu / n
     return {"wall": wall, "cpu": cpu, "loop_wall_per_step": loop_wall, "loop_cpu_per_step": loop_cpu,
-            "setup_wall": stamps[0][0] - clock.wall - first * loop_wall,
-            "setup_cpu": stamps[0][1] - clock.cpu - first * loop_cpu,
-            "teardown_wall": clock.wall + wall - stamps[-1][0], "teardown_cpu": clock.cpu + cpu - stamps[-1][1],
-            "cpu_stamps": [cpu_stamp for _, cpu_stamp in stamps], "result": result}
+            "setup_wall": wall0 - clock.wall - k0 * loop_wall, "setup_cpu": cpu0 - clock.cpu - k0 * loop_cpu,
+            "teardown_wall": clock.wall + wall - wall1, "teardown_cpu": clock.cpu + cpu - cpu1,
+            "stamps": [(k, c) for k, _, c in stamps], "stepping": result.stepping, "result": result}
+
+
+@contextmanager
+def fixed_chunks():
+    """Master runs in chunks of exactly :data:`CHUNK` steps (the profile compares chunk by chunk).
+
+    The master sizes its chunks from the measured speed (about 50 ms each,
+    at most ``chunk`` steps, the first 10 steps); for the profile every
+    layer must stamp at the same steps, so the first chunk and all others
+    are :data:`CHUNK` long here. The steps and the results are unchanged.
+    """
+    saved = master_module._FIRST_CHUNK, master_module.POLL_INTERVAL
+    master_module._FIRST_CHUNK, master_module.POLL_INTERVAL = CHUNK, 1e9
+    try:
+        yield
+    finally:
+        master_module._FIRST_CHUNK, master_module.POLL_INTERVAL = saved
 
 
 @contextmanager
@@ -458,7 +479,8 @@ def instantiated(system, dirs, run=RUN):
     """The master's FMU instances and per-step plan, initialized, outputs at t0 read; freed on exit.
 
     Uses the master's own set-up methods (``_layout``, ``_instantiate``,
-    ``_plan``), so the instances are exactly those of a run.
+    ``_plan``), so the instances and the FMI functions are exactly those of
+    a run.
     """
     master = Master(system, run, dirs)
     master._layout()
@@ -469,9 +491,9 @@ def instantiated(system, dirs, run=RUN):
         for slot, ref in master.constant_inputs:
             master.store[slot] = float(system.value(run, ref) or 0.0)
         plan = master._plan(instances)
-        for entry in plan:
-            if entry[14]:
-                entry[4](entry[1], entry[11], entry[14], entry[12])
+        for index, handle, _, _, get_real, _, _, _, _, _, out_refs, out_values, _, n_all in plan:
+            if n_all is not None:
+                get_real(handle, out_refs, n_all, out_values)
         yield master, instances, plan
     finally:
         master._free(instances, initialized, {})
@@ -509,6 +531,7 @@ def step_slaves(system, slaves, n, h, stamps=None):
 
     The calls and their arguments are those of a master step (fresh lists of
     value references and values, as pythonfmu's C++ layer builds them).
+    ``stamps`` receives ``(step, cpu time)`` every :data:`CHUNK` steps.
     """
     vr = lambda *refs: [_vr(system, ref) for ref in refs]
     c_in = vr("controller.q_ref", "controller.qd_ref", "controller.qdd_ref", "controller.q", "controller.qd")
@@ -520,7 +543,7 @@ def step_slaves(system, slaves, n, h, stamps=None):
     start = system.experiment.start
     stamp = (stamps if stamps is not None else []).append
     for k0 in range(0, n, CHUNK):
-        stamp(time.process_time())
+        stamp((k0, time.process_time()))
         for k in range(k0, min(k0 + CHUNK, n)):
             t = start + k * h
             c.set_real(list(c_in), ref_values + plant_values[:2])
@@ -531,90 +554,96 @@ def step_slaves(system, slaves, n, h, stamps=None):
             plant_values = p.get_real(list(p_out))
             r.do_step(t, h)
             ref_values = r.get_real(list(r_out))
-    stamp(time.process_time())
+    stamp((n, time.process_time()))
     return plant_values[2]
 
 
 class FmiCalls:
-    """The eight FMI calls of a master step, with the outputs written where the next set reads them.
+    """The eight FMI calls of a master step from Python, the outputs written where the next set reads them.
 
     ``x`` holds ``[q_ref, qd_ref, qdd_ref, q_measured, qd, q]``: the
     reference's ``fmi2GetReal`` fills ``x[0:3]``, the plant's ``x[3:6]`` and
     the controller's ``fmi2SetReal`` reads ``x[0:5]``; ``y = [tau]`` goes from
-    the controller's get to the plant's set. The functions are the master's
-    (``plan`` entries: ``argtypes`` with ``void*`` addresses).
+    the controller's get to the plant's set. The functions and the way they
+    are called are the master's Python loop's (``plan`` entries: no
+    ``argtypes``, ctypes objects as arguments, PyDLL for these FMUs); no
+    copies, status checks or recording.
     """
 
-    def __init__(self, system, plan):
+    def __init__(self, system, master, plan):
         def array(kind, values):
             return (kind * len(values))(*values)
         self.x = (ctypes.c_double * 6)()
+        self.x_plant = (ctypes.c_double * 3).from_buffer(self.x, 24)
         self.y = (ctypes.c_double * 1)()
         self.vrs = [array(ctypes.c_uint, [_vr(system, ref) for ref in refs]) for refs in (
             ("controller.q_ref", "controller.qd_ref", "controller.qdd_ref", "controller.q", "controller.qd"),
             ("controller.tau",), ("plant.tau",), ("plant.q_measured", "plant.qd", "plant.q"),
             ("reference.q_ref", "reference.qd_ref", "reference.qdd_ref"))]
-        self.plan = plan
+        self.counts = {n: ctypes.c_size_t(n) for n in (1, 3, 5)}
+        self.plan, self.master = plan, master
         self.start = system.experiment.start
 
-    def run(self, n, h, stamps=None):
-        """``n`` steps; returns ``q`` at the end (``stamps``: CPU time every :data:`CHUNK` steps)."""
+    def _arguments(self):
         c, p, r = self.plan
-        x, y = ctypes.addressof(self.x), ctypes.addressof(self.y)
-        c_in, c_out, p_in, p_out, r_out = (ctypes.addressof(a) for a in self.vrs)
-        ch, c_do, c_set, c_get = c[1], c[2], c[3], c[4]
-        ph, p_do, p_set, p_get = p[1], p[2], p[3], p[4]
-        rh, r_do, r_get = r[1], r[2], r[4]
-        r_get(rh, r_out, 3, x)
-        p_get(ph, p_out, 3, x + 24)
+        return ((c[1], c[2], c[3], c[4]), (p[1], p[2], p[3], p[4]), (r[1], r[2], r[4]))
+
+    def run(self, n, h, stamps=None):
+        """``n`` steps; returns ``q`` at the end (``stamps``: ``(step, cpu)`` every :data:`CHUNK` steps)."""
+        (ch, c_do, c_set, c_get), (ph, p_do, p_set, p_get), (rh, r_do, r_get) = self._arguments()
+        x, xp, y = self.x, self.x_plant, self.y
+        c_in, c_out, p_in, p_out, r_out = self.vrs
+        one, three, five = self.counts[1], self.counts[3], self.counts[5]
+        t_arg, h_arg, last = self.master.time_arg, self.master.step_arg, self.master.no_state_reset
+        r_get(rh, r_out, three, x)
+        p_get(ph, p_out, three, xp)
         start = self.start
         stamp = (stamps if stamps is not None else []).append
         for k0 in range(0, n, CHUNK):
-            stamp(time.process_time())
+            stamp((k0, time.process_time()))
             for k in range(k0, min(k0 + CHUNK, n)):
-                t = start + k * h
-                c_set(ch, c_in, 5, x)
-                c_do(ch, t, h, 1)
-                c_get(ch, c_out, 1, y)
-                p_set(ph, p_in, 1, y)
-                p_do(ph, t, h, 1)
-                p_get(ph, p_out, 3, x + 24)
-                r_do(rh, t, h, 1)
-                r_get(rh, r_out, 3, x)
-        stamp(time.process_time())
+                t_arg.value = start + k * h
+                c_set(ch, c_in, five, x)
+                c_do(ch, t_arg, h_arg, last)
+                c_get(ch, c_out, one, y)
+                p_set(ph, p_in, one, y)
+                p_do(ph, t_arg, h_arg, last)
+                p_get(ph, p_out, three, xp)
+                r_do(rh, t_arg, h_arg, last)
+                r_get(rh, r_out, three, x)
+        stamp((n, time.process_time()))
         return self.x[5]
 
     def run_timed(self, n, h):
         """As :meth:`run` with a ``perf_counter_ns`` timer around each call: ns per call."""
-        c, p, r = self.plan
-        x, y = ctypes.addressof(self.x), ctypes.addressof(self.y)
-        c_in, c_out, p_in, p_out, r_out = (ctypes.addressof(a) for a in self.vrs)
-        ch, c_do, c_set, c_get = c[1], c[2], c[3], c[4]
-        ph, p_do, p_set, p_get = p[1], p[2], p[3], p[4]
-        rh, r_do, r_get = r[1], r[2], r[4]
-        r_get(rh, r_out, 3, x)
-        p_get(ph, p_out, 3, x + 24)
+        (ch, c_do, c_set, c_get), (ph, p_do, p_set, p_get), (rh, r_do, r_get) = self._arguments()
+        x, xp, y = self.x, self.x_plant, self.y
+        c_in, c_out, p_in, p_out, r_out = self.vrs
+        one, three, five = self.counts[1], self.counts[3], self.counts[5]
+        t_arg, h_arg, last = self.master.time_arg, self.master.step_arg, self.master.no_state_reset
+        r_get(rh, r_out, three, x)
+        p_get(ph, p_out, three, xp)
         clock = time.perf_counter_ns
         s = [0] * 8
         start = self.start
         for k in range(n):
-            t = start + k * h
+            t_arg.value = start + k * h
             t0 = clock()
-            c_set(ch, c_in, 5, x)
+            c_set(ch, c_in, five, x)
             t1 = clock()
-            c_do(ch, t, h, 1)
+            c_do(ch, t_arg, h_arg, last)
             t2 = clock()
-            c_get(ch, c_out, 1, y)
+            c_get(ch, c_out, one, y)
             t3 = clock()
-            p_set(ph, p_in, 1, y)
+            p_set(ph, p_in, one, y)
             t4 = clock()
-            p_do(ph, t, h, 1)
+            p_do(ph, t_arg, h_arg, last)
             t5 = clock()
-            p_get(ph, p_out, 3, x + 24)
+            p_get(ph, p_out, three, xp)
             t6 = clock()
-            r_do(rh, t, h, 1)
+            r_do(rh, t_arg, h_arg, last)
             t7 = clock()
-            r_get(rh, r_out, 3, x)
+            r_get(rh, r_out, three, x)
             t8 = clock()
             s[0] += t1 - t0
             s[1] += t2 - t1
@@ -638,11 +667,14 @@ int noop_step(void *c, double t, double h, int last) { return 0; }
 
 
 def ctypes_floor(n=200000):
-    """CPU ns of a ctypes call to a no-op C function declared as the master declares the FMI ones.
+    """CPU ns of ctypes calls to a no-op C function, made as the master's Python loop makes the FMI calls.
 
-    Compiles a two-function library with ``gcc`` (None without gcc). Returns
-    ``{"set/get": ns, "doStep": ns, "per_step": ns}`` with ``per_step`` for
-    the 5 set/get and 3 doStep calls of a paper step.
+    Compiles a two-function library with ``gcc`` (None without gcc), views
+    it as ``ctypes.PyDLL`` and calls it without ``argtypes`` on prebuilt
+    ctypes arguments (the master's way), and, for comparison, as ``CDLL``
+    with ``argtypes`` on plain ints and floats (the master's way before
+    issue 7). Returns ns per call and ``per_step`` for the 5 set/get and 3
+    doStep calls of a paper step.
     """
     with tempfile.TemporaryDirectory(prefix="speed-noop-") as folder:
         source, library = os.path.join(folder, "noop.c"), os.path.join(folder, "libnoop.so")
@@ -653,40 +685,41 @@ def ctypes_floor(n=200000):
                            capture_output=True)
         except (OSError, subprocess.CalledProcessError):
             return None
-        lib = ctypes.CDLL(library)
-        values, step = lib.noop_values, lib.noop_step
-        values.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
-        step.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-        values.restype = step.restype = ctypes.c_int
         buffer = (ctypes.c_double * 4)()
-        address = ctypes.addressof(buffer)
+        out = {}
+        # the master's Python loop: PyDLL, no argtypes, ctypes objects
+        lib = ctypes.PyDLL(library)
+        values, step = lib.noop_values, lib.noop_step
+        handle, count = ctypes.c_void_p(ctypes.addressof(buffer)), ctypes.c_size_t(3)
+        t_arg, h_arg, one = ctypes.c_double(0.0), ctypes.c_double(1e-3), ctypes.c_int(1)
         gc.collect()
         t0 = time.process_time()
         for _ in range(n):
-            values(address, address, 3, address)
-        t1 = time.process_time()
-        for k in range(n):
-            step(address, k * 1e-3, 1e-3, 1)
-        t2 = time.process_time()
-        out = {"set/get": 1e9 * (t1 - t0) / n, "doStep": 1e9 * (t2 - t1) / n}
-        out["per_step"] = 5 * out["set/get"] + 3 * out["doStep"]
-        # the same calls without argtypes, on prebuilt ctypes arguments (the first prototype)
-        plain = ctypes.CDLL(library)
-        values2, step2 = plain.noop_values, plain.noop_step
-        handle, count = ctypes.c_void_p(address), ctypes.c_size_t(3)
-        t_arg, h_arg, one = ctypes.c_double(0.0), ctypes.c_double(1e-3), ctypes.c_int(1)
-        t0 = time.process_time()
-        for _ in range(n):
-            values2(handle, buffer, count, buffer)
+            values(handle, buffer, count, buffer)
         t1 = time.process_time()
         for k in range(n):
             t_arg.value = k * 1e-3
-            step2(handle, t_arg, h_arg, one)
+            step(handle, t_arg, h_arg, one)
         t2 = time.process_time()
-        out["set/get, no argtypes"] = 1e9 * (t1 - t0) / n
-        out["doStep, no argtypes"] = 1e9 * (t2 - t1) / n
-        out["per_step, no argtypes"] = 5 * out["set/get, no argtypes"] + 3 * out["doStep, no argtypes"]
-        del values, step, lib, values2, step2, plain
+        out["set/get"], out["doStep"] = 1e9 * (t1 - t0) / n, 1e9 * (t2 - t1) / n
+        out["per_step"] = 5 * out["set/get"] + 3 * out["doStep"]
+        # before issue 7: CDLL (GIL released per call), argtypes converting ints and floats
+        old = ctypes.CDLL(library)
+        values2, step2 = old.noop_values, old.noop_step
+        values2.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
+        step2.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
+        address = ctypes.addressof(buffer)
+        t0 = time.process_time()
+        for _ in range(n):
+            values2(address, address, 3, address)
+        t1 = time.process_time()
+        for k in range(n):
+            step2(address, k * 1e-3, 1e-3, 1)
+        t2 = time.process_time()
+        out["set/get, argtypes + CDLL"] = 1e9 * (t1 - t0) / n
+        out["doStep, argtypes + CDLL"] = 1e9 * (t2 - t1) / n
+        out["per_step, argtypes + CDLL"] = 5 * out["set/get, argtypes + CDLL"] + 3 * out["doStep, argtypes + CDLL"]
+        del values, step, lib, values2, step2, old
         return out
 
 
@@ -700,353 +733,146 @@ def timer_cost_ns():
     return (clock() - t0) / n
 
 
-# -- prototypes of master / slave changes --------------------------------------------------------
+# -- instruction counts (callgrind) --------------------------------------------------------------
 
-def _call_arguments(instances, plan, master, h, objects, pydll):
-    """Per component: the FMI functions and their arguments in the style of a prototype.
-
-    ``objects``: functions without ``argtypes``, called with prebuilt ctypes
-    objects (``c_void_p`` handle, the value-reference and value arrays,
-    ``c_size_t`` counts, one ``c_double`` for the time updated per step).
-    ``pydll``: the functions taken from a ``ctypes.PyDLL`` view of the same
-    library, so the GIL is kept across the call (pythonfmu takes it anyway).
-    """
-    entries = []
-    for (index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, gather, delayed,
-         out_refs, out_values, n_every, n_all), name in zip(plan, master.order):
-        fmu = instances[name]
-        if objects or pydll:
-            library = (ctypes.PyDLL if pydll else ctypes.CDLL)(fmu.dll._name, handle=fmu.dll._handle)
-            do_step, set_real, get_real = library.fmi2DoStep, library.fmi2SetReal, library.fmi2GetReal
-            for function in (do_step, set_real, get_real):
-                function.restype = ctypes.c_int
-            if not objects:
-                address = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
-                set_real.argtypes = get_real.argtypes = address
-                do_step.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
-        if objects:
-            handle = ctypes.c_void_p(handle)
-            in_refs = (ctypes.c_uint * max(n_in, 1)).from_address(in_refs)
-            in_values = (ctypes.c_double * n_in).from_address(in_values) if n_in else None
-            out_refs = (ctypes.c_uint * max(n_all, 1)).from_address(out_refs)
-            out_values = (ctypes.c_double * max(n_all, 1)).from_address(out_values)
-            n_in_arg, n_every_arg, n_all_arg = ctypes.c_size_t(n_in), ctypes.c_size_t(n_every), ctypes.c_size_t(n_all)
-        else:
-            n_in_arg, n_every_arg, n_all_arg = n_in, n_every, n_all
-        entries.append((index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, n_in_arg,
-                        gather, delayed, out_refs, out_values, n_every, n_all, n_every_arg, n_all_arg))
-    return entries
-
-
-def prototype_loop(system, dirs, n, objects=False, pydll=False, snapshot=False, chunk=500):
-    """The master's Gauss-Seidel loop and recording, replayed with the given changes.
-
-    Without changes it is the loop of ``Master._step_gauss_seidel`` plus
-    ``_Recorder.record`` (same plan, gather, status checks, recording).
-    ``snapshot``: instead of three ``np.take`` calls per step, one row copy
-    of the whole value store per step into a chunk buffer, the signal
-    columns and the decimated rows extracted from it once per chunk.
-
-    Returns
-    -------
-    dict
-        ``cpu_per_step``, ``wall_per_step`` [s] and the recorded position
-        signal and decimated rows (to check they equal the master's).
-    """
-    h, start = system.experiment.step, system.experiment.start
-    d = system.scenario.decimation
-    with instantiated(system, dirs) as (master, instances, plan):
-        recorder = _Recorder(master, n, d)
-        recorder.initial()
-        entries = _call_arguments(instances, plan, master, h, objects, pydll)
-        store, store_np = master.store, master.store_np
-        time_arg = ctypes.c_double(start) if objects else None
-        h_arg = ctypes.c_double(h) if objects else h
-        one = ctypes.c_int(1) if objects else 1
-        if snapshot:
-            rows = np.empty((chunk, len(store_np)))
-        clock = Clock()
-        stamps = []
-        for k0 in range(0, n, chunk):
-            stamps.append(time.process_time())
-            k1 = min(k0 + chunk, n)
-            for k in range(k0, k1):
-                t = start + k * h
-                if objects:
-                    time_arg.value = t
-                    t_arg = time_arg
-                else:
-                    t_arg = t
-                row = (k + 1) % d == 0
-                for (index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, n_in_arg,
-                     gather, delayed, out_refs, out_values, n_every, n_all, n_every_arg, n_all_arg) in entries:
-                    if n_in:
-                        in_view[:] = gather(store)
-                        for slot, line in delayed:
-                            line.append(store[slot])
-                            store[slot] = line[0]
-                        status = set_real(handle, in_refs, n_in_arg, in_values)
-                        if status > 1:
-                            raise RuntimeError(f"fmi2SetReal returned {status}")
-                    status = do_step(handle, t_arg, h_arg, one)
-                    if status > 1:
-                        raise RuntimeError(f"fmi2DoStep returned {status}")
-                    if n_all if row else n_every:
-                        status = get_real(handle, out_refs, n_all_arg if row else n_every_arg, out_values)
-                        if status > 1:
-                            raise RuntimeError(f"fmi2GetReal returned {status}")
-                if snapshot:
-                    rows[k - k0] = store_np
-                else:
-                    recorder.record(k)
-            if snapshot:
-                _extract_rows(recorder, rows, k0, k1)
-        stamps.append(time.process_time())
-        wall, cpu = clock.stop()
-        columns, data, signals = recorder.results(system.experiment, n)
-    return {"cpu_per_step": cpu / n, "wall_per_step": wall / n, "stamps": stamps, "position": signals["position"],
-            "data": data}
-
-
-def _extract_rows(recorder, rows, k0, k1):
-    """Snapshot recording: copy one chunk's rows into the recorder's arrays (what ``record`` would)."""
-    d, m = recorder.d, k1 - k0
-    block = rows[:m]
-    if recorder.has_sig:
-        recorder.signals[k0 + 1:k1 + 1] = block[:, recorder.sig_idx]
-    ks = np.arange(k0, k1)
-    if recorder.has_in:
-        sel = ks % d == 0
-        recorder.rec_in[ks[sel] // d] = block[sel][:, recorder.in_idx]
-    if recorder.has_out:
-        sel = (ks + 1) % d == 0
-        recorder.rec_out[(ks[sel] + 1) // d] = block[sel][:, recorder.out_idx]
-
-
-_C_LOOP = r"""
-#include <stddef.h>
-#include <string.h>
-
-typedef int (*values_fn)(void *, const unsigned *, size_t, double *);
-typedef int (*step_fn)(void *, double, double, int);
-
-typedef struct {
-    void *handle;
-    step_fn do_step;
-    values_fn set_real;
-    values_fn get_real;
-    const unsigned *in_vr;
-    size_t n_in;
-    double *in_values;
-    const long *in_src;
-    const unsigned *out_vr;
-    size_t n_every;
-    size_t n_all;
-    double *out_values;
-} component;
-
-/* Gauss-Seidel steps k0 .. k1-1 over the master's value store, as Master._step_gauss_seidel does;
-   after step k the store is copied to rows[k - k0]. Returns k1 when done, else the failing step k
-   with *where = 3 * component + (0 fmi2SetReal, 1 fmi2DoStep, 2 fmi2GetReal) and *status. */
-long gauss_seidel(component *c, int n, double *store, size_t n_store, double start, double h,
-                  long k0, long k1, long d, double *rows, int *where, int *status)
-{
-    for (long k = k0; k < k1; k++) {
-        double t = start + k * h;
-        int row = (k + 1) % d == 0;
-        for (int i = 0; i < n; i++) {
-            component *x = &c[i];
-            int s;
-            if (x->n_in) {
-                for (size_t j = 0; j < x->n_in; j++)
-                    x->in_values[j] = store[x->in_src[j]];
-                s = x->set_real(x->handle, x->in_vr, x->n_in, x->in_values);
-                if (s > 1) { *where = 3 * i; *status = s; return k; }
-            }
-            s = x->do_step(x->handle, t, h, 1);
-            if (s > 1) { *where = 3 * i + 1; *status = s; return k; }
-            size_t m = row ? x->n_all : x->n_every;
-            if (m) {
-                s = x->get_real(x->handle, x->out_vr, m, x->out_values);
-                if (s > 1) { *where = 3 * i + 2; *status = s; return k; }
-            }
-        }
-        memcpy(rows + (size_t)(k - k0) * n_store, store, n_store * sizeof(double));
-    }
-    return k1;
-}
+_REGION_C = """
+#include <valgrind/callgrind.h>
+/* callgrind counts instructions only between the two toggles: inside body() */
+void measured_region(void (*body)(void)) { CALLGRIND_TOGGLE_COLLECT; body(); CALLGRIND_TOGGLE_COLLECT; }
 """
 
+#: layer name -> what runs inside the counted region, for ``--instructions``
+INSTRUCTION_LAYERS = {
+    "cores": "(b) the cores stepped directly",
+    "slaves": "the slaves' Python classes (set_real / do_step / get_real), no FMI",
+    "fmi_calls": "the 8 FMI calls from Python (the Python loop's call style)",
+    "python_loop": "the master's Python loop (Master.run, native_loop=False)",
+    "c_loop": "the master's C loop (Master.run, the default)",
+}
 
-class _Component(ctypes.Structure):
-    _fields_ = [("handle", ctypes.c_void_p), ("do_step", ctypes.c_void_p), ("set_real", ctypes.c_void_p),
-                ("get_real", ctypes.c_void_p), ("in_vr", ctypes.c_void_p), ("n_in", ctypes.c_size_t),
-                ("in_values", ctypes.c_void_p), ("in_src", ctypes.c_void_p), ("out_vr", ctypes.c_void_p),
-                ("n_every", ctypes.c_size_t), ("n_all", ctypes.c_size_t), ("out_values", ctypes.c_void_p)]
 
-
-_C_LIBRARY = {}
-
-
-def c_loop_library(pydll):
-    """The compiled :data:`_C_LOOP` (``gcc``), loaded as CDLL or PyDLL; None without gcc."""
-    if pydll in _C_LIBRARY:
-        return _C_LIBRARY[pydll]
-    folder = tempfile.mkdtemp(prefix="speed-cloop-")
-    source, library = os.path.join(folder, "loop.c"), os.path.join(folder, "libloop.so")
+def region_library(folder):
+    """Compile :data:`_REGION_C` into ``folder``; the library path, or None (no gcc or no valgrind headers)."""
+    source, library = os.path.join(folder, "region.c"), os.path.join(folder, "libregion.so")
     with open(source, "w") as f:
-        f.write(_C_LOOP)
+        f.write(_REGION_C)
     try:
-        subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", library, source], check=True, capture_output=True)
+        subprocess.run(["gcc", "-O1", "-shared", "-fPIC", "-o", library, source], check=True, capture_output=True)
     except (OSError, subprocess.CalledProcessError):
-        _C_LIBRARY[pydll] = None
         return None
-    lib = (ctypes.PyDLL if pydll else ctypes.CDLL)(library)
-    function = lib.gauss_seidel
-    function.argtypes = (ctypes.POINTER(_Component), ctypes.c_int, ctypes.c_void_p, ctypes.c_size_t,
-                         ctypes.c_double, ctypes.c_double, ctypes.c_long, ctypes.c_long, ctypes.c_long,
-                         ctypes.c_void_p, ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_int))
-    function.restype = ctypes.c_long
-    _C_LIBRARY[pydll] = function
-    return function
+    return library
 
 
-def c_loop(system, dirs, n, pydll=True, chunk=500):
-    """Prototype: the Gauss-Seidel loop in C (:data:`_C_LOOP`), one ctypes call per ``chunk`` steps.
+def count_layer(layer, seconds, library):
+    """Inside ``valgrind --tool=callgrind``: run one layer on the paper loop with only its steps counted."""
+    region = ctypes.PyDLL(library).measured_region
+    body_type = ctypes.CFUNCTYPE(None)
+    system = paper_system(seconds, echo=lambda line: None)
+    n, h = system.experiment.n_steps, system.experiment.step
+    with Unpacked(system) as unpacked:
+        if layer == "cores":
+            cores = make_cores(system, RUN)
+            region(body_type(lambda: step_cores(cores, n, h) and None))
+        elif layer == "slaves":
+            slaves = make_slaves(system, RUN)
+            region(body_type(lambda: step_slaves(system, slaves, n, h) and None))
+        elif layer == "fmi_calls":
+            with instantiated(system, unpacked.dirs) as (master, instances, plan):
+                calls = FmiCalls(system, master, plan)
+                region(body_type(lambda: calls.run(n, h) and None))
+        else:
+            native = layer == "c_loop"
 
-    Same plan, store and recording as the master (snapshot rows extracted per
-    chunk as in :func:`prototype_loop`); no delayed connections (the paper has
-    none). Returns as :func:`prototype_loop`, or None without gcc.
+            def counted(step):
+                def stepped(*args):
+                    region(body_type(lambda: step(*args) and None))
+                return stepped
+            if native:
+                real_step = master_module.stepping.NativeLoop.step
+                master_module.stepping.NativeLoop.step = lambda self, *args: counted(
+                    lambda *a: real_step(self, *a))(*args)
+            master = Master(system, RUN, unpacked.dirs, native_loop=native)
+            if not native:
+                master._step_gauss_seidel = counted(master._step_gauss_seidel)
+            result = master.run()
+            if result.status != "ok" or result.stepping != ("C" if native else "Python"):
+                raise SystemExit(f"{layer}: {result.status} {result.stepping} {result.message}")
+
+
+def instruction_counts(seconds=2.0):
+    """Instructions per 1 ms step of each :data:`INSTRUCTION_LAYERS` layer, counted by callgrind.
+
+    Each layer runs in a process of its own under ``valgrind --tool=callgrind``
+    (``PYTHONHASHSEED=0``) on the first ``seconds`` of the paper loop, with
+    only its steps counted (set-up, imports and start-up are outside the
+    counted region). Instruction counts do not move with the load of a shared
+    machine; they are not times (a cache miss or a GIL hand-over costs more
+    than an instruction). None without valgrind, its headers or gcc.
     """
-    function = c_loop_library(pydll)
-    if function is None:
+    if shutil.which("valgrind") is None:
         return None
-    h, start, d = system.experiment.step, system.experiment.start, system.scenario.decimation
-    with instantiated(system, dirs) as (master, instances, plan):
-        recorder = _Recorder(master, n, d)
-        recorder.initial()
-        components = (_Component * len(plan))()
-        keep = []
-        for entry, (index, handle, do_step, set_real, get_real, in_refs, in_view, in_values, n_in, gather,
-                    delayed, out_refs, out_values, n_every, n_all), name in zip(components, plan, master.order):
-            if delayed:
-                raise ValueError("the C loop prototype has no delay lines")
-            dll = instances[name].dll
-            sources = np.array([master.position[(c.source.component, c.source.variable)]
-                                for c in master.inputs[name]] or [0], dtype=np.int64)
-            keep.append(sources)
-            entry.handle, entry.n_in, entry.n_every, entry.n_all = handle, n_in, n_every, n_all
-            entry.do_step, entry.set_real, entry.get_real = (ctypes.cast(dll[f], ctypes.c_void_p).value for f in
-                                                             ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal"))
-            entry.in_vr, entry.in_values, entry.in_src = in_refs, in_values or None, sources.ctypes.data
-            entry.out_vr, entry.out_values = out_refs, out_values
-        store_np = master.store_np
-        rows = np.empty((chunk, len(store_np)))
-        where, status = ctypes.c_int(0), ctypes.c_int(0)
-        clock = Clock()
-        stamps = []
-        for k0 in range(0, n, chunk):
-            stamps.append(time.process_time())
-            k1 = min(k0 + chunk, n)
-            done = function(components, len(plan), ctypes.addressof(master.store), len(store_np), start, h,
-                            k0, k1, d, rows.ctypes.data, ctypes.byref(where), ctypes.byref(status))
-            if done != k1:
-                raise RuntimeError(f"component {where.value // 3} returned {status.value} at step {done}")
-            _extract_rows(recorder, rows, k0, k1)
-        stamps.append(time.process_time())
-        wall, cpu = clock.stop()
-        columns, data, signals = recorder.results(system.experiment, n)
-    return {"cpu_per_step": cpu / n, "wall_per_step": wall / n, "stamps": stamps, "position": signals["position"],
-            "data": data}
-
-
-@contextmanager
-def fast_slave_accessors():
-    """Patch ``CoreSlave.get_real`` / ``set_real`` (the class the FMU instances use) with a cached path.
-
-    Per tuple of value references: ``get_real`` keeps one
-    ``operator.attrgetter`` of the core attributes, ``set_real`` the
-    attribute names and writes them with one ``dict.update`` on the core's
-    ``__dict__``; anything else (parameters, unknown references) takes the
-    original methods. Restored on exit.
-    """
-    module = sys.modules.get("core_slave")
-    if module is None:
-        raise RuntimeError("no FMU slave module is loaded yet")
-    cls = module.CoreSlave
-    original_get, original_set = cls.get_real, cls.set_real
-
-    def core_attribute(accessor, core, function):
-        """The core attribute ``accessor`` (``partial(getattr|setattr, core, name)``) reaches, else None."""
-        plain = (isinstance(accessor, functools.partial) and accessor.func is function
-                 and len(accessor.args) == 2 and accessor.args[0] is core)
-        if not plain or isinstance(getattr(type(core), accessor.args[1], None), property):
+    with tempfile.TemporaryDirectory(prefix="speed-callgrind-") as folder:
+        library = region_library(folder)
+        if library is None:
             return None
-        return accessor.args[1]
-
-    def get_real(self, vrs):
-        key = tuple(vrs)
-        try:
-            getter, many = self.__dict__["_bench_get"][key]
-        except KeyError:
-            cache = self.__dict__.setdefault("_bench_get", {})
-            getters = self._getters["Real"]
-            names = [core_attribute(getters.get(vr), self.core, getattr) for vr in key]
-            if not key or None in names:
-                return original_get(self, vrs)
-            getter, many = cache[key] = (operator.attrgetter(*names), len(names) > 1)
-        return list(getter(self.core)) if many else [getter(self.core)]
-
-    def set_real(self, vrs, values):
-        key = tuple(vrs)
-        try:
-            names = self.__dict__["_bench_set"][key]
-        except KeyError:
-            cache = self.__dict__.setdefault("_bench_set", {})
-            setters = self._setters["Real"]
-            names = [core_attribute(setters.get(vr), self.core, setattr) for vr in key]
-            if None in names:
-                return original_set(self, vrs, values)
-            names = cache[key] = tuple(names)
-        self.core.__dict__.update(zip(names, values))
-
-    cls.get_real, cls.set_real = get_real, set_real
-    try:
-        yield
-    finally:
-        cls.get_real, cls.set_real = original_get, original_set
+        n = int(round(seconds / paper_system(seconds, echo=lambda line: None).experiment.step))
+        counts = {}
+        for layer in INSTRUCTION_LAYERS:
+            print(f"  callgrind: {layer} ...", flush=True)
+            command = ["valgrind", "--tool=callgrind", "--collect-atstart=no",
+                       f"--callgrind-out-file={os.path.join(folder, layer + '.out')}",
+                       os.path.realpath(sys.executable), os.path.abspath(__file__),
+                       "--count-layer", layer, "--seconds", str(seconds), "--region", library]
+            env = dict(os.environ, PYTHONHASHSEED="0")
+            done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, env=env)
+            match = re.search(r"Collected : (\d+)", done.stderr)
+            if done.returncode != 0 or not match:
+                raise RuntimeError(f"callgrind run of {layer} failed: {done.stderr.strip()[-500:]}")
+            counts[layer] = int(match.group(1)) / n
+        return {"instructions_per_step": counts, "simulated_s": seconds, "steps": n}
 
 
-def slave_call_costs(system, n=100000, repeat=3):
-    """CPU ns per call of a slave's Python ``get_real`` / ``set_real`` (controller), original and fast path.
+# -- master variants ---------------------------------------------------------------------------
 
-    Best of ``repeat`` interleaved rounds; the argument lists are fresh for
-    every call, as pythonfmu's C++ layer passes them.
+#: name -> (Master options, GIL kept for pythonfmu FMUs); the first is the master as it runs
+VARIANTS = [
+    ("the master (C loop, GIL kept: ctypes.PyDLL)", {}, True),
+    ("C loop, GIL released around the chunk (ctypes.CDLL)", {}, False),
+    ("Python loop, GIL kept (ctypes.PyDLL)", {"native_loop": False}, True),
+    ("Python loop, GIL released per FMI call (ctypes.CDLL)", {"native_loop": False}, False),
+]
+
+
+def variants(system, dirs, repeat):
+    """CPU per step of the master's stepping loop in each of :data:`VARIANTS` (:func:`chunk_estimate`).
+
+    The GIL policy is switched by replacing ``master._keeps_gil`` (the check
+    of the FMU's binary) for the run; each variant's results are checked to
+    equal the master's bit for bit.
     """
-    slaves = make_slaves(system, RUN)
-    c = slaves["controller"]
-    c_in = [_vr(system, r) for r in ("controller.q_ref", "controller.qd_ref", "controller.qdd_ref",
-                                     "controller.q", "controller.qd")]
-    c_out = [_vr(system, "controller.tau")]
-    values = [0.0, 0.0, 0.0, 0.0, 0.0]
-
-    def measure():
-        gc.collect()
-        t0 = time.process_time()
-        for _ in range(n):
-            c.get_real(list(c_out))
-        t1 = time.process_time()
-        for _ in range(n):
-            c.set_real(list(c_in), list(values))
-        t2 = time.process_time()
-        return {"get_real (1 value)": 1e9 * (t1 - t0) / n, "set_real (5 values)": 1e9 * (t2 - t1) / n}
-    rounds = {"original": [], "fast": []}
-    for _ in range(repeat):
-        rounds["original"].append(measure())
-        with fast_slave_accessors():
-            rounds["fast"].append(measure())
-    best = lambda runs: {key: min(r[key] for r in runs) for key in runs[0]}
-    return best(rounds["original"]), best(rounds["fast"])
+    reference = run_master(system, dirs)["result"]
+    stamps = {name: [] for name, _, _ in VARIANTS}
+    same, stepping_of = {}, {}
+    real_keeps_gil = master_module._keeps_gil
+    with fixed_chunks():
+        for i in range(repeat):
+            order = VARIANTS if i % 2 == 0 else VARIANTS[::-1]
+            for name, options, keeps in order:
+                master_module._keeps_gil = real_keeps_gil if keeps else (lambda fmu: False)
+                try:
+                    out = run_master(system, dirs, **options)
+                finally:
+                    master_module._keeps_gil = real_keeps_gil
+                stamps[name].append(out["stamps"])
+                result = out["result"]
+                stepping_of[name] = result.stepping
+                same[name] = bool(np.array_equal(result.signals["position"], reference.signals["position"])
+                                  and np.array_equal(result.data, reference.data, equal_nan=True))
+    best, medians = {}, {}
+    for name, lists in stamps.items():
+        best[name], medians[name] = chunk_estimate(lists)
+    return {"cpu_per_step": best, "median_cpu_per_step": medians, "repetitions": repeat, "same_results": same,
+            "stepping": stepping_of, "load": load_average()}
 
 
 # -- the CLI check ---------------------------------------------------------------------------------
@@ -1146,6 +972,7 @@ def summarize_cut(reps, simulated, transient):
     for key in ("a", "b"):
         out[key] = {"wall": best(key, "wall"), "cpu": best(key, "cpu"), "rtf": simulated / best(key, "wall"),
                     "repetitions": len(reps)}
+    out["a"]["stepping"] = reps[0]["a"]["stepping"]
     out["a"]["loop_cpu_per_step"] = min(r["a"]["loop_cpu_per_step"] for r in reps)
     out["a"]["loop_wall_per_step"] = min(r["a"]["loop_wall_per_step"] for r in reps)
     out["a_over_b"] = {clock: median([r["a"][clock] / r["b"][clock] for r in reps]) for clock in ("wall", "cpu")}
@@ -1160,27 +987,36 @@ def summarize_cut(reps, simulated, transient):
         c["rtf"] = simulated / c["wall"]
         c["c_over_a"] = {clock: median([r["c"][name][clock] / r["a"][clock] for r in runs])
                          for clock in ("wall", "cpu")}
+        c["c_over_b"] = {clock: median([r["c"][name][clock] / r["b"][clock] for r in runs])
+                         for clock in ("wall", "cpu")}
         for key, value in runs[0]["c"][name].items():
             c.setdefault(key, value)
         out["c"][name] = c
     return out
 
 
-def chunk_estimate(stamp_lists):
-    """CPU seconds per step from repeated runs: per chunk of :data:`CHUNK` steps, best and median.
+def chunk_estimate(stamp_lists, skip=CHUNK):
+    """CPU seconds per step from repeated runs: per chunk of steps, best and median across the runs.
 
-    ``stamp_lists`` holds, for each repetition, the CPU stamps taken at the
-    chunk boundaries (from the end of the first chunk on). Bursts of load on
-    a shared machine hit some chunks of some repetitions; the sum over the
-    chunks of the minimum across repetitions is the cost without them.
+    ``stamp_lists`` holds, for each repetition, ``(steps done, cpu time)``
+    stamps. The chunks are those between the steps every repetition stamped,
+    from step ``skip`` on (the first chunk carries warm-up and, in a master
+    run, the set-up). Bursts of load on a shared machine hit some chunks of
+    some repetitions; the sum over the chunks of the minimum across
+    repetitions is the cost without them.
 
     Returns
     -------
     (float, float)
         Best and median estimates [s per step].
     """
-    times = np.array([np.diff(stamps) for stamps in stamp_lists])
-    steps = times.shape[1] * CHUNK
+    common = sorted(set.intersection(*[{k for k, _ in stamps} for stamps in stamp_lists]))
+    bounds = [k for k in common if k >= skip]
+    if len(bounds) < 2:
+        raise ValueError("the repetitions share no chunk boundaries after the first chunk")
+    times = np.array([[dict(stamps)[b] - dict(stamps)[a] for a, b in zip(bounds, bounds[1:])]
+                      for stamps in stamp_lists])
+    steps = bounds[-1] - bounds[0]
     return float(times.min(axis=0).sum() / steps), float(np.median(times, axis=0).sum() / steps)
 
 
@@ -1188,92 +1024,52 @@ def profile(system, dirs, repeat):
     """The layered profile of (a) on one cut (see the module docstring); CPU seconds per step.
 
     Each layer is run ``repeat`` times, interleaved with the others; its cost
-    is :func:`chunk_estimate` over the chunks after the first (the master's
-    first chunk includes its set-up).
+    is :func:`chunk_estimate` over the same 500-step chunks of every layer.
     """
     h, n = system.experiment.step, system.experiment.n_steps
-    stamps = {k: [] for k in ("cores", "slaves", "fmi_calls", "master_loop")}
+    stamps = {k: [] for k in ("cores", "slaves", "fmi_calls", "python_loop", "c_loop")}
     init = []
     checks = {}
-    for _ in range(repeat):
-        cores = make_cores(system, RUN)
-        gc.collect()
-        got = []
-        q_b = step_cores(cores, n, h, got)[0]
-        stamps["cores"].append(got[1:])
-        slaves = make_slaves(system, RUN)
-        gc.collect()
-        got = []
-        q_s = step_slaves(system, slaves, n, h, got)
-        stamps["slaves"].append(got[1:])
-        with instantiated(system, dirs) as (master, instances, plan):
-            calls = FmiCalls(system, plan)
+    with fixed_chunks():
+        for _ in range(repeat):
+            cores = make_cores(system, RUN)
             gc.collect()
             got = []
-            q_f = calls.run(n, h, got)
-            stamps["fmi_calls"].append(got[1:])
-        a = run_master(system, dirs)
-        stamps["master_loop"].append(a["cpu_stamps"])
-        init.append(a["cpu"] - (a["cpu_stamps"][-1] - a["cpu_stamps"][0]) * n / (n - CHUNK))
-        checks = {"q_end_cores": float(q_b[-1]), "q_end_slaves": float(q_s), "q_end_fmi_calls": float(q_f),
-                  "q_end_master": float(a["result"].signals["position"][-1])}
+            q_b = step_cores(cores, n, h, got)[0]
+            stamps["cores"].append(got)
+            slaves = make_slaves(system, RUN)
+            gc.collect()
+            got = []
+            q_s = step_slaves(system, slaves, n, h, got)
+            stamps["slaves"].append(got)
+            with instantiated(system, dirs) as (master, instances, plan):
+                calls = FmiCalls(system, master, plan)
+                gc.collect()
+                got = []
+                q_f = calls.run(n, h, got)
+                stamps["fmi_calls"].append(got)
+            python = run_master(system, dirs, native_loop=False)
+            stamps["python_loop"].append(python["stamps"])
+            a = run_master(system, dirs)
+            stamps["c_loop"].append(a["stamps"])
+            (k0, c0), (k1, c1) = a["stamps"][0], a["stamps"][-1]
+            init.append(a["cpu"] - (c1 - c0) * n / (k1 - k0))
+            checks = {"q_end_cores": float(q_b[-1]), "q_end_slaves": float(q_s), "q_end_fmi_calls": float(q_f),
+                      "q_end_python_loop": float(python["result"].signals["position"][-1]),
+                      "q_end_master": float(a["result"].signals["position"][-1]), "stepping": a["stepping"]}
     best, medians = {}, {}
     for key, lists in stamps.items():
         best[key], medians[key] = chunk_estimate(lists)
-    best["master_run"] = best["master_loop"] + min(init) / n
-    medians["master_run"] = medians["master_loop"] + median(init) / n
+    best["master_run"] = best["c_loop"] + min(init) / n
+    medians["master_run"] = medians["c_loop"] + median(init) / n
     cores = make_cores(system, RUN)
     core_split = step_cores_timed(cores, n, h)
     with instantiated(system, dirs) as (master, instances, plan):
-        call_split = FmiCalls(system, plan).run_timed(n, h)
+        call_split = FmiCalls(system, master, plan).run_timed(n, h)
     timer = timer_cost_ns()
     return {"layers_cpu_per_step": best, "layers_median_cpu_per_step": medians, "repetitions": repeat,
             "setup_and_free_cpu_s": init, "core_split_ns": core_split, "call_split_ns": call_split,
             "timer_ns": timer, "ctypes_floor_ns": ctypes_floor(), "checks": checks, "load": load_average()}
-
-
-def prototypes(system, dirs, repeat):
-    """CPU per step of the master loop replayed with each proposed change (:func:`chunk_estimate`)."""
-    n = system.experiment.n_steps
-    variants = [
-        ("replica of the current loop", {}),
-        ("FMI functions without argtypes, prebuilt ctypes arguments", {"objects": True}),
-        ("+ PyDLL handles (GIL kept across the call)", {"objects": True, "pydll": True}),
-        ("snapshot recording (one row copy per step)", {"snapshot": True}),
-        ("all three master changes", {"objects": True, "pydll": True, "snapshot": True}),
-        ("all three + slave fast get/set path", {"objects": True, "pydll": True, "snapshot": True,
-                                                 "fast_slave": True}),
-        ("stepping loop in C (gcc), one call per 500 steps, CDLL", {"c_loop": True, "pydll": False}),
-        ("stepping loop in C (gcc), one call per 500 steps, PyDLL", {"c_loop": True, "pydll": True}),
-    ]
-    reference = run_master(system, dirs)["result"]
-    stamps = {name: [] for name, _ in variants}
-    stamps["the master itself (Master.run)"] = []
-    same = {}
-    for i in range(repeat):
-        order = variants if i % 2 == 0 else variants[::-1]
-        for name, options in order:
-            options = dict(options)
-            fast = options.pop("fast_slave", False)
-            loop = c_loop if options.pop("c_loop", False) else prototype_loop
-            if fast:
-                with fast_slave_accessors():
-                    out = loop(system, dirs, n, **options)
-            else:
-                out = loop(system, dirs, n, **options)
-            if out is None:  # no gcc
-                continue
-            stamps[name].append(out["stamps"][1:])
-            same[name] = bool(np.array_equal(out["position"], reference.signals["position"])
-                              and np.array_equal(out["data"], reference.data, equal_nan=True))
-        stamps["the master itself (Master.run)"].append(run_master(system, dirs)["cpu_stamps"])
-    same["the master itself (Master.run)"] = True
-    best, medians = {}, {}
-    for name, lists in stamps.items():
-        if lists:
-            best[name], medians[name] = chunk_estimate(lists)
-    return {"cpu_per_step": best, "median_cpu_per_step": medians, "repetitions": repeat, "same_results": same,
-            "load": load_average()}
 
 
 # -- printing ----------------------------------------------------------------------------------
@@ -1284,7 +1080,8 @@ def print_cut(title, cut):
     header = f"{'':47s} {'wall [s]':>9s} {'cpu [s]':>8s} {'x real time':>12s} {'runs':>5s}"
     print(header)
     print("-" * len(header))
-    rows = [("(a) FMUs through the servo-cosim master", cut["a"]), ("(b) the cores stepped directly", cut["b"])]
+    rows = [(f"(a) FMUs through the servo-cosim master ({cut['a']['stepping']} loop)", cut["a"]),
+            ("(b) the cores stepped directly", cut["b"])]
     rows += [(f"(c) solve_ivp {name}" + (" **" if c.get("extrapolated") else ""), c) for name, c in cut["c"].items()]
     for name, value in rows:
         print(f"{name:47s} {value['wall']:9.2f} {value['cpu']:8.2f} {value['rtf']:11.1f}x {value['repetitions']:5d}")
@@ -1314,24 +1111,33 @@ def print_cut(title, cut):
               "amplifies the integrators' local errors; see benchmarks/accuracy.py)")
 
 
-def print_profile(p, label):
-    """The layered profile table (best and median of the repetitions) and the per-call table."""
+def print_profile(p, label, counts=None):
+    """The layered profile table (best and median CPU, instructions when counted) and the per-call table."""
     runs = p["repetitions"]
     columns = {"best": {k: 1e6 * v for k, v in p["layers_cpu_per_step"].items()},
                "median": {k: 1e6 * v for k, v in p["layers_median_cpu_per_step"].items()}}
+    ir = None
+    if counts:
+        ir = {k: 1e-3 * v for k, v in counts["instructions_per_step"].items()}
+        ir["master_run"] = float("nan")
     print(f"\nWhere the time of (a) goes ({label}, CPU us per 1 ms step; {runs} interleaved repetitions, "
-          f"best and median per {CHUNK}-step chunk)")
-    header = f"{'layer':72s} {'best':>6s} {'share':>6s} {'median':>7s}"
+          f"best and median per {CHUNK}-step chunk" + (f"; k instructions per step, callgrind, first "
+                                                      f"{counts['simulated_s']:g} s" if ir else "") + ")")
+    header = f"{'layer':72s} {'best':>6s} {'share':>6s} {'median':>7s}" + (f" {'k instr':>8s}" if ir else "")
     print(header)
     print("-" * len(header))
     split, timer = p["core_split_ns"], p["timer_ns"]
     net = {k: max(split[k] - timer, 0.0) for k in ("plant", "controller", "reference")}
     glue = max(split["total"] - sum(net.values()) - 4 * timer, 0.0)
+    total = columns["best"]["master_run"]
 
-    def row(name, key_or_fn, indent=2):
-        values = [key_or_fn(L) if callable(key_or_fn) else L[key_or_fn] for L in columns.values()]
-        total = columns["best"]["master_run"]
-        print(f"{' ' * indent}{name:{72 - indent}s} {values[0]:6.1f} {100 * values[0] / total:5.0f}% {values[1]:7.1f}")
+    def row(name, key_or_fn, indent=2, counted=True):
+        value = lambda L: key_or_fn(L) if callable(key_or_fn) else L[key_or_fn]
+        best, med = value(columns["best"]), value(columns["median"])
+        line = f"{' ' * indent}{name:{72 - indent}s} {best:6.1f} {100 * best / total:5.0f}% {med:7.1f}"
+        if ir:
+            line += f" {value(ir):8.1f}" if counted else f" {'':8s}"
+        print(line)
     # (b) split by the shares of its timed pass (one timer read per core step charged to it)
     for name in ("plant", "controller", "reference"):
         row(f"{name} core: step()", lambda L, name=name: L["cores"] * net[name] / (sum(net.values()) + glue))
@@ -1339,23 +1145,31 @@ def print_profile(p, label):
         lambda L: L["cores"] * glue / (sum(net.values()) + glue))
     row("= (b) cores stepped directly", "cores", 0)
     row("slave wrappers: CoreSlave set_real / do_step / get_real (Python)", lambda L: L["slaves"] - L["cores"])
-    row("FMI call overhead: pythonfmu's C++ layer + ctypes (8 calls)", lambda L: L["fmi_calls"] - L["slaves"])
+    row("= the slaves' Python classes driven directly, no FMI", "slaves", 0)
+    print("  the Python loop (native_loop=False):")
+    row("FMI call overhead: pythonfmu's C++ layer, native layer, ctypes (8 calls)",
+        lambda L: L["fmi_calls"] - L["slaves"])
     floor = p.get("ctypes_floor_ns")
     if floor:
-        row("of which ctypes alone (8 calls of a no-op C function, same declarations)",
-            lambda L: 1e-3 * floor["per_step"], 4)
-        row("  (the same 8 no-op calls without argtypes, prebuilt ctypes arguments)",
-            lambda L: 1e-3 * floor["per_step, no argtypes"], 4)
-    row("= the 8 FMI calls only (no copies, checks or recording)", "fmi_calls", 0)
-    row("master bookkeeping: gather, status checks, recording, loop", lambda L: L["master_loop"] - L["fmi_calls"])
-    row("= (a) master loop", "master_loop", 0)
+        row("of which ctypes alone (8 no-op C calls, the Python loop's call style)",
+            lambda L: 1e-3 * floor["per_step"], 4, counted=False)
+        row("  (the same 8 calls before issue 7: argtypes, GIL released per call)",
+            lambda L: 1e-3 * floor["per_step, argtypes + CDLL"], 4, counted=False)
+    row("= the 8 FMI calls from Python (no copies, checks or recording)", "fmi_calls", 0)
+    row("Python loop bookkeeping: gather, status checks, snapshot row, the loop",
+        lambda L: L["python_loop"] - L["fmi_calls"])
+    row("= the master's Python loop", "python_loop", 0)
+    print("  the C loop (the default, scenarios/native/stepping.c):")
+    row("pythonfmu's C++ layer, native layer, C loop (8 calls, no ctypes)", lambda L: L["c_loop"] - L["slaves"])
+    row("= (a) the master's C loop", "c_loop", 0)
     row("instantiate, initialize, free (once per run; spread over the cut)",
-        lambda L: L["master_run"] - L["master_loop"])
-    row("= (a) Master.run", "master_run", 0)
-    print("(each layer is a closed-loop run of its own; the rows between two '=' lines are differences of them)")
+        lambda L: L["master_run"] - L["c_loop"], counted=False)
+    row("= (a) Master.run", "master_run", 0, counted=False)
+    print("(each '=' row is a closed-loop run of its own; the rows between are differences of them)")
     calls = p["call_split_ns"]
     total_calls = sum(calls.values())
-    print(f"\nThe 8 FMI calls of one step (timed pass, wall ns per call, one {timer:.0f} ns timer read included)")
+    print(f"\nThe 8 FMI calls of one step from Python (timed pass, wall ns per call, one {timer:.0f} ns timer read "
+          f"included)")
     header = f"{'call':40s} {'ns':>8s} {'share':>6s}"
     print(header)
     print("-" * len(header))
@@ -1366,25 +1180,20 @@ def print_profile(p, label):
           + ", ".join(f"{k} {split[k]:.0f}" for k in ("controller", "plant", "reference")))
 
 
-def print_prototypes(proto, slave_costs):
-    """The prototypes table (best and median of the interleaved repetitions)."""
-    master = "the master itself (Master.run)"
-    base, base_median = proto["cpu_per_step"][master], proto["median_cpu_per_step"][master]
-    print(f"\nPrototypes of the changes (the master's stepping loop and recording on the 10 s cut, CPU us per "
-          f"step, {proto['repetitions']} interleaved repetitions, best and median per {CHUNK}-step chunk; "
-          f"gains against the master itself)")
-    header = f"{'variant':60s} {'best':>6s} {'gain':>6s} {'median':>7s} {'gain':>6s} {'same':>5s}"
+def print_variants(v):
+    """The master variants table (best and median of the interleaved repetitions)."""
+    base_name = VARIANTS[0][0]
+    base, base_median = v["cpu_per_step"][base_name], v["median_cpu_per_step"][base_name]
+    print(f"\nThe master's stepping loop, by variant (10 s cut, CPU us per step, {v['repetitions']} interleaved "
+          f"repetitions, best and median per {CHUNK}-step chunk; cost against the master as it runs)")
+    header = f"{'variant':60s} {'best':>6s} {'cost':>7s} {'median':>7s} {'cost':>7s} {'same':>5s}"
     print(header)
     print("-" * len(header))
-    names = [master] + [name for name in proto["cpu_per_step"] if name != master]
-    for name in names:
-        value, med = proto["cpu_per_step"][name], proto["median_cpu_per_step"][name]
-        print(f"{name:60s} {1e6 * value:6.1f} {100 * (base - value) / base:5.1f}% {1e6 * med:7.1f} "
-              f"{100 * (base_median - med) / base_median:5.1f}% {'yes' if proto['same_results'][name] else 'NO':>5s}")
+    for name, _, _ in VARIANTS:
+        value, med = v["cpu_per_step"][name], v["median_cpu_per_step"][name]
+        print(f"{name:60s} {1e6 * value:6.1f} {100 * (value - base) / base:+6.1f}% {1e6 * med:7.1f} "
+              f"{100 * (med - base_median) / base_median:+6.1f}% {'yes' if v['same_results'][name] else 'NO':>5s}")
     print("same: the recorded position signal and the decimated CSV rows equal the master's, bit for bit")
-    original, fast = slave_costs
-    print("slave accessors alone (Python, ns per call, original -> fast path): " + ", ".join(
-        f"{k} {original[k]:.0f} -> {fast[k]:.0f}" for k in original))
 
 
 def print_targets(targets):
@@ -1406,6 +1215,7 @@ def extrapolate_full(full, cut):
         row.update({"wall": factor * c["wall"], "cpu": factor * c["cpu"], "extrapolated": True, "from_cut": True})
         row["rtf"] = full["simulated_s"] / row["wall"]
         row["c_over_a"] = {clock: row[clock] / full["a"][clock] for clock in ("wall", "cpu")}
+        row["c_over_b"] = {clock: row[clock] / full["b"][clock] for clock in ("wall", "cpu")}
         full["c"][name] = row
 
 
@@ -1417,12 +1227,23 @@ def main(argv=None):
                       help="also (c) on the full 100 s and servo-cosim run paper in full (long)")
     parser.add_argument("--repeat", type=int, default=3, help="repetitions of the 10 s cut (best of; default 3)")
     parser.add_argument("--out", default=os.path.join(RESULTS, "speed.json"), help="JSON output file")
+    parser.add_argument("--instructions", action="store_true",
+                        help="also count the instructions per step of each profile layer with valgrind's "
+                             "callgrind (about 3 minutes more; needs valgrind and its headers)")
+    # the callgrind worker (see instruction_counts): run one layer inside the counted region
+    parser.add_argument("--count-layer", choices=list(INSTRUCTION_LAYERS), help=argparse.SUPPRESS)
+    parser.add_argument("--seconds", type=float, default=2.0, help=argparse.SUPPRESS)
+    parser.add_argument("--region", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.count_layer:
+        count_layer(args.count_layer, args.seconds, args.region)
+        return 0
     started = Clock()
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     info = {"python": platform.python_version(), "machine": platform.machine(), "cpus": cpus,
             "load_at_start": load_average(), "mode": "quick" if args.quick else ("full" if args.full else "default"),
-            "command": "python benchmarks/speed.py" + (" --quick" if args.quick else " --full" if args.full else ""),
+            "command": "python benchmarks/speed.py" + (" --quick" if args.quick else " --full" if args.full else "")
+                       + (" --instructions" if args.instructions else ""),
             "sources": source_fingerprint()}
     print(f"servo-cosim speed benchmark ({info['mode']}): Python {info['python']}, {cpus} CPUs, "
           f"load average {info['load_at_start']} at start")
@@ -1444,9 +1265,11 @@ def main(argv=None):
         out["cut"] = measure_cut(cut_system, unpacked.dirs, args.repeat, plan)
         print("profile of (a) ...", flush=True)
         out["profile"] = profile(cut_system, unpacked.dirs, repeat_profile)
-        print("prototypes ...", flush=True)
-        out["prototypes"] = prototypes(cut_system, unpacked.dirs, repeat_profile)
-        out["slave_call_ns"] = slave_call_costs(cut_system)
+        print("master variants ...", flush=True)
+        out["variants"] = variants(cut_system, unpacked.dirs, repeat_profile)
+    if args.instructions:
+        print("instruction counts (callgrind) ...", flush=True)
+        out["instructions"] = instruction_counts()
     if not args.quick:
         full_system = paper_system(FULL)
         with Unpacked(full_system) as unpacked:
@@ -1464,8 +1287,10 @@ def main(argv=None):
     print_cut("10 s cut", out["cut"])
     if "full" in out:
         print_cut("Full paper run", out["full"])
-    print_profile(out["profile"], "10 s cut")
-    print_prototypes(out["prototypes"], out["slave_call_ns"])
+    print_profile(out["profile"], "10 s cut", out.get("instructions"))
+    if args.instructions and out["instructions"] is None:
+        print("(no instruction counts: valgrind, its headers (valgrind/callgrind.h) or gcc is missing)")
+    print_variants(out["variants"])
     cli = out["cli"]
     print(f"\n{cli['command']}: {cli['wall']:.1f} s wall, exit status {cli['returncode']}, "
           f"{cli['cpus']} CPUs; it printed: \"{cli['jobs_line'].strip()}\"")
@@ -1487,6 +1312,8 @@ def main(argv=None):
         if name in cut["c"]:
             value = cut["c"][name]["c_over_a"]["wall"]
             targets.append((f"(c) >= 50 (a): c/a wall, 10 s cut, {name}", f"{value:.1f}", value >= 50.0))
+            bound = cut["c"][name]["c_over_b"]["wall"]
+            targets.append((f"  bound for c/a with a free master: c/b, {name}", f"{bound:.1f}", None))
     targets.append(("servo-cosim run paper: parallel processes", f"{cli['parallel_processes']} of {cli['cpus']} CPUs",
                     cli["parallel_processes"] == min(5, cli["cpus"])))
     print_targets(targets)
