@@ -108,7 +108,7 @@ def test_ctrl_c_writes_partial_results_marked_incomplete(toy_scenario, tmp_path,
 
 def test_ctrl_c_stops_parallel_workers(toy_scenario, tmp_path):
     out = tmp_path / "out"
-    path = toy_scenario(stop=2000.0)
+    path = toy_scenario(stop=6000.0)  # 600 000 steps: still running when Ctrl-C comes 2 s after the first line
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     process = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(path), "--out", str(out),
                                 "--jobs", "2", "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
