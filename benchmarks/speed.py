@@ -1198,11 +1198,11 @@ def print_variants(v):
 
 def print_targets(targets):
     print("\nTargets (issue 7; a 2-core machine)")
-    header = f"{'target':68s} {'measured':>18s} {'met':>4s}"
+    header = f"{'target':92s} {'measured':>18s} {'met':>4s}"
     print(header)
     print("-" * len(header))
     for name, measured, met in targets:
-        print(f"{name:68s} {measured:>18s} {('yes' if met else 'NO') if met is not None else '-':>4s}")
+        print(f"{name:92s} {measured:>18s} {('yes' if met else 'NO') if met is not None else '-':>4s}")
 
 
 def extrapolate_full(full, cut):
@@ -1313,7 +1313,8 @@ def main(argv=None):
             value = cut["c"][name]["c_over_a"]["wall"]
             targets.append((f"(c) >= 50 (a): c/a wall, 10 s cut, {name}", f"{value:.1f}", value >= 50.0))
             bound = cut["c"][name]["c_over_b"]["wall"]
-            targets.append((f"  bound for c/a with a free master: c/b, {name}", f"{bound:.1f}", None))
+            targets.append((f"  c/b, what c/a would be with a master that cost nothing, {name}", f"{bound:.1f}",
+                            None))
     targets.append(("servo-cosim run paper: parallel processes", f"{cli['parallel_processes']} of {cli['cpus']} CPUs",
                     cli["parallel_processes"] == min(5, cli["cpus"])))
     print_targets(targets)
