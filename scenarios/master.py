@@ -265,7 +265,6 @@ class Master:
     def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1, native_loop=True):
         self.system = system
         self.native_loop = native_loop
-        self.native_loop_problem = None if native_loop else "not asked for (native_loop=False)"
         self.run_name = run
         self.unzip_dirs = unzip_dirs
         self.forward = forward
@@ -522,7 +521,7 @@ class Master:
             recorder.initial()
             if self.native_loop:
                 # held GIL over a chunk only when every FMU takes it anyway (see _keeps_gil)
-                loop, self.native_loop_problem = stepping.NativeLoop.create(self, plan, all(self.keeps_gil.values()))
+                loop = stepping.NativeLoop.create(self, plan, all(self.keeps_gil.values()))
             step = (loop.step if loop is not None
                     else self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel)
             length = min(chunk, _FIRST_CHUNK)

@@ -158,7 +158,7 @@ def load(keeps_gil):
                                  ctypes.POINTER(_Failure))
             function.restype = ctypes.c_long
             outcome = (function, None)
-    _loaded[keeps_gil] = outcome
+            _loaded[keeps_gil] = outcome  # a missing library is looked for again: it may be built later
     return outcome
 
 
@@ -182,9 +182,9 @@ class NativeLoop:
     function : ctypes function
         ``servo_step`` from :func:`load`.
 
-    Use :meth:`create`, which returns None when a plan entry's FMI function
-    is not the FMU's own C function (a test double, a wrapper): the Python
-    loop runs those.
+    Use :meth:`create`, which returns None when the library cannot be used
+    or a plan entry's FMI function is not the FMU's own C function (a test
+    double, a wrapper): the Python loop runs those.
     """
 
     def __init__(self, master, plan, function):
@@ -225,14 +225,18 @@ class NativeLoop:
 
     @classmethod
     def create(cls, master, plan, keeps_gil):
-        """A :class:`NativeLoop`, or ``(None, why)`` when the Python loop must run; returns ``(loop, why)``."""
-        function, why = load(keeps_gil)
+        """A :class:`NativeLoop` for ``plan``, or None when the Python loop must step it.
+
+        None when the library cannot be used (:func:`load` says why) or a plan
+        entry's FMI function is not a C function (a test double, a wrapper).
+        """
+        function, _ = load(keeps_gil)
         if function is None:
-            return None, why
-        for index, _, do_step, set_real, get_real, *_ in plan:
+            return None
+        for _, _, do_step, set_real, get_real, *_ in plan:
             if None in (_address(do_step), _address(set_real), _address(get_real)):
-                return None, f"component '{master.order[index]}' has an FMI function that is not a C function"
-        return cls(master, plan, function), None
+                return None
+        return cls(master, plan, function)
 
     def step(self, plan, snapshots, k0, k1):
         """Steps ``k0 .. k1-1`` as ``Master._step_gauss_seidel`` / ``_step_jacobi`` (same arguments)."""

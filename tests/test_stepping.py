@@ -183,15 +183,19 @@ def private_library(tmp_path, monkeypatch):
     return source
 
 
-def test_a_missing_library_makes_the_master_step_in_python(toy_scenario, private_library):
+def test_a_missing_library_makes_the_master_step_in_python_until_it_is_built(toy_scenario, private_library):
+    system = load_system(load(toy_scenario()), build=False)  # build=True would build the library
     assert stepping.load(True) == (None, f"{stepping.library_path()} is missing (built with the FMUs)")
-    system = toy_system(toy_scenario)
     with Unpacked(system) as unpacked:
         result = Master(system, "fast", unpacked.dirs).run()
-    assert result.status == "ok" and result.stepping == "Python"
+        assert result.status == "ok" and result.stepping == "Python"
+        assert stepping.ensure_built()
+        rebuilt = Master(system, "fast", unpacked.dirs).run()
+    assert rebuilt.stepping == "C"
+    assert_same(rebuilt, result)
 
 
-def test_a_stale_or_foreign_library_is_not_used(private_library):
+def test_a_stale_or_foreign_library_is_not_used(private_library, monkeypatch):
     import os
     path = stepping.build()
     assert path == stepping.library_path() and not stepping.is_stale()
@@ -203,8 +207,8 @@ def test_a_stale_or_foreign_library_is_not_used(private_library):
     # a library of another ABI version
     private_library.write_text(private_library.read_text().replace("#define SERVO_STEPPING_ABI 1",
                                                                    "#define SERVO_STEPPING_ABI 99"))
-    stepping.build()
-    stepping._loaded.clear()
+    stepping.build(stepping.library_path().with_name("libservo_stepping_abi99.so"))
+    monkeypatch.setattr(stepping, "library_path", lambda: private_library.parent / "lib" / "libservo_stepping_abi99.so")
     function, why = stepping.load(False)
     assert function is None and "has ABI 99, this master needs 1" in why
 
