@@ -37,10 +37,12 @@ anyway); any other FMU's are called through a ``ctypes.CDLL`` view, which
 releases it (:func:`_keeps_gil`). All values live in one ctypes array
 (``store``): ``fmi2GetReal`` writes a component's outputs into its slice, a
 gather copies sources into input slices, and ``fmi2SetReal`` reads them from
-there. Recording copies the whole store after each step into a buffer of one
-chunk of steps; once per chunk the recorded rows and the metric signals are
-taken out of it into numpy arrays allocated for the whole run; the CSV is
-written at the end. Progress reports and stop checks come between chunks,
+there. A chunk of steps is one call of the C loop of :mod:`scenarios.stepping`
+when its library is built (the same steps on the same memory, bit-identical
+results), else the Python loops below. Recording copies the whole store
+after each step into a buffer of one chunk of steps; once per chunk the
+recorded rows and the metric signals are taken out of it into numpy arrays
+allocated for the whole run; the CSV is written at the end. Progress reports and stop checks come between chunks,
 whose length follows the measured speed so that a check comes about every
 :data:`POLL_INTERVAL` seconds of wall time (at most every ``chunk`` steps).
 """
