@@ -93,6 +93,7 @@ def build(path=None, cc=None):
         if result.returncode != 0:
             raise NativeLayerError(f"compiling the master's stepping loop failed ({' '.join(command)}):\n"
                                    f"{result.stderr.strip()}")
+        os.chmod(temporary, 0o755)  # mkstemp's 0600 would keep other users from loading it
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):
@@ -148,7 +149,10 @@ def load(keeps_gil):
     elif is_stale(path):
         outcome = (None, f"{path} is older than {SOURCE.name} (rebuild with `servo-cosim build`)")
     else:
-        library = (ctypes.PyDLL if keeps_gil else ctypes.CDLL)(str(path))
+        try:
+            library = (ctypes.PyDLL if keeps_gil else ctypes.CDLL)(str(path))
+        except OSError as error:  # unreadable, or built for another machine
+            return None, f"{path} cannot be loaded ({error}; rebuild with `servo-cosim build`)"
         if library.servo_stepping_abi() != ABI:
             outcome = (None, f"{path} has ABI {library.servo_stepping_abi()}, this master needs {ABI} "
                              f"(rebuild with `servo-cosim build`)")

@@ -213,6 +213,18 @@ def test_a_stale_or_foreign_library_is_not_used(private_library, monkeypatch):
     assert function is None and "has ABI 99, this master needs 1" in why
 
 
+def test_a_library_that_cannot_be_loaded_is_not_used(private_library):
+    path = stepping.library_path()
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"not a shared library")
+    function, why = stepping.load(True)
+    assert function is None and f"{path} cannot be loaded" in why
+
+
+def test_the_built_library_can_be_read_by_everyone(private_library):
+    assert stepping.build().stat().st_mode & 0o777 == 0o755
+
+
 def test_without_a_compiler_the_build_says_why_and_runs_go_on(private_library, monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     lines = []
