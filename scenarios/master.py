@@ -267,6 +267,11 @@ class Master:
     def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1, native_loop=True):
         self.system = system
         self.native_loop = native_loop
+        # the communication points t_k [s], shape (n_steps + 1,), and the step of each doStep [s],
+        # shape (n_steps,): both loops (Python and C) read them
+        experiment = system.experiment
+        self.times = experiment.start + np.arange(experiment.n_steps + 1) * experiment.step
+        self.steps = np.full(experiment.n_steps, experiment.step)
         self.run_name = run
         self.unzip_dirs = unzip_dirs
         self.forward = forward
@@ -352,7 +357,8 @@ class Master:
 
         Every argument of the FMI calls is a ctypes object built here, so the
         calls need no ``argtypes`` conversion (see :func:`_fmi_functions`);
-        the time argument is ``self.time_arg``, updated at every step.
+        the time and step arguments are ``self.time_arg`` and
+        ``self.step_arg``, updated at every step.
 
         Returns
         -------
@@ -564,11 +570,9 @@ class Master:
         After step ``k`` the store is copied into ``snapshots[k - k0]``.
         """
         store, store_np, d = self.store, self.store_np, self.system.scenario.decimation
-        start, h = self.system.experiment.start, self.system.experiment.step
         t_arg, h_arg, last = self.time_arg, self.step_arg, self.no_state_reset
-        for k in range(k0, k1):
-            t = start + k * h
-            t_arg.value = t
+        for k, t, h in zip(range(k0, k1), self.times[k0:k1].tolist(), self.steps[k0:k1].tolist()):
+            t_arg.value, h_arg.value = t, h
             row = (k + 1) % d == 0  # the outputs at t_k+1 are recorded: fetch the record-only ones too
             for (index, handle, do_step, set_real, get_real, in_refs, in_values, n_in, gather, delayed,
                  out_refs, out_values, n_every, n_all) in plan:
@@ -596,11 +600,9 @@ class Master:
         After step ``k`` the store is copied into ``snapshots[k - k0]``.
         """
         store, store_np, d = self.store, self.store_np, self.system.scenario.decimation
-        start, h = self.system.experiment.start, self.system.experiment.step
         t_arg, h_arg, last = self.time_arg, self.step_arg, self.no_state_reset
-        for k in range(k0, k1):
-            t = start + k * h
-            t_arg.value = t
+        for k, t, h in zip(range(k0, k1), self.times[k0:k1].tolist(), self.steps[k0:k1].tolist()):
+            t_arg.value, h_arg.value = t, h
             row = (k + 1) % d == 0
             for (_, _, _, _, _, _, in_values, n_in, gather, delayed, _, _, _, _) in plan:
                 if n_in is not None:

@@ -14,7 +14,7 @@ build``) and before a run when it is missing or older than its source
 (no gcc, a failed build) or with a stale one it steps in Python
 (:func:`load` says why).
 
-This module runs in the host process only (standard library and ctypes).
+This module runs in the host process only (standard library, ctypes, numpy).
 """
 import ctypes
 import os
@@ -22,10 +22,12 @@ from pathlib import Path
 import subprocess
 import tempfile
 
+import numpy as np
+
 __all__ = ["SOURCE", "library_path", "is_stale", "build", "ensure_built", "load", "NativeLoop"]
 
 SOURCE = Path(__file__).resolve().parent / "native" / "stepping.c"
-ABI = 1  # SERVO_STEPPING_ABI in stepping.c
+ABI = 2  # SERVO_STEPPING_ABI in stepping.c
 FUNCTION_NAMES = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")  # Failure.function 0, 1, 2
 
 
@@ -44,7 +46,7 @@ class _DelayLine(ctypes.Structure):
 class _Loop(ctypes.Structure):
     _fields_ = [("components", ctypes.c_void_p), ("n_components", ctypes.c_long), ("delays", ctypes.c_void_p),
                 ("n_delays", ctypes.c_long), ("store", ctypes.c_void_p), ("n_store", ctypes.c_size_t),
-                ("start", ctypes.c_double), ("h", ctypes.c_double), ("decimation", ctypes.c_long),
+                ("times", ctypes.c_void_p), ("steps", ctypes.c_void_p), ("decimation", ctypes.c_long),
                 ("jacobi", ctypes.c_int)]
 
 
@@ -85,9 +87,7 @@ def build(path=None, cc=None):
     compiler = find_compiler(cc)
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     os.close(handle)
-    # -ffp-contract=off: t = start + k h exactly as Python computes it (no fused multiply-add)
-    command = [compiler, "-shared", "-fPIC", "-O2", "-ffp-contract=off", "-Wall", "-Wextra",
-               "-o", temporary, str(SOURCE)]
+    command = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-o", temporary, str(SOURCE)]
     try:
         result = subprocess.run(command, capture_output=True, text=True)
         if result.returncode != 0:
@@ -179,8 +179,8 @@ class NativeLoop:
     Parameters
     ----------
     master : scenarios.master.Master
-        Laid out and planned (``store``, ``position``, ``inputs``, ``order``),
-        its delay lines filled with their initial values.
+        Laid out and planned (``store``, ``position``, ``inputs``, ``order``,
+        ``times``, ``steps``), its delay lines filled with their initial values.
     plan : list of tuple
         :meth:`scenarios.master.Master._plan`.
     function : ctypes function
@@ -221,11 +221,17 @@ class NativeLoop:
         self.loop = _Loop(components=ctypes.addressof(self.components), n_components=len(plan),
                           delays=ctypes.addressof(self.delays), n_delays=len(lines),
                           store=ctypes.addressof(master.store), n_store=len(master.store),
-                          start=experiment.start, h=experiment.step,
+                          times=self._array(master.times), steps=self._array(master.steps),
                           decimation=master.system.scenario.decimation,
                           jacobi=int(experiment.ordering == "jacobi"))
         self.failure = _Failure()
         self.master = master
+
+    def _array(self, values):
+        """The address of ``values`` as a C-contiguous float64 array (kept alive with the loop)."""
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        self._keep.append(values)
+        return values.ctypes.data
 
     @classmethod
     def create(cls, master, plan, keeps_gil):
@@ -250,8 +256,7 @@ class NativeLoop:
         k = self.function(ctypes.byref(self.loop), k0, k1, snapshots.ctypes.data, ctypes.byref(self.failure))
         if k != k1:
             failure = self.failure
-            experiment = self.master.system.experiment
-            t = experiment.start + k * experiment.step
+            t, h = float(self.master.times[k]), float(self.master.steps[k])
             function = FUNCTION_NAMES[failure.function]
             self.master._raise(failure.component, function, failure.status,
-                               t + experiment.step if function == "fmi2GetReal" else t, k)
+                               t + h if function == "fmi2GetReal" else t, k)

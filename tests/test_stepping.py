@@ -6,6 +6,7 @@ the metric signals bit for bit; failures must stop both at the same step with
 the same message. The library is built by ``load_system`` (as for a real
 run); the fallback cases build copies in temporary folders.
 """
+import math
 import shutil
 import textwrap
 
@@ -60,6 +61,29 @@ def test_paper_loop_c_equals_python(ordering):
     native, python = both(load_system(load("paper", stop=1.0, ordering=ordering)), "fuzzy_observer")
     assert native.status == "ok" and native.steps_done == 1000
     assert_same(native, python)
+
+
+@pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
+def test_both_loops_step_on_the_masters_grid_of_times_and_step_sizes(toy_scenario, ordering):
+    # a grid whose steps differ from h in the last bit (libcosim's nanosecond clock makes one)
+    system = toy_system(toy_scenario, ordering=ordering)
+    times = np.array([k * 10_000_000 / 1e9 for k in range(101)])
+    assert np.count_nonzero(np.diff(times) != 0.01) > 50
+    results = []
+    with Unpacked(system) as unpacked:
+        for native in (True, False):
+            master = Master(system, "fast", unpacked.dirs, native_loop=native)
+            uniform = master.times.copy()
+            master.times, master.steps = times, np.diff(times)
+            results.append(master.run())
+    native, python = results
+    assert native.stepping == "C" and python.stepping == "Python"
+    np.testing.assert_array_equal(native.data[:, 1:], python.data[:, 1:])
+    np.testing.assert_array_equal(native.signals["position"], python.signals["position"])
+    # the FMUs saw the grid: the clock's output r = sin(omega (t + h)) (math.sin, as in the FMU)
+    clock = lambda grid, steps: [math.sin(3.0 * (t + h)) for t, h in zip(grid[:-1].tolist(), steps)]
+    np.testing.assert_array_equal(native.data[1:, 1], clock(times, np.diff(times).tolist()))
+    assert not np.array_equal(native.data[1:, 1], clock(uniform, [0.01] * 100))
 
 
 def test_c_loop_with_the_gil_released_equals_python(toy_scenario, monkeypatch):
@@ -205,12 +229,12 @@ def test_a_stale_or_foreign_library_is_not_used(private_library, monkeypatch):
     function, why = stepping.load(True)
     assert function is None and "is older than stepping.c" in why
     # a library of another ABI version
-    private_library.write_text(private_library.read_text().replace("#define SERVO_STEPPING_ABI 1",
+    private_library.write_text(private_library.read_text().replace(f"#define SERVO_STEPPING_ABI {stepping.ABI}",
                                                                    "#define SERVO_STEPPING_ABI 99"))
     stepping.build(stepping.library_path().with_name("libservo_stepping_abi99.so"))
     monkeypatch.setattr(stepping, "library_path", lambda: private_library.parent / "lib" / "libservo_stepping_abi99.so")
     function, why = stepping.load(False)
-    assert function is None and "has ABI 99, this master needs 1" in why
+    assert function is None and f"has ABI 99, this master needs {stepping.ABI}" in why
 
 
 def test_a_library_that_cannot_be_loaded_is_not_used(private_library):

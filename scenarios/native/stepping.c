@@ -8,9 +8,9 @@
  * same memory: the master's value store (one double per exchanged or recorded
  * value), its value-reference arrays and the FMUs' own fmi2SetReal,
  * fmi2DoStep and fmi2GetReal, reached through the pointers ctypes resolved.
- * Per step k, t = start + k h (the same double operations as Python's), then
- * per component in declared order (Gauss-Seidel) or gathers first, then the
- * calls (Jacobi):
+ * Per step k, t = times[k] and h = steps[k] (the master's communication
+ * points and step sizes), then per component in declared order (Gauss-Seidel)
+ * or gathers first, then the calls (Jacobi):
  *
  *   gather: in_values[j] = store[in_source[j]], then each delay line of the
  *           component swaps in the value of `length` steps earlier;
@@ -25,13 +25,12 @@
  *
  * No Python API is used, so the loop runs with or without the GIL (the
  * Python side calls it through ctypes.PyDLL only when every FMU is a
- * pythonfmu one). Compiled with -ffp-contract=off so t is never computed
- * with a fused multiply-add.
+ * pythonfmu one). It does no arithmetic on the values it moves.
  */
 #include <stddef.h>
 #include <string.h>
 
-#define SERVO_STEPPING_ABI 1 /* scenarios/stepping.py checks it: change it with the structures */
+#define SERVO_STEPPING_ABI 2 /* scenarios/stepping.py checks it: change it with the structures */
 
 typedef int (*values_fn)(void *instance, const unsigned int *vr, size_t n, double *values);
 typedef int (*do_step_fn)(void *instance, double t, double h, int no_state_reset);
@@ -66,8 +65,8 @@ typedef struct {
     long n_delays;
     double *store;
     size_t n_store;
-    double start; /* [s] */
-    double h;     /* [s] */
+    const double *times; /* t_k [s], one per communication point */
+    const double *steps; /* the step of doStep k [s], one per step */
     long decimation;
     int jacobi;
 } Loop;
@@ -101,7 +100,7 @@ static void gather(const Loop *loop, long i)
 }
 
 /* The calls of component i at step k; 0, or the failing status (failure filled in). */
-static int call(const Loop *loop, long i, double t, int row, Failure *failure)
+static int call(const Loop *loop, long i, double t, double h, int row, Failure *failure)
 {
     const Component *c = &loop->components[i];
     int status;
@@ -112,7 +111,7 @@ static int call(const Loop *loop, long i, double t, int row, Failure *failure)
             return status;
         }
     }
-    status = c->do_step(c->instance, t, loop->h, 1);
+    status = c->do_step(c->instance, t, h, 1);
     if (status > 1) {
         failure->component = i, failure->function = 1, failure->status = status;
         return status;
@@ -135,18 +134,18 @@ static int call(const Loop *loop, long i, double t, int row, Failure *failure)
 long servo_step(Loop *loop, long k0, long k1, double *snapshots, Failure *failure)
 {
     for (long k = k0; k < k1; ++k) {
-        double t = loop->start + (double)k * loop->h;
+        double t = loop->times[k], h = loop->steps[k];
         int row = (k + 1) % loop->decimation == 0;
         if (loop->jacobi) {
             for (long i = 0; i < loop->n_components; ++i)
                 gather(loop, i);
             for (long i = 0; i < loop->n_components; ++i)
-                if (call(loop, i, t, row, failure))
+                if (call(loop, i, t, h, row, failure))
                     return k;
         } else {
             for (long i = 0; i < loop->n_components; ++i) {
                 gather(loop, i);
-                if (call(loop, i, t, row, failure))
+                if (call(loop, i, t, h, row, failure))
                     return k;
             }
         }
