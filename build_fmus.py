@@ -13,7 +13,9 @@ declarations the slave registers) is written into ``modelDescription.xml``
 together with the ``UnitDefinitions`` in base units, and the outputs are
 declared free of direct feedthrough. Each FMU gets its HTML page
 (``documentation/index.html``, from ``fmu_src/documentation.py``), written
-also to ``dist/documentation/<name>.html``.
+also to ``dist/documentation/<name>.html``. Building into ``dist/`` also
+compiles the co-simulation master's C stepping loop there
+(``scenarios/native/stepping.c``).
 """
 import argparse
 import ast
@@ -201,7 +203,8 @@ def build(names=None, dest=DIST):
     Returns
     -------
     list of pathlib.Path
-        The FMUs written.
+        The FMUs written. Building into ``DIST`` also compiles the master's
+        C stepping loop there (``scenarios.stepping``).
     """
     from pythonfmu import FmuBuilder
 
@@ -242,6 +245,9 @@ def build(names=None, dest=DIST):
             page_path(name, dest).parent.mkdir(exist_ok=True)
             (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))
         built.append(target)
+    if Path(dest).resolve() == DIST.resolve():
+        from scenarios import stepping
+        stepping.build()  # the master's C stepping loop lives in dist/ too
     return built
 
 

@@ -7,6 +7,7 @@ marked incomplete).
 """
 import argparse
 from pathlib import Path
+import signal
 import sys
 import time
 import traceback
@@ -250,7 +251,12 @@ def main(argv=None):
     parser = _parser()
     args = parser.parse_args(argv)
     try:
-        return args.handler(args)
+        status = args.handler(args)
+        if status == EXIT_INTERRUPTED:
+            # The partial results are written. Further Ctrl-C presses while the interpreter
+            # shuts down (pythonfmu finalizes its Python) are ignored, so the status stays 130.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return status
     except ScenarioError as error:
         if args.debug:
             traceback.print_exc()

@@ -2,8 +2,9 @@
 
 ``fmu = "FrictionJoint"`` (a model identifier of ``build_fmus.FMUS``) means
 ``dist/FrictionJoint.fmu``, built first when it is missing or older than its
-sources; with an explicit folder (``--fmu-dir``) it means the FMU in that
-folder, used as it is (never built or overwritten there).
+sources (so is the master's C stepping loop, ``dist/libservo_stepping.so``);
+with an explicit folder (``--fmu-dir``) it means the FMU in that folder, used
+as it is (never built or overwritten there).
 ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
 
 Every FMU is checked before any is instantiated: a zip archive with a
@@ -44,9 +45,11 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
         ``build_fmus.DIST`` (``dist/``).
     build : bool
         Build a servo-cosim FMU of ``dist/`` that is missing or older than
-        its sources (never one of ``fmu_dir``).
+        its sources (never one of ``fmu_dir``), and the master's C stepping
+        loop (:mod:`scenarios.stepping`) when it is missing or stale.
     echo : callable, optional
-        Receives one line per FMU built.
+        Receives one line per FMU built (and one when the stepping loop
+        could not be built).
 
     Returns
     -------
@@ -92,6 +95,9 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
         if echo:
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")
         builder.build(stale, dest)
+    if build:
+        from . import stepping
+        stepping.ensure_built(echo)  # the master's C loop; without it runs step in Python
     return paths
 
 

@@ -163,8 +163,8 @@ def _ctrl_c_sets(flag):
             print("\ninterrupted: stopping the runs and writing partial results", file=sys.stderr, flush=True)
             flag()
         elif presses[0] == 2:
-            print("still stopping: each run stops within 500 steps; Ctrl-C once more to abort without "
-                  "waiting", file=sys.stderr, flush=True)
+            print("still stopping: each run stops at its next stop check (a fraction of a second); "
+                  "Ctrl-C once more to abort without waiting", file=sys.stderr, flush=True)
         else:
             signal.signal(signal.SIGINT, previous)
             raise KeyboardInterrupt

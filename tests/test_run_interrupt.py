@@ -115,15 +115,16 @@ def test_sigint_to_a_serial_run_keeps_the_rows_and_exits_130(toy_scenario, tmp_p
 
 
 def test_a_second_ctrl_c_does_not_fail_the_run_in_the_fmu(toy_scenario, tmp_path):
-    # each step sleeps 1 ms in the plant's Python code: the presses land in the FMU, where a
-    # KeyboardInterrupt would come back as fmi2Fatal (and the instance could not be freed)
-    path = toy_scenario(stop=100.0, extra="parameters = { plant.step_delay = 0.001 }")
+    # each step sleeps 0.2 s in the plant's Python code: the presses land in the FMU, where a
+    # KeyboardInterrupt would come back as fmi2Fatal (and the instance could not be freed);
+    # with steps that slow the master checks for a stop after every step
+    path = toy_scenario(stop=100.0, extra="parameters = { plant.step_delay = 0.2 }")
     out = tmp_path / "out"
     process = start(path, out, "--jobs", "1", "--runs", "fast")
     try:
         wait_for(lambda: streamed_rows(out, "fast") > 1, "the first streamed rows")
         os.killpg(process.pid, signal.SIGINT)
-        time.sleep(0.05)  # far less than the 0.5 s the next stop check is away
+        time.sleep(0.02)  # far less than the 0.2 s the next stop check is away
         os.killpg(process.pid, signal.SIGINT)
     finally:
         stdout, stderr = finish(process)
@@ -182,7 +183,8 @@ def test_an_interrupted_master_frees_every_instance(toy_scenario):
     system = load_system(load(toy_scenario()))
     with Unpacked(system) as unpacked:
         result = Master(system, "fast", unpacked.dirs).run(should_stop=lambda: True, chunk=20)
-    assert result.status == "interrupted" and result.steps_done == 20
+    # stopped after the first chunk (its length follows the speed; at most 20 steps)
+    assert result.status == "interrupted" and 0 < result.steps_done <= 20
     assert result.freed == {"controller": True, "plant": True, "clock": True}
 
 
