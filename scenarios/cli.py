@@ -15,7 +15,7 @@ import traceback
 from . import bundled_scenarios, design, identify
 from .scenario import ORDERINGS, ScenarioError, _closest, load
 
-__all__ = ["main", "format_table"]
+__all__ = ["main", "console", "format_table"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -251,12 +251,7 @@ def main(argv=None):
     parser = _parser()
     args = parser.parse_args(argv)
     try:
-        status = args.handler(args)
-        if status == EXIT_INTERRUPTED:
-            # The partial results are written. Further Ctrl-C presses while the interpreter
-            # shuts down (pythonfmu finalizes its Python) are ignored, so the status stays 130.
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        return status
+        return args.handler(args)
     except ScenarioError as error:
         if args.debug:
             traceback.print_exc()
@@ -267,5 +262,15 @@ def main(argv=None):
         return EXIT_INTERRUPTED
 
 
+def console():
+    """The ``servo-cosim`` console script: :func:`main`, then exit with its status."""
+    status = main()
+    if status == EXIT_INTERRUPTED:
+        # The partial results are written. Further Ctrl-C presses while the interpreter
+        # shuts down (pythonfmu finalizes its Python) are ignored, so the status stays 130.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
