@@ -13,7 +13,7 @@ import time
 import traceback
 
 from . import bundled_scenarios, design, identify
-from .scenario import ORDERINGS, ScenarioError, _closest, load
+from .scenario import CLOCKS, ORDERINGS, ScenarioError, _closest, load
 
 __all__ = ["main", "console", "format_table"]
 
@@ -42,6 +42,8 @@ def _parser():
     run.add_argument("--stop-time", type=float, metavar="T", help="override the stop time [s]")
     run.add_argument("--step", type=float, metavar="H", help="override the communication step [s]")
     run.add_argument("--ordering", choices=ORDERINGS, help="override the ordering")
+    run.add_argument("--clock", choices=CLOCKS,
+                     help="override the time base: seconds (t_k = start + k h) or nanoseconds (libcosim's)")
     run.add_argument("--jobs", type=_positive_int, metavar="N",
                      help="parallel processes (default min(runs, CPUs); 1 runs in this process)")
     run.add_argument("--runs", metavar="NAME[,NAME...]", help="run only these runs")
@@ -61,8 +63,9 @@ def _parser():
                "steps Jacobi (every component from the outputs of the previous communication point): a\n"
                "Gauss-Seidel scenario such as paper then runs as with --ordering jacobi (the plant applies\n"
                "each torque one step later), and a connection with a delay is connected directly. libcosim\n"
-               "also counts time in whole nanoseconds, so its run equals servo-cosim's Jacobi run to\n"
-               "round-off (bit for bit with the master's clock=\"nanoseconds\", see scenarios/master.py).")
+               "also counts time in whole nanoseconds: its run equals, bit for bit, servo-cosim's\n"
+               "`run NAME --ordering jacobi --clock nanoseconds` (with the default clock the two differ\n"
+               "by round-off, which the loop amplifies to about 1e-6 rad at slow velocity reversals).")
     export.add_argument("scenario", metavar="NAME_OR_FILE")
     export.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
     export.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write (replaced atomically)")
@@ -183,7 +186,7 @@ def _run(args):
     from .runner import run_scenario
 
     started = time.perf_counter()
-    scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering)
+    scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock)
     runs = _selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
     check_output_folder(out_dir)  # before building or running anything

@@ -74,13 +74,11 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from . import stepping
 from .fmus import Unpacked
-from .scenario import VariableRef
+from .scenario import CLOCKS, VariableRef, whole_nanoseconds
 
 __all__ = ["STATUS_NAMES", "CLOCKS", "RunResult", "Master", "simulate", "whole_nanoseconds",
            "communication_grid"]
 
-#: The master's clocks (see the module doc): floating-point seconds, or libcosim's nanoseconds.
-CLOCKS = ("seconds", "nanoseconds")
 
 #: fmi2Status values by number.
 STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -127,31 +125,6 @@ def _process_callbacks():
     _reclaim.logger = _LOGGER
     addLoggerProxy(ctypes.byref(_reclaim))
     return _callbacks
-
-
-def whole_nanoseconds(seconds):
-    """``seconds`` [s] as the whole number of nanoseconds libcosim's clock holds.
-
-    libcosim converts a time to nanoseconds by truncating ``seconds * 1e9``
-    and back by dividing by 1e9; a value survives that round trip only if it
-    is a whole number of nanoseconds.
-
-    Returns
-    -------
-    int
-        Nanoseconds.
-
-    Raises
-    ------
-    ValueError
-        ``seconds`` is not a whole number of nanoseconds (the message names
-        the nearest value that is).
-    """
-    nanoseconds = round(seconds * 1e9)
-    if int(seconds * 1e9) != nanoseconds or nanoseconds / 1e9 != seconds:
-        raise ValueError(f"{seconds!r} s is not a whole number of nanoseconds, which libcosim's clock "
-                         f"needs (it would hold {int(seconds * 1e9)} ns); use e.g. {nanoseconds / 1e9!r}")
-    return nanoseconds
 
 
 def communication_grid(experiment, clock="seconds"):
@@ -359,9 +332,10 @@ class Master:
         Receives each FMU log line at or above ``forward_level`` (default: none).
     forward_level : int
         Lowest fmi2Status forwarded: 0 everything, 1 warnings and worse.
-    clock : str
+    clock : str, optional
         One of :data:`CLOCKS`: how the communication points and step sizes
         are computed (see the module doc); ``"nanoseconds"`` reproduces libcosim.
+        Default: the scenario's ``experiment.clock``.
     native_loop : bool
         Step with the C loop of :mod:`scenarios.stepping` when its library is
         built and every FMI function in the plan is the FMU's own C function;
@@ -375,12 +349,13 @@ class Master:
 
     LOG_LINES = 10000  # kept per run; the failure message quotes the last few of the failing FMU
 
-    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1, clock="seconds",
+    def __init__(self, system, run, unzip_dirs, forward=None, forward_level=1, clock=None,
                  native_loop=True):
         self.system = system
         self.native_loop = native_loop
         # the communication points t_k [s], shape (n_steps + 1,), and the step of each doStep [s],
         # shape (n_steps,): both loops (Python and C) read them
+        clock = system.experiment.clock if clock is None else clock
         self.times, self.steps = communication_grid(system.experiment, clock)
         self.clock = clock
         self.run_name = run

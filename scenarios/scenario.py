@@ -11,6 +11,7 @@ error that names it and lists the allowed keys)::
     stop = 100.0                          # s
     step = 0.001                          # s, fixed communication step
     ordering = "gauss-seidel"             # or "jacobi"
+    clock = "seconds"                     # or "nanoseconds": libcosim's time base (master.py)
 
     [components.controller]               # declared order = Gauss-Seidel order
     fmu = "FuzzyFrictionController"       # a servo-cosim FMU, or a path "x.fmu"
@@ -69,6 +70,8 @@ from . import BUNDLED_DIR, bundled_scenarios
 
 __all__ = [
     "ORDERINGS",
+    "CLOCKS",
+    "whole_nanoseconds",
     "ScenarioError",
     "VariableRef",
     "Component",
@@ -86,11 +89,13 @@ __all__ = [
 ]
 
 ORDERINGS = ("gauss-seidel", "jacobi")
+#: The master's clocks (see scenarios/master.py): floating-point seconds, or libcosim's nanoseconds.
+CLOCKS = ("seconds", "nanoseconds")
 
 TOP_KEYS = {
     "description": 'a one-line string, e.g. description = "step response"',
     "principal_run": 'the name of one of the [[runs]], e.g. principal_run = "fuzzy_observer"',
-    "experiment": "a table [experiment] with start, stop, step, ordering",
+    "experiment": "a table [experiment] with start, stop, step, ordering, clock",
     "components": "tables [components.NAME] with fmu and parameters",
     "connections": 'an array of tables [[connections]] with from = "comp.output", to = "comp.input"',
     "record": "a table [record] with variables and decimation",
@@ -102,6 +107,8 @@ EXPERIMENT_KEYS = {
     "stop": "stop time in s, e.g. stop = 10.0",
     "step": "communication step in s, e.g. step = 0.001",
     "ordering": 'ordering = "gauss-seidel" or ordering = "jacobi"',
+    "clock": ('clock = "seconds" (default: t_k = start + k step) or clock = "nanoseconds" '
+              "(libcosim's integer-nanosecond time base)"),
 }
 COMPONENT_KEYS = {
     "fmu": 'fmu = "FrictionJoint" (a servo-cosim FMU) or fmu = "path/to/model.fmu"',
@@ -212,12 +219,13 @@ class Connection:
 
 @dataclass
 class Experiment:
-    """Fixed-step experiment: times in s, ``ordering`` one of :data:`ORDERINGS`."""
+    """Fixed-step experiment: times in s, ``ordering`` one of :data:`ORDERINGS`, ``clock`` of :data:`CLOCKS`."""
 
     start: float
     stop: float
     step: float
     ordering: str = "gauss-seidel"
+    clock: str = "seconds"
 
     @property
     def n_steps(self):
@@ -368,7 +376,7 @@ class _Checker:
         return VariableRef(component, variable)
 
 
-def load(source, *, stop=None, step=None, ordering=None):
+def load(source, *, stop=None, step=None, ordering=None, clock=None):
     """Read and check a scenario file (everything that needs no FMU).
 
     Parameters
@@ -379,6 +387,8 @@ def load(source, *, stop=None, step=None, ordering=None):
         Override the experiment's stop time and communication step [s].
     ordering : str, optional
         Override the ordering, one of :data:`ORDERINGS`.
+    clock : str, optional
+        Override the clock, one of :data:`CLOCKS`.
 
     Returns
     -------
@@ -403,7 +413,7 @@ def load(source, *, stop=None, step=None, ordering=None):
     check.table(document, None, TOP_KEYS, required=("experiment", "components"))
 
     description = check.string(document.get("description", ""), "description", TOP_KEYS["description"])
-    experiment = _experiment(check, document["experiment"], stop, step, ordering)
+    experiment = _experiment(check, document["experiment"], stop, step, ordering, clock)
     components = _components(check, document["components"])
     connections = _connections(check, document.get("connections", []), components)
 
@@ -432,7 +442,7 @@ def load(source, *, stop=None, step=None, ordering=None):
                     decimation=decimation, metrics=metrics, runs=runs, principal_run=principal)
 
 
-def _experiment(check, table, stop, step, ordering):
+def _experiment(check, table, stop, step, ordering, clock):
     check.table(table, "experiment", EXPERIMENT_KEYS, required=("stop", "step"))
     # a value given on the command line is named as such in messages
     stop_key = "experiment.stop" if stop is None else "experiment.stop (--stop-time)"
@@ -445,6 +455,11 @@ def _experiment(check, table, stop, step, ordering):
     if ordering not in ORDERINGS:
         check.fail("experiment.ordering", f"unknown ordering '{ordering}'{_closest(ordering, ORDERINGS)}; "
                                           f"expected {EXPERIMENT_KEYS['ordering']}")
+    clock_key = "experiment.clock" if clock is None else "experiment.clock (--clock)"
+    clock = check.string(table.get("clock", "seconds") if clock is None else clock, clock_key,
+                         EXPERIMENT_KEYS["clock"])
+    if clock not in CLOCKS:
+        check.fail(clock_key, f"unknown clock '{clock}'{_closest(clock, CLOCKS)}; expected {EXPERIMENT_KEYS['clock']}")
     if not step > 0.0:
         check.fail(step_key, f"must be > 0 s; got {step!r}")
     if not stop > start:
@@ -455,7 +470,39 @@ def _experiment(check, table, stop, step, ordering):
     n = (stop - start) / step
     if abs(n - round(n)) > 1e-9 * max(1.0, n):
         check.fail(stop_key, f"stop - start = {stop - start!r} s is not a whole number of steps of {step!r} s")
-    return Experiment(start, stop, step, ordering)
+    if clock == "nanoseconds":
+        for key, value in (("experiment.start", start), (step_key, step), (stop_key, stop)):
+            try:
+                whole_nanoseconds(value)
+            except ValueError as error:
+                check.fail(key, str(error))
+    return Experiment(start, stop, step, ordering, clock)
+
+
+def whole_nanoseconds(seconds):
+    """``seconds`` [s] as the whole number of nanoseconds libcosim's clock holds.
+
+    libcosim converts a time to nanoseconds by truncating ``seconds * 1e9``
+    and back by dividing by 1e9; a value survives that round trip only if it
+    is a whole number of nanoseconds.
+
+    Returns
+    -------
+    int
+        Nanoseconds.
+
+    Raises
+    ------
+    ValueError
+        ``seconds`` is not a whole number of nanoseconds (the message names
+        the nearest value that is).
+    """
+    nanoseconds = round(seconds * 1e9)
+    if int(seconds * 1e9) != nanoseconds or nanoseconds / 1e9 != seconds:
+        raise ValueError(f"{seconds!r} s is not a whole number of nanoseconds, which libcosim's clock "
+                         f"needs (it would hold {int(seconds * 1e9)} ns); use e.g. {nanoseconds / 1e9!r}")
+    return nanoseconds
+
 
 
 def _components(check, table):

@@ -180,9 +180,10 @@ def caveats(system):
         notes.append(f"'{scenario.name}' steps {scenario.experiment.ordering} (in the order "
                      f"{', '.join(system.components)}); SSP has no ordering and libcosim steps every "
                      f"component from the outputs of the previous communication point (Jacobi): there "
-                     f"the package gives the Jacobi run (`servo-cosim run {scenario.name} --ordering jacobi`, "
-                     f"to round-off), in which an input fed by a component declared before its own is one "
-                     f"step older (the plant applies each torque one step later)")
+                     f"the package gives the Jacobi run, bit for bit the one of `servo-cosim run "
+                     f"{scenario.name} --ordering jacobi --clock nanoseconds`, in which an input fed by a "
+                     f"component declared before its own is one step older (the plant applies each torque "
+                     f"one step later)")
     for connection in scenario.connections:
         if connection.delay:
             notes.append(f"{connection.key} ({connection.source} -> {connection.target}) has delay = "

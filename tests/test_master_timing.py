@@ -129,3 +129,14 @@ def test_nanosecond_clock_refuses_times_it_cannot_hold():
         communication_grid(Experiment(0.0, 1.0, 0.001), "wall")
     times, steps = communication_grid(Experiment(0.0, 1.0, 0.001), "nanoseconds")
     assert times[-1] == 1.0 and len(steps) == 1000 and times[337] == 0.337
+
+
+def test_the_scenario_files_clock_is_the_masters_default(toy_scenario):
+    path = toy_scenario()
+    path.write_text(path.read_text().replace("step = 0.01", 'step = 0.01\nclock = "nanoseconds"'))
+    from_file = simulate(load_system(load(path)), "fast")
+    assert from_file.status == "ok"
+    np.testing.assert_array_equal(from_file.data, run(toy_scenario, clock="nanoseconds").data)
+    # the command line's override (load(clock=...)) wins over the file
+    overridden = simulate(load_system(load(path, clock="seconds")), "fast")
+    np.testing.assert_array_equal(overridden.data, run(toy_scenario).data)

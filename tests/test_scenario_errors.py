@@ -21,7 +21,13 @@ CASES = {
     "typo in a key": (
         "stop = 1.0", "stpo = 1.0",
         ["experiment.stpo: unknown key 'stpo' in experiment (did you mean 'stop'?); "
-         "allowed keys: start, stop, step, ordering"]),
+         "allowed keys: start, stop, step, ordering, clock"]),
+    "unknown clock": (
+        "stop = 1.0", 'stop = 1.0\nclock = "nanosecond"',
+        ["experiment.clock: unknown clock 'nanosecond' (did you mean 'nanoseconds'?)"]),
+    "a step libcosim's clock cannot hold": (
+        "stop = 1.0", 'stop = 1.0\nclock = "nanoseconds"\nstart = 1e-10',
+        ["experiment.start: 1e-10 s is not a whole number of nanoseconds"]),
     "typo in a table name": (
         "[record]", "[recrod]",
         ["recrod: unknown key 'recrod' in top level (did you mean 'record'?)", "allowed keys: description,"]),

@@ -216,7 +216,7 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     does differ: libcosim counts integer nanoseconds and gives doStep
     t_k+1 - t_k, which is not 0.001 s in the last bit at most steps. The paper
     loop amplifies that round-off to about 1.5e-6 rad at the slow velocity
-    reversal near t = 3.5 s, so the master runs with clock="nanoseconds",
+    reversal near t = 3.5 s, so the master runs with clock = "nanoseconds",
     libcosim's time base (scenarios/master.py, Clock).
     """
     pytest.importorskip("libcosimpy", reason="libcosimpy (the libcosim cross-check) is not installed: "
@@ -231,11 +231,11 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     assert "[warning]" not in log and "[error]" not in log, log  # every parameter of the package was set
     libcosim = json.loads(out.read_text())
 
-    scenario = load("paper", stop=n_steps * 0.001, ordering="jacobi")
+    scenario = load("paper", stop=n_steps * 0.001, ordering="jacobi", clock="nanoseconds")
     scenario.record, scenario.decimation = [VariableRef("controller", "tau")], 1
     system = load_system(scenario)
     assert scenario.metrics.position == VariableRef("plant", "q")  # signals["position"] is plant.q
-    ours = simulate(system, "fuzzy_observer", clock="nanoseconds")
+    ours = simulate(system, "fuzzy_observer")  # the scenario's clock, as `run --clock nanoseconds` sets it
     assert ours.status == "ok", ours.message
 
     # the same time grid: steps 0..5000, t_k = k ms exactly, on both sides
