@@ -181,7 +181,6 @@ def _failure_lines(outcome, path):
 
 
 def _run(args):
-    from .fmus import load_system
     from .results import check_output_folder
     from .runner import run_scenario
 
@@ -190,15 +189,7 @@ def _run(args):
     runs = _selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
     check_output_folder(out_dir)  # before building or running anything
-    try:
-        system = load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
-    except ScenarioError:
-        raise
-    except Exception as error:  # building an FMU failed: not the user's scenario
-        if args.debug:
-            traceback.print_exc()
-        print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
-        return EXIT_FAILED
+    system = _bound_system(scenario, args)
     try:
         outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
                                forward_level=0 if args.verbose else 1, echo=print)
@@ -224,21 +215,30 @@ def _run(args):
     return EXIT_FAILED if outcome.failed else EXIT_OK
 
 
-def _export_ssp(args):
+class _BuildFailed(Exception):
+    """Building an FMU failed (reported already): not the user's scenario, exit 1."""
+
+
+def _bound_system(scenario, args):
+    """The scenario bound to its FMUs (``--fmu-dir``), building stale servo-cosim FMUs first."""
     from .fmus import load_system
+    try:
+        return load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
+    except ScenarioError:
+        raise
+    except Exception as error:
+        if args.debug:
+            traceback.print_exc()
+        print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
+        raise _BuildFailed from None
+
+
+def _export_ssp(args):
     from .ssp import caveats, check_request, export_ssp
 
     scenario = load(args.scenario)
     run = check_request(scenario, args.run, args.out)  # before any FMU is built
-    try:
-        system = load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
-    except ScenarioError:
-        raise
-    except Exception as error:  # building an FMU failed: not the user's scenario
-        if args.debug:
-            traceback.print_exc()
-        print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
-        return EXIT_FAILED
+    system = _bound_system(scenario, args)
     out = export_ssp(system, args.out, run)
     experiment = system.experiment
     print(f"wrote {out}: scenario {scenario.name}, run {run}, {len(system.components)} components, "
@@ -260,6 +260,8 @@ def main(argv=None):
             traceback.print_exc()
         print(f"servo-cosim: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except _BuildFailed:
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("servo-cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
