@@ -444,3 +444,19 @@ def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
     assert err.startswith("servo-cosim identify: error: the identification co-simulation could not start: "
                           "run 'experiment': FMU 'plant' (FrictionJoint, FrictionJoint.fmu) returned fmi2")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", [["run"], ["export-ssp", "--out", "x.ssp"]])
+def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, capsys, command, tmp_path):
+    import scenarios.fmus
+
+    def broken_build(*args, **kwargs):
+        raise RuntimeError("gcc: command not found")
+    monkeypatch.setattr(scenarios.fmus, "load_system", broken_build)
+    argv = [command[0], str(toy_scenario())] + command[1:]
+    argv = [a if a != "x.ssp" else str(tmp_path / "x.ssp") for a in argv]
+    if command[0] == "run":
+        argv += ["--out", str(tmp_path / "out")]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert captured.err == "servo-cosim: error: building the FMUs failed: gcc: command not found\n"
