@@ -21,6 +21,7 @@ import argparse
 import ast
 import functools
 import importlib.util
+import os
 import sys
 import tempfile
 import zipfile
@@ -125,6 +126,15 @@ def start_value(core, spec):
         return spec.start
     value = getattr(core if spec.causality == "output" else core.parameters, spec.attribute)
     return value if spec.index is None else value[spec.index]
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_PLAIN_FILE_MODE = 0o666 & ~_umask()  # what a plain open() gives a new file
 
 
 def page_path(name, dest=DIST):
@@ -241,6 +251,7 @@ def build(names=None, dest=DIST):
             # binary's file mode): our native layer becomes the linux64 binary
             add_native_layer(Path(fmu), name)
             target = dest / f"{name}.fmu"
+            os.chmod(fmu, _PLAIN_FILE_MODE)  # the re-zips go through mkstemp, which makes files private
             Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
             page_path(name, dest).parent.mkdir(exist_ok=True)
             (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))

@@ -1,4 +1,6 @@
 """The built FMUs: valid, self-describing, and faithful to the core declarations."""
+import os
+import stat
 import zipfile
 from dataclasses import fields
 from xml.etree import ElementTree
@@ -22,6 +24,14 @@ def fmus():
 @pytest.mark.parametrize("name", list(build_fmus.FMUS))
 def test_fmpy_validate_finds_no_problem(fmus, name):
     assert validate_fmu(str(fmus[name])) == []
+
+
+@pytest.mark.parametrize("name", list(build_fmus.FMUS))
+def test_the_fmu_file_has_a_plain_files_permissions(fmus, name):
+    # readable by whoever may read a new file here (the build's temporary files are private)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(fmus[name].stat().st_mode) == 0o666 & ~mask
 
 
 @pytest.mark.parametrize("name", list(build_fmus.FMUS))
