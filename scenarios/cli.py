@@ -23,7 +23,8 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 def _parser():
     parser = argparse.ArgumentParser(
         prog="servo-cosim",
-        description="Friction-compensation co-simulation: build the FMUs, list and run scenarios.")
+        description="Friction-compensation co-simulation: build the FMUs, list, run and export scenarios, "
+                    "identify the friction model and design the observer gains.")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
