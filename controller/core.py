@@ -325,7 +325,8 @@ class FuzzyFrictionController:
                 tau = tau_max
             elif tau < -tau_max:
                 tau = -tau_max
-        if not -math.inf < tau + z_next + z_hat + friction < math.inf:
+        # tau may be clipped to tau_max: the other outputs and the filter are checked too
+        if not -math.inf < tau + z_next + z_hat + friction + e + v + filter_x < math.inf:
             raise FloatingPointError(
                 f"the controller's torque or friction estimate overflows (tau = {tau!r} N.m, "
                 f"z_hat = {z_hat!r} rad) at q = {q!r} rad, q_ref = {self.q_ref!r} rad: the inputs "

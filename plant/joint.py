@@ -10,7 +10,8 @@ from . import integrator
 from .friction import BRISTLE_RATES, static_friction
 from .parameters import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, JointParameters
 
-_STATE_VERSION = 1  # first entry of get_state(): layout version of the tuple
+_STATE_VERSION = 2  # first entry of get_state(): layout version of the tuple
+_STATE_HEAD = 13  # entries of get_state() before the GMS element forces
 
 _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts it at once
 
@@ -94,32 +95,35 @@ class FrictionJoint:
     def get_state(self) -> tuple:
         """Everything needed to continue exactly, as a flat JSON-serializable tuple.
 
-        Layout: layout version (1), friction_model, q [rad], qd [rad/s], z [rad],
+        Layout: layout version (2), friction_model, q [rad], qd [rad/s], z [rad],
         h_sub (next internal sub-step [s]), stuck (static law), direction (static law:
-        +1 / -1 / 0), tau, tau_load [N.m], n (GMS elements), the n element forces [N.m],
+        +1 / -1 / 0), tau, tau_load [N.m], qdd [rad/s2] and friction_torque [N.m] as
+        the last step left them (they depend on the inputs of that step, which the
+        host may have changed since), n (GMS elements), the n element forces [N.m],
         the n element slipping flags. Only ints, floats and bools.
         """
         return ((_STATE_VERSION, self._law, self._q, self._v, self._z, self._h_sub, self._stuck,
-                 self._direction, self.tau, self.tau_load, len(self._forces))
+                 self._direction, self.tau, self.tau_load, self.qdd, self.friction_torque, len(self._forces))
                 + tuple(self._forces) + tuple(self._slipping))
 
     def set_state(self, state: tuple) -> None:
-        """Restore a state from :meth:`get_state` (same parameters) and recompute the outputs."""
+        """Restore a state from :meth:`get_state` (same parameters), outputs included."""
         state = tuple(state)
-        if len(state) < 11 or state[0] != _STATE_VERSION:
-            raise ValueError(f"not a FrictionJoint state: {state[:1]!r}")
+        if len(state) < _STATE_HEAD or state[0] != _STATE_VERSION:
+            raise ValueError(f"not a FrictionJoint state (version {_STATE_VERSION}): {state[:1]!r}")
         if state[1] != self._law:
             raise ValueError(f"state of friction_model {state[1]} given to a joint with friction_model {self._law}")
-        n = int(state[10])
-        if len(state) != 11 + 2 * n or n != len(self._forces):
+        n = int(state[_STATE_HEAD - 1])
+        if len(state) != _STATE_HEAD + 2 * n or n != len(self._forces):
             raise ValueError(f"state has {n} GMS elements, the joint {len(self._forces)}")
-        (_, _, q, v, z, h_sub, stuck, direction, tau, tau_load, _) = state[:11]
+        (_, _, q, v, z, h_sub, stuck, direction, tau, tau_load, qdd, friction, _) = state[:_STATE_HEAD]
         self._q, self._v, self._z, self._h_sub = float(q), float(v), float(z), float(h_sub)
         self._stuck, self._direction = bool(stuck), int(direction)
         self.tau, self.tau_load = float(tau), float(tau_load)
-        self._forces = [float(x) for x in state[11:11 + n]]
-        self._slipping = [bool(x) for x in state[11 + n:]]
+        self._forces = [float(x) for x in state[_STATE_HEAD:_STATE_HEAD + n]]
+        self._slipping = [bool(x) for x in state[_STATE_HEAD + n:]]
         self._update_outputs()
+        self.qdd, self.friction_torque = float(qdd), float(friction)
 
     # ------------------------------------------------------------------- step
     def step(self, h: float) -> None:
@@ -179,7 +183,8 @@ class FrictionJoint:
             self.friction_torque = F
             self.q_measured = q_measured
             return
-        saved = self.get_state()
+        saved = self.get_state()  # outputs included
+        diagnostics = self.n_substeps, self.n_rejected
         try:
             if self._law in (DAHL, LOCAL_TS):
                 (self._q, self._v, self._z, self._h_sub, self.n_substeps,
@@ -199,7 +204,8 @@ class FrictionJoint:
                 raise FloatingPointError(f"the joint's acceleration overflows at v = {self._v!r} rad/s, "
                                          f"tau + tau_load = {tau_app!r} N.m")
         except ArithmeticError:
-            self.set_state(saved)  # also restores the outputs
+            self.set_state(saved)
+            self.n_substeps, self.n_rejected = diagnostics
             raise
 
     # ---------------------------------------------------------------- outputs

@@ -180,3 +180,16 @@ def test_tracking_error_is_the_sample_that_produced_tau():
     assert (c.tau, c.tracking_error) == (tau1, e1)
     c.step(H)
     assert c.tracking_error == INPUTS["q_ref"]
+
+
+@pytest.mark.parametrize("mode, velocity_source", [(1, 1), (4, 1), (3, 2)])
+def test_an_overflowing_step_is_refused_even_when_tau_is_clipped(mode, velocity_source):
+    # finite inputs whose difference overflows: e = q_ref - q = inf, while tau_max clips tau
+    p, c = make(mode=mode, tau_max=1.0, velocity_source=velocity_source)
+    set_inputs(c, **INPUTS)
+    c.step(H)
+    before = c.get_state()
+    set_inputs(c, q_ref=1e308, q=-1e308)
+    with pytest.raises(FloatingPointError, match="overflows"):
+        c.step(H)
+    assert c.get_state()[6:] == before[6:]  # outputs and internal state as before (inputs are the new ones)

@@ -1,6 +1,8 @@
 """Random plants, torques and step sizes: the joint stays finite, passive and consistent."""
 import math
 
+import pytest
+
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -79,3 +81,33 @@ def test_large_torque_and_huge_velocity():
     # near the viscous limit tau / sigma2 = 100 rad/s: bristle rate ~ 1e7 1/s, still stable
     assert 20.0 < joint.qd < 101.0
     assert abs(joint.bristle_state - joint.parameters.Fc_pos / joint.parameters.sigma0) < 1e-9
+
+
+def _outputs(joint):
+    return (joint.q, joint.qd, joint.qdd, joint.friction_torque, joint.bristle_state, joint.q_measured)
+
+
+@pytest.mark.parametrize("law", [1, 2, 3, 4, 5])
+def test_a_failed_step_leaves_state_and_outputs_as_they_were(law):
+    joint = FrictionJoint(JointParameters(friction_model=law))
+    joint.tau = 0.05
+    for _ in range(20):
+        joint.step(1e-3)
+    outputs, state = _outputs(joint), joint.get_state()
+    joint.tau = 1e300  # the integration overflows
+    with pytest.raises(ArithmeticError):
+        joint.step(1e-3)
+    assert _outputs(joint) == outputs
+    assert joint.get_state()[2:8] == state[2:8] and joint.get_state()[10:] == state[10:]
+
+
+@pytest.mark.parametrize("law", [1, 2, 3, 4, 5])
+def test_restoring_a_state_restores_the_outputs_even_after_new_inputs(law):
+    joint = FrictionJoint(JointParameters(friction_model=law))
+    joint.tau = 0.07
+    for _ in range(30):
+        joint.step(1e-3)
+    saved, outputs = joint.get_state(), _outputs(joint)
+    joint.tau = -0.3  # set for the next step, which is never taken
+    joint.set_state(saved)
+    assert _outputs(joint) == outputs
