@@ -29,6 +29,7 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 from fmu_src import documentation
+from scenarios.results import PLAIN_FILE_MODE
 from fmu_src.native_layer import INNER_SUFFIX, PLATFORM, NativeLayerError, add_native_layer, python_runtime
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
@@ -126,15 +127,6 @@ def start_value(core, spec):
         return spec.start
     value = getattr(core if spec.causality == "output" else core.parameters, spec.attribute)
     return value if spec.index is None else value[spec.index]
-
-
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_PLAIN_FILE_MODE = 0o666 & ~_umask()  # what a plain open() gives a new file
 
 
 def page_path(name, dest=DIST):
@@ -251,7 +243,7 @@ def build(names=None, dest=DIST):
             # binary's file mode): our native layer becomes the linux64 binary
             add_native_layer(Path(fmu), name)
             target = dest / f"{name}.fmu"
-            os.chmod(fmu, _PLAIN_FILE_MODE)  # the re-zips go through mkstemp, which makes files private
+            os.chmod(fmu, PLAIN_FILE_MODE)  # the re-zips go through mkstemp, which makes files private
             Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
             page_path(name, dest).parent.mkdir(exist_ok=True)
             (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))

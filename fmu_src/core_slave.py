@@ -354,7 +354,10 @@ class CoreSlave(Fmi2Slave):
         }
 
     def _set_fmu_state(self, state):
-        problem = _state_problem(state, self.modelName)
+        # Checked against this instance's own state before anything changes: a
+        # state from a file is the host's data, and a value of the wrong kind would
+        # only fail later, inside a get or a step (fmi2Fatal).
+        problem = _state_problem(state, self._get_fmu_state())
         if problem:
             self._refuse("fmi2SetFMUstate", problem)
             return
@@ -389,7 +392,7 @@ class CoreSlave(Fmi2Slave):
         # fmi2Fatal: undecodable bytes become a state that _set_fmu_state refuses.
         try:
             return json.loads(data.decode("utf-8"))
-        except ValueError as error:  # UnicodeDecodeError and JSONDecodeError included
+        except (ValueError, RecursionError) as error:  # UnicodeDecodeError, JSONDecodeError; deep nesting
             return {"format": None, "problem": f"the serialized state cannot be read ({error})"}
 
 
@@ -397,11 +400,43 @@ def _copied(value):
     return list(value) if isinstance(value, list) else value
 
 
-def _state_problem(state, model):
-    """Why ``state`` is not a state of FMU ``model``, or None."""
+def _state_problem(state, template):
+    """Why ``state`` cannot be restored where ``template`` (the current state) is, or None.
+
+    The same keys, parameters and inputs; each value of the same kind (an int
+    for an Integer, a number for a Real, a list of the same length).
+    """
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
         detail = state.get("problem") if isinstance(state, dict) else None
         return detail or "not a servo-cosim FMU state"
-    if state.get("model") != model:
-        return f"a state of {state.get('model')}, not of {model}"
+    if state.get("model") != template["model"]:
+        return f"a state of {state.get('model')}, not of {template['model']}"
+    if set(state) != set(template):
+        return f"a state with the entries {sorted(state)}, expected {sorted(template)}"
+    for key in ("initialized", "terminated"):
+        if not isinstance(state[key], bool):
+            return f"'{key}' = {state[key]!r} is not true or false"
+    if not _same_kind(state["start_time"], 0.0):
+        return f"start_time = {state['start_time']!r} is not a number"
+    for group in ("parameters", "inputs"):
+        values, expected = state[group], template[group]
+        if not isinstance(values, dict) or set(values) != set(expected):
+            return f"'{group}' does not name this FMU's {group}"
+        for name, value in values.items():
+            if not _same_kind(value, expected[name]):
+                return f"{group} {name} = {value!r} is not of the kind of {expected[name]!r}"
+    if state["initialized"] and not isinstance(state["core"], list):
+        return "an initialized state without the core's state"
     return None
+
+
+def _same_kind(value, example):
+    """Is ``value`` a JSON value of the kind of ``example`` (int, float or a list of them)?"""
+    if isinstance(example, list):
+        return (isinstance(value, list) and len(value) == len(example)
+                and all(_same_kind(x, e) for x, e in zip(value, example)))
+    if isinstance(value, bool) or isinstance(example, bool):
+        return isinstance(value, bool) and isinstance(example, bool)
+    if isinstance(example, int):
+        return isinstance(value, int)
+    return isinstance(value, (int, float))

@@ -734,8 +734,12 @@ class Master:
     def _failure_message(self, failure):
         name = self.order[failure.index]
         component = self.system.components[name]
-        what = (f"returned fmi2{STATUS_NAMES[failure.status]} from {failure.function}"
-                if failure.status is not None else f"failed in {failure.function}: {failure.detail}")
+        if failure.status is None:
+            what = f"failed in {failure.function}: {failure.detail}"
+        elif 0 <= failure.status < len(STATUS_NAMES):
+            what = f"returned fmi2{STATUS_NAMES[failure.status]} from {failure.function}"
+        else:  # not an fmi2Status at all
+            what = f"returned status {failure.status} from {failure.function}"
         lines = list(self.instance_log[name])
         log = ("; its log: " + " | ".join(line.split("] ", 1)[-1].replace("\n", " ") for line in lines[-5:])
                if lines else "; it logged nothing")

@@ -66,7 +66,7 @@ def _umask():
     return mask
 
 
-_MODE = 0o666 & ~_umask()  # what a plain open() would give the file
+PLAIN_FILE_MODE = 0o666 & ~_umask()  # what a plain open() gives a new file (mkstemp's are private)
 
 
 def _temporary(path, binary):
@@ -74,7 +74,7 @@ def _temporary(path, binary):
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        os.fchmod(handle, _MODE)  # mkstemp makes it private (0600)
+        os.fchmod(handle, PLAIN_FILE_MODE)  # mkstemp makes it private (0600)
     except (AttributeError, OSError):  # no fchmod (Windows) or a file system without modes
         pass
     if binary:

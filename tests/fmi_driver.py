@@ -3,8 +3,9 @@
 Used by the lifecycle and property tests. :class:`Driver` wraps an fmpy
 ``FMU2Slave`` whose logger records every message, and turns each call into an
 outcome: ``"ok"``, or ``"error"`` with the messages logged during the call.
-Any other status (Warning, Discard, Fatal) fails the test at once: the FMUs
-promise OK or a clean fmi2Error for every input.
+Discard and Fatal fail the test at once, and so does a message logged with
+status Warning (fmpy's wrappers swallow a returned fmi2Warning, so a warning
+is seen by its message): the FMUs promise OK or a clean fmi2Error.
 """
 import itertools
 import math
@@ -13,6 +14,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from scenarios import master
+
+STATUS_NAMES = dict(enumerate(master.STATUS_NAMES))
+WARNING = 1
 
 OK, ERROR = "ok", "error"
 
@@ -87,6 +91,9 @@ class Driver:
             outcome, result = ERROR, None
         finally:
             master._active_master = previous
+        warnings = [text for status, text in self.messages[first:] if status == WARNING]
+        if warnings:
+            raise UnexpectedStatus(f"{function}{args!r} logged warnings: {warnings}")
         return outcome, [text for _, text in self.messages[first:]], result
 
     def ok(self, function, *args):

@@ -219,7 +219,10 @@ def test_fmu_python_code_needs_no_third_party_package(built, name, tmp_path):
         slave.setup_experiment(0.0, None, None)
         slave.enter_initialization_mode()
         slave.exit_initialization_mode()
-        assert slave.do_step(0.0, 1e-3)
+        slave.do_step(0.0, 1e-3)
+        refused = [m.msg for m in slave.log_queue if int(m.status) >= 3]  # a slave reports errors by logging
+        assert not refused, refused
+        assert slave._initialized
         third_party = sorted(m for m in sys.modules if m.split(".")[0] in ("numpy", "scipy", "fmpy"))
         assert not third_party, third_party
         print("ok")

@@ -5,6 +5,7 @@ variable and the allowed range, never in fmi2Fatal; a refused doStep leaves
 the instance as it was, so a saved state can be restored and the run goes on;
 reset, several instances and get/set FMU state behave as FMI 2.0 says.
 """
+import json
 import math
 
 import pytest
@@ -225,7 +226,49 @@ def test_calls_out_of_order_and_wrong_references_are_errors(fmus, name):
     d.free()
 
 
-def test_a_foreign_or_damaged_state_is_refused_without_harm(fmus):
+def _edited(serialized, edit):
+    """A serialized state (JSON bytes) changed by ``edit(dict)``."""
+    state = json.loads(serialized)
+    edit(state)
+    return json.dumps(state).encode()
+
+
+DAMAGED_STATES = {
+    "not JSON": (lambda good: b"\xff{not json", "cannot be read"),
+    "nested too deep": (lambda good: b"[" * 100000 + b"]" * 100000, "cannot be read"),
+    "an input of no value": (lambda good: _edited(good, lambda s: s["inputs"].update(tau=None)),
+                             "inputs tau = None"),
+    "a Real parameter as text": (lambda good: _edited(good, lambda s: s["parameters"].update(J="big")),
+                                 "parameters J = 'big'"),
+    "a short parameter list": (lambda good: _edited(good, lambda s: s["parameters"].update(gms_stiffness=[1.0])),
+                               "parameters gms_stiffness"),
+    "a Real for an Integer": (lambda good: _edited(good, lambda s: s["parameters"].update(friction_model=3.0)),
+                              "parameters friction_model = 3.0"),
+    "no parameters table": (lambda good: _edited(good, lambda s: s.update(parameters=1)),
+                            "'parameters' does not name"),
+    "an entry missing": (lambda good: _edited(good, lambda s: s.pop("terminated")), "expected"),
+    "a damaged core state": (lambda good: _edited(good, lambda s: s["core"].__setitem__(2, "x")),
+                             "does not fit this instance"),
+}
+
+
+@pytest.mark.parametrize("damage", list(DAMAGED_STATES))
+def test_a_damaged_state_is_refused_and_changes_nothing(fmus, damage):
+    make_bytes, fragment = DAMAGED_STATES[damage]
+    joint = driver(fmus, "FrictionJoint")
+    assert joint.start()[0] == OK
+    run(joint, 0, 10)
+    good = joint.ok("serializeFMUstate", joint.ok("getFMUstate"))
+    before, kept = joint.outputs(), json.loads(good)
+    outcome, messages, _ = joint.call("setFMUstate", joint.ok("deSerializeFMUstate", make_bytes(good)))
+    assert outcome == ERROR and any(fragment in m for m in messages), messages
+    # reads still work in the error state: nothing changed
+    assert joint.outputs() == before
+    assert json.loads(joint.ok("serializeFMUstate", joint.ok("getFMUstate"))) == kept
+    joint.free()
+
+
+def test_a_state_of_another_fmu_is_refused(fmus):
     joint = driver(fmus, "FrictionJoint")
     controller = driver(fmus, "FuzzyFrictionController")
     assert joint.start()[0] == OK and controller.start()[0] == OK
@@ -234,13 +277,6 @@ def test_a_foreign_or_damaged_state_is_refused_without_harm(fmus):
     foreign = controller.ok("serializeFMUstate", controller.ok("getFMUstate"))
     outcome, messages, _ = joint.call("setFMUstate", joint.ok("deSerializeFMUstate", foreign))
     assert outcome == ERROR and any("a state of FuzzyFrictionController" in m for m in messages), messages
-    joint.ok("reset")
-    assert joint.start()[0] == OK
-    outcome, messages, _ = joint.call("setFMUstate", joint.ok("deSerializeFMUstate", b"\xff{not json"))
-    assert outcome == ERROR and any("cannot be read" in m for m in messages)
-    joint.ok("reset")
-    assert joint.start()[0] == OK
-    run(joint, 0, 10)
     assert joint.outputs() == before
     joint.free()
     controller.free()
@@ -257,3 +293,15 @@ def test_a_step_that_needs_too_many_sub_steps_is_an_error_not_a_hang(fmus):
     assert outcome == ERROR and any("internal sub-steps" in m for m in messages), messages
     assert d.outputs() == before
     d.free()
+
+
+def test_the_driver_reports_a_fatal_status(toy_fmus):
+    # the check every test above relies on: a Fatal is not taken for an Error
+    from fmpy import extract, read_model_description
+    from fmi_driver import UnexpectedStatus
+
+    path = str(toy_fmus["ToyPlant"])
+    d = Driver(read_model_description(path), extract(path), "toy")
+    assert d.start({"fail_mode": 1, "fail_time": 0.0})[0] == OK
+    with pytest.raises(UnexpectedStatus, match="returned fmi2Fatal"):
+        d.call("doStep", 0.0, H)

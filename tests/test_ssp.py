@@ -205,7 +205,7 @@ def test_cli_user_errors_exit_2_with_one_line_and_leave_the_old_file(tmp_path, c
 # -- (c) the paper system in libcosim -------------------------------------------------------------
 
 def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path):
-    """libcosim and servo-cosim's Jacobi master agree on plant.q to 1e-9 rad at all 5001 points of 5 s.
+    """libcosim and servo-cosim's Jacobi master agree on plant.q bit for bit at all 5001 points of 5 s.
 
     Initialization differs in form, not in effect: libcosim sets the
     parameters before fmi2EnterInitializationMode and passes outputs to
@@ -245,6 +245,7 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     q_libcosim, q_ours = np.array(libcosim["values"]["plant.q"]), ours.signals["position"]
     assert len(q_libcosim) == len(q_ours) == 5001
     assert np.ptp(q_ours) > 0.1  # the joint moves: eq. 13 over 5 s
-    assert np.max(np.abs(q_libcosim - q_ours)) <= 1e-9
+    # bit for bit (the issue asks for 1e-9 rad; the same time base gives exactly the same numbers)
+    np.testing.assert_array_equal(q_libcosim, q_ours)
     tau_libcosim, tau_ours = np.array(libcosim["values"]["controller.tau"]), ours.data[:, 1]
-    assert np.max(np.abs(tau_libcosim - tau_ours)) <= 1e-9
+    np.testing.assert_array_equal(tau_libcosim, tau_ours)
