@@ -87,7 +87,9 @@ from controller.fuzzy import PAPER_RULE_VELOCITY
 from controller.parameters import DEFAULT_RULE_GAIN, MAX_RULES, ControllerParameters
 from controller.stability import error_dynamics_matrix, schedule_report
 
-from .identify import CONTROLLER_COMMENTS, CONTROLLER_TABLE, read_parameter_file, write_parameter_file
+from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
+
+from .identify import CONTROLLER_COMMENTS, write_parameter_file
 from .results import check_output_folder, save_figure
 from .scenario import ScenarioError
 
@@ -756,7 +758,7 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
     Parameters
     ----------
     parameter_values : dict
-        Controller parameters by FMI name (:func:`scenarios.identify.load_parameter_file`);
+        Controller parameters by FMI name (:func:`controller.parameter_file.load_parameter_file`);
         the ``rule_gain`` entries are replaced by each schedule's.
     schedules : dict
         ``{label: gains}``.
@@ -981,7 +983,6 @@ def run(args):
         plot_schedule(p, schedules, out / "schedule.png", settings)
         written.append(out / "schedule.png")
     if args.paper_check > 0:
-        from .identify import load_parameter_file
         compare = {"designed": final}
         if "controller default" in schedules:
             compare["controller default"] = schedules["controller default"]

@@ -66,6 +66,8 @@ from pathlib import Path
 import re
 import tomllib
 
+from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file
+
 from . import BUNDLED_DIR, bundled_scenarios
 
 __all__ = [
@@ -527,8 +529,6 @@ def _components(check, table):
 
 def _parameter_file(check, relative, key):
     """Values of an identified/designed parameter file, by FMI name (arrays expanded), and their origins."""
-    from .identify import CONTROLLER_TABLE, load_parameter_file  # numpy-based tools: load only when used
-
     from . import BUNDLED_DIR
 
     relative = check.string(relative, key, COMPONENT_KEYS["parameters_file"])

@@ -13,7 +13,7 @@ from scenarios import BUNDLED_DIR
 from scenarios.design import (PAPER_SIGN_GAIN, DesignSettings, check_schedule, choose_schedule, error_poles_grid,
                               main, model_from_file, paper_rms, pole_measures, sampled_check,
                               stability_boundary)
-from scenarios.identify import load_parameter_file, read_parameter_file
+from controller.parameter_file import load_parameter_file, read_parameter_file
 
 COMMITTED = BUNDLED_DIR / "parameters" / "identified_default.toml"
 MODEL, _ = model_from_file(COMMITTED)

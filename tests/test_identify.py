@@ -15,8 +15,8 @@ import pytest
 from plant import JointParameters
 from scenarios import BUNDLED_DIR
 from scenarios.fmus import load_system
-from scenarios.identify import (ENCODER_20_BIT, Rig, Settings, fit_presliding, fit_stribeck, identify,
-                                load_parameter_file, main, read_parameter_file, run_stribeck)
+from controller.parameter_file import load_parameter_file, read_parameter_file
+from scenarios.identify import ENCODER_20_BIT, Rig, Settings, fit_presliding, fit_stribeck, identify, main, run_stribeck
 from scenarios.master import simulate
 from scenarios.scenario import load
 
