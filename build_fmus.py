@@ -13,9 +13,10 @@ declarations the slave registers) is written into ``modelDescription.xml``
 together with the ``UnitDefinitions`` in base units, and the outputs are
 declared free of direct feedthrough. Each FMU gets its HTML page
 (``documentation/index.html``, from ``fmu_src/documentation.py``), written
-also to ``dist/documentation/<name>.html``. Building into ``dist/`` also
-compiles the co-simulation master's C stepping loop there
-(``scenarios/native/stepping.c``).
+also to ``dist/documentation/<name>.html``. The co-simulation master's C
+stepping loop is not an FMU: ``servo-cosim build`` and the runs compile it
+(``scenarios/engine/stepping.py``); this module imports nothing of
+``scenarios/``, which sits above it.
 """
 import argparse
 import ast
@@ -29,7 +30,6 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 from fmu_src import documentation
-from scenarios.results import PLAIN_FILE_MODE
 from fmu_src.native_layer import INNER_SUFFIX, PLATFORM, NativeLayerError, add_native_layer, python_runtime
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
@@ -37,6 +37,16 @@ ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "dist"
 FMU_SRC = ROOT / "fmu_src"
 SUPPORT = FMU_SRC / "core_slave.py"
+
+
+def _umask():
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: What a plain ``open()`` gives a new file (``tempfile.mkstemp``'s files are private).
+PLAIN_FILE_MODE = 0o666 & ~_umask()
 
 # model identifier -> (slave script, core package bundled with it)
 FMUS = {
@@ -205,8 +215,7 @@ def build(names=None, dest=DIST):
     Returns
     -------
     list of pathlib.Path
-        The FMUs written. Building into ``DIST`` also compiles the master's
-        C stepping loop there (``scenarios.stepping``).
+        The FMUs written.
     """
     from pythonfmu import FmuBuilder
 
@@ -248,9 +257,6 @@ def build(names=None, dest=DIST):
             page_path(name, dest).parent.mkdir(exist_ok=True)
             (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))
         built.append(target)
-    if Path(dest).resolve() == DIST.resolve():
-        from scenarios import stepping
-        stepping.build()  # the master's C stepping loop lives in dist/ too
     return built
 
 

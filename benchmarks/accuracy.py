@@ -3,7 +3,7 @@
 Part 1, the plant in open loop (the plant issue's bar: q within 1e-6 rad and qd
 within 1e-4 rad/s of a stiff reference at rtol <= 1e-10). The input is the torque
 the paper's closed loop really applies (run ``fuzzy_observer`` of
-``scenarios/paper.toml``, the cores stepped at 1 ms as in ``speed.py`` (b)), over
+``scenarios/bundled/paper.toml``, the cores stepped at 1 ms as in ``speed.py`` (b)), over
 its first ``--segment`` seconds: the start-up from z0 = 3e-5 rad, the break-away,
 stick-slip and the first velocity reversal. It is replayed into the plant
 (``plant.FrictionJoint``, the paper's parameters) with communication steps of 0.1,
@@ -62,10 +62,10 @@ for _path in (ROOT, BENCH):
 import plant_accuracy  # noqa: E402  (the plant engineer's reference ODE; not edited here)
 from plant import FrictionJoint  # noqa: E402
 import speed  # noqa: E402
-from scenarios.fmus import Unpacked, load_system  # noqa: E402
-from scenarios.master import Master  # noqa: E402
-from scenarios.metrics import run_metrics  # noqa: E402
-from scenarios.scenario import load  # noqa: E402
+from scenarios.engine.fmus import Unpacked, load_system  # noqa: E402
+from scenarios.engine.master import Master  # noqa: E402
+from scenarios.output.metrics import run_metrics  # noqa: E402
+from scenarios.spec.scenario import load  # noqa: E402
 
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 STEPS = (1e-4, 1e-3, 1e-2)

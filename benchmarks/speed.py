@@ -1,11 +1,11 @@
 """Speed of the paper's closed loop three ways, measured side by side in one run.
 
-The loop is the paper scenario (``scenarios/paper.toml``: eq. 13 at 1 ms, LuGre
+The loop is the paper scenario (``scenarios/bundled/paper.toml``: eq. 13 at 1 ms, LuGre
 joint with z0 = 3e-5 rad, the controller's identified parameters, run
 ``fuzzy_observer``), stepped as
 
 (a) the three FMUs of ``dist/`` through the servo-cosim master
-    (:class:`scenarios.master.Master`, the code ``servo-cosim run`` runs for
+    (:class:`scenarios.engine.master.Master`, the code ``servo-cosim run`` runs for
     each run, with its C stepping loop when built), one run in this process;
 (b) the same Python cores (``plant.FrictionJoint``,
     ``controller.FuzzyFrictionController``, ``controller.ReferenceTrajectory``)
@@ -51,7 +51,7 @@ its 500-step chunks of the chunk's smallest CPU time across the repetitions
 * the master's Python loop (``native_loop=False``, timed from its progress
   callbacks): (Python loop - FMI calls) is its bookkeeping (gather, status
   checks, snapshot row);
-* the master's C loop (the default, ``scenarios/native/stepping.c``): (C loop
+* the master's C loop (the default, ``scenarios/engine/native/stepping.c``): (C loop
   - slaves) is pythonfmu's C++ layer, the native layer and the C loop;
 * ``Master.run`` as a whole: the rest is instantiation, set-up and freeing.
 
@@ -98,10 +98,10 @@ from controller import ControllerParameters, FuzzyFrictionController, ReferenceT
 from controller import TrajectoryParameters  # noqa: E402
 from fmu_src.core_slave import variable_specs  # noqa: E402
 from plant import FrictionJoint, JointParameters  # noqa: E402
-from scenarios import master as master_module  # noqa: E402
-from scenarios.fmus import Unpacked, load_system  # noqa: E402
-from scenarios.master import Master  # noqa: E402
-from scenarios.scenario import load  # noqa: E402
+from scenarios.engine import master as master_module  # noqa: E402
+from scenarios.engine.fmus import Unpacked, load_system  # noqa: E402
+from scenarios.engine.master import Master  # noqa: E402
+from scenarios.spec.scenario import load  # noqa: E402
 
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 RUN = "fuzzy_observer"
@@ -138,8 +138,8 @@ def load_average():
 def source_fingerprint():
     """Short SHA-256 of the sources the numbers depend on (cores, slave, master, C loop), to tell runs apart."""
     groups = {"plant": ["plant"], "controller": ["controller"], "fmu_src/core_slave.py": ["fmu_src/core_slave.py"],
-              "scenarios/master.py": ["scenarios/master.py"],
-              "stepping": ["scenarios/stepping.py", "scenarios/native/stepping.c"]}
+              "scenarios/engine/master.py": ["scenarios/engine/master.py"],
+              "stepping": ["scenarios/engine/stepping.py", "scenarios/engine/native/stepping.c"]}
     out = {}
     for name, paths in groups.items():
         digest = hashlib.sha256()
@@ -184,7 +184,7 @@ def paper_system(stop, echo=print):
     wiring = {(str(c.source), str(c.target)) for c in system.scenario.connections}
     if wiring != PAPER_WIRING or list(system.components) != ["controller", "plant", "reference"] \
             or system.experiment.ordering != "gauss-seidel" or any(c.delay for c in system.scenario.connections):
-        raise SystemExit("scenarios/paper.toml no longer has the wiring this benchmark hard-codes; update it")
+        raise SystemExit("scenarios/bundled/paper.toml no longer has the wiring this benchmark hard-codes; update it")
     return system
 
 
@@ -438,7 +438,7 @@ def run_master(system, dirs, run=RUN, **options):
     to the last, ``setup_*`` the time before the first step (instantiation,
     parameters, initialization), ``teardown_*`` after the last (freeing the
     instances). ``stamps`` holds ``(steps done, cpu time)`` at every callback.
-    ``options`` go to :class:`scenarios.master.Master` (``native_loop``).
+    ``options`` go to :class:`scenarios.engine.master.Master` (``native_loop``).
     """
     n = system.experiment.n_steps
     stamps = []
@@ -880,7 +880,7 @@ def variants(system, dirs, repeat):
 def cli_run(stop):
     """``servo-cosim run paper`` (no plots) in a subprocess: wall time and the jobs line it prints."""
     with tempfile.TemporaryDirectory(prefix="speed-cli-") as out:
-        command = [sys.executable, "-m", "scenarios.cli", "run", "paper", "--no-plots", "--out", out]
+        command = [sys.executable, "-m", "scenarios.cli.main", "run", "paper", "--no-plots", "--out", out]
         if stop is not None:
             command += ["--stop-time", str(stop)]
         clock = Clock()
@@ -1159,7 +1159,7 @@ def print_profile(p, label, counts=None):
     row("Python loop bookkeeping: gather, status checks, snapshot row, the loop",
         lambda L: L["python_loop"] - L["fmi_calls"])
     row("= the master's Python loop", "python_loop", 0)
-    print("  the C loop (the default, scenarios/native/stepping.c):")
+    print("  the C loop (the default, scenarios/engine/native/stepping.c):")
     row("pythonfmu's C++ layer, native layer, C loop (8 calls, no ctypes)", lambda L: L["c_loop"] - L["slaves"])
     row("= (a) the master's C loop", "c_loop", 0)
     row("instantiate, initialize, free (once per run; spread over the cut)",

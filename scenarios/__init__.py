@@ -1,20 +1,20 @@
 """Co-simulation master, scenario files and the ``servo-cosim`` command line.
 
-A *scenario* (a TOML file, :mod:`scenarios.scenario`) names the FMUs of a
+A *scenario* (a TOML file, :mod:`scenarios.spec.scenario`) names the FMUs of a
 co-simulation, wires their outputs to inputs, fixes the experiment (start,
 stop, communication step, ordering), the recorded variables, the metrics and
-a list of *runs* that vary parameters. The *master* (:mod:`scenarios.master`)
-steps one run on fmpy's ``FMU2Slave``; :mod:`scenarios.runner` runs every run
+a list of *runs* that vary parameters. The *master* (:mod:`scenarios.engine.master`)
+steps one run on fmpy's ``FMU2Slave``; :mod:`scenarios.workflows.run` runs every run
 of a scenario (in parallel processes when it can), writes one CSV per run and
-``summary.json``; :mod:`scenarios.metrics` and :mod:`scenarios.plots`
-summarize; :mod:`scenarios.cli` is the command line.
+``summary.json``; :mod:`scenarios.output.metrics` and :mod:`scenarios.output.plots`
+summarize; :mod:`scenarios.cli.main` is the command line.
 
 The bundled scenarios are the ``*.toml`` files beside this module.
 """
 from pathlib import Path
 
 #: Folder of the bundled scenario files (``paper.toml`` ...) and their reference results.
-BUNDLED_DIR = Path(__file__).resolve().parent
+BUNDLED_DIR = Path(__file__).resolve().parent / "bundled"
 
 
 def bundled_scenarios():

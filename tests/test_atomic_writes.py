@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from scenarios import results
-from scenarios.results import CsvWriter, atomic_write, read_csv, save_figure, write_csv, write_summary
+from scenarios.output import results
+from scenarios.output.results import CsvWriter, atomic_write, read_csv, save_figure, write_csv, write_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -177,7 +177,7 @@ def test_an_interrupted_fmu_build_keeps_the_previous_fmu(tmp_path):
 
 
 def test_every_output_file_goes_through_the_helper():
-    """No module of scenarios/ writes a file but through scenarios.results (atomic_write, save_figure, CsvWriter)."""
+    """No module of scenarios/ writes a file but through scenarios.output.results (atomic_write, save_figure, CsvWriter)."""
     raw = re.compile(r"\.savefig\(|\.write_text\(|\.write_bytes\(|open\([^)]*[\"'][wa]b?[\"']")
     offenders = []
     for path in sorted((ROOT / "scenarios").glob("*.py")):

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from scenarios import bundled_scenarios
-from scenarios.cli import main
-from scenarios.progress import ProgressBar
-from scenarios.results import read_csv
+from scenarios.cli.main import main
+from scenarios.output.progress import ProgressBar
+from scenarios.output.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -110,7 +110,7 @@ def test_ctrl_c_stops_parallel_workers(toy_scenario, tmp_path):
     out = tmp_path / "out"
     path = toy_scenario(stop=6000.0)  # 600 000 steps: still running when Ctrl-C comes 2 s after the first line
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    process = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", str(path), "--out", str(out),
+    process = subprocess.Popen([sys.executable, "-m", "scenarios.cli.main", "run", str(path), "--out", str(out),
                                 "--jobs", "2", "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env=env, start_new_session=True)
     try:

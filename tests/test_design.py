@@ -10,7 +10,7 @@ import pytest
 from controller import error_poles
 from controller.parameters import DEFAULT_RULE_GAIN
 from scenarios import BUNDLED_DIR
-from scenarios.design import (PAPER_SIGN_GAIN, DesignSettings, check_schedule, choose_schedule, error_poles_grid,
+from scenarios.workflows.design import (PAPER_SIGN_GAIN, DesignSettings, check_schedule, choose_schedule, error_poles_grid,
                               main, model_from_file, paper_rms, pole_measures, sampled_check,
                               stability_boundary)
 from controller.parameter_file import load_parameter_file, read_parameter_file

@@ -14,11 +14,11 @@ import pytest
 
 from plant import JointParameters
 from scenarios import BUNDLED_DIR
-from scenarios.fmus import load_system
+from scenarios.engine.fmus import load_system
 from controller.parameter_file import load_parameter_file, read_parameter_file
-from scenarios.identify import ENCODER_20_BIT, Rig, Settings, fit_presliding, fit_stribeck, identify, main, run_stribeck
-from scenarios.master import simulate
-from scenarios.scenario import load
+from scenarios.workflows.identify import ENCODER_20_BIT, Rig, Settings, fit_presliding, fit_stribeck, identify, main, run_stribeck
+from scenarios.engine.master import simulate
+from scenarios.spec.scenario import load
 
 PLANT = JointParameters()
 COMMITTED = BUNDLED_DIR / "parameters" / "identified_default.toml"

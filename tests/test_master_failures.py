@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from scenarios.fmus import Unpacked, load_system
-from scenarios.master import Master, simulate
-from scenarios.runner import run_scenario
-from scenarios.scenario import load
+from scenarios.engine.fmus import Unpacked, load_system
+from scenarios.engine.master import Master, simulate
+from scenarios.workflows.run import run_scenario
+from scenarios.spec.scenario import load
 
 
 def failing_system(toy_scenario, mode, time=0.3):

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from plant import LOCAL_TS, JointParameters
-from scenarios.fmus import load_system
-from scenarios.master import simulate
-from scenarios.scenario import load
+from scenarios.engine.fmus import load_system
+from scenarios.engine.master import simulate
+from scenarios.spec.scenario import load
 
 
 def matched_model_error(step, stop=2.0):

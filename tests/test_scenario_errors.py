@@ -11,9 +11,9 @@ import sys
 
 import pytest
 
-from scenarios.cli import main
-from scenarios.fmus import load_system
-from scenarios.scenario import ScenarioError, load
+from scenarios.cli.main import main
+from scenarios.engine.fmus import load_system
+from scenarios.spec.scenario import ScenarioError, load
 from scenarios import BUNDLED_DIR, bundled_scenarios
 
 # (replace this, with that) in the toy scenario -> fragments the message must contain
@@ -448,11 +448,11 @@ def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
 
 @pytest.mark.parametrize("command", [["run"], ["export-ssp", "--out", "x.ssp"]])
 def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, capsys, command, tmp_path):
-    import scenarios.fmus
+    import scenarios.cli.main
 
     def broken_build(*args, **kwargs):
         raise RuntimeError("gcc: command not found")
-    monkeypatch.setattr(scenarios.fmus, "load_system", broken_build)
+    monkeypatch.setattr(scenarios.cli.main, "load_system", broken_build)
     argv = [command[0], str(toy_scenario())] + command[1:]
     argv = [a if a != "x.ssp" else str(tmp_path / "x.ssp") for a in argv]
     if command[0] == "run":

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 from scenarios import bundled_scenarios
-from scenarios.fmus import Unpacked, load_system
-from scenarios.master import simulate
-from scenarios.metrics import run_metrics
-from scenarios.scenario import VariableRef, load
+from scenarios.engine.fmus import Unpacked, load_system
+from scenarios.engine.master import simulate
+from scenarios.output.metrics import run_metrics
+from scenarios.spec.scenario import VariableRef, load
 
 
 @pytest.fixture(scope="module")

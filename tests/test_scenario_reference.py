@@ -1,14 +1,14 @@
 """Each bundled scenario reproduces its committed reference result scenarios/<name>_ref.csv.
 
 Regenerate them (on purpose, after a change meant to alter results) with
-``python -m scenarios.make_reference``.
+``python -m scenarios.workflows.reference``.
 """
 import numpy as np
 import pytest
 
 from scenarios import bundled_scenarios
-from scenarios.make_reference import WINDOWS, reference_path, reference_result
-from scenarios.results import read_csv
+from scenarios.workflows.reference import WINDOWS, reference_path, reference_result
+from scenarios.output.results import read_csv
 
 
 def test_every_bundled_scenario_has_a_reference_window():

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from scenarios import BUNDLED_DIR
-from scenarios.cli import main
-from scenarios.fmus import load_system
-from scenarios.master import simulate
-from scenarios.scenario import VariableRef, load
-from scenarios.ssp import NAMESPACES, OSP_ANNOTATION_TYPE, SSD_NAME, caveats, export_ssp
+from scenarios.cli.main import main
+from scenarios.engine.fmus import load_system
+from scenarios.engine.master import simulate
+from scenarios.spec.scenario import VariableRef, load
+from scenarios.output.ssp import NAMESPACES, OSP_ANNOTATION_TYPE, SSD_NAME, caveats, export_ssp
 
 SCHEMAS = Path(fmpy.__file__).resolve().parent / "ssp" / "schema"
 HOST = Path(__file__).resolve().parent / "libcosim_host.py"
@@ -217,7 +217,7 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     t_k+1 - t_k, which is not 0.001 s in the last bit at most steps. The paper
     loop amplifies that round-off to about 1.5e-6 rad at the slow velocity
     reversal near t = 3.5 s, so the master runs with clock = "nanoseconds",
-    libcosim's time base (scenarios/master.py, Clock).
+    libcosim's time base (scenarios/engine/master.py, Clock).
     """
     pytest.importorskip("libcosimpy", reason="libcosimpy (the libcosim cross-check) is not installed: "
                                              "pip install -e \".[test]\" on linux x86_64 or win64")

@@ -1,4 +1,4 @@
-"""The master's C stepping loop (scenarios/native/stepping.c): same results as the Python loop.
+"""The master's C stepping loop (scenarios/engine/native/stepping.c): same results as the Python loop.
 
 Every case runs the same run twice, with the C loop and with the Python
 loop (``Master(..., native_loop=False)``), and compares the recorded rows and
@@ -13,11 +13,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from scenarios import master as master_module
-from scenarios import stepping
-from scenarios.fmus import Unpacked, load_system
-from scenarios.master import Master
-from scenarios.scenario import load
+from scenarios.engine import master as master_module
+from scenarios.engine import stepping
+from scenarios.engine.fmus import Unpacked, load_system
+from scenarios.engine.master import Master
+from scenarios.spec.scenario import load
 
 if shutil.which("gcc") is None:
     pytest.skip("gcc not found on the PATH: the C stepping loop cannot be built", allow_module_level=True)

@@ -12,8 +12,15 @@ import sys
 import time
 import traceback
 
-from . import bundled_scenarios, design, identify
-from .scenario import CLOCKS, ORDERINGS, ScenarioError, _closest, load
+import build_fmus
+from scenarios import bundled_scenarios
+from scenarios.engine import stepping
+from scenarios.engine.fmus import load_system
+from scenarios.output.results import check_output_folder
+from scenarios.output.ssp import caveats, check_request, export_ssp
+from scenarios.spec.scenario import CLOCKS, ORDERINGS, ScenarioError, _closest, load
+from scenarios.workflows import design, identify
+from scenarios.workflows.run import run_scenario
 
 __all__ = ["main", "console", "format_table"]
 
@@ -96,7 +103,6 @@ def _positive_int(text):
 
 
 def _build(args):
-    import build_fmus
     dest = Path(args.dest) if args.dest else build_fmus.DIST
     unknown = [n for n in args.names if n not in build_fmus.FMUS]
     if unknown:
@@ -104,6 +110,8 @@ def _build(args):
                                         f"choose from {', '.join(build_fmus.FMUS)}")
     try:
         built = build_fmus.build(args.names or None, dest)
+        if dest.resolve() == Path(build_fmus.DIST).resolve():
+            stepping.build()  # the master's C stepping loop lives in dist/ too
     except build_fmus.NativeLayerError as error:  # e.g. no gcc: the message names the fix
         print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
         return EXIT_FAILED
@@ -182,9 +190,6 @@ def _failure_lines(outcome, path):
 
 
 def _run(args):
-    from .results import check_output_folder
-    from .runner import run_scenario
-
     started = time.perf_counter()
     scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock)
     runs = _selected_runs(scenario, args.runs)
@@ -222,7 +227,6 @@ class _BuildFailed(Exception):
 
 def _bound_system(scenario, args):
     """The scenario bound to its FMUs (``--fmu-dir``), building stale servo-cosim FMUs first."""
-    from .fmus import load_system
     try:
         return load_system(scenario, fmu_dir=args.fmu_dir, echo=print)
     except ScenarioError:
@@ -235,8 +239,6 @@ def _bound_system(scenario, args):
 
 
 def _export_ssp(args):
-    from .ssp import caveats, check_request, export_ssp
-
     scenario = load(args.scenario)
     run = check_request(scenario, args.run, args.out)  # before any FMU is built
     system = _bound_system(scenario, args)

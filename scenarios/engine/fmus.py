@@ -18,20 +18,17 @@ import tempfile
 
 from fmpy import extract, platform, read_model_description, supported_platforms
 
-from .scenario import ScenarioError, _closest, bind
+import build_fmus
+from scenarios.engine import stepping
+
+from scenarios.spec.scenario import ScenarioError, _closest, bind
 
 __all__ = ["known_fmus", "locate", "load_system", "read_fmu", "Unpacked"]
 
 
-def _build_fmus():
-    """The ``build_fmus`` module (a top-level module of this project)."""
-    import build_fmus
-    return build_fmus
-
-
 def known_fmus():
     """Model identifiers of the servo-cosim FMUs (``FrictionJoint`` ...)."""
-    return list(_build_fmus().FMUS)
+    return list(build_fmus.FMUS)
 
 
 def locate(scenario, fmu_dir=None, build=True, echo=None):
@@ -39,14 +36,14 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
 
     Parameters
     ----------
-    scenario : scenarios.scenario.Scenario
+    scenario : scenarios.spec.scenario.Scenario
     fmu_dir : str or pathlib.Path, optional
         Folder of ready-built servo-cosim FMUs, used as they are; default
         ``build_fmus.DIST`` (``dist/``).
     build : bool
         Build a servo-cosim FMU of ``dist/`` that is missing or older than
         its sources (never one of ``fmu_dir``), and the master's C stepping
-        loop (:mod:`scenarios.stepping`) when it is missing or stale.
+        loop (:mod:`scenarios.engine.stepping`) when it is missing or stale.
     echo : callable, optional
         Receives one line per FMU built (and one when the stepping loop
         could not be built).
@@ -61,7 +58,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     ScenarioError
         A missing ``.fmu`` file or an unknown FMU name.
     """
-    builder = _build_fmus()
+    builder = build_fmus
     dest = Path(fmu_dir) if fmu_dir is not None else builder.DIST
     build = build and fmu_dir is None  # a folder the user names holds FMUs they built: leave it alone
     if fmu_dir is not None and not dest.is_dir():
@@ -96,7 +93,6 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")
         builder.build(stale, dest)
     if build:
-        from . import stepping
         stepping.ensure_built(echo)  # the master's C loop; without it runs step in Python
     return paths
 
@@ -106,7 +102,7 @@ def load_system(scenario, fmu_dir=None, build=True, echo=None):
 
     Returns
     -------
-    scenarios.scenario.System
+    scenarios.spec.scenario.System
     """
     paths = locate(scenario, fmu_dir, build, echo)
     descriptions = {name: read_fmu(path, scenario.path, f"components.{name}.fmu") for name, path in paths.items()}

@@ -48,7 +48,7 @@ anyway); any other FMU's are called through a ``ctypes.CDLL`` view, which
 releases it (:func:`_keeps_gil`). All values live in one ctypes array
 (``store``): ``fmi2GetReal`` writes a component's outputs into its slice, a
 gather copies sources into input slices, and ``fmi2SetReal`` reads them from
-there. A chunk of steps is one call of the C loop of :mod:`scenarios.stepping`
+there. A chunk of steps is one call of the C loop of :mod:`scenarios.engine.stepping`
 when its library is built (the same steps on the same memory, bit-identical
 results), else the Python loops below. Recording copies the whole store
 after each step into a buffer of one chunk of steps; once per chunk the
@@ -72,9 +72,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from . import stepping
-from .fmus import Unpacked
-from .scenario import CLOCKS, VariableRef, whole_nanoseconds
+from scenarios.engine import stepping
+from scenarios.engine.fmus import Unpacked
+from scenarios.spec.scenario import CLOCKS, VariableRef, whole_nanoseconds
 
 __all__ = ["STATUS_NAMES", "CLOCKS", "RunResult", "Master", "simulate", "whole_nanoseconds",
            "communication_grid"]
@@ -132,7 +132,7 @@ def communication_grid(experiment, clock="seconds"):
 
     Parameters
     ----------
-    experiment : scenarios.scenario.Experiment
+    experiment : scenarios.spec.scenario.Experiment
     clock : str
         ``"seconds"``: ``t_k = start + k h``, every step ``h``.
         ``"nanoseconds"``: libcosim's ``t_k = (start_ns + k h_ns) / 1e9`` and
@@ -204,7 +204,7 @@ class RunResult:
         (instantiation, initialization, parameter values, initial outputs),
         ``"step"`` while stepping; ``""`` when it did not fail.
     stepping : str
-        The loop that stepped the run: ``"C"`` (:mod:`scenarios.stepping`)
+        The loop that stepped the run: ``"C"`` (:mod:`scenarios.engine.stepping`)
         or ``"Python"``; the results are the same.
     """
 
@@ -322,12 +322,12 @@ class Master:
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
         The scenario bound to its FMUs.
     run : str
         Name of the run (selects its parameter values).
     unzip_dirs : dict
-        FMU path -> folder where it is extracted (:class:`scenarios.fmus.Unpacked`).
+        FMU path -> folder where it is extracted (:class:`scenarios.engine.fmus.Unpacked`).
     forward : callable, optional
         Receives each FMU log line at or above ``forward_level`` (default: none).
     forward_level : int
@@ -337,7 +337,7 @@ class Master:
         are computed (see the module doc); ``"nanoseconds"`` reproduces libcosim.
         Default: the scenario's ``experiment.clock``.
     native_loop : bool
-        Step with the C loop of :mod:`scenarios.stepping` when its library is
+        Step with the C loop of :mod:`scenarios.engine.stepping` when its library is
         built and every FMI function in the plan is the FMU's own C function;
         False always steps in Python. Both give the same results.
 
@@ -809,11 +809,11 @@ def simulate(system, run=None, unzip_dirs=None, **options):
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
     run : str, optional
         Run name; default the scenario's principal run.
     unzip_dirs : dict, optional
-        From :class:`scenarios.fmus.Unpacked`; default extract to a temporary folder.
+        From :class:`scenarios.engine.fmus.Unpacked`; default extract to a temporary folder.
     **options
         Passed to :class:`Master` (``forward``, ``forward_level``, ``clock``).
 

@@ -1,6 +1,6 @@
-"""The master's stepping loop in C (``scenarios/native/stepping.c``): build, load, drive.
+"""The master's stepping loop in C (``scenarios/engine/native/stepping.c``): build, load, drive.
 
-The master (:mod:`scenarios.master`) steps a chunk of communication points
+The master (:mod:`scenarios.engine.master`) steps a chunk of communication points
 per call of ``servo_step`` when this library is there, and in Python
 otherwise; both run the same steps on the same memory and give bit-identical
 results. The C loop saves the Python work around the FMI calls of every step
@@ -23,6 +23,9 @@ import subprocess
 import tempfile
 
 import numpy as np
+
+import build_fmus
+from fmu_src.native_layer import NativeLayerError, find_compiler
 
 __all__ = ["SOURCE", "library_path", "is_stale", "build", "ensure_built", "load", "NativeLoop"]
 
@@ -56,7 +59,6 @@ class _Failure(ctypes.Structure):
 
 def library_path():
     """Where the library is built: ``dist/libservo_stepping.so`` of the project (``build_fmus.DIST``)."""
-    import build_fmus
     return Path(build_fmus.DIST) / "libservo_stepping.so"
 
 
@@ -81,7 +83,6 @@ def build(path=None, cc=None):
     fmu_src.native_layer.NativeLayerError
         No C compiler, or the compilation failed (the message names the fix).
     """
-    from fmu_src.native_layer import NativeLayerError, find_compiler
     path = Path(path) if path is not None else library_path()
     path.parent.mkdir(parents=True, exist_ok=True)
     compiler = find_compiler(cc)
@@ -115,7 +116,6 @@ def ensure_built(echo=None):
     bool
         True when an up-to-date library is there.
     """
-    from fmu_src.native_layer import NativeLayerError
     path = library_path()
     if not is_stale(path):
         return True
@@ -178,11 +178,11 @@ class NativeLoop:
 
     Parameters
     ----------
-    master : scenarios.master.Master
+    master : scenarios.engine.master.Master
         Laid out and planned (``store``, ``position``, ``inputs``, ``order``,
         ``times``, ``steps``), its delay lines filled with their initial values.
     plan : list of tuple
-        :meth:`scenarios.master.Master._plan`.
+        :meth:`scenarios.engine.master.Master._plan`.
     function : ctypes function
         ``servo_step`` from :func:`load`.
 

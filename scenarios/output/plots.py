@@ -10,8 +10,8 @@ import matplotlib
 matplotlib.use("Agg")  # files only, no display needed
 import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
 
-from .metrics import tracking_error  # noqa: E402
-from .results import save_figure  # noqa: E402
+from scenarios.output.metrics import tracking_error  # noqa: E402
+from scenarios.output.results import save_figure  # noqa: E402
 
 __all__ = ["write_figures", "plot_run", "plot_comparison"]
 

@@ -22,6 +22,9 @@ import tempfile
 
 import numpy as np
 
+from build_fmus import PLAIN_FILE_MODE
+from scenarios.spec.scenario import ScenarioError
+
 __all__ = ["check_output_folder", "atomic_write", "save_figure", "CsvWriter", "write_csv", "read_csv",
            "write_summary"]
 
@@ -40,11 +43,10 @@ def check_output_folder(path, option="--out"):
 
     Raises
     ------
-    scenarios.scenario.ScenarioError
+    scenarios.spec.scenario.ScenarioError
         ``path`` is a file, lies under a file, or its nearest existing
         folder is not writable.
     """
-    from .scenario import ScenarioError
 
     path = Path(path)
     existing = path
@@ -58,15 +60,6 @@ def check_output_folder(path, option="--out"):
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ScenarioError(None, option, f"cannot write in {existing} (permission denied); "
                                           f"give a folder you can write to")
-
-
-def _umask():
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-PLAIN_FILE_MODE = 0o666 & ~_umask()  # what a plain open() gives a new file (mkstemp's are private)
 
 
 def _temporary(path, binary):

@@ -39,7 +39,7 @@ given scenario; the connection's ``description`` attribute in the SSD records
 the delay it lost.
 
 libcosim also keeps time on an integer nanosecond clock, and doStep gets
-``t_k+1 - t_k``, not ``h`` (see :mod:`scenarios.master`, Clock). The master
+``t_k+1 - t_k``, not ``h`` (see :mod:`scenarios.engine.master`, Clock). The master
 with ``ordering = "jacobi"`` and ``clock="nanoseconds"`` reproduces a libcosim
 run of the package bit for bit; with its default clock the two differ by
 round-off, which the paper loop amplifies to about 1e-6 rad at slow velocity
@@ -53,9 +53,9 @@ import zipfile
 
 from fmpy import read_model_description
 
-from .master import whole_nanoseconds
-from .results import atomic_write
-from .scenario import ScenarioError, _closest
+from scenarios.engine.master import whole_nanoseconds
+from scenarios.output.results import atomic_write
+from scenarios.spec.scenario import ScenarioError, _closest
 
 __all__ = ["NAMESPACES", "OSP_ANNOTATION_TYPE", "SSD_NAME", "SspLayout", "check_request", "layout", "caveats",
            "system_structure", "parameter_set", "export_ssp"]
@@ -112,7 +112,7 @@ def check_request(scenario, run, out):
 
     Parameters
     ----------
-    scenario : scenarios.scenario.Scenario
+    scenario : scenarios.spec.scenario.Scenario
     run : str or None
         Run name; None means the principal run.
     out : str or pathlib.Path
@@ -167,7 +167,7 @@ def caveats(system):
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
 
     Returns
     -------
@@ -210,7 +210,7 @@ def system_structure(system, run, layout_):
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
     run : str
         Run name (its description goes into the system's description).
     layout_ : SspLayout
@@ -289,7 +289,7 @@ def parameter_set(system, run, component):
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
     run : str
         Run name; it is also the parameter set's name.
     component : str
@@ -338,8 +338,8 @@ def export_ssp(system, out, run=None):
 
     Parameters
     ----------
-    system : scenarios.scenario.System
-        The scenario bound to its FMUs (:func:`scenarios.fmus.load_system`).
+    system : scenarios.spec.scenario.System
+        The scenario bound to its FMUs (:func:`scenarios.engine.fmus.load_system`).
     out : str or pathlib.Path
         The ``.ssp`` file to write; its folder is created when missing.
     run : str, optional

@@ -68,7 +68,7 @@ import tomllib
 
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file
 
-from . import BUNDLED_DIR, bundled_scenarios
+from scenarios import BUNDLED_DIR, bundled_scenarios
 
 __all__ = [
     "ORDERINGS",
@@ -91,7 +91,7 @@ __all__ = [
 ]
 
 ORDERINGS = ("gauss-seidel", "jacobi")
-#: The master's clocks (see scenarios/master.py): floating-point seconds, or libcosim's nanoseconds.
+#: The master's clocks (see scenarios/engine/master.py): floating-point seconds, or libcosim's nanoseconds.
 CLOCKS = ("seconds", "nanoseconds")
 
 TOP_KEYS = {
@@ -101,7 +101,7 @@ TOP_KEYS = {
     "components": "tables [components.NAME] with fmu and parameters",
     "connections": 'an array of tables [[connections]] with from = "comp.output", to = "comp.input"',
     "record": "a table [record] with variables and decimation",
-    "metrics": "a table [metrics] (see scenarios/scenario.py)",
+    "metrics": "a table [metrics] (see scenarios/spec/scenario.py)",
     "runs": 'an array of tables [[runs]] with name, description, parameters',
 }
 EXPERIMENT_KEYS = {
@@ -529,8 +529,6 @@ def _components(check, table):
 
 def _parameter_file(check, relative, key):
     """Values of an identified/designed parameter file, by FMI name (arrays expanded), and their origins."""
-    from . import BUNDLED_DIR
-
     relative = check.string(relative, key, COMPONENT_KEYS["parameters_file"])
     base = Path(check.path).parent if check.path is not None else Path.cwd()
     path = base / relative

@@ -89,9 +89,12 @@ from controller.stability import error_dynamics_matrix, schedule_report
 
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 
-from .identify import CONTROLLER_COMMENTS, write_parameter_file
-from .results import check_output_folder, save_figure
-from .scenario import ScenarioError
+from scenarios.engine.fmus import load_system
+from scenarios.engine.master import simulate
+from scenarios.output.metrics import run_metrics
+from scenarios.output.results import check_output_folder, save_figure
+from scenarios.spec.scenario import ScenarioError, load
+from scenarios.workflows.identify import CONTROLLER_COMMENTS, write_parameter_file
 
 __all__ = [
     "PAPER_SIGN_GAIN",
@@ -775,9 +778,6 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
 
-    from .fmus import load_system
-    from .scenario import load
-
     load_system(load("paper", stop=stop))  # build stale FMUs once, in this process
     base = {k: v for k, v in parameter_values.items() if not k.startswith("rule_gain[")}
     tasks = [(label, base, list(gains), stop) for label, gains in schedules.items()]
@@ -791,11 +791,6 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
 
 def _paper_task(task):
     label, values, gains, stop = task
-    from .fmus import load_system
-    from .master import simulate
-    from .metrics import run_metrics
-    from .scenario import load
-
     scenario = load("paper", stop=stop)
     parameters = scenario.components["controller"].parameters
     parameters.update(values)
@@ -1000,7 +995,7 @@ def run(args):
 
 
 def main(argv=None):
-    """``python -m scenarios.design``: the same as ``servo-cosim design``."""
+    """``python -m scenarios.workflows.design``: the same as ``servo-cosim design``."""
     parser = argparse.ArgumentParser(prog="servo-cosim design", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return run(parser.parse_args(argv))

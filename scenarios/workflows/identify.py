@@ -97,7 +97,10 @@ from controller.trajectory import MAX_SEGMENTS
 
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file
 
-from .results import atomic_write, check_output_folder, save_figure
+from scenarios.output.results import atomic_write, check_output_folder, save_figure
+from scenarios.engine.fmus import Unpacked, load_system, locate, read_fmu
+from scenarios.engine.master import Master
+from scenarios.spec.scenario import Component, Connection, Experiment, Run, Scenario, ScenarioError, VariableRef
 
 __all__ = [
     "DEFAULT_SLOW_VELOCITIES",
@@ -298,16 +301,12 @@ class Rig:
 
         Raises
         ------
-        scenarios.scenario.ScenarioError
+        scenarios.spec.scenario.ScenarioError
             The FMU lacks a variable, a value has the wrong type, or the FMU
             rejected its set-up (before the first step).
         RuntimeError
             The co-simulation failed while stepping (the message names the FMU and time).
         """
-        from .fmus import Unpacked, load_system
-        from .master import Master
-        from .scenario import Component, Connection, Experiment, Run, Scenario, ScenarioError, VariableRef
-
         def ref(text):
             component, _, variable = text.partition(".")
             return VariableRef(component, variable)
@@ -341,9 +340,6 @@ class Rig:
     def describe_plant(self):
         """Read the plant FMU's variables (names -> causality); sets ``plant_fmu_path``."""
         if self.plant_variables is None:
-            from .fmus import locate, read_fmu
-            from .scenario import Component, Experiment, Run, Scenario
-
             scenario = Scenario("identify", Path.cwd() / "identify.toml", "", Experiment(0.0, 1.0, 1.0),
                                 {"plant": Component("plant", self.plant, {})}, [], [], 1, None,
                                 [Run("experiment")], "experiment")
@@ -1167,8 +1163,6 @@ def add_arguments(parser):
 
 def run(args):
     """Run ``servo-cosim identify``; returns the exit status (0 ok, 1 simulation failed, 2 usage error)."""
-    from .scenario import ScenarioError
-
     plant_parameters = dict(args.plant_param)
     if args.encoder_bits is not None:
         if not 1 <= args.encoder_bits <= 40:
@@ -1234,7 +1228,7 @@ def summary_text(result):
 
 
 def main(argv=None):
-    """``python -m scenarios.identify``: the same as ``servo-cosim identify``."""
+    """``python -m scenarios.workflows.identify``: the same as ``servo-cosim identify``."""
     parser = argparse.ArgumentParser(prog="servo-cosim identify", description=__doc__.splitlines()[0])
     add_arguments(parser)
     return run(parser.parse_args(argv))

@@ -2,8 +2,8 @@
 
 Usage (from the project root, after a change that is meant to alter results)::
 
-    python -m scenarios.make_reference            # every bundled scenario
-    python -m scenarios.make_reference paper step
+    python -m scenarios.workflows.reference            # every bundled scenario
+    python -m scenarios.workflows.reference paper step
 
 Each reference is the principal run of a bundled scenario over a short window
 (:data:`WINDOWS`: stop time and decimation), stepped by the master with the
@@ -12,11 +12,11 @@ runs the same window and compares.
 """
 import argparse
 
-from . import BUNDLED_DIR, bundled_scenarios
-from .fmus import load_system
-from .master import simulate
-from .results import write_csv
-from .scenario import load
+from scenarios import BUNDLED_DIR, bundled_scenarios
+from scenarios.engine.fmus import load_system
+from scenarios.engine.master import simulate
+from scenarios.output.results import write_csv
+from scenarios.spec.scenario import load
 
 __all__ = ["WINDOWS", "reference_path", "reference_result", "main"]
 
@@ -39,7 +39,7 @@ def reference_result(name):
 
     Returns
     -------
-    scenarios.master.RunResult
+    scenarios.engine.master.RunResult
         Of the principal run, recorded with the window's decimation.
     """
     stop, decimation = WINDOWS[name]

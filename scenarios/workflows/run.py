@@ -1,7 +1,7 @@
 """Run every run of a scenario, in parallel processes when there are several, and write the results.
 
 Output folder: one ``<run>.csv`` per run (plus ``<run>.log`` when its FMUs
-logged anything), ``summary.json`` and the figures of :mod:`scenarios.plots`.
+logged anything), ``summary.json`` and the figures of :mod:`scenarios.output.plots`.
 
 Parallel runs use a ``ProcessPoolExecutor`` with the *spawn* start method:
 each worker process loads its own FMU instances from the folders the parent
@@ -13,7 +13,7 @@ Ctrl-C while runs execute only ever sets that flag (the master polls it every
 500 steps and frees its instances): a KeyboardInterrupt raised inside a
 Python FMU's code would come back as fmi2Fatal and fail the run instead. The
 third Ctrl-C gives up waiting and raises KeyboardInterrupt (for an FMU that
-never returns). A run's CSV is streamed as it runs (:class:`scenarios.results.CsvWriter`);
+never returns). A run's CSV is streamed as it runs (:class:`scenarios.output.results.CsvWriter`);
 ``summary.json`` is written before the runs, marking every run ``"running"``
 and the scenario incomplete, and replaced at the end, so a process that dies
 never leaves the summary of an earlier run of the same folder in place.
@@ -32,12 +32,13 @@ import time
 
 import numpy as np
 
-from .fmus import Unpacked
-from .master import Master, RunResult
-from .metrics import improvement, run_metrics
-from .progress import ProgressBar
-from .results import CsvWriter, atomic_write, write_summary
-from .scenario import ScenarioError
+from scenarios.engine.fmus import Unpacked
+from scenarios.engine.master import Master, RunResult
+from scenarios.output.metrics import improvement, run_metrics
+from scenarios.output.plots import write_figures
+from scenarios.output.progress import ProgressBar
+from scenarios.output.results import CsvWriter, atomic_write, write_summary
+from scenarios.spec.scenario import ScenarioError
 
 __all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode"]
 
@@ -59,7 +60,7 @@ class Outcome:
     summary : dict
         The content of ``summary.json``.
     results : dict
-        Run name -> :class:`scenarios.master.RunResult` (``data`` dropped once written).
+        Run name -> :class:`scenarios.engine.master.RunResult` (``data`` dropped once written).
     out_dir : pathlib.Path
     jobs : int
         Worker processes used (1: the runs ran in this process).
@@ -95,20 +96,20 @@ def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
     run : str
     unzip_dirs : dict
-        From :class:`scenarios.fmus.Unpacked`.
+        From :class:`scenarios.engine.fmus.Unpacked`.
     out_dir : pathlib.Path
     forward_level : int
         Lowest fmi2Status of the FMU log messages printed on stderr; at 1
         and above the Error and Fatal ones are left to the failure message.
     progress, should_stop : callable, optional
-        See :meth:`scenarios.master.Master.run`.
+        See :meth:`scenarios.engine.master.Master.run`.
 
     Returns
     -------
-    scenarios.master.RunResult
+    scenarios.engine.master.RunResult
         With ``data`` set to None (it is in ``<out_dir>/<run>.csv``).
     """
     forward = _stderr_line if forward_level < 1 else _warnings_line
@@ -327,7 +328,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
 
     Parameters
     ----------
-    system : scenarios.scenario.System
+    system : scenarios.spec.scenario.System
     out_dir : str or pathlib.Path
         Created when missing.
     jobs : int, optional
@@ -336,7 +337,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     runs : list of str, optional
         Names of the runs to execute; default all, in file order.
     plots : bool
-        Write the figures of :mod:`scenarios.plots`.
+        Write the figures of :mod:`scenarios.output.plots`.
     forward_level : int
         Lowest fmi2Status of FMU log messages printed on stderr (1 warnings).
     echo : callable, optional
@@ -350,7 +351,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
 
     Raises
     ------
-    scenarios.scenario.ScenarioError
+    scenarios.spec.scenario.ScenarioError
         The recorded values of the runs would not fit in memory (checked
         before anything is written).
     """
@@ -393,7 +394,6 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                       interrupted=any(r.status == "interrupted" for r in results.values()),
                       failed=any(r.status == "failed" for r in results.values()))
     if plots and scenario.metrics is not None:
-        from .plots import write_figures
         outcome.figures = write_figures(system, summary, results, out_dir)
     return outcome
 
