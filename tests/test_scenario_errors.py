@@ -13,7 +13,8 @@ import pytest
 
 from scenarios.cli.main import main
 from scenarios.engine.fmus import load_system
-from scenarios.spec.scenario import ScenarioError, load
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import load
 from scenarios import BUNDLED_DIR, bundled_scenarios
 
 # (replace this, with that) in the toy scenario -> fragments the message must contain

@@ -18,7 +18,9 @@ from scenarios.engine import stepping
 from scenarios.engine.fmus import load_system
 from scenarios.output.results import check_output_folder
 from scenarios.output.ssp import caveats, check_request, export_ssp
-from scenarios.spec.scenario import CLOCKS, ORDERINGS, ScenarioError, _closest, load
+from scenarios.spec.errors import ScenarioError, closest
+from scenarios.spec.clock import CLOCKS
+from scenarios.spec.scenario import ORDERINGS, load
 from scenarios.workflows import design, identify
 from scenarios.workflows.run import run_scenario
 
@@ -106,7 +108,7 @@ def _build(args):
     dest = Path(args.dest) if args.dest else build_fmus.DIST
     unknown = [n for n in args.names if n not in build_fmus.FMUS]
     if unknown:
-        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{_closest(unknown[0], build_fmus.FMUS)}; "
+        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], build_fmus.FMUS)}; "
                                         f"choose from {', '.join(build_fmus.FMUS)}")
     try:
         built = build_fmus.build(args.names or None, dest)
@@ -162,7 +164,7 @@ def _selected_runs(scenario, text):
         raise ScenarioError(scenario.path, "--runs", f"no run name given; runs: {', '.join(known)}")
     for name in runs:
         if name not in known:
-            raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{_closest(name, known)}; "
+            raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{closest(name, known)}; "
                                                          f"runs: {', '.join(known)}")
         if runs.count(name) > 1:
             raise ScenarioError(scenario.path, "--runs", f"'{name}' is listed twice; give each run once")

@@ -21,7 +21,9 @@ from fmpy import extract, platform, read_model_description, supported_platforms
 import build_fmus
 from scenarios.engine import stepping
 
-from scenarios.spec.scenario import ScenarioError, _closest, bind
+from scenarios.spec.bind import bind
+
+from scenarios.spec.errors import ScenarioError, closest
 
 __all__ = ["known_fmus", "locate", "load_system", "read_fmu", "Unpacked"]
 
@@ -86,7 +88,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                                                         f"(run `{fix}`)")
         else:
             raise ScenarioError(scenario.path, key, f"unknown FMU '{component.fmu}'"
-                                                    f"{_closest(component.fmu, builder.FMUS)}; expected one of "
+                                                    f"{closest(component.fmu, builder.FMUS)}; expected one of "
                                                     f"{', '.join(builder.FMUS)} or a path ending in .fmu")
     if stale:
         if echo:
@@ -102,7 +104,7 @@ def load_system(scenario, fmu_dir=None, build=True, echo=None):
 
     Returns
     -------
-    scenarios.spec.scenario.System
+    scenarios.spec.bind.System
     """
     paths = locate(scenario, fmu_dir, build, echo)
     descriptions = {name: read_fmu(path, scenario.path, f"components.{name}.fmu") for name, path in paths.items()}

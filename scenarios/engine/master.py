@@ -74,9 +74,10 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 
 from scenarios.engine import stepping
 from scenarios.engine.fmus import Unpacked
-from scenarios.spec.scenario import CLOCKS, VariableRef, whole_nanoseconds
+from scenarios.spec.clock import CLOCKS, whole_nanoseconds
+from scenarios.spec.scenario import VariableRef
 
-__all__ = ["STATUS_NAMES", "CLOCKS", "RunResult", "Master", "simulate", "whole_nanoseconds",
+__all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate",
            "communication_grid"]
 
 
@@ -322,7 +323,7 @@ class Master:
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
         The scenario bound to its FMUs.
     run : str
         Name of the run (selects its parameter values).
@@ -809,7 +810,7 @@ def simulate(system, run=None, unzip_dirs=None, **options):
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
     run : str, optional
         Run name; default the scenario's principal run.
     unzip_dirs : dict, optional

@@ -23,7 +23,7 @@ import tempfile
 import numpy as np
 
 from build_fmus import PLAIN_FILE_MODE
-from scenarios.spec.scenario import ScenarioError
+from scenarios.spec.errors import ScenarioError
 
 __all__ = ["check_output_folder", "atomic_write", "save_figure", "CsvWriter", "write_csv", "read_csv",
            "write_summary"]
@@ -43,7 +43,7 @@ def check_output_folder(path, option="--out"):
 
     Raises
     ------
-    scenarios.spec.scenario.ScenarioError
+    scenarios.spec.errors.ScenarioError
         ``path`` is a file, lies under a file, or its nearest existing
         folder is not writable.
     """

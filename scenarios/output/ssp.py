@@ -53,9 +53,9 @@ import zipfile
 
 from fmpy import read_model_description
 
-from scenarios.engine.master import whole_nanoseconds
+from scenarios.spec.clock import whole_nanoseconds
 from scenarios.output.results import atomic_write
-from scenarios.spec.scenario import ScenarioError, _closest
+from scenarios.spec.errors import ScenarioError, closest
 
 __all__ = ["NAMESPACES", "OSP_ANNOTATION_TYPE", "SSD_NAME", "SspLayout", "check_request", "layout", "caveats",
            "system_structure", "parameter_set", "export_ssp"]
@@ -131,7 +131,7 @@ def check_request(scenario, run, out):
     run = run or scenario.principal_run
     names = [r.name for r in scenario.runs]
     if run not in names:
-        raise ScenarioError(scenario.path, "--run", f"no run named '{run}'{_closest(run, names)}; "
+        raise ScenarioError(scenario.path, "--run", f"no run named '{run}'{closest(run, names)}; "
                                                     f"runs: {', '.join(names)}")
     out = Path(out)
     if out.suffix != ".ssp":
@@ -167,7 +167,7 @@ def caveats(system):
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
 
     Returns
     -------
@@ -210,7 +210,7 @@ def system_structure(system, run, layout_):
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
     run : str
         Run name (its description goes into the system's description).
     layout_ : SspLayout
@@ -289,7 +289,7 @@ def parameter_set(system, run, component):
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
     run : str
         Run name; it is also the parameter set's name.
     component : str
@@ -338,7 +338,7 @@ def export_ssp(system, out, run=None):
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
         The scenario bound to its FMUs (:func:`scenarios.engine.fmus.load_system`).
     out : str or pathlib.Path
         The ``.ssp`` file to write; its folder is created when missing.

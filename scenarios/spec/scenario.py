@@ -60,7 +60,6 @@ An output may feed an input of its own component: like any connection, the
 input then receives the output as it was before the component's step.
 """
 from dataclasses import dataclass, field
-import difflib
 import math
 from pathlib import Path
 import re
@@ -69,12 +68,11 @@ import tomllib
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file
 
 from scenarios import BUNDLED_DIR, bundled_scenarios
+from scenarios.spec.clock import CLOCKS, whole_nanoseconds
+from scenarios.spec.errors import ScenarioError, closest, kind_of
 
 __all__ = [
     "ORDERINGS",
-    "CLOCKS",
-    "whole_nanoseconds",
-    "ScenarioError",
     "VariableRef",
     "Component",
     "Connection",
@@ -82,17 +80,12 @@ __all__ = [
     "MetricsSpec",
     "Run",
     "Scenario",
-    "Variable",
-    "BoundComponent",
-    "System",
+    "Checker",
     "find_scenario",
     "load",
-    "bind",
 ]
 
 ORDERINGS = ("gauss-seidel", "jacobi")
-#: The master's clocks (see scenarios/engine/master.py): floating-point seconds, or libcosim's nanoseconds.
-CLOCKS = ("seconds", "nanoseconds")
 
 TOP_KEYS = {
     "description": 'a one-line string, e.g. description = "step response"',
@@ -144,43 +137,6 @@ RUN_KEYS = {
 }
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
-
-
-class ScenarioError(Exception):
-    """A scenario that cannot run as written: one line naming the file, the key and the fix.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path or None
-        The scenario file.
-    key : str or None
-        Dotted key of the offending value, e.g. ``"experiment.step"`` or
-        ``"connections[3].to"``.
-    message : str
-        What is wrong and the expected form.
-    """
-
-    def __init__(self, path, key, message):
-        self.path = None if path is None else str(path)
-        self.key = key
-        self.message = message
-        parts = [p for p in (self.path, key) if p]
-        super().__init__(": ".join(parts + [message]))
-
-
-def _closest(word, choices):
-    """`` (did you mean 'x'?)`` for the closest of ``choices``, or ``""``."""
-    choices = list(choices)
-    match = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
-    if not match and len(word) >= 3:  # an abbreviation such as "gauss" for "gauss-seidel"
-        match = [c for c in choices if c.lower().startswith(word.lower())][:1]
-    return f" (did you mean '{match[0]}'?)" if match else ""
-
-
-def _kind(value):
-    """Name of a TOML value's type, as a user would say it."""
-    return {bool: "a boolean", int: "an integer", float: "a number with a decimal point", str: "a string",
-            list: "an array", dict: "a table"}.get(type(value), type(value).__name__)
 
 
 @dataclass(frozen=True)
@@ -285,6 +241,66 @@ class Scenario:
         raise KeyError(name)
 
 
+class Checker:
+    """Type and key checks that raise :class:`ScenarioError` for one file."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def fail(self, key, message):
+        raise ScenarioError(self.path, key, message)
+
+    def table(self, value, key, allowed, required=()):
+        """``value`` must be a table whose keys are all in ``allowed`` (dict key -> form)."""
+        where = key or "top level"
+        if not isinstance(value, dict):
+            self.fail(key, f"expected {allowed.get(key, 'a table')}; got {kind_of(value)}")
+        for name in value:
+            if name not in allowed:
+                dotted = f"{key}.{name}" if key else name
+                self.fail(dotted, f"unknown key '{name}' in {where}{closest(name, allowed)}; "
+                                  f"allowed keys: {', '.join(allowed)}")
+        for name in required:
+            if name not in value:
+                dotted = f"{key}.{name}" if key else name
+                self.fail(dotted, f"missing; expected {allowed[name]}")
+        return value
+
+    def number(self, value, key, form):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self.fail(key, f"expected {form}; got {value!r} ({kind_of(value)})")
+        if not math.isfinite(value):
+            self.fail(key, f"expected {form}; got {value!r}, which is not a finite number")
+        return float(value)
+
+    def integer(self, value, key, form, minimum):
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            self.fail(key, f"expected {form}; got {value!r} ({kind_of(value)})")
+        return value
+
+    def string(self, value, key, form):
+        if not isinstance(value, str):
+            self.fail(key, f"expected {form}; got {value!r} ({kind_of(value)})")
+        return value
+
+    def name(self, value, key, form):
+        self.string(value, key, form)
+        if not _NAME.match(value):
+            self.fail(key, f"'{value}' is not a valid name; use letters, digits, _ and - (expected {form})")
+        return value
+
+    def ref(self, value, key, form, components):
+        """A ``"component.variable"`` string whose component exists (the variable is checked by bind)."""
+        self.string(value, key, form)
+        component, dot, variable = value.partition(".")
+        if not dot or not component or not variable:
+            self.fail(key, f"'{value}' is not of the form component.variable; expected {form}")
+        if component not in components:
+            self.fail(key, f"unknown component '{component}'{closest(component, components)}; "
+                           f"components: {', '.join(components)}")
+        return VariableRef(component, variable)
+
+
 # -- loading ---------------------------------------------------------------------------------------
 
 def find_scenario(source):
@@ -314,68 +330,8 @@ def find_scenario(source):
         return BUNDLED_DIR / f"{source}.toml"
     if path.suffix == ".toml" or len(path.parts) > 1:
         raise ScenarioError(path, None, "no such scenario file (`servo-cosim list` shows the bundled ones)")
-    raise ScenarioError(None, None, f"unknown scenario '{source}'{_closest(str(source), names)}; "
+    raise ScenarioError(None, None, f"unknown scenario '{source}'{closest(str(source), names)}; "
                                     f"bundled scenarios: {', '.join(names)}; or give the path of a .toml file")
-
-
-class _Checker:
-    """Type and key checks that raise :class:`ScenarioError` for one file."""
-
-    def __init__(self, path):
-        self.path = path
-
-    def fail(self, key, message):
-        raise ScenarioError(self.path, key, message)
-
-    def table(self, value, key, allowed, required=()):
-        """``value`` must be a table whose keys are all in ``allowed`` (dict key -> form)."""
-        where = key or "top level"
-        if not isinstance(value, dict):
-            self.fail(key, f"expected {allowed.get(key, 'a table')}; got {_kind(value)}")
-        for name in value:
-            if name not in allowed:
-                dotted = f"{key}.{name}" if key else name
-                self.fail(dotted, f"unknown key '{name}' in {where}{_closest(name, allowed)}; "
-                                  f"allowed keys: {', '.join(allowed)}")
-        for name in required:
-            if name not in value:
-                dotted = f"{key}.{name}" if key else name
-                self.fail(dotted, f"missing; expected {allowed[name]}")
-        return value
-
-    def number(self, value, key, form):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
-        if not math.isfinite(value):
-            self.fail(key, f"expected {form}; got {value!r}, which is not a finite number")
-        return float(value)
-
-    def integer(self, value, key, form, minimum):
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
-        return value
-
-    def string(self, value, key, form):
-        if not isinstance(value, str):
-            self.fail(key, f"expected {form}; got {value!r} ({_kind(value)})")
-        return value
-
-    def name(self, value, key, form):
-        self.string(value, key, form)
-        if not _NAME.match(value):
-            self.fail(key, f"'{value}' is not a valid name; use letters, digits, _ and - (expected {form})")
-        return value
-
-    def ref(self, value, key, form, components):
-        """A ``"component.variable"`` string whose component exists (the variable is checked by bind)."""
-        self.string(value, key, form)
-        component, dot, variable = value.partition(".")
-        if not dot or not component or not variable:
-            self.fail(key, f"'{value}' is not of the form component.variable; expected {form}")
-        if component not in components:
-            self.fail(key, f"unknown component '{component}'{_closest(component, components)}; "
-                           f"components: {', '.join(components)}")
-        return VariableRef(component, variable)
 
 
 def load(source, *, stop=None, step=None, ordering=None, clock=None):
@@ -403,7 +359,7 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
         of the wrong type, an unknown component or run.
     """
     path = find_scenario(source)
-    check = _Checker(path)
+    check = Checker(path)
     try:
         document = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as error:
@@ -422,7 +378,7 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     record_table = check.table(document.get("record", {}), "record", RECORD_KEYS)
     variables = record_table.get("variables", [])
     if not isinstance(variables, list):
-        check.fail("record.variables", f"expected {RECORD_KEYS['variables']}; got {_kind(variables)}")
+        check.fail("record.variables", f"expected {RECORD_KEYS['variables']}; got {kind_of(variables)}")
     record = [check.ref(v, f"record.variables[{i + 1}]", "component.variable", components)
               for i, v in enumerate(variables)]
     if len(set(record)) != len(record):
@@ -437,7 +393,7 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     principal = document.get("principal_run", run_names[0])
     check.string(principal, "principal_run", TOP_KEYS["principal_run"])
     if principal not in run_names:
-        check.fail("principal_run", f"no run named '{principal}'{_closest(principal, run_names)}; "
+        check.fail("principal_run", f"no run named '{principal}'{closest(principal, run_names)}; "
                                     f"runs: {', '.join(run_names)}")
     return Scenario(name=path.stem, path=path, description=description, experiment=experiment,
                     components=components, connections=connections, record=record,
@@ -455,13 +411,13 @@ def _experiment(check, table, stop, step, ordering, clock):
     ordering = check.string(table.get("ordering", "gauss-seidel") if ordering is None else ordering,
                             "experiment.ordering", EXPERIMENT_KEYS["ordering"])
     if ordering not in ORDERINGS:
-        check.fail("experiment.ordering", f"unknown ordering '{ordering}'{_closest(ordering, ORDERINGS)}; "
+        check.fail("experiment.ordering", f"unknown ordering '{ordering}'{closest(ordering, ORDERINGS)}; "
                                           f"expected {EXPERIMENT_KEYS['ordering']}")
     clock_key = "experiment.clock" if clock is None else "experiment.clock (--clock)"
     clock = check.string(table.get("clock", "seconds") if clock is None else clock, clock_key,
                          EXPERIMENT_KEYS["clock"])
     if clock not in CLOCKS:
-        check.fail(clock_key, f"unknown clock '{clock}'{_closest(clock, CLOCKS)}; expected {EXPERIMENT_KEYS['clock']}")
+        check.fail(clock_key, f"unknown clock '{clock}'{closest(clock, CLOCKS)}; expected {EXPERIMENT_KEYS['clock']}")
     if not step > 0.0:
         check.fail(step_key, f"must be > 0 s; got {step!r}")
     if not stop > start:
@@ -479,32 +435,6 @@ def _experiment(check, table, stop, step, ordering, clock):
             except ValueError as error:
                 check.fail(key, str(error))
     return Experiment(start, stop, step, ordering, clock)
-
-
-def whole_nanoseconds(seconds):
-    """``seconds`` [s] as the whole number of nanoseconds libcosim's clock holds.
-
-    libcosim converts a time to nanoseconds by truncating ``seconds * 1e9``
-    and back by dividing by 1e9; a value survives that round trip only if it
-    is a whole number of nanoseconds.
-
-    Returns
-    -------
-    int
-        Nanoseconds.
-
-    Raises
-    ------
-    ValueError
-        ``seconds`` is not a whole number of nanoseconds (the message names
-        the nearest value that is).
-    """
-    nanoseconds = round(seconds * 1e9)
-    if int(seconds * 1e9) != nanoseconds or nanoseconds / 1e9 != seconds:
-        raise ValueError(f"{seconds!r} s is not a whole number of nanoseconds, which libcosim's clock "
-                         f"needs (it would hold {int(seconds * 1e9)} ns); use e.g. {nanoseconds / 1e9!r}")
-    return nanoseconds
-
 
 
 def _components(check, table):
@@ -547,7 +477,7 @@ def _parameter_file(check, relative, key):
 def _values(check, table, key):
     """A table ``{variable: value}``; values are checked against the FMU by :func:`bind`."""
     if not isinstance(table, dict):
-        check.fail(key, f"expected a table of values, e.g. {{ J = 0.001 }}; got {_kind(table)}")
+        check.fail(key, f"expected a table of values, e.g. {{ J = 0.001 }}; got {kind_of(table)}")
     for name, value in table.items():
         if isinstance(value, dict):
             check.fail(f"{key}.{name}", f"expected a value (number, integer, boolean, string or array); "
@@ -558,7 +488,7 @@ def _values(check, table, key):
 
 def _connections(check, entries, components):
     if not isinstance(entries, list):
-        check.fail("connections", f"expected {TOP_KEYS['connections']}; got {_kind(entries)}")
+        check.fail("connections", f"expected {TOP_KEYS['connections']}; got {kind_of(entries)}")
     connections, targets = [], {}
     for i, body in enumerate(entries):
         key = f"connections[{i + 1}]"
@@ -589,17 +519,17 @@ def _runs(check, entries, components):
         description = check.string(body.get("description", ""), f"{key}.description", RUN_KEYS["description"])
         overrides = body.get("parameters", {})
         if not isinstance(overrides, dict):
-            check.fail(f"{key}.parameters", f"expected {RUN_KEYS['parameters']}; got {_kind(overrides)}")
+            check.fail(f"{key}.parameters", f"expected {RUN_KEYS['parameters']}; got {kind_of(overrides)}")
         parameters = {}
         for component, values in overrides.items():
             where = f"{key}.parameters.{component}"
             if component not in components:
-                check.fail(where, f"unknown component '{component}'{_closest(component, components)}; "
+                check.fail(where, f"unknown component '{component}'{closest(component, components)}; "
                                   f"components: {', '.join(components)} (run parameters are written "
                                   f"component.variable = value)")
             if not isinstance(values, dict):
                 check.fail(where, f"expected a table of values, e.g. parameters = {{ {component}.x = 1 }}; "
-                                  f"got {_kind(values)}")
+                                  f"got {kind_of(values)}")
             parameters[component] = _values(check, values, where)
         runs.append(Run(name, description, parameters))
     return runs
@@ -621,244 +551,9 @@ def _metrics(check, table, components, run_names):
     baseline = table.get("baseline", run_names[0])
     check.string(baseline, "metrics.baseline", METRICS_KEYS["baseline"])
     if baseline not in run_names:
-        check.fail("metrics.baseline", f"no run named '{baseline}'{_closest(baseline, run_names)}; "
+        check.fail("metrics.baseline", f"no run named '{baseline}'{closest(baseline, run_names)}; "
                                        f"runs: {', '.join(run_names)}")
     mode = table.get("mode")
     if mode is not None:
         mode = check.ref(mode, "metrics.mode", METRICS_KEYS["mode"], components)
     return MetricsSpec(transient=transient, reversal_velocity=reversal, baseline=baseline, mode=mode, **refs)
-
-
-# -- binding to the FMUs ---------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class Variable:
-    """One FMI scalar variable of a model description (the fields the master needs)."""
-
-    name: str
-    value_reference: int
-    type: str  # "Real", "Integer", "Enumeration", "Boolean", "String"
-    causality: str
-    variability: str
-    start: object = None
-    min: object = None  # declared range, as written in the XML (None: none declared)
-    max: object = None
-
-
-@dataclass
-class BoundComponent:
-    """A component with its FMU file, identifiers and variables."""
-
-    name: str
-    fmu_path: Path
-    model_identifier: str
-    guid: str
-    variables: dict  # name -> Variable
-
-
-@dataclass
-class System:
-    """A scenario bound to its FMUs: everything a master needs, checked, picklable.
-
-    ``values[run_name][component]`` is the list of ``(Variable, value)`` to
-    set in initialization mode for that run, values already converted to the
-    variable's type.
-    """
-
-    scenario: Scenario
-    components: dict  # name -> BoundComponent, in declared order
-    values: dict
-
-    @property
-    def experiment(self):
-        return self.scenario.experiment
-
-    def variable(self, ref):
-        """The :class:`Variable` a :class:`VariableRef` names."""
-        return self.components[ref.component].variables[ref.variable]
-
-    def value(self, run, ref):
-        """The value ``run`` gives a parameter or input: its setting, else the FMU's start value.
-
-        Returns
-        -------
-        float, int, bool, str or None
-            None when neither the scenario nor the model description gives one.
-        """
-        for variable, value in self.values[run][ref.component]:
-            if variable.name == ref.variable:
-                return value
-        variable = self.variable(ref)
-        if variable.start is None:
-            return None
-        # fmpy gives start values as written in the XML: convert to the variable's type
-        if variable.type in ("Integer", "Enumeration"):
-            return int(variable.start)
-        if variable.type == "Real":
-            return float(variable.start)
-        return variable.start
-
-
-def _describe(variable):
-    return f"{variable.causality} {variable.type}"
-
-
-def bind(scenario, fmu_paths, model_descriptions):
-    """Check a scenario against its FMUs' model descriptions.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    fmu_paths : dict
-        Component name -> path of its FMU file.
-    model_descriptions : dict
-        Component name -> ``fmpy.model_description.ModelDescription``.
-
-    Returns
-    -------
-    System
-
-    Raises
-    ------
-    ScenarioError
-        Unknown variable (with the closest names), an output used as an
-        input or the reverse, a connection between different types, a
-        parameter value of the wrong type or outside its declared range (or
-        beyond 32 bits for an Integer), a constant set, a recorded parameter,
-        an FMU that is not for co-simulation.
-    """
-    check = _Checker(scenario.path)
-    components = {}
-    for name, component in scenario.components.items():
-        md = model_descriptions[name]
-        if md.coSimulation is None:
-            check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU (model exchange "
-                                                 f"only); servo-cosim runs FMI 2.0 co-simulation FMUs")
-        variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
-                                      v.min, v.max)
-                     for v in md.modelVariables}
-        components[name] = BoundComponent(name, Path(fmu_paths[name]), md.coSimulation.modelIdentifier,
-                                          md.guid, variables)
-
-    def lookup(ref, key, causalities, role):
-        component = components[ref.component]
-        variable = component.variables.get(ref.variable)
-        if variable is None:
-            names = [v for v, var in component.variables.items() if var.causality in causalities]
-            check.fail(key, f"{component.model_identifier} ('{ref.component}') has no variable "
-                            f"'{ref.variable}'{_closest(ref.variable, names)}; its {role}s: {', '.join(names)}")
-        if variable.causality not in causalities:
-            check.fail(key, f"'{ref}' is {_describe(variable)}; expected {role}")
-        return variable
-
-    connected = {}
-    for connection in scenario.connections:
-        source = lookup(connection.source, f"{connection.key}.from", ("output",), "output")
-        target = lookup(connection.target, f"{connection.key}.to", ("input",), "input")
-        if source.type != "Real" or target.type != "Real":
-            check.fail(connection.key, f"'{connection.source}' ({source.type}) -> '{connection.target}' "
-                                       f"({target.type}): only Real connections are supported")
-        connected[connection.target] = connection.source
-    for i, ref in enumerate(scenario.record):
-        variable = lookup(ref, f"record.variables[{i + 1}]", ("output", "input"), "output or input")
-        if variable.type != "Real":
-            check.fail(f"record.variables[{i + 1}]", f"'{ref}' is {variable.type}; only Real variables "
-                                                     f"can be recorded")
-    if scenario.metrics is not None:
-        for name in ("reference", "position", "reference_velocity"):
-            variable = lookup(getattr(scenario.metrics, name), f"metrics.{name}", ("output",), "output")
-            if variable.type != "Real":
-                check.fail(f"metrics.{name}", f"'{getattr(scenario.metrics, name)}' is {variable.type}; "
-                                              f"expected a Real output")
-        if scenario.metrics.mode is not None:
-            lookup(scenario.metrics.mode, "metrics.mode", ("parameter",), "parameter")
-
-    values = {}
-    for run in scenario.runs:
-        per_component = {}
-        for name, component in components.items():
-            merged = [(f"components.{name}.parameters", scenario.components[name].parameters),
-                      (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {}))]
-            settings = {}
-            origins = scenario.components[name].origins
-            for key, table in merged:
-                for variable_name, value in table.items():
-                    where = origins.get(variable_name) if table is scenario.components[name].parameters else None
-                    for variable, converted in _expand(check, component, variable_name, value,
-                                                       where or f"{key}.{variable_name}", connected):
-                        settings[variable.name] = (variable, converted)
-            per_component[name] = list(settings.values())
-        values[run.name] = per_component
-    return System(scenario, components, values)
-
-
-def _expand(check, component, name, value, key, connected):
-    """``[(Variable, converted value)]`` for one ``name = value`` entry (arrays give several)."""
-    if isinstance(value, list):
-        elements = sorted((int(m.group(1)), v) for v_name, v in component.variables.items()
-                          if (m := re.fullmatch(re.escape(name) + r"\[(\d+)\]", v_name)))
-        if not elements:
-            if name in component.variables:
-                check.fail(key, f"'{name}' is a scalar; expected one value, got an array")
-            _unknown_settable(check, component, name, key)
-        if len(value) != len(elements):
-            check.fail(key, f"'{name}' has {len(elements)} elements ({name}[1]..{name}[{len(elements)}]); "
-                            f"got an array of {len(value)} values")
-        return [(variable, _convert(check, variable, x, f"{key}[{i + 1}]"))
-                for i, ((_, variable), x) in enumerate(zip(elements, value))]
-    variable = component.variables.get(name)
-    if variable is None:
-        _unknown_settable(check, component, name, key)
-    if variable.causality not in ("parameter", "input"):
-        check.fail(key, f"'{component.name}.{name}' is {_describe(variable)}; only parameters and "
-                        f"input start values can be set")
-    if variable.variability == "constant":
-        check.fail(key, f"'{component.name}.{name}' is a constant of the FMU; it cannot be set")
-    if variable.causality == "input" and VariableRef(component.name, name) in connected:
-        check.fail(key, f"input '{component.name}.{name}' is connected to "
-                        f"'{connected[VariableRef(component.name, name)]}'; it cannot also be set")
-    return [(variable, _convert(check, variable, value, key))]
-
-
-def _in_range(check, variable, value, key):
-    """``value``, if inside the range the model description declares for ``variable`` (min, max)."""
-    low = None if variable.min is None else float(variable.min)
-    high = None if variable.max is None else float(variable.max)
-    if (low is not None and value < low) or (high is not None and value > high):
-        declared = f"{variable.min if low is not None else '-inf'}..{variable.max if high is not None else 'inf'}"
-        check.fail(key, f"{value!r} is outside the range the FMU declares for '{variable.name}': {declared}")
-    return value
-
-
-def _unknown_settable(check, component, name, key):
-    names = [v.name for v in component.variables.values() if v.causality in ("parameter", "input")]
-    arrays = sorted({n.split("[")[0] for n in names if n.endswith("]")})
-    hint = _closest(name, names + arrays)
-    check.fail(key, f"{component.model_identifier} ('{component.name}') has no parameter or input "
-                    f"'{name}'{hint}; its parameters and inputs: "
-                    f"{', '.join(n for n in names if not n.endswith(']'))}"
-                    + (f", arrays {', '.join(arrays)}" if arrays else ""))
-
-
-def _convert(check, variable, value, key):
-    """``value`` as the FMI type of ``variable``, or a clear error."""
-    kind = variable.type
-    if kind == "Real":
-        return _in_range(check, variable, check.number(value, key, f"a Real value for '{variable.name}', e.g. 0.5"),
-                         key)
-    if kind in ("Integer", "Enumeration"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            example = int(value) if isinstance(value, float) and value.is_integer() else 1
-            check.fail(key, f"'{variable.name}' is an {kind}; got {value!r} ({_kind(value)}); "
-                            f"write a whole number without a decimal point, e.g. {example}")
-        if not -2 ** 31 <= value < 2 ** 31:  # fmi2Integer is 32 bits: ctypes would silently wrap it
-            check.fail(key, f"'{variable.name}' is an {kind} (32 bits); {value} is outside "
-                            f"{-2 ** 31}..{2 ** 31 - 1}")
-        return _in_range(check, variable, value, key)
-    if kind == "Boolean":
-        if not isinstance(value, bool):
-            check.fail(key, f"'{variable.name}' is a Boolean; got {value!r} ({_kind(value)}); write true or false")
-        return value
-    if kind == "String":
-        return check.string(value, key, f"a string for '{variable.name}'")
-    check.fail(key, f"'{variable.name}' has FMI type {kind}, which the master cannot set")

@@ -93,7 +93,8 @@ from scenarios.engine.fmus import load_system
 from scenarios.engine.master import simulate
 from scenarios.output.metrics import run_metrics
 from scenarios.output.results import check_output_folder, save_figure
-from scenarios.spec.scenario import ScenarioError, load
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import load
 from scenarios.workflows.identify import CONTROLLER_COMMENTS, write_parameter_file
 
 __all__ = [

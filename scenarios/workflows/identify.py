@@ -100,7 +100,8 @@ from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file
 from scenarios.output.results import atomic_write, check_output_folder, save_figure
 from scenarios.engine.fmus import Unpacked, load_system, locate, read_fmu
 from scenarios.engine.master import Master
-from scenarios.spec.scenario import Component, Connection, Experiment, Run, Scenario, ScenarioError, VariableRef
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import Component, Connection, Experiment, Run, Scenario, VariableRef
 
 __all__ = [
     "DEFAULT_SLOW_VELOCITIES",
@@ -301,7 +302,7 @@ class Rig:
 
         Raises
         ------
-        scenarios.spec.scenario.ScenarioError
+        scenarios.spec.errors.ScenarioError
             The FMU lacks a variable, a value has the wrong type, or the FMU
             rejected its set-up (before the first step).
         RuntimeError

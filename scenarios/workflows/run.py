@@ -38,7 +38,7 @@ from scenarios.output.metrics import improvement, run_metrics
 from scenarios.output.plots import write_figures
 from scenarios.output.progress import ProgressBar
 from scenarios.output.results import CsvWriter, atomic_write, write_summary
-from scenarios.spec.scenario import ScenarioError
+from scenarios.spec.errors import ScenarioError
 
 __all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode"]
 
@@ -96,7 +96,7 @@ def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
     run : str
     unzip_dirs : dict
         From :class:`scenarios.engine.fmus.Unpacked`.
@@ -328,7 +328,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
 
     Parameters
     ----------
-    system : scenarios.spec.scenario.System
+    system : scenarios.spec.bind.System
     out_dir : str or pathlib.Path
         Created when missing.
     jobs : int, optional
@@ -351,7 +351,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
 
     Raises
     ------
-    scenarios.spec.scenario.ScenarioError
+    scenarios.spec.errors.ScenarioError
         The recorded values of the runs would not fit in memory (checked
         before anything is written).
     """
