@@ -1,0 +1,168 @@
+"""The project's modules import one way: no cycle, and no import of a layer above.
+
+The layers, bottom to top (``docs/architecture.md#layers``): ``plant`` and
+``controller`` (the physics and control laws), ``fmu_src`` (the slaves),
+``build_fmus``, then the sub-packages of ``scenarios``: ``spec`` (the
+scenario language), ``engine`` (FMU files, the master, the C stepping loop),
+``output`` (files, figures, SSP), ``workflows`` (run, identify, design,
+reference) and ``cli`` (the command line). Every ``import`` statement counts,
+also one inside a function, so that hiding a cycle in a function does not
+hide it from this test.
+"""
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("plant", "controller", "fmu_src", "scenarios")
+
+#: Module prefix -> layer (a module may import its own layer or a lower one).
+LAYERS = {
+    "plant": 0,
+    "controller": 0,
+    "fmu_src": 1,
+    "build_fmus": 2,
+    "scenarios": 3,  # the package itself: the bundled scenarios' folder
+    "scenarios.spec": 3,
+    "scenarios.engine": 4,
+    "scenarios.output": 5,
+    "scenarios.workflows": 6,
+    "scenarios.cli": 7,
+}
+#: Inside an FMU the slaves import the bundled support module by its own name.
+ALIASES = {"core_slave": "fmu_src.core_slave"}
+
+
+def project_modules():
+    """Dotted module name -> path, for every module of the layered packages and ``build_fmus``."""
+    modules = {"build_fmus": ROOT / "build_fmus.py"}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            modules[".".join(parts)] = path
+    return modules
+
+
+def imported_names(module, path):
+    """Every dotted name an ``import`` statement of the module names, relative imports resolved.
+
+    ``from package import name`` gives ``package.name`` (a module, when
+    there is one of that name) and ``package``.
+    """
+    is_package = path.name == "__init__.py"
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = module.split(".")
+                base = base[:len(base) - node.level + (1 if is_package else 0)]
+                stem = ".".join(base + ([node.module] if node.module else []))
+            else:
+                stem = node.module
+            names += [(stem, f"{stem}.{alias.name}") for alias in node.names]
+    return names
+
+
+def import_graph(modules):
+    """Module -> set of project modules it imports (the names resolved to the modules that exist)."""
+    graph = {}
+    for module, path in modules.items():
+        targets = set()
+        for entry in imported_names(module, path):
+            stem, name = entry if isinstance(entry, tuple) else (entry, entry)
+            head = name.split(".")[0]
+            name = ALIASES.get(head, head) + name[len(head):]
+            if name not in modules:  # `from module import function`: the module
+                name = ALIASES.get(stem.split(".")[0], stem.split(".")[0]) + stem[len(stem.split(".")[0]):]
+            while name and name not in modules:
+                name = name.rpartition(".")[0]
+            # a module's own packages are imported before it anyway: not an edge
+            if name and name != module and not module.startswith(name + "."):
+                targets.add(name)
+        graph[module] = targets
+    return graph
+
+
+def find_cycle(graph):
+    """One import cycle as a list of modules ``[a, b, ..., a]``, or None."""
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for target in sorted(graph.get(node, ())):
+            if state.get(target) == "open":
+                return stack[stack.index(target):] + [target]
+            if target not in state:
+                cycle = visit(target)
+                if cycle:
+                    return cycle
+        state[node] = "done"
+        stack.pop()
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            cycle = visit(node)
+            if cycle:
+                return cycle
+    return None
+
+
+def layer(module):
+    """The layer of a module: that of its longest prefix in :data:`LAYERS`."""
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in LAYERS:
+            return LAYERS[".".join(parts[:n])]
+    raise KeyError(f"{module} is in no layer; add its package to LAYERS")
+
+
+def upward_imports(graph):
+    """``(importer, imported)`` pairs where a module imports a layer above its own."""
+    return sorted((a, b) for a, targets in graph.items() for b in targets if layer(b) > layer(a))
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return import_graph(project_modules())
+
+
+def test_the_graph_sees_the_imports_it_should(graph):
+    # a guard against a graph that finds nothing (and so no cycle)
+    assert "scenarios.spec.scenario" in graph["scenarios.engine.master"] | graph["scenarios.engine.fmus"]
+    assert "fmu_src.core_slave" in graph["fmu_src.friction_joint_slave"]
+    assert "scenarios.engine.stepping" in graph["scenarios.engine.master"]  # `from scenarios.engine import stepping`
+    assert "controller.parameters" in graph["controller.parameter_file"]  # a relative import
+
+
+def test_no_import_cycle_among_the_projects_modules(graph):
+    assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+
+
+def test_no_module_imports_a_layer_above_its_own(graph):
+    assert upward_imports(graph) == []
+
+
+def test_build_fmus_imports_nothing_of_scenarios(graph):
+    assert not [m for m in graph["build_fmus"] if m.startswith("scenarios")]
+
+
+def test_the_checks_fail_on_a_cycle_and_on_an_upward_import():
+    cyclic = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert find_cycle(cyclic) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+    assert upward_imports({"scenarios.spec.scenario": {"scenarios.engine.master"},
+                           "scenarios.engine.master": {"scenarios.spec.scenario"}}) == \
+        [("scenarios.spec.scenario", "scenarios.engine.master")]
+    assert upward_imports({"build_fmus": {"scenarios.output.results"}}) == [("build_fmus", "scenarios.output.results")]
+
+
+def test_a_module_outside_every_layer_is_named():
+    with pytest.raises(KeyError, match="tools.x is in no layer"):
+        layer("tools.x")
