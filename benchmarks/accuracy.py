@@ -1,6 +1,6 @@
 """Accuracy of the plant and of the closed loop at communication steps 0.1, 1 and 10 ms.
 
-Part 1, the plant in open loop (the plant issue's bar: q within 1e-6 rad and qd
+Part 1, the plant in open loop (the plant's accuracy target: q within 1e-6 rad and qd
 within 1e-4 rad/s of a stiff reference at rtol <= 1e-10). The input is the torque
 the paper's closed loop really applies (run ``fuzzy_observer`` of
 ``scenarios/bundled/paper.toml``, the cores stepped at 1 ms as in ``speed.py`` (b)), over

@@ -41,7 +41,7 @@ RECORD_STEP = 1e-3  # hold time of the recorded torque [s]
 
 
 # ---------------------------------------------------------------------------
-# Independent reference model (numpy), written from method.md section 1.
+# Independent reference model (numpy), written from docs/method.md#plant.
 # ---------------------------------------------------------------------------
 
 class LuGreReference:

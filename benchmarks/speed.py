@@ -672,8 +672,8 @@ def ctypes_floor(n=200000):
     Compiles a two-function library with ``gcc`` (None without gcc), views
     it as ``ctypes.PyDLL`` and calls it without ``argtypes`` on prebuilt
     ctypes arguments (the master's way), and, for comparison, as ``CDLL``
-    with ``argtypes`` on plain ints and floats (the master's way before
-    issue 7). Returns ns per call and ``per_step`` for the 5 set/get and 3
+    with ``argtypes`` on plain ints and floats (the master's way before it
+    called the FMUs' C functions directly). Returns ns per call and ``per_step`` for the 5 set/get and 3
     doStep calls of a paper step.
     """
     with tempfile.TemporaryDirectory(prefix="speed-noop-") as folder:
@@ -703,7 +703,7 @@ def ctypes_floor(n=200000):
         t2 = time.process_time()
         out["set/get"], out["doStep"] = 1e9 * (t1 - t0) / n, 1e9 * (t2 - t1) / n
         out["per_step"] = 5 * out["set/get"] + 3 * out["doStep"]
-        # before issue 7: CDLL (GIL released per call), argtypes converting ints and floats
+        # the master's earlier way: CDLL (GIL released per call), argtypes converting ints and floats
         old = ctypes.CDLL(library)
         values2, step2 = old.noop_values, old.noop_step
         values2.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
@@ -1153,7 +1153,7 @@ def print_profile(p, label, counts=None):
     if floor:
         row("of which ctypes alone (8 no-op C calls, the Python loop's call style)",
             lambda L: 1e-3 * floor["per_step"], 4, counted=False)
-        row("  (the same 8 calls before issue 7: argtypes, GIL released per call)",
+        row("  (the same 8 calls the earlier way: argtypes, GIL released per call)",
             lambda L: 1e-3 * floor["per_step, argtypes + CDLL"], 4, counted=False)
     row("= the 8 FMI calls from Python (no copies, checks or recording)", "fmi_calls", 0)
     row("Python loop bookkeeping: gather, status checks, snapshot row, the loop",
@@ -1197,7 +1197,7 @@ def print_variants(v):
 
 
 def print_targets(targets):
-    print("\nTargets (issue 7; a 2-core machine)")
+    print("\nTargets (the master's speed targets, for a 2-core machine)")
     header = f"{'target':92s} {'measured':>18s} {'met':>4s}"
     print(header)
     print("-" * len(header))

@@ -3,8 +3,8 @@
 These cores run inside FMI 2.0 co-simulation FMUs (see ``fmu_src/``):
 
 * :class:`FuzzyFrictionController` with :class:`ControllerParameters`: the
-  paper's Takagi-Sugeno friction observer-compensator (method.md sections
-  2-3) plus baseline modes, sampled with a zero-order hold (timing contract in
+  paper's Takagi-Sugeno friction observer-compensator
+  (docs/method.md#observer-and-control) plus baseline modes, sampled with a zero-order hold (timing contract in
   :mod:`controller.core`);
 * :class:`ReferenceTrajectory` with :class:`TrajectoryParameters`: the paper's
   eq. 13 and the identification profiles (:mod:`controller.trajectory`).
@@ -17,7 +17,8 @@ from .fuzzy import (PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_level
                     rule_interval, scheduled)
 from .laws import (control_torque, exact_linear_step, filtered_error, lugre_friction_estimate,
                    lugre_observer_rate, observer_rate, static_friction, stribeck_level)
-from .parameters import DEFAULT_RULE_ALPHA, DEFAULT_RULE_GAIN, MAX_RULES, ControllerParameters
+from .parameters import (DEFAULT_RULE_ALPHA, DEFAULT_RULE_GAIN, FUZZY_MODEL, FUZZY_OBSERVER, LUGRE_OBSERVER, MAX_RULES,
+                         MODES, PD_ONLY, STATIC_FEEDFORWARD, ControllerParameters)
 from .stability import error_dynamics_matrix, error_poles, schedule_report
 from .trajectory import ReferenceTrajectory, TrajectoryParameters
 
@@ -31,6 +32,12 @@ __all__ = [
     "DEFAULT_RULE_ALPHA",
     "DEFAULT_RULE_GAIN",
     "MAX_RULES",
+    "MODES",
+    "PD_ONLY",
+    "FUZZY_MODEL",
+    "FUZZY_OBSERVER",
+    "STATIC_FEEDFORWARD",
+    "LUGRE_OBSERVER",
     "alphas_from_levels",
     "memberships",
     "rule_interval",

@@ -1,4 +1,4 @@
-"""Sampled fuzzy friction observer-compensator (method.md section 3).
+"""Sampled fuzzy friction observer-compensator (docs/method.md#observer-and-control).
 
 Timing contract
 ---------------
@@ -44,7 +44,7 @@ With ``tau_max > 0`` the torque is clipped to ``[-tau_max, tau_max]``.
 
 Observer discretization (``observer_discretization``)
 ------------------------------------------------------
-1. (default, method.md) Zero-order hold: with ``a`` and ``u`` frozen at their
+1. (default, docs/method.md#sampling) Zero-order hold: with ``a`` and ``u`` frozen at their
    samples, ``z_hat(t+h) = exp(a h) z_hat + (exp(a h) - 1)/a u`` (limit
    ``h u`` at ``a = 0``), computed with ``expm1``; the torque uses ``z_hat(t)``.
 2. Ramp input with hold-interval mean, an option for better accuracy at a
@@ -83,7 +83,8 @@ from bisect import bisect_right
 import math
 
 from .laws import ramp_filter_step, ramp_weight
-from .parameters import ControllerParameters
+from .parameters import (FUZZY_MODEL, FUZZY_OBSERVER, LUGRE_OBSERVER, STATIC_FEEDFORWARD,
+                         ControllerParameters)
 
 # Largest communication step [s] the controller accepts: it is a 1 kHz servo law, and
 # a step of seconds is a mistake (a time in ms given as s) rather than a request.
@@ -150,7 +151,7 @@ class FuzzyFrictionController:
         self._n = n
         velocity = [float(x) for x in p.rule_velocity[:n]]
         alpha = [float(x) for x in p.rule_alpha[:n]]
-        gain = [0.0] * n if self._mode == 2 else [float(x) for x in p.rule_gain[:n]]
+        gain = [0.0] * n if self._mode == FUZZY_MODEL else [float(x) for x in p.rule_gain[:n]]
         self._rule_velocity = velocity
         self._rule_alpha = alpha
         self._rule_gain = gain
@@ -259,10 +260,10 @@ class FuzzyFrictionController:
         r = self.qd_ref - v + self._lambda * e
         tau = self._J * self.qdd_ref + self._K * r
         mode = self._mode
-        if mode == 3 or mode == 2 or mode == 5:
+        if mode == FUZZY_OBSERVER or mode == FUZZY_MODEL or mode == LUGRE_OBSERVER:
             # Observer z_hat' = a z_hat + u: fuzzy (a = alpha(v), u = v + L(v) r)
             # or LuGre (a = -sigma0 |v| / g(v), u = v + k r).
-            if mode == 5:
+            if mode == LUGRE_OBSERVER:
                 a = -self._sigma0 * abs(v) / self._stribeck(v)
                 u = v + self._lugre_gain * r
             else:
@@ -302,11 +303,11 @@ class FuzzyFrictionController:
                 ramp_gain = 0.0
                 z_comp = z_hat
                 rate = a * z_hat + u
-            if mode == 5:
+            if mode == LUGRE_OBSERVER:
                 friction = self._sigma0 * z_comp + self._sigma1 * rate + self._sigma2 * v
             else:
                 friction = self._sigma0 * z_comp + self._d0 * v
-        elif mode == 4:
+        elif mode == STATIC_FEEDFORWARD:
             z_hat = z_next
             v_ref = self.qd_ref
             if v_ref > 0.0:

@@ -1,7 +1,7 @@
 """Takagi-Sugeno rule base over velocity: memberships, scheduling, local models.
 
-The paper (Mostefai et al., section 2; method.md section 2) describes friction
-by ``n`` local linear models, one per rule velocity ``v_i`` (rad/s). The rule
+The paper (Mostefai et al., section 2; docs/method.md#fuzzy-friction-model)
+describes friction by ``n`` local linear models, one per rule velocity ``v_i`` (rad/s). The rule
 memberships ``mu_i(v)`` are triangles peaking (value 1) at ``v_i`` and reaching
 0 at the neighbouring rule velocities; the first and the last saturate at 1
 beyond the outer rule velocities. They sum to one, so the centre-average
@@ -125,8 +125,8 @@ def alphas_from_levels(rule_velocity, friction_level, sigma0):
 
     with ``F_i`` the level *excluding* the viscous part ``d0 |v_i|`` (the paper's
     appendix levels read this way: they match g(v_i) of the default plant).
-    This is method.md's ``-sigma0 |v_i| / (F_total - d0 |v_i|)`` with the total
-    level ``F_total = F_i + d0 |v_i|``.
+    With the total level ``F_total = F_i + d0 |v_i|`` this is
+    ``-sigma0 |v_i| / (F_total - d0 |v_i|)`` (docs/method.md#parameter-reading).
 
     Parameters
     ----------

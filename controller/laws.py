@@ -1,6 +1,6 @@
-"""Continuous-time laws of the controller as pure functions (method.md section 3).
+"""Continuous-time laws of the controller as pure functions (docs/method.md#observer-and-control).
 
-Vocabulary (paper, signs as in method.md):
+Vocabulary (paper, signs as in docs/method.md#observer-and-control):
 
 * tracking error ``e = q_r - q`` [rad], filtered error ``r = e' + lambda e`` [rad/s];
 * fuzzy observer ``z_hat' = alpha(v) z_hat + v + L(v) r`` with the scheduled
@@ -12,9 +12,10 @@ Vocabulary (paper, signs as in method.md):
   ``z_hat' = v - sigma0 |v| z_hat / g(v) + k r``.
 
 The sampled controller (:mod:`controller.core`) advances every first-order
-state with :func:`exact_linear_step`, the zero-order-hold solution of
-``x' = a x + u`` for frozen ``a`` and ``u``; these functions are also what a
-test closes a continuous-time loop with.
+state by the zero-order-hold solution of ``x' = a x + u`` for frozen ``a``
+and ``u``, written out inline in its step; :func:`exact_linear_step` is the
+same solution as a function, and these functions are what a test closes a
+continuous-time loop with.
 
 Standard library only: this module runs inside the controller FMU.
 """

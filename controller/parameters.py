@@ -2,7 +2,7 @@
 
 Defaults are the paper's appendix A (J, K, lambda, sigma0, d0, rule velocities),
 the rule poles derived from its friction levels (see :data:`DEFAULT_RULE_ALPHA`)
-and injection gains chosen here by the stability analysis of method.md section 3
+and injection gains chosen here by the stability analysis of docs/method.md#stability
 (see :data:`DEFAULT_RULE_GAIN`).
 
 Standard library only: this module runs inside the controller FMU.
@@ -14,6 +14,11 @@ from .fuzzy import PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels
 
 __all__ = [
     "MAX_RULES",
+    "PD_ONLY",
+    "FUZZY_MODEL",
+    "FUZZY_OBSERVER",
+    "STATIC_FEEDFORWARD",
+    "LUGRE_OBSERVER",
     "MODES",
     "DEFAULT_RULE_ALPHA",
     "DEFAULT_RULE_GAIN",
@@ -23,13 +28,20 @@ __all__ = [
 #: Fixed size of the rule arrays (FMU exposes rule_velocity[1]..[15]).
 MAX_RULES = 15
 
-#: Controller modes.
+# Controller modes (the FMU parameter ``mode``).
+PD_ONLY = 1  #: tau = J q_r'' + K r, no friction compensation
+FUZZY_MODEL = 2  #: the fuzzy (TS) friction model as compensation, no injection (L = 0)
+FUZZY_OBSERVER = 3  #: the fuzzy observer-compensator with scheduled injection gains L_i (the default)
+STATIC_FEEDFORWARD = 4  #: static Stribeck feed-forward on the reference velocity q_r'
+LUGRE_OBSERVER = 5  #: LuGre observer with one fixed gain (Canudas de Wit et al. 1995)
+
+#: Controller mode -> what it does.
 MODES = {
-    1: "PD only: tau = J q_r'' + K r",
-    2: "fuzzy model compensation, no injection (L = 0)",
-    3: "fuzzy observer-compensator with scheduled injection gains L_i",
-    4: "static Stribeck feed-forward on q_r'",
-    5: "LuGre observer with one fixed gain (Canudas de Wit et al. 1995)",
+    PD_ONLY: "PD only: tau = J q_r'' + K r",
+    FUZZY_MODEL: "fuzzy model compensation, no injection (L = 0)",
+    FUZZY_OBSERVER: "fuzzy observer-compensator with scheduled injection gains L_i",
+    STATIC_FEEDFORWARD: "static Stribeck feed-forward on q_r'",
+    LUGRE_OBSERVER: "LuGre observer with one fixed gain (Canudas de Wit et al. 1995)",
 }
 
 _SIGMA0 = 980.0
@@ -40,9 +52,9 @@ _SIGMA0 = 980.0
 #: 0.2 rad/s and 1 kHz).
 DEFAULT_RULE_ALPHA = tuple(alphas_from_levels(PAPER_RULE_VELOCITY, PAPER_FRICTION_LEVEL, _SIGMA0))
 
-#: Injection gains L_i [1] at the paper's rule velocities (method.md sign:
+#: Injection gains L_i [1] at the paper's rule velocities (docs/method.md#observer-and-control sign:
 #: positive L stabilizes). Design, on the frozen-velocity error matrix
-#: A(alpha(v), L(v)) of method.md section 3:
+#: A(alpha(v), L(v)) of docs/method.md#stability:
 #:
 #: * v = 0 (alpha = 0): L = 0 leaves a pole at s = 0 (a wrong z_hat or a
 #:   constant friction error is never corrected); L = 0.003 gives poles -18.8
@@ -100,7 +112,7 @@ class ControllerParameters:
     modes 4 and 5 (``sigma0`` is shared with mode 5).
     """
 
-    mode: int = field(default=3, metadata=_meta(
+    mode: int = field(default=FUZZY_OBSERVER, metadata=_meta(
         "1", "Controller mode: 1 PD, 2 fuzzy model, 3 fuzzy observer, 4 static feed-forward, 5 LuGre observer"))
     J: float = field(default=0.001, metadata=_meta(
         "kg.m2", "Joint inertia used by the control law"))

@@ -1,4 +1,4 @@
-"""Local stability of the observer-compensator error dynamics (method.md section 3).
+"""Local stability of the observer-compensator error dynamics (docs/method.md#stability).
 
 With ``z_tilde = z - z_hat`` and the plant equal to the local model, the error
 state ``E = [z_tilde, e, e']`` obeys ``E' = A E`` with
@@ -23,6 +23,7 @@ import cmath
 import math
 
 from .fuzzy import scheduled
+from .parameters import FUZZY_MODEL
 
 __all__ = [
     "error_dynamics_matrix",
@@ -203,7 +204,7 @@ def schedule_report(parameters, points_per_interval=400, mode=None, paper_eq12=F
     mode = p.mode if mode is None else mode
     velocities = list(p.rule_velocity[:n])
     alphas = list(p.rule_alpha[:n])
-    gains = [0.0] * n if mode == 2 else list(p.rule_gain[:n])
+    gains = [0.0] * n if mode == FUZZY_MODEL else list(p.rule_gain[:n])
     args = (p.J, p.K, p.lambda_, p.sigma0)
     worst_damping, v_damping = math.inf, None
     worst_rate, v_rate = math.inf, None

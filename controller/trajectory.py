@@ -1,4 +1,4 @@
-"""Reference trajectory generator (method.md sections 4-5).
+"""Reference trajectory generator (docs/method.md#reference-trajectory, docs/method.md#identification).
 
 Outputs ``q_ref`` [rad], ``qd_ref`` [rad/s], ``qdd_ref`` [rad/s2] with analytic
 derivatives, and ``tau_ref`` [N.m] for open-loop torque experiments. Profiles

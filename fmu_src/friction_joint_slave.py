@@ -1,4 +1,4 @@
-"""FMU ``FrictionJoint``: the friction-laden robot joint of method.md section 1.
+"""FMU ``FrictionJoint``: the friction-laden robot joint of docs/method.md#plant.
 
 Inputs ``tau``, ``tau_load``; outputs ``q``, ``qd``, ``qdd``,
 ``friction_torque``, ``bristle_state``, ``q_measured``; the parameters are the

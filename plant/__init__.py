@@ -1,4 +1,4 @@
-"""Plant core of servo-cosim: one robot joint with friction (method.md section 1).
+"""Plant core of servo-cosim: one robot joint with friction (docs/method.md#plant).
 
 ``J q'' = tau + tau_load - F`` with a selectable friction law (static/Karnopp, Dahl,
 LuGre, the paper's local Takagi-Sugeno model, generalized Maxwell-slip), integrated

@@ -1,4 +1,4 @@
-"""Friction laws of the joint as pure functions of state and input (method.md section 1).
+"""Friction laws of the joint as pure functions of state and input (docs/method.md#plant).
 
 Sign convention: the joint obeys ``J q'' = tau + tau_load - F``; ``F`` is the friction
 torque [N.m], positive when it opposes a positive velocity. ``v = q'`` [rad/s].

@@ -1,4 +1,4 @@
-"""Parameters of the friction-laden joint (method.md section 1).
+"""Parameters of the friction-laden joint (docs/method.md#plant).
 
 The field order of :class:`JointParameters` is the FMU's variable order; every
 field carries ``metadata={"unit": ..., "description": ...}`` (FMI unit
@@ -24,7 +24,7 @@ FRICTION_MODEL_NAMES = {STATIC: "static", DAHL: "Dahl", LUGRE: "LuGre", LOCAL_TS
 TS_MAX_RULES = 15
 GMS_MAX_ELEMENTS = 8
 
-# Default true plant (method.md section 1).
+# Default true plant (docs/method.md#plant).
 _J = 0.001
 _SIGMA0 = 980.0
 _FC_POS, _FS_POS, _FC_NEG, _FS_NEG = 0.015, 0.06, 0.02, 0.08

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from scenarios.output import results
-from scenarios.output.results import CsvWriter, atomic_write, read_csv, save_figure, write_csv, write_summary
+from scenarios.output.figures import save_figure
+from scenarios.output.results import CsvWriter, atomic_write, read_csv, write_csv, write_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 

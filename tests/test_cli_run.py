@@ -39,11 +39,11 @@ def test_run_writes_csv_summary_and_figures(toy_scenario, tmp_path, capsys):
     assert summary["scenario"] == "toy" and summary["complete"] is True
     assert [r["name"] for r in summary["runs"]] == ["slow", "fast"]
     for entry in summary["runs"]:
-        assert {"name", "mode", "rms_error", "max_error", "reversal_peak_error", "improvement_over_pd"} <= set(entry)
+        assert {"name", "mode", "rms_error", "max_error", "reversal_peak_error", "improvement_over_baseline"} <= set(entry)
     slow, fast = summary["runs"]
     assert (slow["mode"], fast["mode"]) == (1.0, 5.0)
-    assert slow["improvement_over_pd"] == 1.0
-    assert fast["improvement_over_pd"] == pytest.approx(slow["rms_error"] / fast["rms_error"], rel=1e-12)
+    assert slow["improvement_over_baseline"] == 1.0
+    assert fast["improvement_over_baseline"] == pytest.approx(slow["rms_error"] / fast["rms_error"], rel=1e-12)
     columns, data = read_csv(out / "fast.csv")
     assert columns[0] == "time" and columns[1:3] == ["clock.r", "plant.y"]
     assert data.shape == (101, 8) and data[-1, 0] == pytest.approx(1.0)

@@ -73,7 +73,7 @@ def test_alphas_from_levels_paper_values():
     expected = [-980.0 * abs(v) / F if v else 0.0 for v, F in zip(PAPER_RULE_VELOCITY, PAPER_FRICTION_LEVEL)]
     assert alphas == pytest.approx(expected)
     assert alphas[3] == 0.0
-    # method.md: |alpha| Ts reaches 13 at 0.2 rad/s and 1 kHz.
+    # docs/method.md#sampling: |alpha| Ts reaches 13 at 0.2 rad/s and 1 kHz.
     assert abs(alphas[5]) * 1e-3 == pytest.approx(13.07, abs=0.01)
     assert list(DEFAULT_RULE_ALPHA) == pytest.approx(alphas)
     assert ControllerParameters().rule_alpha[:N] == pytest.approx(alphas)

@@ -1,4 +1,4 @@
-"""Local stability of the default gain schedule (method.md section 3), with numpy."""
+"""Local stability of the default gain schedule (docs/method.md#stability), with numpy."""
 import numpy as np
 import pytest
 from scipy.linalg import expm

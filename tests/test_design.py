@@ -1,7 +1,7 @@
-"""servo-cosim design (method.md section 3): stability region, refusals, the chosen schedule.
+"""servo-cosim design (docs/method.md#stability): stability region, refusals, the chosen schedule.
 
 The Routh-Hurwitz conditions and the error matrix are written out here from
-method.md section 3, independently of ``controller.stability`` and of the
+docs/method.md#stability, independently of ``controller.stability`` and of the
 code under test.
 """
 import numpy as np
@@ -10,9 +10,12 @@ import pytest
 from controller import error_poles
 from controller.parameters import DEFAULT_RULE_GAIN
 from scenarios import BUNDLED_DIR
-from scenarios.workflows.design import (PAPER_SIGN_GAIN, DesignSettings, check_schedule, choose_schedule, error_poles_grid,
-                              main, model_from_file, paper_rms, pole_measures, sampled_check,
-                              stability_boundary)
+from scenarios.cli.design import main
+from scenarios.workflows.design.choose import choose_schedule
+from scenarios.workflows.design.model import PAPER_SIGN_GAIN, DesignSettings, model_from_file
+from scenarios.workflows.design.paper import paper_rms
+from scenarios.workflows.design.stability import (check_schedule, error_poles_grid, pole_measures, sampled_check,
+                                                  stability_boundary)
 from controller.parameter_file import load_parameter_file, read_parameter_file
 
 COMMITTED = BUNDLED_DIR / "parameters" / "identified_default.toml"
@@ -24,7 +27,7 @@ J, K, LAMBDA, SIGMA0 = MODEL.J, MODEL.K, MODEL.lambda_, MODEL.sigma0
 
 
 def routh(alpha, L):
-    """Routh-Hurwitz margins of p(s) = s^3 + a2 s^2 + a1 s + a0 (method.md section 3); stable iff all > 0."""
+    """Routh-Hurwitz margins of p(s) = s^3 + a2 s^2 + a1 s + a0 (docs/method.md#stability); stable iff all > 0."""
     a2 = K / J - alpha
     a1 = K * LAMBDA / J - alpha * K / J + SIGMA0 * L / J
     a0 = -alpha * K * LAMBDA / J + SIGMA0 * LAMBDA * L / J
@@ -174,6 +177,6 @@ def test_design_command_writes_the_schedule_and_accepts_it_back(tmp_path, capsys
 def test_chosen_schedule_tracks_the_paper_trajectory_at_least_as_well_as_the_default_gains():
     values = load_parameter_file(COMMITTED)
     chosen = read_parameter_file(COMMITTED)["controller"]["rule_gain"]
-    # the first 10 s of the paper's 100 s run (the issue note has the whole run)
+    # the first 10 s of the paper's 100 s run (`servo-cosim design --params FILE --paper-check 100` runs the whole)
     rms = paper_rms(values, {"chosen": chosen, "default": list(DEFAULT_RULE_GAIN)}, stop=10.0, jobs=1)
     assert rms["chosen"]["rms_error"] <= rms["default"]["rms_error"], rms

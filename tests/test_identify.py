@@ -1,11 +1,11 @@
-"""servo-cosim identify (method.md section 5) on the default LuGre joint FMU.
+"""servo-cosim identify (docs/method.md#identification) on the default LuGre joint FMU.
 
 The values the plant implies are written out here from the plant's own
 parameters (``plant.JointParameters``), not taken from the code under test:
 ``sigma0`` and the steady-sliding level ``|F(v)| = g(v) + sigma2 |v|`` with
-the asymmetric Stribeck curve ``g`` of method.md section 1. The test runs use
+the asymmetric Stribeck curve ``g`` of docs/method.md#plant. The test runs use
 a reduced velocity grid and a shorter torque triangle than the command's
-defaults (the full command is measured in the issue note).
+defaults (`servo-cosim identify` with its defaults runs the full grid).
 """
 import math
 
@@ -16,7 +16,11 @@ from plant import JointParameters
 from scenarios import BUNDLED_DIR
 from scenarios.engine.fmus import load_system
 from controller.parameter_file import load_parameter_file, read_parameter_file
-from scenarios.workflows.identify import ENCODER_20_BIT, Rig, Settings, fit_presliding, fit_stribeck, identify, main, run_stribeck
+from scenarios.cli.identify import main
+from scenarios.workflows.identify.fits import fit_presliding, fit_stribeck
+from scenarios.workflows.identify.procedure import identify
+from scenarios.workflows.identify.rig import Rig, run_stribeck
+from scenarios.workflows.identify.settings import ENCODER_20_BIT, Settings
 from scenarios.engine.master import simulate
 from scenarios.spec.scenario import load
 
@@ -31,7 +35,7 @@ TEST_SETTINGS = dict(slow_velocities=SLOW, fast_velocities=FAST, slow_segment_du
 
 
 def implied_stribeck(v):
-    """g(v) [N.m] of the default plant, from its parameters (method.md section 1)."""
+    """g(v) [N.m] of the default plant, from its parameters (docs/method.md#plant)."""
     if v >= 0.0:
         fc, fs = PLANT.Fc_pos, PLANT.Fs_pos
     else:

@@ -427,7 +427,7 @@ def _soname_on_search_path(soname):
 def test_c_host_falls_back_to_the_soname(servo_fmus, unpacked, host, tmp_path):
     real = native_layer.python_runtime()
     if not _soname_on_search_path(real.soname):
-        pytest.skip(f"{real.soname} is not on this machine's default library search path")
+        pytest.skip(f"{real.soname} is not on the default library search path here")
     moved = native_layer.PythonRuntime(real.version, "/nonexistent/lib/" + real.soname, real.soname,
                                        real.linkname, "/nonexistent/bin/python")
     fmu = layer_with(servo_fmus["FrictionJoint"][1], tmp_path / "FrictionJoint.fmu", moved)

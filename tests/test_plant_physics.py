@@ -1,4 +1,4 @@
-"""Physics of the joint and its friction laws (method.md section 1)."""
+"""Physics of the joint and its friction laws (docs/method.md#plant)."""
 import json
 import math
 import random
@@ -13,7 +13,7 @@ P0 = JointParameters()
 
 
 def g_ref(v, p=P0):
-    """Stribeck level, written again here from method.md."""
+    """Stribeck level, written again here from docs/method.md#plant."""
     fc, fs = (p.Fc_pos, p.Fs_pos) if v >= 0 else (p.Fc_neg, p.Fs_neg)
     return fc + (fs - fc) * math.exp(-abs(v / p.vs) ** p.stribeck_exponent)
 

@@ -2,7 +2,7 @@
 
 With a plant whose friction is the controller's own local TS model (plant law 4,
 same rules, sigma0, d0 and J) and the true initial state, the continuous-time
-error dynamics of method.md section 3 are exactly zero; what remains comes from
+error dynamics of docs/method.md#stability are exactly zero; what remains comes from
 sampling and the zero-order hold, and must shrink at least linearly with the
 communication step.
 """

@@ -365,7 +365,7 @@ def test_a_run_too_long_for_the_memory_is_refused_before_it_starts(toy_scenario,
     status, err = run_cli(capsys, toy_scenario(), "--stop-time", "1e9", "--out", out)  # 1e11 steps
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert "experiment: 100000000000 steps of 0.01 s need about" in err
-    assert "GB of memory for the recorded values; this machine has" in err
+    assert "GB of memory for the recorded values; this computer has" in err
     assert not out.exists()
 
 

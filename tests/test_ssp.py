@@ -245,7 +245,7 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     q_libcosim, q_ours = np.array(libcosim["values"]["plant.q"]), ours.signals["position"]
     assert len(q_libcosim) == len(q_ours) == 5001
     assert np.ptp(q_ours) > 0.1  # the joint moves: eq. 13 over 5 s
-    # bit for bit (the issue asks for 1e-9 rad; the same time base gives exactly the same numbers)
+    # bit for bit (1e-9 rad would do; the same time base gives exactly the same numbers)
     np.testing.assert_array_equal(q_libcosim, q_ours)
     tau_libcosim, tau_ours = np.array(libcosim["values"]["controller.tau"]), ours.data[:, 1]
     np.testing.assert_array_equal(tau_libcosim, tau_ours)

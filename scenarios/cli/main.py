@@ -1,9 +1,8 @@
 """The ``servo-cosim`` command line: ``build``, ``list``, ``run``, ``export-ssp``, ``identify``, ``design``.
 
-Exit status: 0 success, 2 a user error (bad arguments or scenario file, or
-an FMU that rejects its set-up before the first step), 1 a simulation or
-build failed, 130 interrupted (Ctrl-C; partial results are written and
-marked incomplete).
+Argument parsing and printing only; the work is done by
+:mod:`scenarios.workflows` and the layers below it. The exit status of
+every command is one of :mod:`scenarios.cli.exit_codes`.
 """
 import argparse
 from pathlib import Path
@@ -13,6 +12,8 @@ import time
 import traceback
 
 import build_fmus
+from scenarios.cli import design, identify
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from scenarios import bundled_scenarios
 from scenarios.engine import stepping
 from scenarios.engine.fmus import load_system
@@ -21,12 +22,10 @@ from scenarios.output.ssp import caveats, check_request, export_ssp
 from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.clock import CLOCKS
 from scenarios.spec.scenario import ORDERINGS, load
-from scenarios.workflows import design, identify
 from scenarios.workflows.run import run_scenario
 
 __all__ = ["main", "console", "format_table"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def _parser():
@@ -83,12 +82,12 @@ def _parser():
     export.set_defaults(handler=_export_ssp)
 
     identify_parser = commands.add_parser(
-        "identify", parents=[common], help="identify the friction model on a plant FMU (method.md section 5)")
+        "identify", parents=[common], help="identify the friction model on a plant FMU (docs/method.md#identification)")
     identify.add_arguments(identify_parser)
     identify_parser.set_defaults(handler=identify.run)
 
     design_parser = commands.add_parser(
-        "design", parents=[common], help="check or choose the observer gains by local stability (method.md section 3)")
+        "design", parents=[common], help="check or choose the observer gains by local stability (docs/method.md#stability)")
     design.add_arguments(design_parser)
     design_parser.set_defaults(handler=design.run)
     return parser
@@ -145,7 +144,7 @@ def format_table(summary):
               f"{'RMS(' + baseline + ')/RMS':>18s}  status")
     lines = [header, "-" * len(header)]
     for entry in summary["runs"]:
-        ratio = entry["improvement_over_pd"]
+        ratio = entry["improvement_over_baseline"]
         status = "ok" if entry["complete"] else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}"
         mode = "-" if entry["mode"] is None else str(entry["mode"])
         lines.append(f"{entry['name']:20s} {mode:>5s} {_fmt(entry['rms_error']):>11s} "

@@ -1,4 +1,4 @@
-"""Tracking metrics of method.md section 6, computed at the full communication rate.
+"""Tracking metrics of docs/method.md#metrics, computed at the full communication rate.
 
 The error is the true tracking error ``e = q_ref - q`` of the reference and
 the plant's true position (not the quantized measurement) at every

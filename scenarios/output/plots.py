@@ -5,13 +5,8 @@
 ``comparison.png``: the errors of all runs on one axis and their RMS values.
 Everything is drawn from the full-rate metric signals, not the decimated CSV.
 """
-import matplotlib
-
-matplotlib.use("Agg")  # files only, no display needed
-import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
-
-from scenarios.output.metrics import tracking_error  # noqa: E402
-from scenarios.output.results import save_figure  # noqa: E402
+from scenarios.output.figures import pyplot, save_figure
+from scenarios.output.metrics import tracking_error
 
 __all__ = ["write_figures", "plot_run", "plot_comparison"]
 
@@ -39,6 +34,7 @@ def plot_run(signals, entry, names, path):
         Labels of the reference and position variables.
     path : pathlib.Path
     """
+    plt = pyplot()
     t, e = signals["time"], tracking_error(signals)
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout="constrained")
     top.plot(t, e, color="black", linewidth=0.7)
@@ -62,6 +58,7 @@ def plot_run(signals, entry, names, path):
 
 def plot_comparison(signal_sets, entries, path):
     """Errors of every run on one axis (top) and their RMS values (bottom, log scale)."""
+    plt = pyplot()
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(9, 7), layout="constrained",
                                          gridspec_kw={"height_ratios": [3, 2]})
     for entry in entries:
@@ -77,7 +74,7 @@ def plot_comparison(signal_sets, entries, path):
     measured = [e for e in entries if e.get("rms_error")]
     bars = bottom.bar([e["name"] for e in measured], [e["rms_error"] for e in measured], color="0.45")
     for bar, entry in zip(bars, measured):
-        ratio = entry.get("improvement_over_pd")
+        ratio = entry.get("improvement_over_baseline")
         if ratio is not None:
             bottom.annotate(f"x{ratio:.1f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                             ha="center", va="bottom", fontsize=8)

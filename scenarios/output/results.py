@@ -25,7 +25,7 @@ import numpy as np
 from build_fmus import PLAIN_FILE_MODE
 from scenarios.spec.errors import ScenarioError
 
-__all__ = ["check_output_folder", "atomic_write", "save_figure", "CsvWriter", "write_csv", "read_csv",
+__all__ = ["check_output_folder", "atomic_write", "CsvWriter", "write_csv", "read_csv",
            "write_summary"]
 
 # 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
@@ -103,21 +103,6 @@ def atomic_write(path, binary=False):
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
-
-
-def save_figure(figure, path, **options):
-    """``figure.savefig`` through :func:`atomic_write`; the format follows the suffix of ``path`` (PNG ...).
-
-    Parameters
-    ----------
-    figure : matplotlib.figure.Figure
-    path : str or pathlib.Path
-    **options
-        Passed to ``savefig`` (``dpi`` ...).
-    """
-    path = Path(path)
-    with atomic_write(path, binary=True) as handle:
-        figure.savefig(handle, format=path.suffix.lstrip(".") or "png", **options)
 
 
 class CsvWriter:

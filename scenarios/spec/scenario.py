@@ -27,7 +27,7 @@ error that names it and lists the allowed keys)::
     variables = ["reference.q_ref", "plant.q"]   # default: every output
     decimation = 10                       # keep every 10th step (default 1)
 
-    [metrics]                             # optional, method.md section 6
+    [metrics]                             # optional, docs/method.md#metrics
     reference = "reference.q_ref"
     position = "plant.q"
     reference_velocity = "reference.qd_ref"
@@ -197,7 +197,7 @@ class Experiment:
 
 @dataclass
 class MetricsSpec:
-    """What method.md section 6 measures and on which variables (see the module doc)."""
+    """What docs/method.md#metrics measures and on which variables (see the module doc)."""
 
     reference: VariableRef
     position: VariableRef

@@ -310,7 +310,7 @@ def _check_memory(system, runs, jobs):
     if need > physical / 2:
         raise ScenarioError(scenario.path, "experiment",
                             f"{n} steps of {experiment.step:g} s need about {need / 1e9:.3g} GB of memory for "
-                            f"the recorded values; this machine has {physical / 1e9:.3g} GB; shorten the run "
+                            f"the recorded values; this computer has {physical / 1e9:.3g} GB; shorten the run "
                             f"(stop, --stop-time), lengthen the step or raise record.decimation")
 
 
@@ -408,7 +408,7 @@ def _summary(system, names, results, out_dir, wall_time):
             entry.update(run_metrics(result.signals, scenario.metrics))
         else:
             entry.update({"rms_error": None, "max_error": None, "reversal_peak_error": None})
-        entry["improvement_over_pd"] = None
+        entry["improvement_over_baseline"] = None
         entry.update({"status": result.status, "complete": result.complete,
                       "steps_done": result.steps_done, "n_steps": result.n_steps,
                       "wall_time": round(result.wall_time, 3), "cpu_time": round(result.cpu_time, 3),
@@ -420,7 +420,7 @@ def _summary(system, names, results, out_dir, wall_time):
     base = next((e for e in entries if e["name"] == baseline), None)
     for entry in entries:
         if base is not None:
-            entry["improvement_over_pd"] = improvement(base["rms_error"], entry["rms_error"])
+            entry["improvement_over_baseline"] = improvement(base["rms_error"], entry["rms_error"])
     return {
         "scenario": scenario.name,
         "file": str(scenario.path),

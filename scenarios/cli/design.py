@@ -1,0 +1,229 @@
+"""``servo-cosim design``: options, the check or choice of the gain schedule and what it prints.
+
+A parameter file with ``rule_gain`` (or ``--gains``) is a given schedule:
+it is checked, and refused (exit status 2) when a pole is in the closed
+right half plane anywhere; otherwise a schedule is chosen. Writes
+``<out>/designed.toml``, ``<out>/damping_low_velocity.png`` (the paper's
+Fig. 4), ``<out>/damping_high_velocity.png`` (Fig. 5) and
+``<out>/schedule.png``. The method: ``docs/method.md#choosing-the-gains``.
+"""
+import argparse
+import datetime
+from pathlib import Path
+import sys
+
+from controller.fuzzy import PAPER_RULE_VELOCITY
+from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
+from controller.parameters import DEFAULT_RULE_GAIN
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from scenarios.output.parameter_files import CONTROLLER_COMMENTS, write_parameter_file
+from scenarios.output.results import check_output_folder
+from scenarios.spec.errors import ScenarioError
+from scenarios.workflows.design.choose import choose_schedule
+from scenarios.workflows.design.model import CRITERIA, DesignSettings, PAPER_SIGN_GAIN, rule_points, model_from_file
+from scenarios.workflows.design.paper import paper_rms
+from scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
+from scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
+
+__all__ = ["add_arguments", "run", "main"]
+
+
+def _gain_list(text):
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def add_arguments(parser):
+    """Add the ``design`` options to ``parser`` (an ``argparse.ArgumentParser``)."""
+    d = DesignSettings()
+    parser.add_argument("--params", required=True, metavar="FILE",
+                        help="parameter file (from servo-cosim identify, or a designed one)")
+    parser.add_argument("--out", default="results/design", metavar="DIR",
+                        help="output folder (default results/design)")
+    parser.add_argument("--gains", type=_gain_list, metavar="L,L,...",
+                        help="check this schedule instead of the file's rule_gain (one gain per rule; "
+                             "write --gains=-0.1,... when the first is negative)")
+    parser.add_argument("--choose", action="store_true",
+                        help="choose a new schedule even when the file has rule_gain (reported for comparison)")
+    parser.add_argument("--criterion", choices=CRITERIA, default=d.criterion,
+                        help="max-gain: largest gains meeting the criteria (default); "
+                             "max-damping: largest minimum damping")
+    parser.add_argument("--min-damping", type=float, default=d.min_damping, metavar="Z",
+                        help=f"smallest damping of any error pole (default {d.min_damping})")
+    parser.add_argument("--min-rate", type=float, default=d.min_rate, metavar="R",
+                        help=f"smallest decay rate of the slowest error pole [1/s] (default {d.min_rate:g})")
+    parser.add_argument("--sample-period", type=float, default=d.sample_period, metavar="H",
+                        help=f"controller sample period [s] (default {d.sample_period:g})")
+    parser.add_argument("--bandwidth", type=float, default=d.bandwidth, metavar="B",
+                        help=f"bound on |s| h of the two slowest poles (default {d.bandwidth})")
+    parser.add_argument("--max-gain", type=float, default=d.max_gain, metavar="L",
+                        help=f"largest gain considered (default {d.max_gain:g})")
+    parser.add_argument("--points", type=int, default=d.points_per_interval, metavar="N",
+                        help=f"check-grid points per rule interval (default {d.points_per_interval})")
+    parser.add_argument("--paper-check", type=float, default=0.0, metavar="SECONDS",
+                        help="also run the paper scenario (fuzzy observer) for this long with the chosen and "
+                             "the controller's default gains and print the RMS errors (default: skip)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+def _format_check(label, check, points, sampled=None):
+    r, e = check["report"], check["report_eq12"]
+    lines = [
+        f"{label}: {'stable' if check['stable'] else 'UNSTABLE'}; blended A(alpha(v), L(v)): smallest damping "
+        f"{check['min_damping']:.4f} at v = {check['v_min_damping']:.6g} rad/s, slowest rate "
+        f"{check['slowest_rate']:.4g} 1/s at v = {check['v_slowest']:.6g} rad/s, largest loop-pole modulus "
+        f"{check['loop_modulus']:.4g} rad/s at v = {check['v_loop_modulus']:.6g} rad/s",
+        f"    controller.stability.schedule_report (blended, {min(points, 400)} points/interval): damping "
+        f"{r['min_damping']:.4f} at v = {r['v_min_damping']:.6g}, rate {r['slowest_rate']:.4g} at v = "
+        f"{r['v_slowest']:.6g}, stable {r['stable']}",
+        f"    paper eq. 12 pairings A(alpha_i, L(v)), A(alpha_i+1, L(v)): damping {e['min_damping']:.4f} at v = "
+        f"{e['v_min_damping']:.6g}, rate {e['slowest_rate']:.4g} at v = {e['v_slowest']:.6g}, stable {e['stable']}",
+        f"    {'v_i [rad/s]':>12s} {'alpha_i [1/s]':>14s} {'L_i':>11s} {'damping':>8s} {'rate [1/s]':>11s} "
+        f"{'loop |s|':>9s}",
+    ]
+    if sampled is not None:
+        lines.insert(3, f"    sampled-data check (zero-order hold, exact observer update, h = {sampled['h']:g} s): "
+                        f"{'stable' if sampled['stable'] else 'UNSTABLE'}, largest eigenvalue modulus "
+                        f"{sampled['max_modulus']:.6f} at v = {sampled['v_max_modulus']:.6g} rad/s")
+    for rule in check["per_rule"]:
+        lines.append(f"    {rule['v']:12.5g} {rule['alpha']:14.6g} {rule['L']:11.5g} {rule['min_damping']:8.4f} "
+                     f"{rule['rate']:11.4g} {rule['loop_modulus']:9.4g}")
+    return "\n".join(lines)
+
+
+def run(args):
+    """Run ``servo-cosim design``; returns the exit status.
+
+    0: schedule chosen (or the given one is stable) and written; 2: usage
+    error or a given schedule that is unstable somewhere (the message names
+    the velocities); 1: the paper check failed to run.
+    """
+    settings = DesignSettings(min_damping=args.min_damping, min_rate=args.min_rate,
+                              sample_period=args.sample_period, bandwidth=args.bandwidth,
+                              max_gain=args.max_gain, points_per_interval=args.points, criterion=args.criterion)
+    try:
+        check_output_folder(args.out)
+        settings.check()
+        p, has_gains = model_from_file(args.params)
+    except (ValueError, ScenarioError) as error:
+        print(f"servo-cosim design: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    n = int(p.n_rules)
+    velocity, alphas = rule_points(p)
+    given = None
+    if args.gains is not None:
+        if len(args.gains) != n:
+            print(f"servo-cosim design: error: --gains has {len(args.gains)} values; the model has {n} rules",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        given = list(args.gains)
+    elif has_gains:
+        given = list(p.rule_gain[:n])
+
+    print(f"model: {n} rules at v = {', '.join(f'{x:g}' for x in velocity)} rad/s; J = {p.J:g}, K = {p.K:g}, "
+          f"lambda = {p.lambda_:g}, sigma0 = {p.sigma0:.6g}")
+    boundary = stability_boundary(alphas, p)
+    print("stable region (eigenvalues): L > L_min(alpha_i) = "
+          + ", ".join(f"{b:.4g}" for b in boundary) + " at the rules (Routh-Hurwitz: docs/method.md#stability)")
+    schedules = {}
+    checks = {}
+    if given is not None:
+        check = check_schedule(p, given, settings)
+        checks["given"] = check
+        sampled = ({**sampled_check(p, given, settings.sample_period), "h": settings.sample_period}
+                   if check["stable"] else None)
+        print(_format_check("given schedule L = [" + ", ".join(f"{g:g}" for g in given) + "]", check,
+                            settings.points_per_interval, sampled))
+        if not check["stable"]:
+            print(f"servo-cosim design: error: the given gain schedule is {instability_message(p, check)}; "
+                  f"refusing it (every L > L_min(alpha) is stable: in the paper's '-l r' sign, l = -L)",
+                  file=sys.stderr)
+            return EXIT_USAGE
+        schedules["given"] = given
+    if given is None or args.choose:
+        try:
+            chosen = choose_schedule(p, settings)
+        except ValueError as error:
+            print(f"servo-cosim design: error: {error}", file=sys.stderr)
+            return EXIT_USAGE
+        check = check_schedule(p, chosen, settings)
+        checks["chosen"] = check
+        schedules["chosen"] = chosen
+        sampled = {**sampled_check(p, chosen, settings.sample_period), "h": settings.sample_period}
+        print(f"criterion {settings.criterion}: damping >= {settings.min_damping}, slowest rate >= "
+              f"{settings.min_rate:g} 1/s, two slowest |s| <= {settings.bandwidth:g}/h = {settings.max_modulus:g} rad/s")
+        print(_format_check("chosen schedule L = [" + ", ".join(f"{g:.5g}" for g in chosen) + "]", check,
+                            settings.points_per_interval, sampled))
+        final = chosen
+    else:
+        final = given
+    if n == len(PAPER_RULE_VELOCITY) and tuple(velocity) == PAPER_RULE_VELOCITY:
+        schedules.setdefault("controller default", list(DEFAULT_RULE_GAIN))
+
+    out = Path(args.out)
+    document = read_parameter_file(args.params)
+    document[CONTROLLER_TABLE]["rule_gain"] = [float(x) for x in final]
+    final_check = checks["chosen" if "chosen" in checks else "given"]
+    document["design"] = {
+        "criterion": settings.criterion if "chosen" in checks else "given schedule (checked)",
+        "min_damping": settings.min_damping, "min_rate": settings.min_rate,
+        "sample_period": settings.sample_period, "bandwidth": settings.bandwidth,
+        "points_per_interval": settings.points_per_interval,
+        "rule_gain": [float(x) for x in final],
+        "worst_damping": final_check["min_damping"], "v_worst_damping": final_check["v_min_damping"],
+        "slowest_rate": final_check["slowest_rate"], "v_slowest_rate": final_check["v_slowest"],
+        "largest_loop_modulus": final_check["loop_modulus"],
+        "eq12_worst_damping": final_check["eq12"]["min_damping"],
+        "eq12_v_worst_damping": final_check["eq12"]["v_min_damping"],
+        "stability_boundary": [float(b) for b in boundary],
+        "sampled_stable": sampled["stable"],
+        "sampled_max_modulus": sampled["max_modulus"],
+    }
+    header = [f"designed by servo-cosim design from {args.params}, "
+              f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+              "[controller]: FuzzyFrictionController parameters by FMI name (rule_gain: the design);",
+              "[design]: criteria and the frozen-velocity check of the schedule (docs/method.md#stability)."]
+    source_lines = [line[2:] for line in Path(args.params).read_text(encoding="utf-8").splitlines()
+                    if line.startswith("# ")][:2]
+    header += [f"from: {line}" for line in source_lines]
+    write_parameter_file(out / "designed.toml", header, document, {CONTROLLER_TABLE: CONTROLLER_COMMENTS})
+    written = [out / "designed.toml"]
+    if not args.no_plots:
+        marks = {"chosen" if "chosen" in schedules else "given": final}
+        if "controller default" in schedules:
+            marks["controller default"] = schedules["controller default"]
+        marks["paper l_i as L = -l (unstable at v = 0)"] = [-g for g in PAPER_SIGN_GAIN][:n] \
+            if n == len(PAPER_SIGN_GAIN) else final
+        for kind, name in (("low", "damping_low_velocity.png"), ("high", "damping_high_velocity.png")):
+            plot_damping_maps(p, marks, out / name, kind, settings)
+            written.append(out / name)
+        plot_schedule(p, schedules, out / "schedule.png", settings)
+        written.append(out / "schedule.png")
+    if args.paper_check > 0:
+        compare = {"designed": final}
+        if "controller default" in schedules:
+            compare["controller default"] = schedules["controller default"]
+        try:
+            rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check)
+        except RuntimeError as error:
+            print(f"servo-cosim design: the paper check failed: {error}", file=sys.stderr)
+            return EXIT_FAILED
+        for label, metrics in rms.items():
+            print(f"paper scenario, fuzzy_observer, {args.paper_check:g} s, {label} gains: RMS error "
+                  f"{metrics['rms_error']:.4e} rad, max {metrics['max_error']:.4e} rad, reversal peak "
+                  f"{metrics['reversal_peak_error']:.4e} rad")
+    print(f"wrote {', '.join(str(x) for x in written)}")
+    return EXIT_OK
+
+
+def main(argv=None):
+    """``python -m scenarios.cli.design``: the same as ``servo-cosim design``."""
+    parser = argparse.ArgumentParser(prog="servo-cosim design", description="check or choose the observer gains by local stability")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
