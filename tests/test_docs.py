@@ -30,7 +30,7 @@ OUTSIDE = [
     (re.compile(r"\bthe\s+note\b", re.I), "a note"),
     (re.compile(r"\.\./shared|\bshared/docs|/work/", re.I), "a path outside the repository"),
     (re.compile(r"\bthis\s+(shared\s+)?machine\b", re.I), "the machine the work was done on"),
-    (re.compile(r"(?<!docs/)(?<![\w/-])method\.md"), "method.md outside docs/"),
+    (re.compile(r"(?<!docs/)(?<!\]\()(?<![\w/-])method\.md"), "method.md outside docs/"),  # ](x): a link in docs/
 ]
 
 

@@ -138,14 +138,12 @@ class SlowSteps(Master):
 
     def _plan(self, instances):
         plan = super()._plan(instances)
-        entry = list(plan[1])
-        real_do_step = entry[2]
+        real_do_step = plan[1].do_step
 
         def do_step(*args):
             time.sleep(0.02)
             return real_do_step(*args)
-        entry[2] = do_step
-        plan[1] = tuple(entry)
+        plan[1] = plan[1]._replace(do_step=do_step)
         return plan
 
 

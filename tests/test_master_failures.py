@@ -40,14 +40,12 @@ class ErrorAtStep(Master):
     def _plan(self, instances):
         plan = super()._plan(instances)
         calls = {"n": 0}
-        entry = list(plan[0])
-        real_get = entry[4]
+        real_get = plan[0].get_real
 
         def get_real(*args):
             calls["n"] += 1
             return 3 if calls["n"] == 13 else real_get(*args)  # call 1 is the initial read
-        entry[4] = get_real
-        plan[0] = tuple(entry)
+        plan[0] = plan[0]._replace(get_real=get_real)
         return plan
 
 
@@ -60,6 +58,12 @@ def test_error_status_is_reported_and_instances_freed(toy_scenario):
            "at t = 0.12 s; it logged nothing" in result.message
     assert result.steps_done == 11
     assert result.freed == {"controller": True, "plant": True, "clock": True}
+    # the same facts as fields, which the runner and the command line read
+    failure = result.failure
+    assert (failure.component, failure.model_identifier, failure.fmu_file, failure.function, failure.status,
+            failure.phase) == ("controller", "ToyController", "ToyController.fmu", "fmi2GetReal", "Error", "step")
+    assert failure.time == pytest.approx(0.12) and result.phase == "step"
+    assert result.message == f"run 'fast': {failure.describe()}"
 
 
 def test_a_failing_run_does_not_stop_the_others(toy_scenario, tmp_path):
@@ -70,6 +74,9 @@ def test_a_failing_run_does_not_stop_the_others(toy_scenario, tmp_path):
     assert slow["status"] == "ok" and slow["complete"] and slow["rms_error"] > 0
     assert fast["status"] == "failed" and "fmi2Fatal" in fast["message"] and fast["rms_error"] is None
     assert fast["steps_done"] == 50
+    assert fast["failure"] == {"component": "plant", "model_identifier": "ToyPlant", "function": "fmi2DoStep",
+                               "status": "Fatal", "time": pytest.approx(0.5), "phase": "step"}
+    assert slow["failure"] is None
     # the failed run's partial CSV and the FMU log are written
     assert (tmp_path / "out" / "fast.csv").read_text().count("\n") == 52  # header + 51 rows
     assert "toy plant gives up" in (tmp_path / "out" / "fast.log").read_text()

@@ -184,9 +184,7 @@ def test_test_doubles_in_the_plan_make_the_master_step_in_python(toy_scenario):
     class Wrapped(Master):
         def _plan(self, instances):
             plan = super()._plan(instances)
-            entry = list(plan[0])
-            entry[2] = lambda *args, real=entry[2]: real(*args)
-            plan[0] = tuple(entry)
+            plan[0] = plan[0]._replace(do_step=lambda *args, real=plan[0].do_step: real(*args))
             return plan
     system = toy_system(toy_scenario)
     with Unpacked(system) as unpacked:

@@ -177,11 +177,10 @@ def _failure_lines(outcome, path):
         result = outcome.results[entry["name"]]
         if result.status != "failed":
             continue
-        if result.phase != "setup":
+        if result.failure is None or result.failure.phase != "setup":
             lines.append(f"servo-cosim: {result.message}")
             continue
-        text = result.message.removeprefix(f"run '{result.name}': ")
-        setup.setdefault(text, []).append(result.name)
+        setup.setdefault(result.failure.describe(), []).append(result.name)
     for text, names in setup.items():
         which = ("every run" if len(names) == len(outcome.results) > 1 else
                  f"run{'s' * (len(names) > 1)} {', '.join(repr(name) for name in names)}")

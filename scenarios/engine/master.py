@@ -73,6 +73,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 from scenarios.engine import stepping
+from scenarios.engine.plan import FATAL, STATUS_NAMES, Failure, FmiCallFailed, PlanEntry
 from scenarios.engine.fmus import Unpacked
 from scenarios.spec.clock import CLOCKS, whole_nanoseconds
 from scenarios.spec.scenario import VariableRef
@@ -81,9 +82,6 @@ __all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate",
            "communication_grid"]
 
 
-#: fmi2Status values by number.
-STATUS_NAMES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_FATAL = 4
 
 #: Target wall time of one chunk of steps [s]: progress reports and stop checks come this often.
 POLL_INTERVAL = 0.05
@@ -162,14 +160,6 @@ def communication_grid(experiment, clock="seconds"):
     raise ValueError(f"unknown clock {clock!r}; expected one of {', '.join(CLOCKS)}")
 
 
-class _Failure(Exception):
-    """An FMI call of one component returned Discard, Error or Fatal (or raised)."""
-
-    def __init__(self, index, function, status, t, detail=""):
-        super().__init__(function)
-        self.index, self.function, self.status, self.t, self.detail = index, function, status, t, detail
-
-
 @dataclass
 class RunResult:
     """The outcome of one run.
@@ -182,7 +172,8 @@ class RunResult:
         ``"ok"``, ``"failed"`` (an FMU failed; see ``message``) or
         ``"interrupted"`` (stopped on request, e.g. Ctrl-C).
     message : str
-        Empty when ok; otherwise names the FMU, the time and its log.
+        Empty when ok; otherwise one line: the run, then ``failure.describe()``
+        (or why it stopped).
     columns : list of str
         ``"time"`` then the recorded ``component.variable`` names.
     data : numpy.ndarray
@@ -200,10 +191,8 @@ class RunResult:
     freed : dict
         Component -> True when its instance was freed, False when FMI forbids
         any further call (after fmi2Fatal).
-    phase : str
-        Where a failed run failed: ``"setup"`` before the first doStep
-        (instantiation, initialization, parameter values, initial outputs),
-        ``"step"`` while stepping; ``""`` when it did not fail.
+    failure : scenarios.engine.plan.Failure or None
+        Why a failed run failed, as fields; None when it did not fail.
     stepping : str
         The loop that stepped the run: ``"C"`` (:mod:`scenarios.engine.stepping`)
         or ``"Python"``; the results are the same.
@@ -221,12 +210,17 @@ class RunResult:
     cpu_time: float = 0.0
     log: list = field(default_factory=list)
     freed: dict = field(default_factory=dict)
-    phase: str = ""
+    failure: Failure = None
     stepping: str = "Python"
 
     @property
     def complete(self):
         return self.status == "ok"
+
+    @property
+    def phase(self):
+        """``"setup"`` or ``"step"`` for a failed run (see :class:`~scenarios.engine.plan.Failure`), else ``""``."""
+        return self.failure.phase if self.failure is not None else ""
 
 
 class _Recorder:
@@ -330,7 +324,8 @@ class Master:
     unzip_dirs : dict
         FMU path -> folder where it is extracted (:class:`scenarios.engine.fmus.Unpacked`).
     forward : callable, optional
-        Receives each FMU log line at or above ``forward_level`` (default: none).
+        Called as ``forward(line, status)`` with each FMU log line at or above
+        ``forward_level`` and its fmi2Status (default: none).
     forward_level : int
         Lowest fmi2Status forwarded: 0 everything, 1 warnings and worse.
     clock : str, optional
@@ -374,7 +369,7 @@ class Master:
         if instance in self.instance_log:
             self.instance_log[instance].append(line)
         if self.forward is not None and status >= self.forward_level:
-            self.forward(f"{self.run_name}: {line}")
+            self.forward(f"{self.run_name}: {line}", status)
 
     # -- layout ------------------------------------------------------------------------------------
 
@@ -449,15 +444,8 @@ class Master:
 
         Returns
         -------
-        list of tuple
-            ``(index, handle, doStep, setReal, getReal, input value
-            references, input slice of the store (gather target and
-            fmi2SetReal values), number of inputs, gather, delay lines,
-            output value references, output slice of the store, number of
-            outputs fetched at every step, number fetched on recorded rows)``.
-            ``handle`` is a ``c_void_p``, the references and slices ctypes
-            arrays, the numbers ``c_size_t`` or None for none.
-            ``gather(store)`` returns the sources' values in input order.
+        list of scenarios.engine.plan.PlanEntry
+            One per component, in stepping order.
         """
         store = self.store
         plan = []
@@ -489,9 +477,10 @@ class Master:
                         self.delay_lines.append((line, sources[slot], connection.delay))
             self.keeps_gil[name] = _keeps_gil(fmu)
             do_step, set_real, get_real = _fmi_functions(fmu, self.keeps_gil[name])
-            plan.append((index, ctypes.c_void_p(fmu.component), do_step, set_real, get_real,
-                         in_vr, in_view, count(n_in), gather, delayed, out_vr, out_view,
-                         count(self.every_step[name]), count(n_out)))
+            plan.append(PlanEntry(index=index, handle=ctypes.c_void_p(fmu.component), do_step=do_step,
+                                  set_real=set_real, get_real=get_real, in_refs=in_vr, in_values=in_view,
+                                  n_in=count(n_in), gather=gather, delayed=delayed, out_refs=out_vr,
+                                  out_values=out_view, n_every=count(self.every_step[name]), n_all=count(n_out)))
         return plan
 
     # -- set-up and tear-down ------------------------------------------------------------------
@@ -505,12 +494,12 @@ class Master:
                 fmu = FMU2Slave(guid=component.guid, modelIdentifier=component.model_identifier,
                                 unzipDirectory=self.unzip_dirs[component.fmu_path], instanceName=name)
             except Exception as error:
-                raise _Failure(index, "loading the shared library", None, experiment.start, str(error))
+                raise FmiCallFailed(index, "loading the shared library", None, experiment.start, str(error))
             try:
                 fmu.instantiate(callbacks=callbacks, loggingOn=True)
             except Exception as error:
                 fmu.freeLibrary()
-                raise _Failure(index, "fmi2Instantiate", None, experiment.start, str(error))
+                raise FmiCallFailed(index, "fmi2Instantiate", None, experiment.start, str(error))
             instances[name] = fmu
         for index, name in enumerate(self.order):
             fmu = instances[name]
@@ -526,7 +515,7 @@ class Master:
         try:
             call()
         except FMICallException as error:
-            raise _Failure(index, function, error.status, self.system.experiment.start)
+            raise FmiCallFailed(index, function, error.status, self.system.experiment.start)
 
     def _set_values(self, index, fmu, settings):
         """Set parameter and start values, one batched call per FMI type."""
@@ -549,7 +538,7 @@ class Master:
         only fmi2FreeInstance (or fmi2Reset) is allowed.
         """
         fatal_models = {self.system.components[name].model_identifier
-                        for name, status in failed.items() if status == _FATAL}
+                        for name, status in failed.items() if status == FATAL}
         freed = {}
         for name in self.order:
             fmu = instances.get(name)
@@ -604,17 +593,18 @@ class Master:
         self._layout()
         recorder = _Recorder(self, n_steps, self.system.scenario.decimation, chunk)
         instances, initialized, failed = {}, set(), {}
-        status, message, k_done, phase, sent, loop = "ok", "", 0, "", 0, None
+        status, message, k_done, failure, sent, loop = "ok", "", 0, None, 0, None
         previous, _active_master = _active_master, self
         try:
             self._instantiate(instances, initialized)
             for slot, ref in self.constant_inputs:
                 self.store[slot] = float(self.system.value(self.run_name, ref) or 0.0)
             plan = self._plan(instances)
-            for index, handle, _, _, get_real, _, _, _, _, _, out_refs, out_values, _, n_out in plan:
-                code = get_real(handle, out_refs, n_out, out_values) if n_out is not None else 0
+            for entry in plan:  # the initial outputs
+                code = (entry.get_real(entry.handle, entry.out_refs, entry.n_all, entry.out_values)
+                        if entry.n_all is not None else 0)
                 if code > 1:
-                    raise _Failure(index, "fmi2GetReal", code, experiment.start)
+                    raise FmiCallFailed(entry.index, "fmi2GetReal", code, experiment.start)
             for line, source, delay in self.delay_lines:
                 line.extend([self.store[source]] * delay)  # until N values exist: the initial output
             recorder.initial()
@@ -622,15 +612,14 @@ class Master:
             if self.native_loop:
                 # held GIL over a chunk only when every FMU takes it anyway (see _keeps_gil)
                 loop = stepping.NativeLoop.create(self, plan, all(self.keeps_gil.values()))
-            step = (loop.step if loop is not None
-                    else self._step_jacobi if experiment.ordering == "jacobi" else self._step_gauss_seidel)
+            step = loop.step if loop is not None else self._step
             length = min(chunk, _FIRST_CHUNK)
             while k_done < n_steps:
                 k_end = min(k_done + length, n_steps)
                 begun = time.perf_counter()
                 try:
                     step(plan, recorder.snapshots, k_done, k_end)
-                except _Failure as failure:
+                except FmiCallFailed as failure:
                     recorder.take(k_done, failure.k)  # the steps done before the failing one
                     raise
                 recorder.take(k_done, k_end)
@@ -647,11 +636,11 @@ class Master:
                 if should_stop is not None and should_stop() and k_done < n_steps:
                     status, message = "interrupted", f"stopped at t = {experiment.time(k_done):.6g} s on request"
                     break
-        except _Failure as failure:
-            status, message = "failed", self._failure_message(failure)
-            failed[self.order[failure.index]] = failure.status
-            phase = "step" if hasattr(failure, "k") else "setup"  # k: set once stepping has begun
-            k_done = getattr(failure, "k", k_done)
+        except FmiCallFailed as failed_call:
+            failure = self._failure(failed_call)
+            status, message = "failed", f"run '{self.run_name}': {failure.describe()}"
+            failed[failure.component] = failed_call.status
+            k_done = failed_call.k if failed_call.k is not None else k_done
         finally:
             freed = self._free(instances, initialized, failed)
             _active_master = previous
@@ -661,91 +650,67 @@ class Master:
         return RunResult(name=self.run_name, status=status, message=message, columns=columns, data=data,
                          signals=signals, steps_done=k_done, n_steps=n_steps,
                          wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,
-                         log=list(self.log), freed=freed, phase=phase,
+                         log=list(self.log), freed=freed, failure=failure,
                          stepping="C" if loop is not None else "Python")
 
-    def _step_gauss_seidel(self, plan, snapshots, k0, k1):
-        """Steps ``k0 .. k1-1``: each component reads its sources' latest outputs, then steps.
+    def _step(self, plan, snapshots, k0, k1):
+        """Steps ``k0 .. k1-1`` in the experiment's ordering; after step ``k`` the store goes to ``snapshots[k - k0]``.
 
-        After step ``k`` the store is copied into ``snapshots[k - k0]``.
+        Gauss-Seidel: each component reads its sources' latest outputs, then
+        steps. Jacobi: every input is set from the outputs at ``t_k`` first,
+        then every component steps (docs/timing.md#orderings).
         """
         store, store_np, d = self.store, self.store_np, self.system.scenario.decimation
         t_arg, h_arg, last = self.time_arg, self.step_arg, self.no_state_reset
+        jacobi = self.system.experiment.ordering == "jacobi"
         for k, t, h in zip(range(k0, k1), self.times[k0:k1].tolist(), self.steps[k0:k1].tolist()):
             t_arg.value, h_arg.value = t, h
             row = (k + 1) % d == 0  # the outputs at t_k+1 are recorded: fetch the record-only ones too
-            for (index, handle, do_step, set_real, get_real, in_refs, in_values, n_in, gather, delayed,
-                 out_refs, out_values, n_every, n_all) in plan:
-                if n_in is not None:
-                    in_values[:] = gather(store)
-                    for slot, line in delayed:
-                        line.append(store[slot])
-                        store[slot] = line[0]
-                    status = set_real(handle, in_refs, n_in, in_values)
+            if jacobi:
+                for entry in plan:
+                    if entry.n_in is not None:
+                        _gather(entry, store)
+            for entry in plan:
+                handle = entry.handle
+                if entry.n_in is not None:
+                    if not jacobi:
+                        _gather(entry, store)
+                    status = entry.set_real(handle, entry.in_refs, entry.n_in, entry.in_values)
                     if status > 1:
-                        self._raise(index, "fmi2SetReal", status, t, k)
-                status = do_step(handle, t_arg, h_arg, last)
+                        raise FmiCallFailed(entry.index, "fmi2SetReal", status, t, k=k)
+                status = entry.do_step(handle, t_arg, h_arg, last)
                 if status > 1:
-                    self._raise(index, "fmi2DoStep", status, t, k)
-                n_out = n_all if row else n_every
+                    raise FmiCallFailed(entry.index, "fmi2DoStep", status, t, k=k)
+                n_out = entry.n_all if row else entry.n_every
                 if n_out is not None:
-                    status = get_real(handle, out_refs, n_out, out_values)
+                    status = entry.get_real(handle, entry.out_refs, n_out, entry.out_values)
                     if status > 1:
-                        self._raise(index, "fmi2GetReal", status, t + h, k)
+                        raise FmiCallFailed(entry.index, "fmi2GetReal", status, t + h, k=k)
             snapshots[k - k0] = store_np
 
-    def _step_jacobi(self, plan, snapshots, k0, k1):
-        """Steps ``k0 .. k1-1``: every input is set from the outputs at t_k, then all step.
-
-        After step ``k`` the store is copied into ``snapshots[k - k0]``.
-        """
-        store, store_np, d = self.store, self.store_np, self.system.scenario.decimation
-        t_arg, h_arg, last = self.time_arg, self.step_arg, self.no_state_reset
-        for k, t, h in zip(range(k0, k1), self.times[k0:k1].tolist(), self.steps[k0:k1].tolist()):
-            t_arg.value, h_arg.value = t, h
-            row = (k + 1) % d == 0
-            for (_, _, _, _, _, _, in_values, n_in, gather, delayed, _, _, _, _) in plan:
-                if n_in is not None:
-                    in_values[:] = gather(store)
-                    for slot, line in delayed:
-                        line.append(store[slot])
-                        store[slot] = line[0]
-            for (index, handle, do_step, set_real, get_real, in_refs, in_values, n_in, _, _,
-                 out_refs, out_values, n_every, n_all) in plan:
-                if n_in is not None:
-                    status = set_real(handle, in_refs, n_in, in_values)
-                    if status > 1:
-                        self._raise(index, "fmi2SetReal", status, t, k)
-                status = do_step(handle, t_arg, h_arg, last)
-                if status > 1:
-                    self._raise(index, "fmi2DoStep", status, t, k)
-                n_out = n_all if row else n_every
-                if n_out is not None:
-                    status = get_real(handle, out_refs, n_out, out_values)
-                    if status > 1:
-                        self._raise(index, "fmi2GetReal", status, t + h, k)
-            snapshots[k - k0] = store_np
-
-    @staticmethod
-    def _raise(index, function, status, t, k):
-        failure = _Failure(index, function, status, t)
-        failure.k = k  # steps fully done before the failing one
-        raise failure
-
-    def _failure_message(self, failure):
-        name = self.order[failure.index]
+    def _failure(self, failed_call):
+        """The :class:`~scenarios.engine.plan.Failure` record of a failed FMI call."""
+        name = self.order[failed_call.index]
         component = self.system.components[name]
-        if failure.status is None:
-            what = f"failed in {failure.function}: {failure.detail}"
-        elif 0 <= failure.status < len(STATUS_NAMES):
-            what = f"returned fmi2{STATUS_NAMES[failure.status]} from {failure.function}"
-        else:  # not an fmi2Status at all
-            what = f"returned status {failure.status} from {failure.function}"
-        lines = list(self.instance_log[name])
-        log = ("; its log: " + " | ".join(line.split("] ", 1)[-1].replace("\n", " ") for line in lines[-5:])
-               if lines else "; it logged nothing")
-        return (f"run '{self.run_name}': FMU '{name}' ({component.model_identifier}, {component.fmu_path.name}) "
-                f"{what} at t = {failure.t:.6g} s{log}")
+        if failed_call.status is None:
+            status = None
+        elif 0 <= failed_call.status < len(STATUS_NAMES):
+            status = STATUS_NAMES[failed_call.status]
+        else:
+            status = f"status {failed_call.status}"
+        log = [line.split("] ", 1)[-1].replace("\n", " ") for line in list(self.instance_log[name])[-5:]]
+        return Failure(component=name, model_identifier=component.model_identifier,
+                       fmu_file=component.fmu_path.name, function=failed_call.function, status=status,
+                       time=failed_call.t, phase="setup" if failed_call.k is None else "step",
+                       detail=failed_call.detail, log=log)
+
+
+def _gather(entry, store):
+    """Set a component's inputs in the store from their sources (through the delay lines)."""
+    entry.in_values[:] = entry.gather(store)
+    for slot, line in entry.delayed:
+        line.append(store[slot])
+        store[slot] = line[0]
 
 
 def _keeps_gil(fmu):

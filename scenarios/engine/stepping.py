@@ -26,6 +26,7 @@ import numpy as np
 
 import build_fmus
 from fmu_src.native_layer import NativeLayerError, find_compiler
+from scenarios.engine.plan import FmiCallFailed
 
 __all__ = ["SOURCE", "library_path", "is_stale", "build", "ensure_built", "load", "NativeLoop"]
 
@@ -181,8 +182,8 @@ class NativeLoop:
     master : scenarios.engine.master.Master
         Laid out and planned (``store``, ``position``, ``inputs``, ``order``,
         ``times``, ``steps``), its delay lines filled with their initial values.
-    plan : list of tuple
-        :meth:`scenarios.engine.master.Master._plan`.
+    plan : list of scenarios.engine.plan.PlanEntry
+        From ``Master._plan``.
     function : ctypes function
         ``servo_step`` from :func:`load`.
 
@@ -196,28 +197,28 @@ class NativeLoop:
         self.function = function
         self.components = (_Component * len(plan))()
         self._keep = []  # the arrays the structures point into
-        for entry, (index, handle, do_step, set_real, get_real, in_refs, in_values, n_in, gather, delayed,
-                    out_refs, out_values, n_every, n_all) in zip(self.components, plan):
-            name = master.order[index]
+        for component, entry in zip(self.components, plan):
+            name = master.order[entry.index]
             sources = (ctypes.c_long * max(len(master.inputs[name]), 1))(
                 *[master.position[(c.source.component, c.source.variable)] for c in master.inputs[name]])
             self._keep.append(sources)
-            entry.instance = handle.value
-            entry.do_step, entry.set_real, entry.get_real = (_address(f) for f in (do_step, set_real, get_real))
-            entry.in_vr, entry.in_source = ctypes.addressof(in_refs), ctypes.addressof(sources)
-            entry.in_values = ctypes.addressof(in_values) if in_values is not None else None
-            entry.n_in = n_in.value if n_in is not None else 0
-            entry.out_vr, entry.out_values = ctypes.addressof(out_refs), ctypes.addressof(out_values)
-            entry.n_every = n_every.value if n_every is not None else 0
-            entry.n_all = n_all.value if n_all is not None else 0
+            component.instance = entry.handle.value
+            component.do_step, component.set_real, component.get_real = (
+                _address(f) for f in (entry.do_step, entry.set_real, entry.get_real))
+            component.in_vr, component.in_source = ctypes.addressof(entry.in_refs), ctypes.addressof(sources)
+            component.in_values = ctypes.addressof(entry.in_values) if entry.in_values is not None else None
+            component.n_in = entry.n_in.value if entry.n_in is not None else 0
+            component.out_vr, component.out_values = ctypes.addressof(entry.out_refs), ctypes.addressof(entry.out_values)
+            component.n_every = entry.n_every.value if entry.n_every is not None else 0
+            component.n_all = entry.n_all.value if entry.n_all is not None else 0
         # the master's delay lines (deques holding `delay` initial values) as rings
-        lines = [(entry[0], slot, list(line)) for entry in plan for slot, line in entry[9]]
+        lines = [(entry.index, slot, list(line)) for entry in plan for slot, line in entry.delayed]
         self.delays = (_DelayLine * max(len(lines), 1))()
-        for entry, (component, slot, values) in zip(self.delays, lines):
+        for delay, (component, slot, values) in zip(self.delays, lines):
             ring = (ctypes.c_double * len(values))(*values)
             self._keep.append(ring)
-            entry.component, entry.slot, entry.ring = component, slot, ctypes.addressof(ring)
-            entry.length, entry.next = len(values), 0
+            delay.component, delay.slot, delay.ring = component, slot, ctypes.addressof(ring)
+            delay.length, delay.next = len(values), 0
         self.loop = _Loop(components=ctypes.addressof(self.components), n_components=len(plan),
                           delays=ctypes.addressof(self.delays), n_delays=len(lines),
                           store=ctypes.addressof(master.store), n_store=len(master.store),
@@ -243,13 +244,13 @@ class NativeLoop:
         function, _ = load(keeps_gil)
         if function is None:
             return None
-        for _, _, do_step, set_real, get_real, *_ in plan:
-            if None in (_address(do_step), _address(set_real), _address(get_real)):
+        for entry in plan:
+            if None in (_address(entry.do_step), _address(entry.set_real), _address(entry.get_real)):
                 return None
         return cls(master, plan, function)
 
     def step(self, plan, snapshots, k0, k1):
-        """Steps ``k0 .. k1-1`` as ``Master._step_gauss_seidel`` / ``_step_jacobi`` (same arguments)."""
+        """Steps ``k0 .. k1-1`` as ``Master._step`` (same arguments, same results)."""
         if not snapshots.flags.c_contiguous or snapshots.shape[1] != self.loop.n_store \
                 or snapshots.shape[0] < k1 - k0:
             raise ValueError("snapshots must be C-contiguous rows of the whole store, one per step")
@@ -258,5 +259,5 @@ class NativeLoop:
             failure = self.failure
             t, h = float(self.master.times[k]), float(self.master.steps[k])
             function = FUNCTION_NAMES[failure.function]
-            self.master._raise(failure.component, function, failure.status,
-                               t + h if function == "fmi2GetReal" else t, k)
+            raise FmiCallFailed(failure.component, function, failure.status,
+                                t + h if function == "fmi2GetReal" else t, k=k)

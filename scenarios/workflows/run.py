@@ -78,14 +78,13 @@ class Outcome:
     figures: list = field(default_factory=list)
 
 
-def _stderr_line(line):
+def _stderr_line(line, status=None):
     print(line, file=sys.stderr, flush=True)
 
 
-def _warnings_line(line):
+def _warnings_line(line, status):
     """Print an FMU's warnings live; its errors come with the run's failure message, which quotes them."""
-    level = line.split("] ", 1)[-1]  # "<run>: [<instance>] <level>: <text>", see Master._on_log
-    if not level.startswith(("Error:", "Fatal:")):
+    if status < 3:  # below fmi2Error
         _stderr_line(line)
 
 
@@ -413,6 +412,7 @@ def _summary(system, names, results, out_dir, wall_time):
                       "steps_done": result.steps_done, "n_steps": result.n_steps,
                       "wall_time": round(result.wall_time, 3), "cpu_time": round(result.cpu_time, 3),
                       "message": result.message,
+                      "failure": result.failure.summary() if result.failure is not None else None,
                       "csv": f"{name}.csv" if (out_dir / f"{name}.csv").exists() else None,
                       "description": scenario.run(name).description})
         entries.append(entry)
