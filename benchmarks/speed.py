@@ -491,9 +491,9 @@ def instantiated(system, dirs, run=RUN):
         for slot, ref in master.constant_inputs:
             master.store[slot] = float(system.value(run, ref) or 0.0)
         plan = master._plan(instances)
-        for index, handle, _, _, get_real, _, _, _, _, _, out_refs, out_values, _, n_all in plan:
-            if n_all is not None:
-                get_real(handle, out_refs, n_all, out_values)
+        for entry in plan:
+            if entry.n_all is not None:
+                entry.get_real(entry.handle, entry.out_refs, entry.n_all, entry.out_values)
         yield master, instances, plan
     finally:
         master._free(instances, initialized, {})
@@ -586,7 +586,8 @@ class FmiCalls:
 
     def _arguments(self):
         c, p, r = self.plan
-        return ((c[1], c[2], c[3], c[4]), (p[1], p[2], p[3], p[4]), (r[1], r[2], r[4]))
+        return ((c.handle, c.do_step, c.set_real, c.get_real), (p.handle, p.do_step, p.set_real, p.get_real),
+                (r.handle, r.do_step, r.get_real))
 
     def run(self, n, h, stamps=None):
         """``n`` steps; returns ``q`` at the end (``stamps``: ``(step, cpu)`` every :data:`CHUNK` steps)."""
@@ -793,7 +794,7 @@ def count_layer(layer, seconds, library):
                     lambda *a: real_step(self, *a))(*args)
             master = Master(system, RUN, unpacked.dirs, native_loop=native)
             if not native:
-                master._step_gauss_seidel = counted(master._step_gauss_seidel)
+                master._step = counted(master._step)
             result = master.run()
             if result.status != "ok" or result.stepping != ("C" if native else "Python"):
                 raise SystemExit(f"{layer}: {result.status} {result.stepping} {result.message}")

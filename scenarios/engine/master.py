@@ -1,63 +1,30 @@
 """Step one run of a scenario: the co-simulation master, on fmpy's ``FMU2Slave``.
 
-Timing (the contract the tests check)
--------------------------------------
-Communication points are ``t_k = start + k h``. At step ``k`` every
-component does ``doStep(t_k, h)`` once (with the default clock, see below);
-before that, its connected inputs are set from the latest outputs of their
-sources:
+The timing it keeps (communication points, Gauss-Seidel and Jacobi
+orderings, connection delays, the seconds and nanoseconds clocks, what a
+recorded row holds) is the contract of docs/timing.md; the tests check it.
 
-* Gauss-Seidel (default): components step in declared order and a component
-  reads what the components before it have just produced. With the order
-  ``controller, plant, reference`` the controller samples ``q_ref(t_k)`` and
-  ``q(t_k)``, the plant then applies the new torque over ``[t_k, t_k+1]``
-  (no extra delay) and the reference steps last, to ``t_k+1``.
-* Jacobi: every input is set from the outputs at ``t_k`` first, then every
-  component steps (as libcosim does): the plant applies the torque computed
-  one step earlier.
+How a step is made: per FMU one ``fmi2SetReal`` of all its connected inputs,
+one ``fmi2DoStep`` and one ``fmi2GetReal`` of the outputs anyone needs, on
+the FMU's own C functions (from the library fmpy loaded), with no
+``argtypes``, on ctypes arguments built once per run (a
+:class:`~scenarios.engine.plan.PlanEntry` per component). A pythonfmu FMU's
+functions are called through a ``ctypes.PyDLL`` view, which keeps the GIL
+over the call (pythonfmu takes it at every call anyway); any other FMU's
+through a ``ctypes.CDLL`` view, which releases it (:func:`_keeps_gil`). All
+values live in one ctypes array (``store``): ``fmi2GetReal`` writes a
+component's outputs into its slice, a gather copies sources into input
+slices, ``fmi2SetReal`` reads them from there.
 
-A connection with ``delay = N`` delivers the value the ordering would deliver
-N steps later (the value it would have delivered N steps earlier); before the
-run has N values it delivers the source's initial output. A Gauss-Seidel run
-with ``delay = 1`` on the torque is therefore the Jacobi run.
-
-Clock: ``clock="seconds"`` (default) computes ``t_k = start + k h`` in
-floating point and gives every doStep the same ``h``. ``clock="nanoseconds"``
-keeps time as libcosim does, on an integer nanosecond clock: ``t_k = (start_ns
-+ k h_ns) / 1e9`` and doStep gets ``t_k+1 - t_k``, which differs from ``h`` by
-an ulp at most steps (a 1 ms grid: 4992 of the first 5000). Both are valid
-FMI; they feed the FMUs different round-off, and the paper loop amplifies
-round-off at slow velocity reversals to about 1e-6 rad. With
-``clock="nanoseconds"`` and Jacobi ordering the master reproduces libcosim's
-fixed-step algorithm bit for bit (``tests/test_ssp.py``).
-
-Recording: row ``k`` (time ``t_k``) holds the outputs at ``t_k`` and the
-inputs the component received for the step that starts at ``t_k``; the last
-row has no following step, so its input columns are NaN. With a decimation
-``d`` only the rows ``k = 0, d, 2d, ...`` are kept. The metric signals
-(reference, position, reference velocity) are kept at every step.
-
-Speed: per FMU and step the loop makes one ``fmi2SetReal`` of all its
-connected inputs, one ``fmi2DoStep`` and one ``fmi2GetReal`` of the outputs
-anyone needs, calling the FMU's C functions directly (on the library fmpy's
-``FMU2Slave`` loaded), with no ``argtypes``, on ctypes arguments built once
-(the time is one ``c_double`` updated per step), and checking each status.
-The FMI functions of a pythonfmu FMU are called through a ``ctypes.PyDLL``
-view, which keeps the GIL over the call (pythonfmu takes it at every call
-anyway); any other FMU's are called through a ``ctypes.CDLL`` view, which
-releases it (:func:`_keeps_gil`). All values live in one ctypes array
-(``store``): ``fmi2GetReal`` writes a component's outputs into its slice, a
-gather copies sources into input slices, and ``fmi2SetReal`` reads them from
-there. A chunk of steps is one call of the C loop of :mod:`scenarios.engine.stepping`
-when its library is built (the same steps on the same memory, bit-identical
-results), else the Python loops below. Recording copies the whole store
-after each step into a buffer of one chunk of steps; once per chunk the
-recorded rows and the metric signals are taken out of it into numpy arrays
+A chunk of steps is one call of the C loop of :mod:`scenarios.engine.stepping`
+when its library is built, else :meth:`Master._step`; both run the same
+steps on the same memory and give bit-identical results. After each step
+the whole store is copied into a buffer of one chunk; once per chunk the
+recorded rows and the metric signals are taken out of it into arrays
 allocated for the whole run, and a ``rows`` callback receives the finished
 rows (the runner streams them to the CSV). Progress reports and stop checks
-come between chunks, whose length follows the measured speed so that a check
-comes about every :data:`POLL_INTERVAL` seconds of wall time (at most every
-``chunk`` steps).
+come between chunks, whose length follows the measured speed so that a
+check comes about every :data:`POLL_INTERVAL` seconds of wall time.
 """
 from collections import deque
 import ctypes
@@ -231,7 +198,7 @@ class _Recorder:
     recorded slots at every step); :meth:`take` then moves a chunk of steps
     into the arrays, allocated once for the whole run. Row ``k / d`` holds the
     outputs at ``t_k`` and the inputs received for the step from ``t_k`` (see
-    the module doc).
+    docs/timing.md#recording).
 
     Parameters
     ----------
@@ -330,7 +297,7 @@ class Master:
         Lowest fmi2Status forwarded: 0 everything, 1 warnings and worse.
     clock : str, optional
         One of :data:`CLOCKS`: how the communication points and step sizes
-        are computed (see the module doc); ``"nanoseconds"`` reproduces libcosim.
+        are computed (docs/timing.md#clocks); ``"nanoseconds"`` reproduces libcosim.
         Default: the scenario's ``experiment.clock``.
     native_loop : bool
         Step with the C loop of :mod:`scenarios.engine.stepping` when its library is

@@ -1,63 +1,13 @@
-"""Load a scenario file (TOML) and check it, first on its own, then against the FMUs.
+"""Load a scenario file (TOML) and check everything that needs no FMU.
 
-A scenario file has these tables (every key is checked; an unknown one is an
-error that names it and lists the allowed keys)::
-
-    description = "one line shown by `servo-cosim list`"
-    principal_run = "fuzzy_observer"      # optional; default the first run
-
-    [experiment]
-    start = 0.0                           # s
-    stop = 100.0                          # s
-    step = 0.001                          # s, fixed communication step
-    ordering = "gauss-seidel"             # or "jacobi"
-    clock = "seconds"                     # or "nanoseconds": libcosim's time base (master.py)
-
-    [components.controller]               # declared order = Gauss-Seidel order
-    fmu = "FuzzyFrictionController"       # a servo-cosim FMU, or a path "x.fmu"
-    parameters_file = "parameters/identified_default.toml"  # optional: from identify/design
-    parameters = { mode = 3, K = 0.1 }    # parameters and input start values (win over the file)
-
-    [[connections]]
-    from = "controller.tau"               # an output
-    to = "plant.tau"                      # an input
-    delay = 0                             # optional, in communication steps
-
-    [record]
-    variables = ["reference.q_ref", "plant.q"]   # default: every output
-    decimation = 10                       # keep every 10th step (default 1)
-
-    [metrics]                             # optional, docs/method.md#metrics
-    reference = "reference.q_ref"
-    position = "plant.q"
-    reference_velocity = "reference.qd_ref"
-    transient = 1.0                       # s excluded from max and reversal errors
-    reversal_velocity = 0.02              # rad/s: |qd_ref| below it is a reversal window
-    baseline = "pd_only"                  # run whose RMS error the others are divided by
-    mode = "controller.mode"              # parameter reported as each run's "mode"
-
-    [[runs]]
-    name = "pd_only"
-    description = "PD only (paper Fig. 7)"
-    parameters = { controller.mode = 1 }  # component -> {variable: value}
-
-Array parameters may be given as a TOML array (``rule_gain = [0, 0.1]``), which
-sets ``rule_gain[1]``, ``rule_gain[2]`` ...; single elements are set with a
-quoted key (``"rule_gain[3]" = 0.01``).
-
-:func:`load` does the checks that need no FMU (structure, types, finite
-numbers, ``start < stop``, ``0 < step <= stop - start`` on the step grid,
-names of components and runs, one source per input, the parameter file);
-:func:`bind` reads each FMU's ``modelDescription.xml`` and checks every
-variable name, causality and type: connections go from an output to an
-input, settings go to parameters or unconnected inputs (not constants), a
-value has the variable's FMI type (an Integer is a whole number that fits
-32 bits), within the range the FMU declares. Both run before any FMU is
-instantiated and raise :class:`ScenarioError`, whose text is one line naming
-the file, the key and the expected form.
-
-An output may feed an input of its own component: like any connection, the
-input then receives the output as it was before the component's step.
+The file format, key by key, is docs/scenarios.md. :func:`load` checks the
+structure, the types, that numbers are finite, ``start < stop``,
+``0 < step <= stop - start`` on the step grid, the names of components and
+runs, one source per input and the parameter files; the binding to the
+FMUs (:mod:`scenarios.spec.bind`) then checks every variable against the
+model descriptions. Both run before any FMU is instantiated and raise
+:class:`~scenarios.spec.errors.ScenarioError`, one line naming the file, the
+key and the expected form.
 """
 from dataclasses import dataclass, field
 import math
@@ -94,7 +44,7 @@ TOP_KEYS = {
     "components": "tables [components.NAME] with fmu and parameters",
     "connections": 'an array of tables [[connections]] with from = "comp.output", to = "comp.input"',
     "record": "a table [record] with variables and decimation",
-    "metrics": "a table [metrics] (see scenarios/spec/scenario.py)",
+    "metrics": "a table [metrics] (see docs/scenarios.md#metrics)",
     "runs": 'an array of tables [[runs]] with name, description, parameters',
 }
 EXPERIMENT_KEYS = {
@@ -197,7 +147,7 @@ class Experiment:
 
 @dataclass
 class MetricsSpec:
-    """What docs/method.md#metrics measures and on which variables (see the module doc)."""
+    """What docs/method.md#metrics measures and on which variables (docs/scenarios.md#metrics)."""
 
     reference: VariableRef
     position: VariableRef

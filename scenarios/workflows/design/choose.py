@@ -57,7 +57,7 @@ SCAN_POINTS = 200
 
 
 def choose_schedule(p, settings):
-    """Choose the gains ``L_i`` (see the module documentation for the criteria).
+    """Choose the gains ``L_i`` (the criteria: docs/method.md#choosing-the-gains).
 
     Each rule, in order of increasing ``|alpha_i|``: a logarithmic scan of
     ``[0, max_gain]`` on a coarse grid of its intervals, then the final gain

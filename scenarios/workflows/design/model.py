@@ -16,7 +16,7 @@ CRITERIA = ("max-gain", "max-damping")
 
 @dataclass
 class DesignSettings:
-    """Criteria of the gain design (see the module documentation).
+    """Criteria of the gain design (docs/method.md#choosing-the-gains).
 
     Attributes
     ----------

@@ -28,7 +28,7 @@ class IdentificationError(RuntimeError):
 
 @dataclass
 class Identification:
-    """Everything :func:`identify` measured and derived (units as in the module documentation)."""
+    """Everything :func:`identify` measured and derived (units as in docs/method.md#identification)."""
 
     settings: Settings
     plant: str

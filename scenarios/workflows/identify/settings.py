@@ -38,7 +38,7 @@ class Settings:
     pd_gain, pd_lambda : float
         ``K`` [N.m.s/rad] and ``lambda`` [1/s] of the identification PD loop.
     velocity_tolerance, ripple_limit, drift_limit : float
-        Steadiness tests of a segment [1] (see the module documentation).
+        Steadiness tests of a segment [1] (docs/method.md#identification).
     viscous_from : float
         Smallest ``|v|`` [rad/s] used for the viscous slope ``d0``.
     presliding_fraction : float
