@@ -1,81 +1,19 @@
 """Sampled fuzzy friction observer-compensator (docs/method.md#observer-and-control).
 
-Timing contract
----------------
-The controller is a sampled system with a zero-order hold on its output.
-``step(h)`` at time ``t``:
+``step(h)`` at time ``t`` samples the inputs, forms ``v(t)``, ``e(t)`` and
+``r(t)``, computes the torque ``tau(t)`` to hold over ``[t, t + h]`` from
+these samples and the estimate ``z_hat(t)``, and advances the observer to
+``z_hat(t + h)``; the outputs and their values before the first step are
+the timing contract of docs/timing.md#the-controllers-sample-and-hold.
 
-1. samples its inputs ``q_ref(t), qd_ref(t), qdd_ref(t), q(t), qd(t)``;
-2. forms the velocity ``v(t)`` (the ``qd`` input, or the filtered derivative
-   of ``q`` when ``velocity_source = 2``), ``e(t) = q_ref - q`` and
-   ``r(t) = (qd_ref - v) + lambda e``;
-3. computes ``tau(t)`` from these samples and from the estimate ``z_hat(t)``;
-4. advances the observer to ``z_hat(t + h)`` by the exact exponential update
-   for ``alpha, v, r`` frozen over the step (``observer_discretization = 1``;
-   option 2 below refines this prediction when the next sample arrives).
-
-After ``step(h)`` the output ``tau`` is the torque to hold over ``[t, t+h]``,
-``tracking_error`` is the ``e(t)`` that produced it, ``friction_estimate`` is
-the compensation term inside that ``tau`` (before saturation) and ``z_hat``
-is the estimate ``z_hat(t)`` that was used; ``z_hat(t + h)`` is kept as
-internal state for the next step. Before the first step after ``reset()``,
-``tau = 0``, ``friction_estimate = 0``, ``tracking_error = 0`` and
-``z_hat = z_hat0``. The master runs the controller before the plant in each
-communication step, so the plant applies exactly this ``tau`` over
-``[t, t+h]``: there is no hidden extra delay (the only delay is the
-zero-order hold itself).
-
-Modes (same ``K`` and ``lambda`` in every mode; ``v`` is the velocity used)
-------------------------------------------------------------------------------
-1. PD only: ``tau = J q_r'' + K r``.
-2. Fuzzy model compensation without injection: observer with ``L = 0``,
-   ``tau = J q_r'' + K r + sigma0 z_hat + d0 v``.
-3. Fuzzy observer-compensator (default): ``z_hat' = alpha(v) z_hat + v + L(v) r``
-   with scheduled ``alpha(v), L(v)``, same ``tau`` as mode 2.
-4. Static Stribeck feed-forward on the reference velocity:
-   ``tau = J q_r'' + K r + F_ss(q_r')``, ``F_ss(v) = sgn(v) g(v) + sigma2 v``.
-5. LuGre observer of Canudas de Wit et al. (1995) with fixed gain ``k``:
-   ``z_hat' = v - sigma0 |v| z_hat / g(v) + k r`` (exact update for frozen
-   ``v``, pole ``-sigma0 |v| / g(v)``),
-   ``tau = J q_r'' + K r + sigma0 z_hat + sigma1 z_hat' + sigma2 v``.
-
-In modes 1 and 4 the observer is not run and ``z_hat`` stays at ``z_hat0``.
-With ``tau_max > 0`` the torque is clipped to ``[-tau_max, tau_max]``.
-
-Observer discretization (``observer_discretization``)
-------------------------------------------------------
-1. (default, docs/method.md#sampling) Zero-order hold: with ``a`` and ``u`` frozen at their
-   samples, ``z_hat(t+h) = exp(a h) z_hat + (exp(a h) - 1)/a u`` (limit
-   ``h u`` at ``a = 0``), computed with ``expm1``; the torque uses ``z_hat(t)``.
-2. Ramp input with hold-interval mean, an option for better accuracy at a
-   given step: when the sample at ``t`` arrives, the step from ``t - h`` is
-   completed exactly for ``u`` linear between the two samples (adds
-   ``h c(a h) (u(t) - u(t-h))``, ``c(x) = (e^x - 1 - x)/x^2``), and the torque
-   compensates the model's mean friction over the coming hold interval,
-   ``sigma0 zbar + d0 v`` with ``zbar = (exp(a h) - 1)/(a h) z_hat + h c(a h) u``
-   (mode 5: ``sigma0 zbar + sigma1 (z_hat(t+h) - z_hat(t))/h + sigma2 v``).
-   Still causal (uses samples up to ``t``); ``z_hat`` and
-   ``friction_estimate`` keep their meaning. Against a LuGre joint on the
-   paper's trajectory at 1 kHz it cut the RMS error of mode 5 about 3x and
-   of mode 3 by 20-30 %; against the controller's own TS model about 4x.
-
-Sampling note: at 1 kHz the hold lag of the compensation ``sigma0 z_hat``
-acts, in presliding, like roughly ``sigma0 h`` (about 1 N.m.s/rad, ten times
-``K``) of extra damping, so near ``v = 0`` the sampled loop is much slower
-than the continuous design predicts (slowest sampled pole about -1 1/s
-instead of -18.8 1/s). Once ``sqrt(sigma0/J) h`` approaches 2 (``h`` = 2 ms
-with the defaults) the zero-order-hold compensation destabilizes the
-presliding mode: the sampled linear loop at ``v = 0`` has a pole of modulus
-1.4, and a hold test against the TS model ends in a limit cycle (modes 2
-and 3; mode 5 has the same structure). Option 2 kept that test stable up to
-3 ms. Keep ``h <= 1 ms`` with the default gains.
-
-Velocity filter (``velocity_source = 2``): ``v_f = wc s / (s + wc) q`` with
-``wc = 2 pi velocity_filter_cutoff``, realised as ``v_f = wc (q - x)``,
-``x' = wc (q - x)``; ``x`` is advanced from the previous sample to the current
-one exactly for a position linear between the samples, so a constant velocity
-is reproduced exactly. The filter starts at rest (``v_f = 0``) at the first
-sample.
+The five modes (:data:`~controller.parameters.PD_ONLY` ...
+:data:`~controller.parameters.LUGRE_OBSERVER`) share ``K`` and ``lambda``
+(docs/method.md#controller-modes); in modes 1 and 4 the observer is not run
+and ``z_hat`` stays at ``z_hat0``. With ``tau_max > 0`` the torque is
+clipped to ``[-tau_max, tau_max]``. The observer's exact zero-order-hold
+update (``observer_discretization = 1``), its ramp-input option (2), the
+velocity filter (``velocity_source = 2``) and the step-size limit of the
+sampled loop are in docs/method.md#sampling.
 
 Standard library only: this module runs inside the controller FMU.
 """

@@ -217,7 +217,7 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     t_k+1 - t_k, which is not 0.001 s in the last bit at most steps. The paper
     loop amplifies that round-off to about 1.5e-6 rad at the slow velocity
     reversal near t = 3.5 s, so the master runs with clock = "nanoseconds",
-    libcosim's time base (scenarios/engine/master.py, Clock).
+    libcosim's time base (docs/timing.md#clocks).
     """
     pytest.importorskip("libcosimpy", reason="libcosimpy (the libcosim cross-check) is not installed: "
                                              "pip install -e \".[test]\" on linux x86_64 or win64")

@@ -39,7 +39,7 @@ given scenario; the connection's ``description`` attribute in the SSD records
 the delay it lost.
 
 libcosim also keeps time on an integer nanosecond clock, and doStep gets
-``t_k+1 - t_k``, not ``h`` (see :mod:`scenarios.engine.master`, Clock). The master
+``t_k+1 - t_k``, not ``h`` (docs/timing.md#clocks). The master
 with ``ordering = "jacobi"`` and ``clock="nanoseconds"`` reproduces a libcosim
 run of the package bit for bit; with its default clock the two differ by
 round-off, which the paper loop amplifies to about 1e-6 rad at slow velocity

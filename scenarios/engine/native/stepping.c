@@ -1,10 +1,10 @@
 /*
  * The master's stepping loop in C: one call steps a chunk of communication
- * points (scenarios/stepping.py compiles it with gcc when the FMUs are built
- * and drives it; scenarios/master.py has the same loop in Python, which runs
- * when this library is missing, and both give bit-identical results).
+ * points (scenarios/engine/stepping.py compiles it with gcc and drives it;
+ * scenarios/engine/master.py has the same loop in Python, which runs when
+ * this library is missing, and both give bit-identical results).
  *
- * It does exactly what Master._step_gauss_seidel / _step_jacobi do, on the
+ * It does exactly what Master._step does in either ordering, on the
  * same memory: the master's value store (one double per exchanged or recorded
  * value), its value-reference arrays and the FMUs' own fmi2SetReal,
  * fmi2DoStep and fmi2GetReal, reached through the pointers ctypes resolved.
