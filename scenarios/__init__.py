@@ -9,7 +9,9 @@ of a scenario (in parallel processes when it can), writes one CSV per run and
 ``summary.json``; :mod:`scenarios.output.metrics` and :mod:`scenarios.output.plots`
 summarize; :mod:`scenarios.cli.main` is the command line.
 
-The bundled scenarios are the ``*.toml`` files beside this module.
+The sub-packages import one way, ``spec`` <- ``engine`` <- ``output`` <-
+``workflows`` <- ``cli`` (docs/architecture.md#layers). The bundled
+scenarios are the ``*.toml`` files of ``scenarios/bundled/``.
 """
 from pathlib import Path
 

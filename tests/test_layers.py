@@ -166,3 +166,21 @@ def test_the_checks_fail_on_a_cycle_and_on_an_upward_import():
 def test_a_module_outside_every_layer_is_named():
     with pytest.raises(KeyError, match="tools.x is in no layer"):
         layer("tools.x")
+
+
+def test_the_install_takes_every_package_and_its_data():
+    """pyproject's package list and package data cover every sub-package, bundled file and C source."""
+    import tomllib
+    from setuptools import find_packages
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    installed = set(find_packages(str(ROOT), include=config["packages"]["find"]["include"]))
+    on_disk = {".".join(path.parent.relative_to(ROOT).parts) for package in PACKAGES
+               for path in (ROOT / package).rglob("__init__.py")}
+    assert installed == on_disk
+    data = config["package-data"]
+    for package, suffixes in (("scenarios", (".toml", ".csv")), ("scenarios.engine", (".c",)), ("fmu_src", (".c", ".h"))):
+        folder = ROOT.joinpath(*package.split("."))
+        files = {p for p in folder.rglob("*") if p.suffix in suffixes and "__pycache__" not in p.parts}
+        covered = {p for pattern in data[package] for p in folder.glob(pattern)}
+        assert files and files <= covered, sorted(str(p) for p in files - covered)

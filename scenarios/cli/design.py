@@ -25,7 +25,7 @@ from scenarios.workflows.design.paper import paper_rms
 from scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
 from scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
 
-__all__ = ["add_arguments", "run", "main"]
+__all__ = ["add_arguments", "run", "design_table", "main"]
 
 
 def _gain_list(text):
@@ -163,11 +163,21 @@ def run(args):
         schedules.setdefault("controller default", list(DEFAULT_RULE_GAIN))
 
     out = Path(args.out)
-    document = read_parameter_file(args.params)
-    document[CONTROLLER_TABLE]["rule_gain"] = [float(x) for x in final]
     final_check = checks["chosen" if "chosen" in checks else "given"]
-    document["design"] = {
-        "criterion": settings.criterion if "chosen" in checks else "given schedule (checked)",
+    written = [_write_designed(args, out, final, design_table(settings, final, final_check, boundary, sampled,
+                                                               chosen="chosen" in checks))]
+    if not args.no_plots:
+        written += _write_figures(p, schedules, final, out, settings)
+    if args.paper_check > 0 and not _paper_check(args, final, schedules):
+        return EXIT_FAILED
+    print(f"wrote {', '.join(str(x) for x in written)}")
+    return EXIT_OK
+
+
+def design_table(settings, final, final_check, boundary, sampled, chosen):
+    """The ``[design]`` table of ``designed.toml``: the criteria and the check of the final schedule."""
+    return {
+        "criterion": settings.criterion if chosen else "given schedule (checked)",
         "min_damping": settings.min_damping, "min_rate": settings.min_rate,
         "sample_period": settings.sample_period, "bandwidth": settings.bandwidth,
         "points_per_interval": settings.points_per_interval,
@@ -181,6 +191,13 @@ def run(args):
         "sampled_stable": sampled["stable"],
         "sampled_max_modulus": sampled["max_modulus"],
     }
+
+
+def _write_designed(args, out, final, table):
+    """``<out>/designed.toml``: the parameter file with ``rule_gain`` set and the ``[design]`` table."""
+    document = read_parameter_file(args.params)
+    document[CONTROLLER_TABLE]["rule_gain"] = [float(x) for x in final]
+    document["design"] = table
     header = [f"designed by servo-cosim design from {args.params}, "
               f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
               "[controller]: FuzzyFrictionController parameters by FMI name (rule_gain: the design);",
@@ -188,34 +205,42 @@ def run(args):
     source_lines = [line[2:] for line in Path(args.params).read_text(encoding="utf-8").splitlines()
                     if line.startswith("# ")][:2]
     header += [f"from: {line}" for line in source_lines]
-    write_parameter_file(out / "designed.toml", header, document, {CONTROLLER_TABLE: CONTROLLER_COMMENTS})
-    written = [out / "designed.toml"]
-    if not args.no_plots:
-        marks = {"chosen" if "chosen" in schedules else "given": final}
-        if "controller default" in schedules:
-            marks["controller default"] = schedules["controller default"]
-        marks["paper l_i as L = -l (unstable at v = 0)"] = [-g for g in PAPER_SIGN_GAIN][:n] \
-            if n == len(PAPER_SIGN_GAIN) else final
-        for kind, name in (("low", "damping_low_velocity.png"), ("high", "damping_high_velocity.png")):
-            plot_damping_maps(p, marks, out / name, kind, settings)
-            written.append(out / name)
-        plot_schedule(p, schedules, out / "schedule.png", settings)
-        written.append(out / "schedule.png")
-    if args.paper_check > 0:
-        compare = {"designed": final}
-        if "controller default" in schedules:
-            compare["controller default"] = schedules["controller default"]
-        try:
-            rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check)
-        except RuntimeError as error:
-            print(f"servo-cosim design: the paper check failed: {error}", file=sys.stderr)
-            return EXIT_FAILED
-        for label, metrics in rms.items():
-            print(f"paper scenario, fuzzy_observer, {args.paper_check:g} s, {label} gains: RMS error "
-                  f"{metrics['rms_error']:.4e} rad, max {metrics['max_error']:.4e} rad, reversal peak "
-                  f"{metrics['reversal_peak_error']:.4e} rad")
-    print(f"wrote {', '.join(str(x) for x in written)}")
-    return EXIT_OK
+    path = out / "designed.toml"
+    write_parameter_file(path, header, document, {CONTROLLER_TABLE: CONTROLLER_COMMENTS})
+    return path
+
+
+def _write_figures(p, schedules, final, out, settings):
+    """The damping maps (the paper's Fig. 4 and 5) and the schedule figure; returns their paths."""
+    n = int(p.n_rules)
+    marks = {"chosen" if "chosen" in schedules else "given": final}
+    if "controller default" in schedules:
+        marks["controller default"] = schedules["controller default"]
+    marks["paper l_i as L = -l (unstable at v = 0)"] = [-g for g in PAPER_SIGN_GAIN][:n] \
+        if n == len(PAPER_SIGN_GAIN) else final
+    written = []
+    for kind, name in (("low", "damping_low_velocity.png"), ("high", "damping_high_velocity.png")):
+        plot_damping_maps(p, marks, out / name, kind, settings)
+        written.append(out / name)
+    plot_schedule(p, schedules, out / "schedule.png", settings)
+    return written + [out / "schedule.png"]
+
+
+def _paper_check(args, final, schedules):
+    """Run the paper scenario with the designed (and the default) gains and print the errors; False on failure."""
+    compare = {"designed": final}
+    if "controller default" in schedules:
+        compare["controller default"] = schedules["controller default"]
+    try:
+        rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check)
+    except RuntimeError as error:
+        print(f"servo-cosim design: the paper check failed: {error}", file=sys.stderr)
+        return False
+    for label, metrics in rms.items():
+        print(f"paper scenario, fuzzy_observer, {args.paper_check:g} s, {label} gains: RMS error "
+              f"{metrics['rms_error']:.4e} rad, max {metrics['max_error']:.4e} rad, reversal peak "
+              f"{metrics['reversal_peak_error']:.4e} rad")
+    return True
 
 
 def main(argv=None):
