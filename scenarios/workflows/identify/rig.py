@@ -99,22 +99,12 @@ class Rig:
         RuntimeError
             The co-simulation failed while stepping (the message names the FMU and time).
         """
-        def ref(text):
-            component, _, variable = text.partition(".")
-            return VariableRef(component, variable)
-
         table = {}
         for name, fmu, parameters in components:
             if name == "plant":
                 fmu, parameters = self.plant, {**self.plant_parameters, **parameters}
             table[name] = Component(name, fmu, dict(parameters))
-        scenario = Scenario(
-            name="identify", path=Path.cwd() / "identify.toml", description="identification experiment",
-            experiment=Experiment(0.0, stop, step), components=table,
-            connections=[Connection(ref(a), ref(b), 0, f"connections[{i + 1}]")
-                         for i, (a, b) in enumerate(connections)],
-            record=[ref(name) for name in record], decimation=1, metrics=None,
-            runs=[Run("experiment")], principal_run="experiment")
+        scenario = _scenario(table, connections, record, stop, step)
         system = load_system(scenario, fmu_dir=self.fmu_dir)
         paths = [component.fmu_path for component in system.components.values()]
         if any(path not in self._dirs for path in paths):
@@ -132,9 +122,7 @@ class Rig:
     def describe_plant(self):
         """Read the plant FMU's variables (names -> causality); sets ``plant_fmu_path``."""
         if self.plant_variables is None:
-            scenario = Scenario("identify", Path.cwd() / "identify.toml", "", Experiment(0.0, 1.0, 1.0),
-                                {"plant": Component("plant", self.plant, {})}, [], [], 1, None,
-                                [Run("experiment")], "experiment")
+            scenario = _scenario({"plant": Component("plant", self.plant, {})}, stop=1.0, step=1.0)
             path = locate(scenario, fmu_dir=self.fmu_dir)["plant"]
             description = read_fmu(path, None, "--plant")
             self.plant_fmu_path = path
@@ -147,6 +135,25 @@ class Rig:
         if self.velocity_output and self.describe_plant().get(self.velocity_output) == "output":
             return self.velocity_output
         return None
+
+
+def _ref(text):
+    component, _, variable = text.partition(".")
+    return VariableRef(component, variable)
+
+
+def _scenario(components, connections=(), record=(), stop=1.0, step=1.0):
+    """The identification co-simulation as a scenario with one run, ``"experiment"`` (start 0, no metrics).
+
+    It has no file; its ``path`` is a name in the working directory, so that
+    a relative ``--plant`` path resolves as the user typed it.
+    """
+    return Scenario(
+        name="identify", path=Path.cwd() / "identify.toml", description="identification experiment",
+        experiment=Experiment(0.0, stop, step), components=components,
+        connections=[Connection(_ref(a), _ref(b), 0, f"connections[{i + 1}]") for i, (a, b) in enumerate(connections)],
+        record=[_ref(name) for name in record], decimation=1, metrics=None,
+        runs=[Run("experiment")], principal_run="experiment")
 
 
 # -- experiment 2 and 3: constant-velocity segments --------------------------------------------
