@@ -20,6 +20,9 @@ compiles the co-simulation master's C stepping loop there
 import argparse
 import ast
 import functools
+import hashlib
+import json
+import shutil
 import importlib.util
 import os
 import sys
@@ -30,7 +33,9 @@ from xml.etree import ElementTree
 
 from fmu_src import documentation
 from scenarios.results import PLAIN_FILE_MODE
-from fmu_src.native_layer import INNER_SUFFIX, PLATFORM, NativeLayerError, add_native_layer, python_runtime
+from fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
+                                  add_native_layer, supported_python)
+from controller.parameter_file import load_parameter_file
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
 ROOT = Path(__file__).resolve().parent
@@ -44,6 +49,14 @@ FMUS = {
     "FuzzyFrictionController": ("fuzzy_friction_controller_slave.py", "controller"),
     "ReferenceTrajectory": ("reference_trajectory_slave.py", "controller"),
 }
+
+# The parameter set the controller FMU carries as start values: the identified and designed set that
+# the paper's experiment uses (``servo-cosim build --params FILE`` bakes another).
+DEFAULT_PARAMETER_FILE = ROOT / "scenarios" / "parameters" / "identified_default.toml"
+BAKED_FMUS = ("FuzzyFrictionController",)  # the FMUs whose parameters a parameter file sets
+# Design-time modules of the core packages that the FMUs do not bundle (not imported at run time;
+# parameter_file.py needs tomllib, CPython 3.11+, and would raise the FMUs' minimum version).
+BUILD_ONLY = ("parameter_file.py",)
 
 # unit -> exponents of the SI base units (kg, m, s, rad), for UnitDefinitions
 BASE_UNITS = {
@@ -77,6 +90,8 @@ def sources_of(name):
     script, package = FMUS[name]
     files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__)]
     files += sorted((ROOT / package).rglob("*.py"))
+    if name in BAKED_FMUS:
+        files.append(DEFAULT_PARAMETER_FILE)
     return files
 
 
@@ -129,29 +144,115 @@ def start_value(core, spec):
     return value if spec.index is None else value[spec.index]
 
 
+def start_values(name, params=None):
+    """The parameter set baked into FMU ``name`` as start values.
+
+    Parameters
+    ----------
+    name : str
+        Model identifier, a key of ``FMUS``.
+    params : str or pathlib.Path, optional
+        Parameter file (``[controller]`` table, as ``servo-cosim identify`` and
+        ``design`` write); default ``DEFAULT_PARAMETER_FILE``.
+
+    Returns
+    -------
+    dict or None
+        ``{"source": file name, "sha256": hex digest, "values": {FMI name: value}}``,
+        or None for an FMU that takes no parameter file (its start values are its
+        core's defaults).
+
+    Raises
+    ------
+    ValueError
+        The file is unreadable, names a variable the FMU does not have, or
+        sets a value that the core's ``validate()`` refuses.
+    """
+    if name not in BAKED_FMUS:
+        return None
+    path = Path(params) if params else DEFAULT_PARAMETER_FILE
+    values = load_parameter_file(path)
+    specs = {spec.name: spec for spec in variables_of(name) if spec.causality == "parameter"}
+    for key, value in values.items():
+        spec = specs.get(key)
+        if spec is None:
+            raise ValueError(f"{path}: [controller] {key} is not a parameter of {name}")
+        if spec.type_name == "Integer" and value != int(value):
+            raise ValueError(f"{path}: [controller] {key} = {value!r}: {name}.{key} is an Integer")
+    values = {key: int(value) if specs[key].type_name == "Integer" else float(value)
+              for key, value in values.items()}
+    cls = slave_class(name)
+    parameters = cls.parameters_class()
+    _apply(values, name, parameters)
+    try:
+        parameters.validate()
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None
+    return {"source": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "values": values}
+
+
+def _apply(values, name, parameters):
+    """Write ``{FMI name: value}`` into a parameters object of FMU ``name``."""
+    from core_slave import apply_start_values  # importable now: slave_class put fmu_src/ on the path
+
+    with tempfile.TemporaryDirectory(prefix="start_values_") as folder:
+        _write_start_values(folder, {"values": values})
+        cls = slave_class(name)
+        apply_start_values(parameters, cls.core_class, cls.parameters_class, folder)
+
+
+def _write_start_values(folder, baked):
+    from core_slave import START_VALUES_FILE
+
+    path = Path(folder) / START_VALUES_FILE
+    path.write_text(json.dumps(baked, indent=1) + "\n", encoding="utf-8")
+    return path
+
+
 def page_path(name, dest=DIST):
     """Where the documentation page of FMU ``name`` is written next to the FMUs."""
     return Path(dest) / "documentation" / f"{name}.html"
 
 
-def documentation_page(name):
-    """The HTML page of FMU ``name`` (see ``fmu_src/documentation.py``), from its declarations."""
+def documentation_page(name, baked=None):
+    """The HTML page of FMU ``name`` (see ``fmu_src/documentation.py``), from its declarations.
+
+    ``baked`` is the parameter set baked in (:func:`start_values`), None for none.
+    """
     import pythonfmu
 
     cls = slave_class(name)
-    core = cls.core_class(cls.parameters_class())  # what the slave builds, so its start values
+    parameters = cls.parameters_class()
+    if baked:
+        _apply(baked["values"], name, parameters)
+    core = cls.core_class(parameters)  # what the slave builds, so its start values
     variables = [(spec, fmi_unit(spec), start_value(core, spec)) for spec in variables_of(name)]
     script, _ = FMUS[name]
     slave_doc = ast.get_docstring(ast.parse((FMU_SRC / script).read_text(encoding="utf-8")))
-    return documentation.render_page(name, cls, slave_doc, variables, python_runtime(),
-                                     pythonfmu.__version__, INNER_SUFFIX, PLATFORM)
+    origin = (baked["source"], baked["sha256"], len(baked["values"])) if baked else None
+    return documentation.render_page(name, cls, slave_doc, variables, supported_python(), TESTED_PYTHONS,
+                                     PYTHON_VARIABLE, pythonfmu.__version__, INNER_SUFFIX, PLATFORM,
+                                     start_values=origin)
 
 
-def annotate_model_description(fmu_path, name):
-    """Write units and output dependencies into the FMU's model description.
+def start_values_by_name(name, baked=None):
+    """``{FMI name: start value}`` of FMU ``name`` with the parameter set ``baked`` applied."""
+    cls = slave_class(name)
+    parameters = cls.parameters_class()
+    if baked:
+        _apply(baked["values"], name, parameters)
+    core = cls.core_class(parameters)
+    return {spec.name: start_value(core, spec) for spec in variables_of(name)}
+
+
+def annotate_model_description(fmu_path, name, baked=None):
+    """Write units, exact start values and output dependencies into the FMU's model description.
 
     Adds ``unit`` to every Real variable and the ``UnitDefinitions`` in base
-    units, and declares that no output depends directly on an input
+    units; writes every Real start value as the shortest text that reads back
+    to the same double (pythonfmu writes 16 significant digits, which can be
+    one unit in the last place off: the start values would then differ from
+    what the FMU holds); and declares that no output depends directly on an input
     (``dependencies=""``): outputs change only in doStep, so a host sees no
     algebraic loop when it closes the plant-controller loop.
 
@@ -163,6 +264,7 @@ def annotate_model_description(fmu_path, name):
         Model identifier, a key of ``FMUS``.
     """
     unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name) if fmi_unit(spec)}
+    start_of = start_values_by_name(name, baked)
     with zipfile.ZipFile(fmu_path) as archive:
         members = {info.filename: archive.read(info.filename) for info in archive.infolist()}
     root = ElementTree.fromstring(members["modelDescription.xml"])
@@ -170,6 +272,8 @@ def annotate_model_description(fmu_path, name):
     for variable in root.iter("ScalarVariable"):
         unit = unit_of.get(variable.get("name"))
         real = variable.find("Real")
+        if real is not None and real.get("start") is not None:
+            real.set("start", repr(float(start_of[variable.get("name")])))
         if unit is not None and real is not None:
             if unit not in BASE_UNITS:
                 raise ValueError(f"{name}: variable {variable.get('name')} has unit {unit!r}, "
@@ -192,7 +296,7 @@ def annotate_model_description(fmu_path, name):
             archive.writestr(member, data)
 
 
-def build(names=None, dest=DIST):
+def build(names=None, dest=DIST, params=None):
     """Build the named FMUs (all by default) into ``dest``.
 
     Parameters
@@ -201,6 +305,9 @@ def build(names=None, dest=DIST):
         Model identifiers; default every FMU in ``FMUS``.
     dest : str or pathlib.Path
         Output folder, created when missing.
+    params : str or pathlib.Path, optional
+        Parameter file whose values become the controller FMU's start values
+        (default ``DEFAULT_PARAMETER_FILE``; see :func:`start_values`).
 
     Returns
     -------
@@ -222,14 +329,19 @@ def build(names=None, dest=DIST):
     built = []
     for name in names:
         script, package = FMUS[name]
+        baked = start_values(name, params)
         with tempfile.TemporaryDirectory(prefix=".build_", dir=dest) as staging:
-            page = documentation_page(name)
+            bundle = [Path(shutil.copytree(ROOT / package, Path(staging) / "bundle" / package,
+                                           ignore=shutil.ignore_patterns("__pycache__", *BUILD_ONLY))), SUPPORT]
+            if baked:
+                bundle.append(_write_start_values(Path(staging) / "bundle", baked))
+            page = documentation_page(name, baked)
             pages = Path(staging) / "documentation"  # pythonfmu copies it into the FMU's documentation/
             pages.mkdir()
             (pages / Path(documentation.PAGE).name).write_text(page, encoding="utf-8")
             fmu = FmuBuilder.build_FMU(
                 FMU_SRC / script, dest=staging,
-                project_files=[ROOT / package, SUPPORT], documentation_folder=pages,
+                project_files=bundle, documentation_folder=pages,
                 needsExecutionTool="true",
                 canHandleVariableCommunicationStepSize="true",
                 canBeInstantiatedOnlyOncePerProcess="false",
@@ -238,7 +350,7 @@ def build(names=None, dest=DIST):
                 canGetAndSetFMUstate="true",
                 canSerializeFMUstate="true",
             )
-            annotate_model_description(Path(fmu), name)
+            annotate_model_description(Path(fmu), name, baked)
             # after the annotation, which rewrites the archive (and would drop the
             # binary's file mode): our native layer becomes the linux64 binary
             add_native_layer(Path(fmu), name)
@@ -258,9 +370,11 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", metavar="NAME", help=f"FMUs to build (default all: {', '.join(FMUS)})")
     parser.add_argument("--dest", default=str(DIST), help="output folder (default dist/)")
+    parser.add_argument("--params", metavar="FILE", help="parameter file baked into the controller FMU as "
+                        "start values (default scenarios/parameters/identified_default.toml)")
     args = parser.parse_args(argv)
     try:
-        for path in build(args.names or None, args.dest):
+        for path in build(args.names or None, args.dest, args.params):
             print(f"built {path}")
     except (ValueError, NativeLayerError) as error:
         parser.error(str(error))

@@ -19,6 +19,7 @@ This module runs inside the FMUs: standard library and pythonfmu only.
 from dataclasses import dataclass, fields
 from functools import partial
 import json
+import os
 from typing import Optional
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -117,6 +118,43 @@ def variable_specs(core_class, parameters_class):
     return specs
 
 
+#: File in the FMU's ``resources/`` with the parameter set baked in as start values (build_fmus.py
+#: writes it): JSON ``{"source": file name, "sha256": ..., "values": {FMI name: value}}``.
+START_VALUES_FILE = "start_values.json"
+
+
+def read_start_values(resources):
+    """The baked start values in the folder ``resources`` (``{}`` when it has none)."""
+    if not resources:
+        return {}
+    try:
+        with open(os.path.join(resources, START_VALUES_FILE), encoding="utf-8") as stream:
+            return json.load(stream)["values"]
+    except FileNotFoundError:
+        return {}
+
+
+def apply_start_values(parameters, core_class, parameters_class, resources):
+    """Write the baked start values of ``resources`` into ``parameters`` (in place).
+
+    The slave does this before it registers its variables, so the values are
+    the FMU's start values: pythonfmu reads them into ``modelDescription.xml``
+    at build time, and a host that sets nothing runs with them.
+    """
+    values = read_start_values(resources)
+    if not values:
+        return
+    for spec in variable_specs(core_class, parameters_class):
+        if spec.causality != "parameter" or spec.name not in values:
+            continue
+        value = values[spec.name]
+        value = int(value) if spec.type_name == "Integer" else float(value)
+        if spec.index is None:
+            setattr(parameters, spec.attribute, value)
+        else:
+            getattr(parameters, spec.attribute)[spec.index] = value
+
+
 # Marks a serialized FMU state as one of ours (see CoreSlave._get_fmu_state).
 STATE_FORMAT = "servo-cosim FMU state 1"
 
@@ -150,6 +188,7 @@ class CoreSlave(Fmi2Slave):
         super().__init__(**kwargs)
         self.start_time = 0.0
         self.core = self.core_class(self.parameters_class())
+        apply_start_values(self.core.parameters, self.core_class, self.parameters_class, self.resources)
         self._initialized = False  # between fmi2ExitInitializationMode and fmi2Terminate
         self._terminated = False
         # value reference -> getter / setter, per FMI type: the get/set calls of

@@ -6,7 +6,8 @@ GUI open it). :func:`render_page` writes that page from what the build
 already knows: the slave's description and docstrings, the core's docstring
 summary, the variable list of ``core_slave.variable_specs`` (with the unit and
 start value the model description gets), the default experiment, and the
-Python runtime the native layer loads (``native_layer.PythonRuntime``).
+CPython versions the native layer accepts and the parameter set baked in as
+start values.
 ``build_fmus.py`` passes these in; nothing here keeps its own list.
 
 The page is plain HTML with a little inline CSS and no JavaScript; every
@@ -53,8 +54,20 @@ def _value(value):
     return "" if value is None else repr(value)
 
 
-def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfmu_version,
-                inner_suffix, platform="linux64"):
+def _start_values_paragraph(start_values):
+    """What the start values of the parameters are: a baked parameter set or the core's defaults."""
+    if start_values is None:
+        return ["<p>The start values are the core's defaults (the table below).</p>"]
+    name, digest, count = start_values
+    return [f'<p id="start-values">The start values of {count} parameters come from the parameter file '
+            f'<code id="parameter-file">{html.escape(name)}</code> (SHA-256 <code id="parameter-file-sha256">'
+            f"{html.escape(digest)}</code>), baked in when the FMU was built "
+            "(<code>servo-cosim build --params FILE</code> bakes another); the others are the core's "
+            "defaults. A host that sets nothing gets this set.</p>"]
+
+
+def render_page(model_name, slave_class, slave_doc, variables, supported, tested, python_variable,
+                pythonfmu_version, inner_suffix, platform="linux64", start_values=None):
     """The documentation page of one FMU.
 
     Parameters
@@ -70,8 +83,13 @@ def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfm
     variables : list of (VariableSpec, str, float or int or None)
         Every FMI variable in value-reference order, with the unit written
         into ``modelDescription.xml`` (``""`` for none) and its start value.
-    runtime : native_layer.PythonRuntime
-        The libpython the FMU's native layer loads.
+    supported : str
+        The CPython versions the FMU claims, e.g. ``"3.8+"``
+        (``native_layer.supported_python()``).
+    tested : sequence of str
+        The CPython versions the tests run it with (``native_layer.TESTED_PYTHONS``).
+    python_variable : str
+        The environment variable that names a CPython (``native_layer.PYTHON_VARIABLE``).
     pythonfmu_version : str
         e.g. ``"0.7.0"``.
     inner_suffix : str
@@ -79,6 +97,10 @@ def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfm
         (``native_layer.INNER_SUFFIX``).
     platform : str
         FMI platform folder of the layer.
+    start_values : tuple of (str, str, int), optional
+        The parameter set baked in as start values: its file name, its
+        SHA-256 and how many values it sets; None when the FMU's start values
+        are the core's defaults.
 
     Returns
     -------
@@ -90,7 +112,7 @@ def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfm
     paragraphs = _paragraphs(slave_doc)
     core_summary = " ".join(_paragraphs(core_module.__doc__)[:1] + _paragraphs(core.__doc__)[:1])
     experiment = slave_class.default_experiment
-    v = html.escape(runtime.version)
+    v = html.escape(supported)
     lines = [
         "<!DOCTYPE html>",
         '<html lang="en">',
@@ -136,35 +158,37 @@ def render_page(model_name, slave_class, slave_doc, variables, runtime, pythonfm
         '<table id="runtime">',
         f'<tr><th>Platform</th><td><span id="platform">{html.escape(platform)}</span> only: '
         f"<code>binaries/{html.escape(platform)}/{html.escape(model_name)}.so</code> is servo-cosim's "
-        f"native FMI layer, "
-        f"which forwards every call to pythonfmu's binary "
-        f"<code>{html.escape(model_name + inner_suffix)}</code>. The <code>win64</code> binary is "
-        f"pythonfmu's own, without the layer.</td></tr>",
-        f'<tr><th>Python</th><td>CPython <span id="python-version">{v}</span> (also recorded in '
-        f"<code>resources/python_version.txt</code>) with its shared library and its standard library. "
-        f"In a host process that already runs Python (fmpy, libcosimpy) the layer loads nothing and the "
-        f"FMU runs in the host's interpreter, which should then be CPython {v} as well (the layer does "
-        "not check it).</td></tr>",
+        f"native FMI layer, which forwards every call to pythonfmu's binary "
+        f"<code>{html.escape(model_name + inner_suffix)}</code>. There is no Windows or macOS binary: "
+        "pythonfmu's own Windows DLL would bypass the layer (its error statuses and Python lookup) and "
+        "is not tested, so it is left out.</td></tr>",
+        f'<tr><th>Python</th><td>CPython <span id="python-versions">{v}</span> (also recorded in '
+        f"<code>resources/python_version.txt</code>); tested with CPython "
+        f'<span id="python-tested">{html.escape(", ".join(tested))}</span> in a C host and in fmpy. '
+        "In a host process that already runs Python (fmpy, libcosimpy) the layer loads nothing and the "
+        "FMU runs in the host's interpreter.</td></tr>",
         "<tr><th>Shared library</th><td>In a host process without Python (a C or C++ tool) the layer "
-        "loads, the first that works: <ol>"
-        f'<li><code id="libpython-path">{html.escape(runtime.libpython_path)}</code>, the build '
-        "interpreter's (when the interpreter "
-        f"<code>{html.escape(runtime.executable or 'none recorded')}</code> is there too, the layer names "
-        "it as the program, so Python finds its standard library);</li>"
-        f'<li><code id="libpython-soname">{html.escape(runtime.soname)}</code> on the default library '
-        "search path (<code>LD_LIBRARY_PATH</code>, the <code>ldconfig</code> cache), then "
-        f"<code>{html.escape(runtime.linkname)}</code>; Python then finds its standard library by its own "
-        f"rules (from the first <code>python3</code> on the <code>PATH</code>), which must be CPython {v}."
-        "</li></ol>"
-        f"When none loads, <code>fmi2Instantiate</code> returns NULL and logs, with status fmi2Error, "
-        f"that the FMU needs CPython {v} with its shared library and how to install it "
-        f"(Debian/Ubuntu: <code>apt-get install libpython{v}</code>).</td></tr>",
+        "loads the first CPython that works, in this order: <ol>"
+        f"<li>the one named by the environment variable <code>{html.escape(python_variable)}</code>: an "
+        "interpreter (<code>/usr/bin/python3.12</code>) or its shared library "
+        "(<code>libpython3.12.so.1.0</code>); when it is set nothing else is tried;</li>"
+        "<li>the newest <code>libpython3.N.so.1.0</code>, then <code>libpython3.so</code>, on the library "
+        "search path (<code>LD_LIBRARY_PATH</code>, the <code>ldconfig</code> cache);</li>"
+        "<li>the <code>python3</code> on the <code>PATH</code>, asked for its shared library.</li></ol>"
+        "The standard library that goes with it is found from the interpreter, or above the library's "
+        "folder (<code>lib/python3.N/os.py</code>), and named as Python's home unless "
+        "<code>PYTHONHOME</code> is set. "
+        "When none works, <code>fmi2Instantiate</code> returns NULL and logs, with status fmi2Error, what "
+        "was searched and how to install a CPython with its shared library (Debian/Ubuntu: "
+        "<code>apt-get install libpython3.11</code>).</td></tr>",
         "<tr><th>Packages</th><td>None to install: the Python code in <code>resources/</code> uses the "
         "standard library only, and pythonfmu's Python runtime is bundled in "
         "<code>resources/pythonfmu/</code>.</td></tr>",
         f'<tr><th>Built with</th><td>pythonfmu <span id="pythonfmu-version">'
         f"{html.escape(pythonfmu_version)}</span></td></tr>",
         "</table>",
+        "<h2>Start values</h2>",
+        *_start_values_paragraph(start_values),
         "<h2>Variables</h2>",
         '<table id="variables">',
         "<thead><tr><th>name</th><th>causality</th><th>type</th><th>unit</th><th>start</th>"

@@ -8,13 +8,14 @@ fmi2Discard or fmi2Fatal. :func:`add_native_layer` compiles
 ``binaries/linux64/<id>_pythonfmu.so`` and the layer forwards every FMI call to
 it. The layer
 
-* loads the build interpreter's libpython (its path is compiled in, with the
-  soname as a fallback on the default library search path) when the host
-  process has no Python, so plain C hosts can run the FMU;
+* finds a CPython (``MIN_PYTHON`` or newer) on the host when the host process
+  has no Python, so plain C hosts can run the FMU (the search order is in
+  ``fmu_src/native/python_runtime.h``; no path of the build machine is
+  compiled in);
 * turns a message a slave logs with status fmi2Error into an fmi2Error return
   and keeps the instance in the error state until fmi2Reset.
 
-The Python version the FMU needs (``major.minor``) is written to
+The CPython versions the FMU supports (``"3.N+"``) are written to
 ``resources/python_version.txt``.
 
 This module runs at build time only (standard library and gcc).
@@ -22,17 +23,25 @@ This module runs at build time only (standard library and gcc).
 import os
 import shutil
 import subprocess
-import sys
-import sysconfig
 import tempfile
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from xml.etree import ElementTree
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
 LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
-SOURCES = [LAYER_SOURCE, NATIVE_DIR / "fmi2_abi.h", Path(__file__).resolve()]  # a change makes layered FMUs stale
+RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host at run time
+C_SOURCES = [LAYER_SOURCE, RUNTIME_SOURCE]
+SOURCES = [*C_SOURCES, NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "python_runtime.h",
+           Path(__file__).resolve()]  # a change makes layered FMUs stale
+# The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
+# the FMUs in a C host under each CPython; the native layer refuses older ones).
+MIN_PYTHON = (3, 9)
+# The CPython versions tests/test_portability.py runs every FMU with (a C host, each version).
+TESTED_PYTHONS = ("3.9", "3.10", "3.11", "3.12", "3.13")
+PYTHON_VARIABLE = "SERVO_COSIM_PYTHON"  # must match PYTHON_RUNTIME_ENV in python_runtime.h
+# pythonfmu also ships a Windows DLL; it would bypass the layer and nothing tests it: left out
+DROPPED_PLATFORMS = ("binaries/win64/",)
 PLATFORM = "linux64"
 INNER_SUFFIX = "_pythonfmu.so"  # must match INNER_SUFFIX in fmi2_layer.c
 VERSION_FILE = "resources/python_version.txt"
@@ -42,82 +51,9 @@ class NativeLayerError(RuntimeError):
     """The native layer cannot be built or inserted (the message names the fix)."""
 
 
-@dataclass(frozen=True)
-class PythonRuntime:
-    """The libpython an FMU's layer loads in a host without Python.
-
-    Attributes
-    ----------
-    version : str
-        ``"major.minor"``, e.g. ``"3.11"``.
-    libpython_path : str
-        Absolute path of the shared libpython, e.g.
-        ``/root/.pyenv/versions/3.11.7/lib/libpython3.11.so.1.0``.
-    soname : str
-        Its soname, tried on the default library search path when the path
-        is absent on the host (``libpython3.11.so.1.0``).
-    linkname : str
-        The development name (``libpython3.11.so``), tried last.
-    executable : str
-        The interpreter whose standard library goes with ``libpython_path``;
-        the layer names it as the program before Python starts in a C host.
-    """
-
-    version: str
-    libpython_path: str
-    soname: str
-    linkname: str
-    executable: str = ""
-
-
-def python_runtime():
-    """Describe the shared libpython of the running interpreter.
-
-    Returns
-    -------
-    PythonRuntime
-
-    Raises
-    ------
-    NativeLayerError
-        When no shared libpython of this interpreter exists (a static-only
-        build): a C host would then have no Python to load.
-    """
-    version = f"{sys.version_info.major}.{sys.version_info.minor}"
-    libdir = sysconfig.get_config_var("LIBDIR") or ""
-    multiarch = sysconfig.get_config_var("MULTIARCH") or ""
-    soname = sysconfig.get_config_var("INSTSONAME") or f"libpython{version}.so.1.0"
-    ldlibrary = sysconfig.get_config_var("LDLIBRARY") or ""
-    linkname = ldlibrary if ldlibrary.endswith(".so") else f"libpython{version}.so"
-    if ".so" not in soname:  # static-only builds name the archive here
-        soname = f"libpython{version}.so.1.0"
-    folders = [Path(libdir), Path(libdir) / multiarch] if libdir else []
-    for folder in folders:
-        for name in (soname, linkname):
-            candidate = folder / name
-            if candidate.is_file():
-                # the base interpreter, not a virtual environment's, which is more often deleted
-                executable = os.path.abspath(getattr(sys, "_base_executable", "") or sys.executable)
-                return PythonRuntime(version, str(candidate.resolve()), soname, linkname, executable)
-    raise NativeLayerError(
-        f"Python {version} at {sys.executable} has no shared libpython (looked for {soname} and "
-        f"{linkname} in {', '.join(map(str, folders)) or 'no LIBDIR'}; Py_ENABLE_SHARED="
-        f"{sysconfig.get_config_var('Py_ENABLE_SHARED')}), so the FMUs could not load Python in a host "
-        f"without Python. Build the FMUs with a Python that has a shared library (pyenv: "
-        f"`PYTHON_CONFIGURE_OPTS=--enable-shared pyenv install {version}`; Debian/Ubuntu: "
-        f"`apt-get install libpython{version}`)")
-
-
-def _c_string(text):
-    """``text`` as a C string literal (octal escapes for anything but plain printable ASCII)."""
-    out = []
-    for byte in os.fsencode(text):
-        char = chr(byte)
-        if char in '"\\' or not 0x20 <= byte < 0x7F:
-            out.append(f"\\{byte:03o}")
-        else:
-            out.append(char)
-    return '"' + "".join(out) + '"'
+def supported_python():
+    """The CPython versions the FMUs claim, as ``"3.N+"`` (from ``MIN_PYTHON``)."""
+    return f"{MIN_PYTHON[0]}.{MIN_PYTHON[1]}+"
 
 
 def find_compiler(cc=None):
@@ -139,16 +75,17 @@ def find_compiler(cc=None):
     return path
 
 
-def compile_layer(output, runtime=None, cc=None):
+def compile_layer(output, cc=None):
     """Compile the native layer into the shared library ``output``.
+
+    Nothing of the build machine goes into the library: the CPython it loads
+    in a host without Python is found on the host at run time
+    (``fmu_src/native/python_runtime.c``).
 
     Parameters
     ----------
     output : str or pathlib.Path
         The ``.so`` to write.
-    runtime : PythonRuntime, optional
-        The libpython to record; default :func:`python_runtime` of this
-        interpreter (tests pass a fake one to exercise a missing libpython).
     cc : str, optional
         C compiler; default ``$CC`` or ``gcc``.
 
@@ -160,20 +97,17 @@ def compile_layer(output, runtime=None, cc=None):
     Raises
     ------
     NativeLayerError
-        No compiler, no shared libpython, or a compilation error.
+        No compiler, or a compilation error.
     """
-    runtime = runtime or python_runtime()
     compiler = find_compiler(cc)
     output = Path(output)
     command = [
         compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-fvisibility=hidden", "-pthread",
-        f"-DLAYER_PYTHON_VERSION={_c_string(runtime.version)}",
-        f"-DLAYER_LIBPYTHON_PATH={_c_string(runtime.libpython_path)}",
-        f"-DLAYER_LIBPYTHON_SONAME={_c_string(runtime.soname)}",
-        f"-DLAYER_LIBPYTHON_LINKNAME={_c_string(runtime.linkname)}",
-        f"-DLAYER_PYTHON_EXECUTABLE={_c_string(runtime.executable)}",
+        f"-DPYTHON_MIN_MINOR={MIN_PYTHON[1]}",
+        # no file names or build folders in the library (debug info is not emitted either)
+        f"-ffile-prefix-map={NATIVE_DIR}=.",
         # nodelete: the layer's exit handler must stay mapped until exit (see fmi2_layer.c)
-        "-Wl,-z,nodelete", "-o", str(output), str(LAYER_SOURCE), "-ldl",
+        "-Wl,-z,nodelete", "-o", str(output), *map(str, C_SOURCES), "-ldl",
     ]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -182,7 +116,7 @@ def compile_layer(output, runtime=None, cc=None):
     return output
 
 
-def add_native_layer(fmu_path, model_identifier, runtime=None, cc=None):
+def add_native_layer(fmu_path, model_identifier, cc=None):
     """Make the native layer the linux64 binary of an FMU built by pythonfmu.
 
     The FMU is rewritten in place (through a temporary file in the same
@@ -196,19 +130,16 @@ def add_native_layer(fmu_path, model_identifier, runtime=None, cc=None):
     model_identifier : str
         Its co-simulation model identifier (checked against
         ``modelDescription.xml``).
-    runtime : PythonRuntime, optional
-        The libpython to record; default that of this interpreter.
     cc : str, optional
         C compiler; default ``$CC`` or ``gcc``.
 
     Raises
     ------
     NativeLayerError
-        No compiler, no shared libpython, a compilation error, or an FMU that
+        No compiler, a compilation error, or an FMU that
         is not a pythonfmu co-simulation FMU named ``model_identifier``.
     """
     fmu_path = Path(fmu_path)
-    runtime = runtime or python_runtime()
     binary = f"binaries/{PLATFORM}/{model_identifier}.so"
     inner = f"binaries/{PLATFORM}/{model_identifier}{INNER_SUFFIX}"
 
@@ -225,7 +156,7 @@ def add_native_layer(fmu_path, model_identifier, runtime=None, cc=None):
         raise NativeLayerError(f"{fmu_path} has no {binary}: build it with pythonfmu first")
 
     with tempfile.TemporaryDirectory(prefix="native_layer_") as scratch:
-        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", runtime, cc).read_bytes()
+        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", cc).read_bytes()
 
     by_name = {info.filename: info for info in infos}
     already_layered = inner in members
@@ -237,6 +168,8 @@ def add_native_layer(fmu_path, model_identifier, runtime=None, cc=None):
                 name = info.filename
                 if name == VERSION_FILE or (name == binary and already_layered):
                     continue
+                if name.startswith(DROPPED_PLATFORMS):
+                    continue
                 if name == binary:  # pythonfmu's binary, first time: keep it under its new name
                     archive.writestr(_library_info(inner, info), members[name])
                 else:
@@ -244,7 +177,7 @@ def add_native_layer(fmu_path, model_identifier, runtime=None, cc=None):
             archive.writestr(_library_info(binary, by_name[binary]), layer)
             version = zipfile.ZipInfo(VERSION_FILE, date_time=by_name[binary].date_time)
             version.compress_type = zipfile.ZIP_DEFLATED
-            archive.writestr(version, runtime.version + "\n")
+            archive.writestr(version, supported_python() + "\n")
         os.replace(temporary, fmu_path)
     except BaseException:
         os.unlink(temporary)

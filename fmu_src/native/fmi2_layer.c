@@ -8,11 +8,11 @@
  * 1. Hosts without Python. pythonfmu's binary leaves the Python C API
  *    undefined (_Py_NoneStruct, Py_Initialize, ...), so a plain C host cannot
  *    load it. Before loading it, the layer makes the Python symbols global:
- *    when the process has none yet, it dlopens the libpython recorded at
- *    build time with RTLD_GLOBAL (then the soname on the default search path).
- *    When the process already runs Python (fmpy), nothing is loaded, so no
- *    second interpreter appears; pythonfmu calls Py_Initialize only when
- *    Py_IsInitialized() says no.
+ *    when the process has none yet, python_runtime.c finds a CPython on the
+ *    host (any supported version; nothing of the build machine is recorded)
+ *    and dlopens its libpython with RTLD_GLOBAL. When the process already
+ *    runs Python (fmpy), nothing is loaded, so no second interpreter appears;
+ *    pythonfmu calls Py_Initialize only when Py_IsInitialized() says no.
  *
  * 2. fmi2Error. pythonfmu only returns OK, Discard (do_step returned False)
  *    or Fatal (a Python exception). A slave reports a user error by logging a
@@ -37,23 +37,7 @@
 #include <wchar.h>
 
 #include "fmi2_abi.h"
-
-/* ---- build-time facts about the Python the FMU was built with (native_layer.py sets them) ---- */
-#ifndef LAYER_PYTHON_VERSION
-#define LAYER_PYTHON_VERSION "3" /* major.minor, e.g. "3.11" */
-#endif
-#ifndef LAYER_LIBPYTHON_PATH
-#define LAYER_LIBPYTHON_PATH "" /* absolute path of the build interpreter's libpython */
-#endif
-#ifndef LAYER_LIBPYTHON_SONAME
-#define LAYER_LIBPYTHON_SONAME "" /* e.g. libpython3.11.so.1.0, looked up on the default search path */
-#endif
-#ifndef LAYER_LIBPYTHON_LINKNAME
-#define LAYER_LIBPYTHON_LINKNAME "" /* e.g. libpython3.11.so (a development symlink), last resort */
-#endif
-#ifndef LAYER_PYTHON_EXECUTABLE
-#define LAYER_PYTHON_EXECUTABLE "" /* the build interpreter, which names the standard library to use */
-#endif
+#include "python_runtime.h"
 
 #define INNER_SUFFIX "_pythonfmu.so"
 
@@ -108,78 +92,6 @@ __attribute__((constructor)) static void remember_own_path(void)
         *dot = '\0';
 }
 
-/* True when the process can already resolve the Python C API (a Python host such as fmpy). */
-static int python_in_process(void)
-{
-    return dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL;
-}
-
-/*
- * An interpreter embedded in a C host finds its standard library from its
- * program name, which defaults to the first "python3" on the host's PATH:
- * that may be another installation (a system Python whose stdlib does not
- * match this libpython, e.g. one with `math` built in), and then
- * Py_Initialize fails. Before pythonfmu initializes the libpython the layer
- * loaded from the recorded path, name the build interpreter as the program
- * (the pre-initialization call Py_SetProgramName, looked up at run time so a
- * Python without it is simply left to its defaults).
- */
-static void name_build_interpreter(void)
-{
-    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
-    void (*set_program_name)(const wchar_t *) =
-        (void (*)(const wchar_t *))dlsym(RTLD_DEFAULT, "Py_SetProgramName");
-    wchar_t *(*decode)(const char *, size_t *) =
-        (wchar_t * (*)(const char *, size_t *)) dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
-    if (!LAYER_PYTHON_EXECUTABLE[0] || access(LAYER_PYTHON_EXECUTABLE, X_OK) != 0)
-        return;
-    if (!is_initialized || is_initialized() || !set_program_name || !decode)
-        return;
-    /* Python keeps the pointer: the decoded name is deliberately never freed. */
-    wchar_t *program = decode(LAYER_PYTHON_EXECUTABLE, NULL);
-    if (program)
-        set_program_name(program);
-}
-
-/*
- * Make libpython's symbols global. Tries the recorded absolute path first, then
- * the soname and the link name on the default search path, so an FMU moved to a
- * machine with the same Python version elsewhere still loads. Returns 0 on
- * success, else writes the problem and the fix into runtime.problem.
- */
-static int load_libpython(void)
-{
-    const char *candidates[] = {LAYER_LIBPYTHON_PATH, LAYER_LIBPYTHON_SONAME, LAYER_LIBPYTHON_LINKNAME};
-    char first_error[1024] = "";
-    for (size_t i = 0; i < sizeof candidates / sizeof candidates[0]; ++i) {
-        if (!candidates[i][0])
-            continue;
-        /* NODELETE: pythonfmu keeps interpreter state in it for the life of the process */
-        if (dlopen(candidates[i], RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE)) {
-            if (i == 0) /* the build interpreter's own library: its stdlib is known */
-                name_build_interpreter();
-            return 0;
-        }
-        if (!first_error[0])
-            snprintf(first_error, sizeof first_error, "%s", dlerror());
-    }
-    const char *name = strrchr(LAYER_LIBPYTHON_PATH, '/');
-    name = name ? name + 1 : (LAYER_LIBPYTHON_SONAME[0] ? LAYER_LIBPYTHON_SONAME : "libpython");
-    /* Say what the host lacks (the Python version and its shared library) before what was tried. */
-    snprintf(runtime.problem, sizeof runtime.problem,
-             "%s needs CPython %s with its shared library %s on the host: it could not be loaded from "
-             "%s, nor as %s or %s from the library search path (dlopen said: %s). Install CPython %s with its "
-             "shared library (a build with --enable-shared; Debian/Ubuntu: `apt-get install libpython%s`) "
-             "and, if its lib folder is not a standard one, add it to LD_LIBRARY_PATH; or rebuild the FMU "
-             "with `python build_fmus.py` using the host's CPython",
-             runtime.model_identifier, LAYER_PYTHON_VERSION, name,
-             LAYER_LIBPYTHON_PATH[0] ? LAYER_LIBPYTHON_PATH : "(no path recorded)",
-             LAYER_LIBPYTHON_SONAME[0] ? LAYER_LIBPYTHON_SONAME : name,
-             LAYER_LIBPYTHON_LINKNAME[0] ? LAYER_LIBPYTHON_LINKNAME : name,
-             first_error[0] ? first_error : "nothing to try", LAYER_PYTHON_VERSION, LAYER_PYTHON_VERSION);
-    return -1;
-}
-
 /*
  * At process exit pythonfmu destroys its static interpreter handle (a C++
  * static) before its own ELF destructor, finalizePythonInterpreter, resets
@@ -204,7 +116,7 @@ static void load_runtime(void)
                  "pythonfmu's binary; rebuild the FMU with `python build_fmus.py`");
         return;
     }
-    if (!python_in_process() && load_libpython() != 0)
+    if (python_runtime_ensure(runtime.model_identifier, runtime.problem, sizeof runtime.problem) != 0)
         return;
 
     char inner_path[PATH_MAX + 32];
