@@ -36,9 +36,9 @@ SOURCES = [*C_SOURCES, NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "python_runtime.h
            Path(__file__).resolve()]  # a change makes layered FMUs stale
 # The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
 # the FMUs in a C host under each CPython; the native layer refuses older ones).
-MIN_PYTHON = (3, 9)
+MIN_PYTHON = (3, 10)
 # The CPython versions tests/test_portability.py runs every FMU with (a C host, each version).
-TESTED_PYTHONS = ("3.9", "3.10", "3.11", "3.12", "3.13")
+TESTED_PYTHONS = ("3.10", "3.11", "3.12", "3.13")
 PYTHON_VARIABLE = "SERVO_COSIM_PYTHON"  # must match PYTHON_RUNTIME_ENV in python_runtime.h
 # pythonfmu also ships a Windows DLL; it would bypass the layer and nothing tests it: left out
 DROPPED_PLATFORMS = ("binaries/win64/",)

@@ -6,6 +6,7 @@ too. The page is parsed, not searched for strings: a variable, a unit or a
 description that goes missing from it, or differs from the model
 description, fails the comparison.
 """
+import hashlib
 import subprocess
 import sys
 import textwrap
@@ -122,21 +123,29 @@ def test_page_lists_every_variable_as_the_model_description_does(built, name):
     for variable, (causality, type_name, unit, start, description) in declared.items():
         assert listed[variable][:3] == (causality, type_name, unit), variable
         assert listed[variable][4] == description, variable
-        # pythonfmu writes start values with 16 significant digits, the page their shortest exact repr
-        assert listed[variable][3] == pytest.approx(start, rel=1e-15, abs=0.0), variable
+        # both the exact value (build_fmus rewrites pythonfmu's 16 significant digits)
+        assert listed[variable][3] == start, variable
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_page_states_the_python_it_needs(built, name):
     fmu = built / f"{name}.fmu"
     page = Page(read_member(fmu, documentation.PAGE).decode("utf-8"))
-    runtime = native_layer.python_runtime()
-    version = f"{sys.version_info.major}.{sys.version_info.minor}"
-    assert page.text["python-version"] == version
-    assert read_member(fmu, native_layer.VERSION_FILE).decode() == version + "\n"
-    assert page.text["libpython-path"] == runtime.libpython_path
-    assert page.text["libpython-soname"] == runtime.soname
+    assert page.text["python-versions"] == native_layer.supported_python()
+    assert read_member(fmu, native_layer.VERSION_FILE).decode() == native_layer.supported_python() + "\n"
+    assert page.text["python-tested"] == ", ".join(native_layer.TESTED_PYTHONS)
     assert page.text["platform"] == native_layer.PLATFORM
+    text = read_member(fmu, documentation.PAGE).decode("utf-8")
+    assert native_layer.PYTHON_VARIABLE in text and "libpython3.N.so.1.0" in text
+
+
+def test_controller_page_names_the_baked_parameter_set(built):
+    page = Page(read_member(built / "FuzzyFrictionController.fmu", documentation.PAGE).decode("utf-8"))
+    assert page.text["parameter-file"] == build_fmus.DEFAULT_PARAMETER_FILE.name
+    assert page.text["parameter-file-sha256"] == hashlib.sha256(
+        build_fmus.DEFAULT_PARAMETER_FILE.read_bytes()).hexdigest()
+    plain = Page(read_member(built / "FrictionJoint.fmu", documentation.PAGE).decode("utf-8"))
+    assert "parameter-file" not in plain.text
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -194,14 +203,14 @@ class _FakeSlave:
 def test_page_escapes_every_text():
     hostile = '<script>alert("x")</script> & <b>'
     spec = VariableSpec("x<1>", "input", "Real", "N.m", hostile, "x", start=0.5)
-    runtime = native_layer.PythonRuntime("3.11", "/opt/<py>/libpython3.11.so.1.0", "libpython3.11.so.1.0",
-                                         "libpython3.11.so", "/opt/<py>/bin/python")
     text = documentation.render_page("Fake<Model>", _FakeSlave, "FMU ``<fake>``.\n\nPorts & <timing>.",
-                                     [(spec, "N.m", 0.5)], runtime, "0.7.0", "_pythonfmu.so")
+                                     [(spec, "N.m", 0.5)], "3.9+", ("<py>",), "<VAR>", "0.7.0", "_pythonfmu.so",
+                                     start_values=("<file>.toml", "<sha>", 3))
     assert "<script>" not in text and "<b>" not in text and "<fake>" not in text and "<py>" not in text
+    assert "<VAR>" not in text and "<file>" not in text
     page = Page(text)
     assert page.variables() == {"x<1>": ("input", "Real", "N.m", 0.5, hostile)}
-    assert page.text["libpython-path"] == "/opt/<py>/libpython3.11.so.1.0"
+    assert page.text["python-tested"] == "<py>" and page.text["parameter-file"] == "<file>.toml"
     assert "<code>&lt;fake&gt;</code>" in text  # a docstring literal stays a literal
 
 

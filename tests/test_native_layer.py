@@ -186,9 +186,10 @@ def vrs(md, causality):
     return [v.valueReference for v in md.modelVariables if v.causality == causality and v.type == "Real"]
 
 
-def run_host(host, folder, md, step, n_steps, inputs, outputs, parameters=None):
-    """Run the C host; returns (CompletedProcess, rows of floats)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+def run_host(host, folder, md, step, n_steps, inputs, outputs, parameters=None, env=None):
+    """Run the C host (``env``: extra environment variables); returns (CompletedProcess, rows of floats)."""
+    env = {**{k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")},
+           **(env or {})}
     args = [str(host), str(folder), md.coSimulation.modelIdentifier, md.guid, repr(step), str(n_steps),
             ",".join(f"{vr}={value!r}" for vr, value in inputs.items()), ",".join(map(str, outputs))]
     if parameters is not None:
@@ -246,18 +247,11 @@ def initialize(fmu, gain=1.0, action=0.0, u=1.0):
     return status_of(fmu.exitInitializationMode)
 
 
-def layer_with(fmu, target, runtime):
-    """A copy of ``fmu`` at ``target`` whose layer records ``runtime`` instead of this Python."""
-    shutil.copy2(fmu, target)
-    native_layer.add_native_layer(target, Path(fmu).stem, runtime=runtime)
-    return target
-
-
 # -- the FMU archive -----------------------------------------------------------------------------
 def test_layer_compiles_without_warnings(tmp_path):
     library = native_layer.compile_layer(tmp_path / "layer.so")
     command = ["gcc", "-fsyntax-only", "-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Werror",
-               str(native_layer.LAYER_SOURCE)]
+               *map(str, native_layer.C_SOURCES)]
     result = subprocess.run(command, capture_output=True, text=True)
     assert result.returncode == 0 and result.stderr == "", result.stderr
     assert library.stat().st_size > 0
@@ -278,14 +272,14 @@ def test_archive_layout(servo_fmus, name):
     export = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
     with zipfile.ZipFile(layered) as archive, zipfile.ZipFile(plain) as original:
         files = set(archive.namelist())
-        assert files == set(original.namelist()) | {f"binaries/linux64/{name}_pythonfmu.so",
-                                                   "resources/python_version.txt"}
+        kept = {f for f in original.namelist() if not f.startswith("binaries/win64/")}  # not shipped
+        assert files == kept | {f"binaries/linux64/{name}_pythonfmu.so", "resources/python_version.txt"}
         assert archive.read(f"binaries/linux64/{name}_pythonfmu.so") == export.read_bytes()
         assert archive.read(f"binaries/linux64/{name}.so")[:4] == b"\x7fELF"
         assert archive.read(f"binaries/linux64/{name}.so") != export.read_bytes()
         version = archive.read("resources/python_version.txt").decode()
-        assert version == f"{sys.version_info.major}.{sys.version_info.minor}\n"
-        for member in original.namelist():
+        assert version == native_layer.supported_python() + "\n"
+        for member in kept:
             if member != f"binaries/linux64/{name}.so":
                 assert archive.read(member) == original.read(member), member
 
@@ -329,14 +323,6 @@ def test_missing_compiler_names_the_fix(servo_fmus, tmp_path):
     with zipfile.ZipFile(copy) as archive, zipfile.ZipFile(layered) as original:
         assert archive.read("binaries/linux64/ReferenceTrajectory.so") == \
             original.read("binaries/linux64/ReferenceTrajectory.so")  # untouched
-
-
-def test_static_only_python_is_reported(monkeypatch, tmp_path):
-    values = {"LIBDIR": str(tmp_path), "INSTSONAME": "libpython3.11.a", "LDLIBRARY": "libpython3.11.a",
-              "MULTIARCH": "", "Py_ENABLE_SHARED": 0}
-    monkeypatch.setattr(native_layer.sysconfig, "get_config_var", values.get)
-    with pytest.raises(native_layer.NativeLayerError, match="has no shared libpython.*--enable-shared"):
-        native_layer.python_runtime()
 
 
 @pytest.mark.parametrize("name", list(build_fmus.FMUS))
@@ -399,45 +385,33 @@ def test_c_host_steps_controller_and_reference(unpacked, host, name):
     assert_rows_close(rows, reference)
 
 
-def test_c_host_reports_a_missing_libpython(servo_fmus, host, tmp_path):
-    _, layered = servo_fmus["FrictionJoint"]
-    fake = native_layer.PythonRuntime("3.99", "/nonexistent/lib/libpython3.99.so.1.0",
-                                      "libpython3.99.so.1.0", "libpython3.99.so", "/nonexistent/bin/python3.99")
-    fmu = layer_with(layered, tmp_path / "FrictionJoint.fmu", fake)
-    md = read_model_description(str(fmu))
-    result, rows = run_host(host, extract(str(fmu), str(tmp_path / "unzipped")), md, 1e-3, 1, {}, [2])
+def test_c_host_reports_an_unusable_servo_cosim_python(unpacked, host):
+    md, _, layered = unpacked["FrictionJoint"]
+    result, rows = run_host(host, layered, md, 1e-3, 1, {}, [2],
+                            env={native_layer.PYTHON_VARIABLE: "/nonexistent/bin/python3.12"})
     assert result.returncode == 4, result.stderr  # fmi2Instantiate returned NULL
-    assert ("FrictionJoint needs CPython 3.99 with its shared library libpython3.99.so.1.0 on the host: "
-            "it could not be loaded from /nonexistent/lib/libpython3.99.so.1.0, nor as libpython3.99.so.1.0 "
-            "or libpython3.99.so from the library search path") in result.stderr
-    assert ("Install CPython 3.99 with its shared library (a build with --enable-shared; Debian/Ubuntu: "
-            "`apt-get install libpython3.99`)") in result.stderr
-    assert "rebuild the FMU with `python build_fmus.py`" in result.stderr
+    assert ("FrictionJoint: SERVO_COSIM_PYTHON=/nonexistent/bin/python3.12 names no usable CPython "
+            f"3.{native_layer.MIN_PYTHON[1]} or newer: /nonexistent/bin/python3.12 did not run") in result.stderr
+    assert "Point SERVO_COSIM_PYTHON to a CPython interpreter" in result.stderr
     assert "log Error" in result.stderr
 
 
-def _soname_on_search_path(soname):
-    try:
-        listing = subprocess.run(["ldconfig", "-p"], capture_output=True, text=True).stdout
-    except OSError:
-        return False
-    return any(line.strip().startswith(soname + " ") for line in listing.splitlines())
+@pytest.mark.parametrize("how", ["interpreter", "libpython"])
+def test_c_host_takes_the_python_named_by_servo_cosim_python(unpacked, host, how):
+    import sysconfig
 
-
-def test_c_host_falls_back_to_the_soname(servo_fmus, unpacked, host, tmp_path):
-    real = native_layer.python_runtime()
-    if not _soname_on_search_path(real.soname):
-        pytest.skip(f"{real.soname} is not on this machine's default library search path")
-    moved = native_layer.PythonRuntime(real.version, "/nonexistent/lib/" + real.soname, real.soname,
-                                       real.linkname, "/nonexistent/bin/python")
-    fmu = layer_with(servo_fmus["FrictionJoint"][1], tmp_path / "FrictionJoint.fmu", moved)
-    md = read_model_description(str(fmu))
+    interpreter = getattr(sys, "_base_executable", "") or sys.executable
+    library = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+    if how == "libpython" and not library.is_file():
+        pytest.skip(f"this Python has no shared library {library}")
+    md, _, layered = unpacked["FrictionJoint"]
     by_name = {v.name: v.valueReference for v in md.modelVariables}
     inputs, outputs = {by_name["tau"]: 0.1}, [by_name["q"], by_name["qd"]]
-    result, rows = run_host(host, extract(str(fmu), str(tmp_path / "unzipped")), md, 1e-3, 50, inputs, outputs)
+    chosen = interpreter if how == "interpreter" else str(library)
+    result, rows = run_host(host, layered, md, 1e-3, 50, inputs, outputs,
+                            env={native_layer.PYTHON_VARIABLE: chosen})
     assert result.returncode == 0, result.stderr
-    _, _, layered = unpacked["FrictionJoint"]
-    assert_rows_close(rows, run_fmpy(layered, md, 1e-3, 50, inputs, outputs, instance="soname"))
+    assert_rows_close(rows, run_fmpy(layered, md, 1e-3, 50, inputs, outputs, instance=f"named_{how}"))
 
 
 def test_c_host_sees_the_error_channel(probe, host):
@@ -449,8 +423,7 @@ def test_c_host_sees_the_error_channel(probe, host):
     assert "log Error [host] logStatusError: gain must be >= 0, got -1.0 (100% a user error: %s %n %d)" \
         in result.stderr
     assert "fmi2Terminate returned OK" in result.stderr
-    assert f"log OK [host] logAll: probe runs on Python {sys.version_info.major}.{sys.version_info.minor}" \
-        in result.stderr  # the interpreter the layer started is the build one
+    assert "log OK [host] logAll: probe runs on Python 3." in result.stderr  # the one the layer found
 
     result, rows = run_host(host, folder, md, 0.1, 3, {vr["u"]: 1.0}, [vr["x"]], {vr["action"]: 1.0})
     assert result.returncode == 10 + FATAL, result.stderr  # a status, not a crash
@@ -476,14 +449,11 @@ def test_c_host_has_no_memory_errors(probe, host, parameters, code):
 
 
 # -- fmpy in this process: no second interpreter -------------------------------------------------
-def test_python_host_uses_its_own_interpreter(servo_fmus, tmp_path):
-    """A layer whose recorded libpython does not exist still runs in fmpy: it loads nothing."""
-    fake = native_layer.PythonRuntime("3.99", "/nonexistent/lib/libpython3.99.so.1.0",
-                                      "libpython3.99.so.1.0", "libpython3.99.so", "")
-    fmu = layer_with(servo_fmus["ReferenceTrajectory"][1], tmp_path / "ReferenceTrajectory.fmu", fake)
-    md = read_model_description(str(fmu))
-    rows = run_fmpy(extract(str(fmu), str(tmp_path / "unzipped")), md, 1e-3, 5, {}, vrs(md, "output"),
-                    instance="own_interpreter")
+def test_python_host_uses_its_own_interpreter(unpacked, monkeypatch):
+    """In fmpy the layer loads nothing, even when told of another Python that does not exist."""
+    monkeypatch.setenv(native_layer.PYTHON_VARIABLE, "/nonexistent/lib/libpython3.99.so.1.0")
+    md, _, layered = unpacked["ReferenceTrajectory"]
+    rows = run_fmpy(layered, md, 1e-3, 5, {}, vrs(md, "output"), instance="own_interpreter")
     assert len(rows) == 6
     mapped = {line.split()[-1] for line in Path("/proc/self/maps").read_text().splitlines()
               if "libpython" in line}
