@@ -32,6 +32,9 @@ def _parser():
     build = commands.add_parser("build", parents=[common], help="build the FMUs into dist/")
     build.add_argument("names", nargs="*", metavar="NAME", help="FMUs to build (default all)")
     build.add_argument("--dest", help="output folder (default dist/ of the project)")
+    build.add_argument("--params", metavar="FILE",
+                       help="parameter file (from identify or design) baked into the controller FMU as its start "
+                            "values and named on its page (default scenarios/parameters/identified_default.toml)")
     build.set_defaults(handler=_build)
 
     listing = commands.add_parser("list", parents=[common], help="list the bundled scenarios")
@@ -103,7 +106,9 @@ def _build(args):
         raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{_closest(unknown[0], build_fmus.FMUS)}; "
                                         f"choose from {', '.join(build_fmus.FMUS)}")
     try:
-        built = build_fmus.build(args.names or None, dest)
+        built = build_fmus.build(args.names or None, dest, args.params)
+    except ValueError as error:  # a parameter file that is unreadable or refused: names the file and value
+        raise ScenarioError(None, None, str(error)) from None
     except build_fmus.NativeLayerError as error:  # e.g. no gcc: the message names the fix
         print(f"servo-cosim: error: building the FMUs failed: {error}", file=sys.stderr)
         return EXIT_FAILED
