@@ -246,13 +246,14 @@ def start_values_by_name(name, baked=None):
 
 
 def annotate_model_description(fmu_path, name, baked=None):
-    """Write units, exact start values and output dependencies into the FMU's model description.
+    """Write units, ranges, exact start values and output dependencies into the FMU's model description.
 
     Adds ``unit`` to every Real variable and the ``UnitDefinitions`` in base
     units; writes every Real start value as the shortest text that reads back
     to the same double (pythonfmu writes 16 significant digits, which can be
     one unit in the last place off: the start values would then differ from
-    what the FMU holds); and declares that no output depends directly on an input
+    what the FMU holds); writes ``min`` and ``max`` of every parameter whose
+    field declares a range (the one its ``validate()`` enforces); and declares that no output depends directly on an input
     (``dependencies=""``): outputs change only in doStep, so a host sees no
     algebraic loop when it closes the plant-controller loop.
 
@@ -264,6 +265,7 @@ def annotate_model_description(fmu_path, name, baked=None):
         Model identifier, a key of ``FMUS``.
     """
     unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name) if fmi_unit(spec)}
+    spec_of = {spec.name: spec for spec in variables_of(name)}
     start_of = start_values_by_name(name, baked)
     with zipfile.ZipFile(fmu_path) as archive:
         members = {info.filename: archive.read(info.filename) for info in archive.infolist()}
@@ -274,6 +276,7 @@ def annotate_model_description(fmu_path, name, baked=None):
         real = variable.find("Real")
         if real is not None and real.get("start") is not None:
             real.set("start", repr(float(start_of[variable.get("name")])))
+        _write_range(variable, spec_of.get(variable.get("name")))
         if unit is not None and real is not None:
             if unit not in BASE_UNITS:
                 raise ValueError(f"{name}: variable {variable.get('name')} has unit {unit!r}, "
@@ -294,6 +297,18 @@ def annotate_model_description(fmu_path, name, baked=None):
     with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as archive:
         for member, data in members.items():
             archive.writestr(member, data)
+
+
+def _write_range(variable, spec):
+    """``min`` and ``max`` of a ScalarVariable element from its declared range (Real or Integer)."""
+    element = variable[0] if len(variable) else None
+    if spec is None or element is None or element.tag not in ("Real", "Integer"):
+        return
+    text = (lambda x: repr(float(x))) if element.tag == "Real" else (lambda x: str(int(x)))
+    if spec.minimum is not None:
+        element.set("min", text(spec.minimum))
+    if spec.maximum is not None:
+        element.set("max", text(spec.maximum))
 
 
 def build(names=None, dest=DIST, params=None):

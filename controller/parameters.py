@@ -78,11 +78,43 @@ def _padded(values):
     return [float(x) for x in values] + [0.0] * (MAX_RULES - len(values))
 
 
-def _meta(unit, description, size=None):
+def _meta(unit, description, size=None, *, low=None, high=None, low_open=False, rule=None):
+    """Field metadata: SI unit, one-line description, array size and the allowed range.
+
+    ``low`` and ``high`` are inclusive bounds (``low_open``: ``low`` itself is
+    excluded); ``validate()`` enforces them (:func:`range_problem`) and the FMU
+    build writes them as ``min`` and ``max`` into ``modelDescription.xml``: one
+    source for a range. ``rule`` is the allowed range in words for the error
+    message (default: from the bounds).
+    """
     meta = {"unit": unit, "description": description}
     if size is not None:
         meta["size"] = size
+    if low is not None:
+        meta["min"] = low
+    if high is not None:
+        meta["max"] = high
+    if low_open:
+        meta["min_open"] = True
+    if rule is not None:
+        meta["rule"] = rule
     return meta
+
+
+def range_problem(f, value):
+    """The allowed range of dataclass field ``f`` in words when ``value`` is outside it, else None."""
+    low, high, low_open = f.metadata.get("min"), f.metadata.get("max"), f.metadata.get("min_open", False)
+    if (low is None or (value > low if low_open else value >= low)) and (high is None or value <= high):
+        return None
+    if "rule" in f.metadata:
+        return f.metadata["rule"]
+    if high is None:
+        return f"{'>' if low_open else '>='} {low:g}"
+    if low is None:
+        return f"<= {high:g}"
+    if isinstance(low, int) and isinstance(high, int):
+        return f"{low}..{high}"
+    return f"in [{low:g}, {high:g}]"
 
 
 @dataclass
@@ -101,19 +133,21 @@ class ControllerParameters:
     """
 
     mode: int = field(default=3, metadata=_meta(
-        "1", "Controller mode: 1 PD, 2 fuzzy model, 3 fuzzy observer, 4 static feed-forward, 5 LuGre observer"))
+        "1", "Controller mode: 1 PD, 2 fuzzy model, 3 fuzzy observer, 4 static feed-forward, 5 LuGre observer",
+        low=min(MODES), high=max(MODES),
+        rule="1 (PD), 2 (fuzzy model), 3 (fuzzy observer), 4 (static), 5 (LuGre)"))
     J: float = field(default=0.001, metadata=_meta(
-        "kg.m2", "Joint inertia used by the control law"))
+        "kg.m2", "Joint inertia used by the control law", low=0.0, low_open=True))
     K: float = field(default=0.1, metadata=_meta(
-        "N.m.s/rad", "Gain on the filtered tracking error r"))
+        "N.m.s/rad", "Gain on the filtered tracking error r", low=0.0, low_open=True))
     lambda_: float = field(default=25.0, metadata=_meta(
-        "1/s", "Filtered error corner: r = e' + lambda e"))
+        "1/s", "Filtered error corner: r = e' + lambda e", low=0.0, low_open=True))
     sigma0: float = field(default=_SIGMA0, metadata=_meta(
-        "N.m/rad", "Bristle stiffness of the friction model"))
+        "N.m/rad", "Bristle stiffness of the friction model", low=0.0, low_open=True))
     d0: float = field(default=0.05, metadata=_meta(
-        "N.m.s/rad", "Viscous coefficient of the fuzzy friction model"))
+        "N.m.s/rad", "Viscous coefficient of the fuzzy friction model", low=0.0))
     n_rules: int = field(default=len(PAPER_RULE_VELOCITY), metadata=_meta(
-        "1", "Number of fuzzy rules used (2..15)"))
+        "1", "Number of fuzzy rules used (2..15)", low=2, high=MAX_RULES))
     rule_velocity: list = field(default_factory=lambda: _padded(PAPER_RULE_VELOCITY), metadata=_meta(
         "rad/s", "Rule velocity v_i, strictly increasing", MAX_RULES))
     rule_alpha: list = field(default_factory=lambda: _padded(DEFAULT_RULE_ALPHA), metadata=_meta(
@@ -121,35 +155,38 @@ class ControllerParameters:
     rule_gain: list = field(default_factory=lambda: _padded(DEFAULT_RULE_GAIN), metadata=_meta(
         "1", "Observer injection gain L_i (mode 3)", MAX_RULES))
     sigma1: float = field(default=math.sqrt(_SIGMA0 * 0.001), metadata=_meta(
-        "N.m.s/rad", "Bristle damping of the LuGre observer (mode 5)"))
+        "N.m.s/rad", "Bristle damping of the LuGre observer (mode 5)", low=0.0))
     sigma2: float = field(default=0.05, metadata=_meta(
-        "N.m.s/rad", "Viscous coefficient of the Stribeck/LuGre model (modes 4, 5)"))
+        "N.m.s/rad", "Viscous coefficient of the Stribeck/LuGre model (modes 4, 5)", low=0.0))
     Fc_pos: float = field(default=0.015, metadata=_meta(
-        "N.m", "Coulomb level for positive velocity (modes 4, 5)"))
+        "N.m", "Coulomb level for positive velocity (modes 4, 5)", low=0.0, low_open=True))
     Fs_pos: float = field(default=0.06, metadata=_meta(
         "N.m", "Static (break-away) level for positive velocity (modes 4, 5)"))
     Fc_neg: float = field(default=0.02, metadata=_meta(
-        "N.m", "Coulomb level magnitude for negative velocity (modes 4, 5)"))
+        "N.m", "Coulomb level magnitude for negative velocity (modes 4, 5)", low=0.0, low_open=True))
     Fs_neg: float = field(default=0.08, metadata=_meta(
         "N.m", "Static level magnitude for negative velocity (modes 4, 5)"))
     vs: float = field(default=0.02, metadata=_meta(
-        "rad/s", "Stribeck velocity (modes 4, 5)"))
+        "rad/s", "Stribeck velocity (modes 4, 5)", low=0.0, low_open=True))
     stribeck_exponent: float = field(default=2.0, metadata=_meta(
-        "1", "Stribeck exponent delta (modes 4, 5)"))
+        "1", "Stribeck exponent delta (modes 4, 5)", low=0.0, low_open=True))
     # k = 0.003: the same criterion as the fuzzy gain at v = 0 (damping 0.67,
     # slowest pole -18.6 1/s at v = 0 with K + sigma1 k in place of K).
     lugre_gain: float = field(default=0.003, metadata=_meta(
         "1", "Fixed injection gain k of the LuGre observer (mode 5)"))
     tau_max: float = field(default=0.0, metadata=_meta(
-        "N.m", "Torque saturation magnitude (0 = none)"))
+        "N.m", "Torque saturation magnitude (0 = none)", low=0.0))
     velocity_source: int = field(default=1, metadata=_meta(
-        "1", "Velocity used: 1 measured qd input, 2 filtered differentiation of q"))
+        "1", "Velocity used: 1 measured qd input, 2 filtered differentiation of q",
+        low=1, high=2, rule="1 (qd input) or 2 (filtered differentiation of q)"))
     velocity_filter_cutoff: float = field(default=100.0, metadata=_meta(
-        "Hz", "Cutoff of the first-order differentiation filter (velocity_source 2)"))
+        "Hz", "Cutoff of the first-order differentiation filter (velocity_source 2)",
+        low=0.0, low_open=True, rule="> 0 Hz"))
     z_hat0: float = field(default=0.0, metadata=_meta(
         "rad", "Initial friction state estimate"))
     observer_discretization: int = field(default=1, metadata=_meta(
-        "1", "Observer sampling: 1 zero-order hold (frozen input), 2 ramp input with hold-interval mean"))
+        "1", "Observer sampling: 1 zero-order hold (frozen input), 2 ramp input with hold-interval mean",
+        low=1, high=2, rule="1 (zero-order hold) or 2 (ramp input, hold-interval mean compensation)"))
 
     def validate(self):
         """Check every parameter.
@@ -182,17 +219,12 @@ class ControllerParameters:
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                     fail(name, value, "a finite real number")
 
-        if int(self.mode) not in MODES:
-            fail("mode", self.mode, "1 (PD), 2 (fuzzy model), 3 (fuzzy observer), 4 (static), 5 (LuGre)")
-        for name in ("J", "K", "lambda_", "sigma0"):
-            if not getattr(self, name) > 0.0:
-                fail(name.rstrip("_"), getattr(self, name), "> 0")
-        for name in ("d0", "sigma1", "sigma2", "tau_max"):
-            if not getattr(self, name) >= 0.0:
-                fail(name, getattr(self, name), ">= 0")
+        for f in fields(self):  # the ranges declared on the fields
+            value = getattr(self, f.name)
+            allowed = None if isinstance(value, list) else range_problem(f, value)
+            if allowed:
+                fail(f.name.rstrip("_"), value, allowed)
         n = int(self.n_rules)
-        if not 2 <= n <= MAX_RULES:
-            fail("n_rules", self.n_rules, f"2..{MAX_RULES}")
         for name in ("rule_velocity", "rule_alpha", "rule_gain"):
             if len(getattr(self, name)) < n:
                 fail(name, getattr(self, name), f"at least n_rules = {n} entries")
@@ -205,18 +237,5 @@ class ControllerParameters:
                 fail(f"rule_alpha[{i + 1}]", self.rule_alpha[i], "<= 0 (a stable local model)")
         for side in ("pos", "neg"):
             Fc, Fs = getattr(self, "Fc_" + side), getattr(self, "Fs_" + side)
-            if not Fc > 0.0:
-                fail("Fc_" + side, Fc, "> 0")
             if not Fs >= Fc:
                 fail("Fs_" + side, Fs, f">= Fc_{side} = {Fc!r}")
-        if not self.vs > 0.0:
-            fail("vs", self.vs, "> 0")
-        if not self.stribeck_exponent > 0.0:
-            fail("stribeck_exponent", self.stribeck_exponent, "> 0")
-        if int(self.velocity_source) not in (1, 2):
-            fail("velocity_source", self.velocity_source, "1 (qd input) or 2 (filtered differentiation of q)")
-        if int(self.observer_discretization) not in (1, 2):
-            fail("observer_discretization", self.observer_discretization,
-                 "1 (zero-order hold) or 2 (ramp input, hold-interval mean compensation)")
-        if not self.velocity_filter_cutoff > 0.0:
-            fail("velocity_filter_cutoff", self.velocity_filter_cutoff, "> 0 Hz")

@@ -35,6 +35,8 @@ Standard library only: this module runs inside the trajectory FMU.
 from dataclasses import dataclass, field, fields
 import math
 
+from .parameters import _meta, range_problem  # the one way to declare a parameter and its range
+
 __all__ = [
     "MAX_SEGMENTS",
     "PROFILES",
@@ -76,13 +78,6 @@ _PROFILE_PARAMETERS = {
     4: ("torque_amplitude", "torque_period", "offset"),
     5: ("step_height", "offset"),
 }
-
-
-def _meta(unit, description, size=None):
-    meta = {"unit": unit, "description": description}
-    if size is not None:
-        meta["size"] = size
-    return meta
 
 
 def paper_profile(t, amplitude, frequency, envelope_ratio):
@@ -138,27 +133,35 @@ class TrajectoryParameters:
     """Parameters of :class:`controller.ReferenceTrajectory` (field order = FMU variable order)."""
 
     profile: int = field(default=1, metadata=_meta(
-        "1", "Profile: 1 paper eq. 13, 2 sine, 3 velocity segments, 4 torque triangle, 5 step"))
+        "1", "Profile: 1 paper eq. 13, 2 sine, 3 velocity segments, 4 torque triangle, 5 step",
+        low=min(PROFILES), high=max(PROFILES),
+        rule="1 (paper), 2 (sine), 3 (segments), 4 (torque triangle), 5 (step)"))
     amplitude: float = field(default=1.0, metadata=_meta(
         "rad", "Position amplitude A (profiles 1, 2)"))
     frequency: float = field(default=0.1, metadata=_meta(
-        "Hz", "Frequency f (profiles 1, 2)"))
+        "Hz", "Frequency f (profiles 1, 2)",
+        low=0.0, low_open=True))
     envelope_ratio: float = field(default=10.0, metadata=_meta(
-        "1", "Envelope period / carrier period N of eq. 13 (profile 1)"))
+        "1", "Envelope period / carrier period N of eq. 13 (profile 1)",
+        low=0.0, low_open=True))
     offset: float = field(default=0.0, metadata=_meta(
         "rad", "Constant added to q_ref (all profiles)"))
     n_segments: int = field(default=MAX_SEGMENTS, metadata=_meta(
-        "1", "Number of constant-velocity segments used (profile 3, 1..16)"))
+        "1", "Number of constant-velocity segments used (profile 3, 1..16)",
+        low=1, high=MAX_SEGMENTS))
     segment_velocity: list = field(default_factory=lambda: [float(x) for x in DEFAULT_SEGMENT_VELOCITY],
                                    metadata=_meta("rad/s", "Velocity of each segment (profile 3)", MAX_SEGMENTS))
     segment_duration: float = field(default=4.0, metadata=_meta(
-        "s", "Duration of each segment, transition included (profile 3)"))
+        "s", "Duration of each segment, transition included (profile 3)",
+        low=0.0, low_open=True))
     transition_time: float = field(default=0.5, metadata=_meta(
-        "s", "Smooth velocity transition at the start of each segment (profile 3)"))
+        "s", "Smooth velocity transition at the start of each segment (profile 3)",
+        low=0.0))
     torque_amplitude: float = field(default=0.04, metadata=_meta(
         "N.m", "Amplitude of the torque triangle (profile 4)"))
     torque_period: float = field(default=20.0, metadata=_meta(
-        "s", "Period of the torque triangle (profile 4)"))
+        "s", "Period of the torque triangle (profile 4)",
+        low=0.0, low_open=True))
     step_height: float = field(default=0.01, metadata=_meta(
         "rad", "Height of the position step (profile 5)"))
     step_time: float = field(default=0.0, metadata=_meta(
@@ -190,13 +193,11 @@ class TrajectoryParameters:
                     fail(f.name, value, "an integer")
             elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 fail(f.name, value, "a finite real number")
-        if int(self.profile) not in PROFILES:
-            fail("profile", self.profile, "1 (paper), 2 (sine), 3 (segments), 4 (torque triangle), 5 (step)")
-        for name in ("frequency", "envelope_ratio", "segment_duration", "torque_period"):
-            if not getattr(self, name) > 0.0:
-                fail(name, getattr(self, name), "> 0")
-        if not 1 <= int(self.n_segments) <= MAX_SEGMENTS:
-            fail("n_segments", self.n_segments, f"1..{MAX_SEGMENTS}")
+        for f in fields(self):  # the ranges declared on the fields
+            value = getattr(self, f.name)
+            allowed = None if isinstance(value, list) else range_problem(f, value)
+            if allowed:
+                fail(f.name, value, allowed)
         if len(self.segment_velocity) < int(self.n_segments):
             fail("segment_velocity", self.segment_velocity, f"at least n_segments = {int(self.n_segments)} entries")
         if not 0.0 <= self.transition_time <= self.segment_duration:

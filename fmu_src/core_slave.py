@@ -63,6 +63,13 @@ class VariableSpec:
         Position in a list parameter (0-based), None for scalars.
     start : float or int or None
         Start value of an input (parameters take theirs from the dataclass).
+    minimum, maximum : float or int or None
+        The range declared on a scalar parameter's field (``min``, ``max``
+        metadata; what its ``validate()`` enforces), written into
+        ``modelDescription.xml``; None where none is declared.
+    minimum_excluded : bool
+        The declared lower bound itself is refused (``validate()`` wants
+        ``> minimum``); FMI's ``min`` is inclusive, so the page says so.
     """
 
     name: str
@@ -73,6 +80,9 @@ class VariableSpec:
     attribute: str
     index: Optional[int] = None
     start: Optional[float] = None
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    minimum_excluded: bool = False
 
 
 def fmi_name(field_name):
@@ -114,7 +124,9 @@ def variable_specs(core_class, parameters_class):
                     f"{description} (element {i + 1})", f.name, index=i))
         else:
             type_name = "Integer" if isinstance(value, int) and not isinstance(value, bool) else "Real"
-            specs.append(VariableSpec(fmi_name(f.name), "parameter", type_name, unit, description, f.name))
+            specs.append(VariableSpec(fmi_name(f.name), "parameter", type_name, unit, description, f.name,
+                                      minimum=f.metadata.get("min"), maximum=f.metadata.get("max"),
+                                      minimum_excluded=f.metadata.get("min_open", False)))
     return specs
 
 

@@ -190,13 +190,20 @@ def render_page(model_name, slave_class, slave_doc, variables, supported, tested
         "<h2>Start values</h2>",
         *_start_values_paragraph(start_values),
         "<h2>Variables</h2>",
+        "<p>min and max are the range the FMU checks at <code>fmi2ExitInitializationMode</code>, also "
+        "written into <code>modelDescription.xml</code>. FMI's <code>min</code> is inclusive: a lower "
+        "bound marked (excluded) is itself refused (the value must be greater). An Integer parameter "
+        "with a few choices (a friction law, a mode, a profile, a velocity source) names every choice "
+        "in its description.</p>",
         '<table id="variables">',
         "<thead><tr><th>name</th><th>causality</th><th>type</th><th>unit</th><th>start</th>"
-        "<th>description</th></tr></thead>",
+        "<th>min</th><th>max</th><th>description</th></tr></thead>",
         "<tbody>",
     ]
     for spec, unit, start in variables:
-        cells = (spec.name, spec.causality, spec.type_name, unit, _value(start), spec.description)
+        low = _value(spec.minimum) + (" (excluded)" if spec.minimum_excluded else "")
+        cells = (spec.name, spec.causality, spec.type_name, unit, _value(start), low, _value(spec.maximum),
+                 spec.description)
         lines.append("<tr>" + "".join(f"<td>{html.escape(cell)}</td>" for cell in cells) + "</tr>")
     lines += ["</tbody>", "</table>", "</body>", "</html>", ""]
     return "\n".join(lines)

@@ -73,11 +73,32 @@ def _default_gms_fraction():
     return _padded(_GMS_DEFAULT_FRACTION, GMS_MAX_ELEMENTS, 0.0)
 
 
-def _meta(unit, description, size=None):
+def _meta(unit, description, size=None, *, low=None, high=None, low_open=False, rule=None):
+    """Field metadata: SI unit, one-line description, array size and the allowed range.
+
+    ``low`` and ``high`` are inclusive bounds (``low_open``: ``low`` itself is
+    excluded); ``validate()`` enforces them and the FMU build writes them as
+    ``min`` and ``max`` into ``modelDescription.xml``: one source for a range.
+    ``rule`` says the range in words for the error message.
+    """
     meta = {"unit": unit, "description": description}
     if size is not None:
         meta["size"] = size
+    if low is not None:
+        meta["min"] = low
+    if high is not None:
+        meta["max"] = high
+    if low_open:
+        meta["min_open"] = True
+    if rule is not None:
+        meta["rule"] = rule
     return meta
+
+
+def _outside_declared_range(f, value):
+    """True when ``value`` is outside the range declared on dataclass field ``f``."""
+    low, high, low_open = f.metadata.get("min"), f.metadata.get("max"), f.metadata.get("min_open", False)
+    return not ((low is None or (value > low if low_open else value >= low)) and (high is None or value <= high))
 
 
 @dataclass
@@ -89,52 +110,70 @@ class JointParameters:
     See :mod:`plant.friction` for the equations of each law.
     """
 
-    J: float = field(default=_J, metadata=_meta("kg.m2", "Joint inertia"))
+    J: float = field(default=_J, metadata=_meta("kg.m2", "Joint inertia",
+        low=0.0, low_open=True, rule="the joint inertia must be > 0 kg.m2"))
     friction_model: int = field(default=LUGRE, metadata=_meta(
-        "1", "Friction law: 1 static/Karnopp, 2 Dahl, 3 LuGre, 4 local TS, 5 GMS"))
+        "1", "Friction law: 1 static/Karnopp, 2 Dahl, 3 LuGre, 4 local TS, 5 GMS",
+        low=min(FRICTION_MODEL_NAMES), high=max(FRICTION_MODEL_NAMES),
+        rule="must be 1 (static), 2 (Dahl), 3 (LuGre), 4 (local TS) or 5 (GMS)"))
     sigma0: float = field(default=_SIGMA0, metadata=_meta(
-        "N.m/rad", "Bristle (presliding) stiffness sigma0"))
+        "N.m/rad", "Bristle (presliding) stiffness sigma0",
+        low=0.0, low_open=True, rule="the bristle stiffness must be > 0 N.m/rad"))
     sigma1: float = field(default=2.0 * math.sqrt(_SIGMA0 * _J) * 0.5, metadata=_meta(
-        "N.m.s/rad", "Bristle micro-damping sigma1 (LuGre only)"))
+        "N.m.s/rad", "Bristle micro-damping sigma1 (LuGre only)",
+        low=0.0, rule="must be >= 0"))
     sigma2: float = field(default=0.05, metadata=_meta(
-        "N.m.s/rad", "Viscous friction coefficient sigma2 (d0 of the local TS law)"))
-    Fc_pos: float = field(default=_FC_POS, metadata=_meta("N.m", "Coulomb level for v >= 0"))
+        "N.m.s/rad", "Viscous friction coefficient sigma2 (d0 of the local TS law)",
+        low=0.0, rule="must be >= 0"))
+    Fc_pos: float = field(default=_FC_POS, metadata=_meta("N.m", "Coulomb level for v >= 0",
+        low=0.0, rule="must be >= 0"))
     Fs_pos: float = field(default=_FS_POS, metadata=_meta("N.m", "Static (break-away) level for v >= 0"))
-    Fc_neg: float = field(default=_FC_NEG, metadata=_meta("N.m", "Coulomb level for v < 0 (magnitude)"))
+    Fc_neg: float = field(default=_FC_NEG, metadata=_meta("N.m", "Coulomb level for v < 0 (magnitude)",
+        low=0.0, rule="must be >= 0"))
     Fs_neg: float = field(default=_FS_NEG, metadata=_meta(
         "N.m", "Static (break-away) level for v < 0 (magnitude)"))
-    vs: float = field(default=_VS, metadata=_meta("rad/s", "Stribeck velocity"))
+    vs: float = field(default=_VS, metadata=_meta("rad/s", "Stribeck velocity",
+        low=0.0, low_open=True, rule="the Stribeck velocity must be > 0 rad/s"))
     stribeck_exponent: float = field(default=_DELTA, metadata=_meta(
-        "1", "Stribeck exponent delta in exp(-|v/vs|^delta)"))
+        "1", "Stribeck exponent delta in exp(-|v/vs|^delta)",
+        low=0.1, high=10.0, rule="must be in [0.1, 10]"))
     karnopp_velocity: float = field(default=1e-4, metadata=_meta(
-        "rad/s", "Karnopp stick band Dv of the static law: stuck while |v| < Dv and sub-break-away"))
+        "rad/s", "Karnopp stick band Dv of the static law: stuck while |v| < Dv and sub-break-away",
+        low=0.0, low_open=True, rule="the stick band must be > 0 rad/s"))
     encoder_resolution: float = field(default=0.0, metadata=_meta(
-        "rad", "Encoder resolution (q_measured = nearest multiple of it); 0 = ideal encoder"))
+        "rad", "Encoder resolution (q_measured = nearest multiple of it); 0 = ideal encoder",
+        low=0.0, rule="must be >= 0 rad (0 = ideal)"))
     q0: float = field(default=0.0, metadata=_meta("rad", "Initial position"))
     qd0: float = field(default=0.0, metadata=_meta("rad/s", "Initial velocity"))
     z0: float = field(default=0.0, metadata=_meta(
         "rad", "Initial bristle deflection (GMS: element forces k_i z0, clipped to their slip levels)"))
     ts_n_rules: int = field(default=len(PAPER_RULE_VELOCITIES), metadata=_meta(
-        "1", "Number of rules of the local TS law"))
+        "1", "Number of rules of the local TS law",
+        low=2, high=TS_MAX_RULES, rule=f"must be in 2..{TS_MAX_RULES}"))
     ts_rule_velocity: list = field(default_factory=_default_ts_velocities, metadata=_meta(
         "rad/s", "Rule velocities v_i of the local TS law, strictly increasing", TS_MAX_RULES))
     ts_rule_alpha: list = field(default_factory=_default_ts_alphas, metadata=_meta(
         "1/s", "Rule eigenvalues alpha_i <= 0 of the local TS law (default -sigma0|v_i|/g(v_i))",
         TS_MAX_RULES))
     gms_n_elements: int = field(default=len(_GMS_DEFAULT_FRACTION), metadata=_meta(
-        "1", "Number of Maxwell-slip elements of the GMS law"))
+        "1", "Number of Maxwell-slip elements of the GMS law",
+        low=1, high=GMS_MAX_ELEMENTS, rule=f"must be in 1..{GMS_MAX_ELEMENTS}"))
     gms_stiffness: list = field(default_factory=_default_gms_stiffness, metadata=_meta(
         "N.m/rad", "Stiffness k_i of each GMS element (default: shares of sigma0)", GMS_MAX_ELEMENTS))
     gms_fraction: list = field(default_factory=_default_gms_fraction, metadata=_meta(
         "1", "Fraction a_i of the Stribeck level carried by each GMS element (sum 1)", GMS_MAX_ELEMENTS))
     gms_attraction: float = field(default=20.0, metadata=_meta(
-        "N.m/s", "GMS attraction rate C of the slip law F_i' = sgn(v) C (a_i - F_i/s(v)), s(v) = sgn(v) g(v)"))
+        "N.m/s", "GMS attraction rate C of the slip law F_i' = sgn(v) C (a_i - F_i/s(v)), s(v) = sgn(v) g(v)",
+        low=0.0, low_open=True, rule="must be > 0 N.m/s"))
     rel_tol: float = field(default=1e-6, metadata=_meta(
-        "1", "Relative local error tolerance of the internal integrator"))
+        "1", "Relative local error tolerance of the internal integrator",
+        low=1e-12, high=1e-2, rule="must be in [1e-12, 1e-2]"))
     abs_tol_q: float = field(default=1e-11, metadata=_meta(
-        "rad", "Absolute local error tolerance on q, also used for z (GMS element forces: abs_tol_q * sigma0)"))
+        "rad", "Absolute local error tolerance on q, also used for z (GMS element forces: abs_tol_q * sigma0)",
+        low=0.0, low_open=True, rule="must be > 0 rad"))
     abs_tol_qd: float = field(default=1e-9, metadata=_meta(
-        "rad/s", "Absolute local error tolerance on qd"))
+        "rad/s", "Absolute local error tolerance on qd",
+        low=0.0, low_open=True, rule="must be > 0 rad/s"))
 
     def validate(self) -> None:
         """Check every parameter; raise ValueError naming the first bad one.
@@ -162,16 +201,10 @@ class JointParameters:
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                     bad(f.name, value, "must be a finite number")
 
-        if not self.J > 0.0:
-            bad("J", self.J, "the joint inertia must be > 0 kg.m2")
-        if self.friction_model not in FRICTION_MODEL_NAMES:
-            bad("friction_model", self.friction_model,
-                "must be 1 (static), 2 (Dahl), 3 (LuGre), 4 (local TS) or 5 (GMS)")
-        if not self.sigma0 > 0.0:
-            bad("sigma0", self.sigma0, "the bristle stiffness must be > 0 N.m/rad")
-        for name in ("sigma1", "sigma2", "Fc_pos", "Fc_neg"):
-            if getattr(self, name) < 0.0:
-                bad(name, getattr(self, name), "must be >= 0")
+        for f in fields(self):  # the ranges declared on the fields
+            value = getattr(self, f.name)
+            if not isinstance(value, list) and _outside_declared_range(f, value):
+                bad(f.name, value, f.metadata["rule"])
         if not self.Fs_pos >= self.Fc_pos:
             bad("Fs_pos", self.Fs_pos, f"the static level must be >= Fc_pos = {self.Fc_pos} N.m")
         if not self.Fs_neg >= self.Fc_neg:
@@ -185,18 +218,8 @@ class JointParameters:
             for name in ("Fc_pos", "Fc_neg"):
                 if not getattr(self, name) > 0.0:
                     bad(name, getattr(self, name), "GMS needs a Coulomb level > 0 N.m")
-        if not self.vs > 0.0:
-            bad("vs", self.vs, "the Stribeck velocity must be > 0 rad/s")
-        if not 0.1 <= self.stribeck_exponent <= 10.0:
-            bad("stribeck_exponent", self.stribeck_exponent, "must be in [0.1, 10]")
-        if not self.karnopp_velocity > 0.0:
-            bad("karnopp_velocity", self.karnopp_velocity, "the stick band must be > 0 rad/s")
-        if self.encoder_resolution < 0.0:
-            bad("encoder_resolution", self.encoder_resolution, "must be >= 0 rad (0 = ideal)")
 
         n = self.ts_n_rules
-        if not 2 <= n <= TS_MAX_RULES:
-            bad("ts_n_rules", n, f"must be in 2..{TS_MAX_RULES}")
         velocities = self.ts_rule_velocity[:n]
         for i in range(1, n):
             if not velocities[i] > velocities[i - 1]:
@@ -207,8 +230,6 @@ class JointParameters:
                 bad(f"ts_rule_alpha[{i + 1}]", alpha, "must be <= 0 1/s (a positive alpha is unstable)")
 
         m = self.gms_n_elements
-        if not 1 <= m <= GMS_MAX_ELEMENTS:
-            bad("gms_n_elements", m, f"must be in 1..{GMS_MAX_ELEMENTS}")
         for i in range(m):
             if not self.gms_stiffness[i] > 0.0:
                 bad(f"gms_stiffness[{i + 1}]", self.gms_stiffness[i], "must be > 0 N.m/rad")
@@ -217,12 +238,3 @@ class JointParameters:
         total = math.fsum(self.gms_fraction[:m])
         if abs(total - 1.0) > 1e-9:
             bad("gms_fraction", self.gms_fraction[:m], f"the used fractions must sum to 1 (sum {total})")
-        if not self.gms_attraction > 0.0:
-            bad("gms_attraction", self.gms_attraction, "must be > 0 N.m/s")
-
-        if not 1e-12 <= self.rel_tol <= 1e-2:
-            bad("rel_tol", self.rel_tol, "must be in [1e-12, 1e-2]")
-        if not self.abs_tol_q > 0.0:
-            bad("abs_tol_q", self.abs_tol_q, "must be > 0 rad")
-        if not self.abs_tol_qd > 0.0:
-            bad("abs_tol_qd", self.abs_tol_qd, "must be > 0 rad/s")

@@ -73,9 +73,14 @@ class Page(HTMLParser):
     def variables(self):
         """{name: (causality, type, unit, start, description)} of the variables table."""
         header, *rows = self.tables["variables"]
-        assert header == ["name", "causality", "type", "unit", "start", "description"]
+        assert header == ["name", "causality", "type", "unit", "start", "min", "max", "description"]
         return {name: (causality, type_name, unit, float(start) if start else None, description)
-                for name, causality, type_name, unit, start, description in rows}
+                for name, causality, type_name, unit, start, _, _, description in rows}
+
+    def ranges(self):
+        """{name: (min text, max text)} of the variables table."""
+        header, *rows = self.tables["variables"]
+        return {row[0]: (row[5], row[6]) for row in rows}
 
 
 @pytest.fixture(scope="module")

@@ -320,7 +320,7 @@ def other_venv():
     if not ready.exists():
         subprocess.run([str(python[1]), "-m", "venv", "--clear", str(venv)], check=True, timeout=300)
         result = subprocess.run([str(exe), "-m", "pip", "install", "-q", "--disable-pip-version-check",
-                                 "fmpy>=0.3.20", "pythonfmu>=0.7,<0.8", "numpy>=1.24", "matplotlib>=3.7"],
+                                 "fmpy>=0.3.20", "pythonfmu>=0.7,<0.8", "numpy>=1.24"],  # --no-plots: no matplotlib
                                 capture_output=True, text=True, timeout=1200)
         if result.returncode != 0:
             pytest.skip(f"cannot install fmpy into a CPython {OTHER_MINOR} environment: "
