@@ -2,16 +2,23 @@
 
 Usage::
 
-    python build_fmus.py [--dest DIR] [NAME ...]
+    python build_fmus.py [--dest DIR] [--params FILE] [NAME ...]
 
 Each FMU is a pythonfmu slave from ``fmu_src/`` bundled with the core package
 it wraps and with ``fmu_src/core_slave.py``; its linux64 binary is our native
-layer (``fmu_src/native/``, compiled with gcc), which loads libpython and
-forwards every FMI call to pythonfmu's binary, so C hosts can load the FMU.
-pythonfmu writes no units, so after building, the SI unit of every Real variable (taken from the same core
-declarations the slave registers) is written into ``modelDescription.xml``
-together with the ``UnitDefinitions`` in base units, and the outputs are
-declared free of direct feedthrough. Each FMU gets its HTML page
+layer (``fmu_src/native/``, compiled with gcc), which finds a CPython on the
+host at run time and forwards every FMI call to pythonfmu's binary, so C hosts
+can load the FMU; nothing of the build machine is recorded. The controller
+FMU's start values are a parameter file's set (default
+``scenarios/parameters/identified_default.toml``, the paper's experiment),
+written into its ``resources/start_values.json``.
+
+pythonfmu writes no units, so after building, the SI unit of every Real
+variable and the declared range of every parameter (taken from the same core
+declarations the slave registers and ``validate()`` checks) are written into
+``modelDescription.xml`` together with the ``UnitDefinitions`` in base units,
+the start values exactly, and the outputs are declared free of direct
+feedthrough. Each FMU gets its HTML page
 (``documentation/index.html``, from ``fmu_src/documentation.py``), written
 also to ``dist/documentation/<name>.html``. Building into ``dist/`` also
 compiles the co-simulation master's C stepping loop there

@@ -15,6 +15,9 @@ it. The layer
 * turns a message a slave logs with status fmi2Error into an fmi2Error return
   and keeps the instance in the error state until fmi2Reset.
 
+pythonfmu's Windows DLL (``binaries/win64/``) is removed from the FMU: it would
+bypass the layer, and nothing tests it (``DROPPED_PLATFORMS``).
+
 The CPython versions the FMU supports (``"3.N+"``) are written to
 ``resources/python_version.txt``.
 
