@@ -164,7 +164,8 @@ def render_page(model_name, slave_class, slave_doc, variables, supported, tested
         "is not tested, so it is left out.</td></tr>",
         f'<tr><th>Python</th><td>CPython <span id="python-versions">{v}</span> (also recorded in '
         f"<code>resources/python_version.txt</code>); tested with CPython "
-        f'<span id="python-tested">{html.escape(", ".join(tested))}</span> in a C host and in fmpy. '
+        f'<span id="python-tested">{html.escape(", ".join(tested))}</span> in a plain C host, and in fmpy '
+        "under the build interpreter and one other minor version. "
         "In a host process that already runs Python (fmpy, libcosimpy) the layer loads nothing and the "
         "FMU runs in the host's interpreter.</td></tr>",
         "<tr><th>Shared library</th><td>In a host process without Python (a C or C++ tool) the layer "

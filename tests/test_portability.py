@@ -34,10 +34,10 @@ if shutil.which("gcc") is None:
                 allow_module_level=True)
 
 from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
 
 import build_fmus  # noqa: E402
 from fmu_src import native_layer  # noqa: E402
+from test_native_layer import run_fmpy  # noqa: E402  (the C host's call sequence through fmpy)
 
 ROOT = Path(__file__).resolve().parents[1]
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "host.c"
@@ -179,35 +179,12 @@ def drive(name, md):
     return {}, outputs
 
 
-def run_fmpy(folder, md, inputs, outputs, instance, n_steps=N_STEPS):
-    """The C host's call sequence through fmpy in this interpreter; the rows (time, outputs...)."""
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName=instance)
-    fmu.instantiate()
-    try:
-        fmu.setupExperiment(startTime=0.0, stopTime=STEP * n_steps)
-        fmu.enterInitializationMode()
-        if inputs:
-            fmu.setReal(list(inputs), list(inputs.values()))
-        fmu.exitInitializationMode()
-        rows = [[0.0] + fmu.getReal(outputs)]
-        for k in range(1, n_steps + 1):
-            if inputs:
-                fmu.setReal(list(inputs), list(inputs.values()))
-            fmu.doStep((k - 1) * STEP, STEP)
-            rows.append([k * STEP] + fmu.getReal(outputs))
-        fmu.terminate()
-    finally:
-        fmu.freeInstance()
-    return rows
-
-
 @pytest.fixture(scope="module")
 def fmpy_rows(fmus):
     out = {}
     for name, (md, _, folder) in fmus.items():
         inputs, outputs = drive(name, md)
-        out[name] = run_fmpy(folder, md, inputs, outputs, f"portability_{name}")
+        out[name] = run_fmpy(str(folder), md, STEP, N_STEPS, inputs, outputs, instance=f"portability_{name}")
     return out
 
 
@@ -364,3 +341,19 @@ def assert_csv_close(text, reference, label, tolerance=1e-12):
                 assert float(x) == pytest.approx(float(y), rel=tolerance, abs=tolerance), f"{label} row {k}"
             except ValueError:
                 assert x == y, f"{label} row {k}"
+
+
+def test_c_host_refuses_a_cpython_older_than_claimed(fmus, host):
+    old = f"3.{native_layer.MIN_PYTHON[1] - 1}"
+    python = pyenv_python(old)
+    if python is None:
+        pytest.skip(f"no CPython {old} with a shared library under the pyenv versions folder")
+    _, interpreter, library = python
+    md, _, folder = fmus["ReferenceTrajectory"]
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+    env[native_layer.PYTHON_VARIABLE] = str(interpreter)
+    result = subprocess.run([str(host), str(folder), "ReferenceTrajectory", md.guid, "0.001", "1", "", "0"],
+                            capture_output=True, text=True, env=env, timeout=120)
+    assert result.returncode == 4, result.stderr  # fmi2Instantiate returned NULL
+    assert f"is CPython {old}, older than {native_layer.supported_python()[:-1]}" in result.stderr
+    assert f"SERVO_COSIM_PYTHON={interpreter} names no usable CPython" in result.stderr
