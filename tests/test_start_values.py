@@ -70,7 +70,11 @@ def test_an_instance_holds_the_start_values_before_anything_is_set(controller, t
         held = dict(zip((v.name for v in reals), fmu.getReal([v.valueReference for v in reals])))
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
+        sigma0 = next(v.valueReference for v in reals if v.name == "sigma0")
+        fmu.setReal([sigma0], [5.0])
         fmu.exitInitializationMode()  # the baked set passes the controller's validate()
+        fmu.reset()  # back to the start values, not to the core's defaults
+        assert fmu.getReal([sigma0]) == [PAPER_SET["sigma0"]]
         fmu.terminate()
     finally:
         fmu.freeInstance()
