@@ -46,9 +46,11 @@ def test_every_variable_has_description_and_real_unit(fmus, name):
 
 
 @pytest.mark.parametrize("name", list(build_fmus.FMUS))
-def test_start_values_are_the_core_defaults(fmus, name):
+def test_start_values_are_the_core_defaults_and_the_baked_set(fmus, name):
+    """The core's defaults, but for the parameter file baked into the controller (the paper's set)."""
     cls = build_fmus.slave_class(name)
     defaults = cls.parameters_class()
+    baked = (build_fmus.start_values(name) or {"values": {}})["values"]
     md = read_model_description(str(fmus[name]))
     by_name = {v.name: v for v in md.modelVariables}
     specs = build_fmus.variables_of(name)
@@ -59,7 +61,8 @@ def test_start_values_are_the_core_defaults(fmus, name):
         value = getattr(defaults, spec.attribute)
         if spec.index is not None:
             value = value[spec.index]
-        assert float(by_name[spec.name].start) == pytest.approx(value, rel=1e-15, abs=0.0), spec.name
+        value = baked.get(spec.name, value)
+        assert float(by_name[spec.name].start) == value, spec.name  # exact
 
 
 def test_every_parameter_field_declares_unit_and_description():
