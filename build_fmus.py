@@ -229,10 +229,7 @@ def documentation_page(name, baked=None):
     import pythonfmu
 
     cls = slave_class(name)
-    parameters = cls.parameters_class()
-    if baked:
-        _apply(baked["values"], name, parameters)
-    core = cls.core_class(parameters)  # what the slave builds, so its start values
+    core = cls.core_class(start_parameters(name, baked))  # what the slave builds, so its start values
     variables = [(spec, fmi_unit(spec), start_value(core, spec)) for spec in variables_of(name)]
     script, _ = FMUS[name]
     slave_doc = ast.get_docstring(ast.parse((FMU_SRC / script).read_text(encoding="utf-8")))
@@ -242,13 +239,20 @@ def documentation_page(name, baked=None):
                                      start_values=origin)
 
 
-def start_values_by_name(name, baked=None):
-    """``{FMI name: start value}`` of FMU ``name`` with the parameter set ``baked`` applied."""
-    cls = slave_class(name)
-    parameters = cls.parameters_class()
+def start_parameters(name, baked=None):
+    """The parameters object FMU ``name`` starts with: its core's defaults, ``baked`` applied.
+
+    ``baked`` is a :func:`start_values` result (None: the defaults alone).
+    """
+    parameters = slave_class(name).parameters_class()
     if baked:
         _apply(baked["values"], name, parameters)
-    core = cls.core_class(parameters)
+    return parameters
+
+
+def start_values_by_name(name, baked=None):
+    """``{FMI name: start value}`` of FMU ``name`` with the parameter set ``baked`` applied."""
+    core = slave_class(name).core_class(start_parameters(name, baked))
     return {spec.name: start_value(core, spec) for spec in variables_of(name)}
 
 

@@ -32,7 +32,7 @@ def run_both(unzipped, name, parameters, inputs_at, n_steps, start_time=0.0):
     md, folder = unzipped[name]
     specs = {s.name: s for s in build_fmus.variables_of(name)}
     cls = build_fmus.slave_class(name)
-    core = cls.core_class(cls.parameters_class())
+    core = cls.core_class(build_fmus.start_parameters(name, build_fmus.start_values(name)))  # as the FMU starts
     for key, value in parameters.items():
         set_core_parameter(core, specs[key], value)
     if name == "ReferenceTrajectory":

@@ -147,3 +147,14 @@ def test_fmutool_check_finds_no_problem(built, name):
     assert "This FMU seems to be compliant with FMI-2.0" in output, output
     assert "No semantic error against the FMI-2 standard" in output, output
     assert "ERROR" not in output and "WARNING" not in output, output
+
+
+def test_a_scenario_value_outside_the_declared_range_is_refused_when_it_loads(tmp_path):
+    """The scenario loader reads min/max from the model description: no run starts."""
+    from scenarios.fmus import load_system
+    from scenarios.scenario import ScenarioError, load
+
+    scenario = load("paper", stop=0.01)
+    scenario.run("pd_only").parameters["controller"] = {"mode": 9}
+    with pytest.raises(ScenarioError, match=r"mode: 9 is outside the range the FMU declares for 'mode': 1\.\.5"):
+        load_system(scenario)

@@ -405,14 +405,16 @@ def test_a_failure_at_the_first_step_is_a_simulation_failure(toy_scenario, tmp_p
 def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
     text = (BUNDLED_DIR / "step.toml").read_text()
     path = tmp_path / "step.toml"
-    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = -1.0 }')
+    # J = 0.0 is inside the range the model description declares (min 0.0, inclusive in FMI), so the
+    # scenario loads and the FMU itself refuses it (J > 0)
+    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = 0.0 }')
                     .replace("parameters/identified_default.toml", str(BUNDLED_DIR / "parameters/identified_default.toml")))
     status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--stop-time", "0.01", "--runs", "pd_only",
                           "--no-plots")
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith(f"servo-cosim: error: {path}: run 'pd_only': FMU 'plant' (FrictionJoint, "
                           f"FrictionJoint.fmu) returned fmi2")
-    assert re.search(r"\bJ\b[^;]*-1", err.split("its log: ", 1)[1]), err  # the FMU names the value
+    assert re.search(r"\bJ = 0\.0\b", err.split("its log: ", 1)[1]), err  # the FMU names the value
 
 
 def test_identify_and_design_check_out_before_any_work(tmp_path, capsys):
@@ -438,7 +440,8 @@ def test_identify_with_a_broken_plant_fmu(tmp_path, capsys):
 
 
 def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
-    assert main(["identify", "--plant-param", "J=-1", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    # J = 0 passes the declared range (min 0.0); the FMU refuses it at initialization
+    assert main(["identify", "--plant-param", "J=0", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith("servo-cosim identify: error: the identification co-simulation could not start: "
