@@ -181,8 +181,8 @@ def test_every_output_file_goes_through_the_helper():
     """No module of scenarios/ writes a file but through scenarios.output.results (atomic_write, save_figure, CsvWriter)."""
     raw = re.compile(r"\.savefig\(|\.write_text\(|\.write_bytes\(|open\([^)]*[\"'][wa]b?[\"']")
     offenders = []
-    for path in sorted((ROOT / "scenarios").glob("*.py")):
-        if path.name == "results.py":
+    for path in sorted((ROOT / "scenarios").rglob("*.py")):
+        if path == ROOT / "scenarios" / "output" / "results.py":
             continue
         for number, line in enumerate(path.read_text().splitlines(), 1):
             if raw.search(line):

@@ -313,7 +313,7 @@ def test_fmpy_under_another_minor_version_runs_paper_like_this_one(fmus, other_v
     for label, python in (("build", sys.executable), ("other", str(other_venv))):
         out = tmp_path / label
         env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the project's sources, not an installed copy
-        result = subprocess.run([python, "-m", "scenarios.cli", "run", "paper", "--stop-time", "5",
+        result = subprocess.run([python, "-m", "scenarios.cli.main", "run", "paper", "--stop-time", "5",
                                  "--runs", "fuzzy_observer", "--fmu-dir", str(fmu_dir), "--no-plots",
                                  "--out", str(out)], capture_output=True, text=True, env=env, timeout=600,
                                 cwd=tmp_path)

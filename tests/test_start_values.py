@@ -106,7 +106,7 @@ def other_set(tmp_path, **changes):
 
 def test_build_params_bakes_another_set_and_names_it_on_the_page(tmp_path):
     params = other_set(tmp_path, K=0.2, sigma0=1200.5)
-    result = subprocess.run([sys.executable, "-m", "scenarios.cli", "build", NAME, "--dest", str(tmp_path / "out"),
+    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--dest", str(tmp_path / "out"),
                              "--params", str(params)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     fmu = tmp_path / "out" / f"{NAME}.fmu"
@@ -127,7 +127,7 @@ def test_build_params_bakes_another_set_and_names_it_on_the_page(tmp_path):
 ])
 def test_a_bad_parameter_file_is_refused_with_its_name(tmp_path, changes, message):
     params = other_set(tmp_path, **changes)
-    result = subprocess.run([sys.executable, "-m", "scenarios.cli", "build", NAME, "--dest", str(tmp_path / "out"),
+    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--dest", str(tmp_path / "out"),
                              "--params", str(params)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode != 0
     assert str(params) in result.stderr and message in result.stderr, result.stderr
@@ -137,7 +137,7 @@ def test_a_bad_parameter_file_is_refused_with_its_name(tmp_path, changes, messag
 
 def bare_controller_scenario(tmp_path, stop):
     """paper.toml with nothing set on the controller (no parameters_file, no parameters): only the run's mode."""
-    text = (ROOT / "scenarios" / "paper.toml").read_text(encoding="utf-8")
+    text = (ROOT / "scenarios" / "bundled" / "paper.toml").read_text(encoding="utf-8")
     text, n_file = re.subn(r'(?m)^parameters_file = "parameters/identified_default.toml"\n', "", text)
     text, n_parameters = re.subn(r"(?m)^parameters = \{ J = .*\}\n", "", text)
     assert n_file == 1 and n_parameters == 1
