@@ -182,8 +182,8 @@ def test_every_output_file_goes_through_the_helper():
     raw = re.compile(r"\.savefig\(|\.write_text\(|\.write_bytes\(|open\([^)]*[\"'][wa]b?[\"']")
     offenders = []
     for path in sorted((ROOT / "scenarios").rglob("*.py")):
-        if path == ROOT / "scenarios" / "output" / "results.py":
-            continue
+        if path.relative_to(ROOT).as_posix() in ("scenarios/output/results.py", "scenarios/output/figures.py"):
+            continue  # the helpers themselves
         for number, line in enumerate(path.read_text().splitlines(), 1):
             if raw.search(line):
                 offenders.append(f"{path.name}:{number}: {line.strip()}")

@@ -12,6 +12,7 @@ import ast
 from pathlib import Path
 
 import build_fmus
+from scenarios.output.results import atomic_write
 
 __all__ = ["PATH", "render", "main"]
 
@@ -74,7 +75,8 @@ def render():
 
 
 def main():
-    PATH.write_text(render(), encoding="utf-8")
+    with atomic_write(PATH) as handle:
+        handle.write(render())
     print(f"wrote {PATH}")
 
 
