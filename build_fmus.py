@@ -29,6 +29,7 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 from fmu_src import documentation
+from fmu_src.namespace import isolate_python_code
 from scenarios.results import PLAIN_FILE_MODE
 from fmu_src.native_layer import INNER_SUFFIX, PLATFORM, NativeLayerError, add_native_layer, python_runtime
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
@@ -75,7 +76,8 @@ def sources_of(name):
     list of pathlib.Path
     """
     script, package = FMUS[name]
-    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__)]
+    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__),
+             FMU_SRC / "namespace.py"]
     files += sorted((ROOT / package).rglob("*.py"))
     return files
 
@@ -239,6 +241,7 @@ def build(names=None, dest=DIST):
                 canSerializeFMUstate="true",
             )
             annotate_model_description(Path(fmu), name)
+            isolate_python_code(Path(fmu), name, script, package)  # its own package names (fmu_src/namespace.py)
             # after the annotation, which rewrites the archive (and would drop the
             # binary's file mode): our native layer becomes the linux64 binary
             add_native_layer(Path(fmu), name)

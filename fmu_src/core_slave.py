@@ -25,13 +25,14 @@ from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, In
 from pythonfmu.enums import Fmi2Status
 
 
-# pythonfmu 0.7 re-executes the slave module at every fmi2Instantiate to find the
-# slave class, then releases a reference to the module's namespace that it never
-# took (findClass in PySlaveInstance.cpp calls Py_DECREF on the borrowed result of
-# PyModule_GetDict; upstream issue NTNU-IHB/PythonFMU#228). A few instances later
-# the namespace is freed under the live module and the host crashes. Every slave
-# module calls hold_namespace(globals()) at module level: that line runs once per
-# instantiation, just before the stray release, so the counts balance.
+# pythonfmu 0.7 executes the slave module's text again at every fmi2Instantiate to
+# find the slave class, then releases a reference to the module's namespace that it
+# never took (findClass in PySlaveInstance.cpp calls Py_DECREF on the borrowed result
+# of PyModule_GetDict; upstream issue NTNU-IHB/PythonFMU#228). A few instances later
+# the namespace would be freed under the live module and the host would crash. The
+# entry module build_fmus.py writes (fmu_src/namespace.py) calls
+# hold_namespace(globals()): that line runs once per instantiation, just before the
+# stray release, so the counts balance.
 _HELD_NAMESPACES = []
 
 

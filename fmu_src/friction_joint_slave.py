@@ -7,13 +7,9 @@ belong to ``t + h``; the inputs are held constant over ``[t, t + h]``.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
-from core_slave import CoreSlave, hold_namespace
+from core_slave import CoreSlave
 from plant import FrictionJoint as JointCore
 from plant import JointParameters
-
-
-hold_namespace(globals())  # works around a pythonfmu 0.7 reference-count bug, see core_slave
-
 
 class FrictionJoint(CoreSlave):
     """Robot joint J q'' = tau + tau_load - F with a selectable friction law."""

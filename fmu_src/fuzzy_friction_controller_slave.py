@@ -12,13 +12,9 @@ the presliding mode (modes 2 and 3; see :mod:`controller.core`).
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
-from core_slave import CoreSlave, hold_namespace
+from core_slave import CoreSlave
 from controller import ControllerParameters
 from controller import FuzzyFrictionController as ControllerCore
-
-
-hold_namespace(globals())  # works around a pythonfmu 0.7 reference-count bug, see core_slave
-
 
 class FuzzyFrictionController(CoreSlave):
     """Takagi-Sugeno friction observer plus PD tracking law, with baseline modes."""

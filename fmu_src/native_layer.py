@@ -32,7 +32,10 @@ from xml.etree import ElementTree
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
 LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
-SOURCES = [LAYER_SOURCE, NATIVE_DIR / "fmi2_abi.h", Path(__file__).resolve()]  # a change makes layered FMUs stale
+# the layer's other C files: the FMI 2.0 state machine, and the checks of what reaches pythonfmu
+LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c"]
+HEADERS = [NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "fmi2_lifecycle.h", NATIVE_DIR / "fmi2_checks.h"]
+SOURCES = [LAYER_SOURCE, *LAYER_PARTS, *HEADERS, Path(__file__).resolve()]  # a change makes layered FMUs stale
 PLATFORM = "linux64"
 INNER_SUFFIX = "_pythonfmu.so"  # must match INNER_SUFFIX in fmi2_layer.c
 VERSION_FILE = "resources/python_version.txt"
@@ -139,7 +142,7 @@ def find_compiler(cc=None):
     return path
 
 
-def compile_layer(output, runtime=None, cc=None):
+def compile_layer(output, runtime=None, cc=None, guid=""):
     """Compile the native layer into the shared library ``output``.
 
     Parameters
@@ -151,6 +154,9 @@ def compile_layer(output, runtime=None, cc=None):
         interpreter (tests pass a fake one to exercise a missing libpython).
     cc : str, optional
         C compiler; default ``$CC`` or ``gcc``.
+    guid : str, optional
+        The GUID of the FMU build; fmi2Instantiate refuses any other
+        (``""``: not checked).
 
     Returns
     -------
@@ -172,8 +178,9 @@ def compile_layer(output, runtime=None, cc=None):
         f"-DLAYER_LIBPYTHON_SONAME={_c_string(runtime.soname)}",
         f"-DLAYER_LIBPYTHON_LINKNAME={_c_string(runtime.linkname)}",
         f"-DLAYER_PYTHON_EXECUTABLE={_c_string(runtime.executable)}",
+        f"-DLAYER_GUID={_c_string(guid)}",
         # nodelete: the layer's exit handler must stay mapped until exit (see fmi2_layer.c)
-        "-Wl,-z,nodelete", "-o", str(output), str(LAYER_SOURCE), "-ldl",
+        "-Wl,-z,nodelete", "-o", str(output), str(LAYER_SOURCE), *map(str, LAYER_PARTS), "-lm", "-ldl",
     ]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -225,7 +232,8 @@ def add_native_layer(fmu_path, model_identifier, runtime=None, cc=None):
         raise NativeLayerError(f"{fmu_path} has no {binary}: build it with pythonfmu first")
 
     with tempfile.TemporaryDirectory(prefix="native_layer_") as scratch:
-        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", runtime, cc).read_bytes()
+        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", runtime, cc,
+                              guid=root.get("guid", "")).read_bytes()
 
     by_name = {info.filename: info for info in infos}
     already_layered = inner in members

@@ -6,13 +6,9 @@ outputs belong to ``t + h``.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
-from core_slave import CoreSlave, hold_namespace
+from core_slave import CoreSlave
 from controller import ReferenceTrajectory as TrajectoryCore
 from controller import TrajectoryParameters
-
-
-hold_namespace(globals())  # works around a pythonfmu 0.7 reference-count bug, see core_slave
-
 
 class ReferenceTrajectory(CoreSlave):
     """Reference profiles: the paper's eq. 13, sine, velocity segments, torque triangle, step."""

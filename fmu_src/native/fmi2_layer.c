@@ -28,6 +28,7 @@
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <limits.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -37,6 +38,8 @@
 #include <wchar.h>
 
 #include "fmi2_abi.h"
+#include "fmi2_checks.h"
+#include "fmi2_lifecycle.h"
 
 /* ---- build-time facts about the Python the FMU was built with (native_layer.py sets them) ---- */
 #ifndef LAYER_PYTHON_VERSION
@@ -53,6 +56,10 @@
 #endif
 #ifndef LAYER_PYTHON_EXECUTABLE
 #define LAYER_PYTHON_EXECUTABLE "" /* the build interpreter, which names the standard library to use */
+#endif
+
+#ifndef LAYER_GUID
+#define LAYER_GUID "" /* the GUID of the build this binary belongs to ("": not checked) */
 #endif
 
 #define INNER_SUFFIX "_pythonfmu.so"
@@ -213,6 +220,14 @@ static void load_runtime(void)
         stem -= 3;
     snprintf(inner_path, sizeof inner_path, "%.*s%s", (int)stem, runtime.layer_path, INNER_SUFFIX);
 
+    /* dlopen maps a truncated library too; its first page past the end is then a SIGBUS */
+    char damage[1024];
+    if (library_is_complete(inner_path, damage, sizeof damage) != 0) {
+        snprintf(runtime.problem, sizeof runtime.problem,
+                 "%s: pythonfmu's binary is damaged (%s); extract the FMU again or rebuild it with "
+                 "`python build_fmus.py`", runtime.model_identifier, damage);
+        return;
+    }
     /* LOCAL: two FMUs each bring a copy of pythonfmu's binary with the same symbols.
      * NODELETE: it runs a thread that owns the interpreter it may have started. */
     void *inner = dlopen(inner_path, RTLD_NOW | RTLD_LOCAL | RTLD_NODELETE);
@@ -248,12 +263,6 @@ static int ensure_runtime(void)
 /* ================================================================================================
  * Instances
  * ============================================================================================== */
-typedef enum {
-    ALIVE,  /* normal operation */
-    FAILED, /* a call returned fmi2Error: only reads, fmi2Terminate, fmi2Reset, fmi2SetFMUstate, free */
-    DEAD    /* pythonfmu returned fmi2Fatal: its instance is corrupt, only fmi2FreeInstance */
-} InstanceState;
-
 typedef struct {
     fmi2Component inner;            /* pythonfmu's instance */
     fmi2CallbackFunctions host;     /* a copy of the host's callbacks */
@@ -263,8 +272,10 @@ typedef struct {
     size_t n_categories;            /* 0: every category */
     char **categories;
     fmi2Status worst;               /* worst status pythonfmu logged during the current call */
-    InstanceState state;
-    char first_error[512];          /* the message that put the instance in FAILED or DEAD */
+    LifecycleState state;           /* where the instance is in the FMI 2.0 state machine */
+    LifecycleState state_before_error; /* the state an fmi2Error interrupted (what a saved state records) */
+    double time;                    /* the instance's time: the next doStep starts here */
+    char first_error[512];          /* the message that put the instance in Error or Fatal */
 } Instance;
 
 static const char *category_of(fmi2Status status)
@@ -327,6 +338,8 @@ __attribute__((format(printf, 3, 4))) static void layer_log(Instance *in, fmi2St
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
+    if (is_failure(status))
+        remember_failure(in, text);
     to_host(in, status, category_of(status), text);
 }
 
@@ -354,35 +367,44 @@ static void from_inner(fmi2ComponentEnvironment environment, fmi2String instance
     to_host(in, status, category, message);
 }
 
-/* ---- the gate in front of every forwarded call ---- */
-typedef enum {
-    ANY_STATE,       /* reads and clean-up: allowed after fmi2Error */
-    NOT_AFTER_ERROR  /* changes the instance: refused after fmi2Error until fmi2Reset */
-} Gate;
+/* Enter the state a call led to; an fmi2Error remembers the state it interrupted. */
+static void enter_state(Instance *in, LifecycleState next)
+{
+    if (next == STATE_ERROR && in->state != STATE_ERROR && in->state != STATE_FATAL)
+        in->state_before_error = in->state;
+    if (next != STATE_ERROR && next != STATE_FATAL)
+        in->first_error[0] = '\0';
+    in->state = next;
+}
 
 /*
- * Returns 1 when the call must not reach pythonfmu (its status is in *status):
- * no instance, a dead instance, or a changing call on a failed instance.
- * Otherwise starts collecting the statuses pythonfmu logs during the call.
+ * The gate in front of every forwarded call. Returns 1 when the call must not
+ * reach pythonfmu (its status is in *status): no instance, a fatal instance,
+ * or a call the FMI 2.0 state machine does not allow in the current state
+ * (fmi2Error with a message naming the call and the state; the instance then
+ * is in the error state). Otherwise starts collecting the statuses pythonfmu
+ * logs during the call.
  */
-static int refuse(Instance *in, const char *function, Gate gate, fmi2Status *status)
+static int refuse(Instance *in, LifecycleCall call, fmi2Status *status)
 {
+    char why[1024];
     if (!in) {
         *status = fmi2Error; /* nobody to log to */
         return 1;
     }
-    if (in->state == DEAD) {
-        layer_log(in, fmi2Fatal,
-                  "%s refused: this instance stopped with a fatal error (%s); only fmi2FreeInstance "
-                  "may be called", function, in->first_error[0] ? in->first_error : "no message");
+    if (in->state == STATE_FATAL && call != CALL_FreeInstance) {
+        layer_log(in, fmi2Fatal, "%s refused: this instance stopped with a fatal error (%s); only "
+                  "fmi2FreeInstance may be called", lifecycle_call_name(call),
+                  in->first_error[0] ? in->first_error : "no message");
         *status = fmi2Fatal;
         return 1;
     }
-    if (in->state == FAILED && gate == NOT_AFTER_ERROR) {
-        layer_log(in, fmi2Error,
-                  "%s refused: this instance is in the error state after an earlier fmi2Error (%s); "
-                  "call fmi2Reset (then set it up again) or fmi2FreeInstance",
-                  function, in->first_error[0] ? in->first_error : "no message");
+    if (lifecycle_refusal(call, in->state, why, sizeof why)) {
+        if (in->state == STATE_ERROR)
+            layer_log(in, fmi2Error, "%s (the error: %s)", why, in->first_error[0] ? in->first_error : "no message");
+        else
+            layer_log(in, fmi2Error, "%s", why);
+        enter_state(in, STATE_ERROR);
         *status = fmi2Error;
         return 1;
     }
@@ -390,33 +412,35 @@ static int refuse(Instance *in, const char *function, Gate gate, fmi2Status *sta
     return 0;
 }
 
+/* A refusal of the layer's own checks (an argument, not the call order): fmi2Error with the reason. */
+__attribute__((format(printf, 2, 3))) static fmi2Status refuse_argument(Instance *in, const char *format, ...)
+{
+    char text[2048];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(text, sizeof text, format, args);
+    va_end(args);
+    layer_log(in, fmi2Error, "%s", text);
+    enter_state(in, STATE_ERROR);
+    return fmi2Error;
+}
+
 /*
  * The status of a forwarded call: pythonfmu's, raised to fmi2Error when the
  * slave logged an error (or worse) during the call. A logged message never
  * turns a call into fmi2Fatal; only pythonfmu's own fmi2Fatal (a Python
- * exception) does. The instance state follows the result.
+ * exception) does. The instance's state follows the state machine.
  */
-static fmi2Status finish(Instance *in, fmi2Status result)
+static fmi2Status finish(Instance *in, LifecycleCall call, fmi2Status result)
 {
     if (is_failure(in->worst) && !is_failure(result))
         result = fmi2Error;
-    if (result == fmi2Fatal) {
-        in->state = DEAD;
+    if (result == fmi2Fatal)
         remember_failure(in, "pythonfmu returned fmi2Fatal");
-    } else if (result == fmi2Error && in->state == ALIVE) {
-        in->state = FAILED;
+    else if (result == fmi2Error)
         remember_failure(in, "pythonfmu returned fmi2Error");
-    }
+    enter_state(in, lifecycle_after(call, in->state, result));
     return result;
-}
-
-/* After fmi2Reset or a successful fmi2SetFMUstate the instance may go on. */
-static void clear_failure(Instance *in, fmi2Status result)
-{
-    if (!is_failure(result) && in->state == FAILED) {
-        in->state = ALIVE;
-        in->first_error[0] = '\0';
-    }
 }
 
 static void free_instance(Instance *in)
@@ -439,6 +463,126 @@ static void instantiate_failed(const fmi2CallbackFunctions *functions, fmi2Strin
         fprintf(stderr, "%s\n", text);
 }
 
+/*
+ * pythonfmu inserts the resources folder at the front of sys.path at every
+ * fmi2Instantiate and never takes it out, nor releases its string: a host
+ * that instantiates 10 000 times has a sys.path of 10 000 entries, searched
+ * by every later import, and the FMU's folder shadows the host's own modules.
+ * The FMU's code is imported by then (its package keeps its own __path__), so
+ * the entry pythonfmu just inserted is removed and its string released.
+ */
+static void forget_resources_on_sys_path(const char *folder)
+{
+    int (*gil_ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void (*gil_release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    void *(*sys_get)(const char *) = (void *(*)(const char *))dlsym(RTLD_DEFAULT, "PySys_GetObject");
+    void *(*list_item)(void *, long) = (void *(*)(void *, long))dlsym(RTLD_DEFAULT, "PyList_GetItem");
+    const char *(*as_utf8)(void *) = (const char *(*)(void *))dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
+    int (*delete_item)(void *, long) = (int (*)(void *, long))dlsym(RTLD_DEFAULT, "PySequence_DelItem");
+    void (*incref)(void *) = (void (*)(void *))dlsym(RTLD_DEFAULT, "Py_IncRef");
+    void (*decref)(void *) = (void (*)(void *))dlsym(RTLD_DEFAULT, "Py_DecRef");
+    void (*clear_error)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Clear");
+    if (!gil_ensure || !gil_release || !sys_get || !list_item || !as_utf8 || !delete_item || !incref || !decref
+        || !clear_error)
+        return;
+    int gil = gil_ensure();
+    void *path = sys_get("path"); /* borrowed */
+    void *first = path ? list_item(path, 0) : NULL;
+    const char *text = first ? as_utf8(first) : NULL;
+    if (text && strcmp(text, folder) == 0) {
+        incref(first); /* keep it alive across the deletion, then drop the list's and pythonfmu's references */
+        if (delete_item(path, 0) == 0)
+            decref(first);
+        decref(first);
+    }
+    clear_error();
+    gil_release(gil);
+}
+
+/* ================================================================================================
+ * FMU states: pythonfmu's state plus where the instance was in the state machine and its time
+ * ============================================================================================== */
+typedef struct LayerState {
+    struct LayerState *next; /* every live state of this FMU, so a foreign pointer is recognized */
+    fmi2FMUstate inner;      /* pythonfmu's (a Python object) */
+    LifecycleState state;
+    double time;
+} LayerState;
+
+static pthread_mutex_t states_lock = PTHREAD_MUTEX_INITIALIZER;
+static LayerState *live_states;
+
+#define STATE_HEADER "servo-cosim layer state 1"
+
+static int is_live_state(const LayerState *wanted)
+{
+    int found = 0;
+    pthread_mutex_lock(&states_lock);
+    for (const LayerState *s = live_states; s && !found; s = s->next)
+        found = s == wanted;
+    pthread_mutex_unlock(&states_lock);
+    return found;
+}
+
+static LayerState *new_state(void)
+{
+    LayerState *s = calloc(1, sizeof *s);
+    if (!s)
+        return NULL;
+    pthread_mutex_lock(&states_lock);
+    s->next = live_states;
+    live_states = s;
+    pthread_mutex_unlock(&states_lock);
+    return s;
+}
+
+static void drop_state(LayerState *gone)
+{
+    pthread_mutex_lock(&states_lock);
+    for (LayerState **s = &live_states; *s; s = &(*s)->next) {
+        if (*s == gone) {
+            *s = gone->next;
+            break;
+        }
+    }
+    pthread_mutex_unlock(&states_lock);
+    free(gone);
+}
+
+/* The header line a serialized state starts with; returns its length. */
+static size_t state_header(const LayerState *s, char *text, size_t size)
+{
+    return (size_t)snprintf(text, size, STATE_HEADER " %d %a\n", (int)s->state, s->time);
+}
+
+/* Read a header into s; returns its length, or 0 with the reason in problem. */
+static size_t read_state_header(const fmi2Byte *bytes, size_t size, LayerState *s, char *problem, size_t psize)
+{
+    const char *end = size ? memchr(bytes, '\n', size < 128 ? size : 128) : NULL;
+    char line[128];
+    size_t length = end ? (size_t)(end - bytes) : 0;
+    if (!end || length < sizeof STATE_HEADER || memcmp(bytes, STATE_HEADER " ", sizeof STATE_HEADER) != 0) {
+        snprintf(problem, psize, "the bytes are not a serialized state of this FMU (they do not begin "
+                 "with '" STATE_HEADER "'); pass bytes written by fmi2SerializeFMUstate");
+        return 0;
+    }
+    memcpy(line, bytes + sizeof STATE_HEADER, length - sizeof STATE_HEADER);
+    line[length - sizeof STATE_HEADER] = '\0';
+    char *after;
+    long state = strtol(line, &after, 10);
+    double time = strtod(after, &after);
+    int known = state == STATE_INSTANTIATED || state == STATE_INITIALIZATION_MODE || state == STATE_STEP_COMPLETE
+                || state == STATE_STEP_FAILED || state == STATE_TERMINATED;
+    if (!known || *after != '\0' || !isfinite(time)) {
+        snprintf(problem, psize, "the serialized state's header '%.100s' is damaged: it needs one of the "
+                 "states %d-%d and a finite time", line, STATE_INSTANTIATED, STATE_TERMINATED);
+        return 0;
+    }
+    s->state = (LifecycleState)state;
+    s->time = time;
+    return length + 1;
+}
+
 /* ================================================================================================
  * The exported FMI 2.0 functions
  * ============================================================================================== */
@@ -457,7 +601,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn)
 {
-    char text[4200];
+    char text[4200], folder[PATH_MAX], problem[3000];
     if (!functions || !instanceName || !fmuGUID || !fmuResourceLocation) {
         snprintf(text, sizeof text, "%s: fmi2Instantiate needs an instance name, a GUID, a resource "
                  "location and the callback functions; one of them is NULL", runtime.model_identifier);
@@ -467,6 +611,25 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (fmuType != fmi2CoSimulation) {
         snprintf(text, sizeof text, "%s is a co-simulation FMU: instantiate it with fmi2CoSimulation",
                  runtime.model_identifier);
+        instantiate_failed(functions, instanceName, text);
+        return NULL;
+    }
+    if (LAYER_GUID[0] && strcmp(fmuGUID, LAYER_GUID) != 0) {
+        snprintf(text, sizeof text, "%s: fmi2Instantiate was given the GUID '%.200s', but this binary "
+                 "belongs to the build with GUID '%s': the modelDescription.xml the host read is not the "
+                 "one this binary was built with (edited, or from another build). Use the FMU as built, "
+                 "or rebuild it with `python build_fmus.py`", runtime.model_identifier, fmuGUID, LAYER_GUID);
+        instantiate_failed(functions, instanceName, text);
+        return NULL;
+    }
+    if (!is_utf8(instanceName)) {
+        snprintf(text, sizeof text, "%s: the instance name is not valid UTF-8; pass a UTF-8 name",
+                 runtime.model_identifier);
+        instantiate_failed(functions, "", text);
+        return NULL;
+    }
+    if (resource_folder(fmuResourceLocation, folder, sizeof folder, problem, sizeof problem) != 0) {
+        snprintf(text, sizeof text, "%s: fmi2Instantiate: %s", runtime.model_identifier, problem);
         instantiate_failed(functions, instanceName, text);
         return NULL;
     }
@@ -483,6 +646,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     in->host = *functions;
     in->logging_on = loggingOn;
+    in->state = STATE_INSTANTIATED;
     /* pythonfmu logs with our logger and our Instance as environment. Its logging stays on
      * whatever the host asks: the error channel needs every message; to_host filters. */
     in->to_inner.logger = from_inner;
@@ -491,12 +655,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->to_inner.stepFinished = NULL; /* pythonfmu never runs asynchronously */
     in->to_inner.componentEnvironment = in;
 
-    in->inner = runtime.api.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation, &in->to_inner,
-                                        visible, fmi2True);
+    /* the decoded folder, which pythonfmu uses as it is (it only strips "file://" and decodes %20) */
+    in->inner = runtime.api.Instantiate(instanceName, fmuType, fmuGUID, folder, &in->to_inner, visible, fmi2True);
     if (!in->inner) {
         free_instance(in); /* pythonfmu has logged why */
         return NULL;
     }
+    forget_resources_on_sys_path(folder);
     return in;
 }
 
@@ -507,7 +672,7 @@ void fmi2FreeInstance(fmi2Component c)
         return;
     /* After fmi2Fatal pythonfmu has already released its Python objects; freeing its instance
      * would release them again (use after free). Its small C++ object is left behind instead. */
-    if (in->state != DEAD) {
+    if (in->state != STATE_FATAL) {
         in->worst = fmi2OK;
         runtime.api.FreeInstance(in->inner);
     }
@@ -522,21 +687,20 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[])
 {
     Instance *in = c;
-    if (!in)
-        return fmi2Error;
-    if (nCategories > 0 && !categories) {
-        layer_log(in, fmi2Error, "fmi2SetDebugLogging: %zu categories announced but none given", nCategories);
-        return fmi2Error;
-    }
+    fmi2Status status;
+    if (refuse(in, CALL_SetDebugLogging, &status))
+        return status;
+    if (nCategories > 0 && !categories)
+        return refuse_argument(in, "fmi2SetDebugLogging: %zu categories announced but none given", nCategories);
     char **copy = nCategories ? calloc(nCategories, sizeof *copy) : NULL;
     if (nCategories && !copy)
-        return fmi2Error;
+        return refuse_argument(in, "fmi2SetDebugLogging: out of memory");
     for (size_t i = 0; i < nCategories; ++i) {
         if (!(copy[i] = strdup(categories[i] ? categories[i] : ""))) {
             while (i--)
                 free(copy[i]);
             free(copy);
-            return fmi2Error;
+            return refuse_argument(in, "fmi2SetDebugLogging: out of memory");
         }
     }
     for (size_t i = 0; i < in->n_categories; ++i)
@@ -549,106 +713,138 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
 }
 
 /* The body of almost every forwarded function: gate, call pythonfmu, fold in the logged statuses. */
-#define FORWARD(gate, name, ...)                                                                   \
+#define FORWARD(name, ...)                                                                         \
     do {                                                                                           \
         Instance *in = c;                                                                          \
         fmi2Status status_;                                                                        \
-        if (refuse(in, "fmi2" #name, gate, &status_))                                              \
+        if (refuse(in, CALL_##name, &status_))                                                     \
             return status_;                                                                        \
-        return finish(in, runtime.api.name(in->inner, __VA_ARGS__));                              \
+        return finish(in, CALL_##name, runtime.api.name(in->inner, ##__VA_ARGS__));                \
     } while (0)
 
+/* A start or stop time the instance would keep: finite, and the stop not before the start. */
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
-    FORWARD(NOT_AFTER_ERROR, SetupExperiment, toleranceDefined, tolerance, startTime, stopTimeDefined,
-            stopTime);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_SetupExperiment, &status))
+        return status;
+    if (!isfinite(startTime))
+        return refuse_argument(in, "fmi2SetupExperiment: the start time %g s is not finite; pass a "
+                               "finite start time", startTime);
+    if (stopTimeDefined && !(isfinite(stopTime) && stopTime >= startTime))
+        return refuse_argument(in, "fmi2SetupExperiment: the stop time %g s is %s; pass a finite stop time "
+                               "not before the start time %g s (or stopTimeDefined = fmi2False)", stopTime,
+                               isfinite(stopTime) ? "before the start time" : "not finite", startTime);
+    status = finish(in, CALL_SetupExperiment, runtime.api.SetupExperiment(in->inner, toleranceDefined, tolerance,
+                                                                         startTime, stopTimeDefined, stopTime));
+    if (!is_failure(status))
+        in->time = startTime;
+    return status;
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    Instance *in = c;
-    fmi2Status status;
-    if (refuse(in, "fmi2EnterInitializationMode", NOT_AFTER_ERROR, &status))
-        return status;
-    return finish(in, runtime.api.EnterInitializationMode(in->inner));
+    FORWARD(EnterInitializationMode);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    Instance *in = c;
-    fmi2Status status;
-    if (refuse(in, "fmi2ExitInitializationMode", NOT_AFTER_ERROR, &status))
-        return status;
-    return finish(in, runtime.api.ExitInitializationMode(in->inner));
+    FORWARD(ExitInitializationMode);
 }
 
 fmi2Status fmi2Terminate(fmi2Component c)
 {
-    Instance *in = c;
-    fmi2Status status;
-    if (refuse(in, "fmi2Terminate", ANY_STATE, &status))
-        return status;
-    return finish(in, runtime.api.Terminate(in->inner));
+    FORWARD(Terminate);
 }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, "fmi2Reset", ANY_STATE, &status))
+    if (refuse(in, CALL_Reset, &status))
         return status;
-    status = finish(in, runtime.api.Reset(in->inner));
-    clear_failure(in, status);
+    status = finish(in, CALL_Reset, runtime.api.Reset(in->inner));
+    if (!is_failure(status))
+        in->time = 0.0;
     return status;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    FORWARD(ANY_STATE, GetReal, vr, nvr, value);
+    FORWARD(GetReal, vr, nvr, value);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
 {
-    FORWARD(ANY_STATE, GetInteger, vr, nvr, value);
+    FORWARD(GetInteger, vr, nvr, value);
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 {
-    FORWARD(ANY_STATE, GetBoolean, vr, nvr, value);
+    FORWARD(GetBoolean, vr, nvr, value);
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
-    FORWARD(ANY_STATE, GetString, vr, nvr, value);
+    FORWARD(GetString, vr, nvr, value);
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    FORWARD(NOT_AFTER_ERROR, SetReal, vr, nvr, value);
+    FORWARD(SetReal, vr, nvr, value);
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    FORWARD(NOT_AFTER_ERROR, SetInteger, vr, nvr, value);
+    FORWARD(SetInteger, vr, nvr, value);
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])
 {
-    FORWARD(NOT_AFTER_ERROR, SetBoolean, vr, nvr, value);
+    FORWARD(SetBoolean, vr, nvr, value);
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
-    FORWARD(NOT_AFTER_ERROR, SetString, vr, nvr, value);
+    FORWARD(SetString, vr, nvr, value);
 }
 
+/* A new state, or an earlier state of this FMU updated in place (FMI 2.0 allows both). */
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    FORWARD(ANY_STATE, GetFMUstate, state);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_GetFMUstate, &status))
+        return status;
+    if (!state)
+        return refuse_argument(in, "fmi2GetFMUstate: the pointer for the state is NULL");
+    LayerState *s = *state;
+    if (s && !is_live_state(s))
+        return refuse_argument(in, "fmi2GetFMUstate: *FMUstate is neither NULL nor a live state of this FMU; "
+                               "pass NULL to get a new state");
+    LayerState *fresh = s ? NULL : new_state();
+    if (!s && !fresh)
+        return refuse_argument(in, "fmi2GetFMUstate: out of memory");
+    LayerState *target = s ? s : fresh;
+    fmi2FMUstate previous = target->inner, taken = NULL;
+    status = finish(in, CALL_GetFMUstate, runtime.api.GetFMUstate(in->inner, &taken));
+    if (is_failure(status)) {
+        if (fresh)
+            drop_state(fresh);
+        return status;
+    }
+    if (previous) /* pythonfmu would overwrite and leak it */
+        runtime.api.FreeFMUstate(in->inner, &previous);
+    target->inner = taken;
+    target->state = in->state == STATE_ERROR ? in->state_before_error : in->state;
+    target->time = in->time;
+    *state = target;
+    return status;
 }
 
 /* FMI 2.0 names restoring an earlier state as a way out of the error state, like fmi2Reset. */
@@ -656,91 +852,181 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, "fmi2SetFMUstate", ANY_STATE, &status))
+    if (refuse(in, CALL_SetFMUstate, &status))
         return status;
-    status = finish(in, runtime.api.SetFMUstate(in->inner, state));
-    clear_failure(in, status);
+    LayerState *s = state;
+    if (!s || !is_live_state(s))
+        return refuse_argument(in, "fmi2SetFMUstate: the state is not a live state of this FMU (NULL, freed, "
+                               "or from another FMU); nothing was changed");
+    status = finish(in, CALL_SetFMUstate, runtime.api.SetFMUstate(in->inner, s->inner));
+    if (!is_failure(status)) {
+        enter_state(in, s->state);
+        in->time = s->time;
+    }
     return status;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
-    FORWARD(ANY_STATE, FreeFMUstate, state);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_FreeFMUstate, &status))
+        return status;
+    if (!state || !*state)
+        return fmi2OK; /* FMI 2.0: a NULL state is ignored */
+    LayerState *s = *state;
+    if (!is_live_state(s))
+        return refuse_argument(in, "fmi2FreeFMUstate: the state is not a live state of this FMU (freed "
+                               "already, or from another FMU)");
+    status = finish(in, CALL_FreeFMUstate, runtime.api.FreeFMUstate(in->inner, &s->inner));
+    drop_state(s);
+    *state = NULL;
+    return status;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
-    FORWARD(ANY_STATE, SerializedFMUstateSize, state, size);
+    Instance *in = c;
+    fmi2Status status;
+    char header[128];
+    if (refuse(in, CALL_SerializedFMUstateSize, &status))
+        return status;
+    LayerState *s = state;
+    if (!size || !s || !is_live_state(s))
+        return refuse_argument(in, "fmi2SerializedFMUstateSize: %s", !size ? "the pointer for the size is NULL"
+                               : "the state is not a live state of this FMU");
+    size_t inner_size = 0;
+    status = finish(in, CALL_SerializedFMUstateSize, runtime.api.SerializedFMUstateSize(in->inner, s->inner,
+                                                                                       &inner_size));
+    if (!is_failure(status))
+        *size = state_header(s, header, sizeof header) + inner_size;
+    return status;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte serialized[], size_t size)
 {
-    FORWARD(ANY_STATE, SerializeFMUstate, state, serialized, size);
+    Instance *in = c;
+    fmi2Status status;
+    char header[128];
+    if (refuse(in, CALL_SerializeFMUstate, &status))
+        return status;
+    LayerState *s = state;
+    if (!serialized || !s || !is_live_state(s))
+        return refuse_argument(in, "fmi2SerializeFMUstate: %s", !serialized ? "the buffer is NULL"
+                               : "the state is not a live state of this FMU");
+    size_t inner_size = 0, length = state_header(s, header, sizeof header);
+    status = finish(in, CALL_SerializeFMUstate, runtime.api.SerializedFMUstateSize(in->inner, s->inner,
+                                                                                  &inner_size));
+    if (is_failure(status))
+        return status;
+    if (size != length + inner_size) /* pythonfmu would copy `size` bytes, past the end of its own */
+        return refuse_argument(in, "fmi2SerializeFMUstate: a buffer of %zu bytes for a state of %zu bytes; "
+                               "pass the size fmi2SerializedFMUstateSize gives", size, length + inner_size);
+    memcpy(serialized, header, length);
+    in->worst = fmi2OK;
+    return finish(in, CALL_SerializeFMUstate,
+                  runtime.api.SerializeFMUstate(in->inner, s->inner, serialized + length, inner_size));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serialized[], size_t size,
                                    fmi2FMUstate *state)
 {
-    FORWARD(ANY_STATE, DeSerializeFMUstate, serialized, size, state);
+    Instance *in = c;
+    fmi2Status status;
+    char problem[512];
+    if (refuse(in, CALL_DeSerializeFMUstate, &status))
+        return status;
+    if (!state || (!serialized && size))
+        return refuse_argument(in, "fmi2DeSerializeFMUstate: the %s pointer is NULL", state ? "bytes'" : "state's");
+    LayerState read = {0};
+    size_t length = serialized ? read_state_header(serialized, size, &read, problem, sizeof problem) : 0;
+    if (!length)
+        return refuse_argument(in, "fmi2DeSerializeFMUstate: %s", serialized ? problem : "no bytes given");
+    LayerState *s = new_state();
+    if (!s)
+        return refuse_argument(in, "fmi2DeSerializeFMUstate: out of memory");
+    status = finish(in, CALL_DeSerializeFMUstate,
+                    runtime.api.DeSerializeFMUstate(in->inner, serialized + length, size - length, &s->inner));
+    if (is_failure(status)) {
+        drop_state(s);
+        return status;
+    }
+    s->state = read.state;
+    s->time = read.time;
+    *state = s;
+    return status;
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
                                         size_t nUnknown, const fmi2ValueReference vKnown_ref[], size_t nKnown,
                                         const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 {
-    FORWARD(ANY_STATE, GetDirectionalDerivative, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown,
-            dvUnknown);
+    FORWARD(GetDirectionalDerivative, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown);
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[])
 {
-    FORWARD(NOT_AFTER_ERROR, SetRealInputDerivatives, vr, nvr, order, value);
+    FORWARD(SetRealInputDerivatives, vr, nvr, order, value);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                         const fmi2Integer order[], fmi2Real value[])
 {
-    FORWARD(ANY_STATE, GetRealOutputDerivatives, vr, nvr, order, value);
+    FORWARD(GetRealOutputDerivatives, vr, nvr, order, value);
 }
 
+/*
+ * The communication point must be the instance's time: where the last step
+ * ended (or the start time). A jump, a NaN, an infinity or a point before the
+ * start would make the slave compute at one time and report another.
+ * Rounding of a host's t + h is tolerated (1e-9 relative).
+ */
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
-    FORWARD(NOT_AFTER_ERROR, DoStep, currentCommunicationPoint, communicationStepSize,
-            noSetFMUStatePriorToCurrentPoint);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_DoStep, &status))
+        return status;
+    double t = currentCommunicationPoint, tolerance = 1e-9 * fmax(1.0, fabs(in->time));
+    if (!isfinite(t) || fabs(t - in->time) > tolerance)
+        return refuse_argument(in, "fmi2DoStep: the communication point %.17g s is not the instance's time "
+                               "%.17g s (the end of the last step, or the start time); step from there, or "
+                               "restore a saved state with fmi2SetFMUstate", t, in->time);
+    status = finish(in, CALL_DoStep, runtime.api.DoStep(in->inner, t, communicationStepSize,
+                                                       noSetFMUStatePriorToCurrentPoint));
+    if (status == fmi2OK || status == fmi2Warning)
+        in->time = t + communicationStepSize;
+    return status;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c)
 {
-    Instance *in = c;
-    fmi2Status status;
-    if (refuse(in, "fmi2CancelStep", ANY_STATE, &status))
-        return status;
-    return finish(in, runtime.api.CancelStep(in->inner));
+    FORWARD(CancelStep);
 }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 {
-    FORWARD(ANY_STATE, GetStatus, s, value);
+    FORWARD(GetStatus, s, value);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    FORWARD(ANY_STATE, GetRealStatus, s, value);
+    FORWARD(GetRealStatus, s, value);
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 {
-    FORWARD(ANY_STATE, GetIntegerStatus, s, value);
+    FORWARD(GetIntegerStatus, s, value);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    FORWARD(ANY_STATE, GetBooleanStatus, s, value);
+    FORWARD(GetBooleanStatus, s, value);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
 {
-    FORWARD(ANY_STATE, GetStringStatus, s, value);
+    FORWARD(GetStringStatus, s, value);
 }
