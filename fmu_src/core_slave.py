@@ -19,6 +19,7 @@ This module runs inside the FMUs: standard library and pythonfmu only.
 from dataclasses import dataclass, fields
 from functools import partial
 import json
+import math
 from typing import Optional
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
@@ -401,11 +402,18 @@ def _copied(value):
     return list(value) if isinstance(value, list) else value
 
 
+# The range of an FMI 2.0 Integer (a C int): pythonfmu converts with PyLong_AsLong and a
+# cast, so a larger value would read back wrong or leave a Python exception pending.
+INTEGER_MIN, INTEGER_MAX = -2**31, 2**31 - 1
+
+
 def _state_problem(state, template):
     """Why ``state`` cannot be restored where ``template`` (the current state) is, or None.
 
     The same keys, parameters and inputs; each value of the same kind (an int
-    for an Integer, a number for a Real, a list of the same length).
+    in the Integer range for an Integer, a finite number for a Real, a list of
+    the same length); the flags consistent (never both initialized and
+    terminated; the core's state, finite numbers, exactly when initialized).
     """
     if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
         detail = state.get("problem") if isinstance(state, dict) else None
@@ -417,27 +425,48 @@ def _state_problem(state, template):
     for key in ("initialized", "terminated"):
         if not isinstance(state[key], bool):
             return f"'{key}' = {state[key]!r} is not true or false"
+    if state["initialized"] and state["terminated"]:
+        return "'initialized' and 'terminated' are both true, which no instance can be"
     if not _same_kind(state["start_time"], 0.0):
-        return f"start_time = {state['start_time']!r} is not a number"
+        return f"start_time = {state['start_time']!r} is not a finite number"
     for group in ("parameters", "inputs"):
         values, expected = state[group], template[group]
         if not isinstance(values, dict) or set(values) != set(expected):
             return f"'{group}' does not name this FMU's {group}"
         for name, value in values.items():
             if not _same_kind(value, expected[name]):
-                return f"{group} {name} = {value!r} is not of the kind of {expected[name]!r}"
-    if state["initialized"] and not isinstance(state["core"], list):
+                return (f"{group} {name} = {_short(value)} is not of the kind of {_short(expected[name])} "
+                        f"(a finite number for a Real, an integer from {INTEGER_MIN} to {INTEGER_MAX} for an "
+                        f"Integer, a list of the same length)")
+    core = state["core"]
+    if not state["initialized"]:
+        return None if core is None else "a state that is not initialized but has a core state"
+    if not isinstance(core, list):
         return "an initialized state without the core's state"
+    for index, value in enumerate(core):
+        if not (isinstance(value, bool) or _same_kind(value, 0.0)):
+            return f"the core state's entry {index} = {_short(value)} is not a finite number"
     return None
 
 
+def _short(value):
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _same_kind(value, example):
-    """Is ``value`` a JSON value of the kind of ``example`` (int, float or a list of them)?"""
+    """Is ``value`` a JSON value of the kind of ``example``: an int in the Integer range for an int,
+    a finite number for a float, a list of them of the same length?"""
     if isinstance(example, list):
         return (isinstance(value, list) and len(value) == len(example)
                 and all(_same_kind(x, e) for x, e in zip(value, example)))
     if isinstance(value, bool) or isinstance(example, bool):
         return isinstance(value, bool) and isinstance(example, bool)
     if isinstance(example, int):
-        return isinstance(value, int)
-    return isinstance(value, (int, float))
+        return isinstance(value, int) and INTEGER_MIN <= value <= INTEGER_MAX
+    if not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int beyond every float
+        return False

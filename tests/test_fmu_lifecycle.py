@@ -202,7 +202,7 @@ def test_a_non_finite_input_is_refused_and_a_saved_state_recovers(fmus, name, va
 def test_calls_out_of_order_and_wrong_references_are_errors(fmus, name):
     d = driver(fmus, name)
     outcome, messages, _ = d.call("doStep", 0.0, H)
-    assert outcome == ERROR and any("before fmi2ExitInitializationMode" in m for m in messages)
+    assert outcome == ERROR and any("fmi2DoStep is not allowed in state Instantiated" in m for m in messages)
     d.ok("reset")
     assert d.start()[0] == OK
     parameter = d.names("parameter")[0]
@@ -227,15 +227,21 @@ def test_calls_out_of_order_and_wrong_references_are_errors(fmus, name):
 
 
 def _edited(serialized, edit):
-    """A serialized state (JSON bytes) changed by ``edit(dict)``."""
-    state = json.loads(serialized)
+    """A serialized state changed by ``edit(dict)`` (the native layer's header line, then JSON)."""
+    header, state = split_state(serialized)
     edit(state)
-    return json.dumps(state).encode()
+    return header + json.dumps(state).encode()
+
+
+def split_state(serialized):
+    """The native layer's header line and the slave's JSON state of serialized bytes."""
+    header, _, body = bytes(serialized).partition(b"\n")
+    return header + b"\n", json.loads(body)
 
 
 DAMAGED_STATES = {
-    "not JSON": (lambda good: b"\xff{not json", "cannot be read"),
-    "nested too deep": (lambda good: b"[" * 100000 + b"]" * 100000, "cannot be read"),
+    "not JSON": (lambda good: split_state(good)[0] + b"\xff{not json", "cannot be read"),
+    "nested too deep": (lambda good: split_state(good)[0] + b"[" * 100000 + b"]" * 100000, "cannot be read"),
     "an input of no value": (lambda good: _edited(good, lambda s: s["inputs"].update(tau=None)),
                              "inputs tau = None"),
     "a Real parameter as text": (lambda good: _edited(good, lambda s: s["parameters"].update(J="big")),
@@ -248,7 +254,22 @@ DAMAGED_STATES = {
                             "'parameters' does not name"),
     "an entry missing": (lambda good: _edited(good, lambda s: s.pop("terminated")), "expected"),
     "a damaged core state": (lambda good: _edited(good, lambda s: s["core"].__setitem__(2, "x")),
-                             "does not fit this instance"),
+                             "entry 2 = 'x' is not a finite number"),
+    "a short core state": (lambda good: _edited(good, lambda s: s["core"].pop()), "does not fit this instance"),
+    "a NaN in the core state": (lambda good: _edited(good, lambda s: s["core"].__setitem__(2, math.nan)),
+                                "entry 2 = nan is not a finite number"),
+    "an infinite start time": (lambda good: _edited(good, lambda s: s.update(start_time=math.inf)),
+                               "start_time = inf"),
+    "an Integer beyond 64 bits": (lambda good: _edited(good, lambda s: s["parameters"].update(friction_model=10**30)),
+                                  "parameters friction_model = 1000000000000000000000000000000"),
+    "an Integer beyond 32 bits": (lambda good: _edited(good, lambda s: s["parameters"].update(friction_model=2**40)),
+                                  "parameters friction_model = 1099511627776"),
+    "an Integer below 32 bits": (lambda good: _edited(good, lambda s: s["parameters"].update(ts_n_rules=-2**31 - 1)),
+                                 "parameters ts_n_rules = -2147483649"),
+    "initialized and terminated": (lambda good: _edited(good, lambda s: s.update(terminated=True)),
+                                   "both true"),
+    "a core state when not initialized": (lambda good: _edited(good, lambda s: s.update(initialized=False)),
+                                          "not initialized but has a core state"),
 }
 
 
@@ -259,12 +280,42 @@ def test_a_damaged_state_is_refused_and_changes_nothing(fmus, damage):
     assert joint.start()[0] == OK
     run(joint, 0, 10)
     good = joint.ok("serializeFMUstate", joint.ok("getFMUstate"))
-    before, kept = joint.outputs(), json.loads(good)
+    before, kept = joint.outputs(), split_state(good)
     outcome, messages, _ = joint.call("setFMUstate", joint.ok("deSerializeFMUstate", make_bytes(good)))
     assert outcome == ERROR and any(fragment in m for m in messages), messages
     # reads still work in the error state: nothing changed
     assert joint.outputs() == before
-    assert json.loads(joint.ok("serializeFMUstate", joint.ok("getFMUstate"))) == kept
+    assert split_state(joint.ok("serializeFMUstate", joint.ok("getFMUstate"))) == kept
+    joint.free()
+
+
+@pytest.mark.parametrize("value", [10**30, 2**40, 2**31])
+def test_an_integer_out_of_range_leaves_no_python_exception_behind(fmus, value):
+    joint = driver(fmus, "FrictionJoint")
+    assert joint.start()[0] == OK
+    vr = joint.variables["friction_model"].valueReference
+    good = joint.ok("serializeFMUstate", joint.ok("getFMUstate"))
+    bad = joint.ok("deSerializeFMUstate", _edited(good, lambda s: s["parameters"].update(friction_model=value)))
+    outcome, messages, _ = joint.call("setFMUstate", bad)
+    assert outcome == ERROR and any(f"friction_model = {value}" in m for m in messages), messages
+    assert joint.ok("getInteger", [vr]) == [3]  # pythonfmu's PyLong_AsLong would have overflowed
+    assert sum(range(3)) == 3  # and no exception is pending in this interpreter
+    joint.ok("setFMUstate", joint.ok("deSerializeFMUstate", good))
+    joint.free()
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (lambda header: header.replace(b"layer state 1 2", b"layer state 1 9"), "header"),
+    (lambda header: header.replace(b"layer state 1 2 ", b"layer state 1 2 nan"), "header"),
+    (lambda header: b"", "do not begin with"),
+    (lambda header: header[:12], "do not begin with"),
+], ids=["unknown state", "time not finite", "no header", "a cut header"])
+def test_a_damaged_layer_header_is_refused_when_deserializing(fmus, edit, fragment):
+    joint = driver(fmus, "FrictionJoint")
+    assert joint.start()[0] == OK
+    header, state = split_state(joint.ok("serializeFMUstate", joint.ok("getFMUstate")))
+    outcome, messages, _ = joint.call("deSerializeFMUstate", edit(header) + json.dumps(state).encode())
+    assert outcome == ERROR and any(fragment in m for m in messages), messages
     joint.free()
 
 

@@ -256,10 +256,10 @@ def layer_with(fmu, target, runtime):
 # -- the FMU archive -----------------------------------------------------------------------------
 def test_layer_compiles_without_warnings(tmp_path):
     library = native_layer.compile_layer(tmp_path / "layer.so")
-    command = ["gcc", "-fsyntax-only", "-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Werror",
-               str(native_layer.LAYER_SOURCE)]
-    result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode == 0 and result.stderr == "", result.stderr
+    for source in [native_layer.LAYER_SOURCE, *native_layer.LAYER_PARTS]:
+        command = ["gcc", "-fsyntax-only", "-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Werror", str(source)]
+        result = subprocess.run(command, capture_output=True, text=True)
+        assert result.returncode == 0 and result.stderr == "", result.stderr
     assert library.stat().st_size > 0
 
 
@@ -509,9 +509,9 @@ def test_error_state_refuses_changes_until_reset(probe):
         assert status_of(fmu.doStep, 0.0, 0.1) == ERROR
         assert status_of(fmu.setReal, [PROBE_VR["u"]], [2.0]) == ERROR
         assert status_of(fmu.enterInitializationMode) == ERROR
-        refusals = [text for status, _, text in messages_of("error_state") if "refused" in text]
+        refusals = [text for status, _, text in messages_of("error_state") if "not allowed in state Error" in text]
         assert len(refusals) == 3
-        assert "fmi2DoStep refused: this instance is in the error state" in refusals[0]
+        assert "fmi2DoStep is not allowed in state Error" in refusals[0]
         assert "gain must be >= 0" in refusals[0] and "fmi2Reset" in refusals[0]
         assert status_of(fmu.getReal, [PROBE_VR["x"]]) == OK  # values stay readable (debugging)
         assert status_of(fmu.terminate) == OK
@@ -564,7 +564,10 @@ def test_discard_and_warning_are_not_raised(probe):
         assert (WARNING, "logStatusWarning", "probe is being careful") in messages_of("soft")
         fmu.setReal([PROBE_VR["action"]], [3.0])
         assert status_of(fmu.doStep, 0.1, 0.1) == DISCARD
-        assert status_of(fmu.doStep, 0.1, 0.05) == DISCARD  # Discard does not lock the instance
+        assert status_of(fmu.getReal, [PROBE_VR["x"]]) == OK  # readable in the state StepFailed
+        # FMI 2.0: after Discard the host reads, terminates, resets or restores a saved state
+        assert status_of(fmu.doStep, 0.1, 0.05) == ERROR
+        assert any("fmi2DoStep is not allowed in state StepFailed" in text for *_, text in messages_of("soft"))
     finally:
         fmu.freeInstance()
 

@@ -1,0 +1,278 @@
+/*
+ * A plain C FMI 2.0 host that runs a script of FMI calls, for the call-order,
+ * resource-location and state tests and for the fuzz (tests/fmi_fuzz.py).
+ *
+ * It links no Python. Commands come one per line on stdin; every command
+ * prints one result line on stdout, after the log lines of the call:
+ *
+ *     load ID DIR               dlopen DIR/binaries/linux64/ID.so      -> "load ok" or exit 2
+ *     new NAME GUID LOCATION    fmi2Instantiate (LOCATION taken as is) -> "new ok" / "new null"
+ *     free                      fmi2FreeInstance                        -> "free ok"
+ *     setup START STOP          fmi2SetupExperiment (STOP "-": none)
+ *     enter | exit | terminate | reset
+ *     step T H                  fmi2DoStep(T, H)
+ *     setr VR X | getr VR | seti VR N | geti VR
+ *     get SLOT                  fmi2GetFMUstate into state slot SLOT (0-7)
+ *     set SLOT | release SLOT   fmi2SetFMUstate / fmi2FreeFMUstate
+ *     save SLOT                 fmi2SerializedFMUstateSize + fmi2SerializeFMUstate -> "... HEX"
+ *     restore SLOT HEX          fmi2DeSerializeFMUstate of the bytes HEX into SLOT
+ *     cycles N NAME GUID LOCATION   N x (fmi2Instantiate, fmi2FreeInstance) -> "cycles ok RSS0 RSS1" (kB)
+ *     rss                       -> "rss KB"
+ *
+ * A call's result line is "<command> <status> messages=<n>", n counting the
+ * Error and Fatal messages logged during the call; get calls append the value.
+ * Log lines are "log <status> <message>". Real values are parsed by strtod
+ * (nan, inf and -inf included).
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <limits.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef void *Component;
+typedef int Status; /* 0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal, 5 Pending */
+typedef void (*Logger)(void *env, const char *instance, Status status, const char *category,
+                       const char *message, ...);
+typedef struct {
+    Logger logger;
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(void *, Status);
+    void *componentEnvironment;
+} Callbacks;
+
+static struct {
+    Component (*instantiate)(const char *, int, const char *, const char *, const Callbacks *, int, int);
+    void (*free_instance)(Component);
+    Status (*setup)(Component, int, double, double, int, double);
+    Status (*enter)(Component), (*exit)(Component), (*terminate)(Component), (*reset)(Component);
+    Status (*step)(Component, double, double, int);
+    Status (*set_real)(Component, const unsigned *, size_t, const double *);
+    Status (*get_real)(Component, const unsigned *, size_t, double *);
+    Status (*set_integer)(Component, const unsigned *, size_t, const int *);
+    Status (*get_integer)(Component, const unsigned *, size_t, int *);
+    Status (*get_state)(Component, void **), (*set_state)(Component, void *), (*free_state)(Component, void **);
+    Status (*state_size)(Component, void *, size_t *);
+    Status (*serialize)(Component, void *, char *, size_t);
+    Status (*deserialize)(Component, const char *, size_t, void **);
+} fmi;
+
+static const char *STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
+static int failure_messages; /* Error and Fatal messages since the last command */
+
+static const char *status_name(Status s)
+{
+    return s >= 0 && s <= 5 ? STATUS[s] : "?";
+}
+
+static void logger(void *env, const char *instance, Status status, const char *category, const char *message, ...)
+{
+    (void)env, (void)instance, (void)category;
+    char text[8192];
+    va_list args;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message ? message : "", args);
+    va_end(args);
+    for (char *p = text; *p; ++p)
+        if (*p == '\n')
+            *p = ' ';
+    if (status >= 3)
+        ++failure_messages;
+    printf("log %s %s\n", status_name(status), text);
+}
+
+static long rss_kb(void)
+{
+    long pages = 0, resident = 0;
+    FILE *statm = fopen("/proc/self/statm", "r");
+    if (statm) {
+        if (fscanf(statm, "%ld %ld", &pages, &resident) != 2)
+            resident = 0;
+        fclose(statm);
+    }
+    return resident * 4;
+}
+
+static void *need(void *library, const char *name)
+{
+    void *symbol = dlsym(library, name);
+    if (!symbol) {
+        printf("host: the FMU binary has no %s\n", name);
+        exit(2);
+    }
+    return symbol;
+}
+
+static void load(const char *dir, const char *id)
+{
+    char path[PATH_MAX + 64];
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!library) {
+        printf("host: cannot load %s: %s\n", path, dlerror());
+        exit(2);
+    }
+#define NEED(field, name) *(void **)&fmi.field = need(library, name)
+    NEED(instantiate, "fmi2Instantiate"); NEED(free_instance, "fmi2FreeInstance");
+    NEED(setup, "fmi2SetupExperiment"); NEED(enter, "fmi2EnterInitializationMode");
+    NEED(exit, "fmi2ExitInitializationMode"); NEED(terminate, "fmi2Terminate"); NEED(reset, "fmi2Reset");
+    NEED(step, "fmi2DoStep"); NEED(set_real, "fmi2SetReal"); NEED(get_real, "fmi2GetReal");
+    NEED(set_integer, "fmi2SetInteger"); NEED(get_integer, "fmi2GetInteger");
+    NEED(get_state, "fmi2GetFMUstate"); NEED(set_state, "fmi2SetFMUstate"); NEED(free_state, "fmi2FreeFMUstate");
+    NEED(state_size, "fmi2SerializedFMUstateSize"); NEED(serialize, "fmi2SerializeFMUstate");
+    NEED(deserialize, "fmi2DeSerializeFMUstate");
+#undef NEED
+}
+
+/* The text after the first n space-separated words of text. */
+static const char *after_words(const char *text, int n)
+{
+    for (int i = 0; i < n; ++i) {
+        text += strspn(text, " ");
+        text += strcspn(text, " ");
+    }
+    return text + strspn(text, " ");
+}
+
+static int slot_of(const char *text)
+{
+    int slot = text ? atoi(text) : 0;
+    return slot >= 0 && slot < 8 ? slot : 0;
+}
+
+int main(void)
+{
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+        printf("host: Python is already in this process; the test needs a host without it\n");
+        return 3;
+    }
+    Callbacks callbacks = {logger, calloc, free, NULL, NULL};
+    Component c = NULL;
+    void *states[8] = {0};
+    static char line[1 << 20], whole[1 << 20];
+    setvbuf(stdout, NULL, _IOLBF, 0);
+    while (fgets(line, sizeof line, stdin)) {
+        line[strcspn(line, "\n")] = '\0';
+        strcpy(whole, line);
+        char *save = NULL, *command = strtok_r(line, " ", &save);
+        char *a = strtok_r(NULL, " ", &save), *b = strtok_r(NULL, " ", &save), *d = strtok_r(NULL, " ", &save);
+        if (!command)
+            continue;
+        failure_messages = 0;
+        Status s = -1;
+        char extra[64] = "";
+        if (strcmp(command, "load") == 0) { /* the folder is the rest of the line: it may hold spaces */
+            load(after_words(whole, 2), a ? a : "");
+            printf("load ok\n");
+            continue;
+        } else if (strcmp(command, "new") == 0 || strcmp(command, "cycles") == 0) {
+            int cycles = strcmp(command, "cycles") == 0;
+            long n = cycles ? strtol(a, NULL, 10) : 1, before = rss_kb();
+            const char *name = cycles ? b : a, *guid = cycles ? d : b;
+            const char *location = after_words(whole, cycles ? 4 : 3); /* may hold spaces */
+            if (!name || !guid) {
+                printf("%s usage\n", command);
+                continue;
+            }
+            for (long i = 0; i < n; ++i) {
+                if (c)
+                    fmi.free_instance(c);
+                c = fmi.instantiate(name, 1, guid, location, &callbacks, 0, 0);
+                if (cycles && c) {
+                    fmi.free_instance(c);
+                    c = NULL;
+                }
+            }
+            if (cycles)
+                printf("cycles ok %ld %ld messages=%d\n", before, rss_kb(), failure_messages);
+            else
+                printf("new %s messages=%d\n", c ? "ok" : "null", failure_messages);
+            continue;
+        } else if (strcmp(command, "rss") == 0) {
+            printf("rss %ld\n", rss_kb());
+            continue;
+        } else if (!c) {
+            printf("%s noinstance\n", command);
+            continue;
+        } else if (strcmp(command, "free") == 0) {
+            fmi.free_instance(c);
+            c = NULL;
+            memset(states, 0, sizeof states); /* states outlive the instance in the FMU; not reused */
+            printf("free ok\n");
+            continue;
+        } else if (strcmp(command, "setup") == 0) {
+            int stop_defined = b && strcmp(b, "-") != 0;
+            s = fmi.setup(c, 0, 0.0, a ? strtod(a, NULL) : 0.0, stop_defined, stop_defined ? strtod(b, NULL) : 0.0);
+        } else if (strcmp(command, "enter") == 0) {
+            s = fmi.enter(c);
+        } else if (strcmp(command, "exit") == 0) {
+            s = fmi.exit(c);
+        } else if (strcmp(command, "terminate") == 0) {
+            s = fmi.terminate(c);
+        } else if (strcmp(command, "reset") == 0) {
+            s = fmi.reset(c);
+        } else if (strcmp(command, "step") == 0) {
+            s = fmi.step(c, a ? strtod(a, NULL) : 0.0, b ? strtod(b, NULL) : 0.0, 0);
+        } else if (strcmp(command, "setr") == 0 || strcmp(command, "seti") == 0) {
+            unsigned vr = (unsigned)strtoul(a ? a : "0", NULL, 10);
+            if (command[3] == 'r') {
+                double x = b ? strtod(b, NULL) : 0.0;
+                s = fmi.set_real(c, &vr, 1, &x);
+            } else {
+                int x = (int)strtol(b ? b : "0", NULL, 10);
+                s = fmi.set_integer(c, &vr, 1, &x);
+            }
+        } else if (strcmp(command, "getr") == 0) {
+            unsigned vr = (unsigned)strtoul(a ? a : "0", NULL, 10);
+            double x = 0.0;
+            s = fmi.get_real(c, &vr, 1, &x);
+            snprintf(extra, sizeof extra, " %.17g", x);
+        } else if (strcmp(command, "geti") == 0) {
+            unsigned vr = (unsigned)strtoul(a ? a : "0", NULL, 10);
+            int x = 0;
+            s = fmi.get_integer(c, &vr, 1, &x);
+            snprintf(extra, sizeof extra, " %d", x);
+        } else if (strcmp(command, "get") == 0) {
+            s = fmi.get_state(c, &states[slot_of(a)]);
+        } else if (strcmp(command, "set") == 0) {
+            s = fmi.set_state(c, states[slot_of(a)]);
+        } else if (strcmp(command, "release") == 0) {
+            s = fmi.free_state(c, &states[slot_of(a)]);
+        } else if (strcmp(command, "save") == 0) {
+            size_t size = 0;
+            s = fmi.state_size(c, states[slot_of(a)], &size);
+            char *bytes = s <= 1 ? malloc(size ? size : 1) : NULL;
+            if (bytes)
+                s = fmi.serialize(c, states[slot_of(a)], bytes, size);
+            printf("save %s messages=%d ", status_name(s), failure_messages);
+            for (size_t i = 0; bytes && s <= 1 && i < size; ++i)
+                printf("%02x", (unsigned char)bytes[i]);
+            printf("\n");
+            free(bytes);
+            continue;
+        } else if (strcmp(command, "restore") == 0) {
+            size_t n = b ? strlen(b) / 2 : 0;
+            char *bytes = malloc(n ? n : 1);
+            for (size_t i = 0; i < n; ++i) {
+                unsigned byte = 0;
+                sscanf(b + 2 * i, "%2x", &byte);
+                bytes[i] = (char)byte;
+            }
+            int slot = slot_of(a);
+            if (states[slot])
+                fmi.free_state(c, &states[slot]);
+            s = fmi.deserialize(c, bytes, n, &states[slot]);
+            free(bytes);
+        } else {
+            printf("%s unknown\n", command);
+            continue;
+        }
+        printf("%s %s messages=%d%s\n", command, status_name(s), failure_messages, extra);
+    }
+    if (c)
+        fmi.free_instance(c);
+    return 0;
+}
