@@ -7,11 +7,12 @@ Discard and Fatal fail the test at once, and so does a message logged with
 status Warning (fmpy's wrappers swallow a returned fmi2Warning, so a warning
 is seen by its message): the FMUs promise OK or a clean fmi2Error.
 """
+import ctypes
 import itertools
 import math
 
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation, fmi2False
 
 from scenarios import master
 
@@ -45,6 +46,14 @@ class UnexpectedStatus(AssertionError):
     """An FMI call ended in a status other than OK or Error."""
 
 
+class InstantiationFailed(Exception):
+    """fmi2Instantiate returned NULL; ``messages`` holds the (status, text) it logged."""
+
+    def __init__(self, messages):
+        super().__init__(f"fmi2Instantiate returned NULL: {messages}")
+        self.messages = messages
+
+
 class Driver:
     """One instance of an FMU, with named access to its variables.
 
@@ -54,20 +63,35 @@ class Driver:
     unzip_dir : str
         Folder of the extracted FMU.
     instance_name : str
+    resource_location : str, optional
+        Passed to fmi2Instantiate as it is (default: fmpy's URI of the
+        ``resources`` folder); raises :class:`InstantiationFailed` on NULL.
+    guid : str, optional
+        The GUID to instantiate with (default: the model description's).
     """
 
-    def __init__(self, model_description, unzip_dir, instance_name="probe"):
+    def __init__(self, model_description, unzip_dir, instance_name="probe", resource_location=None, guid=None):
         self.md = model_description
         self.variables = {v.name: v for v in model_description.modelVariables}
         self.messages = []  # (status, text) of every message logged so far
         self.instance_name = f"{instance_name}-{next(_serial)}"
         _drivers[self.instance_name] = self
-        self.slave = FMU2Slave(guid=model_description.guid, unzipDirectory=unzip_dir,
+        self.slave = FMU2Slave(guid=guid or model_description.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=model_description.coSimulation.modelIdentifier,
                                instanceName=self.instance_name)
         previous, master._active_master = master._active_master, _ROUTER
         try:
-            self.slave.instantiate(callbacks=master._process_callbacks(), loggingOn=False)
+            if resource_location is None:
+                self.slave.instantiate(callbacks=master._process_callbacks(), loggingOn=False)
+            else:  # fmi2Instantiate as fmpy calls it, with the host's own resource location
+                self.slave.callbacks = master._process_callbacks()
+                self.slave.component = self.slave.fmi2Instantiate(
+                    self.instance_name.encode(), fmi2CoSimulation, self.slave.guid.encode(),
+                    resource_location.encode("utf-8", "surrogateescape"), ctypes.byref(self.slave.callbacks),
+                    fmi2False, fmi2False)
+                if not self.slave.component:
+                    del _drivers[self.instance_name]
+                    raise InstantiationFailed(self.messages)
         finally:
             master._active_master = previous
 

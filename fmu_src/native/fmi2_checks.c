@@ -101,9 +101,10 @@ int resource_folder(const char *location, char *folder, size_t folder_size, char
              "extract the FMU into a folder whose name does not contain it", folder,
              strstr(folder, "%20") ? "%20" : "file://");
     struct stat info;
-    if (stat(folder, &info) != 0 || !S_ISDIR(info.st_mode))
+    int found = stat(folder, &info) == 0;
+    if (!found || !S_ISDIR(info.st_mode))
         FAIL("the resources folder '%s' (resource location '%s') %s; pass the resources folder of the "
-             "extracted FMU", folder, location, errno == ENOENT ? "does not exist" : "is not a folder");
+             "extracted FMU", folder, location, found ? "is not a folder" : "does not exist");
     char file[4200];
     snprintf(file, sizeof file, "%s/slavemodule.txt", folder);
     FILE *stream = fopen(file, "r");

@@ -657,11 +657,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 
     /* the decoded folder, which pythonfmu uses as it is (it only strips "file://" and decodes %20) */
     in->inner = runtime.api.Instantiate(instanceName, fmuType, fmuGUID, folder, &in->to_inner, visible, fmi2True);
+    forget_resources_on_sys_path(folder); /* inserted whether or not the slave then loads */
     if (!in->inner) {
         free_instance(in); /* pythonfmu has logged why */
         return NULL;
     }
-    forget_resources_on_sys_path(folder);
     return in;
 }
 

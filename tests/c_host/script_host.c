@@ -5,7 +5,8 @@
  * It links no Python. Commands come one per line on stdin; every command
  * prints one result line on stdout, after the log lines of the call:
  *
- *     load ID DIR               dlopen DIR/binaries/linux64/ID.so      -> "load ok" or exit 2
+ *     load ID DIR               dlopen DIR/binaries/linux64/ID.so      -> "load K" or exit 2
+ *     use K                     make the K-th loaded FMU (from 0) current; each has its own instance
  *     new NAME GUID LOCATION    fmi2Instantiate (LOCATION taken as is) -> "new ok" / "new null"
  *     free                      fmi2FreeInstance                        -> "free ok"
  *     setup START STOP          fmi2SetupExperiment (STOP "-": none)
@@ -44,7 +45,7 @@ typedef struct {
     void *componentEnvironment;
 } Callbacks;
 
-static struct {
+typedef struct {
     Component (*instantiate)(const char *, int, const char *, const char *, const Callbacks *, int, int);
     void (*free_instance)(Component);
     Status (*setup)(Component, int, double, double, int, double);
@@ -58,7 +59,13 @@ static struct {
     Status (*state_size)(Component, void *, size_t *);
     Status (*serialize)(Component, void *, char *, size_t);
     Status (*deserialize)(Component, const char *, size_t, void **);
-} fmi;
+} Api;
+
+/* Up to four FMUs in one process: `load` adds one and makes it current, `use K` picks one. */
+enum { MAX_FMUS = 4 };
+static Api apis[MAX_FMUS];
+static int n_fmus, current;
+#define fmi apis[current]
 
 static const char *STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
 static int failure_messages; /* Error and Fatal messages since the last command */
@@ -108,6 +115,11 @@ static void *need(void *library, const char *name)
 
 static void load(const char *dir, const char *id)
 {
+    if (n_fmus == MAX_FMUS) {
+        printf("host: at most %d FMUs\n", MAX_FMUS);
+        exit(2);
+    }
+    current = n_fmus++;
     char path[PATH_MAX + 64];
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
     void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
@@ -150,8 +162,10 @@ int main(void)
         return 3;
     }
     Callbacks callbacks = {logger, calloc, free, NULL, NULL};
-    Component c = NULL;
-    void *states[8] = {0};
+    Component instances[MAX_FMUS] = {0};
+    void *all_states[MAX_FMUS][8] = {{0}};
+#define c instances[current]
+#define states all_states[current]
     static char line[1 << 20], whole[1 << 20];
     setvbuf(stdout, NULL, _IOLBF, 0);
     while (fgets(line, sizeof line, stdin)) {
@@ -166,7 +180,12 @@ int main(void)
         char extra[64] = "";
         if (strcmp(command, "load") == 0) { /* the folder is the rest of the line: it may hold spaces */
             load(after_words(whole, 2), a ? a : "");
-            printf("load ok\n");
+            printf("load %d\n", current);
+            continue;
+        } else if (strcmp(command, "use") == 0) {
+            int k = a ? atoi(a) : 0;
+            current = k >= 0 && k < n_fmus ? k : current;
+            printf("use %d\n", current);
             continue;
         } else if (strcmp(command, "new") == 0 || strcmp(command, "cycles") == 0) {
             int cycles = strcmp(command, "cycles") == 0;
@@ -272,7 +291,8 @@ int main(void)
         }
         printf("%s %s messages=%d%s\n", command, status_name(s), failure_messages, extra);
     }
-    if (c)
-        fmi.free_instance(c);
+    for (current = 0; current < n_fmus; ++current)
+        if (c)
+            fmi.free_instance(c);
     return 0;
 }

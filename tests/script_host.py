@@ -1,0 +1,84 @@
+"""Run FMI call scripts through the plain C host ``tests/c_host/script_host.c``.
+
+:func:`compile_host` builds the host with gcc; :func:`run_script` feeds it
+script lines and parses what it prints into one :class:`Call` per command,
+with the messages logged during the call. The host process has no Python in
+it, so the FMU's layer loads libpython itself, as in any C tool.
+"""
+import os
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+SOURCE = Path(__file__).resolve().parent / "c_host" / "script_host.c"
+STATUSES = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+@dataclass
+class Call:
+    """One script command: its name, the status it printed, the messages logged and the rest of its line."""
+
+    command: str
+    status: str
+    messages: list = field(default_factory=list)  # (status, text)
+    rest: str = ""
+
+    @property
+    def texts(self):
+        return [text for _, text in self.messages]
+
+
+@dataclass
+class Run:
+    returncode: int
+    calls: list
+    stdout: str
+
+    def by_command(self, command):
+        return [call for call in self.calls if call.command == command]
+
+
+def compile_host(folder):
+    """Compile the script host into ``folder``; returns its path (warnings fail)."""
+    exe = Path(folder) / "script_host"
+    result = subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"],
+                            capture_output=True, text=True)
+    if result.returncode != 0 or result.stderr:
+        raise RuntimeError(f"the script host does not compile cleanly:\n{result.stderr}")
+    return exe
+
+
+def host_environment():
+    """The environment of a host without Python: no preloads, no Python paths."""
+    return {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+
+
+def parse(stdout):
+    """The calls of a script host's output."""
+    calls, pending = [], []
+    for line in stdout.splitlines():
+        if line.startswith("log "):
+            _, status, *text = line.split(" ", 2)
+            pending.append((status, text[0] if text else ""))
+            continue
+        command, _, rest = line.partition(" ")
+        status, _, rest = rest.partition(" ")
+        calls.append(Call(command, status, pending, rest))
+        pending = []
+    return calls
+
+
+def run_script(host, lines, timeout=600):
+    """Run ``lines`` (str commands) through ``host``; returns a :class:`Run`.
+
+    A negative return code is the signal that ended the host.
+    """
+    result = subprocess.run([str(host)], input="\n".join(lines) + "\n", capture_output=True,
+                            text=True, env=host_environment(), timeout=timeout, errors="replace")
+    return Run(result.returncode, parse(result.stdout), result.stdout)
+
+
+def guid_of(folder):
+    """The GUID in an extracted FMU's modelDescription.xml."""
+    from xml.etree import ElementTree
+    return ElementTree.parse(Path(folder) / "modelDescription.xml").getroot().get("guid")
