@@ -19,6 +19,7 @@
  *     restore SLOT HEX          fmi2DeSerializeFMUstate of the bytes HEX into SLOT
  *     cycles N NAME GUID LOCATION   N x (fmi2Instantiate, fmi2FreeInstance) -> "cycles ok RSS0 RSS1" (kB)
  *     rss                       -> "rss KB"
+ *     case N                    -> "case N" (marks where a fuzz case begins)
  *
  * A call's result line is "<command> <status> messages=<n>", n counting the
  * Error and Fatal messages logged during the call; get calls append the value.
@@ -209,6 +210,9 @@ int main(void)
                 printf("cycles ok %ld %ld messages=%d\n", before, rss_kb(), failure_messages);
             else
                 printf("new %s messages=%d\n", c ? "ok" : "null", failure_messages);
+            continue;
+        } else if (strcmp(command, "case") == 0) {
+            printf("case %s\n", a ? a : "");
             continue;
         } else if (strcmp(command, "rss") == 0) {
             printf("rss %ld\n", rss_kb());

@@ -1,0 +1,102 @@
+"""Resident memory over many fmi2Instantiate / fmi2FreeInstance cycles, in fmpy and in a plain C host.
+
+Usage::
+
+    python benchmarks/instance_memory.py [--cycles 10000] [--warmup 200] [NAME ...]
+
+For each FMU (default all three, from ``dist/``, rebuilt when stale) it
+prints the resident set size (VmRSS) after ``--warmup`` cycles and after
+``--cycles`` more, and the growth per cycle, measured
+
+* in this Python process through fmpy's ``FMU2Slave`` (one object,
+  ``instantiate`` and ``freeInstance`` repeated), and
+* in the C host ``tests/c_host/script_host.c`` (its ``cycles`` command),
+  which has no Python of its own: the FMU's layer loads libpython.
+
+An FMU that kept something per instance (pythonfmu's sys.path entry, a
+namespace or class per instantiation) grows by that much every cycle.
+"""
+import argparse
+import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+
+import build_fmus  # noqa: E402
+from script_host import compile_host, run_script  # noqa: E402
+
+
+def rss_kb():
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def fmpy_cycles(md, folder, warmup, cycles):
+    """(RSS after warmup, RSS after cycles more) in kB, in this process."""
+    from fmpy.fmi2 import FMU2Slave
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="cycle")
+    for _ in range(warmup):
+        slave.instantiate()
+        slave.freeInstance()
+    start = rss_kb()
+    for _ in range(cycles):
+        slave.instantiate()
+        slave.freeInstance()
+    return start, rss_kb()
+
+
+def c_host_cycles(host, md, folder, warmup, cycles):
+    location = Path(folder, "resources").as_uri()
+    run = run_script(host, [f"load {md.coSimulation.modelIdentifier} {folder}",
+                            f"cycles {warmup} w {md.guid} {location}",
+                            f"cycles {cycles} c {md.guid} {location}"], timeout=3600)
+    if run.returncode != 0:
+        raise RuntimeError(f"the C host ended with {run.returncode}:\n{run.stdout[-2000:]}")
+    measured = run.by_command("cycles")[-1]
+    before, after = measured.rest.split()[:2]
+    return int(before), int(after)
+
+
+def cpu_model():
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown CPU"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*", metavar="NAME", help="FMUs (default all)")
+    parser.add_argument("--cycles", type=int, default=10000, help="measured cycles (default 10000)")
+    parser.add_argument("--warmup", type=int, default=200, help="cycles before the first reading (default 200)")
+    args = parser.parse_args(argv)
+    from fmpy import extract, read_model_description
+    names = args.names or list(build_fmus.FMUS)
+    stale = [n for n in names if build_fmus.is_stale(n)]
+    if stale:
+        build_fmus.build(stale)
+    print(f"{cpu_model()}, load average {Path('/proc/loadavg').read_text().split()[0]}; "
+          f"{args.cycles} cycles after {args.warmup}")
+    print(f"{'FMU':<26}{'host':<8}{'RSS start kB':>14}{'RSS end kB':>12}{'growth kB':>11}{'B/cycle':>9}")
+    with tempfile.TemporaryDirectory() as scratch:
+        host = compile_host(scratch)
+        for name in names:
+            path = str(build_fmus.DIST / f"{name}.fmu")
+            md = read_model_description(path)
+            folder = extract(path, str(Path(scratch) / name))
+            for label, measure in (("fmpy", lambda: fmpy_cycles(md, folder, args.warmup, args.cycles)),
+                                   ("C host", lambda: c_host_cycles(host, md, folder, args.warmup, args.cycles))):
+                start, end = measure()
+                print(f"{name:<26}{label:<8}{start:>14}{end:>12}{end - start:>11}"
+                      f"{1024 * (end - start) / args.cycles:>9.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,252 @@
+"""Fuzz the servo-cosim FMUs through a plain C host: random call sequences, locations and states.
+
+Usage::
+
+    python tests/fmi_fuzz.py [--cases 50000] [--seed 1] [--batch 2000]
+
+Every case instantiates one of the three FMUs (from ``dist/``, rebuilt when
+stale) with a resource location and GUID that are mostly right and sometimes
+not, makes up to 20 random FMI calls (set-up, steps at right and wrong
+communication points and step sizes, values of every kind incl. NaN and
+infinity, unknown value references, terminate, reset, FMU states: taken,
+restored, freed, serialized, and deserialized from bytes damaged in many
+ways), then frees the instance. Cases run in batches through
+``tests/c_host/script_host.c``, one process per batch. The FMUs pass when
+
+* no host process ends by a signal,
+* no call returns fmi2Fatal and nothing is logged with status Fatal,
+* every fmi2Error (and every NULL from fmi2Instantiate) comes with a message.
+
+It prints the counts and exits 1 on any violation. The test suite runs a
+few hundred cases (``tests/test_fmi_fuzz.py``).
+"""
+import argparse
+import json
+import math
+import random
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import quote
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[:0] = [str(ROOT), str(Path(__file__).resolve().parent)]
+
+from script_host import compile_host, run_script  # noqa: E402
+
+H = 1e-3
+REALS = [0.0, 0.01, -0.01, 1.0, 1e308, -1e308, 5e-324, math.nan, math.inf, -math.inf]
+INTEGERS = [0, 1, 2, 3, 5, -1, 2**31 - 1, -2**31]
+JSON_VALUES = [10**30, 2**40, 2**31, -2**31 - 1, math.nan, math.inf, -1, 0, 1.5, "x", None, [], {}, True, False,
+               [1.0] * 3, "NaN"]
+
+
+@dataclass
+class Target:
+    """One FMU of the fuzz: its index in the host, folder, GUID, variable counts and sample states."""
+
+    index: int
+    name: str
+    folder: Path
+    guid: str
+    n_variables: int
+    states: list = field(default_factory=list)  # serialized states (bytes) taken from real runs
+
+
+def locations(folder, rng):
+    """A resource location: mostly a good form, sometimes a bad one."""
+    path = str(Path(folder, "resources"))
+    good = [Path(path).as_uri(), "file:" + quote(path), "file://localhost" + quote(path), Path(path).as_uri() + "/"]
+    bad = ["", path, "http://x/y", "file://host" + quote(path), "file:///nowhere/resources", "file:" + path + "%",
+           "file:" + quote(path) + "%zz", "file:" + quote(path) + "%00", "file:///tmp/%ff", "file:" + quote(path) + "?a",
+           Path(path, "slavemodule.txt").as_uri(), "file:" + quote(path) + "/..%2F..%2F", "file:relative",
+           "file://" + "%41" * 3000]
+    return rng.choice(good) if rng.random() < 0.9 else rng.choice(bad)
+
+
+def damaged(data, rng, others):
+    """Serialized state bytes with one random kind of damage."""
+    header, _, body = data.partition(b"\n")
+    kind = rng.randrange(9)
+    if kind == 0:  # a JSON value replaced, at the top or one level down
+        state = json.loads(body)
+        key = rng.choice(sorted(state))
+        if isinstance(state[key], dict) and state[key] and rng.random() < 0.7:
+            state[key][rng.choice(sorted(state[key]))] = rng.choice(JSON_VALUES)
+        elif isinstance(state[key], list) and state[key] and rng.random() < 0.7:
+            state[key][rng.randrange(len(state[key]))] = rng.choice(JSON_VALUES)
+        else:
+            state[key] = rng.choice(JSON_VALUES)
+        return header + b"\n" + json.dumps(state).encode()
+    if kind == 1:  # inconsistent flags
+        state = json.loads(body)
+        state.update(initialized=rng.random() < 0.5, terminated=rng.random() < 0.5)
+        return header + b"\n" + json.dumps(state).encode()
+    if kind == 2:  # cut
+        return data[:rng.randrange(len(data))]
+    if kind == 3:  # bytes flipped
+        array = bytearray(data)
+        for _ in range(rng.randint(1, 8)):
+            array[rng.randrange(len(array))] = rng.randrange(256)
+        return bytes(array)
+    if kind == 4:  # another header
+        return rng.choice([b"servo-cosim layer state 1 7 0x0p+0", b"servo-cosim layer state 1 2 nan",
+                           b"servo-cosim layer state 1 2 inf", b"servo-cosim layer state 1 0 0x1p+0 x",
+                           b"servo-cosim layer state 2 2 0x0p+0", b""]) + b"\n" + body
+    if kind == 5:  # a state of another FMU
+        return rng.choice(others) if others else data
+    if kind == 6:  # deep nesting or garbage
+        return header + b"\n" + rng.choice([b"[" * 50000, b"\xff\xfe", b"{}", b"null", b"1e999"])
+    if kind == 7:  # a core state of the wrong length
+        state = json.loads(body)
+        if isinstance(state.get("core"), list):
+            state["core"] = state["core"][:rng.randrange(len(state["core"]) + 1)] + [0.0] * rng.randrange(3)
+        return header + b"\n" + json.dumps(state).encode()
+    return data  # intact
+
+
+def case_lines(target, rng, all_states):
+    """The script of one case (after its "use" line)."""
+    guid = target.guid if rng.random() < 0.95 else rng.choice(["wrong", "", target.guid.upper(), target.guid[:-1]])
+    lines = [f"new f{target.index} {guid} {locations(target.folder, rng)}"]
+    time = 0.0
+    if rng.random() < 0.6:  # most cases start as a host would, so the calls after reach deeper states
+        lines += ["setup 0.0 -", "enter", "exit"]
+    for _ in range(rng.randint(1, 20)):
+        kind = rng.random()
+        if kind < 0.10:
+            start = rng.choice([0.0, 0.0, 0.5, -1.0, math.nan, math.inf, 1e300])
+            stop = rng.choice(["-", "-", repr(start + 1.0), "nan", repr(start - 1.0), "inf"])
+            lines.append(f"setup {start!r} {stop}")
+            time = start if math.isfinite(start) else time
+        elif kind < 0.20:
+            lines.append(rng.choice(["enter", "exit", "enter", "exit", "terminate", "reset"]))
+            time = 0.0 if lines[-1] == "reset" else time
+        elif kind < 0.45:
+            t = time if rng.random() < 0.75 else rng.choice([math.nan, math.inf, -math.inf, -H, time + 123.0,
+                                                               time - H, 0.0, time + 1e-12])
+            h = H if rng.random() < 0.8 else rng.choice([0.0, -H, math.nan, math.inf, 5.0, 1e-9, 1e300])
+            lines.append(f"step {t!r} {h!r}")
+            time = t + h
+        elif kind < 0.60:
+            vr = rng.randrange(target.n_variables) if rng.random() < 0.9 else rng.choice([target.n_variables, 10**6])
+            lines.append(f"setr {vr} {rng.choice(REALS)!r}" if rng.random() < 0.7 else f"seti {vr} {rng.choice(INTEGERS)}")
+        elif kind < 0.72:
+            vr = rng.randrange(target.n_variables + 2)
+            lines.append(f"getr {vr}" if rng.random() < 0.6 else f"geti {vr}")
+        else:
+            slot = rng.randrange(3)
+            action = rng.choice(["get", "set", "release", "save", "restore", "restore"])
+            if action == "restore":
+                source = rng.choice(target.states)
+                data = damaged(source, rng, [s for s in all_states if s not in target.states])
+                lines.append(f"restore {slot} {data.hex()}")
+            else:
+                lines.append(f"{action} {slot}")
+    lines.append("free")
+    return lines
+
+
+def sample_states(host, targets):
+    """Serialized states of real runs: before and after initialization, after steps, terminated."""
+    for target in targets:
+        location = Path(target.folder, "resources").as_uri()
+        run = run_script(host, [f"load {target.name} {target.folder}", f"new a {target.guid} {location}",
+                                "get 0", "save 0", "setup 0 -", "enter", "exit", f"step 0 {H}", f"step {H} {H}",
+                                "get 0", "save 0", "terminate", "get 0", "save 0"])
+        saves = [call for call in run.by_command("save") if call.status == "OK"]
+        target.states = [bytes.fromhex(call.rest.split(" ", 1)[1]) for call in saves]
+        if len(target.states) != 3:
+            raise RuntimeError(f"{target.name}: could not take sample states:\n{run.stdout[-2000:]}")
+
+
+@dataclass
+class Tally:
+    cases: int = 0
+    calls: int = 0
+    statuses: dict = field(default_factory=dict)
+    signals: list = field(default_factory=list)  # (batch, last case, signal)
+    fatal: list = field(default_factory=list)
+    silent_errors: list = field(default_factory=list)
+
+    def ok(self):
+        return not (self.signals or self.fatal or self.silent_errors)
+
+
+def fuzz(cases, seed=1, batch=2000, dist=None, report=print):
+    """Run ``cases`` random cases; returns a :class:`Tally`."""
+    import build_fmus
+    from fmpy import extract
+    dist = Path(dist) if dist else build_fmus.DIST
+    if dist == build_fmus.DIST:
+        stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
+        if stale:
+            build_fmus.build(stale)
+    rng = random.Random(seed)
+    tally = Tally()
+    with tempfile.TemporaryDirectory() as scratch:
+        host = compile_host(scratch)
+        targets = []
+        for index, name in enumerate(build_fmus.FMUS):
+            folder = Path(extract(str(dist / f"{name}.fmu"), str(Path(scratch) / name)))
+            from fmpy import read_model_description
+            md = read_model_description(str(folder))
+            targets.append(Target(index, name, folder, md.guid, len(md.modelVariables)))
+        sample_states(host, targets)
+        all_states = [s for t in targets for s in t.states]
+        done = 0
+        while done < cases:
+            size = min(batch, cases - done)
+            lines = [f"load {t.name} {t.folder}" for t in targets]
+            for number in range(done, done + size):
+                target = rng.choice(targets)
+                lines += [f"case {number}", f"use {target.index}", *case_lines(target, rng, all_states)]
+            run = run_script(host, lines, timeout=3600)
+            check(run, tally, done // batch)
+            done += size
+            report(f"{done} cases: {tally.calls} calls, {dict(sorted(tally.statuses.items()))}, "
+                   f"signals {len(tally.signals)}, Fatal {len(tally.fatal)}, Error without message "
+                   f"{len(tally.silent_errors)}")
+    return tally
+
+
+def check(run, tally, batch):
+    case = None
+    for call in run.calls:
+        if call.command == "case":
+            case = call.status
+            tally.cases += 1
+            continue
+        if call.command in ("load", "use"):
+            continue
+        tally.calls += 1
+        tally.statuses[call.status] = tally.statuses.get(call.status, 0) + 1
+        if call.status == "Fatal" or any(status == "Fatal" for status, _ in call.messages):
+            tally.fatal.append((case, call))
+        if call.status in ("Error", "null") and not call.messages:
+            tally.silent_errors.append((case, call))
+        if call.command == "new" and call.status == "null" and len(call.messages) != 1:
+            tally.silent_errors.append((case, call))
+    if run.returncode != 0:
+        tally.signals.append((batch, case, run.returncode))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", type=int, default=50000, help="number of cases (default 50000)")
+    parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    parser.add_argument("--batch", type=int, default=2000, help="cases per host process (default 2000)")
+    parser.add_argument("--dist", help="folder of the FMUs (default dist/, rebuilt when stale)")
+    args = parser.parse_args(argv)
+    tally = fuzz(args.cases, args.seed, args.batch, args.dist)
+    print(f"cases {tally.cases}, calls {tally.calls}, signals {len(tally.signals)}, Fatal {len(tally.fatal)}, "
+          f"Error without a message {len(tally.silent_errors)}")
+    for label, found in (("signal", tally.signals), ("Fatal", tally.fatal), ("silent", tally.silent_errors)):
+        for item in found[:5]:
+            print(f"  {label}: {item}")
+    return 0 if tally.ok() else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
