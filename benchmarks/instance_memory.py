@@ -13,10 +13,12 @@ prints the resident set size (VmRSS) after ``--warmup`` cycles and after
 * in the C host ``tests/c_host/script_host.c`` (its ``cycles`` command),
   which has no Python of its own: the FMU's layer loads libpython.
 
-An FMU that kept something per instance (pythonfmu's sys.path entry, a
+The figures go to ``benchmarks/results/instance_memory.json`` too. An
+FMU that kept something per instance (pythonfmu's sys.path entry, a
 namespace or class per instantiation) grows by that much every cycle.
 """
 import argparse
+import json
 import platform
 import subprocess
 import sys
@@ -85,6 +87,7 @@ def main(argv=None):
     print(f"{cpu_model()}, load average {Path('/proc/loadavg').read_text().split()[0]}; "
           f"{args.cycles} cycles after {args.warmup}")
     print(f"{'FMU':<26}{'host':<8}{'RSS start kB':>14}{'RSS end kB':>12}{'growth kB':>11}{'B/cycle':>9}")
+    rows = []
     with tempfile.TemporaryDirectory() as scratch:
         host = compile_host(scratch)
         for name in names:
@@ -96,6 +99,12 @@ def main(argv=None):
                 start, end = measure()
                 print(f"{name:<26}{label:<8}{start:>14}{end:>12}{end - start:>11}"
                       f"{1024 * (end - start) / args.cycles:>9.1f}")
+                rows.append({"fmu": name, "host": label, "rss_start_kb": start, "rss_end_kb": end})
+    out = Path(__file__).resolve().parent / "results" / "instance_memory.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps({"cpu": cpu_model(), "load_average_1min": float(Path("/proc/loadavg").read_text().split()[0]),
+                               "cycles": args.cycles, "warmup": args.warmup, "results": rows}, indent=2))
+    print("wrote", out)
 
 
 if __name__ == "__main__":

@@ -56,7 +56,9 @@ def host_environment():
 def parse(stdout):
     """The calls of a script host's output."""
     calls, pending = [], []
-    for line in stdout.splitlines():
+    for line in stdout.split("\n"):  # only \n ends a line: a message may hold \r, \v, \x1c ...
+        if not line:
+            continue
         if line.startswith("log "):
             _, status, *text = line.split(" ", 2)
             pending.append((status, text[0] if text else ""))

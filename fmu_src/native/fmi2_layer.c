@@ -568,6 +568,9 @@ static size_t read_state_header(const fmi2Byte *bytes, size_t size, LayerState *
     }
     memcpy(line, bytes + sizeof STATE_HEADER, length - sizeof STATE_HEADER);
     line[length - sizeof STATE_HEADER] = '\0';
+    for (char *p = line; *p; ++p) /* it may be quoted in a message: no control characters */
+        if ((unsigned char)*p < 0x20 || (unsigned char)*p >= 0x7f)
+            *p = '?';
     char *after;
     long state = strtol(line, &after, 10);
     double time = strtod(after, &after);
