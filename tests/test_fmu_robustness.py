@@ -508,3 +508,24 @@ def test_a_truncated_pythonfmu_binary_is_refused_not_mapped(truncated, host, tmp
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
                             cwd=Path(__file__).parent.parent)
     assert result.returncode == 0 and "is truncated" in result.stdout, (result.stdout, result.stderr)
+
+
+# -- memory per instance --------------------------------------------------------------------------------
+def test_nothing_is_kept_per_instance_in_fmpy_and_the_c_host(fmus, host):
+    """2 000 instantiate/free cycles grow the resident memory by less than 200 kB (100 B per cycle).
+
+    Before, pythonfmu's sys.path entry and the class it found stayed behind: about 6 kB per
+    cycle. benchmarks/instance_memory.py measures 10 000 cycles of every FMU.
+    """
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    try:
+        import instance_memory
+    finally:
+        sys.path.pop(0)
+    md, folder = fmus["FrictionJoint"]
+    path_before = list(sys.path)
+    start, end = instance_memory.fmpy_cycles(md, str(folder), 200, 2000)
+    assert end - start < 200, (start, end)
+    assert sys.path == path_before  # no resources folder left on it
+    start, end = instance_memory.c_host_cycles(host, md, folder, 200, 2000)
+    assert end - start < 200, (start, end)
