@@ -12,7 +12,10 @@ it. The layer
   soname as a fallback on the default library search path) when the host
   process has no Python, so plain C hosts can run the FMU;
 * turns a message a slave logs with status fmi2Error into an fmi2Error return
-  and keeps the instance in the error state until fmi2Reset.
+  and keeps the instance in the error state until fmi2Reset;
+* enforces the FMI 2.0 call sequence (``fmi2_lifecycle.c``), checks the GUID
+  (the build's is compiled in), the resource location and pythonfmu's binary
+  (``fmi2_checks.c``) before anything reaches pythonfmu.
 
 The Python version the FMU needs (``major.minor``) is written to
 ``resources/python_version.txt``.

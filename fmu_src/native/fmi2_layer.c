@@ -20,6 +20,15 @@
  *    pythonfmu its own logger callback, sees that message, returns fmi2Error
  *    for the call and keeps the instance in an error state until fmi2Reset.
  *
+ * 3. Misuse. pythonfmu trusts its caller. The layer checks first: the GUID
+ *    against the build's, the resource location (every file URI form FMI 2.0
+ *    allows, decoded, with resources/, slavemodule.txt and the slave module
+ *    present; fmi2_checks.c), that pythonfmu's binary is complete, the FMI 2.0
+ *    call sequence (one table, fmi2_lifecycle.c), the communication point of
+ *    fmi2DoStep against the instance's time and a finite start time. FMU
+ *    states carry the instance's place in the state machine and its time, in
+ *    a header line of their serialized form.
+ *
  * Everything else is forwarded unchanged, so values are bit-for-bit those of
  * pythonfmu. The FMI requires that one instance is never called from two
  * threads at a time, so the per-instance state needs no lock; the one-time
