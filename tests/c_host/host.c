@@ -27,18 +27,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-/* The few FMI 2.0 types this host needs (the ABI: ints, doubles, pointers). */
-typedef void *Component;
-typedef int Status; /* 0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal, 5 Pending */
-typedef void (*Logger)(void *env, const char *instance, Status status, const char *category,
-                       const char *message, ...);
-typedef struct {
-    Logger logger;
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(void *, Status);
-    void *componentEnvironment;
-} Callbacks;
+#include "fmi2_host.h"
 
 typedef Component (*InstantiateFn)(const char *, int, const char *, const char *, const Callbacks *, int, int);
 typedef Status (*SetupExperimentFn)(Component, int, double, double, int, double);
@@ -48,12 +37,6 @@ typedef Status (*GetRealFn)(Component, const unsigned *, size_t, double *);
 typedef Status (*DoStepFn)(Component, double, double, int);
 typedef void (*FreeInstanceFn)(Component);
 
-static const char *STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
-
-static const char *status_name(Status s)
-{
-    return s >= 0 && s <= 5 ? STATUS[s] : "?";
-}
 
 static void logger(void *env, const char *instance, Status status, const char *category,
                    const char *message, ...)

@@ -34,17 +34,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-typedef void *Component;
-typedef int Status; /* 0 OK, 1 Warning, 2 Discard, 3 Error, 4 Fatal, 5 Pending */
-typedef void (*Logger)(void *env, const char *instance, Status status, const char *category,
-                       const char *message, ...);
-typedef struct {
-    Logger logger;
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(void *, Status);
-    void *componentEnvironment;
-} Callbacks;
+#include "fmi2_host.h"
 
 typedef struct {
     Component (*instantiate)(const char *, int, const char *, const char *, const Callbacks *, int, int);
@@ -68,13 +58,7 @@ static Api apis[MAX_FMUS];
 static int n_fmus, current;
 #define fmi apis[current]
 
-static const char *STATUS[] = {"OK", "Warning", "Discard", "Error", "Fatal", "Pending"};
 static int failure_messages; /* Error and Fatal messages since the last command */
-
-static const char *status_name(Status s)
-{
-    return s >= 0 && s <= 5 ? STATUS[s] : "?";
-}
 
 static void logger(void *env, const char *instance, Status status, const char *category, const char *message, ...)
 {
