@@ -290,9 +290,14 @@ def test_a_damaged_state_is_refused_and_changes_nothing(fmus, damage):
 
 
 @pytest.mark.parametrize("value", [10**30, 2**40, 2**31])
-def test_an_integer_out_of_range_leaves_no_python_exception_behind(fmus, value):
+@pytest.mark.parametrize("initialized", [False, True], ids=["in initialization mode", "initialized"])
+def test_an_integer_out_of_range_leaves_no_python_exception_behind(fmus, value, initialized):
     joint = driver(fmus, "FrictionJoint")
-    assert joint.start()[0] == OK
+    if initialized:  # restoring starts the core, which checks the friction law too
+        assert joint.start()[0] == OK
+    else:  # nothing but the state check stands between the value and fmi2GetInteger
+        joint.ok("setupExperiment", None, 0.0)
+        joint.ok("enterInitializationMode")
     vr = joint.variables["friction_model"].valueReference
     good = joint.ok("serializeFMUstate", joint.ok("getFMUstate"))
     bad = joint.ok("deSerializeFMUstate", _edited(good, lambda s: s["parameters"].update(friction_model=value)))
@@ -300,7 +305,9 @@ def test_an_integer_out_of_range_leaves_no_python_exception_behind(fmus, value):
     assert outcome == ERROR and any(f"friction_model = {value}" in m for m in messages), messages
     assert joint.ok("getInteger", [vr]) == [3]  # pythonfmu's PyLong_AsLong would have overflowed
     assert sum(range(3)) == 3  # and no exception is pending in this interpreter
-    joint.ok("setFMUstate", joint.ok("deSerializeFMUstate", good))
+    joint.ok("setFMUstate", joint.ok("deSerializeFMUstate", good))  # back in the state it was taken in
+    if not initialized:
+        joint.ok("exitInitializationMode")
     joint.free()
 
 

@@ -311,9 +311,10 @@ def test_a_non_finite_start_time_after_initialization_never_leads_to_fatal(fmus,
 # -- deserialized states through the C host (fmpy: tests/test_fmu_lifecycle.py) ---------------------
 def test_a_damaged_state_is_refused_through_the_c_host(fmus, host):
     md, folder = fmus["FrictionJoint"]
+    # a state of initialization mode: restoring it does not start the core, so only the
+    # state check stands between a wrong value and fmi2GetInteger
     start = load_lines("FrictionJoint", folder) + [
-        f"new a {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -", "enter", "exit", f"step 0 {H}",
-        "get 0", "save 0"]
+        f"new a {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -", "enter", "get 0", "save 0"]
     run = run_script(host, start)
     good = bytes.fromhex(run.calls[-1].rest.split(" ", 1)[1])
     header, _, body = good.partition(b"\n")
@@ -328,17 +329,19 @@ def test_a_damaged_state_is_refused_through_the_c_host(fmus, host):
     cases = {
         "10**30": (edited(lambda s: s["parameters"].update(friction_model=10**30)), "friction_model = 10000"),
         "2**40": (edited(lambda s: s["parameters"].update(friction_model=2**40)), "friction_model = 1099511627776"),
-        "NaN core": (edited(lambda s: s["core"].__setitem__(3, math.nan)), "entry 3 = nan"),
-        "both flags": (edited(lambda s: s.update(terminated=True)), "both true"),
+        "NaN core": (edited(lambda s: s.update(initialized=True, core=[2, 3] + [math.nan] * 19)), "entry 2 = nan"),
+        "both flags": (edited(lambda s: s.update(initialized=True, terminated=True)), "both true"),
+        "NaN start time": (edited(lambda s: s.update(start_time=math.nan)), "start_time = nan"),
         "bad header": (b"garbage\n" + body, "do not begin with"),
     }
     lines = start[:-2]
     for data, _ in cases.values():
         lines += [f"restore 1 {data.hex()}", "set 1", f"geti {vr}", "reset", "setup 0 -", "enter", "exit"]
+        lines += ["reset", "setup 0 -", "enter"]  # back where the state was taken
     run = run_script(host, lines)
     assert run.returncode == 0
     calls = run.calls[len(start) - 2:]
-    for (case, (_, fragment)), index in zip(cases.items(), range(0, len(calls), 7)):
+    for (case, (_, fragment)), index in zip(cases.items(), range(0, len(calls), 10)):
         restore, restored, read = calls[index:index + 3]
         failed = restore if restore.status == "Error" else restored
         assert failed.status == "Error" and any(fragment in t for t in failed.texts), (case, restore, restored)
