@@ -395,7 +395,7 @@ def two_builds(tmp_path_factory):
         dest = tmp_path_factory.mktemp(build)
         fmu, = build_fmus.build(["FrictionJoint"], dest=dest)
         folders.append(Path(extract(str(fmu), str(dest / "unzipped"))))
-    parameters, = folders[1].glob("resources/*/plant/parameters.py")
+    parameters, = folders[1].glob("resources/**/plant/parameters.py")
     text = parameters.read_text()
     assert "_J = 0.001\n" in text
     parameters.write_text(text.replace("_J = 0.001\n", "_J = 0.002\n"))
@@ -448,7 +448,7 @@ def broken_plant(fmus, tmp_path):
     """FrictionJoint with a core_slave.py that does not compile."""
     target = tmp_path / "broken"
     shutil.copytree(fmus["FrictionJoint"][1], target)
-    support, = target.glob("resources/*/core_slave.py")
+    support, = target.glob("resources/**/core_slave.py")
     support.write_text("def broken(:\n")
     return target
 
