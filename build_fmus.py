@@ -43,6 +43,7 @@ from fmu_src import documentation
 from fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
                                   add_native_layer, supported_python)
 from controller.parameter_file import load_parameter_file
+from fmu_src.namespace import isolate_python_code
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
 ROOT = Path(__file__).resolve().parent
@@ -105,7 +106,8 @@ def sources_of(name):
     list of pathlib.Path
     """
     script, package = FMUS[name]
-    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__)]
+    files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__),
+             FMU_SRC / "namespace.py"]
     files += sorted((ROOT / package).rglob("*.py"))
     if name in BAKED_FMUS:
         files.append(DEFAULT_PARAMETER_FILE)
@@ -386,6 +388,7 @@ def build(names=None, dest=DIST, params=None):
                 canSerializeFMUstate="true",
             )
             annotate_model_description(Path(fmu), name, baked)
+            isolate_python_code(Path(fmu), name, script, package)  # its own package names (fmu_src/namespace.py)
             # after the annotation, which rewrites the archive (and would drop the
             # binary's file mode): our native layer becomes the linux64 binary
             add_native_layer(Path(fmu), name)

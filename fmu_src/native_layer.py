@@ -13,7 +13,10 @@ it. The layer
   ``fmu_src/native/python_runtime.h``; no path of the build machine is
   compiled in);
 * turns a message a slave logs with status fmi2Error into an fmi2Error return
-  and keeps the instance in the error state until fmi2Reset.
+  and keeps the instance in the error state until fmi2Reset;
+* enforces the FMI 2.0 call sequence (``fmi2_lifecycle.c``), checks the GUID
+  (the build's is compiled in), the resource location and pythonfmu's binary
+  (``fmi2_checks.c``) before anything reaches pythonfmu.
 
 pythonfmu's Windows DLL (``binaries/win64/``) is removed from the FMU: it would
 bypass the layer, and nothing tests it (``DROPPED_PLATFORMS``).
@@ -34,9 +37,12 @@ from xml.etree import ElementTree
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
 LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
 RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host at run time
-C_SOURCES = [LAYER_SOURCE, RUNTIME_SOURCE]
-SOURCES = [*C_SOURCES, NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "python_runtime.h",
-           Path(__file__).resolve()]  # a change makes layered FMUs stale
+# the layer's other C files: the FMI 2.0 state machine, the checks of what reaches pythonfmu, the CPython lookup
+LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c", RUNTIME_SOURCE]
+C_SOURCES = [LAYER_SOURCE, *LAYER_PARTS]
+HEADERS = [NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "fmi2_lifecycle.h", NATIVE_DIR / "fmi2_checks.h",
+           NATIVE_DIR / "python_runtime.h"]
+SOURCES = [*C_SOURCES, *HEADERS, Path(__file__).resolve()]  # a change makes layered FMUs stale
 # The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
 # the FMUs in a C host under each CPython; the native layer refuses older ones).
 MIN_PYTHON = (3, 10)
@@ -78,7 +84,19 @@ def find_compiler(cc=None):
     return path
 
 
-def compile_layer(output, cc=None):
+def _c_string(text):
+    """``text`` as a C string literal (octal escapes for anything but plain printable ASCII)."""
+    out = []
+    for byte in os.fsencode(text):
+        char = chr(byte)
+        if char in '"\\' or not 0x20 <= byte < 0x7F:
+            out.append(f"\\{byte:03o}")
+        else:
+            out.append(char)
+    return '"' + "".join(out) + '"'
+
+
+def compile_layer(output, cc=None, guid=""):
     """Compile the native layer into the shared library ``output``.
 
     Nothing of the build machine goes into the library: the CPython it loads
@@ -91,6 +109,9 @@ def compile_layer(output, cc=None):
         The ``.so`` to write.
     cc : str, optional
         C compiler; default ``$CC`` or ``gcc``.
+    guid : str, optional
+        The GUID of the FMU build; fmi2Instantiate refuses any other
+        (``""``: not checked).
 
     Returns
     -------
@@ -107,10 +128,11 @@ def compile_layer(output, cc=None):
     command = [
         compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-fvisibility=hidden", "-pthread",
         f"-DPYTHON_MIN_MINOR={MIN_PYTHON[1]}",
+        f"-DLAYER_GUID={_c_string(guid)}",
         # no file names or build folders in the library (debug info is not emitted either)
         f"-ffile-prefix-map={NATIVE_DIR}=.",
         # nodelete: the layer's exit handler must stay mapped until exit (see fmi2_layer.c)
-        "-Wl,-z,nodelete", "-o", str(output), *map(str, C_SOURCES), "-ldl",
+        "-Wl,-z,nodelete", "-o", str(output), *map(str, C_SOURCES), "-lm", "-ldl",
     ]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -159,7 +181,8 @@ def add_native_layer(fmu_path, model_identifier, cc=None):
         raise NativeLayerError(f"{fmu_path} has no {binary}: build it with pythonfmu first")
 
     with tempfile.TemporaryDirectory(prefix="native_layer_") as scratch:
-        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", cc).read_bytes()
+        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", cc,
+                              guid=root.get("guid", "")).read_bytes()
 
     by_name = {info.filename: info for info in infos}
     already_layered = inner in members
