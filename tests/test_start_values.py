@@ -67,14 +67,17 @@ def test_an_instance_holds_the_start_values_before_anything_is_set(controller, t
     fmu.instantiate()
     try:
         reals = [v for v in md.modelVariables if v.causality == "parameter" and v.type == "Real"]
-        held = dict(zip((v.name for v in reals), fmu.getReal([v.valueReference for v in reals])))
         fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
+        fmu.enterInitializationMode()  # values can be read from initialization mode on (FMI 2.0 state machine)
+        held = dict(zip((v.name for v in reals), fmu.getReal([v.valueReference for v in reals])))
         sigma0 = next(v.valueReference for v in reals if v.name == "sigma0")
         fmu.setReal([sigma0], [5.0])
         fmu.exitInitializationMode()  # the baked set passes the controller's validate()
         fmu.reset()  # back to the start values, not to the core's defaults
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
         assert fmu.getReal([sigma0]) == [PAPER_SET["sigma0"]]
+        fmu.exitInitializationMode()
         fmu.terminate()
     finally:
         fmu.freeInstance()
