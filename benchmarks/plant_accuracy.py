@@ -1,25 +1,42 @@
-"""Accuracy of the LuGre plant against an independent stiff reference.
+"""Accuracy of the plant, every friction law, against stiff references.
 
-A torque sequence, piecewise constant over 1 ms, is recorded from a PD loop that tracks a
-slow motion profile with pauses (sticking), velocity reversals with and without a
-pause, stick-slip at low speed and sliding at up to 0.5 rad/s. The recording only
-provides a realistic input; the comparison itself is open loop: the same torque
-sequence is replayed into
+Torque histories, each piecewise constant over 1 ms, are replayed open loop into
 
-* the plant (:class:`plant.FrictionJoint`, default LuGre parameters) stepped with
-  communication steps of 0.1, 1 and 10 ms, and
-* a reference: the same ODE written again here with numpy and integrated by
-  scipy's Radau (rtol 1e-11, atol 1e-15 rad / 1e-14 rad/s / 1e-17 rad), restarted on
-  every interval where the input is constant (so the input jumps are exact); an
-  interval where Radau crawls (resting within 1e-17 rad/s of v = 0) is redone with
-  BDF at the same tolerances (see RADAU_EVALUATION_BUDGET).
+* the plant (:class:`plant.FrictionJoint`, each of the five laws with the history's
+  other parameters) stepped with communication steps of 0.1, 1 and 10 ms, and
+* a reference, restarted on every interval where the input is constant (so the input
+  jumps are exact). Bristle laws (Dahl, LuGre, local TS): the same ODE written again
+  here with numpy and integrated by scipy's Radau (rtol 1e-11, atol 1e-15 rad /
+  1e-14 rad/s / 1e-17 rad); an interval where Radau crawls (resting within 1e-17 rad/s
+  of v = 0) is redone with BDF at the same tolerances (see RADAU_EVALUATION_BUDGET).
+  Hybrid laws (static/Karnopp, GMS: mode switches located as events): the plant itself
+  at rel_tol 1e-12 and absolute tolerances 1e-4 times the defaults, stepped once per
+  interval (a convergence reference, not an independent one; it is labelled so).
 
-For the 10 ms step the torque is the recording sampled and held every 10 ms (an input
-the master could really send); the reference replays that same held input.
+Histories (:func:`histories`):
 
-Run ``python benchmarks/plant_accuracy.py`` (add ``--duration 2.5``); it prints max |dq|,
-max |dqd| and the sub-steps per communication step, and writes
-``benchmarks/results/plant_accuracy.json``.
+* ``profile``: a PD loop tracking a slow motion profile with pauses (sticking),
+  velocity reversals with and without a pause, stick-slip at low speed and sliding at
+  up to 0.5 rad/s (:data:`PROFILE`, :func:`record_torque`);
+* ``paper``: the applied torque of the paper's closed loop (scenario ``paper``, run
+  ``fuzzy_observer``, the cores stepped at 1 ms in the scenario's order), its first
+  ``--paper-seconds`` (default 4 s: the start-up from z0, the break-away and the stick
+  event near t = 2.81 s, where the Stribeck curve amplifies local errors about
+  1000-fold within a few ms; ``--paper-seconds 20`` for the whole first 20 s);
+* the other bundled scenarios (``reversal``, ``step``, ``load_disturbance``: tau +
+  tau_load of their principal run) over their reference windows
+  (``scenarios/make_reference.py``).
+
+For the 10 ms step the torque is the history sampled and held every 10 ms (an input the
+master could really send); the reference replays that same held input.
+
+Run ``python benchmarks/plant_accuracy.py`` (``--histories paper``, ``--laws 3``,
+``--quick`` for the profile and the paper history with LuGre only); it prints, per
+history, law and communication step, max |dq| and max |dqd| as fractions of the bars
+(1e-6 rad, 1e-4 rad/s), the accepted and rejected sub-steps per communication step,
+and writes ``benchmarks/results/plant_accuracy.json``. References are cached in
+``benchmarks/results/reference_cache/`` (keyed by the input, the parameters and the
+reference's settings), so a second run costs the plant replays only.
 """
 import argparse
 import json
@@ -35,7 +52,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from plant import FrictionJoint, JointParameters  # noqa: E402
+import copy  # noqa: E402
+import hashlib  # noqa: E402
+
+from plant import DAHL, FRICTION_MODEL_NAMES, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters  # noqa: E402
 
 RECORD_STEP = 1e-3  # hold time of the recorded torque [s]
 
@@ -54,6 +74,7 @@ class LuGreReference:
     """
 
     def __init__(self, p):
+        self.p = p
         self.J = p.J
         self.s0, self.s1, self.s2 = p.sigma0, p.sigma1, p.sigma2
         self.pos = (p.Fc_pos, p.Fs_pos)
@@ -90,6 +111,56 @@ class LuGreReference:
         ])
 
 
+class DahlReference(LuGreReference):
+    """z' = v - sigma0 |v| z / Fc (Fc of the sign of v), F = sigma0 z + sigma2 v."""
+
+    def fc(self, v):
+        return self.pos[0] if v >= 0.0 else self.neg[0]
+
+    def rhs(self, t, y, tau):
+        _, v, z = y
+        zd = v - self.s0 * abs(v) * z / self.fc(v)
+        return np.array([v, (tau - self.s0 * z - self.s2 * v) / self.J, zd])
+
+    def jac(self, t, y, tau):
+        _, v, z = y
+        k = self.s0 / self.fc(v)
+        sgn = 1.0 if v >= 0.0 else -1.0
+        return np.array([[0.0, 1.0, 0.0], [0.0, -self.s2 / self.J, -self.s0 / self.J],
+                         [0.0, 1.0 - sgn * k * z, -k * abs(v)]])
+
+
+class LocalTSReference(LuGreReference):
+    """z' = alpha(v) z + v, F = sigma0 z + d0 v: alpha interpolated linearly between the rules."""
+
+    def __init__(self, p):
+        super().__init__(p)
+        self.vi = np.array(p.ts_rule_velocity[:p.ts_n_rules], dtype=float)
+        self.ai = np.array(p.ts_rule_alpha[:p.ts_n_rules], dtype=float)
+
+    def alpha(self, v):
+        return float(np.interp(v, self.vi, self.ai))  # constant beyond the outer rules
+
+    def slope(self, v):
+        if v <= self.vi[0] or v >= self.vi[-1]:
+            return 0.0
+        i = int(np.searchsorted(self.vi, v, side="right"))
+        return (self.ai[i] - self.ai[i - 1]) / (self.vi[i] - self.vi[i - 1])
+
+    def rhs(self, t, y, tau):
+        _, v, z = y
+        return np.array([v, (tau - self.s0 * z - self.s2 * v) / self.J, self.alpha(v) * z + v])
+
+    def jac(self, t, y, tau):
+        _, v, z = y
+        return np.array([[0.0, 1.0, 0.0], [0.0, -self.s2 / self.J, -self.s0 / self.J],
+                         [0.0, 1.0 + self.slope(v) * z, self.alpha(v)]])
+
+
+REFERENCE_MODELS = {DAHL: DahlReference, LUGRE: LuGreReference, LOCAL_TS: LocalTSReference}
+# Hybrid laws: the plant itself at these tolerances (a convergence reference).
+HYBRID_REFERENCE_TOLERANCES = {"rel_tol": 1e-12, "abs_tol_q": 1e-15, "abs_tol_qd": 1e-13}
+
 REFERENCE_RTOL = 1e-11
 REFERENCE_ATOL = (1e-15, 1e-14, 1e-17)  # q [rad], v [rad/s], z [rad]
 # Radau, at these tolerances, can crawl when the joint rests within ~1e-17 rad/s of the
@@ -117,17 +188,51 @@ def reference_interval(model, y0, tau, duration, method="Radau"):
 def reference_replay(p, torques, hold, info=None):
     """Reference states [q, v, z] at the end of each hold interval of a piecewise-constant torque.
 
-    ``info``, a dict, receives the number of intervals redone with BDF ("bdf_fallbacks").
+    z is the bristle deflection (GMS: sum F_i / sigma0; static law: 0). ``info``, a dict,
+    receives the number of intervals redone with BDF ("bdf_fallbacks") and the kind of
+    reference ("kind").
     """
-    model = LuGreReference(p)
-    y = np.array([p.q0, p.qd0, p.z0])
     out = np.empty((len(torques), 3))
+    if p.friction_model in (STATIC, GMS):
+        tight = copy.deepcopy(p)
+        for name, value in HYBRID_REFERENCE_TOLERANCES.items():
+            setattr(tight, name, value)
+        out = plant_replay(tight, torques, hold, hold)[0]
+        if info is not None:
+            info["bdf_fallbacks"] = 0
+            info["kind"] = "plant at rel_tol 1e-12 (convergence)"
+        return out
+    model = REFERENCE_MODELS[p.friction_model](p)
+    y = np.array([p.q0, p.qd0, p.z0])
     for k, tau in enumerate(torques):
         y = reference_interval(model, y, float(tau), hold)
         out[k] = y
     if info is not None:
         info["bdf_fallbacks"] = model.fallbacks
+        info["kind"] = f"Radau rtol {REFERENCE_RTOL:g}"
     return out
+
+
+CACHE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "reference_cache")
+
+
+def cached_reference(p, torques, hold):
+    """:func:`reference_replay`, cached on disk by input, parameters and reference settings."""
+    key = hashlib.sha256(repr((sorted(vars(p).items()), np.asarray(torques, dtype=float).tobytes(), hold,
+                               REFERENCE_RTOL, REFERENCE_ATOL, RADAU_EVALUATION_BUDGET,
+                               sorted(HYBRID_REFERENCE_TOLERANCES.items()))).encode()).hexdigest()[:20]
+    path = os.path.join(CACHE, key + ".npz")
+    if os.path.exists(path) and p.friction_model not in (STATIC, GMS):
+        with np.load(path, allow_pickle=False) as data:
+            return data["states"], {"bdf_fallbacks": int(data["fallbacks"]), "kind": str(data["kind"]),
+                                    "cached": True}
+    info = {}
+    states = reference_replay(p, torques, hold, info)
+    if p.friction_model not in (STATIC, GMS):  # the hybrid reference is the plant: never cached
+        os.makedirs(CACHE, exist_ok=True)
+        np.savez(path, states=states, fallbacks=info["bdf_fallbacks"], kind=info["kind"])
+    info["cached"] = False
+    return states, info
 
 
 # ---------------------------------------------------------------------------
@@ -198,13 +303,14 @@ def record_torque(p, duration, kp=3.6, kd=0.12):
 def plant_replay(p, torques, hold, comm_step):
     """Plant states at the end of each hold interval, stepped with ``comm_step``.
 
-    Returns (states [n x 3: q, qd, z], total sub-steps, wall time of the step calls).
+    Returns (states [n x 3: q, qd, bristle_state], accepted sub-steps, wall time of the
+    step calls, rejected sub-steps).
     """
     joint = FrictionJoint(p)
     joint.reset()
     per_hold = int(round(hold / comm_step))
     out = np.empty((len(torques), 3))
-    substeps = 0
+    substeps = rejected = 0
     wall = 0.0
     for k, tau in enumerate(torques):
         joint.tau = float(tau)
@@ -212,9 +318,13 @@ def plant_replay(p, torques, hold, comm_step):
         for _ in range(per_hold):
             joint.step(comm_step)
             substeps += joint.n_substeps
+            rejected += joint.n_rejected
         wall += time.perf_counter() - t0
         out[k] = (joint.q, joint.qd, joint.bristle_state)
-    return out, substeps, wall
+    return out, substeps, wall, rejected
+
+
+BARS = {"max_abs_dq_rad": 1e-6, "max_abs_dqd_rad_s": 1e-4}
 
 
 def compare(p, recorded, comm_step):
@@ -223,55 +333,141 @@ def compare(p, recorded, comm_step):
     stride = int(round(hold / RECORD_STEP))
     torques = recorded[::stride]
     t0 = time.perf_counter()
-    info = {}
-    ref = reference_replay(p, torques, hold, info)
+    ref, info = cached_reference(p, torques, hold)
     t_ref = time.perf_counter() - t0
-    got, substeps, wall = plant_replay(p, torques, hold, comm_step)
+    got, substeps, wall, rejected = plant_replay(p, torques, hold, comm_step)
     d = np.abs(got - ref)
     n_steps = len(torques) * int(round(hold / comm_step))
+    worst = int(np.argmax(d[:, 1]))
     return {
         "comm_step_s": comm_step,
         "n_comm_steps": n_steps,
         "max_abs_dq_rad": float(d[:, 0].max()),
         "max_abs_dqd_rad_s": float(d[:, 1].max()),
         "max_abs_dz_rad": float(d[:, 2].max()),
+        "dq_fraction_of_bar": float(d[:, 0].max()) / BARS["max_abs_dq_rad"],
+        "dqd_fraction_of_bar": float(d[:, 1].max()) / BARS["max_abs_dqd_rad_s"],
+        "time_of_max_dqd_s": (worst + 1) * hold,
         "substeps_per_comm_step": substeps / n_steps,
+        "rejected_per_comm_step": rejected / n_steps,
         "plant_us_per_comm_step": 1e6 * wall / n_steps,
+        "reference": info["kind"],
         "reference_seconds": t_ref,
+        "reference_cached": info["cached"],
         "reference_bdf_fallback_intervals": info["bdf_fallbacks"],
         "max_abs_qd_rad_s": float(np.abs(ref[:, 1]).max()),
     }
 
 
+# ---------------------------------------------------------------------------
+# Torque histories of the bundled scenarios: their cores stepped directly.
+# ---------------------------------------------------------------------------
+
+#: Scenario -> seconds replayed (the paper's default; the others: their reference windows).
+SCENARIO_SECONDS = {"paper": 4.0, "reversal": 2.6, "step": 1.0, "load_disturbance": 2.5}
+
+
+def scenario_torque(name, seconds):
+    """Applied torque tau + tau_load of a bundled scenario's principal run, every 1 ms.
+
+    The scenario's cores (plant, controller, trajectories; the parameters its FMU
+    settings give) are stepped directly at the scenario's 1 ms step, each after its
+    inputs are read from the current outputs of their sources in the scenario's
+    component order (Gauss-Seidel, as the scenarios run). Returns the torques and the
+    plant's parameters.
+    """
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import speed  # the benchmark that maps scenario settings to the cores
+    from scenarios.fmus import load_system
+    from scenarios.scenario import load
+
+    scenario = load(name, stop=seconds)
+    if scenario.experiment.step != RECORD_STEP or any(c.delay for c in scenario.connections):
+        raise SystemExit(f"{name}: this benchmark replays 1 ms histories without delays")
+    system = load_system(scenario)
+    cores = speed.make_cores(system, scenario.principal_run)
+    inputs = {}
+    for connection in scenario.connections:
+        source, target = str(connection.source).split("."), str(connection.target).split(".")
+        inputs.setdefault(target[0], []).append((target[1], cores[source[0]], source[1]))
+    plant_name = next(n for n, c in cores.items() if isinstance(c, FrictionJoint))
+    joint = cores[plant_name]
+    n = system.experiment.n_steps
+    torques = np.empty(n)
+    for k in range(n):
+        for name_, core in cores.items():
+            for attribute, source, output in inputs.get(name_, ()):
+                setattr(core, attribute, getattr(source, output))
+            if core is joint:
+                torques[k] = joint.tau + joint.tau_load
+            core.step(RECORD_STEP)
+    p = copy.deepcopy(joint.parameters)
+    return torques, p
+
+
+def histories(names, paper_seconds):
+    """``{name: (torques every 1 ms, plant parameters)}`` for ``profile`` and bundled scenarios."""
+    out = {}
+    for name in names:
+        if name == "profile":
+            p = JointParameters()
+            out[name] = record_torque(p, profile_duration()), p
+        else:
+            seconds = paper_seconds if name == "paper" else SCENARIO_SECONDS[name]
+            out[name] = scenario_torque(name, seconds)
+    return out
+
+
+def with_law(p, law):
+    """A copy of the parameters with another friction law (the other fields kept)."""
+    q = copy.deepcopy(p)
+    q.friction_model = law
+    return q
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=profile_duration(), help="replay length [s]")
+    parser.add_argument("--histories", nargs="*", default=["profile"] + list(SCENARIO_SECONDS),
+                        help="profile and/or bundled scenario names (default: all)")
+    parser.add_argument("--laws", type=int, nargs="*", default=[STATIC, DAHL, LUGRE, LOCAL_TS, GMS],
+                        help="friction laws: 1 static, 2 Dahl, 3 LuGre, 4 local TS, 5 GMS (default: all)")
+    parser.add_argument("--paper-seconds", type=float, default=SCENARIO_SECONDS["paper"],
+                        help="seconds of the paper history (default 4: through the stick event at 2.81 s)")
     parser.add_argument("--steps", type=float, nargs="*", default=[1e-4, 1e-3, 1e-2],
                         help="communication steps [s]")
+    parser.add_argument("--quick", action="store_true", help="profile and paper history, LuGre only")
     args = parser.parse_args(argv)
-    p = JointParameters()
-    recorded = record_torque(p, args.duration)
+    if args.quick:
+        args.histories, args.laws = ["profile", "paper"], [LUGRE]
+    data = histories(args.histories, args.paper_seconds)
     results = []
-    print(f"LuGre plant vs Radau reference (rtol {REFERENCE_RTOL:g}), replay of {args.duration:.2f} s of recorded PD torque")
-    print(f"{'comm step':>10} {'max|dq| rad':>12} {'max|dqd| rad/s':>15} {'max|dz| rad':>12} "
-          f"{'substeps/step':>14} {'us/step':>8}")
-    for h in args.steps:
-        r = compare(p, recorded, h)
-        results.append(r)
-        print(f"{h * 1e3:8.1f}ms {r['max_abs_dq_rad']:12.3e} {r['max_abs_dqd_rad_s']:15.3e} "
-              f"{r['max_abs_dz_rad']:12.3e} {r['substeps_per_comm_step']:14.2f} {r['plant_us_per_comm_step']:8.1f}")
-    bars = {"max_abs_dq_rad": 1e-6, "max_abs_dqd_rad_s": 1e-4}
-    ok = all(r[k] <= v for r in results for k, v in bars.items())
-    print("bars |dq| <= 1e-6 rad, |dqd| <= 1e-4 rad/s:", "met" if ok else "NOT met")
+    print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static, GMS: the plant at "
+          f"rel_tol {HYBRID_REFERENCE_TOLERANCES['rel_tol']:g}), open-loop replays of 1 ms torque histories; "
+          f"errors as fractions of the bars 1e-6 rad, 1e-4 rad/s (load average {os.getloadavg()[0]:.1f})")
+    print(f"{'history':>16} {'law':>9} {'step':>7} {'dq/bar':>8} {'dqd/bar':>8} {'at t [s]':>9} "
+          f"{'substeps':>9} {'rejected':>9} {'us/step':>8}")
+    for name, (torques, p0) in data.items():
+        for law in args.laws:
+            p = with_law(p0, law)
+            for h in args.steps:
+                r = compare(p, torques, h)
+                r.update(history=name, law=FRICTION_MODEL_NAMES[law], seconds=len(torques) * RECORD_STEP)
+                results.append(r)
+                print(f"{name:>16} {r['law']:>9} {h * 1e3:5.1f}ms {r['dq_fraction_of_bar']:8.3f} "
+                      f"{r['dqd_fraction_of_bar']:8.3f} {r['time_of_max_dqd_s']:9.3f} "
+                      f"{r['substeps_per_comm_step']:9.2f} {r['rejected_per_comm_step']:9.3f} "
+                      f"{r['plant_us_per_comm_step']:8.1f}", flush=True)
+    worst = max(max(r["dq_fraction_of_bar"], r["dqd_fraction_of_bar"]) for r in results)
+    print(f"worst fraction of a bar: {worst:.3f}; bars met: {'yes' if worst <= 1.0 else 'NO'}; "
+          f"within half the bars: {'yes' if worst <= 0.5 else 'NO'}")
     out_dir = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, "plant_accuracy.json")
     with open(path, "w") as f:
-        json.dump({"duration_s": args.duration, "bars": bars, "bars_met": ok,
-                   "max_abs_recorded_torque_N_m": float(np.abs(recorded).max()),
+        json.dump({"bars": BARS, "worst_fraction_of_bar": worst, "load_average_1min": os.getloadavg()[0],
                    "results": results}, f, indent=2)
     print("wrote", path)
-    return 0 if ok else 1
+    return 0 if worst <= 1.0 else 1
 
 
 if __name__ == "__main__":

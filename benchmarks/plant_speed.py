@@ -14,13 +14,25 @@ prints microseconds per step (best of the repeats) and sub-steps per step, and w
 ``benchmarks/results/plant_speed.json``. The bar is 30 us per step on average. On a
 shared machine other processes inflate wall-clock figures; the CPU-time figure and the
 load average printed with it tell how much.
+
+Per regime (``--regimes``, on by default): the replay is timed again per call, for
+this plant and for the plant of a git revision (``--baseline``, default the last
+revision with the third-order kernel; loaded from ``git archive`` into a temporary
+package), interleaved call by call so both see the same machine load, and every step
+is put in one regime by its velocity at the start and end of the step: ``reversal``
+(the sign changes), ``sliding`` (|v| >= 0.1 rad/s at both ends), ``presliding``
+(|v| < 1e-3 rad/s at both ends) or ``low velocity`` (the rest). It prints sub-steps
+(accepted + rejected) and us per step of both, and their ratio, per regime and overall.
 """
 import argparse
+import importlib.util
 import json
 import math
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -103,12 +115,113 @@ def run(duration, parameters=None):
             "rms_error": math.sqrt(sq_err / n)}
 
 
+BASELINE = "4cc4798"  # the plant with the third-order (ROS3-type) kernel
+SLIDING = 0.1  # [rad/s]
+PRESLIDING = 1e-3  # [rad/s]
+REGIMES = ("sliding", "low velocity", "presliding", "reversal")
+
+
+def load_plant_revision(revision, folder):
+    """The ``plant`` package of a git revision, imported as ``plant_<revision>``."""
+    archive = subprocess.run(["git", "-C", ROOT, "archive", revision, "plant"], check=True,
+                             capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", folder], input=archive, check=True)
+    name = "plant_" + revision.replace("-", "_").replace("~", "_").replace("^", "_")
+    spec = importlib.util.spec_from_file_location(name, os.path.join(folder, "plant", "__init__.py"),
+                                                  submodule_search_locations=[os.path.join(folder, "plant")])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def regime_of(v0, v1):
+    """Regime of one step from its start and end velocities [rad/s]."""
+    if v0 * v1 < 0.0:
+        return "reversal"
+    if abs(v0) >= SLIDING and abs(v1) >= SLIDING:
+        return "sliding"
+    if abs(v0) < PRESLIDING and abs(v1) < PRESLIDING:
+        return "presliding"
+    return "low velocity"
+
+
+def regimes(duration, law, baseline_module, repeat):
+    """Per-regime sub-steps and us per step of this plant and the baseline's, interleaved.
+
+    The torques are those of the closed-loop paper run with this plant; both plants
+    replay them open loop (the baseline's trajectory differs from this one by its own
+    accuracy only). Each step's time is the best over ``repeat`` replays.
+    """
+    p = JointParameters(friction_model=law)
+    joint = FrictionJoint(p)
+    n = int(round(duration / STEP))
+    refs = [paper_reference(k * STEP) for k in range(n + 1)]
+    torques = []
+    for k in range(n):
+        qd_, vd, ad = refs[k]
+        joint.tau = p.J * ad + K_GAIN * ((vd - joint.qd) + LAMBDA * (qd_ - joint.q))
+        torques.append(joint.tau)
+        joint.step(STEP)
+    plants = {"new": (FrictionJoint, JointParameters)}
+    if baseline_module is not None:
+        plants["baseline"] = (baseline_module.FrictionJoint, baseline_module.JointParameters)
+    best = {key: [math.inf] * n for key in plants}
+    work = {key: [0] * n for key in plants}
+    kind = [None] * n
+    clock = time.perf_counter
+    for _ in range(repeat):
+        joints = {key: cls(params(friction_model=law)) for key, (cls, params) in plants.items()}
+        for k, tau in enumerate(torques):
+            for key, j in joints.items():
+                j.tau = tau
+                v0 = j.qd
+                t0 = clock()
+                j.step(STEP)
+                t1 = clock()
+                if t1 - t0 < best[key][k]:
+                    best[key][k] = t1 - t0
+                work[key][k] = j.n_substeps + j.n_rejected
+                if key == "new":
+                    kind[k] = regime_of(v0, j.qd)
+    out = {}
+    for regime in REGIMES + ("all",):
+        idx = [k for k in range(n) if regime == "all" or kind[k] == regime]
+        row = {"share": len(idx) / n}
+        for key in plants:
+            if idx:
+                row[key + "_us"] = 1e6 * sum(best[key][k] for k in idx) / len(idx)
+                row[key + "_substeps"] = sum(work[key][k] for k in idx) / len(idx)
+        if "baseline" in plants and idx:
+            row["speedup"] = row["baseline_us"] / row["new_us"]
+        out[regime] = row
+    return out
+
+
+def print_regimes(table, has_baseline):
+    head = f"{'regime':>13} {'share':>6} {'substeps':>9} {'us/step':>8}"
+    if has_baseline:
+        head += f" {'baseline substeps':>18} {'baseline us/step':>17} {'speed-up':>9}"
+    print(head)
+    for regime, row in table.items():
+        if "new_us" not in row:
+            continue
+        line = f"{regime:>13} {row['share']:6.1%} {row['new_substeps']:9.2f} {row['new_us']:8.1f}"
+        if has_baseline:
+            line += f" {row['baseline_substeps']:18.2f} {row['baseline_us']:17.1f} {row['speedup']:8.2f}x"
+        print(line)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--durations", type=float, nargs="*", default=[20.0, 100.0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--friction-model", type=int, default=3,
                         help="1 static, 2 Dahl, 3 LuGre (the bar), 4 local TS, 5 GMS")
+    parser.add_argument("--baseline", default=BASELINE,
+                        help=f"git revision whose plant is timed beside this one (default {BASELINE}; '' for none)")
+    parser.add_argument("--regime-seconds", type=float, default=20.0,
+                        help="seconds of the paper run for the per-regime table (0: skip it)")
     args = parser.parse_args(argv)
     params = JointParameters(friction_model=args.friction_model)
     results = []
@@ -130,6 +243,15 @@ def main(argv=None):
               f"(best of {args.repeat}; closed-loop runs {closed_runs}), "
               f"{r['substeps_per_step']:.2f} substeps/step, {r['rejected_per_step']:.3f} rejected/step, "
               f"RMS error {r['rms_tracking_error_rad']:.3e} rad")
+    regime_table = None
+    if args.regime_seconds > 0:
+        with tempfile.TemporaryDirectory() as folder:
+            baseline = load_plant_revision(args.baseline, folder) if args.baseline else None
+            regime_table = regimes(args.regime_seconds, args.friction_model, baseline, args.repeat)
+        print(f"\nper regime, first {args.regime_seconds:g} s, best of {args.repeat} interleaved replays"
+              + (f", baseline = plant of {args.baseline}" if args.baseline else "")
+              + f" (load average {os.getloadavg()[0]:.1f})")
+        print_regimes(regime_table, bool(args.baseline))
     ok = all(min(r["us_per_step_best"], r["replay_wall_us_per_step_best"]) <= 30.0 for r in results)
     print("bar 30 us/step:", "met" if ok else "NOT met",
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: other processes inflate wall time)")
@@ -140,7 +262,7 @@ def main(argv=None):
     with open(path, "w") as f:
         json.dump({"friction_model": args.friction_model, "bar_us_per_step": 30.0, "bar_met": ok, "python": platform.python_version(),
                    "machine": platform.machine(), "load_average_1min": os.getloadavg()[0],
-                   "results": results}, f, indent=2)
+                   "results": results, "baseline": args.baseline, "regimes": regime_table}, f, indent=2)
     print("wrote", path)
     return 0
 

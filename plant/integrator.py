@@ -6,41 +6,55 @@ The joint with a bristle law is the ODE on (v, z), plus the quadrature q' = v::
 
 It is stiff in sliding (the bristle rate |r| = sigma0 |v| / g(v) reaches 1.3e4 1/s at
 0.2 rad/s with the default plant) and lightly damped in presliding (the mode
-sqrt(sigma0 / J) ~ 990 rad/s). Explicit methods would need sub-steps far below 1e-4 s.
+sqrt(sigma0 / J) ~ 990 rad/s, which couples v and z). Explicit methods would need
+sub-steps far below 1e-4 s.
 
-Method: ROS3-type Rosenbrock (linearly implicit Runge-Kutta) of order 3 with an
-embedded order-2 solution, 3 stages, 2 right-hand-side evaluations (stages 2 and 3
-evaluate f at the same point) and one analytic Jacobian per sub-step. Its stability
-function is L-stable (R(inf) = 0), so stiff bristle transients are damped in one
-sub-step whatever h |r|. The coefficients below were derived for this project from the
-order conditions of Hairer & Wanner (Solving ODEs II, section IV.7) with
-gamma = 0.43586652150845899942 (the root of 6 g^3 - 18 g^2 + 9 g - 1 that makes a
-3-stage order-3 method L-stable), alpha_2 = alpha_3 = gamma, gamma_31 = 0,
-gamma_2 = 0.24291996454816804, and an embedded solution with R_hat(inf) = -0.44;
-``tests/test_plant_integrator.py`` checks orders 3 and 2 numerically. They are
-written in the usual "u" form that avoids Jacobian-vector products::
+Method (every law): a 4-stage Rosenbrock (linearly implicit Runge-Kutta) method of
+order 4 with an embedded order-3 solution for the error estimate, 3 right-hand-side
+evaluations (stages 3 and 4 evaluate f at the same point), 4 solves with one matrix
+and one analytic Jacobian per sub-step. Its stability function is L-stable
+(R(inf) = 0, |R(iy)| <= 1), so stiff bristle transients are damped in one sub-step
+whatever h |r|; the embedded solution has R_hat(inf) = -0.55. The coefficients were
+derived for this project from the order conditions of Hairer & Wanner (Solving ODEs
+II, section IV.7, the structure of their ROS4 family): gamma = 0.572816062482135 (the
+root of 24 g^4 - 96 g^3 + 72 g^2 - 16 g + 1 that makes a 4-stage order-4 method
+L-stable), alpha_21 = 2 gamma, alpha_4j = alpha_3j, alpha_32 = 0.134294768368366,
+b_3 = 0 and b_hat_4 = 0 (the embedded solution uses the first three stages); the
+other 12 coefficients then solve the 8 order-4 and 4 order-3 conditions (alpha_31
+comes out of them). ``tests/test_plant_integrator.py`` checks the order conditions,
+the stability function and the convergence orders. They are written in the "u" form
+that avoids Jacobian-vector products::
 
     (I / (h gamma) - Jac) u_i = f(y + sum_j a_ij u_j) + sum_j (c_ij / h) u_j
     y_new = y + sum_i m_i u_i          error estimate = sum_i e_i u_i
 
+The q row (q' = v, linear) needs no solve: its u_i are linear in v and the u_i of v,
+so the kernels add ``h (v + sum_i P_i u_iv)`` to q and estimate its error as
+``h sum_i Q_i u_iv`` with the weights :data:`Q_WEIGHTS` computed once at import.
+
 Step-size control: the error is measured per component against
 ``atol + rtol |y|`` (q: absolute only, its size says nothing about its accuracy),
-the step is accepted when the max-norm is <= 1, and the next sub-step is
-``0.9 err^(-1/3)`` times the current one, clamped to [0.2, 5]. The right-hand side
-has a kink at v = 0 (|v| in the bristle rate, and the asymmetric levels): a sub-step
-that straddles it is only first-order accurate there, and its error estimate is not
-reliable. So a sub-step whose velocity changes sign is retaken, shortened to end just
-past the (linearly estimated) crossing; the next one starts on the new side with that
-side's Jacobian. This costs about one extra sub-step per velocity reversal and cut
-the error of the lightly damped Dahl joint under random torques by three decades.
-The last proposed sub-step is returned and kept by the joint across communication
-steps (it is part of the state), so a new step starts at the right size.
+scaled by :data:`TOLERANCE_SCALE`; the step is accepted when the max-norm is <= 1.
+The next sub-step after an accepted one comes from a PI controller (Gustafsson:
+``0.9 err^(-0.7/4) err_prev^(0.4/4)``, clamped to [0.2, 5], no growth right after
+a rejection); a rejected one is retried at ``0.9 err^(-1/4)`` times its size, at
+least ``FAC_MIN`` times (the shrink floor). The right-hand side has a kink at v = 0
+(|v| in the bristle rate, and the asymmetric levels): a sub-step that straddles it
+is only first-order accurate there, and its error estimate is not reliable. So a
+sub-step whose velocity changes sign is retaken, shortened to end just past the
+(linearly estimated) crossing; the next one starts on the new side with that side's
+Jacobian. This costs about one extra sub-step per velocity reversal. The last
+proposed sub-step is returned and kept by the joint across communication steps (it
+is part of the state), so a new step starts at the right size. The right-hand side
+and Jacobian at a state are evaluated once, however many tries start from it, and
+those at the end state give the outputs (friction torque, acceleration).
 
-The Dahl and local TS laws use :func:`bristle_advance`, the same method with the
-right-hand side from :mod:`plant.friction` (the TS law also has kinks at its rule
-velocities, treated the same way). The hybrid laws (static/Karnopp in
-:func:`static_advance`, GMS in :func:`gms_advance`) use the same tableau on an
-"arrowhead" system in :func:`_hybrid_advance`, with event location for mode switches.
+The LuGre law has the inlined kernel :func:`lugre_advance`; the Dahl and local TS laws
+use :func:`bristle_advance`, the same method and controller with the right-hand side
+from :mod:`plant.friction` (the TS law also has kinks at its rule velocities, treated
+the same way). The hybrid laws (static/Karnopp in :func:`static_advance`, GMS in
+:func:`gms_advance`) use the same tableau on an "arrowhead" system in
+:func:`_hybrid_advance`, with event location for mode switches.
 
 Standard library only: this module runs inside the FMU.
 """
@@ -49,26 +63,70 @@ import math
 from .friction import breakaway_holds, gms_element_rates, gms_slip_margin, static_sliding_rates
 
 # --- Rosenbrock tableau ("u" form) -------------------------------------------------
-GAMMA = 0.43586652150845899942
-# a21 = a31 = 1, a32 = 0: stages 2 and 3 evaluate f at y + u1.
-C21 = -1.0156171083877702092
-C31 = 4.0759956452537699825
-C32 = 9.2076794298330791242
-M1 = 1.0
-M2 = 6.1697947043828245593
-M3 = -0.42772256543218573326
-E1 = -0.44353115631908778802  # m - m_hat
-E2 = 2.5795380605827077450
-E3 = -0.19829452940428156128
+GAMMA = 0.572816062482135
+# a41 = a31, a42 = a32, a43 = 0: stages 3 and 4 evaluate f at y + A31 u1 + A32 u2.
+A21 = 2.0
+A31 = 1.8679365488327886
+A32 = 0.23444658270656443
+C21 = -7.137649921358899
+C31 = 2.5809050609676256
+C32 = 0.6516176221491865
+C41 = -2.1370856359709554
+C42 = -0.3214779765947208
+C43 = -0.694966971387728
+M1 = 2.25556876204963
+M2 = 0.2870682268671992
+M3 = 0.4353162640266005
+M4 = 1.09351700401202
+E1 = 0.2815459077927174  # m - m_hat
+E2 = 0.07277602054584409
+E3 = 0.10821397880420514
+E4 = 1.09351700401202
+
+
+def _q_weights(m):
+    """Weights ``(P_0..P_4)`` with ``sum_i m_i u_iq = h (P_0 v + sum_i P_i u_iv)`` for q' = v.
+
+    The q row of the stage equations reads ``u_iq / (h gamma) - u_iv = v_i + sum_j
+    (c_ij / h) u_jq`` with the stage velocities ``v_1 = v``, ``v_2 = v + a21 u_1v``,
+    ``v_3 = v_4 = v + a31 u_1v + a32 u_2v``: each ``u_iq / h`` is a fixed linear
+    combination of v and the ``u_jv``, found here by running the recursion on unit vectors.
+    """
+    stage_v = ((1.0, 0.0, 0.0, 0.0, 0.0), (1.0, A21, 0.0, 0.0, 0.0),
+               (1.0, A31, A32, 0.0, 0.0), (1.0, A31, A32, 0.0, 0.0))
+    c = ((), (C21,), (C31, C32), (C41, C42, C43))
+    u = []
+    for i in range(4):
+        row = [GAMMA * (stage_v[i][k] + (1.0 if k == i + 1 else 0.0)
+                        + sum(c[i][j] * u[j][k] for j in range(i))) for k in range(5)]
+        u.append(row)
+    return tuple(sum(m[i] * u[i][k] for i in range(4)) for k in range(5))
+
+
+P_WEIGHTS = _q_weights((M1, M2, M3, M4))  # P_0 = 1: a constant v is integrated exactly
+Q_WEIGHTS = _q_weights((E1, E2, E3, E4))  # Q_0 = 0
+# The tableau as one tuple, unpacked once per call into locals by the inlined kernel.
+_TABLEAU = ((GAMMA, A21, A31, A32, C21, C31, C32, C41, C42, C43, M1, M2, M3, M4, E1, E2, E3, E4)
+            + P_WEIGHTS[1:] + Q_WEIGHTS[1:])
+
+# The error is measured against TOLERANCE_SCALE x the parameters' tolerances. The
+# estimate is that of the order-3 solution while the order-4 one is kept, so the kept
+# error is smaller than the estimate; the scale was chosen on the paper's torque
+# history (its stick event near t = 2.81 s amplifies local errors about 1000-fold)
+# to keep every law within half the accuracy bars at 0.1, 1 and 10 ms steps.
+TOLERANCE_SCALE = 0.5
 
 SAFETY = 0.9
-FAC_MIN = 0.2
+FAC_MIN = 0.2  # shrink floor of a rejected sub-step
 FAC_MAX = 5.0
+PI_EXPONENT = 0.7 / 4.0  # PI controller: fac = SAFETY err^-PI_EXPONENT err_prev^PI_MEMORY
+PI_MEMORY = 0.4 / 4.0
+ERR_FLOOR = 1e-4  # errors below this count as this (no infinite growth factors)
 H_MAX = 0.1  # largest sub-step [s]
 # A sub-step whose velocity changes sign is retaken, shortened to end just past the
 # linear estimate of the crossing (KINK_OVERSHOOT of it), unless the crossing is
 # already at its end (theta >= KINK_AIM_LIMIT). The next sub-step then starts on the
-# new side of the kink with the Jacobian of that side: order 3 is kept on both sides
+# new side of the kink with the Jacobian of that side: the order is kept on both sides
 # instead of the order-1 error of a sub-step straddling the kink.
 # The sub-step after the landing one resumes the size of the sub-step that crossed.
 # Landing sub-steps are at least KINK_MIN_STEP; sub-steps below KINK_MIN_RETAKE are not
@@ -105,11 +163,41 @@ def bristle_constants(p):
     -------
     tuple
         ``(1/J, sigma0, sigma1, sigma2, Fc_pos, Fs_pos - Fc_pos, Fc_neg,
-        Fs_neg - Fc_neg, 1/vs, delta, rtol, atol_q, atol_qd, atol_z)``.
+        Fs_neg - Fc_neg, 1/vs, delta, rtol, atol_q, atol_qd, atol_z)``, the tolerances
+        scaled by :data:`TOLERANCE_SCALE`.
     """
+    s = TOLERANCE_SCALE
     return (1.0 / p.J, p.sigma0, p.sigma1, p.sigma2, p.Fc_pos, p.Fs_pos - p.Fc_pos,
             p.Fc_neg, p.Fs_neg - p.Fc_neg, 1.0 / p.vs, p.stribeck_exponent,
-            p.rel_tol, p.abs_tol_q, p.abs_tol_qd, p.abs_tol_q)
+            s * p.rel_tol, s * p.abs_tol_q, s * p.abs_tol_qd, s * p.abs_tol_q)
+
+
+def scaled_tolerances(p):
+    """``(rtol, atol_q, atol_qd, atol_z)`` of the parameters, scaled by :data:`TOLERANCE_SCALE`."""
+    return bristle_constants(p)[10:]
+
+
+def next_step_factor(err, err_prev, rejected_before):
+    """Growth factor of the next sub-step after one accepted with scaled error ``err``.
+
+    PI controller: ``SAFETY err^-PI_EXPONENT err_prev^PI_MEMORY`` in [FAC_MIN, FAC_MAX],
+    at most 1 when the try before this one was rejected. ``err`` and ``err_prev`` are
+    at least :data:`ERR_FLOOR`.
+    """
+    fac = SAFETY * err ** -PI_EXPONENT * err_prev ** PI_MEMORY
+    if fac > FAC_MAX:
+        fac = FAC_MAX
+    elif fac < FAC_MIN:
+        fac = FAC_MIN
+    if rejected_before and fac > 1.0:
+        fac = 1.0
+    return fac
+
+
+def shrink_factor(err):
+    """Factor of the retry after a rejected try with scaled error ``err`` > 1 (>= FAC_MIN)."""
+    fac = SAFETY * err ** -0.25
+    return fac if fac > FAC_MIN else FAC_MIN
 
 
 def lugre_advance(q, v, z, h_sub, h, tau_app, c):
@@ -117,7 +205,7 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
 
     The right-hand side and the analytic Jacobian of :func:`plant.friction.lugre_rates`
     are inlined here because this loop is the plant's cost: a few sub-steps per
-    communication step, each with two right-hand-side evaluations, where Python
+    communication step, each with three right-hand-side evaluations, where Python
     function calls and tuple packing would add a large share of the time.
 
     Parameters
@@ -136,25 +224,23 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
     Returns
     -------
     tuple
-        ``(q, v, z, h_sub, n_accepted, n_rejected)`` at t + h; ``h_sub`` is the next
-        proposed sub-step.
+        ``(q, v, z, h_sub, n_accepted, n_rejected, F, qdd)`` at t + h; ``h_sub`` is the
+        next proposed sub-step, F [N.m] the friction torque and qdd [rad/s2] the
+        acceleration at the end state with the held torque.
     """
     (inv_J, s0, s1, s2, fc_p, dfs_p, fc_n, dfs_n, inv_vs, delta,
      rtol, atol_q, atol_v, atol_z) = c
+    (gamma, a21, a31, a32, c21, c31, c32, c41, c42, c43, m1, m2, m3, m4, e1, e2, e3, e4,
+     p1, p2, p3, p4, q1, q2, q3, q4) = _TABLEAU
+    exp = math.exp
     square = delta == 2.0
     inv_vs2 = inv_vs * inv_vs
     left = h
     n_acc = n_rej = 0
     h_resume = 0.0  # sub-step to resume after landing past a kink
-    while left > 0.0:
-        if h_sub >= left:
-            hs = left
-        elif h_sub > 0.7 * left:
-            # Split what is left in two equal sub-steps rather than leaving a sliver.
-            hs = 0.5 * left
-        else:
-            hs = h_sub
-        # -- stage 1: f and Jacobian at (v, z) --
+    err_prev = 1.0
+    while True:
+        # -- f and Jacobian at (v, z): once per state, reused by every try from it --
         if v >= 0.0:
             fc = fc_p
             dfs = dfs_p
@@ -166,139 +252,131 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             a = -v
             sgn = -1.0
         if square:
-            x2 = a * a * inv_vs2
-            e = dfs * math.exp(-x2)
+            e = dfs * exp(-a * a * inv_vs2)
             dg = -2.0 * e * a * inv_vs2  # dg/d|v|
+        elif a > 0.0:
+            xd = (a * inv_vs) ** delta
+            e = dfs * exp(-xd)
+            dg = -delta * e * xd / a
         else:
-            x = a * inv_vs
-            if x > 0.0:
-                xd = x ** delta
-                e = dfs * math.exp(-xd)
-                dg = -delta * e * xd / a
-            else:
-                e = dfs
-                dg = 0.0
+            e = dfs
+            dg = 0.0
         g = fc + e
         rate = s0 * a / g
-        drate = sgn * s0 * (g - a * dg) / (g * g)
         zd = v - rate * z
         fv = (tau_app - s0 * z - s1 * zd - s2 * v) * inv_J
+        if left <= 0.0:
+            break
+        drate = sgn * s0 * (g - a * dg) / (g * g)
         jzv = 1.0 - drate * z
         jvv = -(s1 * jzv + s2) * inv_J
         jvz = -(s0 - s1 * rate) * inv_J
-        w = 1.0 / (hs * GAMMA)
-        w11 = w - jvv
-        w22 = w + rate
-        # W = [[w11, -jvz], [-jzv, w22]];  W^-1 = [[w22, jvz], [jzv, w11]] / det
-        idet = 1.0 / (w11 * w22 - jvz * jzv)
-        k11 = w22 * idet
-        k12 = jvz * idet
-        k21 = jzv * idet
-        k22 = w11 * idet
-        hw = 1.0 / w  # = h gamma
-        u1v = k11 * fv + k12 * zd
-        u1z = k21 * fv + k22 * zd
-        u1q = (v + u1v) * hw
-        # -- stages 2 and 3: f at (v + u1v, z + u1z) --
-        v2 = v + u1v
-        z2 = z + u1z
-        if v2 >= 0.0:
-            fc = fc_p
-            dfs = dfs_p
-            a = v2
-        else:
-            fc = fc_n
-            dfs = dfs_n
-            a = -v2
-        if square:
-            g = fc + dfs * math.exp(-a * a * inv_vs2)
-        else:
-            g = fc + dfs * math.exp(-(a * inv_vs) ** delta)
-        zd2 = v2 - s0 * a / g * z2
-        fv2 = (tau_app - s0 * z2 - s1 * zd2 - s2 * v2) * inv_J
-        ih = 1.0 / hs
-        cv = C21 * ih
-        rv = fv2 + cv * u1v
-        rz = zd2 + cv * u1z
-        u2v = k11 * rv + k12 * rz
-        u2z = k21 * rv + k22 * rz
-        u2q = (v2 + cv * u1q + u2v) * hw
-        c1 = C31 * ih
-        c2 = C32 * ih
-        rv = fv2 + c1 * u1v + c2 * u2v
-        rz = zd2 + c1 * u1z + c2 * u2z
-        u3v = k11 * rv + k12 * rz
-        u3z = k21 * rv + k22 * rz
-        u3q = (v2 + c1 * u1q + c2 * u2q + u3v) * hw
-        # -- error estimate (max-norm, scaled) --
-        vn = v + M1 * u1v + M2 * u2v + M3 * u3v
-        zn = z + M1 * u1z + M2 * u2z + M3 * u3z
-        ev = E1 * u1v + E2 * u2v + E3 * u3v
-        ez = E1 * u1z + E2 * u2z + E3 * u3z
-        eq = E1 * u1q + E2 * u2q + E3 * u3q
-        err = abs(eq) / atol_q
-        a = abs(ev) / (atol_v + rtol * (abs(v) if abs(v) > abs(vn) else abs(vn)))
-        if a > err:
-            err = a
-        a = abs(ez) / (atol_z + rtol * (abs(z) if abs(z) > abs(zn) else abs(zn)))
-        if a > err:
-            err = a
-        if err <= 1.0 and v * vn < 0.0 and hs > KINK_MIN_RETAKE:
-            theta = v / (v - vn)  # linear estimate of where v = 0 in the sub-step
-            if theta < KINK_AIM_LIMIT:
-                # Crossed the kink at v = 0: retake the sub-step to end just past it,
-                # and resume the current size after it.
-                h_resume = hs
-                h_sub = hs * theta * KINK_OVERSHOOT
-                if h_sub < KINK_MIN_STEP:
-                    h_sub = KINK_MIN_STEP
-                n_rej += 1
-                continue
-        if err <= 1.0:
-            q += M1 * u1q + M2 * u2q + M3 * u3q
-            v = vn
-            z = zn
-            left -= hs
-            n_acc += 1
-            if n_acc > MAX_SUBSTEPS:
-                raise too_many_substeps(h, v)
-            if err < 1e-4:
-                fac = FAC_MAX
+        rejected = False
+        while True:  # tries from (v, z)
+            if h_sub >= left:
+                hs = left
+            elif h_sub > 0.7 * left:
+                # Split what is left in two equal sub-steps rather than leaving a sliver.
+                hs = 0.5 * left
             else:
-                fac = SAFETY * err ** -0.3333333333333333
-                if fac > FAC_MAX:
-                    fac = FAC_MAX
-            hn = hs * fac
-            if hs < h_sub and left <= 0.0 and h_sub > hn:
-                # A sub-step shortened to end on t + h says little about the next size.
-                hn = h_sub
-            if h_resume > hn:
-                hn = h_resume
-            h_resume = 0.0
-            hs = hn
-        else:
+                hs = h_sub
+            w = 1.0 / (hs * gamma)
+            w11 = w - jvv
+            w22 = w + rate
+            # W = [[w11, -jvz], [-jzv, w22]];  W^-1 = [[w22, jvz], [jzv, w11]] / det
+            idet = 1.0 / (w11 * w22 - jvz * jzv)
+            k11 = w22 * idet
+            k12 = jvz * idet
+            k21 = jzv * idet
+            k22 = w11 * idet
+            u1v = k11 * fv + k12 * zd
+            u1z = k21 * fv + k22 * zd
+            # -- stage 2: f at y + a21 u1 --
+            v2 = v + a21 * u1v
+            z2 = z + a21 * u1z
+            if v2 >= 0.0:
+                a = v2
+                g2 = fc_p + dfs_p * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+            else:
+                a = -v2
+                g2 = fc_n + dfs_n * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+            zd2 = v2 - s0 * a / g2 * z2
+            ih = 1.0 / hs
+            rv = (tau_app - s0 * z2 - s1 * zd2 - s2 * v2) * inv_J + c21 * ih * u1v
+            rz = zd2 + c21 * ih * u1z
+            u2v = k11 * rv + k12 * rz
+            u2z = k21 * rv + k22 * rz
+            # -- stages 3 and 4: f at y + a31 u1 + a32 u2 --
+            v3 = v + a31 * u1v + a32 * u2v
+            z3 = z + a31 * u1z + a32 * u2z
+            if v3 >= 0.0:
+                a = v3
+                g3 = fc_p + dfs_p * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+            else:
+                a = -v3
+                g3 = fc_n + dfs_n * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+            zd3 = v3 - s0 * a / g3 * z3
+            fv3 = (tau_app - s0 * z3 - s1 * zd3 - s2 * v3) * inv_J
+            rv = fv3 + (c31 * u1v + c32 * u2v) * ih
+            rz = zd3 + (c31 * u1z + c32 * u2z) * ih
+            u3v = k11 * rv + k12 * rz
+            u3z = k21 * rv + k22 * rz
+            rv = fv3 + (c41 * u1v + c42 * u2v + c43 * u3v) * ih
+            rz = zd3 + (c41 * u1z + c42 * u2z + c43 * u3z) * ih
+            u4v = k11 * rv + k12 * rz
+            u4z = k21 * rv + k22 * rz
+            # -- error estimate (max-norm, scaled) --
+            vn = v + m1 * u1v + m2 * u2v + m3 * u3v + m4 * u4v
+            zn = z + m1 * u1z + m2 * u2z + m3 * u3z + m4 * u4z
+            err = abs(hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v)) / atol_q
+            a = abs(e1 * u1v + e2 * u2v + e3 * u3v + e4 * u4v) / (
+                atol_v + rtol * (abs(v) if abs(v) > abs(vn) else abs(vn)))
+            if a > err:
+                err = a
+            a = abs(e1 * u1z + e2 * u2z + e3 * u3z + e4 * u4z) / (
+                atol_z + rtol * (abs(z) if abs(z) > abs(zn) else abs(zn)))
+            if a > err:
+                err = a
+            if err <= 1.0:
+                if v * vn < 0.0 and hs > KINK_MIN_RETAKE:
+                    theta = v / (v - vn)  # linear estimate of where v = 0 in the sub-step
+                    if theta < KINK_AIM_LIMIT:
+                        # Crossed the kink at v = 0: retake the sub-step to end just past
+                        # it, and resume the current size after it.
+                        h_resume = hs
+                        h_sub = hs * theta * KINK_OVERSHOOT
+                        if h_sub < KINK_MIN_STEP:
+                            h_sub = KINK_MIN_STEP
+                        n_rej += 1
+                        continue
+                break
             if not err < 1e300:  # NaN or inf: shrinking the step would loop for ever
                 raise FloatingPointError(f"LuGre step is not finite at v = {v}, z = {z}, tau = {tau_app}")
             n_rej += 1
-            fac = SAFETY * err ** -0.3333333333333333
-            if fac < FAC_MIN:
-                fac = FAC_MIN
-            hs *= fac
-        h_sub = hs if hs < H_MAX else H_MAX
-        if h_sub < H_MIN:
-            raise FloatingPointError(f"LuGre sub-step fell below {H_MIN} s at v = {v}, z = {z}")
-    return q, v, z, h_sub, n_acc, n_rej
-
-
-def _step_factor(err, accepted):
-    """Sub-step growth factor from the scaled error of the last try."""
-    if accepted:
-        if err < 1e-4:
-            return FAC_MAX
-        fac = SAFETY * err ** -0.3333333333333333
-        return fac if fac < FAC_MAX else FAC_MAX
-    fac = SAFETY * err ** -0.3333333333333333
-    return fac if fac > FAC_MIN else FAC_MIN
+            rejected = True
+            h_sub = hs * shrink_factor(err)
+            if h_sub < H_MIN:
+                raise FloatingPointError(f"LuGre sub-step fell below {H_MIN} s at v = {v}, z = {z}")
+        # -- accepted --
+        q += hs * (v + p1 * u1v + p2 * u2v + p3 * u3v + p4 * u4v)
+        v = vn
+        z = zn
+        left -= hs
+        n_acc += 1
+        if n_acc > MAX_SUBSTEPS:
+            raise too_many_substeps(h, v)
+        if err < ERR_FLOOR:
+            err = ERR_FLOOR
+        hn = hs * next_step_factor(err, err_prev, rejected)
+        err_prev = err
+        if hs < h_sub and left <= 0.0 and h_sub > hn:
+            # A sub-step shortened to end on t + h says little about the next size.
+            hn = h_sub
+        if h_resume > hn:
+            hn = h_resume
+        h_resume = 0.0
+        h_sub = hn if hn < H_MAX else H_MAX
+    return q, v, z, h_sub, n_acc, n_rej, s0 * z + s1 * zd + s2 * v, fv
 
 
 def bristle_advance(q, v, z, h_sub, h, tau_app, rates, p, kinks=(0.0,)):
@@ -321,72 +399,76 @@ def bristle_advance(q, v, z, h_sub, h, tau_app, rates, p, kinks=(0.0,)):
         rule velocities of the local TS law, where alpha(v) bends). A sub-step
         crossing one is retaken to end just past it.
     """
-    rtol, atol_q, atol_v, atol_z = p.rel_tol, p.abs_tol_q, p.abs_tol_qd, p.abs_tol_q
+    rtol, atol_q, atol_v, atol_z = scaled_tolerances(p)
+    _, p1, p2, p3, p4 = P_WEIGHTS
+    _, q1, q2, q3, q4 = Q_WEIGHTS
     left = h
     n_acc = n_rej = 0
     h_resume = 0.0
-    while left > 0.0:
-        hs = left if h_sub >= left else (0.5 * left if h_sub > 0.7 * left else h_sub)
-        fv, fz, jvv, jvz, jzv, jzz, _ = rates(v, z, tau_app, p)
-        w = 1.0 / (hs * GAMMA)
-        # (I / (h gamma) - Jac) u = r, solved in closed form for the 2 x 2 (v, z) block;
-        # the q row (q' = v) then gives u_q = h gamma (r_q + u_v).
-        w11, w12, w21, w22 = w - jvv, -jvz, -jzv, w - jzz
-        idet = 1.0 / (w11 * w22 - w12 * w21)
-        hw = hs * GAMMA
+    err_prev = 1.0
+    while True:
+        fv, fz, jvv, jvz, jzv, jzz, friction = rates(v, z, tau_app, p)  # once per state
+        if left <= 0.0:
+            break
+        rejected = False
+        while True:  # tries from (v, z)
+            hs = left if h_sub >= left else (0.5 * left if h_sub > 0.7 * left else h_sub)
+            w = 1.0 / (hs * GAMMA)
+            # (I / (h gamma) - Jac) u = r, solved in closed form for the 2 x 2 (v, z) block.
+            w11, w12, w21, w22 = w - jvv, -jvz, -jzv, w - jzz
+            idet = 1.0 / (w11 * w22 - w12 * w21)
 
-        def solve(rv, rz, rq):
-            uv = (w22 * rv - w12 * rz) * idet
-            uz = (w11 * rz - w21 * rv) * idet
-            return uv, uz, (rq + uv) * hw
+            def solve(rv, rz):
+                return (w22 * rv - w12 * rz) * idet, (w11 * rz - w21 * rv) * idet
 
-        u1v, u1z, u1q = solve(fv, fz, v)
-        v2, z2 = v + u1v, z + u1z
-        fv2, fz2 = rates(v2, z2, tau_app, p)[:2]
-        ih = 1.0 / hs
-        u2v, u2z, u2q = solve(fv2 + C21 * ih * u1v, fz2 + C21 * ih * u1z, v2 + C21 * ih * u1q)
-        u3v, u3z, u3q = solve(fv2 + (C31 * u1v + C32 * u2v) * ih, fz2 + (C31 * u1z + C32 * u2z) * ih,
-                              v2 + (C31 * u1q + C32 * u2q) * ih)
-        vn = v + M1 * u1v + M2 * u2v + M3 * u3v
-        zn = z + M1 * u1z + M2 * u2z + M3 * u3z
-        err = max(abs(E1 * u1q + E2 * u2q + E3 * u3q) / atol_q,
-                  abs(E1 * u1v + E2 * u2v + E3 * u3v) / (atol_v + rtol * max(abs(v), abs(vn))),
-                  abs(E1 * u1z + E2 * u2z + E3 * u3z) / (atol_z + rtol * max(abs(z), abs(zn))))
-        if not err < 1e300:
-            raise FloatingPointError(f"bristle step is not finite at v = {v}, z = {z}, tau = {tau_app}")
-        accepted = err <= 1.0
-        fac = _step_factor(err, accepted)
-        if accepted and hs > KINK_MIN_RETAKE:
-            theta = 1.0
-            for vk in kinks:
-                if (v - vk) * (vn - vk) < 0.0:
-                    theta = min(theta, (v - vk) / (v - vn))  # linear estimate of the crossing
-            if theta < KINK_AIM_LIMIT:
-                # Crossed a kink of the right-hand side: retake the sub-step to end just
-                # past it, and resume the current size after it.
-                h_resume = hs
-                h_sub = max(hs * theta * KINK_OVERSHOOT, KINK_MIN_STEP)
-                n_rej += 1
-                continue
-        if accepted:
-            q += M1 * u1q + M2 * u2q + M3 * u3q
-            v, z = vn, zn
-            left -= hs
-            n_acc += 1
-            if n_acc > MAX_SUBSTEPS:
-                raise too_many_substeps(h, v)
-            hn = hs * fac
-            if hs < h_sub and left <= 0.0:
-                hn = max(h_sub, hn)  # shortened to end on t + h: keep the proposal
-            hs = max(hn, h_resume)
-            h_resume = 0.0
-        else:
+            ih = 1.0 / hs
+            u1v, u1z = solve(fv, fz)
+            f2v, f2z = rates(v + A21 * u1v, z + A21 * u1z, tau_app, p)[:2]
+            u2v, u2z = solve(f2v + C21 * ih * u1v, f2z + C21 * ih * u1z)
+            f3v, f3z = rates(v + A31 * u1v + A32 * u2v, z + A31 * u1z + A32 * u2z, tau_app, p)[:2]
+            u3v, u3z = solve(f3v + (C31 * u1v + C32 * u2v) * ih, f3z + (C31 * u1z + C32 * u2z) * ih)
+            u4v, u4z = solve(f3v + (C41 * u1v + C42 * u2v + C43 * u3v) * ih,
+                             f3z + (C41 * u1z + C42 * u2z + C43 * u3z) * ih)
+            vn = v + M1 * u1v + M2 * u2v + M3 * u3v + M4 * u4v
+            zn = z + M1 * u1z + M2 * u2z + M3 * u3z + M4 * u4z
+            err = max(abs(hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v)) / atol_q,
+                      abs(E1 * u1v + E2 * u2v + E3 * u3v + E4 * u4v) / (atol_v + rtol * max(abs(v), abs(vn))),
+                      abs(E1 * u1z + E2 * u2z + E3 * u3z + E4 * u4z) / (atol_z + rtol * max(abs(z), abs(zn))))
+            if not err < 1e300:
+                raise FloatingPointError(f"bristle step is not finite at v = {v}, z = {z}, tau = {tau_app}")
+            if err <= 1.0:
+                theta = 1.0
+                if hs > KINK_MIN_RETAKE:
+                    for vk in kinks:
+                        if (v - vk) * (vn - vk) < 0.0:
+                            theta = min(theta, (v - vk) / (v - vn))  # linear estimate of the crossing
+                if theta < KINK_AIM_LIMIT:
+                    # Crossed a kink of the right-hand side: retake the sub-step to end just
+                    # past it, and resume the current size after it.
+                    h_resume = hs
+                    h_sub = max(hs * theta * KINK_OVERSHOOT, KINK_MIN_STEP)
+                    n_rej += 1
+                    continue
+                break
             n_rej += 1
-            hs *= fac
-        h_sub = min(hs, H_MAX)
-        if h_sub < H_MIN:
-            raise FloatingPointError(f"sub-step fell below {H_MIN} s at v = {v}, z = {z}")
-    return q, v, z, h_sub, n_acc, n_rej
+            rejected = True
+            h_sub = hs * shrink_factor(err)
+            if h_sub < H_MIN:
+                raise FloatingPointError(f"sub-step fell below {H_MIN} s at v = {v}, z = {z}")
+        q += hs * (v + p1 * u1v + p2 * u2v + p3 * u3v + p4 * u4v)
+        v, z = vn, zn
+        left -= hs
+        n_acc += 1
+        if n_acc > MAX_SUBSTEPS:
+            raise too_many_substeps(h, v)
+        err = max(err, ERR_FLOOR)
+        hn = hs * next_step_factor(err, err_prev, rejected)
+        err_prev = err
+        if hs < h_sub and left <= 0.0:
+            hn = max(h_sub, hn)  # shortened to end on t + h: keep the proposal
+        h_sub = min(max(hn, h_resume), H_MAX)
+        h_resume = 0.0
+    return q, v, z, h_sub, n_acc, n_rej, friction, fv
 
 
 # ---------------------------------------------------------------------------
@@ -406,7 +488,7 @@ EVENT_MAX_BISECTIONS = 40
 MAX_EVENTS_PER_STEP = 10000  # a guard against Zeno chattering: raise rather than hang
 
 
-def _arrow_ros3(v, xs, q, hs, rhs):
+def _arrow_ros4(v, xs, q, hs, rhs, first=None):
     """One Rosenbrock sub-step of size hs for the arrowhead system.
 
     Parameters
@@ -422,41 +504,41 @@ def _arrow_ros3(v, xs, q, hs, rhs):
     rhs : callable
         ``rhs(v, xs) -> (fv, fx, jvv, jvx, jxv, jxx)``: v', the x_i', dv'/dv, dv'/dx_i,
         dx_i'/dv and dx_i'/dx_i (lists for the x parts).
+    first : tuple, optional
+        ``rhs(v, xs)`` when the caller already has it (a retry from the same state).
 
     Returns
     -------
     tuple
         ``(v_new, xs_new, q_new, err_v, err_x, err_q)`` with the embedded error estimates.
     """
-    fv, fx, jvv, jvx, jxv, jxx = rhs(v, xs)
+    fv, fx, jvv, jvx, jxv, jxx = rhs(v, xs) if first is None else first
     m = len(xs)
     w = 1.0 / (hs * GAMMA)
-    hw = hs * GAMMA
     d = [1.0 / (w - jxx[i]) for i in range(m)]
     schur = w - jvv - sum(jvx[i] * d[i] * jxv[i] for i in range(m))
 
-    def solve(rv, rx, rq):
+    def solve(rv, rx):
         uv = (rv + sum(jvx[i] * d[i] * rx[i] for i in range(m))) / schur
-        ux = [(rx[i] + jxv[i] * uv) * d[i] for i in range(m)]
-        return uv, ux, (rq + uv) * hw
+        return uv, [(rx[i] + jxv[i] * uv) * d[i] for i in range(m)]
 
-    u1v, u1x, u1q = solve(fv, fx, v)
-    v2 = v + u1v
-    x2 = [xs[i] + u1x[i] for i in range(m)]
-    fv2, fx2 = rhs(v2, x2)[:2]
     ih = 1.0 / hs
-    c = C21 * ih
-    u2v, u2x, u2q = solve(fv2 + c * u1v, [fx2[i] + c * u1x[i] for i in range(m)], v2 + c * u1q)
-    c1, c2 = C31 * ih, C32 * ih
-    u3v, u3x, u3q = solve(fv2 + c1 * u1v + c2 * u2v,
-                          [fx2[i] + c1 * u1x[i] + c2 * u2x[i] for i in range(m)],
-                          v2 + c1 * u1q + c2 * u2q)
-    return (v + M1 * u1v + M2 * u2v + M3 * u3v,
-            [xs[i] + M1 * u1x[i] + M2 * u2x[i] + M3 * u3x[i] for i in range(m)],
-            q + M1 * u1q + M2 * u2q + M3 * u3q,
-            E1 * u1v + E2 * u2v + E3 * u3v,
-            [E1 * u1x[i] + E2 * u2x[i] + E3 * u3x[i] for i in range(m)],
-            E1 * u1q + E2 * u2q + E3 * u3q)
+    u1v, u1x = solve(fv, fx)
+    f2v, f2x = rhs(v + A21 * u1v, [xs[i] + A21 * u1x[i] for i in range(m)])[:2]
+    u2v, u2x = solve(f2v + C21 * ih * u1v, [f2x[i] + C21 * ih * u1x[i] for i in range(m)])
+    f3v, f3x = rhs(v + A31 * u1v + A32 * u2v, [xs[i] + A31 * u1x[i] + A32 * u2x[i] for i in range(m)])[:2]
+    u3v, u3x = solve(f3v + (C31 * u1v + C32 * u2v) * ih,
+                     [f3x[i] + (C31 * u1x[i] + C32 * u2x[i]) * ih for i in range(m)])
+    u4v, u4x = solve(f3v + (C41 * u1v + C42 * u2v + C43 * u3v) * ih,
+                     [f3x[i] + (C41 * u1x[i] + C42 * u2x[i] + C43 * u3x[i]) * ih for i in range(m)])
+    _, p1, p2, p3, p4 = P_WEIGHTS
+    _, q1, q2, q3, q4 = Q_WEIGHTS
+    return (v + M1 * u1v + M2 * u2v + M3 * u3v + M4 * u4v,
+            [xs[i] + M1 * u1x[i] + M2 * u2x[i] + M3 * u3x[i] + M4 * u4x[i] for i in range(m)],
+            q + hs * (v + p1 * u1v + p2 * u2v + p3 * u3v + p4 * u4v),
+            E1 * u1v + E2 * u2v + E3 * u3v + E4 * u4v,
+            [E1 * u1x[i] + E2 * u2x[i] + E3 * u3x[i] + E4 * u4x[i] for i in range(m)],
+            hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v))
 
 
 def _hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances):
@@ -469,11 +551,12 @@ def _hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances):
     h_sub, h : float
         Proposed sub-step and the time to cover [s].
     rhs : callable
-        See :func:`_arrow_ros3` (the modes are frozen inside it).
+        See :func:`_arrow_ros4` (the modes are frozen inside it).
     switched : callable
         ``switched(v0, xs0, v1, xs1) -> bool``: does going from the first state to the
         second switch a mode?
     tolerances : (rtol, atol_q, atol_v, atol_x)
+        Already scaled by :data:`TOLERANCE_SCALE`.
 
     Returns
     -------
@@ -484,19 +567,22 @@ def _hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances):
     rtol, atol_q, atol_v, atol_x = tolerances
     covered = 0.0
     n_acc = n_rej = 0
+    err_prev = 1.0
+    rejected = False
+    first = None  # rhs at (v, xs), kept for the retries from the same state
     while h - covered > 0.0:
         left = h - covered
         hs = left if h_sub >= left else (0.5 * left if h_sub > 0.7 * left else h_sub)
-        vn, xn, qn, ev, ex, eq = _arrow_ros3(v, xs, q, hs, rhs)
+        if first is None:
+            first = rhs(v, xs)
+        vn, xn, qn, ev, ex, eq = _arrow_ros4(v, xs, q, hs, rhs, first)
         err = max([abs(eq) / atol_q, abs(ev) / (atol_v + rtol * max(abs(v), abs(vn)))]
                   + [abs(ex[i]) / (atol_x + rtol * max(abs(xs[i]), abs(xn[i]))) for i in range(len(xs))])
         accepted = err <= 1.0 and all(math.isfinite(x) for x in xn) and math.isfinite(vn)
-        if not math.isfinite(err):
-            err = 1e10
-        fac = _step_factor(err, accepted)
         if not accepted:
             n_rej += 1
-            h_sub = min(hs * fac, H_MAX)
+            rejected = True
+            h_sub = min(hs * shrink_factor(err if math.isfinite(err) else 1e10), H_MAX)
             if h_sub < H_MIN:
                 raise FloatingPointError(f"sub-step fell below {H_MIN} s at v = {v}")
             continue
@@ -511,7 +597,7 @@ def _hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances):
                 if hi - lo <= EVENT_TIME_TOL:
                     break
                 mid = 0.5 * (lo + hi)
-                vm, xm, qm = _arrow_ros3(v, xs, q, mid, rhs)[:3]
+                vm, xm, qm = _arrow_ros4(v, xs, q, mid, rhs, first)[:3]
                 if switched(v, xs, vm, xm):
                     hi, v_hi, x_hi, q_hi = mid, vm, xm, qm
                 else:
@@ -519,11 +605,15 @@ def _hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances):
             # The old sub-step size stays a good guess for after the switch.
             return v_hi, x_hi, q_hi, covered + hi, min(max(hs, h_sub), H_MAX), n_acc, n_rej, True
         v, xs, q = vn, xn, qn
+        first = None
         covered += hs
+        err = max(err, ERR_FLOOR)
+        hn = hs * next_step_factor(err, err_prev, rejected)
+        err_prev = err
+        rejected = False
         if hs < h_sub and h - covered <= 0.0:
-            h_sub = min(max(h_sub, hs * fac), H_MAX)
-        else:
-            h_sub = min(hs * fac, H_MAX)
+            hn = max(h_sub, hn)  # shortened to end on t + h: keep the proposal
+        h_sub = min(hn, H_MAX)
     return v, xs, q, h, h_sub, n_acc, n_rej, False
 
 
@@ -555,7 +645,7 @@ def static_advance(q, v, stuck, direction, h_sub, h, tau_app, p):
             return q, 0.0, True, direction, h_sub, 0, 0
         stuck, v = False, 0.0
         direction = 1 if tau_app > 0.0 else -1  # break away toward the applied torque
-    tolerances = (p.rel_tol, p.abs_tol_q, p.abs_tol_qd, 1.0)
+    tolerances = scaled_tolerances(p)[:3] + (1.0,)  # no internal state
     covered = 0.0
     n_acc = n_rej = n_events = 0
     while h - covered > 0.0:
@@ -613,7 +703,8 @@ def gms_advance(q, v, forces, slipping, h_sub, h, tau_app, p):
     n = p.gms_n_elements
     a = p.gms_fraction[:n]
     inv_J, s2 = 1.0 / p.J, p.sigma2
-    tolerances = (p.rel_tol, p.abs_tol_q, p.abs_tol_qd, p.abs_tol_q * p.sigma0)
+    rtol, atol_q, atol_qd, atol_z = scaled_tolerances(p)
+    tolerances = (rtol, atol_q, atol_qd, atol_z * p.sigma0)
     covered = 0.0
     n_acc = n_rej = n_events = 0
     while h - covered > 0.0:

@@ -154,19 +154,8 @@ class FrictionJoint:
         if not -math.inf < tau_app < math.inf:
             raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
         if self._law == LUGRE:
-            q, v, z, h_sub, n_substeps, n_rejected = integrator.lugre_advance(
+            q, v, z, h_sub, n_substeps, n_rejected, F, qdd = integrator.lugre_advance(
                 self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants)
-            # Outputs inline (this is the hot path): F = sigma0 z + sigma1 z' + sigma2 v.
-            c = self._constants
-            s0 = c[1]
-            if v >= 0.0:
-                g = c[4] + c[5] * math.exp(-(v * c[8]) ** c[9])
-                zd = v - s0 * v / g * z
-            else:
-                g = c[6] + c[7] * math.exp(-(-v * c[8]) ** c[9])
-                zd = v + s0 * v / g * z
-            F = s0 * z + c[2] * zd + c[3] * v
-            qdd = (tau_app - F) * c[0]
             if not -math.inf < qdd < math.inf:  # F is finite when qdd is
                 raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "
                                          f"tau + tau_load = {tau_app!r} N.m")
@@ -188,7 +177,7 @@ class FrictionJoint:
         try:
             if self._law in (DAHL, LOCAL_TS):
                 (self._q, self._v, self._z, self._h_sub, self.n_substeps,
-                 self.n_rejected) = integrator.bristle_advance(
+                 self.n_rejected, _, _) = integrator.bristle_advance(
                     self._q, self._v, self._z, self._h_sub, h, tau_app, BRISTLE_RATES[self._law], self._p,
                     self._kinks)
             elif self._law == STATIC:

@@ -4,9 +4,97 @@ import random
 
 import pytest
 
-from plant import DAHL, LOCAL_TS, FrictionJoint, JointParameters
+from plant import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
 from plant import integrator
-from plant.friction import BRISTLE_RATES, lugre_rates
+from plant.friction import BRISTLE_RATES, gms_element_rates, lugre_rates, static_sliding_rates
+
+I = integrator
+
+
+def tableau_standard_form():
+    """The method in the standard form of Hairer & Wanner: alpha_ij, gamma_ij (gamma on the diagonal), b, b_hat.
+
+    From the "u" form: Gamma^-1 = diag(1/gamma) - C, alpha = A Gamma, b = m Gamma,
+    b_hat = (m - e) Gamma.
+    """
+    g = I.GAMMA
+    C = [[0.0] * 4 for _ in range(4)]
+    C[1][0], C[2][0], C[2][1], C[3][0], C[3][1], C[3][2] = I.C21, I.C31, I.C32, I.C41, I.C42, I.C43
+    ginv = [[(1.0 / g if i == j else 0.0) - C[i][j] for j in range(4)] for i in range(4)]
+    # invert the lower-triangular Gamma^-1 by forward substitution
+    gam = [[0.0] * 4 for _ in range(4)]
+    for j in range(4):
+        for i in range(4):
+            s = (1.0 if i == j else 0.0) - sum(ginv[i][k] * gam[k][j] for k in range(i))
+            gam[i][j] = s / ginv[i][i]
+    A = [[0.0] * 4 for _ in range(4)]
+    A[1][0], A[2][0], A[2][1], A[3][0], A[3][1] = I.A21, I.A31, I.A32, I.A31, I.A32
+    alpha = [[sum(A[i][k] * gam[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
+    m = (I.M1, I.M2, I.M3, I.M4)
+    e = (I.E1, I.E2, I.E3, I.E4)
+    b = [sum(m[k] * gam[k][j] for k in range(4)) for j in range(4)]
+    b_hat = [sum((m[k] - e[k]) * gam[k][j] for k in range(4)) for j in range(4)]
+    return alpha, gam, b, b_hat
+
+
+def order_residuals(alpha, gam, b):
+    """Residuals of the order conditions up to order 4 (Hairer & Wanner, Table IV.7.1), in order."""
+    g = gam[0][0]
+    beta = [[alpha[i][j] + (gam[i][j] if j < i else 0.0) for j in range(4)] for i in range(4)]
+    a = [sum(alpha[i]) for i in range(4)]
+    bp = [sum(beta[i]) for i in range(4)]
+    dot = lambda x, y: sum(p * q for p, q in zip(x, y))  # noqa: E731
+    mat = lambda M, x: [dot(row, x) for row in M]  # noqa: E731
+    return [
+        sum(b) - 1.0,
+        dot(b, bp) - (0.5 - g),
+        dot(b, [x * x for x in a]) - 1.0 / 3.0,
+        dot(b, mat(beta, bp)) - (1.0 / 6.0 - g + g * g),
+        dot(b, [x ** 3 for x in a]) - 0.25,
+        dot(b, [a[i] * mat(alpha, bp)[i] for i in range(4)]) - (1.0 / 8.0 - g / 3.0),
+        dot(b, mat(beta, [x * x for x in a])) - (1.0 / 12.0 - g / 3.0),
+        dot(b, mat(beta, mat(beta, bp))) - (1.0 / 24.0 - g / 2.0 + 1.5 * g * g - g ** 3),
+    ]
+
+
+def stability_function(z, alpha, gam, b):
+    """R(z) = 1 + z b^T (I - z B)^-1 1 with B = alpha + Gamma (complex z)."""
+    B = [[alpha[i][j] + gam[i][j] for j in range(4)] for i in range(4)]
+    x = []
+    for i in range(4):  # (I - z B) x = 1, lower triangular
+        x.append((1.0 + z * sum(B[i][j] * x[j] for j in range(i))) / (1.0 - z * B[i][i]))
+    return 1.0 + z * sum(b[i] * x[i] for i in range(4))
+
+
+def test_tableau_satisfies_the_order_conditions():
+    alpha, gam, b, b_hat = tableau_standard_form()
+    assert all(gam[i][i] == pytest.approx(I.GAMMA, abs=1e-15) for i in range(4))
+    # the structure: stages 3 and 4 evaluate f at the same point; b_3 = 0, b_hat_4 = 0
+    assert alpha[3] == pytest.approx(alpha[2], abs=1e-15)
+    assert b[2] == pytest.approx(0.0, abs=1e-14) and b_hat[3] == pytest.approx(0.0, abs=1e-14)
+    assert max(map(abs, order_residuals(alpha, gam, b))) < 1e-14  # order 4
+    hat = order_residuals(alpha, gam, b_hat)
+    assert max(map(abs, hat[:4])) < 1e-14  # embedded: order 3 ...
+    assert max(map(abs, hat[4:])) > 1e-3  # ... and not 4, or the estimate would be blind
+    # gamma is the root of the 4-stage L-stability polynomial
+    g = I.GAMMA
+    assert abs(24 * g ** 4 - 96 * g ** 3 + 72 * g ** 2 - 16 * g + 1) < 1e-14
+
+
+def test_stability_function_is_l_stable():
+    alpha, gam, b, b_hat = tableau_standard_form()
+    assert abs(stability_function(-1e12, alpha, gam, b)) < 1e-9  # R(inf) = 0
+    assert stability_function(-1e12, alpha, gam, b_hat) == pytest.approx(-0.5525, abs=1e-3)
+    for k in range(-300, 601):  # A-stability: |R(iy)| <= 1 on the imaginary axis
+        y = 10.0 ** (k / 100.0)
+        assert abs(stability_function(1j * y, alpha, gam, b)) <= 1.0 + 1e-13
+    z = -0.01  # consistency with exp(z) to order 4
+    assert stability_function(z, alpha, gam, b) == pytest.approx(math.exp(z), abs=1e-11)
+
+
+def test_q_weights_integrate_the_quadrature():
+    assert I.P_WEIGHTS[0] == pytest.approx(1.0, abs=1e-15)  # constant v: q += h v exactly
+    assert I.Q_WEIGHTS[0] == pytest.approx(0.0, abs=1e-15)  # ... and no error estimated
 
 
 def van_der_pol(mu=1.0):
@@ -21,24 +109,24 @@ def integrate_fixed(rhs, n, T=1.0):
     v, xs, q = 0.0, [2.0], 0.0
     worst_estimate = 0.0
     for _ in range(n):
-        v, xs, q, ev, ex, eq = integrator._arrow_ros3(v, xs, q, T / n, rhs)
-        worst_estimate = max(worst_estimate, abs(ev), abs(ex[0]))
+        v, xs, q, ev, ex, eq = integrator._arrow_ros4(v, xs, q, T / n, rhs)
+        worst_estimate = max(worst_estimate, abs(ev), abs(ex[0]), abs(eq))
     return v, xs[0], q, worst_estimate
 
 
-def test_rosenbrock_is_third_order_with_second_order_embedded_estimate():
+def test_rosenbrock_is_fourth_order_with_third_order_embedded_estimate():
     rhs = van_der_pol()
-    # Reference by Richardson-free brute force: the method itself at a very small step.
+    # Reference: the method itself at a very small step.
     v_ref, x_ref, q_ref, _ = integrate_fixed(rhs, 20000)
     errors, estimates = [], []
-    for n in (20, 40, 80):
+    for n in (40, 80, 160):
         v, x, q, est = integrate_fixed(rhs, n)
         errors.append(max(abs(v - v_ref), abs(x - x_ref), abs(q - q_ref)))
         estimates.append(est)
     for coarse, fine in zip(errors, errors[1:]):
-        assert 2.8 < math.log2(coarse / fine) < 3.3  # global order 3
+        assert 3.8 < math.log2(coarse / fine) < 4.4  # global order 4 (q included)
     for coarse, fine in zip(estimates, estimates[1:]):
-        assert 2.7 < math.log2(coarse / fine) < 3.4  # local error of the order-2 solution: h^3
+        assert 3.6 < math.log2(coarse / fine) < 4.3  # local error of the order-3 solution: h^4
 
 
 def test_rosenbrock_is_l_stable():
@@ -47,13 +135,13 @@ def test_rosenbrock_is_l_stable():
 
     def rhs(v, xs):
         return lam * v, [], lam, [], [], []
-    v1 = integrator._arrow_ros3(1.0, [], 0.0, 1.0, rhs)[0]
+    v1 = integrator._arrow_ros4(1.0, [], 0.0, 1.0, rhs)[0]
     assert abs(v1) < 1e-6
     # and a stiff oscillator is damped, not amplified, for any step
     for h in (1e-3, 1.0, 1e3):
         def osc(v, xs):
             return -1e6 * xs[0] - 10.0 * v, [v], -10.0, [-1e6], [1.0], [0.0]
-        v, xs, _ = integrator._arrow_ros3(1.0, [0.0], 0.0, h, osc)[:3]
+        v, xs, _ = integrator._arrow_ros4(1.0, [0.0], 0.0, h, osc)[:3]
         energy = 0.5 * v * v + 0.5e6 * xs[0] ** 2
         assert energy <= 0.5 * (1 + 1e-12)
 
@@ -69,10 +157,13 @@ def test_inlined_lugre_kernel_matches_the_readable_kernel():
         h = rng.choice((1e-5, 1e-4, 1e-3, 1e-2))
         fast = integrator.lugre_advance(0.0, v, z, 1e-4, h, tau, c)
         slow = integrator.bristle_advance(0.0, v, z, 1e-4, h, tau, lugre_rates, p)
-        assert fast[4:] == slow[4:]  # same sub-steps accepted and rejected
+        assert fast[4:6] == slow[4:6]  # same sub-steps accepted and rejected
         assert fast[0] == pytest.approx(slow[0], rel=1e-9, abs=1e-15)
         assert fast[1] == pytest.approx(slow[1], rel=1e-9, abs=1e-13)
         assert fast[2] == pytest.approx(slow[2], rel=1e-9, abs=1e-15)
+        assert fast[3] == pytest.approx(slow[3], rel=1e-4)  # next sub-step (err is a difference: rounding)
+        assert fast[6] == pytest.approx(slow[6], rel=1e-9, abs=1e-12)  # F at the end
+        assert fast[7] == pytest.approx(slow[7], rel=1e-9, abs=1e-9)  # qdd at the end
 
 
 def test_lugre_jacobian_is_the_derivative_of_the_rates():
