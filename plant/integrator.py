@@ -181,10 +181,13 @@ def next_step_factor(err, err_prev, rejected_before):
     """Growth factor of the next sub-step after one accepted with scaled error ``err``.
 
     PI controller: ``SAFETY err^-PI_EXPONENT err_prev^PI_MEMORY`` in [FAC_MIN, FAC_MAX],
-    at most 1 when the try before this one was rejected. ``err`` and ``err_prev`` are
-    at least :data:`ERR_FLOOR`.
+    FAC_MAX when ``err`` <= :data:`ERR_FLOOR`, and at most 1 when the try before this
+    one was rejected. ``err_prev`` is at least ERR_FLOOR.
     """
-    fac = SAFETY * err ** -PI_EXPONENT * err_prev ** PI_MEMORY
+    if err <= ERR_FLOOR:
+        fac = FAC_MAX  # an error this small says nothing about the right size
+    else:
+        fac = SAFETY * err ** -PI_EXPONENT * err_prev ** PI_MEMORY
     if fac > FAC_MAX:
         fac = FAC_MAX
     elif fac < FAC_MIN:

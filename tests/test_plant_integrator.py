@@ -224,3 +224,153 @@ def test_substep_size_is_remembered_across_calls():
     # steady sliding: one accepted sub-step per communication step, no re-growth from scratch
     assert counts[-50:] == [1] * 50
     assert joint.get_state()[5] >= 1e-3
+
+
+# --- Jacobians the integrator uses: central differences ------------------------------
+
+@pytest.mark.parametrize("exponent", [2.0, 1.7])
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_static_sliding_jacobian_is_the_derivative_of_the_rate(direction, exponent):
+    p = JointParameters(friction_model=STATIC, stribeck_exponent=exponent)
+    for speed in (0.4, 0.02, 1e-3, 2e-4):
+        v = direction * speed
+        jac = static_sliding_rates(v, direction, 0.03, p)[1]
+        dv = 1e-7  # < speed: both points on one side of v = 0
+        up = static_sliding_rates(v + dv, direction, 0.03, p)[0]
+        dn = static_sliding_rates(v - dv, direction, 0.03, p)[0]
+        assert jac == pytest.approx((up - dn) / (2 * dv), rel=1e-6)
+
+
+@pytest.mark.parametrize("exponent", [2.0, 1.7])
+@pytest.mark.parametrize("direction", [1.0, -1.0])
+def test_gms_element_jacobians_are_the_derivatives_of_the_rates(direction, exponent):
+    p = JointParameters(friction_model=GMS, stribeck_exponent=exponent)
+    n = p.gms_n_elements
+    forces = [0.3 * (i + 1) / n * p.gms_fraction[i] * p.Fs_pos * direction for i in range(n)]
+    for slipping in ([True] * n, [False] * n, [i % 2 == 0 for i in range(n)]):
+        for speed in (0.3, 0.01, 3e-4):
+            v = direction * speed
+            rates, d_dv, d_dF = gms_element_rates(v, forces, slipping, p, direction=direction)
+            dv = 1e-7
+            up = gms_element_rates(v + dv, forces, slipping, p, direction=direction)[0]
+            dn = gms_element_rates(v - dv, forces, slipping, p, direction=direction)[0]
+            for i in range(n):
+                assert d_dv[i] == pytest.approx((up[i] - dn[i]) / (2 * dv), rel=1e-6, abs=1e-9)
+                dF = 1e-7
+                f_up, f_dn = list(forces), list(forces)
+                f_up[i] += dF
+                f_dn[i] -= dF
+                fd = (gms_element_rates(v, f_up, slipping, p, direction=direction)[0][i]
+                      - gms_element_rates(v, f_dn, slipping, p, direction=direction)[0][i]) / (2 * dF)
+                assert d_dF[i] == pytest.approx(fd, rel=1e-7, abs=1e-12)
+                # an element's rate depends on its own force only (the arrowhead structure)
+                j = (i + 1) % n
+                if j != i:
+                    other = gms_element_rates(v, f_up, slipping, p, direction=direction)[0][j]
+                    assert other == rates[j]
+
+
+@pytest.mark.parametrize("exponent", [2.0, 1.7])
+def test_inlined_lugre_kernel_agrees_with_the_readable_kernel_at_any_exponent(exponent):
+    p = JointParameters(stribeck_exponent=exponent)
+    c = integrator.bristle_constants(p)
+    for v, z, tau in ((0.2, 3e-5, 0.05), (-0.01, -2e-5, -0.08), (1e-5, 1e-5, 0.02)):
+        fast = integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, c)
+        slow = integrator.bristle_advance(0.0, v, z, 1e-4, 2e-3, tau, lugre_rates, p)
+        assert fast[4:6] == slow[4:6]
+        for i in (0, 1, 2, 6, 7):
+            assert fast[i] == pytest.approx(slow[i], rel=1e-9, abs=1e-12)
+
+
+# --- step-size control ----------------------------------------------------------------
+
+def test_rejected_sub_step_shrinks_by_at_most_the_floor():
+    for err in (1.0001, 2.0, 10.0, 1e3, 1e12, 1e300):
+        f = integrator.shrink_factor(err)
+        assert integrator.FAC_MIN <= f < 1.0
+    assert integrator.shrink_factor(1e6) == integrator.FAC_MIN  # the floor is reached ...
+    assert integrator.shrink_factor(2.0) > integrator.FAC_MIN  # ... only for large errors
+
+
+def test_pi_controller_limits():
+    nf = integrator.next_step_factor
+    assert nf(integrator.ERR_FLOOR, integrator.ERR_FLOOR, False) == integrator.FAC_MAX
+    assert nf(1.0, 1e-4, False) == pytest.approx(integrator.SAFETY * 1e-4 ** integrator.PI_MEMORY)
+    assert nf(1e-3, 1.0, True) == 1.0  # no growth right after a rejection
+    assert nf(0.9, 0.9, True) < 1.0  # but shrinking is allowed
+    assert nf(1.0, 1.0, False) == pytest.approx(integrator.SAFETY)
+    # the memory term: a rising error (err > err_prev) grows the step less than a steady one
+    assert nf(0.5, 0.1, False) < nf(0.5, 0.5, False)
+
+
+def test_oversized_proposal_is_rejected_down_to_size_geometrically():
+    """A proposal of H_MAX into a presliding transient: the floor bounds the rejections."""
+    p = JointParameters()
+    c = integrator.bristle_constants(p)
+    q, v, z, h_sub, n_acc, n_rej, F, qdd = integrator.lugre_advance(0.0, 0.0, 0.0, integrator.H_MAX, 1e-2, 0.05, c)
+    assert 2 <= n_rej <= 8  # each rejection cuts by 0.2 .. 0.9
+    fresh = integrator.lugre_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, c)
+    assert v == pytest.approx(fresh[1], abs=1e-7) and z == pytest.approx(fresh[2], rel=1e-5)
+
+
+def test_carried_sub_step_saves_work_and_is_part_of_the_state():
+    p = JointParameters(qd0=0.3, z0=0.0)
+    c = integrator.bristle_constants(p)
+    state = (0.0, 0.3, 0.0, 1e-4)
+    carried = restarted = 0
+    for _ in range(100):
+        q, v, z, h_sub, n_acc, n_rej, _, _ = integrator.lugre_advance(*state, 1e-3, 0.03, c)
+        carried += n_acc + n_rej
+        restarted += sum(integrator.lugre_advance(*state[:3], 1e-4, 1e-3, 0.03, c)[4:6])
+        state = (q, v, z, h_sub)
+    assert carried < 0.8 * restarted  # equal if the proposal were not carried
+    # the joint keeps it in its state: a restored joint continues bit for bit
+    a = FrictionJoint(JointParameters(qd0=0.3))
+    a.tau = 0.03
+    for _ in range(20):
+        a.step(1e-3)
+    b = FrictionJoint(JointParameters(qd0=0.3))
+    b.set_state(a.get_state())
+    b.tau = a.tau
+    for _ in range(20):
+        a.step(1e-3)
+        b.step(1e-3)
+        assert (b.q, b.qd, b.bristle_state, b.n_substeps) == (a.q, a.qd, a.bristle_state, a.n_substeps)
+
+
+# --- efficiency: accepted and rejected sub-steps per law on fixed experiments ----------
+#
+# One second of a 1.5 Hz torque sine of 0.09 N.m (beyond break-away both ways: sliding,
+# reversals, sticking), then 0.2 s at 0.01 N.m (presliding), at 1 and 10 ms steps. The
+# bounds are the counts of the current method plus about 15 %: a change that makes the
+# integrator do more work fails here (and should be measured with benchmarks/plant_speed.py).
+SUBSTEP_BOUNDS = {  # law: {h: (max accepted, max rejected)}
+    STATIC: {1e-3: (4650, 20), 1e-2: (4550, 20)},
+    DAHL: {1e-3: (9100, 210), 1e-2: (9050, 240)},
+    LUGRE: {1e-3: (9350, 110), 1e-2: (10150, 365)},
+    LOCAL_TS: {1e-3: (12750, 1450), 1e-2: (11400, 720)},
+    GMS: {1e-3: (13100, 255), 1e-2: (13350, 335)},
+}
+
+
+def substep_experiment(law, h):
+    joint = FrictionJoint(JointParameters(friction_model=law))
+    accepted = rejected = 0
+    for k in range(int(round(1.0 / h))):
+        t = k * h
+        joint.tau = 0.09 * math.sin(2 * math.pi * 1.5 * t) if t < 0.8 else 0.01
+        joint.step(h)
+        accepted += joint.n_substeps
+        rejected += joint.n_rejected
+    return accepted, rejected, joint
+
+
+@pytest.mark.parametrize("law", sorted(SUBSTEP_BOUNDS))
+@pytest.mark.parametrize("h", [1e-3, 1e-2])
+def test_substep_counts_stay_within_their_bounds(law, h):
+    accepted, rejected, joint = substep_experiment(law, h)
+    max_accepted, max_rejected = SUBSTEP_BOUNDS[law][h]
+    assert accepted <= max_accepted
+    assert rejected <= max_rejected
+    assert accepted >= 0.5 * max_accepted  # a count far below means the experiment changed
+    assert math.isfinite(joint.q) and abs(joint.qd) < 1.0
