@@ -41,7 +41,7 @@ def test_replay_window_is_demanding(replay):
 @pytest.mark.parametrize("comm_step", [1e-4, 1e-3])
 def test_lugre_plant_matches_the_reference(replay, comm_step):
     p, torques, ref = replay
-    got, _, _ = bench.plant_replay(p, torques, bench.RECORD_STEP, comm_step)
+    got = bench.plant_replay(p, torques, bench.RECORD_STEP, comm_step)[0]
     assert np.abs(got[:, 0] - ref[:, 0]).max() <= 1e-6
     assert np.abs(got[:, 1] - ref[:, 1]).max() <= 1e-4
 
