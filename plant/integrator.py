@@ -236,6 +236,7 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
     (gamma, a21, a31, a32, c21, c31, c32, c41, c42, c43, m1, m2, m3, m4, e1, e2, e3, e4,
      p1, p2, p3, p4, q1, q2, q3, q4) = _TABLEAU
     exp = math.exp
+    safety, fac_min, fac_max, err_floor, pi_exponent, pi_memory = SAFETY, FAC_MIN, FAC_MAX, ERR_FLOOR, PI_EXPONENT, PI_MEMORY
     square = delta == 2.0
     inv_vs2 = inv_vs * inv_vs
     left = h
@@ -254,6 +255,8 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             dfs = dfs_n
             a = -v
             sgn = -1.0
+        av = a  # |v|
+        az = z if z >= 0.0 else -z
         if square:
             e = dfs * exp(-a * a * inv_vs2)
             dg = -2.0 * e * a * inv_vs2  # dg/d|v|
@@ -305,8 +308,9 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
                 g2 = fc_n + dfs_n * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
             zd2 = v2 - s0 * a / g2 * z2
             ih = 1.0 / hs
-            rv = (tau_app - s0 * z2 - s1 * zd2 - s2 * v2) * inv_J + c21 * ih * u1v
-            rz = zd2 + c21 * ih * u1z
+            c21ih = c21 * ih
+            rv = (tau_app - s0 * z2 - s1 * zd2 - s2 * v2) * inv_J + c21ih * u1v
+            rz = zd2 + c21ih * u1z
             u2v = k11 * rv + k12 * rz
             u2z = k21 * rv + k22 * rz
             # -- stages 3 and 4: f at y + a31 u1 + a32 u2 --
@@ -331,13 +335,18 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             # -- error estimate (max-norm, scaled) --
             vn = v + m1 * u1v + m2 * u2v + m3 * u3v + m4 * u4v
             zn = z + m1 * u1z + m2 * u2z + m3 * u3z + m4 * u4z
-            err = abs(hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v)) / atol_q
-            a = abs(e1 * u1v + e2 * u2v + e3 * u3v + e4 * u4v) / (
-                atol_v + rtol * (abs(v) if abs(v) > abs(vn) else abs(vn)))
+            err = hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v)
+            if err < 0.0:
+                err = -err
+            err /= atol_q
+            a = vn if vn >= 0.0 else -vn
+            b = e1 * u1v + e2 * u2v + e3 * u3v + e4 * u4v
+            a = (b if b >= 0.0 else -b) / (atol_v + rtol * (av if av > a else a))
             if a > err:
                 err = a
-            a = abs(e1 * u1z + e2 * u2z + e3 * u3z + e4 * u4z) / (
-                atol_z + rtol * (abs(z) if abs(z) > abs(zn) else abs(zn)))
+            a = zn if zn >= 0.0 else -zn
+            b = e1 * u1z + e2 * u2z + e3 * u3z + e4 * u4z
+            a = (b if b >= 0.0 else -b) / (atol_z + rtol * (az if az > a else a))
             if a > err:
                 err = a
             if err <= 1.0:
@@ -368,9 +377,19 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
         n_acc += 1
         if n_acc > MAX_SUBSTEPS:
             raise too_many_substeps(h, v)
-        if err < ERR_FLOOR:
-            err = ERR_FLOOR
-        hn = hs * next_step_factor(err, err_prev, rejected)
+        # next_step_factor, inlined
+        if err <= err_floor:
+            err = err_floor
+            fac = fac_max
+        else:
+            fac = safety * err ** -pi_exponent * err_prev ** pi_memory
+            if fac > fac_max:
+                fac = fac_max
+            elif fac < fac_min:
+                fac = fac_min
+        if rejected and fac > 1.0:
+            fac = 1.0
+        hn = hs * fac
         err_prev = err
         if hs < h_sub and left <= 0.0 and h_sub > hn:
             # A sub-step shortened to end on t + h says little about the next size.
