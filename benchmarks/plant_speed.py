@@ -146,23 +146,46 @@ def regime_of(v0, v1):
     return "low velocity"
 
 
-def regimes(duration, law, baseline_module, repeat):
-    """Per-regime sub-steps and us per step of this plant and the baseline's, interleaved.
-
-    The torques are those of the closed-loop paper run with this plant; both plants
-    replay them open loop (the baseline's trajectory differs from this one by its own
-    accuracy only). Each step's time is the best over ``repeat`` replays.
-    """
+def pd_torques(duration, law):
+    """Torques of this module's closed loop (PD on eq. 13) with this plant, every 1 ms, and its parameters."""
     p = JointParameters(friction_model=law)
     joint = FrictionJoint(p)
     n = int(round(duration / STEP))
-    refs = [paper_reference(k * STEP) for k in range(n + 1)]
     torques = []
     for k in range(n):
-        qd_, vd, ad = refs[k]
+        qd_, vd, ad = paper_reference(k * STEP)
         joint.tau = p.J * ad + K_GAIN * ((vd - joint.qd) + LAMBDA * (qd_ - joint.q))
         torques.append(joint.tau)
         joint.step(STEP)
+    return torques, p
+
+
+def paper_run_torques(duration, law):
+    """The applied torque of the paper scenario's run fuzzy_observer (cores at 1 ms) and its plant parameters.
+
+    From ``benchmarks/plant_accuracy.py`` (:func:`scenario_torque`), with the friction law replaced.
+    """
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import plant_accuracy
+    torques, p = plant_accuracy.scenario_torque("paper", duration)
+    p.friction_model = law
+    return [float(t) for t in torques], p
+
+
+def regimes(torques, p, baseline_module, repeat):
+    """Per-regime sub-steps and us per step of this plant and the baseline's, interleaved.
+
+    Both plants replay the torques open loop (the baseline's trajectory differs from
+    this one by its own accuracy only). Each step's time is the best over ``repeat``
+    replays; the regime is this plant's.
+    """
+    n = len(torques)
+
+    def params(module_parameters):
+        q = module_parameters()
+        for name, value in vars(p).items():
+            setattr(q, name, value)
+        return q
     plants = {"new": (FrictionJoint, JointParameters)}
     if baseline_module is not None:
         plants["baseline"] = (baseline_module.FrictionJoint, baseline_module.JointParameters)
@@ -171,7 +194,7 @@ def regimes(duration, law, baseline_module, repeat):
     kind = [None] * n
     clock = time.perf_counter
     for _ in range(repeat):
-        joints = {key: cls(params(friction_model=law)) for key, (cls, params) in plants.items()}
+        joints = {key: cls(params(parameters)) for key, (cls, parameters) in plants.items()}
         for k, tau in enumerate(torques):
             for key, j in joints.items():
                 j.tau = tau
@@ -184,7 +207,20 @@ def regimes(duration, law, baseline_module, repeat):
                 work[key][k] = j.n_substeps + j.n_rejected
                 if key == "new":
                     kind[k] = regime_of(v0, j.qd)
-    out = {}
+    # whole replays, CPU time, alternating: the ratio of each pair
+    whole = {key: [] for key in plants}
+    for _ in range(repeat):
+        for key, (cls, parameters) in plants.items():
+            j = cls(params(parameters))
+            step = j.step
+            c0 = time.process_time()
+            for tau in torques:
+                j.tau = tau
+                step(STEP)
+            whole[key].append(1e6 * (time.process_time() - c0) / n)
+    out = {"whole_replay_cpu_us": whole}
+    if "baseline" in plants:
+        out["whole_replay_speedups"] = [b / a for a, b in zip(whole["new"], whole["baseline"])]
     for regime in REGIMES + ("all",):
         idx = [k for k in range(n) if regime == "all" or kind[k] == regime]
         row = {"share": len(idx) / n}
@@ -204,6 +240,8 @@ def print_regimes(table, has_baseline):
         head += f" {'baseline substeps':>18} {'baseline us/step':>17} {'speed-up':>9}"
     print(head)
     for regime, row in table.items():
+        if regime.startswith("whole"):
+            continue
         if "new_us" not in row:
             continue
         line = f"{regime:>13} {row['share']:6.1%} {row['new_substeps']:9.2f} {row['new_us']:8.1f}"
@@ -221,7 +259,10 @@ def main(argv=None):
     parser.add_argument("--baseline", default=BASELINE,
                         help=f"git revision whose plant is timed beside this one (default {BASELINE}; '' for none)")
     parser.add_argument("--regime-seconds", type=float, default=20.0,
-                        help="seconds of the paper run for the per-regime table (0: skip it)")
+                        help="seconds of the history for the per-regime table (0: skip it)")
+    parser.add_argument("--regime-history", choices=("paper", "pd"), default="paper",
+                        help="torque history of the per-regime table: the paper scenario's run fuzzy_observer "
+                             "(default) or this module's PD loop")
     args = parser.parse_args(argv)
     params = JointParameters(friction_model=args.friction_model)
     results = []
@@ -247,11 +288,21 @@ def main(argv=None):
     if args.regime_seconds > 0:
         with tempfile.TemporaryDirectory() as folder:
             baseline = load_plant_revision(args.baseline, folder) if args.baseline else None
-            regime_table = regimes(args.regime_seconds, args.friction_model, baseline, args.repeat)
-        print(f"\nper regime, first {args.regime_seconds:g} s, best of {args.repeat} interleaved replays"
+            history = paper_run_torques if args.regime_history == "paper" else pd_torques
+            torques, p = history(args.regime_seconds, args.friction_model)
+            regime_table = regimes(torques, p, baseline, args.repeat)
+        print(f"\nper regime, {args.regime_history} history, first {args.regime_seconds:g} s, "
+              f"best of {args.repeat} interleaved replays"
               + (f", baseline = plant of {args.baseline}" if args.baseline else "")
               + f" (load average {os.getloadavg()[0]:.1f})")
         print_regimes(regime_table, bool(args.baseline))
+        whole = regime_table["whole_replay_cpu_us"]
+        print("whole replays, CPU us per step: " + ", ".join(
+            f"{key} " + " ".join(f"{x:.1f}" for x in values) for key, values in whole.items()))
+        if args.baseline:
+            ratios = sorted(regime_table["whole_replay_speedups"])
+            print(f"speed-up (baseline / this plant, each pair back to back): median {ratios[len(ratios) // 2]:.2f}x, "
+                  f"range {ratios[0]:.2f}-{ratios[-1]:.2f}x (load average {os.getloadavg()[0]:.1f})")
     ok = all(min(r["us_per_step_best"], r["replay_wall_us_per_step_best"]) <= 30.0 for r in results)
     print("bar 30 us/step:", "met" if ok else "NOT met",
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: other processes inflate wall time)")
