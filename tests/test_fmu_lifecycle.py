@@ -283,10 +283,11 @@ def test_a_state_of_another_fmu_is_refused(fmus):
 
 
 def test_a_step_that_needs_too_many_sub_steps_is_an_error_not_a_hang(fmus):
-    # Tolerances near round-off over a long step: about a million sub-steps would be
-    # needed; the joint gives up after integrator.MAX_SUBSTEPS and keeps its state.
+    # Tolerances below round-off over a long step: far more sub-steps than
+    # integrator.MAX_SUBSTEPS would be needed (at 1e-18 the fourth-order method still
+    # manages in about 50 000); the joint gives up and keeps its state.
     d = driver(fmus, "FrictionJoint")
-    assert d.start({"rel_tol": 1e-12, "abs_tol_q": 1e-18, "abs_tol_qd": 1e-18})[0] == OK
+    assert d.start({"rel_tol": 1e-12, "abs_tol_q": 1e-21, "abs_tol_qd": 1e-21})[0] == OK
     assert d.set_inputs({"tau": 0.1})[0] == OK
     before = d.outputs()
     outcome, messages, _ = d.call("doStep", 0.0, 0.5)
