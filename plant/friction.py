@@ -91,23 +91,6 @@ def stribeck_level_of(v, p):
     return stribeck_level(v, p.Fc_pos, p.Fs_pos, p.Fc_neg, p.Fs_neg, p.vs, p.stribeck_exponent)
 
 
-def breakaway_level(direction, p):
-    """Break-away (static) level [N.m] for motion in ``direction`` (+1 or -1)."""
-    return p.Fs_pos if direction >= 0 else p.Fs_neg
-
-
-def steady_sliding_friction(v, p):
-    """Steady sliding friction ``sgn(v) g(v) + sigma2 v`` [N.m] of the Stribeck-curve laws.
-
-    LuGre, the static law and GMS slide at exactly this friction; Dahl at
-    ``sgn(v) Fc + sigma2 v``; the local TS law at ``-sigma0 v / alpha(v) + d0 v``.
-    """
-    if v == 0.0:
-        return 0.0
-    g = stribeck_level_of(v, p)
-    return (g if v > 0.0 else -g) + p.sigma2 * v
-
-
 # ---------------------------------------------------------------------------
 # Static law (Coulomb + viscous + Stribeck, Karnopp stick band)
 # ---------------------------------------------------------------------------
@@ -238,7 +221,8 @@ def ts_alpha(v, velocities, alphas, n):
     Returns
     -------
     (float, float)
-        alpha(v) [1/s] and its slope [1/rad] (right-hand slope at a rule velocity).
+        alpha(v) [1/s] and its slope [1/rad]: the right-hand slope at an inner rule
+        velocity, 0 at and beyond the outer ones.
     """
     if v <= velocities[0]:
         return alphas[0], 0.0
@@ -285,33 +269,11 @@ def local_ts_rates(v, z, tau_app, p):
 BRISTLE_RATES = {DAHL: dahl_rates, LUGRE: lugre_rates, LOCAL_TS: local_ts_rates}
 
 
-def bristle_friction(v, z, p):
-    """Friction torque F [N.m] of a bristle law (Dahl, LuGre, local TS) at state (v, z)."""
-    return BRISTLE_RATES[p.friction_model](v, z, 0.0, p)[6]
-
-
-def steady_bristle_state(v, p):
-    """Steady bristle deflection z_ss(v) [rad] of a bristle law at constant velocity v.
-
-    From z' = 0: ``z_ss = v / |r(v)|`` (LuGre: ``sgn(v) g(v) / sigma0``).
-    Returns 0 at v = 0 (any z is steady there).
-    """
-    if v == 0.0:
-        return 0.0
-    if p.friction_model == LUGRE:
-        g = stribeck_level_of(v, p)
-        return math.copysign(g, v) / p.sigma0
-    if p.friction_model == DAHL:
-        return math.copysign(p.Fc_pos if v > 0.0 else p.Fc_neg, v) / p.sigma0
-    alpha, _ = ts_alpha(v, p.ts_rule_velocity, p.ts_rule_alpha, p.ts_n_rules)
-    return -v / alpha if alpha < 0.0 else math.copysign(math.inf, v)
-
-
 # ---------------------------------------------------------------------------
 # GMS (generalized Maxwell-slip)
 # ---------------------------------------------------------------------------
 
-def gms_element_rates(v, forces, slipping, p, direction=None):
+def gms_element_rates(v, forces, slipping, p, direction):
     """Element force rates F_i' [N.m/s] of the GMS law and their partial derivatives.
 
     Parameters
@@ -323,9 +285,10 @@ def gms_element_rates(v, forces, slipping, p, direction=None):
     slipping : sequence of bool
         Mode of each element (False = sticking).
     p : JointParameters
-    direction : float, optional
-        sgn(v) to use in the slip law (the integrator freezes it between reversal
-        events); default the sign of v.
+    direction : float
+        sgn(v) to use in the slip law (+1, -1, or 0 at rest): the integrator freezes
+        it between reversal events, so that a stage that overshoots v = 0 before the
+        event still sees the slip law of the current direction.
 
     Returns
     -------
@@ -337,10 +300,7 @@ def gms_element_rates(v, forces, slipping, p, direction=None):
     """
     n = p.gms_n_elements
     g, dg = stribeck_level_and_slope(v, p.Fc_pos, p.Fs_pos, p.Fc_neg, p.Fs_neg, p.vs, p.stribeck_exponent)
-    if direction is None:
-        sgn = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-    else:
-        sgn = direction
+    sgn = direction
     C = p.gms_attraction
     inv_g = 1.0 / g
     rates, d_dv, d_dF = [0.0] * n, [0.0] * n, [0.0] * n
