@@ -289,7 +289,7 @@ class ReferenceTrajectory:
             q, qd, qdd = sine_profile(t, self._amplitude, self._frequency)
             return self._offset + q, qd, qdd, 0.0
         if profile == 3:
-            if t <= 0.0:
+            if t < 0.0:
                 return self._offset, 0.0, 0.0, 0.0
             k = int(t / self._duration)
             if k > self._n_segments:

@@ -120,16 +120,26 @@ def test_array_entries_are_checked():
 
 
 def test_fifteen_rules():
+    """With 15 rules the last one schedules the top velocities: two samples checked by hand."""
     v = [-1.0 + i / 7.0 for i in range(15)]
-    p = ControllerParameters(n_rules=15, rule_velocity=v, rule_alpha=[-980.0 * abs(x) / 0.02 for x in v],
-                             rule_gain=[0.003] * 15)
+    alphas = [-980.0 * abs(x) / 0.02 for x in v]
+    gains = [0.001 * (i + 1) for i in range(15)]
+    p = ControllerParameters(n_rules=15, rule_velocity=v, rule_alpha=alphas, rule_gain=gains)
     p.validate()
+    assert (p.mode, p.velocity_source, p.observer_discretization, p.z_hat0) == (3, 1, 1, 0.0)
     c = FuzzyFrictionController(p)
     c.reset()
-    c.qd = 0.99
-    c.step(1e-3)
-    c.step(1e-3)
-    assert math.isfinite(c.tau)
+    c.qd, h = 0.99, 1e-3  # between the 14th and the 15th rule velocities
+    w = (0.99 - v[13]) / (v[14] - v[13])
+    alpha = (1 - w) * alphas[13] + w * alphas[14]
+    gain = (1 - w) * gains[13] + w * gains[14]
+    r = -0.99  # e = 0, e' = -qd
+    c.step(h)
+    assert c.tau == pytest.approx(p.K * r + p.d0 * 0.99, rel=1e-12)  # the estimate starts at 0
+    z_hat = math.expm1(alpha * h) / alpha * (0.99 + gain * r)  # exact step of z' = alpha z + v + L r
+    c.step(h)
+    assert c.tau == pytest.approx(p.K * r + p.sigma0 * z_hat + p.d0 * 0.99, rel=1e-12)
+    assert abs(p.sigma0 * z_hat) > 1e-3  # the estimate weighs in the torque
 
 
 def test_integral_floats_are_accepted_for_integer_fields():

@@ -128,3 +128,40 @@ def test_sampled_loop_at_2_ms_loses_the_presliding_mode():
     # Documented limit: sqrt(sigma0/J) h near 2 destabilizes the hold-lagged compensation.
     moduli = np.abs(np.linalg.eigvals(sampled_loop_matrix(0.0, 0.003, 2e-3)))
     assert np.max(moduli) > 1.2
+
+
+@pytest.mark.parametrize("paper_eq12", [False, True])
+def test_schedule_report_of_mode_2_has_the_marginal_pole_at_rest(paper_eq12):
+    """Mode 2 (L = 0): the rule at v = 0 (alpha = 0) keeps a pole at s = 0, nothing else is slow.
+
+    With L = 0 the error matrix is block triangular: the pole alpha and the PD poles,
+    the roots of s^2 + (K/J) s + K lambda/J (a double pole at -50/s here).
+    """
+    report = schedule_report(P, mode=2, paper_eq12=paper_eq12)
+    assert schedule_report(ControllerParameters(mode=2), paper_eq12=paper_eq12) == report  # the mode field
+    assert not report["stable"]
+    assert report["slowest_rate"] == pytest.approx(0.0, abs=1e-9)
+    # blended: at v = 0 only; eq. 12 pairs alpha = 0 with the whole interval below it
+    first = 0.0 if not paper_eq12 else P.rule_velocity[2]
+    assert report["v_slowest"] == first and report["v_min_damping"] == first
+    assert report["min_damping"] == pytest.approx(0.0, abs=1e-9)
+    pd_rate = np.min(np.roots([1.0, P.K / P.J, P.K * P.lambda_ / P.J]).real * -1)
+    assert pd_rate == pytest.approx(50.0, rel=1e-6)
+    assert len(report["per_rule"]) == N
+    for (v, alpha, L, damping, rate), v_i, alpha_i in zip(report["per_rule"], VEL, ALPHA):
+        assert (v, alpha, L) == (v_i, alpha_i, 0.0)
+        assert rate == pytest.approx(min(-alpha_i, pd_rate), rel=1e-6, abs=1e-9)
+        # every pole real: damping 1, except the pole at s = 0 (damping 0 by definition)
+        assert damping == pytest.approx(0.0 if alpha_i == 0.0 else 1.0, abs=1e-6)
+
+
+def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
+    report = schedule_report(P)
+    assert P.mode == 3 and report == schedule_report(P, mode=3)
+    assert report["v_slowest"] == 0.0  # the rule at rest is the slowest (method.md: about -19/s)
+    assert [entry[2] for entry in report["per_rule"]] == list(GAIN)
+    # the least damped point of the grid: numpy on the same 400-point grid finds it too
+    grid = [VEL[i] + (VEL[i + 1] - VEL[i]) * j / 399 for i in range(N - 1) for j in range(400)]
+    dampings = [damping_and_rate(A(np.interp(v, VEL, ALPHA), np.interp(v, VEL, GAIN)))[0] for v in grid]
+    assert report["v_min_damping"] == grid[int(np.argmin(dampings))]
+    assert report["min_damping"] == pytest.approx(min(dampings), abs=1e-9)

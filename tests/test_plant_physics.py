@@ -66,7 +66,7 @@ SLIDING_TORQUES = [0.03, 0.05, 0.1, -0.035, -0.05, -0.1]
 
 @pytest.mark.parametrize("law", [STATIC, LUGRE, GMS])
 @pytest.mark.parametrize("tau", SLIDING_TORQUES)
-def test_steady_sliding_friction_is_the_stribeck_curve(law, tau):
+def test_sliding_under_a_constant_torque_is_on_the_stribeck_curve(law, tau):
     joint = joint_of(law, qd0=math.copysign(0.5, tau))
     run(joint, lambda t: tau, 1.0)
     v = joint.qd

@@ -121,6 +121,43 @@ def test_segments_without_transition_have_continuous_position():
     assert trajectory.evaluate(1.0)[0] == pytest.approx(0.1 + 0.01)
 
 
+def test_segments_start_at_t_zero():
+    """Segment 0 covers [0, D): with no transition its velocity holds from t = 0 on; before, rest."""
+    trajectory = segment_trajectory(transition_time=0.0)
+    assert trajectory.evaluate(0.0) == (0.1, 0.01, 0.0, 0.0)
+    assert trajectory.evaluate(-1e-9) == (0.1, 0.0, 0.0, 0.0)
+    assert segment_trajectory().evaluate(0.0) == (0.1, 0.0, 0.0, 0.0)  # the transition starts at rest
+
+
+@pytest.mark.parametrize("transition", [0.0, 0.2])
+def test_segment_index_survives_the_rounding_of_t_over_the_duration(transition):
+    """t just below a segment boundary whose quotient t / D rounds up to the next index."""
+    duration = 0.7
+    t = 3.4999999999999996  # < 5 * 0.7 = 3.5, but t / 0.7 rounds to 5.0
+    assert t < 5 * duration and int(t / duration) == 5
+    velocities = [0.01 * (k + 1) * (-1) ** k for k in range(6)]
+    trajectory = make(profile=3, n_segments=6, segment_velocity=velocities + [0.0] * 10,
+                      segment_duration=duration, transition_time=transition, offset=0.1)
+    q, qd, qdd, _ = trajectory.evaluate(t)
+    assert (qd, qdd) == (velocities[4], 0.0)  # the end of segment 4, not the start of segment 5
+    q_expected = 0.1 + sum(v * duration - 0.5 * (v - v_prev) * transition
+                           for v, v_prev in zip(velocities[:5], [0.0] + velocities[:4]))
+    assert q == pytest.approx(q_expected, rel=1e-12)
+
+
+def test_default_segments_are_the_identification_grid():
+    """16 segments of 4 s (transition 0.5 s): a 1-2-5 grid from 1e-3 to 0.2 rad/s, alternating sign."""
+    p = TrajectoryParameters()
+    grid = [0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2]
+    assert p.segment_velocity == [s * v for v in grid for s in (1.0, -1.0)]
+    assert (p.n_segments, p.segment_duration) == (16, 4.0)
+    trajectory = make(profile=3)
+    for k, v in enumerate(p.segment_velocity):
+        _, qd, qdd, _ = trajectory.evaluate(4.0 * k + 3.0)
+        assert (qd, qdd) == (v, 0.0)
+    assert trajectory.evaluate(16 * 4.0 + 3.0)[1:3] == (0.0, 0.0)
+
+
 def test_torque_triangle():
     trajectory = make(profile=4, torque_amplitude=0.04, torque_period=20.0)
     for t, expected in ((0.0, 0.0), (5.0, 0.04), (2.5, 0.02), (10.0, 0.0), (15.0, -0.04), (20.0, 0.0),
