@@ -1,0 +1,168 @@
+"""Mutation testing of the cores: how many deliberate bugs do the tests catch, file by file?
+
+    pip install -e ".[mutation]"
+    python benchmarks/mutation.py                      # every core file, one at a time
+    python benchmarks/mutation.py plant/friction.py    # one file
+                                                       # -> benchmarks/results/mutation.json
+
+For each core file it runs ``mutmut run`` on that file's mutants only (mutmut's
+configuration is ``[tool.mutmut]`` in pyproject.toml: the core files and the fast unit
+tests). mutmut changes one operator, number, name or string at a time; each mutant
+runs only the tests that call the mutated function, fastest first, stopping at the
+first failure. A mutant no test fails "survived".
+
+Some mutants cannot change any result (they are equivalent to the original). They are
+listed in EQUIVALENT below, each with its reason and the mutated line, and left out of
+the score; an entry whose mutated line no longer matches is reported as stale and
+counted as an ordinary mutant. The score of a file is
+``killed / (mutants - equivalent)``, a timeout counting as killed.
+
+mutmut keeps its results in ``mutants/`` (ignored by git) and re-runs only the mutants
+whose function or tests changed, so a second run is quick. The script lowers its own
+priority (nice 10). Exit status 1 when a file scores below ``--fail-under``.
+"""
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+CORE_FILES = (
+    "plant/friction.py",
+    "plant/integrator.py",
+    "controller/laws.py",
+    "controller/fuzzy.py",
+    "controller/stability.py",
+    "controller/trajectory.py",
+)
+
+#: Mutants that cannot change a result: name -> (mutated line as mutmut shows it, reason).
+EQUIVALENT = {
+    # plant/friction.py
+    "plant.friction.x_stribeck_level_and_slope_on_side__mutmut_1": (
+        "if side >= 0:",
+        "side is +1 or -1 (the sliding direction), never 0: the static law slides only with a direction"),
+    "plant.friction.x_stribeck_level_and_slope_on_side__mutmut_29": (
+        "return fc + e, (slope if v >= 0.0 else -slope)",
+        "v = 0 returned earlier (x == 0), so v >= 0 and v > 0 pick the same branch"),
+    "plant.friction.x_breakaway_holds__mutmut_5": (
+        "return abs(tau_app) <= (p.Fs_pos if tau_app > 0.0 else p.Fs_neg)",
+        "at tau_app = 0 both sides hold (0 <= Fs_pos and 0 <= Fs_neg, both > 0 by validation)"),
+    "plant.friction.x_ts_memberships__mutmut_4": (
+        "if v < velocities[0]:",
+        "at v = v_1 the interpolation branch gives w = 0, i.e. mu_1 = 1 and mu_2 = 0: the same list"),
+    "plant.friction.x_ts_memberships__mutmut_18": (
+        "while v > velocities[i]:",
+        "at a rule velocity v = v_i it stops one interval lower with w = 1 exactly: the same memberships"),
+    "plant.friction.x_gms_element_rates__mutmut_24": (
+        "rates, d_dv, d_dF = [1.0] * n, [0.0] * n, [0.0] * n",
+        "the loop that follows sets every rates[i]: the initial value is never read"),
+    "plant.friction.x_gms_element_rates__mutmut_26": (
+        "rates, d_dv, d_dF = [0.0] * n, [1.0] * n, [0.0] * n",
+        "the loop that follows sets every d_dv[i] (both modes): the initial value is never read"),
+    "plant.friction.x_gms_slip_margin__mutmut_14": (
+        "sgn = 1.0 if v >= 0.0 else -1.0",
+        "v = 0 returned earlier, so v >= 0 and v > 0 pick the same branch"),
+}
+
+KILLED = {"killed", "timeout", "caught by type check", "segfault"}
+
+
+def status_of(exit_code):
+    from mutmut.stats import status_by_exit_code
+    return status_by_exit_code[exit_code]
+
+
+def mutated_line(name):
+    """The added line(s) of mutant ``name``'s diff, stripped, joined by ' | '."""
+    out = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=ROOT,
+                         capture_output=True, text=True).stdout
+    added = [line[1:].strip() for line in out.splitlines() if line.startswith("+") and not line.startswith("+++")]
+    return " | ".join(added)
+
+
+def run_file(path, max_children):
+    module = path[:-3].replace("/", ".")
+    command = [sys.executable, "-m", "mutmut", "run", f"{module}.*"]
+    if max_children:
+        command[4:4] = ["--max-children", str(max_children)]
+    start = time.monotonic()
+    log = ROOT / "mutants" / f"{module}.log"
+    log.parent.mkdir(exist_ok=True)
+    with open(log, "w") as out:
+        code = subprocess.run(command, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT).returncode
+    seconds = time.monotonic() - start
+    if code != 0:
+        raise SystemExit(f"mutmut failed on {path} (exit status {code}); its output is in {log}")
+    meta = json.loads((ROOT / "mutants" / (path + ".meta")).read_text())
+    return meta["exit_code_by_key"], seconds
+
+
+def report(path, exit_codes, seconds):
+    statuses = {name: status_of(code) for name, code in exit_codes.items()}
+    equivalent, stale = {}, []
+    for name, (line, reason) in EQUIVALENT.items():
+        if name not in statuses:
+            continue
+        if mutated_line(name) == line:
+            equivalent[name] = reason
+        else:
+            stale.append(name)
+    counted = {name: s for name, s in statuses.items() if name not in equivalent}
+    killed = sum(1 for s in counted.values() if s in KILLED)
+    survivors = sorted((name for name, s in counted.items() if s not in KILLED),
+                       key=lambda n: (n.rsplit("_", 1)[0], int(n.rsplit("_", 1)[1])))
+    score = 100.0 * killed / len(counted) if counted else 100.0
+    print(f"{path}: {score:.1f} % ({killed} killed of {len(counted)}; {len(statuses)} mutants, "
+          f"{len(equivalent)} equivalent left out) in {seconds:.0f} s")
+    for name in survivors:
+        print(f"    {statuses[name]:>11}: {name}: {mutated_line(name)}")
+    for name in stale:
+        print(f"    stale EQUIVALENT entry (mutated line changed, counted above): {name}")
+    return score, equivalent
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("files", nargs="*", default=list(CORE_FILES), help="core files (default: all)")
+    parser.add_argument("--max-children", type=int, default=2, help="mutants run in parallel (default 2)")
+    parser.add_argument("--fail-under", type=float, default=None, metavar="PERCENT",
+                        help="exit with status 1 when a file scores below PERCENT")
+    parser.add_argument("--list-equivalent", action="store_true", help="print the equivalent mutants with reasons")
+    args = parser.parse_args(argv)
+    unknown = [f for f in args.files if f not in CORE_FILES]
+    if unknown:
+        parser.error(f"not a core file: {', '.join(unknown)}; choose from {', '.join(CORE_FILES)}")
+    try:
+        import mutmut  # noqa: F401
+    except ImportError:
+        parser.error('mutmut is not installed: pip install -e ".[mutation]"')
+    os.nice(10)
+    scores, equivalents = {}, {}
+    for path in args.files:
+        exit_codes, seconds = run_file(path, args.max_children)
+        scores[path], equivalent = report(path, exit_codes, seconds)
+        equivalents.update(equivalent)
+    print()
+    print(f"{'file':<26} {'score':>7}")
+    for path, score in scores.items():
+        print(f"{path:<26} {score:6.1f} %")
+    out = ROOT / "benchmarks" / "results" / "mutation.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"scores_percent": scores, "equivalent": sorted(equivalents),
+                               "load_average": os.getloadavg()}, indent=1))
+    if args.list_equivalent:
+        print()
+        for name, reason in sorted(equivalents.items()):
+            print(f"{name}: {EQUIVALENT[name][0]}\n    {reason}")
+    if args.fail_under is not None and any(s < args.fail_under for s in scores.values()):
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
