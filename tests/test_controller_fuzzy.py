@@ -115,3 +115,19 @@ def test_alphas_from_levels_rejects_bad_input():
         alphas_from_levels([-1.0, 1.0], [0.02, 0.02], -1.0)
     with pytest.raises(ValueError, match="same length"):
         alphas_from_levels([-1.0, 1.0], [0.02], 980.0)
+
+
+def test_alphas_from_levels_messages():
+    for args, message in (
+            (([-1.0, -0.2, 0.0], [0.02, 0.0, 0.0], 980.0),
+             "friction_level[2] = 0.0 at rule velocity -0.2 rad/s is invalid: must be finite and > 0"),
+            (([-1.0, 1.0], [0.02, math.inf], 980.0),
+             "friction_level[2] = inf at rule velocity 1.0 rad/s is invalid: must be finite and > 0"),
+            (([-1.0, 1.0], [0.02, 0.02], math.inf), "sigma0 = inf is invalid: must be finite and > 0"),
+            (([-1.0, 1.0], [0.02], 980.0),
+             "rule_velocity and friction_level must have the same length (got 2 and 1)")):
+        with pytest.raises(ValueError) as info:
+            alphas_from_levels(*args)
+        assert str(info.value) == message
+    # the level at v = 0 is not used (alpha = 0 there), whatever it is
+    assert alphas_from_levels([-1.0, 0.0, 1.0], [0.02, math.nan, 0.015], 980.0) == [-49000.0, 0.0, -980.0 / 0.015]

@@ -231,3 +231,46 @@ def test_validate_checks_segment_entries():
         p.validate()
     with pytest.raises(ValueError, match="start_time"):
         ReferenceTrajectory().reset(math.nan)
+
+
+VALIDATION_MESSAGES = [
+    (dict(profile=0), "profile = 0 is invalid; allowed: 1 (paper), 2 (sine), 3 (segments), 4 (torque triangle), "
+                      "5 (step)"),
+    (dict(profile=1.5), "profile = 1.5 is invalid; allowed: an integer"),
+    (dict(profile="3"), "profile = '3' is invalid; allowed: an integer"),
+    (dict(frequency=0.0), "frequency = 0.0 is invalid; allowed: > 0"),
+    (dict(n_segments=17), "n_segments = 17 is invalid; allowed: 1..16"),
+    (dict(transition_time=5.0), "transition_time = 5.0 is invalid; allowed: 0 .. segment_duration = 4.0"),
+    (dict(amplitude=True), "amplitude = True is invalid; allowed: a finite real number"),
+    (dict(segment_velocity=[0.0] * 17), f"segment_velocity = {[0.0] * 17!r} is invalid; allowed: at most 16 entries"),
+    (dict(segment_velocity=[0.0] * 3), "segment_velocity = [0.0, 0.0, 0.0] is invalid; allowed: at least "
+                                       "n_segments = 16 entries"),
+    (dict(segment_velocity=[0.0, True] + [0.0] * 14), "segment_velocity[2] = True is invalid; allowed: a finite "
+                                                      "real number"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", VALIDATION_MESSAGES)
+def test_validation_messages_name_the_value_and_what_is_allowed(overrides, message):
+    with pytest.raises(ValueError) as info:
+        TrajectoryParameters(**overrides).validate()
+    assert str(info.value) == "TrajectoryParameters: " + message
+
+
+def test_step_and_state_messages():
+    trajectory = make()
+    for h in (0.0, 2.0):
+        with pytest.raises(ValueError) as info:
+            trajectory.step(h)
+        assert str(info.value) == f"h = {h!r} is out of range: the communication step must be > 0 and <= 1.0 s"
+    with pytest.raises(ValueError) as info:
+        ReferenceTrajectory().reset(math.nan)
+    assert str(info.value) == "ReferenceTrajectory: start_time = nan is invalid; allowed: finite"
+    with pytest.raises(FloatingPointError) as info:
+        make(profile=2, amplitude=1e308, frequency=1e300)
+    assert str(info.value) == ("ReferenceTrajectory: the outputs at t = 0.0 s are not finite (0.0, inf, nan, 0.0); "
+                               "profile 2 uses amplitude = 1e+308, frequency = 1e+300, offset = 0.0: "
+                               "bring them to a physical scale")
+    with pytest.raises(ValueError) as info:
+        trajectory.set_state((2, 0.0))
+    assert str(info.value) == "not a ReferenceTrajectory state (version 1, 7 entries): (2, 0.0)"
