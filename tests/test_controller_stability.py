@@ -165,3 +165,26 @@ def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
     dampings = [damping_and_rate(A(np.interp(v, VEL, ALPHA), np.interp(v, VEL, GAIN)))[0] for v in grid]
     assert report["v_min_damping"] == grid[int(np.argmin(dampings))]
     assert report["min_damping"] == pytest.approx(min(dampings), abs=1e-9)
+
+
+def test_cubic_roots_are_accurate_to_round_off():
+    """The bracketed, deflated and polished roots agree with numpy's to 1e-10 (relative)."""
+    from controller.stability import characteristic_polynomial, cubic_roots
+    rng = np.random.default_rng(11)
+    polynomials = [characteristic_polynomial(-10 ** rng.uniform(-3, 5), 10 ** rng.uniform(-6, 1), P.J, P.K,
+                                             P.lambda_, P.sigma0) for _ in range(200)]
+    # and cubics of every shape: three real roots, a complex pair left or right of the real root
+    polynomials.append(tuple(np.poly([-3.0, -1.0, -0.2])[1:]))
+    for r, re, im in ((-0.5, -2.0, 7.0), (4.0, -1e-3, 2.0), (-1e3, 0.5, 1e-2), (0.7, 0.7, 3.0)):
+        coefficients = np.poly([r, complex(re, im), complex(re, -im)]).real
+        polynomials.append(tuple(coefficients[1:]))
+    polynomials.append((1.0, -4.0, -4.0))  # roots -1, 2, -2: quadratic factor with b1 < 0
+    for a2, a1, a0 in polynomials:
+        ours = cubic_roots(a2, a1, a0)
+        assert [s.real for s in ours] == sorted((s.real for s in ours), reverse=True)
+        ref = np.roots([1.0, a2, a1, a0])
+        for s in ref:
+            assert np.min(np.abs(np.array(ours) - s)) <= 1e-10 * max(1.0, abs(s)), (a2, a1, a0)
+    for alpha, L in ((0.0, 0.003), (-24.5, 0.01), (-9800.0, 0.1)):
+        assert np.array(characteristic_polynomial(alpha, L, P.J, P.K, P.lambda_, P.sigma0)) == \
+            pytest.approx(np.poly(A(alpha, L))[1:], rel=1e-12)
