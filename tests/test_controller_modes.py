@@ -4,7 +4,8 @@ import math
 import pytest
 
 from controller import (ControllerParameters, FuzzyFrictionController, control_torque, exact_linear_step,
-                        filtered_error, lugre_observer_rate, scheduled, static_friction, stribeck_level)
+                        filtered_error, lugre_friction_estimate, lugre_observer_rate, scheduled, static_friction,
+                        stribeck_level)
 
 H = 1e-3
 INPUTS = dict(q_ref=0.3, qd_ref=0.05, qdd_ref=-0.4, q=0.2995, qd=0.048)
@@ -123,6 +124,7 @@ def test_mode_5_lugre_observer(qd):
     g = stribeck_level(qd, p.Fc_pos, p.Fs_pos, p.Fc_neg, p.Fs_neg, p.vs, p.stribeck_exponent)
     rate = lugre_observer_rate(3e-5, qd, r, p.sigma0, g, p.lugre_gain)
     friction = p.sigma0 * 3e-5 + p.sigma1 * rate + p.sigma2 * qd
+    assert lugre_friction_estimate(3e-5, rate, qd, p.sigma0, p.sigma1, p.sigma2) == pytest.approx(friction, rel=1e-14)
     assert c.friction_estimate == pytest.approx(friction, rel=1e-12)
     assert c.tau == pytest.approx(tau_pd + friction, rel=1e-12)
     # Exact exponential update for frozen v: pole -d = -sigma0 |v| / g(v).
