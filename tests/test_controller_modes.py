@@ -195,3 +195,9 @@ def test_an_overflowing_step_is_refused_even_when_tau_is_clipped(mode, velocity_
     with pytest.raises(FloatingPointError, match="overflows"):
         c.step(H)
     assert c.get_state()[6:] == before[6:]  # outputs and internal state as before (inputs are the new ones)
+
+
+def test_stribeck_level_at_rest_is_the_positive_break_away_level():
+    """g(0) = Fs_pos: v >= 0 selects the positive side, as in the plant."""
+    assert stribeck_level(0.0, 0.015, 0.06, 0.02, 0.08, 0.02, 2.0) == 0.06
+    assert stribeck_level(-1e-9, 0.015, 0.06, 0.02, 0.08, 0.02, 2.0) == pytest.approx(0.08, rel=1e-12)
