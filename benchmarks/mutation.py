@@ -67,6 +67,14 @@ EQUIVALENT = {
     "plant.friction.x_gms_slip_margin__mutmut_14": (
         "sgn = 1.0 if v >= 0.0 else -1.0",
         "v = 0 returned earlier, so v >= 0 and v > 0 pick the same branch"),
+    # controller/laws.py
+    "controller.laws.x_ramp_weight__mutmut_3": (
+        "if -1e-3 <= x < 1e-3:",
+        "at x = -1e-3 exactly the series and the expm1 formula agree to round-off (1e-13): the "
+        "switch point may go to either side"),
+    "controller.laws.x_ramp_weight__mutmut_4": (
+        "if -1e-3 < x <= 1e-3:",
+        "at x = 1e-3 exactly the series and the expm1 formula agree to round-off (1e-13)"),
 }
 
 KILLED = {"killed", "timeout", "caught by type check", "segfault"}

@@ -159,3 +159,19 @@ def test_velocity_filter_is_first_order_with_the_cutoff():
     est = np.array(est)[t > 0.5]
     gain = wc / math.hypot(w, wc)
     assert np.max(np.abs(est)) == pytest.approx(gain, rel=2e-3)
+
+
+def ramp_weight_series(x):
+    """(exp(x) - 1 - x) / x^2 = sum_k x^k / (k + 2)!, summed to round-off."""
+    term, total, k = 0.5, 0.0, 0
+    while abs(term) > 1e-30:
+        total += term
+        k += 1
+        term *= x / (k + 2)
+    return total
+
+
+@pytest.mark.parametrize("x", [-0.9, -0.5, -9.99e-4, -1e-4, 0.0, 1e-4, 9.99e-4, 0.5, 0.9])
+def test_ramp_weight_to_round_off(x):
+    """Both formulas (series near 0, expm1 beyond 1e-3) to round-off, on either side of 0."""
+    assert ramp_weight(x) == pytest.approx(ramp_weight_series(x), rel=2e-14)
