@@ -85,7 +85,7 @@ def memberships(v, rule_velocity, n):
     mu = [0.0] * n
     k, w = rule_interval(v, rule_velocity, n)
     mu[k] = 1.0 - w
-    mu[k + 1] += w
+    mu[k + 1] = w
     return mu
 
 

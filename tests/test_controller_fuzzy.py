@@ -124,6 +124,7 @@ def test_alphas_from_levels_messages():
             (([-1.0, 1.0], [0.02, math.inf], 980.0),
              "friction_level[2] = inf at rule velocity 1.0 rad/s is invalid: must be finite and > 0"),
             (([-1.0, 1.0], [0.02, 0.02], math.inf), "sigma0 = inf is invalid: must be finite and > 0"),
+            (([-1.0, 1.0], [0.02, 0.02], 0.0), "sigma0 = 0.0 is invalid: must be finite and > 0"),
             (([-1.0, 1.0], [0.02], 980.0),
              "rule_velocity and friction_level must have the same length (got 2 and 1)")):
         with pytest.raises(ValueError) as info:
@@ -131,3 +132,4 @@ def test_alphas_from_levels_messages():
         assert str(info.value) == message
     # the level at v = 0 is not used (alpha = 0 there), whatever it is
     assert alphas_from_levels([-1.0, 0.0, 1.0], [0.02, math.nan, 0.015], 980.0) == [-49000.0, 0.0, -980.0 / 0.015]
+    assert alphas_from_levels([-0.2, 0.2], [0.02, 0.01], 0.5) == [-5.0, -10.0]  # any sigma0 > 0
