@@ -188,3 +188,29 @@ def test_cubic_roots_are_accurate_to_round_off():
     for alpha, L in ((0.0, 0.003), (-24.5, 0.01), (-9800.0, 0.1)):
         assert np.array(characteristic_polynomial(alpha, L, P.J, P.K, P.lambda_, P.sigma0)) == \
             pytest.approx(np.poly(A(alpha, L))[1:], rel=1e-12)
+
+
+@pytest.mark.parametrize("paper_eq12", [False, True])
+def test_schedule_report_visits_every_interval_on_a_uniform_grid(monkeypatch, paper_eq12):
+    """Every rule, then points_per_interval velocities on each interval, end points included."""
+    import controller.stability as stability
+    visited = []
+    real = stability.pole_summary
+
+    def recording(alpha, L, *args):
+        visited.append((alpha, L))
+        return real(alpha, L, *args)
+
+    monkeypatch.setattr(stability, "pole_summary", recording)
+    stability.schedule_report(P, points_per_interval=5, paper_eq12=paper_eq12)
+    expected = list(zip(ALPHA, GAIN))
+    for i in range(N - 1):
+        for j in range(5):
+            v = VEL[i] + (VEL[i + 1] - VEL[i]) * j / 4
+            L = np.interp(v, VEL, GAIN)
+            alphas = (ALPHA[i], ALPHA[i + 1]) if paper_eq12 else (np.interp(v, VEL, ALPHA),)
+            expected += [(alpha, L) for alpha in alphas]
+    assert len(visited) == len(expected)
+    for (alpha, L), (want_alpha, want_L) in zip(visited, expected):
+        assert alpha == pytest.approx(want_alpha, rel=1e-12, abs=1e-12)
+        assert L == pytest.approx(want_L, rel=1e-12, abs=1e-15)
