@@ -168,7 +168,8 @@ def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
 
 
 def test_cubic_roots_are_accurate_to_round_off():
-    """The bracketed, deflated and polished roots agree with numpy's to 1e-10 (relative)."""
+    """The bracketed, deflated and polished roots agree with numpy's to 1e-10 (relative), and
+    each leaves a residual at round-off level (Newton polishing on the undeflated cubic)."""
     from controller.stability import characteristic_polynomial, cubic_roots
     rng = np.random.default_rng(11)
     polynomials = [characteristic_polynomial(-10 ** rng.uniform(-3, 5), 10 ** rng.uniform(-6, 1), P.J, P.K,
@@ -185,6 +186,9 @@ def test_cubic_roots_are_accurate_to_round_off():
         ref = np.roots([1.0, a2, a1, a0])
         for s in ref:
             assert np.min(np.abs(np.array(ours) - s)) <= 1e-10 * max(1.0, abs(s)), (a2, a1, a0)
+        for s in ours:  # backward error at round-off: the polished roots are roots of a nearby cubic
+            scale = abs(s) ** 3 + abs(a2) * abs(s) ** 2 + abs(a1) * abs(s) + abs(a0)
+            assert abs(((s + a2) * s + a1) * s + a0) <= 1e-15 * scale, (a2, a1, a0)
     for alpha, L in ((0.0, 0.003), (-24.5, 0.01), (-9800.0, 0.1)):
         assert np.array(characteristic_polynomial(alpha, L, P.J, P.K, P.lambda_, P.sigma0)) == \
             pytest.approx(np.poly(A(alpha, L))[1:], rel=1e-12)
@@ -214,3 +218,12 @@ def test_schedule_report_visits_every_interval_on_a_uniform_grid(monkeypatch, pa
     for (alpha, L), (want_alpha, want_L) in zip(visited, expected):
         assert alpha == pytest.approx(want_alpha, rel=1e-12, abs=1e-12)
         assert L == pytest.approx(want_L, rel=1e-12, abs=1e-15)
+
+
+def test_a_slow_but_stable_schedule_is_stable():
+    """L = 1e-5 everywhere: the rule at rest decays at about sigma0 L / K = 0.098/s, slowly but surely."""
+    p = ControllerParameters(rule_gain=[1e-5] * len(P.rule_gain))
+    report = schedule_report(p, points_per_interval=50)
+    assert report["stable"]
+    assert report["slowest_rate"] == pytest.approx(P.sigma0 * 1e-5 / P.K, rel=0.01)
+    assert report["v_slowest"] == 0.0
