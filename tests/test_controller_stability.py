@@ -137,8 +137,8 @@ def test_schedule_report_of_mode_2_has_the_marginal_pole_at_rest(paper_eq12):
     With L = 0 the error matrix is block triangular: the pole alpha and the PD poles,
     the roots of s^2 + (K/J) s + K lambda/J (a double pole at -50/s here).
     """
-    report = schedule_report(P, mode=2, paper_eq12=paper_eq12)
-    assert schedule_report(ControllerParameters(mode=2), paper_eq12=paper_eq12) == report  # the mode field
+    report = schedule_report(P, points_per_interval=40, mode=2, paper_eq12=paper_eq12)
+    assert schedule_report(ControllerParameters(mode=2), 40, paper_eq12=paper_eq12) == report  # the mode field
     assert not report["stable"]
     assert report["slowest_rate"] == pytest.approx(0.0, abs=1e-9)
     # blended: at v = 0 only; eq. 12 pairs alpha = 0 with the whole interval below it
@@ -156,12 +156,12 @@ def test_schedule_report_of_mode_2_has_the_marginal_pole_at_rest(paper_eq12):
 
 
 def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
-    report = schedule_report(P)
-    assert P.mode == 3 and report == schedule_report(P, mode=3)
+    report = schedule_report(P, points_per_interval=40)
+    assert P.mode == 3 and report == schedule_report(P, 40, mode=3)
     assert report["v_slowest"] == 0.0  # the rule at rest is the slowest (method.md: about -19/s)
     assert [entry[2] for entry in report["per_rule"]] == list(GAIN)
-    # the least damped point of the grid: numpy on the same 400-point grid finds it too
-    grid = [VEL[i] + (VEL[i + 1] - VEL[i]) * j / 399 for i in range(N - 1) for j in range(400)]
+    # the least damped point of the grid: numpy on the same 40-point grid finds it too
+    grid = [VEL[i] + (VEL[i + 1] - VEL[i]) * j / 39 for i in range(N - 1) for j in range(40)]
     dampings = [damping_and_rate(A(np.interp(v, VEL, ALPHA), np.interp(v, VEL, GAIN)))[0] for v in grid]
     assert report["v_min_damping"] == grid[int(np.argmin(dampings))]
     assert report["min_damping"] == pytest.approx(min(dampings), abs=1e-9)
@@ -227,3 +227,11 @@ def test_a_slow_but_stable_schedule_is_stable():
     assert report["stable"]
     assert report["slowest_rate"] == pytest.approx(P.sigma0 * 1e-5 / P.K, rel=0.01)
     assert report["v_slowest"] == 0.0
+
+
+def test_schedule_report_default_grid_has_400_points_per_interval(monkeypatch):
+    import controller.stability as stability
+    calls = []
+    monkeypatch.setattr(stability, "pole_summary", lambda alpha, L, *args: calls.append(alpha) or (1.0, 1.0))
+    assert stability.schedule_report(P)["stable"]
+    assert len(calls) == N + (N - 1) * 400
