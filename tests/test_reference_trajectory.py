@@ -238,6 +238,15 @@ VALIDATION_MESSAGES = [
                       "5 (step)"),
     (dict(profile=1.5), "profile = 1.5 is invalid; allowed: an integer"),
     (dict(profile="3"), "profile = '3' is invalid; allowed: an integer"),
+    (dict(profile=math.inf), "profile = inf is invalid; allowed: an integer"),
+    (dict(profile=True), "profile = True is invalid; allowed: an integer"),
+    (dict(n_segments=math.nan), "n_segments = nan is invalid; allowed: an integer"),
+    (dict(step_height="x"), "step_height = 'x' is invalid; allowed: a finite real number"),
+    (dict(offset=math.inf), "offset = inf is invalid; allowed: a finite real number"),
+    (dict(segment_velocity=[0.0] * 15 + [math.inf]), "segment_velocity[16] = inf is invalid; allowed: a finite "
+                                                     "real number"),
+    (dict(segment_velocity=[0.0] * 15 + ["a"]), "segment_velocity[16] = 'a' is invalid; allowed: a finite "
+                                                "real number"),
     (dict(frequency=0.0), "frequency = 0.0 is invalid; allowed: > 0"),
     (dict(n_segments=17), "n_segments = 17 is invalid; allowed: 1..16"),
     (dict(transition_time=5.0), "transition_time = 5.0 is invalid; allowed: 0 .. segment_duration = 4.0"),
@@ -248,6 +257,12 @@ VALIDATION_MESSAGES = [
     (dict(segment_velocity=[0.0, True] + [0.0] * 14), "segment_velocity[2] = True is invalid; allowed: a finite "
                                                       "real number"),
 ]
+
+
+def test_integral_floats_and_exactly_16_segments_are_valid():
+    TrajectoryParameters(profile=3.0, n_segments=3.0, segment_velocity=[0.0] * 3).validate()
+    TrajectoryParameters(n_segments=16, segment_velocity=[0.0] * 16, transition_time=4.0).validate()
+    TrajectoryParameters(transition_time=0.0).validate()
 
 
 @pytest.mark.parametrize("overrides, message", VALIDATION_MESSAGES)
