@@ -81,7 +81,7 @@ def _polish(s, a2, a1, a0):
     residual = abs(_cubic(s, a2, a1, a0))
     for _ in range(8):
         slope = _cubic_slope(s, a2, a1)
-        if slope == 0 or residual == 0.0:
+        if slope == 0:
             break
         candidate = s - _cubic(s, a2, a1, a0) / slope
         candidate_residual = abs(_cubic(candidate, a2, a1, a0))

@@ -180,6 +180,9 @@ def test_cubic_roots_are_accurate_to_round_off():
         coefficients = np.poly([r, complex(re, im), complex(re, -im)]).real
         polynomials.append(tuple(coefficients[1:]))
     polynomials.append((1.0, -4.0, -4.0))  # roots -1, 2, -2: quadratic factor with b1 < 0
+    # the real root beyond 1 + max(|a1|, |a0|), and beyond 1 + max(|a2|, |a0|): the bracket needs all three
+    polynomials.append(tuple(np.poly([-1000.0, complex(-0.1, 0.1), complex(-0.1, -0.1)]).real[1:]))
+    polynomials.append(tuple(np.poly([10.0, complex(-0.9, 0.2), complex(-0.9, -0.2)]).real[1:]))
     for a2, a1, a0 in polynomials:
         ours = cubic_roots(a2, a1, a0)
         assert [s.real for s in ours] == sorted((s.real for s in ours), reverse=True)
