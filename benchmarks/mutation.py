@@ -41,6 +41,7 @@ CORE_FILES = (
 )
 
 #: Mutants that cannot change a result: name -> (mutated line as mutmut shows it, reason).
+#: "round-off only" marks those that can change the last bits of a float and nothing more.
 EQUIVALENT = {
     # plant/friction.py
     "plant.friction.x_stribeck_level_and_slope_on_side__mutmut_1": (
@@ -75,6 +76,11 @@ EQUIVALENT = {
     "controller.laws.x_ramp_weight__mutmut_4": (
         "if -1e-3 < x <= 1e-3:",
         "at x = 1e-3 exactly the series and the expm1 formula agree to round-off (1e-13)"),
+    # controller/stability.py
+    "controller.stability.x_cubic_roots__mutmut_3": (
+        "bound = 2.0 + max(abs(a2), abs(a1), abs(a0))",
+        "round-off only: any bracket wider than the Cauchy bound 1 + max |a_i| holds every real root; "
+        "bisection then ends on the same root, up to the last bits that polishing settles"),
 }
 
 KILLED = {"killed", "timeout", "caught by type check", "segfault"}
