@@ -71,11 +71,11 @@ EQUIVALENT = {
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
-        "at x = -1e-3 exactly the series and the expm1 formula agree to round-off (1e-13): the "
+        "round-off only: at x = -1e-3 exactly the series and the expm1 formula agree to 1e-13, so the "
         "switch point may go to either side"),
     "controller.laws.x_ramp_weight__mutmut_4": (
         "if -1e-3 < x <= 1e-3:",
-        "at x = 1e-3 exactly the series and the expm1 formula agree to round-off (1e-13)"),
+        "round-off only: at x = 1e-3 exactly the series and the expm1 formula agree to 1e-13"),
     # controller/stability.py
     "controller.stability.x_cubic_roots__mutmut_3": (
         "bound = 2.0 + max(abs(a2), abs(a1), abs(a0))",
@@ -99,6 +99,10 @@ def mutated_line(name):
     return " | ".join(added)
 
 
+def stored_results(path):
+    return json.loads((ROOT / "mutants" / (path + ".meta")).read_text())["exit_code_by_key"]
+
+
 def run_file(path, max_children):
     module = path[:-3].replace("/", ".")
     command = [sys.executable, "-m", "mutmut", "run", f"{module}.*"]
@@ -112,8 +116,7 @@ def run_file(path, max_children):
     seconds = time.monotonic() - start
     if code != 0:
         raise SystemExit(f"mutmut failed on {path} (exit status {code}); its output is in {log}")
-    meta = json.loads((ROOT / "mutants" / (path + ".meta")).read_text())
-    return meta["exit_code_by_key"], seconds
+    return stored_results(path), seconds
 
 
 def report(path, exit_codes, seconds):
@@ -146,6 +149,8 @@ def main(argv=None):
     parser.add_argument("--max-children", type=int, default=2, help="mutants run in parallel (default 2)")
     parser.add_argument("--fail-under", type=float, default=None, metavar="PERCENT",
                         help="exit with status 1 when a file scores below PERCENT")
+    parser.add_argument("--report-only", action="store_true",
+                        help="report the results kept in mutants/ without running mutmut")
     parser.add_argument("--list-equivalent", action="store_true", help="print the equivalent mutants with reasons")
     args = parser.parse_args(argv)
     unknown = [f for f in args.files if f not in CORE_FILES]
@@ -158,7 +163,10 @@ def main(argv=None):
     os.nice(10)
     scores, equivalents = {}, {}
     for path in args.files:
-        exit_codes, seconds = run_file(path, args.max_children)
+        if args.report_only:
+            exit_codes, seconds = stored_results(path), 0.0
+        else:
+            exit_codes, seconds = run_file(path, args.max_children)
         scores[path], equivalent = report(path, exit_codes, seconds)
         equivalents.update(equivalent)
     print()
