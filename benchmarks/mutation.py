@@ -17,9 +17,10 @@ the score; an entry whose mutated line no longer matches is reported as stale an
 counted as an ordinary mutant. The score of a file is
 ``killed / (mutants - equivalent)``, a timeout counting as killed.
 
-mutmut keeps its results in ``mutants/`` (ignored by git) and re-runs only the mutants
-whose function or tests changed, so a second run is quick. The script lowers its own
-priority (nice 10). Exit status 1 when a file scores below ``--fail-under``.
+mutmut keeps its results in ``mutants/`` (ignored by git); ``--report-only`` prints them
+again without running. Each run tests every mutant of the files named (mutmut re-runs the
+mutants it is asked for by name). The script lowers its own priority (nice 10). Exit
+status 1 when a file scores below ``--fail-under``.
 """
 import argparse
 import json
