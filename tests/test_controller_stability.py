@@ -128,3 +128,113 @@ def test_sampled_loop_at_2_ms_loses_the_presliding_mode():
     # Documented limit: sqrt(sigma0/J) h near 2 destabilizes the hold-lagged compensation.
     moduli = np.abs(np.linalg.eigvals(sampled_loop_matrix(0.0, 0.003, 2e-3)))
     assert np.max(moduli) > 1.2
+
+
+@pytest.mark.parametrize("paper_eq12", [False, True])
+def test_schedule_report_of_mode_2_has_the_marginal_pole_at_rest(paper_eq12):
+    """Mode 2 (L = 0): the rule at v = 0 (alpha = 0) keeps a pole at s = 0, nothing else is slow.
+
+    With L = 0 the error matrix is block triangular: the pole alpha and the PD poles,
+    the roots of s^2 + (K/J) s + K lambda/J (a double pole at -50/s here).
+    """
+    report = schedule_report(P, points_per_interval=40, mode=2, paper_eq12=paper_eq12)
+    assert schedule_report(ControllerParameters(mode=2), 40, paper_eq12=paper_eq12) == report  # the mode field
+    assert not report["stable"]
+    assert report["slowest_rate"] == pytest.approx(0.0, abs=1e-9)
+    # blended: at v = 0 only; eq. 12 pairs alpha = 0 with the whole interval below it
+    first = 0.0 if not paper_eq12 else P.rule_velocity[2]
+    assert report["v_slowest"] == first and report["v_min_damping"] == first
+    assert report["min_damping"] == pytest.approx(0.0, abs=1e-9)
+    pd_rate = np.min(np.roots([1.0, P.K / P.J, P.K * P.lambda_ / P.J]).real * -1)
+    assert pd_rate == pytest.approx(50.0, rel=1e-6)
+    assert len(report["per_rule"]) == N
+    for (v, alpha, L, damping, rate), v_i, alpha_i in zip(report["per_rule"], VEL, ALPHA):
+        assert (v, alpha, L) == (v_i, alpha_i, 0.0)
+        assert rate == pytest.approx(min(-alpha_i, pd_rate), rel=1e-6, abs=1e-9)
+        # every pole real: damping 1, except the pole at s = 0 (damping 0 by definition)
+        assert damping == pytest.approx(0.0 if alpha_i == 0.0 else 1.0, abs=1e-6)
+
+
+def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
+    report = schedule_report(P, points_per_interval=40)
+    assert P.mode == 3 and report == schedule_report(P, 40, mode=3)
+    assert report["v_slowest"] == 0.0  # the rule at rest is the slowest (method.md: about -19/s)
+    assert [entry[2] for entry in report["per_rule"]] == list(GAIN)
+    # the least damped point of the grid: numpy on the same 40-point grid finds it too
+    grid = [VEL[i] + (VEL[i + 1] - VEL[i]) * j / 39 for i in range(N - 1) for j in range(40)]
+    dampings = [damping_and_rate(A(np.interp(v, VEL, ALPHA), np.interp(v, VEL, GAIN)))[0] for v in grid]
+    assert report["v_min_damping"] == grid[int(np.argmin(dampings))]
+    assert report["min_damping"] == pytest.approx(min(dampings), abs=1e-9)
+
+
+def test_cubic_roots_are_accurate_to_round_off():
+    """The bracketed, deflated and polished roots agree with numpy's to 1e-10 (relative), and
+    each leaves a residual at round-off level (Newton polishing on the undeflated cubic)."""
+    from controller.stability import characteristic_polynomial, cubic_roots
+    rng = np.random.default_rng(11)
+    polynomials = [characteristic_polynomial(-10 ** rng.uniform(-3, 5), 10 ** rng.uniform(-6, 1), P.J, P.K,
+                                             P.lambda_, P.sigma0) for _ in range(200)]
+    # and cubics of every shape: three real roots, a complex pair left or right of the real root
+    polynomials.append(tuple(np.poly([-3.0, -1.0, -0.2])[1:]))
+    for r, re, im in ((-0.5, -2.0, 7.0), (4.0, -1e-3, 2.0), (-1e3, 0.5, 1e-2), (0.7, 0.7, 3.0)):
+        coefficients = np.poly([r, complex(re, im), complex(re, -im)]).real
+        polynomials.append(tuple(coefficients[1:]))
+    polynomials.append((1.0, -4.0, -4.0))  # roots -1, 2, -2: quadratic factor with b1 < 0
+    # the real root beyond 1 + max(|a1|, |a0|), and beyond 1 + max(|a2|, |a0|): the bracket needs all three
+    polynomials.append(tuple(np.poly([-1000.0, complex(-0.1, 0.1), complex(-0.1, -0.1)]).real[1:]))
+    polynomials.append(tuple(np.poly([10.0, complex(-0.9, 0.2), complex(-0.9, -0.2)]).real[1:]))
+    for a2, a1, a0 in polynomials:
+        ours = cubic_roots(a2, a1, a0)
+        assert [s.real for s in ours] == sorted((s.real for s in ours), reverse=True)
+        ref = np.roots([1.0, a2, a1, a0])
+        for s in ref:
+            assert np.min(np.abs(np.array(ours) - s)) <= 1e-10 * max(1.0, abs(s)), (a2, a1, a0)
+        for s in ours:  # backward error at round-off: the polished roots are roots of a nearby cubic
+            scale = abs(s) ** 3 + abs(a2) * abs(s) ** 2 + abs(a1) * abs(s) + abs(a0)
+            assert abs(((s + a2) * s + a1) * s + a0) <= 1e-15 * scale, (a2, a1, a0)
+    for alpha, L in ((0.0, 0.003), (-24.5, 0.01), (-9800.0, 0.1)):
+        assert np.array(characteristic_polynomial(alpha, L, P.J, P.K, P.lambda_, P.sigma0)) == \
+            pytest.approx(np.poly(A(alpha, L))[1:], rel=1e-12)
+
+
+@pytest.mark.parametrize("paper_eq12", [False, True])
+def test_schedule_report_visits_every_interval_on_a_uniform_grid(monkeypatch, paper_eq12):
+    """Every rule, then points_per_interval velocities on each interval, end points included."""
+    import controller.stability as stability
+    visited = []
+    real = stability.pole_summary
+
+    def recording(alpha, L, *args):
+        visited.append((alpha, L))
+        return real(alpha, L, *args)
+
+    monkeypatch.setattr(stability, "pole_summary", recording)
+    stability.schedule_report(P, points_per_interval=5, paper_eq12=paper_eq12)
+    expected = list(zip(ALPHA, GAIN))
+    for i in range(N - 1):
+        for j in range(5):
+            v = VEL[i] + (VEL[i + 1] - VEL[i]) * j / 4
+            L = np.interp(v, VEL, GAIN)
+            alphas = (ALPHA[i], ALPHA[i + 1]) if paper_eq12 else (np.interp(v, VEL, ALPHA),)
+            expected += [(alpha, L) for alpha in alphas]
+    assert len(visited) == len(expected)
+    for (alpha, L), (want_alpha, want_L) in zip(visited, expected):
+        assert alpha == pytest.approx(want_alpha, rel=1e-12, abs=1e-12)
+        assert L == pytest.approx(want_L, rel=1e-12, abs=1e-15)
+
+
+def test_a_slow_but_stable_schedule_is_stable():
+    """L = 1e-5 everywhere: the rule at rest decays at about sigma0 L / K = 0.098/s, slowly but surely."""
+    p = ControllerParameters(rule_gain=[1e-5] * len(P.rule_gain))
+    report = schedule_report(p, points_per_interval=50)
+    assert report["stable"]
+    assert report["slowest_rate"] == pytest.approx(P.sigma0 * 1e-5 / P.K, rel=0.01)
+    assert report["v_slowest"] == 0.0
+
+
+def test_schedule_report_default_grid_has_400_points_per_interval(monkeypatch):
+    import controller.stability as stability
+    calls = []
+    monkeypatch.setattr(stability, "pole_summary", lambda alpha, L, *args: calls.append(alpha) or (1.0, 1.0))
+    assert stability.schedule_report(P)["stable"]
+    assert len(calls) == N + (N - 1) * 400

@@ -121,6 +121,43 @@ def test_segments_without_transition_have_continuous_position():
     assert trajectory.evaluate(1.0)[0] == pytest.approx(0.1 + 0.01)
 
 
+def test_segments_start_at_t_zero():
+    """Segment 0 covers [0, D): with no transition its velocity holds from t = 0 on; before, rest."""
+    trajectory = segment_trajectory(transition_time=0.0)
+    assert trajectory.evaluate(0.0) == (0.1, 0.01, 0.0, 0.0)
+    assert trajectory.evaluate(-1e-9) == (0.1, 0.0, 0.0, 0.0)
+    assert segment_trajectory().evaluate(0.0) == (0.1, 0.0, 0.0, 0.0)  # the transition starts at rest
+
+
+@pytest.mark.parametrize("transition", [0.0, 0.2])
+def test_segment_index_survives_the_rounding_of_t_over_the_duration(transition):
+    """t just below a segment boundary whose quotient t / D rounds up to the next index."""
+    duration = 0.7
+    t = 3.4999999999999996  # < 5 * 0.7 = 3.5, but t / 0.7 rounds to 5.0
+    assert t < 5 * duration and int(t / duration) == 5
+    velocities = [0.01 * (k + 1) * (-1) ** k for k in range(6)]
+    trajectory = make(profile=3, n_segments=6, segment_velocity=velocities + [0.0] * 10,
+                      segment_duration=duration, transition_time=transition, offset=0.1)
+    q, qd, qdd, _ = trajectory.evaluate(t)
+    assert (qd, qdd) == (velocities[4], 0.0)  # the end of segment 4, not the start of segment 5
+    q_expected = 0.1 + sum(v * duration - 0.5 * (v - v_prev) * transition
+                           for v, v_prev in zip(velocities[:5], [0.0] + velocities[:4]))
+    assert q == pytest.approx(q_expected, rel=1e-12)
+
+
+def test_default_segments_are_the_identification_grid():
+    """16 segments of 4 s (transition 0.5 s): a 1-2-5 grid from 1e-3 to 0.2 rad/s, alternating sign."""
+    p = TrajectoryParameters()
+    grid = [0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2]
+    assert p.segment_velocity == [s * v for v in grid for s in (1.0, -1.0)]
+    assert (p.n_segments, p.segment_duration) == (16, 4.0)
+    trajectory = make(profile=3)
+    for k, v in enumerate(p.segment_velocity):
+        _, qd, qdd, _ = trajectory.evaluate(4.0 * k + 3.0)
+        assert (qd, qdd) == (v, 0.0)
+    assert trajectory.evaluate(16 * 4.0 + 3.0)[1:3] == (0.0, 0.0)
+
+
 def test_torque_triangle():
     trajectory = make(profile=4, torque_amplitude=0.04, torque_period=20.0)
     for t, expected in ((0.0, 0.0), (5.0, 0.04), (2.5, 0.02), (10.0, 0.0), (15.0, -0.04), (20.0, 0.0),
@@ -194,3 +231,61 @@ def test_validate_checks_segment_entries():
         p.validate()
     with pytest.raises(ValueError, match="start_time"):
         ReferenceTrajectory().reset(math.nan)
+
+
+VALIDATION_MESSAGES = [
+    (dict(profile=0), "profile = 0 is invalid; allowed: 1 (paper), 2 (sine), 3 (segments), 4 (torque triangle), "
+                      "5 (step)"),
+    (dict(profile=1.5), "profile = 1.5 is invalid; allowed: an integer"),
+    (dict(profile="3"), "profile = '3' is invalid; allowed: an integer"),
+    (dict(profile=math.inf), "profile = inf is invalid; allowed: an integer"),
+    (dict(profile=True), "profile = True is invalid; allowed: an integer"),
+    (dict(n_segments=math.nan), "n_segments = nan is invalid; allowed: an integer"),
+    (dict(step_height="x"), "step_height = 'x' is invalid; allowed: a finite real number"),
+    (dict(offset=math.inf), "offset = inf is invalid; allowed: a finite real number"),
+    (dict(segment_velocity=[0.0] * 15 + [math.inf]), "segment_velocity[16] = inf is invalid; allowed: a finite "
+                                                     "real number"),
+    (dict(segment_velocity=[0.0] * 15 + ["a"]), "segment_velocity[16] = 'a' is invalid; allowed: a finite "
+                                                "real number"),
+    (dict(frequency=0.0), "frequency = 0.0 is invalid; allowed: > 0"),
+    (dict(n_segments=17), "n_segments = 17 is invalid; allowed: 1..16"),
+    (dict(transition_time=5.0), "transition_time = 5.0 is invalid; allowed: 0 .. segment_duration = 4.0"),
+    (dict(amplitude=True), "amplitude = True is invalid; allowed: a finite real number"),
+    (dict(segment_velocity=[0.0] * 17), f"segment_velocity = {[0.0] * 17!r} is invalid; allowed: at most 16 entries"),
+    (dict(segment_velocity=[0.0] * 3), "segment_velocity = [0.0, 0.0, 0.0] is invalid; allowed: at least "
+                                       "n_segments = 16 entries"),
+    (dict(segment_velocity=[0.0, True] + [0.0] * 14), "segment_velocity[2] = True is invalid; allowed: a finite "
+                                                      "real number"),
+]
+
+
+def test_integral_floats_and_exactly_16_segments_are_valid():
+    TrajectoryParameters(profile=3.0, n_segments=3.0, segment_velocity=[0.0] * 3).validate()
+    TrajectoryParameters(n_segments=16, segment_velocity=[0.0] * 16, transition_time=4.0).validate()
+    TrajectoryParameters(transition_time=0.0).validate()
+
+
+@pytest.mark.parametrize("overrides, message", VALIDATION_MESSAGES)
+def test_validation_messages_name_the_value_and_what_is_allowed(overrides, message):
+    with pytest.raises(ValueError) as info:
+        TrajectoryParameters(**overrides).validate()
+    assert str(info.value) == "TrajectoryParameters: " + message
+
+
+def test_step_and_state_messages():
+    trajectory = make()
+    for h in (0.0, 2.0):
+        with pytest.raises(ValueError) as info:
+            trajectory.step(h)
+        assert str(info.value) == f"h = {h!r} is out of range: the communication step must be > 0 and <= 1.0 s"
+    with pytest.raises(ValueError) as info:
+        ReferenceTrajectory().reset(math.nan)
+    assert str(info.value) == "ReferenceTrajectory: start_time = nan is invalid; allowed: finite"
+    with pytest.raises(FloatingPointError) as info:
+        make(profile=2, amplitude=1e308, frequency=1e300)
+    assert str(info.value) == ("ReferenceTrajectory: the outputs at t = 0.0 s are not finite (0.0, inf, nan, 0.0); "
+                               "profile 2 uses amplitude = 1e+308, frequency = 1e+300, offset = 0.0: "
+                               "bring them to a physical scale")
+    with pytest.raises(ValueError) as info:
+        trajectory.set_state((2, 0.0))
+    assert str(info.value) == "not a ReferenceTrajectory state (version 1, 7 entries): (2, 0.0)"
