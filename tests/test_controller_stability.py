@@ -158,7 +158,7 @@ def test_schedule_report_of_mode_2_has_the_marginal_pole_at_rest(paper_eq12):
 def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
     report = schedule_report(P, points_per_interval=40)
     assert P.mode == 3 and report == schedule_report(P, 40, mode=3)
-    assert report["v_slowest"] == 0.0  # the rule at rest is the slowest (method.md: about -19/s)
+    assert report["v_slowest"] == 0.0  # the rule at rest is the slowest (docs/method.md#stability)
     assert [entry[2] for entry in report["per_rule"]] == list(GAIN)
     # the least damped point of the grid: numpy on the same 40-point grid finds it too
     grid = [VEL[i] + (VEL[i + 1] - VEL[i]) * j / 39 for i in range(N - 1) for j in range(40)]

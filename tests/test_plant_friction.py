@@ -1,6 +1,6 @@
 """The friction laws of plant/friction.py as functions: levels, rates, Jacobians, GMS margins.
 
-Every expected value is written again here from the laws' definitions (method.md section 1);
+Every expected value is written again here from the laws' definitions (docs/method.md#plant);
 every analytic Jacobian is checked against central finite differences, on both sides of v = 0.
 """
 import math
