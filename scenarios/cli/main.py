@@ -1,4 +1,5 @@
-"""The ``servo-cosim`` command line: ``build``, ``list``, ``run``, ``export-ssp``, ``identify``, ``design``.
+"""The ``servo-cosim`` command line: ``build``, ``list``, ``run``, ``export-ssp``, ``export-cross-check``,
+``export-container``, ``identify``, ``design``.
 
 Argument parsing and printing only; the work is done by
 :mod:`scenarios.workflows` and the layers below it. The exit status of
@@ -23,6 +24,7 @@ from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.clock import CLOCKS
 from scenarios.spec.scenario import ORDERINGS, load
 from scenarios.workflows.run import run_scenario
+from scenarios.workflows import container as fmu_container, cross_check
 
 __all__ = ["main", "console", "format_table"]
 
@@ -83,6 +85,32 @@ def _parser():
     export.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write (replaced atomically)")
     export.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
     export.set_defaults(handler=_export_ssp)
+
+    checks = commands.add_parser(
+        "export-cross-check", parents=[common], help="write the FMUs as FMI Cross-Check folders (FMU, inputs, "
+                                                     "reference outputs, options, readme)",
+        description="Write one FMI Cross-Check folder per FMU, fmus/2.0/cs/<platform>/servo-cosim/<version>/<Model>/, "
+                    "with <Model>.fmu, <Model>_in.csv, <Model>_ref.csv (computed by the FMU through fmpy's "
+                    "simulate_fmu), <Model>_ref.opt and ReadMe.md.")
+    checks.add_argument("--out", default="cross-check", metavar="DIR",
+                        help="the repository folder to write into (default cross-check/)")
+    checks.set_defaults(handler=_export_cross_check)
+
+    packed = commands.add_parser(
+        "export-container", parents=[common], help="write one run of a scenario as one FMI 2.0 co-simulation FMU "
+                                                   "(an fmu-manipulation-toolbox container)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Write the closed loop of one run as one FMI 2.0 co-simulation FMU built by "
+                    "fmu-manipulation-toolbox: the scenario's FMUs, connections, step and the run's values as "
+                    "start values; the recorded variables as outputs (with units), the unconnected inputs and the "
+                    "reference's parameters as inputs and parameters.",
+        epilog="Gauss-Seidel scenarios use the toolbox's sequential mode (declared order), Jacobi its default\n"
+               "mode. A connection delay cannot be expressed: it is connected directly (a note says so).")
+    packed.add_argument("scenario", metavar="NAME_OR_FILE")
+    packed.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
+    packed.add_argument("--out", required=True, metavar="FILE.fmu", help="the FMU to write (replaced atomically)")
+    packed.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
+    packed.set_defaults(handler=_export_container)
 
     identify_parser = commands.add_parser(
         "identify", parents=[common], help="identify the friction model on a plant FMU (docs/method.md#identification)")
@@ -253,6 +281,32 @@ def _export_ssp(args):
           f"{len(scenario.connections)} connections, {experiment.start:g}-{experiment.stop:g} s at a fixed "
           f"step of {experiment.step:g} s")
     for note in caveats(system):
+        print(f"note: {note}")
+    return EXIT_OK
+
+
+def _export_cross_check(args):
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ScenarioError(None, "--out", f"'{out}' is a file; give a folder")
+    for folder in cross_check.export_cross_check(out, echo=print):
+        inputs = ", ".join(folder.inputs) if folder.inputs else "no inputs"
+        print(f"wrote {folder.path}/: {inputs}; {len(folder.outputs)} outputs, "
+              f"{folder.options['StartTime']:g}-{folder.options['StopTime']:g} s at {folder.options['StepSize']:g} s")
+    return EXIT_OK
+
+
+def _export_container(args):
+    scenario = load(args.scenario)
+    run = fmu_container.check_request(scenario, args.run, args.out)  # before any FMU is built
+    system = _bound_system(scenario, args)
+    rules = fmu_container.export_container(system, args.out, run)
+    experiment = system.experiment
+    mode = "sequential (Gauss-Seidel, declared order)" if rules.sequential else "parallel (Jacobi)"
+    print(f"wrote {args.out}: scenario {scenario.name}, run {run}, {len(system.components)} FMUs, "
+          f"{len(rules.links)} links, {len(rules.outputs)} outputs, {len(rules.inputs)} inputs and parameters, "
+          f"step {experiment.step:g} s, {mode}")
+    for note in fmu_container.caveats(system):
         print(f"note: {note}")
     return EXIT_OK
 
