@@ -225,6 +225,36 @@ def _restore_declarations(xml_bytes, system, plan_, start, stop):
     return f'<?xml version="1.0" encoding="UTF-8"?>\n{ET.tostring(root, encoding="unicode")}\n'.encode()
 
 
+def _build(system, rules, identifier):
+    """The archive members ``(ZipInfo, bytes)`` of the container fmu-manipulation-toolbox builds."""
+    from fmu_manipulation_toolbox.container import FMUContainer, FMUContainerError
+
+    experiment = system.experiment
+    with tempfile.TemporaryDirectory(prefix="servo-cosim-container-") as folder:
+        folder = Path(folder)
+        for name, component in system.components.items():
+            shutil.copyfile(component.fmu_path, folder / f"{name}.fmu")
+        try:
+            container = FMUContainer(identifier, folder, fmi_version=2)
+            for name in system.components:  # declared order: the order of the sequential mode
+                container.get_fmu(f"{name}.fmu")
+            for source, output, target, input_ in rules.links:
+                container.add_link(f"{source}.fmu", output, f"{target}.fmu", input_)
+            for component, variable in rules.outputs:
+                container.add_output(f"{component}.fmu", variable, rules.names[component, variable])
+            for component, variable in rules.inputs:
+                container.add_input(rules.names[component, variable], f"{component}.fmu", variable)
+            for component, variable, value in rules.start_values:
+                container.add_start_value(f"{component}.fmu", variable, value)
+            container.start_time, container.stop_time = experiment.start, experiment.stop
+            container.make_fmu(f"{identifier}.fmu", step_size=experiment.step, sequential=rules.sequential)
+        except FMUContainerError as error:
+            raise ScenarioError(system.scenario.path, None, f"fmu-manipulation-toolbox refused the container: "
+                                                            f"{error}") from None
+        with zipfile.ZipFile(folder / f"{identifier}.fmu") as archive:
+            return [(info, archive.read(info)) for info in archive.infolist()]
+
+
 def export_container(system, out, run=None):
     """Write one run of a bound system as one FMI 2.0 co-simulation FMU built by fmu-manipulation-toolbox.
 
@@ -248,37 +278,17 @@ def export_container(system, out, run=None):
         As :func:`check_request`; also when the toolbox refuses a rule (its
         message quoted) and when ``out`` cannot be written.
     """
-    from fmu_manipulation_toolbox.container import FMUContainer, FMUContainerError
-
     run = check_request(system.scenario, run, out)
     out = Path(out)
     experiment = system.experiment
     rules = plan(system, run)
-    logging.getLogger("fmu_manipulation_toolbox").setLevel(logging.ERROR)  # its info lines are not ours to print
-    with tempfile.TemporaryDirectory(prefix="servo-cosim-container-") as folder:
-        folder = Path(folder)
-        for name, component in system.components.items():
-            shutil.copyfile(component.fmu_path, folder / f"{name}.fmu")
-        try:
-            container = FMUContainer(out.stem, folder, fmi_version=2)
-            for name in system.components:
-                container.get_fmu(f"{name}.fmu")
-            for source, output, target, input_ in rules.links:
-                container.add_link(f"{source}.fmu", output, f"{target}.fmu", input_)
-            for component, variable in rules.outputs:
-                container.add_output(f"{component}.fmu", variable, rules.names[component, variable])
-            for component, variable in rules.inputs:
-                container.add_input(rules.names[component, variable], f"{component}.fmu", variable)
-            for component, variable, value in rules.start_values:
-                container.add_start_value(f"{component}.fmu", variable, value)
-            container.start_time, container.stop_time = experiment.start, experiment.stop
-            container.make_fmu(f"{out.stem}.fmu", step_size=experiment.step, sequential=rules.sequential)
-        except FMUContainerError as error:
-            raise ScenarioError(system.scenario.path, None, f"fmu-manipulation-toolbox refused the container: "
-                                                            f"{error}") from None
-        built = folder / f"{out.stem}.fmu"
-        with zipfile.ZipFile(built) as archive:
-            members = [(info, archive.read(info)) for info in archive.infolist()]
+    toolbox_log = logging.getLogger("fmu_manipulation_toolbox")
+    level = toolbox_log.level
+    toolbox_log.setLevel(logging.ERROR)  # its info lines are not ours to print
+    try:
+        members = _build(system, rules, out.stem)
+    finally:
+        toolbox_log.setLevel(level)
     try:
         with atomic_write(out, binary=True) as stream, zipfile.ZipFile(stream, "w") as archive:
             for info, data in members:
