@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 from pathlib import Path
-import platform
 import shutil
 import subprocess
 import sys
@@ -38,17 +37,7 @@ from scenarios.engine.master import simulate  # noqa: E402
 from scenarios.spec.scenario import load  # noqa: E402
 from scenarios.workflows.container import export_container  # noqa: E402
 from scenarios.workflows.cross_check import export_cross_check, reproduce  # noqa: E402
-
-
-def cpu_model():
-    """The CPU's model name (Linux), else the machine type."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.machine()
+from instance_memory import cpu_model  # noqa: E402  (benchmarks/ is the script's folder)
 
 
 def cross_check_figures(folder):
