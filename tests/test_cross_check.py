@@ -7,8 +7,9 @@ same numbers). The experiments must show something: the plant's torque
 crosses the break-away level both ways, the controller's inputs are the paper
 run's, and its torque is the closed loop's.
 """
+import contextlib
+import io
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,8 +27,6 @@ MODELS = ("FrictionJoint", "FuzzyFrictionController", "ReferenceTrajectory")
 def repository(tmp_path_factory):
     """The folder written by ``servo-cosim export-cross-check --out DIR``, and what the command printed."""
     out = tmp_path_factory.mktemp("cross-check")
-    import contextlib
-    import io
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
         assert main(["export-cross-check", "--out", str(out)]) == 0

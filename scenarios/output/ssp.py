@@ -57,7 +57,7 @@ from scenarios.spec.clock import whole_nanoseconds
 from scenarios.output.results import atomic_write
 from scenarios.spec.errors import ScenarioError, closest
 
-__all__ = ["NAMESPACES", "OSP_ANNOTATION_TYPE", "SSD_NAME", "SspLayout", "check_request", "layout", "caveats",
+__all__ = ["NAMESPACES", "OSP_ANNOTATION_TYPE", "SSD_NAME", "SspLayout", "run_name", "check_request", "layout", "caveats",
            "system_structure", "parameter_set", "export_ssp"]
 
 #: Prefix -> namespace URI. libcosim reads the prefixes literally: keep them.
@@ -107,6 +107,22 @@ class SspLayout:
     parameter_sets: dict
 
 
+def run_name(scenario, run):
+    """The name of the run an export writes: ``run``, checked, or the principal run when it is None.
+
+    Raises
+    ------
+    ScenarioError
+        No run of that name (the message lists the runs).
+    """
+    run = run or scenario.principal_run
+    names = [r.name for r in scenario.runs]
+    if run not in names:
+        raise ScenarioError(scenario.path, "--run", f"no run named '{run}'{closest(run, names)}; "
+                                                    f"runs: {', '.join(names)}")
+    return run
+
+
 def check_request(scenario, run, out):
     """Check an export request before anything is built; return the run's name.
 
@@ -128,11 +144,7 @@ def check_request(scenario, run, out):
         Unknown run (the message lists the runs), ``out`` not ending in ``.ssp``,
         a start time or step libcosim's nanosecond clock cannot hold.
     """
-    run = run or scenario.principal_run
-    names = [r.name for r in scenario.runs]
-    if run not in names:
-        raise ScenarioError(scenario.path, "--run", f"no run named '{run}'{closest(run, names)}; "
-                                                    f"runs: {', '.join(names)}")
+    run = run_name(scenario, run)
     out = Path(out)
     if out.suffix != ".ssp":
         raise ScenarioError(None, "--out", f"'{out}' must name a .ssp file (SSP tools tell a package "

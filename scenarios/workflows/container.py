@@ -43,7 +43,8 @@ import zipfile
 from fmpy import read_model_description
 
 from scenarios.output.results import atomic_write
-from scenarios.spec.errors import ScenarioError, closest
+from scenarios.output.ssp import run_name
+from scenarios.spec.errors import ScenarioError
 
 __all__ = ["ContainerPlan", "check_request", "plan", "caveats", "export_container"]
 
@@ -87,11 +88,7 @@ def check_request(scenario, run, out):
         Unknown run (the message lists the runs); ``out`` not a ``.fmu`` file whose
         stem is a C identifier (the container's model identifier, the name of its binary).
     """
-    run = run or scenario.principal_run
-    names = [r.name for r in scenario.runs]
-    if run not in names:
-        raise ScenarioError(scenario.path, "--run", f"no run named '{run}'{closest(run, names)}; "
-                                                    f"runs: {', '.join(names)}")
+    run = run_name(scenario, run)
     out = Path(out)
     if out.suffix != ".fmu":
         raise ScenarioError(None, "--out", f"'{out}' must name a .fmu file, e.g. --out {out.stem or 'loop'}.fmu")

@@ -149,12 +149,11 @@ def experiments(echo=None):
     t = _grid(0.0, PLANT_PERIOD, h)
     torque = np.zeros(len(t), dtype=[("time", float), ("tau", float), ("tau_load", float)])  # no load torque
     torque["time"], torque["tau"] = t, amplitude * np.sin(2 * math.pi * t / PLANT_PERIOD)
+    note = (f"tau(t) = {amplitude:g} N.m * sin(2 pi t / {PLANT_PERIOD:g} s): {BREAKAWAY_MULTIPLE:g} times the "
+            f"larger break-away level (Fs_pos = {_start(plant_md, 'Fs_pos'):g}, "
+            f"Fs_neg = {_start(plant_md, 'Fs_neg'):g} N.m); tau_load = 0")
     result["FrictionJoint"] = Experiment(by_model["FrictionJoint"][1].fmu_path, torque,
-                                         _options(0.0, PLANT_PERIOD, h, rel_tol),
-                                         [f"tau(t) = {amplitude:g} N.m * sin(2 pi t / {PLANT_PERIOD:g} s): "
-                                f"{BREAKAWAY_MULTIPLE:g} times the larger break-away level "
-                                f"(Fs_pos = {_start(plant_md, 'Fs_pos'):g}, Fs_neg = {_start(plant_md, 'Fs_neg'):g} N.m); "
-                                f"tau_load = 0"])
+                                         _options(0.0, PLANT_PERIOD, h, rel_tol), [note])
 
     # the controller: the inputs it received in the paper run, every communication step
     controller_name, controller = by_model["FuzzyFrictionController"]
@@ -173,11 +172,12 @@ def experiments(echo=None):
     differing = []
     for variable, value in system.values[SOURCE_RUN][controller_name]:
         start = next(v.start for v in md.modelVariables if v.name == variable.name)
-        if start is None or type(value)(start) != value:
+        held = start in ("true", "1") if isinstance(value, bool) else None if start is None else type(value)(start)
+        if held != value:
             differing.append(f"{variable.name} = {value!r} (start {start})")
     notes = [f"inputs recorded from the servo-cosim run '{SOURCE_SCENARIO}' / '{SOURCE_RUN}' "
-             f"(Gauss-Seidel: the controller samples the reference and the plant at t_k and holds tau "
-             f"over [t_k, t_k+1])"]
+             f"({scenario.experiment.ordering} ordering: the controller samples the reference and the plant "
+             f"at t_k and holds tau over [t_k, t_k+1])"]
     notes.append("the FMU's start values are the values that run sets" if not differing else
                  "that run sets other values than the FMU's start values: " + "; ".join(differing))
     result["FuzzyFrictionController"] = Experiment(controller.fmu_path, table,
