@@ -94,7 +94,7 @@ def test_the_reference_has_no_inputs_and_the_readme_names_the_host(repository):
     assert np.ptp(result["q_ref"]) > 0.1
     for model in MODELS:
         readme = (folder_of(repository[0], model) / "ReadMe.md").read_text()
-        assert "CPython 3.10 or newer" in readme and "## The experiment" in readme
+        assert "CPython 3.10 (newer is fine)" in readme and "## The experiment" in readme
 
 
 def test_an_out_that_is_a_file_exits_2_with_one_line(tmp_path, capsys):

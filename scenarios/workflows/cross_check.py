@@ -31,6 +31,7 @@ from importlib import metadata
 import math
 from pathlib import Path
 import shutil
+import zipfile
 
 import numpy as np
 from fmpy import platform as fmpy_platform, read_model_description, simulate_fmu
@@ -209,12 +210,18 @@ def _csv(table):
     return "\n".join(lines) + "\n"
 
 
+def _python_needed(fmu):
+    """The CPython versions the FMU states it runs on (``resources/python_version.txt``, e.g. ``3.10+``)."""
+    with zipfile.ZipFile(fmu) as archive:
+        return archive.read("resources/python_version.txt").decode().strip().rstrip("+")
+
+
 def read_table(path):
     """A cross-check CSV as a structured array (the cross-check rules' reader, fmpy's)."""
     return np.genfromtxt(path, delimiter=",", names=True, deletechars="")
 
 
-def _readme(model, md, inputs, outputs, options, notes):
+def _readme(model, md, inputs, outputs, options, notes, python):
     what = {
         "FrictionJoint": "A servo joint with LuGre friction (the FMU's start values). The motor torque is a sine "
                          "whose amplitude exceeds the break-away level: the joint sticks (q barely moves, the "
@@ -233,13 +240,13 @@ def _readme(model, md, inputs, outputs, options, notes):
               f"- {options['StartTime']:g} to {options['StopTime']:g} s, communication step "
               f"{options['StepSize']:g} s; the inputs are given at every communication point",
               "- the reference outputs were computed by this FMU through fmpy's `simulate_fmu` "
-              "(co-simulation, the input table interpolated linearly, which at the communication "
-              "points gives the tabulated values)", "",
+              "(co-simulation; fmpy interpolates the input table linearly, which at the communication "
+              "points gives the tabulated values up to round-off)", "",
               "## What the host needs", "",
-              "The FMU runs Python code (pythonfmu): the host needs CPython 3.10 or newer with its shared "
-              "library (`libpython3.x.so`) on linux64, the platform of the binary. The Python code inside "
-              "the FMU uses the standard library only. Several of these FMUs share the host's one "
-              "interpreter; each carries its own module names.", ""]
+              f"The FMU runs Python code (pythonfmu): the host needs CPython {python} (newer is fine) with "
+              f"its shared library (`libpython3.x.so`) on {fmpy_platform}, the platform of the binary. The "
+              f"Python code inside the FMU uses the standard library only. Several of these FMUs share the "
+              f"host's one interpreter; each carries its own module names.", ""]
     return "\n".join(lines)
 
 
@@ -266,7 +273,7 @@ def export_cross_check(out, echo=None):
         files = {f"{model}_ref.csv": _csv(reference),
                  f"{model}_ref.opt": "".join(f"{k},{v!r}\n" for k, v in options.items()),
                  "ReadMe.md": _readme(model, md, list(table.dtype.names[1:]) if table is not None else [],
-                                      outputs, options, notes)}
+                                      outputs, options, notes, _python_needed(fmu))}
         if table is not None:
             files[f"{model}_in.csv"] = _csv(table)
         for name, text in files.items():
