@@ -409,7 +409,7 @@ def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
     # J = 0.0 is inside the range the model description declares (min 0.0, inclusive in FMI), so the
     # scenario loads and the FMU itself refuses it (J > 0)
     path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = 0.0 }')
-                    .replace("parameters/identified_default.toml", str(BUNDLED_DIR / "parameters/identified_default.toml")))
+                    .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
     status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--stop-time", "0.01", "--runs", "pd_only",
                           "--no-plots")
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
@@ -464,3 +464,23 @@ def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, ca
     assert main(argv) == 1
     captured = capsys.readouterr()
     assert captured.err == "servo-cosim: error: building the FMUs failed: gcc: command not found\n"
+
+
+def test_a_relative_parameters_file_is_looked_for_in_the_scenario_folder_only(tmp_path, capsys):
+    """A copy of a bundled scenario outside the repository does not silently get the bundled file."""
+    text = (BUNDLED_DIR / "step.toml").read_text()
+    path = tmp_path / "step.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as error:
+        load(path)
+    message = str(error.value)
+    assert f"no such parameter file: {tmp_path / 'parameters' / 'identified_default.toml'}" in message
+    assert f"looked in {tmp_path} only" in message
+    assert 'parameters_file = "bundled:parameters/identified_default.toml"' in message
+    # the explicit prefix takes the bundled file; a file beside the scenario is the one used
+    path.write_text(text.replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
+    assert load(path).components["controller"].parameters
+    (tmp_path / "parameters").mkdir()
+    (tmp_path / "parameters" / "identified_default.toml").write_text("[controller]\nK = 0.2\n")
+    path.write_text(text)
+    assert load(path).components["controller"].parameters["K"] == 0.2

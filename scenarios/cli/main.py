@@ -12,12 +12,12 @@ import time
 import traceback
 
 import build_fmus
-from scenarios.cli import design, identify
+from scenarios.cli import check, design, identify
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from scenarios import bundled_scenarios
 from scenarios.engine import stepping
 from scenarios.engine.fmus import load_system
-from scenarios.output.results import check_output_folder
+from scenarios.output.results import check_output_folder, default_output_folder
 from scenarios.output.ssp import caveats, check_request, export_ssp
 from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.clock import CLOCKS
@@ -88,6 +88,11 @@ def _parser():
         "identify", parents=[common], help="identify the friction model on a plant FMU (docs/method.md#identification)")
     identify.add_arguments(identify_parser)
     identify_parser.set_defaults(handler=identify.run)
+
+    check_parser = commands.add_parser(
+        "check", parents=[common], help="run a scenario and compare it with its reference CSV (exit 0 match, 1 mismatch)")
+    check.add_arguments(check_parser)
+    check_parser.set_defaults(handler=check.run)
 
     design_parser = commands.add_parser(
         "design", parents=[common], help="check or choose the observer gains by local stability (docs/method.md#stability)")
@@ -166,12 +171,14 @@ def _selected_runs(scenario, text):
     runs = [name.strip() for name in text.split(",") if name.strip()]
     if not runs:
         raise ScenarioError(scenario.path, "--runs", f"no run name given; runs: {', '.join(known)}")
+    known_set, given = set(known), set()  # sets: linear in the number of runs
     for name in runs:
-        if name not in known:
+        if name not in known_set:
             raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{closest(name, known)}; "
                                                          f"runs: {', '.join(known)}")
-        if runs.count(name) > 1:
+        if name in given:
             raise ScenarioError(scenario.path, "--runs", f"'{name}' is listed twice; give each run once")
+        given.add(name)
     return runs
 
 
@@ -198,7 +205,7 @@ def _run(args):
     started = time.perf_counter()
     scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock)
     runs = _selected_runs(scenario, args.runs)
-    out_dir = Path(args.out) if args.out else Path("results") / scenario.name
+    out_dir = Path(args.out) if args.out else default_output_folder(scenario)
     check_output_folder(out_dir)  # before building or running anything
     system = _bound_system(scenario, args)
     try:

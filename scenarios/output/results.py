@@ -18,6 +18,7 @@ import json
 import math
 import os
 from pathlib import Path
+import re
 import tempfile
 
 import numpy as np
@@ -25,11 +26,31 @@ import numpy as np
 from build_fmus import PLAIN_FILE_MODE
 from scenarios.spec.errors import ScenarioError
 
-__all__ = ["check_output_folder", "atomic_write", "CsvWriter", "write_csv", "read_csv",
+__all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "write_csv", "read_csv",
            "write_summary"]
 
 # 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
 CSV_FORMAT = "%.12g"
+
+
+def default_output_folder(scenario, option="--out"):
+    """``results/<scenario name>``, for a name that is a plain folder name; else a ScenarioError.
+
+    The name is the scenario file's stem: a file called ``...toml`` has the
+    stem ``..``, which would make the default folder the current one's parent.
+
+    Raises
+    ------
+    scenarios.spec.errors.ScenarioError
+        The stem is not letters, digits, ``_``, ``-`` and ``.`` starting with
+        a letter, digit or ``_``.
+    """
+    name = scenario.name
+    if not re.fullmatch(r"[A-Za-z0-9_][A-Za-z0-9_.-]*", name):
+        raise ScenarioError(scenario.path, option, f"the file name {name!r} is no plain folder name for the "
+                                                   f"default results/<name>/ folder; give {option} FOLDER or "
+                                                   f"rename the file (letters, digits, _, - and .)")
+    return Path("results") / name
 
 
 def check_output_folder(path, option="--out"):

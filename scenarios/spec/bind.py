@@ -157,11 +157,11 @@ def bind(scenario, fmu_paths, model_descriptions):
             lookup(scenario.metrics.mode, "metrics.mode", ("parameter",), "parameter")
 
     values = {}
-    for run in scenario.runs:
+    for number, run in enumerate(scenario.runs, start=1):
         per_component = {}
         for name, component in components.items():
             merged = [(f"components.{name}.parameters", scenario.components[name].parameters),
-                      (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {}))]
+                      (f"runs[{number}].parameters.{name}", run.parameters.get(name, {}))]
             settings = {}
             origins = scenario.components[name].origins
             for key, table in merged:

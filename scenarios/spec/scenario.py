@@ -30,6 +30,7 @@ __all__ = [
     "MetricsSpec",
     "Run",
     "Scenario",
+    "CheckSpec",
     "Checker",
     "find_scenario",
     "load",
@@ -46,7 +47,20 @@ TOP_KEYS = {
     "record": "a table [record] with variables and decimation",
     "metrics": "a table [metrics] (see docs/scenarios.md#metrics)",
     "runs": 'an array of tables [[runs]] with name, description, parameters',
+    "check": "a table [check] with run, stop, decimation, reference, rtol, atol, tolerances "
+             "(docs/scenarios.md#check)",
 }
+CHECK_KEYS = {
+    "run": 'run = "fuzzy_observer", the run compared with the reference (default: principal_run)',
+    "stop": "stop = 2.0, the stop time in s of the compared window (default: experiment.stop)",
+    "decimation": "decimation = 10, every N-th step is compared (default: record.decimation)",
+    "reference": 'reference = "my_ref.csv", relative to the scenario file (default: <name>_ref.csv beside it)',
+    "rtol": "rtol = 1e-6, relative tolerance of every variable",
+    "atol": "atol = 1e-9, absolute tolerance of every variable (in its unit)",
+    "tolerances": 'tolerances = { "plant.q" = { atol = 1e-8 } }, per variable, overriding rtol and atol',
+}
+#: Default tolerances of ``servo-cosim check``: |run - reference| <= atol + rtol |reference|.
+CHECK_RTOL, CHECK_ATOL = 1e-6, 1e-9
 EXPERIMENT_KEYS = {
     "start": "start time in s, e.g. start = 0.0",
     "stop": "stop time in s, e.g. stop = 10.0",
@@ -58,9 +72,9 @@ EXPERIMENT_KEYS = {
 COMPONENT_KEYS = {
     "fmu": 'fmu = "FrictionJoint" (a servo-cosim FMU) or fmu = "path/to/model.fmu"',
     "parameters": "a table of parameter values, e.g. parameters = { J = 0.001 }",
-    "parameters_file": ('parameters_file = "parameters/identified_default.toml", a file written by '
-                        '`servo-cosim identify` or `design`, relative to the scenario file (else to the '
-                        'bundled scenarios folder)'),
+    "parameters_file": ('parameters_file = "tuned.toml", a file written by `servo-cosim identify` or '
+                        '`design`, relative to the scenario file\'s folder; "bundled:parameters/'
+                        'identified_default.toml" for a file of the bundled scenarios\' folder'),
 }
 CONNECTION_KEYS = {
     "from": 'from = "component.output"',
@@ -168,6 +182,28 @@ class Run:
 
 
 @dataclass
+class CheckSpec:
+    """The ``[check]`` table: which run over which window is compared with which reference, how closely.
+
+    ``tolerances`` maps ``"component.variable"`` to ``(rtol, atol)``; the
+    others get ``(rtol, atol)``. ``reference`` is a path (None: ``<name>_ref.csv``
+    beside the scenario).
+    """
+
+    run: str
+    stop: float = None
+    decimation: int = None
+    reference: Path = None
+    rtol: float = CHECK_RTOL
+    atol: float = CHECK_ATOL
+    tolerances: dict = field(default_factory=dict)
+
+    def tolerance(self, variable):
+        """``(rtol, atol)`` of a recorded variable."""
+        return self.tolerances.get(variable, (self.rtol, self.atol))
+
+
+@dataclass
 class Scenario:
     """A scenario file after the checks that need no FMU (see :func:`load`)."""
 
@@ -182,13 +218,15 @@ class Scenario:
     metrics: MetricsSpec
     runs: list
     principal_run: str
+    check: CheckSpec = None
+    text: str = ""  # the file's text, as read (for the provenance in summary.json)
 
     def run(self, name):
-        """The :class:`Run` called ``name``."""
-        for run in self.runs:
-            if run.name == name:
-                return run
-        raise KeyError(name)
+        """The :class:`Run` called ``name`` (a dictionary lookup: callers loop over thousands of runs)."""
+        index = self.__dict__.get("_run_index")
+        if index is None or len(index) != len(self.runs):
+            index = self.__dict__["_run_index"] = {run.name: run for run in self.runs}
+        return index[name]
 
 
 class Checker:
@@ -311,13 +349,20 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     path = find_scenario(source)
     check = Checker(path)
     try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        document = tomllib.loads(text)
     except OSError as error:
         raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
     except UnicodeDecodeError:
         raise ScenarioError(path, None, "not a UTF-8 text file") from None
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+    except RecursionError:
+        raise ScenarioError(path, None, "TOML nested too deeply for the parser (arrays or inline tables "
+                                        "inside each other); a scenario needs a few levels only") from None
+    except Exception as error:  # any other failure of the parser is still a problem of this file
+        raise ScenarioError(path, None, f"the TOML parser failed on this file ({type(error).__name__}: "
+                                        f"{error})") from None
     check.table(document, None, TOP_KEYS, required=("experiment", "components"))
 
     description = check.string(document.get("description", ""), "description", TOP_KEYS["description"])
@@ -345,9 +390,49 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     if principal not in run_names:
         check.fail("principal_run", f"no run named '{principal}'{closest(principal, run_names)}; "
                                     f"runs: {', '.join(run_names)}")
+    checks = _check(check, document.get("check", {}), components, run_names, principal, experiment, path)
     return Scenario(name=path.stem, path=path, description=description, experiment=experiment,
                     components=components, connections=connections, record=record,
-                    decimation=decimation, metrics=metrics, runs=runs, principal_run=principal)
+                    decimation=decimation, metrics=metrics, runs=runs, principal_run=principal,
+                    check=checks, text=text)
+
+
+def _check(check, table, components, run_names, principal, experiment, path):
+    check.table(table, "check", CHECK_KEYS)
+    run = check.string(table.get("run", principal), "check.run", CHECK_KEYS["run"])
+    if run not in run_names:
+        check.fail("check.run", f"no run named '{run}'{closest(run, run_names)}; runs: {', '.join(run_names)}")
+    stop = None
+    if "stop" in table:
+        stop = check.number(table["stop"], "check.stop", CHECK_KEYS["stop"])
+        if not experiment.start < stop:
+            check.fail("check.stop", f"must be greater than experiment.start = {experiment.start!r} s; got {stop!r}")
+    decimation = None
+    if "decimation" in table:
+        decimation = check.integer(table["decimation"], "check.decimation", CHECK_KEYS["decimation"], 1)
+    reference = None
+    if "reference" in table:
+        reference = path.parent / check.string(table["reference"], "check.reference", CHECK_KEYS["reference"])
+
+    def tolerance(value, key, form):
+        value = check.number(value, key, form)
+        if value < 0.0:
+            check.fail(key, f"must be >= 0; got {value!r}")
+        return value
+    rtol = tolerance(table.get("rtol", CHECK_RTOL), "check.rtol", CHECK_KEYS["rtol"])
+    atol = tolerance(table.get("atol", CHECK_ATOL), "check.atol", CHECK_KEYS["atol"])
+    per_variable = {}
+    entries = table.get("tolerances", {})
+    if not isinstance(entries, dict):
+        check.fail("check.tolerances", f"expected {CHECK_KEYS['tolerances']}; got {kind_of(entries)}")
+    for name, body in entries.items():
+        key = f"check.tolerances.{name}"
+        ref = check.ref(name, key, "component.variable", components)
+        check.table(body, key, {"rtol": CHECK_KEYS["rtol"], "atol": CHECK_KEYS["atol"]})
+        per_variable[str(ref)] = (tolerance(body.get("rtol", rtol), f"{key}.rtol", CHECK_KEYS["rtol"]),
+                                  tolerance(body.get("atol", atol), f"{key}.atol", CHECK_KEYS["atol"]))
+    return CheckSpec(run=run, stop=stop, decimation=decimation, reference=reference, rtol=rtol, atol=atol,
+                     tolerances=per_variable)
 
 
 def _experiment(check, table, stop, step, ordering, clock):
@@ -407,16 +492,37 @@ def _components(check, table):
     return components
 
 
-def _parameter_file(check, relative, key):
+#: Prefix of a ``parameters_file`` in the bundled scenarios' folder, e.g. ``"bundled:parameters/identified_default.toml"``.
+BUNDLED_PREFIX = "bundled:"
+
+
+def resolve_parameter_file(written, scenario_path):
+    """The file a ``parameters_file`` value names, and the folder it was looked for in.
+
+    A relative path starts at the scenario file's folder, and only there (the
+    current folder when the scenario has no file); ``bundled:PATH`` names a
+    file of the bundled scenarios' folder.
+
+    Returns
+    -------
+    tuple of pathlib.Path
+        ``(path, base folder)``; the path need not exist.
+    """
+    if written.startswith(BUNDLED_PREFIX):
+        return BUNDLED_DIR / written[len(BUNDLED_PREFIX):], BUNDLED_DIR
+    base = Path(scenario_path).parent if scenario_path is not None else Path.cwd()
+    return base / written, base
+
+
+def _parameter_file(check, written, key):
     """Values of an identified/designed parameter file, by FMI name (arrays expanded), and their origins."""
-    relative = check.string(relative, key, COMPONENT_KEYS["parameters_file"])
-    base = Path(check.path).parent if check.path is not None else Path.cwd()
-    path = base / relative
-    if not path.exists() and (BUNDLED_DIR / relative).exists():
-        path = BUNDLED_DIR / relative  # a copy of a bundled scenario keeps its bundled parameter file
+    written = check.string(written, key, COMPONENT_KEYS["parameters_file"])
+    path, base = resolve_parameter_file(written, check.path)
     if not path.is_file():
-        check.fail(key, f"no such parameter file: {path} (a relative path starts at the scenario file's "
-                        f"folder)")
+        hint = (f"; the bundled file of that name is parameters_file = \"{BUNDLED_PREFIX}{written}\""
+                if not written.startswith(BUNDLED_PREFIX) and (BUNDLED_DIR / written).is_file() else "")
+        check.fail(key, f"no such parameter file: {path} (looked in {base} only: a relative path starts at "
+                        f"the scenario file's folder, {BUNDLED_PREFIX}PATH at the bundled scenarios' folder{hint})")
     try:
         values = load_parameter_file(path)
     except ValueError as error:
@@ -459,12 +565,12 @@ def _runs(check, entries, components):
         return [Run("default")]
     if not isinstance(entries, list) or not entries:
         check.fail("runs", f"expected {TOP_KEYS['runs']}, at least one")
-    runs = []
+    runs, seen = [], set()
     for i, body in enumerate(entries):
         key = f"runs[{i + 1}]"
         check.table(body, key, RUN_KEYS, required=("name",))
         name = check.name(body["name"], f"{key}.name", RUN_KEYS["name"])
-        if any(run.name == name for run in runs):
+        if name in seen:  # a set: checking stays linear in the number of runs
             check.fail(f"{key}.name", f"a run named '{name}' already exists; run names must be unique")
         description = check.string(body.get("description", ""), f"{key}.description", RUN_KEYS["description"])
         overrides = body.get("parameters", {})
@@ -482,6 +588,7 @@ def _runs(check, entries, components):
                                   f"got {kind_of(values)}")
             parameters[component] = _values(check, values, where)
         runs.append(Run(name, description, parameters))
+        seen.add(name)
     return runs
 
 

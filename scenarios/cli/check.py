@@ -1,0 +1,61 @@
+"""``servo-cosim check``: run a scenario's checked run and compare it with its reference CSV.
+
+Argument parsing and printing only; the work is :mod:`scenarios.workflows.check`.
+"""
+from pathlib import Path
+import sys
+
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import load
+from scenarios.workflows.check import compare, reference_path, simulate, write_reference
+from scenarios.output.check_plot import write_check_figure
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser):
+    parser.add_argument("scenario", metavar="NAME_OR_FILE")
+    parser.add_argument("--reference", metavar="FILE",
+                        help="the reference CSV (default: [check] reference, else <name>_ref.csv beside the scenario)")
+    parser.add_argument("--rtol", type=float, help="relative tolerance of every variable (default: [check])")
+    parser.add_argument("--atol", type=float, help="absolute tolerance of every variable (default: [check])")
+    parser.add_argument("--update", action="store_true",
+                        help="write the run as the reference (atomically) instead of comparing")
+    parser.add_argument("--out", metavar="DIR",
+                        help="where a failed check draws the run against its reference band "
+                             "(default results/<name>/check/)")
+    parser.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs (default dist/, built when stale)")
+
+
+def run(args):
+    scenario = load(args.scenario)  # errors in the file before any run
+    for option, value in (("--rtol", args.rtol), ("--atol", args.atol)):
+        if value is not None and not value >= 0.0:
+            raise ScenarioError(None, option, f"expected a tolerance >= 0; got {value!r}")
+    reference = Path(args.reference) if args.reference else reference_path(scenario)
+    if not args.update and not reference.is_file():
+        raise ScenarioError(scenario.path, "check.reference",
+                            f"no reference file {reference}; write one with `servo-cosim check "
+                            f"{args.scenario} --update`")
+    trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
+    window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"
+              f"{trajectory.scenario.experiment.stop:g} s, every {trajectory.scenario.decimation} steps")
+    if args.update:
+        path = write_reference(trajectory, reference)
+        print(f"wrote {path} ({len(trajectory.data)} rows, {window})")
+        return EXIT_OK
+    comparison = compare(trajectory, reference, rtol=args.rtol, atol=args.atol)
+    if comparison.ok:
+        print(f"check {scenario.name}: ok, {len(comparison.compared) - 1} variables within their tolerances "
+              f"of {reference} ({window})")
+        return EXIT_OK
+    for line in comparison.report().splitlines():
+        print(f"servo-cosim: check {scenario.name}: {line}", file=sys.stderr)
+    out = Path(args.out) if args.out else Path("results") / scenario.name / "check"
+    try:
+        figure = write_check_figure(trajectory, comparison, out / f"{scenario.name}_check.png")
+        print(f"drew the run against its reference band: {figure}", file=sys.stderr)
+    except (OSError, ValueError) as error:
+        print(f"servo-cosim: no figure: {error}", file=sys.stderr)
+    return EXIT_FAILED

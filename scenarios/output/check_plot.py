@@ -1,0 +1,50 @@
+"""The figure of a failed ``servo-cosim check``: each failing variable against its reference band."""
+import numpy as np
+
+from scenarios.output.figures import pyplot, save_figure
+from scenarios.output.results import read_csv
+
+__all__ = ["write_check_figure"]
+
+
+def write_check_figure(trajectory, comparison, path):
+    """Draw the run and the band ``reference +- (atol + rtol |reference|)`` of every failing variable.
+
+    Parameters
+    ----------
+    trajectory : scenarios.workflows.check.Trajectory
+    comparison : scenarios.workflows.check.Comparison
+    path : str or pathlib.Path
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``; a ValueError when no failing variable can be drawn.
+    """
+    columns, data = read_csv(comparison.reference)
+    failing = [m for m in comparison.mismatches if m.variable in columns and m.variable in trajectory.columns
+               and not m.note]
+    if not failing:
+        raise ValueError("no variable with values outside its band to draw")
+    plt = pyplot()
+    figure, axes = plt.subplots(len(failing), 1, figsize=(8, 2.6 * len(failing)), squeeze=False)
+    rows = min(len(data), len(trajectory.data))
+    time = data[:rows, 0]
+    for axis, mismatch in zip(axes[:, 0], failing):
+        expected = data[:rows, columns.index(mismatch.variable)]
+        actual = trajectory[mismatch.variable][:rows]
+        band = mismatch.atol + mismatch.rtol * np.abs(expected)
+        axis.fill_between(time, expected - band, expected + band, color="tab:green", alpha=0.3,
+                          label=f"reference +- (atol {mismatch.atol:g} + rtol {mismatch.rtol:g} |ref|)")
+        axis.plot(time, expected, color="tab:green", lw=0.8)
+        axis.plot(time, actual, color="tab:red", lw=0.8, label="this run")
+        axis.axvline(mismatch.first_time, color="k", ls=":", lw=0.8,
+                     label=f"first outside, t = {mismatch.first_time:.4g} s")
+        axis.set_ylabel(mismatch.variable)
+        axis.legend(loc="best", fontsize=7)
+    axes[-1, 0].set_xlabel("time [s]")
+    figure.suptitle(f"check {trajectory.scenario.name}, run {trajectory.run}: against {comparison.reference.name}")
+    figure.tight_layout()
+    save_figure(figure, path, dpi=110)
+    plt.close(figure)
+    return path
