@@ -26,6 +26,7 @@ class Variable:
     start: object = None
     min: object = None  # declared range, as written in the XML (None: none declared)
     max: object = None
+    unit: str = None  # as declared (of the variable or its type), None when none is
 
 
 @dataclass
@@ -118,7 +119,7 @@ def bind(scenario, fmu_paths, model_descriptions):
             check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU (model exchange "
                                                  f"only); servo-cosim runs FMI 2.0 co-simulation FMUs")
         variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
-                                      v.min, v.max)
+                                      v.min, v.max, v.unit or getattr(v.declaredType, "unit", None))
                      for v in md.modelVariables}
         components[name] = BoundComponent(name, Path(fmu_paths[name]), md.coSimulation.modelIdentifier,
                                           md.guid, variables)

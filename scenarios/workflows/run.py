@@ -22,6 +22,9 @@ from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+import hashlib
+import importlib.metadata
+import json
 import multiprocessing
 import os
 from pathlib import Path
@@ -39,8 +42,10 @@ from scenarios.output.plots import write_figures
 from scenarios.output.progress import ProgressBar
 from scenarios.output.results import CsvWriter, atomic_write, write_summary
 from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import VariableRef
 
-__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode"]
+__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results",
+           "provenance", "recorded_units"]
 
 
 def available_cpus():
@@ -313,6 +318,36 @@ def _check_memory(system, runs, jobs):
                             f"(stop, --stop-time), lengthen the step or raise record.decimation")
 
 
+def remove_earlier_results(out_dir):
+    """Remove what an earlier ``servo-cosim run`` wrote into ``out_dir``, as its ``summary.json`` lists it.
+
+    The runs' CSVs and logs, their figures and ``comparison.png``: beside a
+    new ``summary.json`` they would pass for results of the new run. Files the
+    earlier summary does not name are left alone (a summary that cannot be
+    read names none).
+
+    Returns
+    -------
+    list of str
+        The names of the files removed.
+    """
+    try:
+        earlier = json.loads((Path(out_dir) / "summary.json").read_text(encoding="utf-8"))
+        names = [entry["name"] for entry in earlier["runs"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    removed = []
+    files = [f"{name}{suffix}" for name in names for suffix in (".csv", ".log", ".png")] + ["comparison.png"]
+    for filename in files:
+        if "/" in filename or filename.startswith("."):  # a summary.json names files of this folder only
+            continue
+        path = Path(out_dir) / filename
+        if path.is_file():
+            path.unlink()
+            removed.append(filename)
+    return removed
+
+
 def run_mode(system, run):
     """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
     metrics = system.scenario.metrics
@@ -361,6 +396,9 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     _check_memory(system, names, jobs)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    removed = remove_earlier_results(out_dir)
+    if removed:
+        echo(f"removed the results of an earlier run in {out_dir}/: {', '.join(removed)}")
     for name in names:  # files of an earlier run of the same name would pass for this one's
         for suffix in (".csv", ".log", ".png"):
             (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
@@ -368,7 +406,8 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                 leftover.unlink(missing_ok=True)
     running = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
                                             "the end of the runs)", status="running") for name in names}
-    write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0))
+    origin = provenance(system)
+    write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0, origin))
     bar = ProgressBar(scenario.name, len(names), stream=progress_stream)
     experiment = system.experiment
     started = time.perf_counter()
@@ -387,7 +426,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                 for n in names], force=True)
     bar.clear()
 
-    summary = _summary(system, names, results, out_dir, time.perf_counter() - started)
+    summary = _summary(system, names, results, out_dir, time.perf_counter() - started, origin)
     write_summary(out_dir / "summary.json", summary)
     outcome = Outcome(summary=summary, results=results, out_dir=out_dir, jobs=jobs,
                       interrupted=any(r.status == "interrupted" for r in results.values()),
@@ -397,7 +436,47 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     return outcome
 
 
-def _summary(system, names, results, out_dir, wall_time):
+def _sha256(path):
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def provenance(system):
+    """Where a result comes from: the scenario's text and hash, each FMU's SHA-256 and GUID, the version, the clock.
+
+    Returns
+    -------
+    dict
+        The ``"provenance"`` entry of ``summary.json`` (docs/scenarios.md#summary).
+    """
+    scenario = system.scenario
+    try:
+        version = importlib.metadata.version("servo-cosim")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        version = None
+    return {
+        "servo_cosim_version": version,
+        "python": sys.version.split()[0],
+        "clock": system.experiment.clock,
+        "scenario_sha256": hashlib.sha256(scenario.text.encode("utf-8")).hexdigest(),
+        "scenario_text": scenario.text,
+        "fmus": {name: {"file": str(component.fmu_path), "sha256": _sha256(component.fmu_path),
+                        "guid": component.guid, "model_identifier": component.model_identifier}
+                 for name, component in system.components.items()},
+    }
+
+
+def recorded_units(system):
+    """``"component.variable"`` -> unit (``""`` when none is declared) of every recorded variable, and time."""
+    refs = system.scenario.record or [VariableRef(name, v.name) for name, c in system.components.items()
+                                      for v in c.variables.values() if v.causality == "output"]
+    return {"time": "s", **{str(ref): system.variable(ref).unit or "" for ref in refs}}
+
+
+def _summary(system, names, results, out_dir, wall_time, origin=None):
     scenario, experiment = system.scenario, system.experiment
     entries = []
     for name in names:
@@ -414,7 +493,9 @@ def _summary(system, names, results, out_dir, wall_time):
                       "message": result.message,
                       "failure": result.failure.summary() if result.failure is not None else None,
                       "csv": f"{name}.csv" if (out_dir / f"{name}.csv").exists() else None,
-                      "description": scenario.run(name).description})
+                      "description": scenario.run(name).description,
+                      "parameters": {component: {variable.name: value for variable, value in settings}
+                                     for component, settings in system.values[name].items()}})
         entries.append(entry)
     baseline = scenario.metrics.baseline if scenario.metrics is not None else None
     base = next((e for e in entries if e["name"] == baseline), None)
@@ -434,5 +515,7 @@ def _summary(system, names, results, out_dir, wall_time):
             "baseline": baseline},
         "complete": all(e["complete"] for e in entries),
         "wall_time": round(wall_time, 3),
+        "units": recorded_units(system),
+        "provenance": origin if origin is not None else provenance(system),
         "runs": entries,
     }
