@@ -134,7 +134,8 @@ CASES = {
     "missing parameters_file": (
         "parameters = { gain = 5.0 }", 'parameters_file = "nosuch.toml"\nparameters = { gain = 5.0 }',
         ["components.controller.parameters_file: no such parameter file: ",
-         "nosuch.toml (a relative path starts at the scenario file's folder)"]),
+         "nosuch.toml (looked in ", " only: a relative path starts at the scenario file's folder, "
+         "bundled:PATH at the bundled scenarios' folder)"]),
 }
 
 

@@ -450,7 +450,7 @@ def provenance(system):
     Returns
     -------
     dict
-        The ``"provenance"`` entry of ``summary.json`` (docs/scenarios.md#summary).
+        The ``"provenance"`` entry of ``summary.json`` (README.md#scenario-tests).
     """
     scenario = system.scenario
     try:
