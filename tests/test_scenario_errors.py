@@ -174,7 +174,8 @@ def test_typo_in_a_bundled_scenario_copy_names_the_key(tmp_path, capsys):
     text = (BUNDLED_DIR / "paper.toml").read_text()
     assert "reversal_velocity =" in text
     path = tmp_path / "my_paper.toml"
-    path.write_text(text.replace("reversal_velocity =", "reversal_velocty ="))
+    path.write_text(text.replace("reversal_velocity =", "reversal_velocty =")
+                    .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
     assert main(["run", str(path)]) == 2
     err = capsys.readouterr().err
     assert err == (f"servo-cosim: error: {path}: metrics.reversal_velocty: unknown key 'reversal_velocty' in "
