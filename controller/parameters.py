@@ -20,6 +20,9 @@ __all__ = [
     "STATIC_FEEDFORWARD",
     "LUGRE_OBSERVER",
     "MODES",
+    "MODE_PARAMETERS",
+    "FRICTION_PARAMETERS",
+    "ignored_in_mode",
     "DEFAULT_RULE_ALPHA",
     "DEFAULT_RULE_GAIN",
     "ControllerParameters",
@@ -43,6 +46,37 @@ MODES = {
     STATIC_FEEDFORWARD: "static Stribeck feed-forward on q_r'",
     LUGRE_OBSERVER: "LuGre observer with one fixed gain (Canudas de Wit et al. 1995)",
 }
+
+#: The friction-model parameters each mode reads (FMI names without the array index); the
+#: others of :data:`FRICTION_PARAMETERS` make no difference in that mode.
+_FUZZY_MODEL_PARAMETERS = ("sigma0", "d0", "n_rules", "rule_velocity", "rule_alpha")
+_STRIBECK_PARAMETERS = ("Fc_pos", "Fs_pos", "Fc_neg", "Fs_neg", "vs", "stribeck_exponent", "sigma2")
+MODE_PARAMETERS = {
+    PD_ONLY: (),
+    FUZZY_MODEL: _FUZZY_MODEL_PARAMETERS,
+    FUZZY_OBSERVER: _FUZZY_MODEL_PARAMETERS + ("rule_gain",),
+    STATIC_FEEDFORWARD: _STRIBECK_PARAMETERS,
+    LUGRE_OBSERVER: ("sigma0", "sigma1", "lugre_gain") + _STRIBECK_PARAMETERS,
+}
+FRICTION_PARAMETERS = frozenset(name for names in MODE_PARAMETERS.values() for name in names)
+
+
+def ignored_in_mode(mode, name):
+    """Why parameter ``name`` (an FMI name, ``rule_alpha[2]`` alike) makes no difference in ``mode``, or None.
+
+    Returns
+    -------
+    str or None
+        One sentence naming the mode and the parameters that do matter in it.
+    """
+    base = name.split("[", 1)[0]
+    if mode not in MODE_PARAMETERS or base not in FRICTION_PARAMETERS or base in MODE_PARAMETERS[mode]:
+        return None
+    if mode == PD_ONLY:
+        return f"mode {mode} ({MODES[mode]}) compensates no friction: '{name}' and every friction parameter are ignored"
+    return (f"mode {mode} ({MODES[mode]}) ignores '{name}'; its friction model is "
+            f"{', '.join(MODE_PARAMETERS[mode])}")
+
 
 _SIGMA0 = 980.0
 

@@ -155,7 +155,7 @@ def format_table(summary):
     lines = [header, "-" * len(header)]
     for entry in summary["runs"]:
         ratio = entry["improvement_over_baseline"]
-        status = "ok" if entry["complete"] else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}"
+        status = "ok" if entry["status"] == "ok" else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}"
         mode = "-" if entry["mode"] is None else str(entry["mode"])
         lines.append(f"{entry['name']:20s} {mode:>5s} {_fmt(entry['rms_error']):>11s} "
                      f"{_fmt(entry['max_error']):>11s} {_fmt(entry['reversal_peak_error']):>11s} "
@@ -187,6 +187,8 @@ def _failure_lines(outcome, path):
     lines, setup = [], {}
     for entry in outcome.summary["runs"]:
         result = outcome.results[entry["name"]]
+        if result.status == "diverged":
+            lines.append(f"servo-cosim: {result.message}")
         if result.status != "failed":
             continue
         if result.failure is None or result.failure.phase != "setup":

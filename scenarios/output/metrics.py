@@ -6,7 +6,7 @@ communication point of the run, not only at the recorded (decimated) rows.
 """
 import numpy as np
 
-__all__ = ["tracking_error", "run_metrics", "improvement"]
+__all__ = ["tracking_error", "run_metrics", "improvement", "divergence"]
 
 
 def tracking_error(signals):
@@ -59,3 +59,33 @@ def improvement(baseline_rms, rms):
     if baseline_rms is None or rms is None or rms == 0.0:
         return None
     return baseline_rms / rms
+
+
+def divergence(signals, spec):
+    """Why a run's tracking error says its loop diverged, or None.
+
+    The bound is ``spec.diverged_error`` [rad], by default the larger of
+    1 rad and 10 times the largest ``|reference|``: far beyond any error of
+    a loop that tracks, and reached by one that has gone unstable. A
+    non-finite error is over any bound.
+
+    Returns
+    -------
+    str or None
+        One sentence: the largest error, when, and the bound.
+    """
+    e = tracking_error(signals)
+    if e.size == 0:
+        return None
+    bound = spec.diverged_error
+    key = "metrics.diverged_error"
+    if bound is None:
+        reference = signals["reference"][np.isfinite(signals["reference"])]
+        bound = max(1.0, 10.0 * float(np.max(np.abs(reference)))) if reference.size else 1.0
+        key += " (default)"
+    size = np.where(np.isfinite(e), np.abs(e), np.inf)
+    if not np.any(size > bound):
+        return None
+    first = int(np.argmax(size > bound))
+    return (f"the tracking error reached {size[first]:.3g} rad at t = {signals['time'][first]:.6g} s, beyond "
+            f"{key} = {bound:.3g} rad: the loop diverged (a step too long for the gains?)")

@@ -15,7 +15,7 @@ from pathlib import Path
 import re
 import tomllib
 
-from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file
+from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 
 from scenarios import BUNDLED_DIR, bundled_scenarios
 from scenarios.spec.clock import CLOCKS, whole_nanoseconds
@@ -93,6 +93,8 @@ METRICS_KEYS = {
     "reversal_velocity": "reversal_velocity = 0.02, |qd_ref| in rad/s below which a sample is in a reversal window",
     "baseline": 'baseline = "pd_only", the run the improvement ratios refer to',
     "mode": 'mode = "controller.mode", the parameter reported as each run\'s mode',
+    "diverged_error": ("diverged_error = 1.0, the tracking error in rad beyond which a run is reported "
+                       "diverged (default: the larger of 1 rad and 10 times the largest |reference|)"),
 }
 RUN_KEYS = {
     "name": 'name = "pd_only" (letters, digits, _ and -)',
@@ -127,6 +129,7 @@ class Component:
     fmu: str
     parameters: dict = field(default_factory=dict)
     origins: dict = field(default_factory=dict)
+    sample_period: float = None  # [s], the [design] sample_period of its parameters_file (None: none)
 
 
 @dataclass
@@ -170,6 +173,7 @@ class MetricsSpec:
     reversal_velocity: float = 0.02
     baseline: str = None
     mode: VariableRef = None
+    diverged_error: float = None  # [rad]; None: max(1 rad, 10 max |reference|)
 
 
 @dataclass
@@ -481,14 +485,15 @@ def _components(check, table):
         check.name(name, key, "a component name")
         check.table(body, key, COMPONENT_KEYS, required=("fmu",))
         fmu = check.string(body["fmu"], f"{key}.fmu", COMPONENT_KEYS["fmu"])
-        parameters, origins = {}, {}
+        parameters, origins, sample_period = {}, {}, None
         if "parameters_file" in body:
             # the file's values first; the explicit parameters table wins over them
-            parameters, origins = _parameter_file(check, body["parameters_file"], f"{key}.parameters_file")
+            parameters, origins, sample_period = _parameter_file(check, body["parameters_file"],
+                                                                 f"{key}.parameters_file")
         explicit = _values(check, body.get("parameters", {}), f"{key}.parameters")
         parameters.update(explicit)
         origins = {k: v for k, v in origins.items() if k not in explicit}
-        components[name] = Component(name, fmu, parameters, origins)
+        components[name] = Component(name, fmu, parameters, origins, sample_period)
     return components
 
 
@@ -525,9 +530,12 @@ def _parameter_file(check, written, key):
                         f"the scenario file's folder, {BUNDLED_PREFIX}PATH at the bundled scenarios' folder{hint})")
     try:
         values = load_parameter_file(path)
+        design = read_parameter_file(path).get("design", {})
     except ValueError as error:
         check.fail(key, str(error))
-    return values, {name: f"{key}: {path} [{CONTROLLER_TABLE}] {name}" for name in values}
+    sample_period = design.get("sample_period") if isinstance(design, dict) else None
+    sample_period = float(sample_period) if isinstance(sample_period, (int, float)) else None
+    return values, {name: f"{key}: {path} [{CONTROLLER_TABLE}] {name}" for name in values}, sample_period
 
 
 def _values(check, table, key):
@@ -613,4 +621,10 @@ def _metrics(check, table, components, run_names):
     mode = table.get("mode")
     if mode is not None:
         mode = check.ref(mode, "metrics.mode", METRICS_KEYS["mode"], components)
-    return MetricsSpec(transient=transient, reversal_velocity=reversal, baseline=baseline, mode=mode, **refs)
+    diverged = None
+    if "diverged_error" in table:
+        diverged = check.number(table["diverged_error"], "metrics.diverged_error", METRICS_KEYS["diverged_error"])
+        if not diverged > 0.0:
+            check.fail("metrics.diverged_error", f"must be > 0 rad; got {diverged!r}")
+    return MetricsSpec(transient=transient, reversal_velocity=reversal, baseline=baseline, mode=mode,
+                       diverged_error=diverged, **refs)

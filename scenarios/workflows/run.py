@@ -35,16 +35,17 @@ import time
 
 import numpy as np
 
+from controller.parameters import ignored_in_mode
 from scenarios.engine.fmus import Unpacked
 from scenarios.engine.master import Master, RunResult
-from scenarios.output.metrics import improvement, run_metrics
+from scenarios.output.metrics import divergence, improvement, run_metrics
 from scenarios.output.plots import write_figures
 from scenarios.output.progress import ProgressBar
 from scenarios.output.results import CsvWriter, atomic_write, write_summary
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import VariableRef
 
-__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results",
+__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results", "scenario_warnings",
            "provenance", "recorded_units"]
 
 
@@ -348,6 +349,37 @@ def remove_earlier_results(out_dir):
     return removed
 
 
+def scenario_warnings(system, names):
+    """Settings that look fine but do nothing, or a step the gains were not designed for; one line each.
+
+    * a friction parameter of the controller that the run's ``mode`` ignores,
+      set in the scenario's ``parameters`` or a run's (a parameter file sets
+      every mode's and is not warned about);
+    * a communication step other than the ``sample_period`` its parameter
+      file's ``[design]`` table records.
+    """
+    scenario, lines = system.scenario, []
+    step = system.experiment.step
+    for name, component in scenario.components.items():
+        period = component.sample_period
+        if period is not None and abs(step - period) > 1e-9 * period:
+            lines.append(f"{scenario.path}: components.{name}.parameters_file: the gains were designed for a "
+                         f"sample period of {period:g} s ([design] sample_period); this experiment steps "
+                         f"{step:g} s: run `servo-cosim design --sample-period {step:g}` or step {period:g} s")
+    for name, bound in system.components.items():
+        if "mode" not in bound.variables or bound.model_identifier != "FuzzyFrictionController":
+            continue
+        for run in names:
+            mode = system.value(run, VariableRef(name, "mode"))
+            explicit = [k for k in scenario.components[name].parameters if k not in scenario.components[name].origins]
+            explicit += list(scenario.run(run).parameters.get(name, {}))
+            for parameter in dict.fromkeys(explicit):
+                why = ignored_in_mode(mode, parameter)
+                if why is not None:
+                    lines.append(f"{scenario.path}: run '{run}': {name}.{parameter} makes no difference: {why}")
+    return lines
+
+
 def run_mode(system, run):
     """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
     metrics = system.scenario.metrics
@@ -406,6 +438,9 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                 leftover.unlink(missing_ok=True)
     running = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
                                             "the end of the runs)", status="running") for name in names}
+    warnings = scenario_warnings(system, names)
+    for line in warnings:
+        _stderr_line(f"servo-cosim: warning: {line}")
     origin = provenance(system)
     write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0, origin))
     bar = ProgressBar(scenario.name, len(names), stream=progress_stream)
@@ -426,11 +461,17 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                 for n in names], force=True)
     bar.clear()
 
+    if scenario.metrics is not None:
+        for result in results.values():
+            reason = divergence(result.signals, scenario.metrics) if result.status == "ok" else None
+            if reason is not None:
+                result.status, result.message = "diverged", f"run '{result.name}' diverged: {reason}"
     summary = _summary(system, names, results, out_dir, time.perf_counter() - started, origin)
+    summary["warnings"] = warnings
     write_summary(out_dir / "summary.json", summary)
     outcome = Outcome(summary=summary, results=results, out_dir=out_dir, jobs=jobs,
                       interrupted=any(r.status == "interrupted" for r in results.values()),
-                      failed=any(r.status == "failed" for r in results.values()))
+                      failed=any(r.status in ("failed", "diverged") for r in results.values()))
     if plots and scenario.metrics is not None:
         outcome.figures = write_figures(system, summary, results, out_dir)
     return outcome
@@ -487,7 +528,7 @@ def _summary(system, names, results, out_dir, wall_time, origin=None):
         else:
             entry.update({"rms_error": None, "max_error": None, "reversal_peak_error": None})
         entry["improvement_over_baseline"] = None
-        entry.update({"status": result.status, "complete": result.complete,
+        entry.update({"status": result.status, "complete": result.complete or result.status == "diverged",
                       "steps_done": result.steps_done, "n_steps": result.n_steps,
                       "wall_time": round(result.wall_time, 3), "cpu_time": round(result.cpu_time, 3),
                       "message": result.message,

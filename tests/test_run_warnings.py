@@ -1,0 +1,72 @@
+"""Results that would look fine but are not: a diverged loop, a parameter the mode ignores, a step the gains
+were not designed for."""
+import json
+
+from scenarios import BUNDLED_DIR
+from scenarios.cli.main import main
+from controller.parameters import MODE_PARAMETERS, ignored_in_mode
+
+
+def test_a_run_whose_error_grows_beyond_the_bound_is_diverged_not_ok(toy_scenario, tmp_path, capsys):
+    # a negative gain: y runs away from the reference, e^(5 t); the FMUs all return OK
+    path = toy_scenario(extra="parameters = { controller.gain = -5.0 }")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--no-plots"]) == 1
+    captured = capsys.readouterr()
+    runs = {e["name"]: e for e in json.loads((out / "summary.json").read_text())["runs"]}
+    assert runs["slow"]["status"] == "ok" and runs["fast"]["status"] == "diverged"
+    assert "metrics.diverged_error (default) = 10 rad: the loop diverged" in runs["fast"]["message"]
+    assert "run 'fast' diverged: the tracking error reached" in captured.err
+    assert "diverged at step 100/100" in captured.out
+
+
+def test_the_divergence_bound_is_a_scenario_key(toy_scenario, tmp_path):
+    path = toy_scenario()
+    path.write_text(path.read_text().replace('mode = "controller.gain"', 'mode = "controller.gain"\ndiverged_error = 0.01'))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--no-plots"]) == 1
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    assert {e["status"] for e in runs} == {"diverged"}
+    assert "beyond metrics.diverged_error = 0.01 rad" in runs[0]["message"]
+
+
+def _step_copy(tmp_path, controller_parameters=""):
+    text = (BUNDLED_DIR / "step.toml").read_text().replace(
+        'parameters_file = "parameters/identified_default.toml"',
+        'parameters_file = "bundled:parameters/identified_default.toml"' + controller_parameters)
+    path = tmp_path / "my_step.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_friction_parameter_the_mode_ignores_is_warned_about_naming_what_matters(tmp_path, capsys):
+    path = _step_copy(tmp_path, "\nparameters = { Fc_pos = 0.018 }")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--stop-time", "0.01", "--runs", "fuzzy_observer,static_feedforward",
+                 "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    assert ("run 'fuzzy_observer': controller.Fc_pos makes no difference: mode 3 (fuzzy observer-compensator "
+            "with scheduled injection gains L_i) ignores 'Fc_pos'; its friction model is sigma0, d0, n_rules, "
+            "rule_velocity, rule_alpha, rule_gain") in err
+    assert "run 'static_feedforward': controller.Fc_pos" not in err  # mode 4 reads it
+    assert json.loads((out / "summary.json").read_text())["warnings"]
+
+
+def test_every_mode_reads_what_its_law_uses():
+    assert ignored_in_mode(3, "rule_alpha[2]") is None and ignored_in_mode(4, "rule_alpha[2]")
+    assert ignored_in_mode(2, "rule_gain[1]")  # the fuzzy model runs without injection
+    assert ignored_in_mode(1, "sigma0").startswith("mode 1 (PD only")
+    assert ignored_in_mode(3, "K") is None  # not a friction parameter: every mode reads it
+    assert set(MODE_PARAMETERS[5]) >= set(MODE_PARAMETERS[4])
+
+
+def test_a_step_other_than_the_designed_sample_period_is_warned_about(tmp_path, capsys):
+    path = _step_copy(tmp_path)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--stop-time", "0.02", "--step", "0.002",
+                 "--runs", "pd_only", "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    assert ("the gains were designed for a sample period of 0.001 s ([design] sample_period); this experiment "
+            "steps 0.002 s") in err
+    assert main(["run", str(path), "--out", str(out), "--stop-time", "0.02", "--runs", "pd_only", "--no-plots"]) == 0
+    assert "sample period" not in capsys.readouterr().err
