@@ -189,3 +189,39 @@ def test_identify_fails_clearly_when_the_joint_does_not_slide_steadily(tmp_path,
     error = capsys.readouterr().err
     assert "steady segment(s) below 0.2 rad/s on the positive side" in error and "--loop-gain" in error
     assert not (tmp_path / "identified.toml").exists()
+
+
+@pytest.mark.slow
+def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits(tmp_path, capsys):
+    """16 bits: one count (9.6e-5 rad) is larger than the presliding deflection (about 6e-5 rad)."""
+    import warnings
+    from scenarios.cli.main import main as servo_cosim
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # none may reach the user
+        status = servo_cosim(["identify", "--encoder-bits", "16", "--out", str(tmp_path), "--no-plots",
+                              "--slow-velocities", ",".join(map(str, SLOW)),
+                              "--fast-velocities", ",".join(map(str, FAST)), "--slow-duration", "2",
+                              "--presliding-period", "8"])
+    err = capsys.readouterr().err
+    assert status == 0, err
+    resolution = 2 * math.pi / 2 ** 16
+    assert (f"the encoder resolution {resolution:.3g} rad is too coarse for presliding: the deflection it "
+            f"measured is ") in err
+    bits = int(err.split("an encoder of at least ", 1)[1].split(" bits", 1)[0])
+    assert 17 <= bits <= 20  # 20 bits resolve it (test_identify_with_a_20_bit_encoder_is_within_10_percent)
+    assert "sigma0 is NOT identified" in err
+    values = load_parameter_file(tmp_path / "identified.toml")
+    identification = read_parameter_file(tmp_path / "identified.toml")["identification"]
+    assert identification["sigma0_identified"] is False
+    assert relative_error(values["d0"], PLANT.sigma2) < 0.05  # the sliding fits still stand
+    assert relative_error(values["Fs_pos"], PLANT.Fs_pos) < 0.05
+
+
+def test_debug_gives_the_traceback_of_an_identify_error(tmp_path, capsys):
+    from scenarios.cli.main import main as servo_cosim
+    assert servo_cosim(["identify", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert "Traceback" not in capsys.readouterr().err
+    assert servo_cosim(["identify", "--debug", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "has no variable 'encoder'" in err

@@ -8,6 +8,7 @@ import argparse
 import math
 from pathlib import Path
 import sys
+import traceback
 
 from scenarios.output.parameter_files import write_parameter_file
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
@@ -89,6 +90,12 @@ def add_arguments(parser):
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
+def _traceback(args):
+    """With ``--debug``, the traceback of the exception being handled (on stderr)."""
+    if getattr(args, "debug", False):
+        traceback.print_exc()
+
+
 def run(args):
     """Run ``servo-cosim identify``; returns the exit status (:mod:`scenarios.cli.exit_codes`)."""
     plant_parameters = dict(args.plant_param)
@@ -112,12 +119,15 @@ def run(args):
                  args.fmu_dir) as rig:
             result = identify(rig, settings, echo=print)
     except IdentificationError as error:
+        _traceback(args)
         print(f"servo-cosim identify: identification failed: {error}", file=sys.stderr)
         return EXIT_FAILED
     except (ScenarioError, ValueError) as error:
+        _traceback(args)
         print(f"servo-cosim identify: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except RuntimeError as error:
+        _traceback(args)
         print(f"servo-cosim identify: {error}", file=sys.stderr)
         return EXIT_FAILED
     out = Path(args.out)
@@ -138,9 +148,12 @@ def run(args):
 def summary_text(result):
     """The table printed by ``servo-cosim identify``."""
     p, s = result.presliding, result.stribeck
+    presliding = (f"sigma0 = {p.sigma0:.5g} N.m/rad (Dahl fit on {p.samples} samples; straight-line cross-check "
+                  f"{p.secant_sigma0:.5g}); presliding break-away {p.breakaway_pos:.4g} / {p.breakaway_neg:.4g} N.m"
+                  if p.samples else f"sigma0 = {p.sigma0:.5g} N.m/rad NOT identified (the controller's default: "
+                                    f"the encoder is too coarse for presliding, see the warning)")
     lines = [
-        f"sigma0 = {p.sigma0:.5g} N.m/rad (Dahl fit on {p.samples} samples; straight-line cross-check "
-        f"{p.secant_sigma0:.5g}); presliding break-away {p.breakaway_pos:.4g} / {p.breakaway_neg:.4g} N.m",
+        presliding,
         f"d0 = {result.d0:.5g} N.m.s/rad (|v| >= {result.settings.viscous_from:g} rad/s)",
         f"Stribeck fit: Fc+ {s.Fc_pos:.4g}, Fs+ {s.Fs_pos:.4g}, Fc- {s.Fc_neg:.4g}, Fs- {s.Fs_neg:.4g} N.m, "
         f"vs {s.vs:.4g} rad/s, delta {s.delta:.3g} (RMS relative error {s.rms_relative_error:.2%})",

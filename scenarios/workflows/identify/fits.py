@@ -46,6 +46,47 @@ def dahl_position(torque, sigma0, breakaway, offset):
     return offset - np.sign(torque) * (breakaway / sigma0) * np.log1p(-ratio)
 
 
+#: Distinct encoder positions a virgin curve needs for the Dahl fit (fewer: the encoder is too coarse).
+MIN_PRESLIDING_COUNTS = 8
+
+
+def presliding_resolution_problem(curves, resolution=None):
+    """Why the encoder is too coarse for the presliding fit, or None.
+
+    Parameters
+    ----------
+    curves : list of (numpy.ndarray, numpy.ndarray)
+        As for :func:`fit_presliding`.
+    resolution : float, optional
+        The encoder's count [rad] when known; else the smallest step between
+        the distinct positions measured.
+
+    Returns
+    -------
+    str or None
+        The resolution against the deflection measured, and the number of
+        bits (of a 2 pi / 2^N encoder) that would give
+        :data:`MIN_PRESLIDING_COUNTS` counts over it.
+    """
+    levels = min(np.unique(position).size for _, position in curves)
+    if levels >= MIN_PRESLIDING_COUNTS:
+        return None
+    deflection = max(float(np.max(np.abs(position))) if position.size else 0.0 for _, position in curves)
+    if resolution is None:
+        steps = np.diff(np.unique(np.concatenate([position for _, position in curves])))
+        resolution = float(steps.min()) if steps.size else None
+    if resolution is None or not resolution > 0.0:
+        return (f"the encoder shows {levels} distinct position(s) over the presliding curves (deflection "
+                f"measured {deflection:.3g} rad): too coarse for presliding; the fit needs "
+                f"{MIN_PRESLIDING_COUNTS} counts over the deflection")
+    # the true deflection is within one count of the measured one: bits for MIN counts over at most that
+    bits = math.ceil(math.log2(2.0 * math.pi * MIN_PRESLIDING_COUNTS / (deflection + resolution)))
+    return (f"the encoder resolution {resolution:.3g} rad is too coarse for presliding: the deflection it "
+            f"measured is {deflection:.3g} rad ({levels} distinct position(s); the Dahl fit needs "
+            f"{MIN_PRESLIDING_COUNTS}); an encoder of at least {bits} bits (2 pi / 2^{bits} = "
+            f"{2.0 * math.pi / 2 ** bits:.3g} rad) would resolve it")
+
+
 def fit_presliding(curves):
     """Fit the Dahl virgin curve with one ``sigma0`` to every given virgin curve.
 
@@ -70,6 +111,8 @@ def fit_presliding(curves):
     for (torque, position), peak in zip(curves, peaks):
         small = np.abs(torque) <= 0.25 * peak
         slope = np.polyfit(torque[small], position[small], 1)[0]
+        if not slope != 0.0:  # a flat curve: the encoder did not move (presliding_resolution_problem says why)
+            raise ValueError(presliding_resolution_problem(curves) or "a virgin curve without displacement")
         secants.append(1.0 / slope)
     sigma_guess = float(np.median(secants))
 

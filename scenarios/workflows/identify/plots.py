@@ -20,6 +20,8 @@ def plot_presliding(result, path):
               linewidth=0.8, label=f"virgin curve to {result.presliding_amplitudes[1]:.3g} N.m")
     for amplitude, breakaway, offset in ((result.presliding_amplitudes[0], p.breakaway_pos, p.offset_pos),
                                          (result.presliding_amplitudes[1], p.breakaway_neg, p.offset_neg)):
+        if not np.isfinite(breakaway):  # not fitted: the encoder was too coarse
+            continue
         torque = np.linspace(0.0, amplitude, 200)
         axis.plot(1e6 * dahl_position(torque, p.sigma0, breakaway, offset), torque, color="tab:red",
                   linewidth=1.2, linestyle="--")

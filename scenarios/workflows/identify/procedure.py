@@ -15,7 +15,8 @@ from controller.fuzzy import alphas_from_levels
 from controller.parameter_file import CONTROLLER_TABLE
 from controller.parameters import ControllerParameters
 from scenarios.output.parameter_files import CONTROLLER_COMMENTS
-from scenarios.workflows.identify.fits import PreslidingFit, StribeckFit, fit_presliding, fit_stribeck, fit_viscous, levels_at, virgin_curve
+from scenarios.workflows.identify.fits import (PreslidingFit, StribeckFit, fit_presliding, fit_stribeck, fit_viscous,
+                                              levels_at, presliding_resolution_problem, virgin_curve)
 from scenarios.workflows.identify.rig import run_presliding, run_stribeck
 from scenarios.workflows.identify.settings import Settings
 
@@ -139,7 +140,18 @@ def identify(rig, settings=None, echo=None):
          f"(virgin curve), period {settings.presliding_period:g} s")
     records = [run_presliding(rig, amplitudes[0], settings, periods=1.25),
                run_presliding(rig, amplitudes[1], settings, periods=0.25)]
-    presliding = fit_presliding([virgin_curve(r, a) for r, a in zip(records, amplitudes)])
+    curves = [virgin_curve(r, a) for r, a in zip(records, amplitudes)]
+    coarse = presliding_resolution_problem(curves, rig.plant_parameters.get("encoder_resolution"))
+    if coarse is None:
+        presliding = fit_presliding(curves)
+    else:  # the sliding fits stand; sigma0 cannot be measured with this encoder
+        default = ControllerParameters().sigma0
+        warnings.append(f"{coarse}; sigma0 is NOT identified: the parameter file keeps the controller's "
+                        f"default {default:g} N.m/rad (and the rule poles alpha_i follow from it)")
+        echo(f"warning: {warnings[-1]}")
+        presliding = PreslidingFit(sigma0=default, breakaway_pos=math.nan, breakaway_neg=math.nan,
+                                   offset_pos=math.nan, offset_neg=math.nan, secant_sigma0=math.nan,
+                                   rms_residual=math.nan, samples=0)
 
     rule_velocity = [float(x) for x in settings.rule_velocity]
     try:
@@ -209,6 +221,7 @@ def identification_tables(result, rule_gain=None):
     ]
     identification = {
         "sigma0": p.sigma0,
+        "sigma0_identified": p.samples > 0,
         "sigma0_secant": p.secant_sigma0,
         "presliding_breakaway_pos": p.breakaway_pos,
         "presliding_breakaway_neg": p.breakaway_neg,
@@ -232,6 +245,7 @@ def identification_tables(result, rule_gain=None):
     }
     notes = {
         "sigma0": "N.m/rad, Dahl virgin-curve fit, both directions",
+        "sigma0_identified": "false: the encoder was too coarse for presliding; sigma0 is the controller's default",
         "sigma0_secant": "N.m/rad, straight line on the first quarter of the virgin curves (cross-check)",
         "presliding_breakaway_pos": "N.m, asymptote of the positive virgin curve",
         "presliding_breakaway_neg": "N.m, magnitude",
