@@ -70,3 +70,23 @@ def test_a_step_other_than_the_designed_sample_period_is_warned_about(tmp_path, 
             "steps 0.002 s") in err
     assert main(["run", str(path), "--out", str(out), "--stop-time", "0.02", "--runs", "pd_only", "--no-plots"]) == 0
     assert "sample period" not in capsys.readouterr().err
+
+
+def test_metrics_of_a_run_gone_to_infinity_raise_no_runtime_warning():
+    import warnings
+    import numpy as np
+    from scenarios.output.metrics import divergence, run_metrics
+    from scenarios.spec.scenario import MetricsSpec, VariableRef
+
+    ref = VariableRef("reference", "q_ref")
+    spec = MetricsSpec(reference=ref, position=ref, reference_velocity=ref, transient=0.0)
+    t = np.linspace(0.0, 1.0, 5)
+    signals = {"time": t, "reference": np.zeros(5), "reference_velocity": np.zeros(5),
+               "position": np.array([0.0, 1e200, 1e300, np.inf, np.nan])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        metrics = run_metrics(signals, spec)
+        reason = divergence(signals, spec)
+    assert not np.isfinite(metrics["rms_error"])
+    assert reason.startswith("the tracking error reached 1e+200 rad at t = 0.25 s, beyond metrics.diverged_error "
+                             "(default) = 1 rad")

@@ -15,7 +15,7 @@ import sys
 from controller.fuzzy import PAPER_RULE_VELOCITY
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 from controller.parameters import DEFAULT_RULE_GAIN
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE, debug_traceback
 from scenarios.output.parameter_files import CONTROLLER_COMMENTS, write_parameter_file
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
@@ -108,6 +108,7 @@ def run(args):
         settings.check()
         p, has_gains = model_from_file(args.params)
     except (ValueError, ScenarioError) as error:
+        debug_traceback(args)
         print(f"servo-cosim design: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     n = int(p.n_rules)
@@ -146,6 +147,7 @@ def run(args):
         try:
             chosen = choose_schedule(p, settings)
         except ValueError as error:
+            debug_traceback(args)
             print(f"servo-cosim design: error: {error}", file=sys.stderr)
             return EXIT_USAGE
         check = check_schedule(p, chosen, settings)
@@ -234,6 +236,7 @@ def _paper_check(args, final, schedules):
     try:
         rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check)
     except RuntimeError as error:
+        debug_traceback(args)
         print(f"servo-cosim design: the paper check failed: {error}", file=sys.stderr)
         return False
     for label, metrics in rms.items():

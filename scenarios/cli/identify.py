@@ -8,10 +8,9 @@ import argparse
 import math
 from pathlib import Path
 import sys
-import traceback
 
 from scenarios.output.parameter_files import write_parameter_file
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE, debug_traceback
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
 from scenarios.workflows.identify.plots import plot_presliding, plot_stribeck
@@ -90,12 +89,6 @@ def add_arguments(parser):
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
-def _traceback(args):
-    """With ``--debug``, the traceback of the exception being handled (on stderr)."""
-    if getattr(args, "debug", False):
-        traceback.print_exc()
-
-
 def run(args):
     """Run ``servo-cosim identify``; returns the exit status (:mod:`scenarios.cli.exit_codes`)."""
     plant_parameters = dict(args.plant_param)
@@ -119,15 +112,15 @@ def run(args):
                  args.fmu_dir) as rig:
             result = identify(rig, settings, echo=print)
     except IdentificationError as error:
-        _traceback(args)
+        debug_traceback(args)
         print(f"servo-cosim identify: identification failed: {error}", file=sys.stderr)
         return EXIT_FAILED
     except (ScenarioError, ValueError) as error:
-        _traceback(args)
+        debug_traceback(args)
         print(f"servo-cosim identify: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except RuntimeError as error:
-        _traceback(args)
+        debug_traceback(args)
         print(f"servo-cosim identify: {error}", file=sys.stderr)
         return EXIT_FAILED
     out = Path(args.out)

@@ -44,7 +44,11 @@ def run_metrics(signals, spec):
         ``rms_error``, ``max_error``, ``reversal_peak_error`` [rad]; None when
         the run has no sample (after the transient, or in a reversal window).
     """
-    e = tracking_error(signals)
+    with np.errstate(over="ignore", invalid="ignore"):  # a run gone to inf/NaN: its metrics say so, no warning
+        return _metrics(tracking_error(signals), signals, spec)
+
+
+def _metrics(e, signals, spec):
     if e.size == 0:
         return {"rms_error": None, "max_error": None, "reversal_peak_error": None}
     after = signals["time"] >= signals["time"][0] + spec.transient
