@@ -165,7 +165,8 @@ def compare(trajectory, reference=None, *, rtol=None, atol=None):
     reference : str or pathlib.Path, optional
         Default :func:`reference_path` of the trajectory's scenario.
     rtol, atol : float, optional
-        Override every variable's tolerance (default the ``[check]`` table's).
+        Override every variable's tolerance (default the ``[check]`` table's);
+        time is always compared to the CSV's 12 significant digits.
 
     Returns
     -------
@@ -202,9 +203,11 @@ def compare(trajectory, reference=None, *, rtol=None, atol=None):
     for index, name in enumerate(columns):
         if name in missing:
             continue
-        run_rtol, run_atol = spec.tolerance(name) if name != "time" else (0.0, 1e-12)
-        run_rtol = run_rtol if rtol is None else rtol
-        run_atol = run_atol if atol is None else atol
+        # time: the CSV's 12 significant digits (see scenarios.output.results.CSV_FORMAT), nothing more
+        run_rtol, run_atol = spec.tolerance(name) if name != "time" else (1e-11, 1e-12)
+        if name != "time":
+            run_rtol = run_rtol if rtol is None else rtol
+            run_atol = run_atol if atol is None else atol
         expected, actual = data[:rows, index], trajectory[name][:rows]
         deviation = np.abs(actual - expected)
         both_nan = np.isnan(expected) & np.isnan(actual)
