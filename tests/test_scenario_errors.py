@@ -180,7 +180,7 @@ def test_typo_in_a_bundled_scenario_copy_names_the_key(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err == (f"servo-cosim: error: {path}: metrics.reversal_velocty: unknown key 'reversal_velocty' in "
                    f"metrics (did you mean 'reversal_velocity'?); allowed keys: reference, position, "
-                   f"reference_velocity, transient, reversal_velocity, baseline, mode\n")
+                   f"reference_velocity, transient, reversal_velocity, baseline, mode, diverged_error\n")
 
 
 def test_unknown_scenario_name_lists_the_bundled_ones(capsys):
