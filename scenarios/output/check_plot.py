@@ -27,10 +27,11 @@ def write_check_figure(trajectory, comparison, path):
     if not failing:
         raise ValueError("no variable with values outside its band to draw")
     plt = pyplot()
-    figure, axes = plt.subplots(len(failing), 1, figsize=(8, 2.6 * len(failing)), squeeze=False)
+    figure, axes = plt.subplots(len(failing), 2, figsize=(12, 2.8 * len(failing)), squeeze=False,
+                                layout="constrained")
     rows = min(len(data), len(trajectory.data))
     time = data[:rows, 0]
-    for axis, mismatch in zip(axes[:, 0], failing):
+    for (axis, near), mismatch in zip(axes, failing):
         expected = data[:rows, columns.index(mismatch.variable)]
         actual = trajectory[mismatch.variable][:rows]
         band = mismatch.atol + mismatch.rtol * np.abs(expected)
@@ -38,13 +39,19 @@ def write_check_figure(trajectory, comparison, path):
                           label=f"reference +- (atol {mismatch.atol:g} + rtol {mismatch.rtol:g} |ref|)")
         axis.plot(time, expected, color="tab:green", lw=0.8)
         axis.plot(time, actual, color="tab:red", lw=0.8, label="this run")
-        axis.axvline(mismatch.first_time, color="k", ls=":", lw=0.8,
-                     label=f"first outside, t = {mismatch.first_time:.4g} s")
         axis.set_ylabel(mismatch.variable)
-        axis.legend(loc="best", fontsize=7)
+        # the deviation against the band: visible however small both are against the values
+        near.fill_between(time, -band, band, color="tab:green", alpha=0.3, label="band")
+        near.plot(time, actual - expected, color="tab:red", lw=0.8, label="run - reference")
+        near.set_ylabel(f"deviation of {mismatch.variable}")
+        for each in (axis, near):
+            each.axvline(mismatch.first_time, color="k", ls=":", lw=0.8,
+                         label=f"first outside, t = {mismatch.first_time:.4g} s")
+            each.legend(loc="best", fontsize=7)
+            each.grid(True, linewidth=0.3)
     axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 1].set_xlabel("time [s]")
     figure.suptitle(f"check {trajectory.scenario.name}, run {trajectory.run}: against {comparison.reference.name}")
-    figure.tight_layout()
     save_figure(figure, path, dpi=110)
     plt.close(figure)
     return path
