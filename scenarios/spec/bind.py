@@ -26,6 +26,7 @@ class Variable:
     start: object = None
     min: object = None  # declared range, as written in the XML (None: none declared)
     max: object = None
+    unit: str = None  # as declared (of the variable or its type), None when none is
 
 
 @dataclass
@@ -118,7 +119,7 @@ def bind(scenario, fmu_paths, model_descriptions):
             check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU (model exchange "
                                                  f"only); servo-cosim runs FMI 2.0 co-simulation FMUs")
         variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
-                                      v.min, v.max)
+                                      v.min, v.max, v.unit or getattr(v.declaredType, "unit", None))
                      for v in md.modelVariables}
         components[name] = BoundComponent(name, Path(fmu_paths[name]), md.coSimulation.modelIdentifier,
                                           md.guid, variables)
@@ -157,11 +158,11 @@ def bind(scenario, fmu_paths, model_descriptions):
             lookup(scenario.metrics.mode, "metrics.mode", ("parameter",), "parameter")
 
     values = {}
-    for run in scenario.runs:
+    for number, run in enumerate(scenario.runs, start=1):
         per_component = {}
         for name, component in components.items():
             merged = [(f"components.{name}.parameters", scenario.components[name].parameters),
-                      (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {}))]
+                      (f"runs[{number}].parameters.{name}", run.parameters.get(name, {}))]
             settings = {}
             origins = scenario.components[name].origins
             for key, table in merged:

@@ -22,6 +22,9 @@ from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+import hashlib
+import importlib.metadata
+import json
 import multiprocessing
 import os
 from pathlib import Path
@@ -32,15 +35,18 @@ import time
 
 import numpy as np
 
+from controller.parameters import ignored_in_mode
 from scenarios.engine.fmus import Unpacked
 from scenarios.engine.master import Master, RunResult
-from scenarios.output.metrics import improvement, run_metrics
+from scenarios.output.metrics import divergence, improvement, run_metrics
 from scenarios.output.plots import write_figures
 from scenarios.output.progress import ProgressBar
 from scenarios.output.results import CsvWriter, atomic_write, write_summary
 from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import VariableRef
 
-__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode"]
+__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results", "scenario_warnings",
+           "provenance", "recorded_units"]
 
 
 def available_cpus():
@@ -313,6 +319,67 @@ def _check_memory(system, runs, jobs):
                             f"(stop, --stop-time), lengthen the step or raise record.decimation")
 
 
+def remove_earlier_results(out_dir):
+    """Remove what an earlier ``servo-cosim run`` wrote into ``out_dir``, as its ``summary.json`` lists it.
+
+    The runs' CSVs and logs, their figures and ``comparison.png``: beside a
+    new ``summary.json`` they would pass for results of the new run. Files the
+    earlier summary does not name are left alone (a summary that cannot be
+    read names none).
+
+    Returns
+    -------
+    list of str
+        The names of the files removed.
+    """
+    try:
+        earlier = json.loads((Path(out_dir) / "summary.json").read_text(encoding="utf-8"))
+        names = [entry["name"] for entry in earlier["runs"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    removed = []
+    files = [f"{name}{suffix}" for name in names for suffix in (".csv", ".log", ".png")] + ["comparison.png"]
+    for filename in files:
+        if "/" in filename or filename.startswith("."):  # a summary.json names files of this folder only
+            continue
+        path = Path(out_dir) / filename
+        if path.is_file():
+            path.unlink()
+            removed.append(filename)
+    return removed
+
+
+def scenario_warnings(system, names):
+    """Settings that look fine but do nothing, or a step the gains were not designed for; one line each.
+
+    * a friction parameter of the controller that the run's ``mode`` ignores,
+      set in the scenario's ``parameters`` or a run's (a parameter file sets
+      every mode's and is not warned about);
+    * a communication step other than the ``sample_period`` its parameter
+      file's ``[design]`` table records.
+    """
+    scenario, lines = system.scenario, []
+    step = system.experiment.step
+    for name, component in scenario.components.items():
+        period = component.sample_period
+        if period is not None and abs(step - period) > 1e-9 * period:
+            lines.append(f"{scenario.path}: components.{name}.parameters_file: the gains were designed for a "
+                         f"sample period of {period:g} s ([design] sample_period); this experiment steps "
+                         f"{step:g} s: run `servo-cosim design --sample-period {step:g}` or step {period:g} s")
+    for name, bound in system.components.items():
+        if "mode" not in bound.variables or bound.model_identifier != "FuzzyFrictionController":
+            continue
+        for run in names:
+            mode = system.value(run, VariableRef(name, "mode"))
+            explicit = [k for k in scenario.components[name].parameters if k not in scenario.components[name].origins]
+            explicit += list(scenario.run(run).parameters.get(name, {}))
+            for parameter in dict.fromkeys(explicit):
+                why = ignored_in_mode(mode, parameter)
+                if why is not None:
+                    lines.append(f"{scenario.path}: run '{run}': {name}.{parameter} makes no difference: {why}")
+    return lines
+
+
 def run_mode(system, run):
     """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
     metrics = system.scenario.metrics
@@ -361,6 +428,9 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     _check_memory(system, names, jobs)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    removed = remove_earlier_results(out_dir)
+    if removed:
+        echo(f"removed the results of an earlier run in {out_dir}/: {', '.join(removed)}")
     for name in names:  # files of an earlier run of the same name would pass for this one's
         for suffix in (".csv", ".log", ".png"):
             (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
@@ -368,7 +438,11 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                 leftover.unlink(missing_ok=True)
     running = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
                                             "the end of the runs)", status="running") for name in names}
-    write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0))
+    warnings = scenario_warnings(system, names)
+    for line in warnings:
+        _stderr_line(f"servo-cosim: warning: {line}")
+    origin = provenance(system)
+    write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0, origin))
     bar = ProgressBar(scenario.name, len(names), stream=progress_stream)
     experiment = system.experiment
     started = time.perf_counter()
@@ -387,17 +461,63 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
                 for n in names], force=True)
     bar.clear()
 
-    summary = _summary(system, names, results, out_dir, time.perf_counter() - started)
+    if scenario.metrics is not None:
+        for result in results.values():
+            reason = divergence(result.signals, scenario.metrics) if result.status == "ok" else None
+            if reason is not None:
+                result.status, result.message = "diverged", f"run '{result.name}' diverged: {reason}"
+    summary = _summary(system, names, results, out_dir, time.perf_counter() - started, origin)
+    summary["warnings"] = warnings
     write_summary(out_dir / "summary.json", summary)
     outcome = Outcome(summary=summary, results=results, out_dir=out_dir, jobs=jobs,
                       interrupted=any(r.status == "interrupted" for r in results.values()),
-                      failed=any(r.status == "failed" for r in results.values()))
+                      failed=any(r.status in ("failed", "diverged") for r in results.values()))
     if plots and scenario.metrics is not None:
         outcome.figures = write_figures(system, summary, results, out_dir)
     return outcome
 
 
-def _summary(system, names, results, out_dir, wall_time):
+def _sha256(path):
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def provenance(system):
+    """Where a result comes from: the scenario's text and hash, each FMU's SHA-256 and GUID, the version, the clock.
+
+    Returns
+    -------
+    dict
+        The ``"provenance"`` entry of ``summary.json`` (README.md#scenario-tests).
+    """
+    scenario = system.scenario
+    try:
+        version = importlib.metadata.version("servo-cosim")
+    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
+        version = None
+    return {
+        "servo_cosim_version": version,
+        "python": sys.version.split()[0],
+        "clock": system.experiment.clock,
+        "scenario_sha256": hashlib.sha256(scenario.text.encode("utf-8")).hexdigest(),
+        "scenario_text": scenario.text,
+        "fmus": {name: {"file": str(component.fmu_path), "sha256": _sha256(component.fmu_path),
+                        "guid": component.guid, "model_identifier": component.model_identifier}
+                 for name, component in system.components.items()},
+    }
+
+
+def recorded_units(system):
+    """``"component.variable"`` -> unit (``""`` when none is declared) of every recorded variable, and time."""
+    refs = system.scenario.record or [VariableRef(name, v.name) for name, c in system.components.items()
+                                      for v in c.variables.values() if v.causality == "output"]
+    return {"time": "s", **{str(ref): system.variable(ref).unit or "" for ref in refs}}
+
+
+def _summary(system, names, results, out_dir, wall_time, origin=None):
     scenario, experiment = system.scenario, system.experiment
     entries = []
     for name in names:
@@ -408,13 +528,15 @@ def _summary(system, names, results, out_dir, wall_time):
         else:
             entry.update({"rms_error": None, "max_error": None, "reversal_peak_error": None})
         entry["improvement_over_baseline"] = None
-        entry.update({"status": result.status, "complete": result.complete,
+        entry.update({"status": result.status, "complete": result.complete or result.status == "diverged",
                       "steps_done": result.steps_done, "n_steps": result.n_steps,
                       "wall_time": round(result.wall_time, 3), "cpu_time": round(result.cpu_time, 3),
                       "message": result.message,
                       "failure": result.failure.summary() if result.failure is not None else None,
                       "csv": f"{name}.csv" if (out_dir / f"{name}.csv").exists() else None,
-                      "description": scenario.run(name).description})
+                      "description": scenario.run(name).description,
+                      "parameters": {component: {variable.name: value for variable, value in settings}
+                                     for component, settings in system.values[name].items()}})
         entries.append(entry)
     baseline = scenario.metrics.baseline if scenario.metrics is not None else None
     base = next((e for e in entries if e["name"] == baseline), None)
@@ -434,5 +556,7 @@ def _summary(system, names, results, out_dir, wall_time):
             "baseline": baseline},
         "complete": all(e["complete"] for e in entries),
         "wall_time": round(wall_time, 3),
+        "units": recorded_units(system),
+        "provenance": origin if origin is not None else provenance(system),
         "runs": entries,
     }
