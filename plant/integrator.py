@@ -84,6 +84,19 @@ E3 = 0.10821397880420514
 E4 = 1.09351700401202
 
 
+def plain_sum(values):
+    """Left-to-right sum of floats, the same bits on every CPython.
+
+    From CPython 3.12 on, the built-in ``sum()`` of floats compensates its
+    round-off, so it gives other last bits than 3.10 and 3.11; the plant must
+    give one result on every version the FMU runs on.
+    """
+    total = 0.0
+    for value in values:
+        total += value
+    return total
+
+
 def _q_weights(m):
     """Weights ``(P_0..P_4)`` with ``sum_i m_i u_iq = h (P_0 v + sum_i P_i u_iv)`` for q' = v.
 
@@ -98,9 +111,9 @@ def _q_weights(m):
     u = []
     for i in range(4):
         row = [GAMMA * (stage_v[i][k] + (1.0 if k == i + 1 else 0.0)
-                        + sum(c[i][j] * u[j][k] for j in range(i))) for k in range(5)]
+                        + plain_sum(c[i][j] * u[j][k] for j in range(i))) for k in range(5)]
         u.append(row)
-    return tuple(sum(m[i] * u[i][k] for i in range(4)) for k in range(5))
+    return tuple(plain_sum(m[i] * u[i][k] for i in range(4)) for k in range(5))
 
 
 P_WEIGHTS = _q_weights((M1, M2, M3, M4))  # P_0 = 1: a constant v is integrated exactly
@@ -538,10 +551,10 @@ def _arrow_ros4(v, xs, q, hs, rhs, first=None):
     m = len(xs)
     w = 1.0 / (hs * GAMMA)
     d = [1.0 / (w - jxx[i]) for i in range(m)]
-    schur = w - jvv - sum(jvx[i] * d[i] * jxv[i] for i in range(m))
+    schur = w - jvv - plain_sum(jvx[i] * d[i] * jxv[i] for i in range(m))
 
     def solve(rv, rx):
-        uv = (rv + sum(jvx[i] * d[i] * rx[i] for i in range(m))) / schur
+        uv = (rv + plain_sum(jvx[i] * d[i] * rx[i] for i in range(m))) / schur
         return uv, [(rx[i] + jxv[i] * uv) * d[i] for i in range(m)]
 
     ih = 1.0 / hs
@@ -736,7 +749,7 @@ def gms_advance(q, v, forces, slipping, h_sub, h, tau_app, p):
 
         def rhs(vv, fs, modes=modes, sgn=sgn):
             fx, jxv, jxx = gms_element_rates(vv, fs, modes, p, direction=sgn)
-            return (tau_app - sum(fs) - s2 * vv) * inv_J, fx, -s2 * inv_J, [-inv_J] * n, jxv, jxx
+            return (tau_app - plain_sum(fs) - s2 * vv) * inv_J, fx, -s2 * inv_J, [-inv_J] * n, jxv, jxx
 
         def switched(v0, f0, v1, f1, modes=modes):
             if any(modes) and v0 * v1 < 0.0:
