@@ -22,6 +22,7 @@ from scenarios.output.ssp import caveats, check_request, export_ssp
 from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.clock import CLOCKS
 from scenarios.spec.scenario import ORDERINGS, load
+from scenarios.spec.settings import apply_settings
 from scenarios.workflows.run import run_scenario
 
 __all__ = ["main", "console", "format_table"]
@@ -59,6 +60,7 @@ def _parser():
     run.add_argument("--jobs", type=_positive_int, metavar="N",
                      help="parallel processes (default min(runs, CPUs); 1 runs in this process)")
     run.add_argument("--runs", metavar="NAME[,NAME...]", help="run only these runs")
+    _add_set_option(run)
     run.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs, used as they are "
                                        "(default dist/, built when stale)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -82,6 +84,7 @@ def _parser():
     export.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
     export.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write (replaced atomically)")
     export.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
+    _add_set_option(export)
     export.set_defaults(handler=_export_ssp)
 
     identify_parser = commands.add_parser(
@@ -94,6 +97,12 @@ def _parser():
     design.add_arguments(design_parser)
     design_parser.set_defaults(handler=design.run)
     return parser
+
+
+def _add_set_option(parser):
+    parser.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE", dest="settings",
+                        help="set a parameter for every run (repeatable; a TOML value such as 0.5, 3, true or "
+                             "[1.0, 2.0]), checked like a scenario value and recorded in summary.json")
 
 
 def _positive_int(text):
@@ -197,6 +206,7 @@ def _failure_lines(outcome, path):
 def _run(args):
     started = time.perf_counter()
     scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock)
+    apply_settings(scenario, args.settings)
     runs = _selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
     check_output_folder(out_dir)  # before building or running anything
@@ -244,7 +254,7 @@ def _bound_system(scenario, args):
 
 
 def _export_ssp(args):
-    scenario = load(args.scenario)
+    scenario = apply_settings(load(args.scenario), args.settings)
     run = check_request(scenario, args.run, args.out)  # before any FMU is built
     system = _bound_system(scenario, args)
     out = export_ssp(system, args.out, run)

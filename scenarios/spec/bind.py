@@ -161,7 +161,8 @@ def bind(scenario, fmu_paths, model_descriptions):
         per_component = {}
         for name, component in components.items():
             merged = [(f"components.{name}.parameters", scenario.components[name].parameters),
-                      (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {}))]
+                      (f"runs[{scenario.runs.index(run) + 1}].parameters.{name}", run.parameters.get(name, {})),
+                      (f"--set {name}", scenario.settings.get(name, {}))]
             settings = {}
             origins = scenario.components[name].origins
             for key, table in merged:

@@ -182,6 +182,7 @@ class Scenario:
     metrics: MetricsSpec
     runs: list
     principal_run: str
+    settings: dict = field(default_factory=dict)  # ``--set`` values {component: {variable: value}}
 
     def run(self, name):
         """The :class:`Run` called ``name``."""

@@ -432,6 +432,7 @@ def _summary(system, names, results, out_dir, wall_time):
             "reversal_velocity": scenario.metrics.reversal_velocity,
             "reversal_signal": str(scenario.metrics.reference_velocity),
             "baseline": baseline},
+        "settings": {f"{c}.{v}": value for c, values in scenario.settings.items() for v, value in values.items()},
         "complete": all(e["complete"] for e in entries),
         "wall_time": round(wall_time, 3),
         "runs": entries,

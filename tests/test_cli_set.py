@@ -1,0 +1,69 @@
+"""``--set COMPONENT.VARIABLE=VALUE`` on ``run`` and ``export-ssp``: applied to every run, checked, recorded."""
+import json
+import zipfile
+
+import pytest
+
+from scenarios.cli.main import main
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import load
+from scenarios.spec.settings import parse_settings
+from test_ssp import parameter_values
+
+
+def test_a_set_value_reaches_every_run_and_summary_json(tmp_path):
+    out = tmp_path / "out"
+    assert main(["run", "step", "--out", str(out), "--stop-time", "0.3", "--runs", "pd_only,fuzzy_observer",
+                 "--no-plots", "--set", "plant.sigma0=500.0", "--set", "plant.noise_seed=7",
+                 "--set", "plant.sigma0=600.0"]) == 0  # the later one wins
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["settings"] == {"plant.sigma0": 600.0, "plant.noise_seed": 7}
+    plain = tmp_path / "plain"
+    assert main(["run", "step", "--out", str(plain), "--stop-time", "0.3", "--runs", "pd_only", "--no-plots"]) == 0
+    set_rms = summary["runs"][0]["rms_error"]
+    assert json.loads((plain / "summary.json").read_text())["runs"][0]["rms_error"] != set_rms
+    assert json.loads((plain / "summary.json").read_text())["settings"] == {}
+
+
+def test_a_set_value_wins_over_the_runs_own_overrides(tmp_path):
+    out = tmp_path / "out"
+    assert main(["run", "step", "--out", str(out), "--stop-time", "0.1", "--no-plots", "--jobs", "1",
+                 "--set", "controller.mode=1"]) == 0
+    assert {entry["mode"] for entry in json.loads((out / "summary.json").read_text())["runs"]} == {1}
+
+
+@pytest.mark.parametrize("setting, fragment", [
+    ("plant.sigma=1.0", "--set plant.sigma: FrictionJoint ('plant') has no parameter or input 'sigma' "
+                        "(did you mean 'sigma2'?)"),
+    ("plnt.J=1.0", "--set plnt.J: no component 'plnt' (did you mean 'plant'?)"),
+    ("plant.noise_seed=1.5", "--set plant.noise_seed: 'noise_seed' is an Integer; got 1.5"),
+    ("plant.position_noise_std=-1.0", "-1.0 is outside the range the FMU declares for 'position_noise_std'"),
+    ("plant.J=abc", "cannot read 'abc' as a value"),
+    ("plant.J", "expected COMPONENT.VARIABLE=VALUE"),
+    ("J=1.0", "expected COMPONENT.VARIABLE=VALUE"),
+    ("plant.q=1.0", "'plant.q' is output Real; only parameters and input start values can be set"),
+])
+def test_a_bad_set_exits_2_with_one_line_naming_it(tmp_path, capsys, setting, fragment):
+    assert main(["run", "step", "--out", str(tmp_path / "out"), "--set", setting]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_values_are_read_as_toml_values():
+    scenario = load("step")
+    assert parse_settings(["plant.J=0.002", "plant.friction_model=2", "controller.x=true",
+                           'controller.s="a b"', "plant.gms_fraction=[0.5, 0.5]"], scenario) == {
+        "plant": {"J": 0.002, "friction_model": 2, "gms_fraction": [0.5, 0.5]},
+        "controller": {"x": True, "s": "a b"}}
+    with pytest.raises(ScenarioError, match="no component 'nope'"):
+        parse_settings(["nope.x=1"], scenario)
+
+
+def test_export_ssp_writes_the_set_value_into_the_parameter_set(tmp_path):
+    package = tmp_path / "step.ssp"
+    assert main(["export-ssp", "step", "--out", str(package), "--set", "plant.sigma0=500.0"]) == 0
+    with zipfile.ZipFile(package) as archive:
+        values = parameter_values(archive.read("resources/plant.ssv"))
+    assert ("sigma0", "Real", 500.0) in values
+    assert main(["export-ssp", "step", "--out", str(package), "--set", "plant.sigma=1.0"]) == 2
