@@ -9,8 +9,9 @@ import math
 from . import integrator
 from .friction import BRISTLE_RATES, static_friction
 from .parameters import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, JointParameters
+from .sensing import STATE_LENGTH as _SENSING_LENGTH, Sensing
 
-_STATE_VERSION = 2  # first entry of get_state(): layout version of the tuple
+_STATE_VERSION = 3  # first entry of get_state(): layout version of the tuple
 _STATE_HEAD = 13  # entries of get_state() before the GMS element forces
 
 _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts it at once
@@ -48,7 +49,9 @@ class FrictionJoint:
         ("qdd", "rad/s2", "Joint acceleration with the inputs held"),
         ("friction_torque", "N.m", "Friction torque F (opposes motion; J qdd = tau + tau_load - F)"),
         ("bristle_state", "rad", "Bristle deflection z (GMS: sum of element forces / sigma0; 0 for the static law)"),
-        ("q_measured", "rad", "Encoder reading: q quantized to encoder_resolution (nearest multiple)"),
+        ("q_measured", "rad", "Encoder reading: q plus position noise, quantized to encoder_resolution (nearest "
+                              "multiple)"),
+        ("qd_measured", "rad/s", "Velocity reading: qd plus velocity noise"),
     )
 
     def __init__(self, parameters: JointParameters | None = None):
@@ -69,7 +72,7 @@ class FrictionJoint:
         self._v = float(p.qd0)
         self._z = float(p.z0)
         self._h_sub = _FIRST_SUBSTEP
-        self._resolution = float(p.encoder_resolution)
+        self._sensing = Sensing(p.encoder_resolution, p.position_noise_std, p.velocity_noise_std, p.noise_seed)
         # Velocities where the bristle right-hand side bends (see integrator.bristle_advance).
         self._kinks = (tuple(p.ts_rule_velocity[:p.ts_n_rules]) if self._law == LOCAL_TS else (0.0,))
         # Hybrid laws.
@@ -91,6 +94,7 @@ class FrictionJoint:
         self.n_substeps = 0
         self.n_rejected = 0
         self._update_outputs()
+        self.q_measured, self.qd_measured = self._sensing.read(self._q, self._v)
 
     def get_state(self) -> tuple:
         """Everything needed to continue exactly, as a flat JSON-serializable tuple.
@@ -100,11 +104,13 @@ class FrictionJoint:
         +1 / -1 / 0), tau, tau_load [N.m], qdd [rad/s2] and friction_torque [N.m] as
         the last step left them (they depend on the inputs of that step, which the
         host may have changed since), n (GMS elements), the n element forces [N.m],
-        the n element slipping flags. Only ints, floats and bools.
+        the n element slipping flags, then the sensing state
+        (:meth:`plant.sensing.Sensing.get_state`: the last readings and the noise
+        generator). Only ints, floats and bools.
         """
         return ((_STATE_VERSION, self._law, self._q, self._v, self._z, self._h_sub, self._stuck,
                  self._direction, self.tau, self.tau_load, self.qdd, self.friction_torque, len(self._forces))
-                + tuple(self._forces) + tuple(self._slipping))
+                + tuple(self._forces) + tuple(self._slipping) + self._sensing.get_state())
 
     def set_state(self, state: tuple) -> None:
         """Restore a state from :meth:`get_state` (same parameters), outputs included."""
@@ -114,16 +120,18 @@ class FrictionJoint:
         if state[1] != self._law:
             raise ValueError(f"state of friction_model {state[1]} given to a joint with friction_model {self._law}")
         n = int(state[_STATE_HEAD - 1])
-        if len(state) != _STATE_HEAD + 2 * n or n != len(self._forces):
+        if len(state) != _STATE_HEAD + 2 * n + _SENSING_LENGTH or n != len(self._forces):
             raise ValueError(f"state has {n} GMS elements, the joint {len(self._forces)}")
+        self._sensing.set_state(state[_STATE_HEAD + 2 * n:])  # first: it may refuse its part
         (_, _, q, v, z, h_sub, stuck, direction, tau, tau_load, qdd, friction, _) = state[:_STATE_HEAD]
         self._q, self._v, self._z, self._h_sub = float(q), float(v), float(z), float(h_sub)
         self._stuck, self._direction = bool(stuck), int(direction)
         self.tau, self.tau_load = float(tau), float(tau_load)
         self._forces = [float(x) for x in state[_STATE_HEAD:_STATE_HEAD + n]]
-        self._slipping = [bool(x) for x in state[_STATE_HEAD + n:]]
+        self._slipping = [bool(x) for x in state[_STATE_HEAD + n:_STATE_HEAD + 2 * n]]
         self._update_outputs()
         self.qdd, self.friction_torque = float(qdd), float(friction)
+        self.q_measured, self.qd_measured = self._sensing.q_measured, self._sensing.qd_measured
 
     # ------------------------------------------------------------------- step
     def step(self, h: float) -> None:
@@ -170,8 +178,6 @@ class FrictionJoint:
             if not -math.inf < qdd < math.inf:  # F is finite when qdd is
                 raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "
                                          f"tau + tau_load = {tau_app!r} N.m")
-            r = self._resolution
-            q_measured = q if r == 0.0 else r * math.floor(q / r + 0.5)
             # Commit: nothing above changed the joint.
             self._q = self.q = q
             self._v = self.qd = v
@@ -181,7 +187,7 @@ class FrictionJoint:
             self.n_rejected = n_rejected
             self.qdd = qdd
             self.friction_torque = F
-            self.q_measured = q_measured
+            self.q_measured, self.qd_measured = self._sensing.read(q, v)
             return
         saved = self.get_state()  # outputs included
         diagnostics = self.n_substeps, self.n_rejected
@@ -207,6 +213,7 @@ class FrictionJoint:
             self.set_state(saved)
             self.n_substeps, self.n_rejected = diagnostics
             raise
+        self.q_measured, self.qd_measured = self._sensing.read(self._q, self._v)
 
     # ---------------------------------------------------------------- outputs
     def _friction_now(self, tau_app):
@@ -233,5 +240,3 @@ class FrictionJoint:
             self.bristle_state = 0.0
         else:
             self.bristle_state = self._z
-        r = self._resolution
-        self.q_measured = self._q if r == 0.0 else r * math.floor(self._q / r + 0.5)

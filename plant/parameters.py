@@ -174,6 +174,15 @@ class JointParameters:
     abs_tol_qd: float = field(default=1e-9, metadata=_meta(
         "rad/s", "Absolute local error tolerance on qd",
         low=0.0, low_open=True, rule="must be > 0 rad/s"))
+    position_noise_std: float = field(default=0.0, metadata=_meta(
+        "rad", "Standard deviation of the Gaussian noise on the encoder reading, added before quantization; "
+               "0 = none", low=0.0, rule="must be >= 0 rad (0 = no noise)"))
+    velocity_noise_std: float = field(default=0.0, metadata=_meta(
+        "rad/s", "Standard deviation of the Gaussian noise on qd_measured; 0 = none",
+        low=0.0, rule="must be >= 0 rad/s (0 = no noise)"))
+    noise_seed: int = field(default=1, metadata=_meta(
+        "1", "Seed of the measurement-noise generator (the same seed gives the same noise)",
+        low=0, high=2 ** 31 - 1, rule=f"must be in 0..{2 ** 31 - 1}"))
 
     def validate(self) -> None:
         """Check every parameter; raise ValueError naming the first bad one.

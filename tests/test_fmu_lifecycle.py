@@ -24,7 +24,9 @@ DRIVE = {
 }
 # Parameters that reach the internal state a plain run leaves untouched.
 RICH = {
-    "FrictionJoint": [{"friction_model": m} for m in (1, 2, 3, 4, 5)],
+    "FrictionJoint": [{"friction_model": m} for m in (1, 2, 3, 4, 5)]
+                     + [{"friction_model": m, "position_noise_std": 1e-5, "velocity_noise_std": 1e-3, "noise_seed": 4}
+                        for m in (1, 3)],
     "FuzzyFrictionController": [
         {"mode": 3, "velocity_source": 2, "observer_discretization": 2},
         {"mode": 5, "observer_discretization": 2},
