@@ -12,7 +12,7 @@ import time
 import traceback
 
 import build_fmus
-from scenarios.cli import design, identify
+from scenarios.cli import design, identify, sweep
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from scenarios import bundled_scenarios
 from scenarios.engine import stepping
@@ -22,6 +22,7 @@ from scenarios.output.ssp import caveats, check_request, export_ssp
 from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.clock import CLOCKS
 from scenarios.spec.scenario import ORDERINGS, load
+from scenarios.spec.periods import period_warning
 from scenarios.spec.settings import apply_settings
 from scenarios.workflows.run import run_scenario
 
@@ -96,6 +97,11 @@ def _parser():
         "design", parents=[common], help="check or choose the observer gains by local stability (docs/method.md#stability)")
     design.add_arguments(design_parser)
     design_parser.set_defaults(handler=design.run)
+
+    sweep_parser = commands.add_parser(
+        "sweep", parents=[common], help="run a study: a scenario over a grid of values and random samples")
+    sweep.add_arguments(sweep_parser, _positive_int)
+    sweep_parser.set_defaults(handler=sweep.run)
     return parser
 
 
@@ -211,6 +217,9 @@ def _run(args):
     out_dir = Path(args.out) if args.out else Path("results") / scenario.name
     check_output_folder(out_dir)  # before building or running anything
     system = _bound_system(scenario, args)
+    for warning in dict.fromkeys(period_warning(system, run) for run in runs or [r.name for r in scenario.runs]):
+        if warning:
+            print(f"servo-cosim: warning: {scenario.path}: {warning}", file=sys.stderr)
     try:
         outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
                                forward_level=0 if args.verbose else 1, echo=print)

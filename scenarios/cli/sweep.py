@@ -1,0 +1,50 @@
+"""``servo-cosim sweep STUDY.toml``: argument parsing and printing only (the work is :mod:`scenarios.workflows.sweep`)."""
+from pathlib import Path
+import sys
+import time
+
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from scenarios.output.results import check_output_folder
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.study import load_study
+from scenarios.workflows.run import available_cpus
+from scenarios.workflows.sweep import prepare, sweep
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser, positive_int):
+    parser.add_argument("study", metavar="STUDY", help="a study .toml file, or a bundled study (robustness)")
+    parser.add_argument("--out", help="output folder (default results/<study>/); its finished cases are kept")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--jobs", type=positive_int, metavar="N",
+                       help="worker processes on this computer (default: the CPUs available; 1 runs here)")
+    where.add_argument("--dask", metavar="ADDRESS",
+                       help="run the cases on a Dask distributed cluster: its scheduler's address "
+                            "(tcp://host:8786), or local:N to start a local cluster of N worker processes")
+    parser.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs (default dist/, built when stale)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+def run(args):
+    started = time.perf_counter()
+    study = load_study(args.study)
+    out_dir = Path(args.out) if args.out else Path("results") / study.name
+    check_output_folder(out_dir)
+    if args.dask and args.dask.startswith("local:"):
+        count = args.dask.split(":", 1)[1]
+        if not count.isdigit() or int(count) < 1:
+            raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
+    prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
+    for warning in prepared.warnings:
+        print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
+    jobs = args.jobs or available_cpus()
+    summary = sweep(prepared, out_dir, jobs=jobs, dask=args.dask, plots=not args.no_plots, echo=print)
+    statuses = ", ".join(f"{n} {s}" for s, n in sorted(summary["statuses"].items()))
+    print(f"wrote cases.csv ({statuses}), study.json{', ' + str(len(summary.get('figures', []))) + ' figures' if summary.get('figures') else ''} "
+          f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
+    if summary["interrupted"]:
+        print("servo-cosim: interrupted; the finished cases are kept (run the same command again to resume)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_OK if summary["complete"] else EXIT_FAILED

@@ -1,0 +1,313 @@
+"""The study language of ``servo-cosim sweep``: a base scenario, axes and random samples.
+
+A study file (TOML)::
+
+    description = "friction levels and encoder"
+    scenario = "paper"                 # a bundled scenario or a path relative to this file
+    runs = ["pd_only", "fuzzy_observer"]   # optional: these runs of it (the baseline among them)
+    stop = 100.0                       # optional: the stop time [s]
+    torque = "controller.tau"          # optional: the torque whose roughness cases.csv reports
+
+    [[axes]]                           # the axes combine as a grid
+    name = "friction"
+    variables = ["plant.Fc_pos", "plant.Fs_pos", "plant.Fc_neg", "plant.Fs_neg"]
+    values = [0.8, 1.0, 1.2]           # or range = { start = 0.8, stop = 1.2, num = 5 }
+    relative = true                    # each value times the base value of every variable
+
+    [[conditions]]                     # optional: named one-off conditions, one more axis ("condition")
+    name = "sigma0 x0.5"
+    scale = { "plant.sigma0" = 0.5 }   # factors of the base values
+    values = { "plant.noise_seed" = 2 }   # absolute values
+
+    [samples]                          # optional Monte Carlo: `count` seeded draws per grid point
+    count = 20
+    seed = 1
+    [[samples.variables]]
+    variable = "plant.sigma0"
+    distribution = "uniform"           # low, high; "normal": mean, std
+    low = 0.5
+    high = 2.0
+    relative = true
+
+A *case* is one grid point (and one sample): ``{component.variable: value}``
+in absolute values, resolved by :func:`cases` against the base values of the
+bound scenario (relative values need one). Every case runs the chosen runs
+of the base scenario, so each ratio is against that case's own baseline.
+"""
+from dataclasses import dataclass, field
+import itertools
+from pathlib import Path
+import random
+import tomllib
+
+from .errors import ScenarioError, closest, kind_of
+from .scenario import Checker, find_scenario
+
+__all__ = ["Axis", "SampledVariable", "Study", "load_study", "case_values"]
+
+TOP_KEYS = {
+    "description": "a string",
+    "scenario": 'the base scenario: a bundled name or a .toml path relative to the study, e.g. scenario = "paper"',
+    "runs": 'the runs of the base scenario to run in each case, e.g. runs = ["pd_only", "fuzzy_observer"]',
+    "stop": "the stop time [s] of every case, e.g. stop = 100.0",
+    "step": "the communication step [s] of every case, e.g. step = 0.001",
+    "torque": 'the torque output whose roughness is reported, e.g. torque = "controller.tau"',
+    "axes": "an array of tables [[axes]] with name, variables, values or range, relative",
+    "samples": "a table [samples] with count, seed and [[samples.variables]]",
+    "conditions": "an array of tables [[conditions]] with name, values and scale: one axis named condition",
+}
+CONDITION_KEYS = {
+    "name": 'the condition\'s name, e.g. name = "sigma0 x0.5"',
+    "values": 'absolute values, e.g. values = { "plant.friction_model" = 2 }',
+    "scale": 'factors of the base values, e.g. scale = { "plant.sigma0" = 0.5 }',
+}
+AXIS_KEYS = {
+    "name": "a name for the axis, e.g. name = \"friction\"",
+    "variables": 'the component.variables it sets together, e.g. variables = ["plant.sigma0"]',
+    "values": "the values, e.g. values = [0.5, 1.0, 2.0]",
+    "range": "range = { start = 0.5, stop = 2.0, num = 4 } (num values, both ends included)",
+    "relative": "true: each value multiplies the base value of every variable (default false)",
+}
+RANGE_KEYS = {"start": "a number", "stop": "a number", "num": "a whole number >= 2"}
+SAMPLES_KEYS = {"count": "the number of draws, e.g. count = 20", "seed": "the seed of the draws, e.g. seed = 1",
+                "variables": "an array of tables [[samples.variables]]"}
+SAMPLED_KEYS = {
+    "variable": 'the component.variable, e.g. variable = "plant.sigma0"',
+    "distribution": '"uniform" (low, high) or "normal" (mean, std)',
+    "low": "a number", "high": "a number", "mean": "a number", "std": "a number >= 0",
+    "relative": "true: the drawn value multiplies the base value (default false)",
+}
+DISTRIBUTIONS = ("uniform", "normal")
+
+
+@dataclass
+class Axis:
+    """One axis: its values, applied to every variable of ``variables``."""
+
+    name: str
+    variables: list  # "component.variable" strings
+    values: list
+    relative: bool = False
+    #: a condition axis: value (the condition's name) -> ``(absolute values, scale factors)``, each
+    #: ``{component.variable: number}``; ``variables`` lists every variable any condition sets
+    conditions: dict = None
+
+
+@dataclass
+class SampledVariable:
+    """One randomly drawn variable of the Monte Carlo samples."""
+
+    variable: str
+    distribution: str
+    a: float  # low (uniform) or mean (normal)
+    b: float  # high (uniform) or std (normal)
+    relative: bool = False
+
+
+@dataclass
+class Study:
+    """A study file after the checks that need no FMU."""
+
+    name: str
+    path: Path
+    description: str
+    scenario: Path
+    runs: list = None
+    stop: float = None
+    step: float = None
+    torque: str = "controller.tau"
+    axes: list = field(default_factory=list)
+    samples: list = field(default_factory=list)
+    sample_count: int = 0
+    seed: int = 0
+
+
+def _variable(check, value, key, scenario_components=None):
+    text = check.string(value, key, "component.variable")
+    component, dot, variable = text.partition(".")
+    if not dot or not component or not variable:
+        check.fail(key, f"expected component.variable, e.g. plant.sigma0; got {text!r}")
+    return text
+
+
+def load_study(source):
+    """Read and check a study file; the base scenario's path is resolved (not loaded).
+
+    Raises
+    ------
+    ScenarioError
+        An unreadable file, an unknown key (the closest suggested), a value of
+        the wrong type, an axis without values, a bad distribution.
+    """
+    path = Path(source)
+    if not path.is_file():
+        bundled = Path(__file__).resolve().parent.parent / "bundled" / "studies" / f"{source}.toml"
+        if bundled.is_file():
+            path = bundled
+        else:
+            raise ScenarioError(path, None, "no such study file; give the path of a study .toml file "
+                                            "or the name of a bundled study (robustness)")
+    check = Checker(path)
+    try:
+        document = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(path, None, "not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+    check.table(document, None, TOP_KEYS, required=("scenario",))
+    base = check.string(document["scenario"], "scenario", TOP_KEYS["scenario"])
+    candidate = path.parent / base
+    scenario = candidate if candidate.is_file() else find_scenario(base)
+    study = Study(name=path.stem, path=path, description=check.string(document.get("description", ""),
+                                                                      "description", TOP_KEYS["description"]),
+                  scenario=scenario)
+    if "runs" in document:
+        runs = document["runs"]
+        if not isinstance(runs, list) or not runs:
+            check.fail("runs", f"expected {TOP_KEYS['runs']}; got {kind_of(runs)}")
+        study.runs = [check.string(r, f"runs[{i + 1}]", "a run name") for i, r in enumerate(runs)]
+    for key in ("stop", "step"):
+        if key in document:
+            setattr(study, key, check.number(document[key], key, TOP_KEYS[key]))
+    if "torque" in document:
+        study.torque = _variable(check, document["torque"], "torque")
+    axes = document.get("axes", [])
+    if not isinstance(axes, list):
+        check.fail("axes", f"expected {TOP_KEYS['axes']}; got {kind_of(axes)}")
+    for i, body in enumerate(axes):
+        key = f"axes[{i + 1}]"
+        check.table(body, key, AXIS_KEYS, required=("variables",))
+        variables = body["variables"]
+        if isinstance(variables, str):
+            variables = [variables]
+        if not isinstance(variables, list) or not variables:
+            check.fail(f"{key}.variables", f"expected {AXIS_KEYS['variables']}; got {kind_of(variables)}")
+        variables = [_variable(check, v, f"{key}.variables[{j + 1}]") for j, v in enumerate(variables)]
+        if ("values" in body) == ("range" in body):
+            check.fail(key, "give either values = [...] or range = { start, stop, num }")
+        if "values" in body:
+            values = body["values"]
+            if not isinstance(values, list) or not values:
+                check.fail(f"{key}.values", f"expected {AXIS_KEYS['values']}; got {kind_of(values)}")
+            for j, value in enumerate(values):
+                if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+                    check.fail(f"{key}.values[{j + 1}]", f"expected a number; got {kind_of(value)}")
+        else:
+            spec = check.table(body["range"], f"{key}.range", RANGE_KEYS, required=tuple(RANGE_KEYS))
+            start = check.number(spec["start"], f"{key}.range.start", "a number")
+            stop = check.number(spec["stop"], f"{key}.range.stop", "a number")
+            num = check.integer(spec["num"], f"{key}.range.num", RANGE_KEYS["num"], 2)
+            values = [start + (stop - start) * j / (num - 1) for j in range(num)]
+        relative = body.get("relative", False)
+        if not isinstance(relative, bool):
+            check.fail(f"{key}.relative", f"expected true or false; got {kind_of(relative)}")
+        if relative and any(isinstance(v, str) for v in values):
+            check.fail(f"{key}.values", "a relative axis takes numbers only")
+        name = check.string(body.get("name", ",".join(variables)), f"{key}.name", AXIS_KEYS["name"])
+        study.axes.append(Axis(name, variables, list(values), relative))
+    if "conditions" in document:
+        study.axes.insert(0, _conditions(check, document["conditions"]))
+    names = [axis.name for axis in study.axes]
+    if len(set(names)) != len(names):
+        check.fail("axes", "two axes have the same name; give each its own name")
+    if "samples" in document:
+        samples = check.table(document["samples"], "samples", SAMPLES_KEYS, required=("count", "variables"))
+        study.sample_count = check.integer(samples["count"], "samples.count", SAMPLES_KEYS["count"], 1)
+        study.seed = check.integer(samples.get("seed", 0), "samples.seed", SAMPLES_KEYS["seed"], 0)
+        entries = samples["variables"]
+        if not isinstance(entries, list) or not entries:
+            check.fail("samples.variables", f"expected {SAMPLES_KEYS['variables']}; got {kind_of(entries)}")
+        for i, body in enumerate(entries):
+            key = f"samples.variables[{i + 1}]"
+            check.table(body, key, SAMPLED_KEYS, required=("variable", "distribution"))
+            distribution = check.string(body["distribution"], f"{key}.distribution", SAMPLED_KEYS["distribution"])
+            if distribution not in DISTRIBUTIONS:
+                check.fail(f"{key}.distribution", f"unknown distribution '{distribution}'"
+                                                  f"{closest(distribution, DISTRIBUTIONS)}; expected uniform or normal")
+            first, second = ("low", "high") if distribution == "uniform" else ("mean", "std")
+            for name in (first, second):
+                if name not in body:
+                    check.fail(key, f"a {distribution} distribution needs {first} and {second}")
+            a = check.number(body[first], f"{key}.{first}", "a number")
+            b = check.number(body[second], f"{key}.{second}", "a number")
+            if distribution == "uniform" and not b > a:
+                check.fail(f"{key}.high", f"high = {b} must be > low = {a}")
+            if distribution == "normal" and b < 0:
+                check.fail(f"{key}.std", f"std = {b} must be >= 0")
+            relative = body.get("relative", False)
+            if not isinstance(relative, bool):
+                check.fail(f"{key}.relative", f"expected true or false; got {kind_of(relative)}")
+            study.samples.append(SampledVariable(_variable(check, body["variable"], f"{key}.variable"),
+                                                 distribution, a, b, relative))
+    return study
+
+
+def _conditions(check, entries):
+    """The ``[[conditions]]`` as an axis named ``condition`` whose values are the conditions' names."""
+    if not isinstance(entries, list) or not entries:
+        check.fail("conditions", f"expected {TOP_KEYS['conditions']}; got {kind_of(entries)}")
+    conditions, variables = {}, []
+    for i, body in enumerate(entries):
+        key = f"conditions[{i + 1}]"
+        check.table(body, key, CONDITION_KEYS, required=("name",))
+        name = check.string(body["name"], f"{key}.name", CONDITION_KEYS["name"])
+        if name in conditions:
+            check.fail(f"{key}.name", f"'{name}' is the name of an earlier condition; give each its own")
+        tables = []
+        for part in ("values", "scale"):
+            table = body.get(part, {})
+            if not isinstance(table, dict):
+                check.fail(f"{key}.{part}", f"expected {CONDITION_KEYS[part]}; got {kind_of(table)}")
+            for variable, value in table.items():
+                _variable(check, variable, f"{key}.{part}")
+                if part == "scale" and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                    check.fail(f"{key}.scale.{variable}", f"expected a number (a factor); got {kind_of(value)}")
+                if variable not in variables:
+                    variables.append(variable)
+            tables.append(dict(table))
+        conditions[name] = tuple(tables)
+    return Axis("condition", variables, list(conditions), False, conditions)
+
+
+def case_values(study, base_value):
+    """The cases of a study: a list of ``(labels, settings)``.
+
+    ``labels`` maps each axis name (and each sampled variable) to its value as
+    written (a relative factor stays a factor), plus ``"sample"`` (its index)
+    when the study has samples; ``settings`` maps ``component.variable`` to the
+    absolute value set in that case. ``base_value(name)`` gives the base
+    scenario's value of a variable (needed for relative values).
+
+    Grid points in the order of :func:`itertools.product` (the first axis
+    slowest); with samples, ``count`` draws per grid point from one generator
+    seeded with ``seed`` (uniform: ``random.uniform``, normal:
+    ``random.gauss``), so the same study gives the same cases.
+    """
+    generator = random.Random(study.seed)
+    grids = list(itertools.product(*[axis.values for axis in study.axes])) if study.axes else [()]
+    cases = []
+    for point in grids:
+        for sample in range(study.sample_count or 1):
+            labels, settings = {}, {}
+            for axis, value in zip(study.axes, point):
+                labels[axis.name] = value
+                if axis.conditions is not None:
+                    absolute, scale = axis.conditions[value]
+                    settings.update(absolute)
+                    settings.update({name: factor * base_value(name) for name, factor in scale.items()})
+                    continue
+                for name in axis.variables:
+                    settings[name] = value * base_value(name) if axis.relative else value
+            if study.sample_count:
+                labels["sample"] = sample
+                for entry in study.samples:
+                    if entry.distribution == "uniform":
+                        drawn = generator.uniform(entry.a, entry.b)
+                    else:
+                        drawn = generator.gauss(entry.a, entry.b)
+                    labels[entry.variable] = drawn
+                    settings[entry.variable] = drawn * base_value(entry.variable) if entry.relative else drawn
+            cases.append((labels, settings))
+    return cases

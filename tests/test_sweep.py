@@ -1,0 +1,218 @@
+"""``servo-cosim sweep``: the study file, the cases, where they run, resume, lost workers, Ctrl-C.
+
+The small study: the bundled ``step`` scenario cut to 0.4 s, a relative
+friction axis of 4 values and an encoder-noise axis of 2 (8 cases, 2 runs
+each). Its metrics are the same, bit for bit, in this process, in 2 worker
+processes and on a 2-worker Dask LocalCluster.
+"""
+import csv
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from scenarios.cli.main import main
+from scenarios.spec.errors import ScenarioError
+from scenarios.spec.study import load_study, case_values
+from scenarios.workflows.cases import torque_roughness
+from scenarios.workflows.sweep import prepare, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+METRICS = ("case", "friction", "noise", "run", "mode", "rms_error", "max_error", "reversal_peak_error",
+           "improvement_over_baseline", "torque_roughness", "status")
+
+SMALL = """
+description = "friction levels x encoder noise on a short step"
+scenario = "step"
+runs = ["fuzzy_observer"]
+stop = {stop}
+
+[[axes]]
+name = "friction"
+variables = ["plant.Fc_pos", "plant.Fs_pos", "plant.Fc_neg", "plant.Fs_neg"]
+values = [0.8, 1.0, 1.2, 1.4]
+relative = true
+
+[[axes]]
+name = "noise"
+variables = ["plant.position_noise_std"]
+values = [0.0, 1e-5]
+"""
+
+
+def study_file(tmp_path, stop=0.4, text=SMALL):
+    path = tmp_path / "small.toml"
+    path.write_text(text.format(stop=stop))
+    return path
+
+
+def metric_rows(folder):
+    with open(folder / "cases.csv", newline="") as stream:
+        return [{k: row[k] for k in METRICS} for row in csv.DictReader(stream)]
+
+
+def test_cases_are_the_grid_with_relative_values_and_the_baseline_is_added(tmp_path):
+    prepared = prepare(load_study(study_file(tmp_path)))
+    assert prepared.runs == ["pd_only", "fuzzy_observer"]  # the baseline comes first, always
+    assert len(prepared.tasks) == 8 and len({t["key"] for t in prepared.tasks}) == 8
+    assert prepared.labels[2] == {"friction": 1.0, "noise": 0.0}
+    settings = prepared.tasks[7]["scenario"].settings["plant"]
+    assert settings["position_noise_std"] == 1e-5
+    assert settings["Fs_neg"] == 1.4 * 0.08 and settings["Fc_pos"] == 1.4 * 0.015
+    again = prepare(load_study(study_file(tmp_path)))
+    assert [t["key"] for t in again.tasks] == [t["key"] for t in prepared.tasks]  # keys are content hashes
+
+
+def test_samples_are_seeded_and_drawn_per_grid_point(tmp_path):
+    text = SMALL.split("[[axes]]")[0] + """
+[[axes]]
+name = "sigma0"
+variables = ["plant.sigma0"]
+values = [0.5, 2.0]
+relative = true
+
+[samples]
+count = 3
+seed = 5
+[[samples.variables]]
+variable = "plant.J"
+distribution = "normal"
+mean = 1.0
+std = 0.1
+relative = true
+"""
+    study = load_study(study_file(tmp_path, text=text))
+    cases = case_values(study, lambda name: {"plant.sigma0": 980.0, "plant.J": 0.001}[name])
+    assert len(cases) == 6 and [c[0]["sample"] for c in cases] == [0, 1, 2, 0, 1, 2]
+    assert cases == case_values(study, lambda name: {"plant.sigma0": 980.0, "plant.J": 0.001}[name])
+    draws = [c[0]["plant.J"] for c in cases]
+    assert len(set(draws)) == 6 and all(0.5 < d < 1.5 for d in draws)
+    assert cases[4][1] == {"plant.sigma0": 2.0 * 980.0, "plant.J": draws[4] * 0.001}
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ('scenario = "step"\n[[axes]]\nvariables = ["plant.sigma0"]\n', "give either values"),
+    ('scenario = "step"\nrunz = 1\n', "runz"),
+    ('scenario = "step"\n[[axes]]\nvariables = ["plant.sigma"]\nvalues = [1.0]\n', "did you mean 'sigma2'"),
+    ('scenario = "step"\n[[axes]]\nvariables = ["plant.noise_seed"]\nvalues = [1.5]\n', "is an Integer"),
+    ('scenario = "step"\nruns = ["fuzzy"]\n', "no run 'fuzzy'"),
+    ('scenario = "step"\n[samples]\ncount = 2\n[[samples.variables]]\nvariable = "plant.J"\n'
+     'distribution = "gaussian"\n', "unknown distribution 'gaussian'"),
+])
+def test_a_bad_study_exits_2_naming_the_key(tmp_path, capsys, text, fragment):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_torque_roughness_is_the_rms_about_the_moving_average():
+    step = 1e-3
+    t = np.arange(0, 1, step)
+    smooth = 0.1 * np.sin(2 * np.pi * t)
+    chatter = smooth + 0.01 * (-1.0) ** np.arange(t.size)
+    assert torque_roughness(smooth, step) < 1e-3
+    assert torque_roughness(chatter, step) == pytest.approx(0.01, rel=0.02)
+    assert torque_roughness(smooth[:5], step) is None
+
+
+@pytest.mark.slow
+def test_serial_two_processes_and_dask_give_the_same_metrics_bit_for_bit(tmp_path, capsys):
+    path = study_file(tmp_path)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--jobs", "1"]) == 0
+    assert main(["sweep", str(path), "--out", str(tmp_path / "jobs"), "--jobs", "2", "--no-plots"]) == 0
+    assert main(["sweep", str(path), "--out", str(tmp_path / "dask"), "--dask", "local:2", "--no-plots"]) == 0
+    serial = metric_rows(tmp_path / "serial")
+    assert len(serial) == 16 and {row["status"] for row in serial} == {"ok"}
+    assert metric_rows(tmp_path / "jobs") == serial
+    assert metric_rows(tmp_path / "dask") == serial
+    assert float(serial[0]["improvement_over_baseline"]) == 1.0
+    assert (tmp_path / "serial" / "heatmap_fuzzy_observer.png").is_file()
+    study = json.loads((tmp_path / "serial" / "study.json").read_text())
+    assert study["complete"] and len(study["cases"]) == 8 and study["runs"] == ["pd_only", "fuzzy_observer"]
+    # the same study again: every case is in the folder, none runs
+    capsys.readouterr()
+    assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--jobs", "1", "--no-plots"]) == 0
+    assert "8 already in" in capsys.readouterr().out and metric_rows(tmp_path / "serial") == serial
+
+
+@pytest.mark.slow
+def test_a_killed_dask_worker_loses_no_case(tmp_path):
+    from distributed import Client, LocalCluster
+    prepared = prepare(load_study(study_file(tmp_path, stop=1.0)))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        killed = []
+
+        def kill_one():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and len(list((tmp_path / "out" / "cases").glob("*.json"))) < 2:
+                time.sleep(0.05)
+            pids = client.run(os.getpid)
+            pid = next(iter(pids.values()))
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+        thread = threading.Thread(target=kill_one)
+        thread.start()
+        summary = sweep(prepared, tmp_path / "out", dask=cluster.scheduler_address, plots=False)
+        thread.join()
+    assert killed
+    rows = metric_rows(tmp_path / "out")
+    assert len(rows) == 16 and {row["status"] for row in rows} == {"ok"}, summary["statuses"]
+    serial = sweep(prepared, tmp_path / "serial", jobs=1, plots=False)
+    assert serial["complete"] and metric_rows(tmp_path / "serial") == rows
+
+
+@pytest.mark.slow
+def test_a_study_interrupted_with_ctrl_c_resumes_with_the_missing_cases_only(tmp_path):
+    path = study_file(tmp_path, stop=1.0)
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "scenarios.cli.main", "sweep", str(path), "--out", str(out), "--jobs", "1",
+               "--no-plots"]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and len(list((out / "cases").glob("*.json"))) < 3:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    finished = len(list((out / "cases").glob("*.json")))
+    assert 3 <= finished < 8
+    rows = metric_rows(out)
+    assert len(rows) == 16 and sum(row["status"] == "not run" for row in rows) == 2 * (8 - finished)
+    again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"{finished} already in {out}/cases, {8 - finished} to run" in again.stdout
+    assert {row["status"] for row in metric_rows(out)} == {"ok"}
+
+
+def test_the_bundled_robustness_study_has_whole_periods_and_its_conditions():
+    prepared = prepare(load_study("robustness"))
+    assert prepared.warnings == []
+    assert prepared.runs == ["pd_only", "fuzzy_observer", "lugre_observer"]
+    conditions = {labels["condition"]: task["scenario"].settings for labels, task in
+                  zip(prepared.labels, prepared.tasks)}
+    assert len(conditions) == 17 and conditions["nominal"] == {}
+    assert conditions["sigma0 x0.5"] == {"plant": {"sigma0": 490.0}}
+    assert conditions["encoder 16 bit, qd from encoder"] == {
+        "plant": {"encoder_resolution": 2 * np.pi / 2 ** 16}, "controller": {"velocity_source": 2}}
+
+
+def test_a_stop_time_that_cuts_a_reference_period_is_warned_about(tmp_path, capsys):
+    assert main(["run", "paper", "--stop-time", "0.2", "--runs", "pd_only,fuzzy_observer", "--no-plots",
+                 "--out", str(tmp_path / "out")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert warnings == [f"servo-cosim: warning: {ROOT / 'scenarios/bundled/paper.toml'}: 0.2 s is 0.002 periods of "
+                        f"'reference' (period 100 s); metrics over a part of a period depend on which part: use a "
+                        f"whole number of periods"]
+    text = SMALL.replace('scenario = "step"', 'scenario = "paper"').replace("runs = [\"fuzzy_observer\"]", "")
+    prepared = prepare(load_study(study_file(tmp_path, stop=40.0, text=text)))
+    assert len(prepared.warnings) == 1 and prepared.warnings[0].startswith("every case: 40 s is 0.4 periods")
