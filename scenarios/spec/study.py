@@ -40,6 +40,8 @@ from pathlib import Path
 import random
 import tomllib
 
+from scenarios import BUNDLED_DIR, bundled_scenarios
+
 from .errors import ScenarioError, closest, kind_of
 from .scenario import Checker, find_scenario
 
@@ -141,7 +143,7 @@ def load_study(source):
     """
     path = Path(source)
     if not path.is_file():
-        bundled = Path(__file__).resolve().parent.parent / "bundled" / "studies" / f"{source}.toml"
+        bundled = BUNDLED_DIR / "studies" / f"{source}.toml"
         if bundled.is_file():
             path = bundled
         else:
@@ -159,7 +161,12 @@ def load_study(source):
     check.table(document, None, TOP_KEYS, required=("scenario",))
     base = check.string(document["scenario"], "scenario", TOP_KEYS["scenario"])
     candidate = path.parent / base
-    scenario = candidate if candidate.is_file() else find_scenario(base)
+    if candidate.is_file():
+        scenario = candidate
+    elif base in bundled_scenarios():
+        scenario = BUNDLED_DIR / f"{base}.toml"
+    else:
+        scenario = find_scenario(candidate if base.endswith(".toml") else base)
     study = Study(name=path.stem, path=path, description=check.string(document.get("description", ""),
                                                                       "description", TOP_KEYS["description"]),
                   scenario=scenario)

@@ -29,6 +29,7 @@ import csv
 import hashlib
 import io
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -237,7 +238,7 @@ def _dask(prepared, todo, done, address, retries=2):
     with _ctrl_c_held():
         if address.startswith("local:"):
             cluster = LocalCluster(n_workers=int(address.split(":", 1)[1]), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
         else:
             client = Client(address, timeout="20s")
