@@ -6,10 +6,12 @@ Two studies, each run three ways back to back (this process, ``--jobs 2``,
 * *work*: ``--cases`` cases of the paper scenario (run ``pd_only`` only)
   cut to ``--stop`` seconds; the speed-up is the serial wall time over the
   parallel one;
-* *scheduling*: ``--tiny`` cases of a single 1 ms step; their wall time per
-  case is what a case costs beyond its simulation (sending the task and the
-  FMUs, binding, instantiating the FMUs, collecting the result), printed as
-  a share of a 10 s case.
+* *scheduling*: ``--tiny`` and twice as many cases of a single 1 ms step;
+  the difference of their wall times, times the workers, over ``--tiny`` is
+  what one more case costs beyond its simulation (sending the task,
+  binding, instantiating the FMUs, collecting and writing the result),
+  without the one-off start of the pool or the cluster (printed apart),
+  as a share of a 10 s case of the *work* study.
 
 The metrics of the three ways are compared too (they must be equal, bit for
 bit). No assertion: the figures are printed with the CPU model and the load
@@ -73,29 +75,38 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=8)
     parser.add_argument("--stop", type=float, default=10.0, help="seconds simulated per case (default 10)")
-    parser.add_argument("--tiny", type=int, default=40, help="cases of the scheduling study (default 40)")
+    parser.add_argument("--tiny", type=int, default=20, help="cases of the scheduling study, N (default 20; "
+                                                                  "then 2N)")
     args = parser.parse_args()
     print(f"CPU: {cpu_model()}, {os.cpu_count()} CPUs; load average at start {os.getloadavg()}")
     with tempfile.TemporaryDirectory(prefix="sweep-bench-") as tmp:
         folder = Path(tmp)
         work = run_three_ways(folder, args.stop, args.cases)
         tiny = run_three_ways(folder, 0.001, args.tiny)
+        double = run_three_ways(folder, 0.001, 2 * args.tiny)
     serial = work["serial"]["wall"]
     print(f"\nwork: {args.cases} cases of {args.stop:g} s (paper, pd_only)")
     print(f"{'way':14s} {'wall [s]':>9s} {'speed-up':>9s} {'load':>6s}  same metrics as serial")
     for label, entry in work.items():
         print(f"{label:14s} {entry['wall']:9.2f} {serial / entry['wall']:9.2f} {entry['load']:6.2f}  "
               f"{entry['metrics'] == work['serial']['metrics'] and entry['complete']}")
-    per_case = serial / args.cases
-    print(f"\nscheduling: {args.tiny} cases of one 1 ms step (start-up of the pool or cluster included); a {args.stop:g} s case takes {per_case:.2f} s serially")
-    print(f"{'way':14s} {'wall [s]':>9s} {'per case [s]':>13s} {'of a 10 s case':>15s}")
+    per_case = serial / args.cases * 10.0 / args.stop  # a 10 s case, serially [s]
+    print(f"\nscheduling: {args.tiny} and {2 * args.tiny} cases of one 1 ms step; a 10 s case takes "
+          f"{per_case:.2f} s serially")
+    print(f"{'way':14s} {'wall N [s]':>10s} {'wall 2N [s]':>11s} {'start-up [s]':>12s} {'per case [s]':>13s} "
+          f"{'of a 10 s case':>15s}")
     results = {"cpu": cpu_model(), "cases": args.cases, "stop": args.stop, "work": {}, "scheduling": {}}
     for label, entry in tiny.items():
         workers = 1 if label == "serial" else 2
-        cost = entry["wall"] * workers / args.tiny  # worker-seconds per case
-        share = cost / (per_case * 10.0 / args.stop)
-        print(f"{label:14s} {entry['wall']:9.2f} {cost:13.3f} {100 * share:14.1f}%")
-        results["scheduling"][label] = {"wall": entry["wall"], "per_case": cost, "share_of_10s_case": share}
+        extra = double[label]["wall"] - entry["wall"]
+        cost = extra * workers / args.tiny  # worker-seconds per case
+        startup = entry["wall"] - extra
+        share = cost / per_case
+        print(f"{label:14s} {entry['wall']:10.2f} {double[label]['wall']:11.2f} {startup:12.2f} {cost:13.3f} "
+              f"{100 * share:14.1f}%")
+        results["scheduling"][label] = {"wall_n": entry["wall"], "wall_2n": double[label]["wall"],
+                                        "startup": startup, "per_case": cost, "share_of_10s_case": share,
+                                        "load": entry["load"]}
     for label, entry in work.items():
         results["work"][label] = {"wall": entry["wall"], "speedup": serial / entry["wall"], "load": entry["load"],
                                   "same_metrics": entry["metrics"] == work["serial"]["metrics"]}
