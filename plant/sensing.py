@@ -5,7 +5,7 @@
 to ``encoder_resolution``), and ``qd_measured = qd + n_v`` with ``n_v ~ N(0,
 velocity_noise_std^2)``. One seeded generator (``noise_seed``) draws both,
 the position sample first, each only when its standard deviation is > 0, one
-draw per reading (at the start and at the end of every step). With both
+draw per reading (when initialization ends and at the end of every step). With both
 standard deviations 0 the readings are exactly ``quantize(q)`` and ``qd`` and
 the generator is never used.
 

@@ -241,7 +241,11 @@ def _dask(prepared, todo, done, address, retries=2):
                                    dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
         else:
-            client = Client(address, timeout="20s")
+            try:
+                client = Client(address, timeout="20s")
+            except (OSError, ValueError) as error:  # unreachable (a TimeoutError is an OSError), a bad address
+                raise ScenarioError(None, "--dask", f"cannot reach a Dask scheduler at {address!r} ({error}); give "
+                                                    f"its address, e.g. tcp://host:8786, or local:N") from None
     try:
         blobs = client.scatter(prepared.blobs, broadcast=True)
         futures = {client.submit(case_module.run_case, task, blobs, key=f"case-{task['key'][:16]}-{task['index']}",
