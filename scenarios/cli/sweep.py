@@ -1,4 +1,5 @@
 """``servo-cosim sweep STUDY.toml``: argument parsing and printing only (the work is :mod:`scenarios.workflows.sweep`)."""
+import csv
 from pathlib import Path
 import sys
 import time
@@ -40,6 +41,9 @@ def run(args):
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
     jobs = args.jobs or available_cpus()
     summary = sweep(prepared, out_dir, jobs=jobs, dask=args.dask, plots=not args.no_plots, echo=print)
+    print()
+    print(format_cases(out_dir / "cases.csv", prepared))
+    print()
     statuses = ", ".join(f"{n} {s}" for s, n in sorted(summary["statuses"].items()))
     print(f"wrote cases.csv ({statuses}), study.json{', ' + str(len(summary.get('figures', []))) + ' figures' if summary.get('figures') else ''} "
           f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
@@ -48,3 +52,30 @@ def run(args):
               file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK if summary["complete"] else EXIT_FAILED
+
+
+def format_cases(path, prepared):
+    """The table printed after a sweep: one line per case, RMS error [rad] and ratio of each run."""
+    with open(path, newline="", encoding="utf-8") as stream:
+        rows = list(csv.DictReader(stream))
+    labels = [axis.name for axis in prepared.study.axes] + (["sample"] if prepared.study.sample_count else [])
+    width = max([len(label) for label in labels] + [len(str(row.get(label, ""))) for row in rows for label in labels]
+                + [4])
+    runs = prepared.runs
+    header = " ".join(f"{label:{width}s}" for label in labels) + "".join(
+        f" {run[:17]:>17s} {'ratio':>6s}" for run in runs) + "  status"
+    lines = [header, "-" * len(header)]
+    cases = {}
+    for row in rows:
+        cases.setdefault(row["case"], []).append(row)
+    for case_rows in cases.values():
+        by_run = {row["run"]: row for row in case_rows}
+        text = " ".join(f"{case_rows[0].get(label, ''):{width}s}" for label in labels)
+        for run in runs:
+            row = by_run.get(run, {})
+            rms, ratio = row.get("rms_error") or "", row.get("improvement_over_baseline") or ""
+            text += f" {float(rms):17.3e}" if rms else f" {'-':>17s}"
+            text += f" {float(ratio):6.3g}" if ratio else f" {'-':>6s}"
+        bad = sorted({row["status"] for row in case_rows} - {"ok"})
+        lines.append(text + "  " + (", ".join(bad) if bad else "ok"))
+    return "\n".join(lines)
