@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from scenarios.cli.main import main
-from scenarios.spec.errors import ScenarioError
 from scenarios.spec.study import load_study, case_values
 from scenarios.workflows.cases import torque_roughness
 from scenarios.workflows.sweep import prepare, sweep

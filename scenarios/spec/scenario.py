@@ -285,6 +285,18 @@ def find_scenario(source):
                                     f"bundled scenarios: {', '.join(names)}; or give the path of a .toml file")
 
 
+def read_document(path):
+    """The TOML document of a file; ScenarioError naming it when unreadable, not UTF-8 or not TOML."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as error:
+        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(path, None, "not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+
+
 def load(source, *, stop=None, step=None, ordering=None, clock=None):
     """Read and check a scenario file (everything that needs no FMU).
 
@@ -311,14 +323,7 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     """
     path = find_scenario(source)
     check = Checker(path)
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(path, None, "not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+    document = read_document(path)
     check.table(document, None, TOP_KEYS, required=("experiment", "components"))
 
     description = check.string(document.get("description", ""), "description", TOP_KEYS["description"])

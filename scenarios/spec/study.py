@@ -38,12 +38,11 @@ from dataclasses import dataclass, field
 import itertools
 from pathlib import Path
 import random
-import tomllib
 
 from scenarios import BUNDLED_DIR, bundled_scenarios
 
 from .errors import ScenarioError, closest, kind_of
-from .scenario import Checker, find_scenario
+from .scenario import Checker, find_scenario, read_document
 
 __all__ = ["Axis", "SampledVariable", "Study", "load_study", "case_values"]
 
@@ -150,14 +149,7 @@ def load_study(source):
             raise ScenarioError(path, None, "no such study file; give the path of a study .toml file "
                                             "or the name of a bundled study (robustness)")
     check = Checker(path)
-    try:
-        document = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(path, None, "not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+    document = read_document(path)
     check.table(document, None, TOP_KEYS, required=("scenario",))
     base = check.string(document["scenario"], "scenario", TOP_KEYS["scenario"])
     candidate = path.parent / base
