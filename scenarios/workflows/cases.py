@@ -28,6 +28,7 @@ from fmpy import extract
 from scenarios.engine.fmus import read_fmu
 from scenarios.engine.master import Master
 from scenarios.output.metrics import run_metrics
+from scenarios.output.results import atomic_write
 from scenarios.spec.bind import bind
 from scenarios.workflows.run import run_mode
 
@@ -58,7 +59,8 @@ def _fmu(digest, blobs):
     """The cached (path, folder, description) of the FMU with ``digest``, made from ``blobs`` once."""
     if digest not in _FMU_CACHE:
         path = _cache_root() / f"{digest[:16]}.fmu"
-        path.write_bytes(blobs[digest])
+        with atomic_write(path, binary=True) as handle:
+            handle.write(blobs[digest])
         folder = extract(str(path), unzipdir=str(_cache_root() / digest[:16]))
         _FMU_CACHE[digest] = (path, folder, read_fmu(path))
     return _FMU_CACHE[digest]
