@@ -11,13 +11,13 @@ Two studies, each run three ways back to back (this process, ``--jobs 2``,
   what one more case costs beyond its simulation (sending the task,
   binding, instantiating the FMUs, collecting and writing the result),
   without the one-off start of the pool or the cluster (printed apart),
-  as a share of a 10 s case of the *work* study.
+  as a share of a case that takes 10 s.
 
 The metrics of the three ways are compared too (they must be equal, bit for
 bit). No assertion: the figures are printed with the CPU model and the load
 average (a shared computer's other work takes CPU from the workers).
 
-    python benchmarks/sweep_throughput.py                # 8 cases of 10 s
+    python benchmarks/sweep_throughput.py                # 8 cases of 150 s simulated (about 10 s each)
     python benchmarks/sweep_throughput.py --cases 4 --stop 2   # a quick look
 """
 import argparse
@@ -74,7 +74,8 @@ def run_three_ways(folder, stop, cases):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=8)
-    parser.add_argument("--stop", type=float, default=10.0, help="seconds simulated per case (default 10)")
+    parser.add_argument("--stop", type=float, default=150.0,
+                        help="seconds simulated per case (default 150: a case of about 10 s on a quiet CPU)")
     parser.add_argument("--tiny", type=int, default=20, help="cases of the scheduling study, N (default 20; "
                                                                   "then 2N)")
     args = parser.parse_args()
@@ -90,9 +91,9 @@ def main():
     for label, entry in work.items():
         print(f"{label:14s} {entry['wall']:9.2f} {serial / entry['wall']:9.2f} {entry['load']:6.2f}  "
               f"{entry['metrics'] == work['serial']['metrics'] and entry['complete']}")
-    per_case = serial / args.cases * 10.0 / args.stop  # a 10 s case, serially [s]
-    print(f"\nscheduling: {args.tiny} and {2 * args.tiny} cases of one 1 ms step; a 10 s case takes "
-          f"{per_case:.2f} s serially")
+    per_case = serial / args.cases  # one case of the work study, serially [s]
+    print(f"\nscheduling: {args.tiny} and {2 * args.tiny} cases of one 1 ms step; a case of the work study "
+          f"takes {per_case:.2f} s serially; the share is of a case that takes 10 s")
     print(f"{'way':14s} {'wall N [s]':>10s} {'wall 2N [s]':>11s} {'start-up [s]':>12s} {'per case [s]':>13s} "
           f"{'of a 10 s case':>15s}")
     results = {"cpu": cpu_model(), "cases": args.cases, "stop": args.stop, "work": {}, "scheduling": {}}
@@ -101,7 +102,7 @@ def main():
         extra = double[label]["wall"] - entry["wall"]
         cost = extra * workers / args.tiny  # worker-seconds per case
         startup = entry["wall"] - extra
-        share = cost / per_case
+        share = cost / 10.0
         print(f"{label:14s} {entry['wall']:10.2f} {double[label]['wall']:11.2f} {startup:12.2f} {cost:13.3f} "
               f"{100 * share:14.1f}%")
         results["scheduling"][label] = {"wall_n": entry["wall"], "wall_2n": double[label]["wall"],
