@@ -13,7 +13,7 @@ import time
 import traceback
 
 import build_fmus
-from scenarios.cli import check, design, identify
+from scenarios.cli import check, design, identify, sweep
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from scenarios import bundled_scenarios
 from scenarios.engine import stepping
@@ -23,6 +23,8 @@ from scenarios.output.ssp import caveats, check_request, export_ssp
 from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.clock import CLOCKS
 from scenarios.spec.scenario import ORDERINGS, load
+from scenarios.spec.periods import period_warning
+from scenarios.spec.settings import apply_settings
 from scenarios.workflows.run import run_scenario
 from scenarios.workflows import container as fmu_container, cross_check
 
@@ -61,6 +63,7 @@ def _parser():
     run.add_argument("--jobs", type=_positive_int, metavar="N",
                      help="parallel processes (default min(runs, CPUs); 1 runs in this process)")
     run.add_argument("--runs", metavar="NAME[,NAME...]", help="run only these runs")
+    _add_set_option(run)
     run.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs, used as they are "
                                        "(default dist/, built when stale)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -84,6 +87,7 @@ def _parser():
     export.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
     export.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write (replaced atomically)")
     export.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/, built when stale)")
+    _add_set_option(export)
     export.set_defaults(handler=_export_ssp)
 
     checks = commands.add_parser(
@@ -126,7 +130,18 @@ def _parser():
         "design", parents=[common], help="check or choose the observer gains by local stability (docs/method.md#stability)")
     design.add_arguments(design_parser)
     design_parser.set_defaults(handler=design.run)
+
+    sweep_parser = commands.add_parser(
+        "sweep", parents=[common], help="run a study: a scenario over a grid of values and random samples")
+    sweep.add_arguments(sweep_parser, _positive_int)
+    sweep_parser.set_defaults(handler=sweep.run)
     return parser
+
+
+def _add_set_option(parser):
+    parser.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE", dest="settings",
+                        help="set a parameter for every run (repeatable; a TOML value such as 0.5, 3, true or "
+                             "[1.0, 2.0]), checked like a scenario value and recorded in summary.json")
 
 
 def _positive_int(text):
@@ -234,10 +249,14 @@ def _failure_lines(outcome, path):
 def _run(args):
     started = time.perf_counter()
     scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock)
+    apply_settings(scenario, args.settings)
     runs = _selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else default_output_folder(scenario)
     check_output_folder(out_dir)  # before building or running anything
     system = _bound_system(scenario, args)
+    for warning in dict.fromkeys(period_warning(system, run) for run in runs or [r.name for r in scenario.runs]):
+        if warning:
+            print(f"servo-cosim: warning: {scenario.path}: {warning}", file=sys.stderr)
     try:
         outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
                                forward_level=0 if args.verbose else 1, echo=print)
@@ -281,7 +300,7 @@ def _bound_system(scenario, args):
 
 
 def _export_ssp(args):
-    scenario = load(args.scenario)
+    scenario = apply_settings(load(args.scenario), args.settings)
     run = check_request(scenario, args.run, args.out)  # before any FMU is built
     system = _bound_system(scenario, args)
     out = export_ssp(system, args.out, run)

@@ -224,6 +224,7 @@ class Scenario:
     principal_run: str
     check: CheckSpec = None
     text: str = ""  # the file's text, as read (for the provenance in summary.json)
+    settings: dict = field(default_factory=dict)  # ``--set`` values {component: {variable: value}}
 
     def run(self, name):
         """The :class:`Run` called ``name`` (a dictionary lookup: callers loop over thousands of runs)."""
@@ -326,6 +327,25 @@ def find_scenario(source):
                                     f"bundled scenarios: {', '.join(names)}; or give the path of a .toml file")
 
 
+def read_document(path):
+    """``(text, document)`` of a TOML file; ScenarioError naming it when unreadable, not UTF-8 or not TOML."""
+    try:
+        text = path.read_text(encoding="utf-8")
+        return text, tomllib.loads(text)
+    except OSError as error:
+        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(path, None, "not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
+    except RecursionError:
+        raise ScenarioError(path, None, "TOML nested too deeply for the parser (arrays or inline tables "
+                                        "inside each other); a scenario needs a few levels only") from None
+    except Exception as error:  # any other failure of the parser is still a problem of this file
+        raise ScenarioError(path, None, f"the TOML parser failed on this file ({type(error).__name__}: "
+                                        f"{error})") from None
+
+
 def load(source, *, stop=None, step=None, ordering=None, clock=None):
     """Read and check a scenario file (everything that needs no FMU).
 
@@ -352,21 +372,7 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     """
     path = find_scenario(source)
     check = Checker(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-        document = tomllib.loads(text)
-    except OSError as error:
-        raise ScenarioError(path, None, f"cannot read the file: {error.strerror}") from None
-    except UnicodeDecodeError:
-        raise ScenarioError(path, None, "not a UTF-8 text file") from None
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(path, None, f"TOML syntax error: {error}") from None
-    except RecursionError:
-        raise ScenarioError(path, None, "TOML nested too deeply for the parser (arrays or inline tables "
-                                        "inside each other); a scenario needs a few levels only") from None
-    except Exception as error:  # any other failure of the parser is still a problem of this file
-        raise ScenarioError(path, None, f"the TOML parser failed on this file ({type(error).__name__}: "
-                                        f"{error})") from None
+    text, document = read_document(path)
     check.table(document, None, TOP_KEYS, required=("experiment", "components"))
 
     description = check.string(document.get("description", ""), "description", TOP_KEYS["description"])
