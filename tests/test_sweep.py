@@ -104,6 +104,12 @@ relative = true
     ('scenario = "step"\nruns = ["fuzzy"]\n', "no run 'fuzzy'"),
     ('scenario = "step"\n[samples]\ncount = 2\n[[samples.variables]]\nvariable = "plant.J"\n'
      'distribution = "gaussian"\n', "unknown distribution 'gaussian'"),
+    ('scenario = "step"\n[[axes]]\nvariables = ["experiment.start"]\nvalues = [1.0]\n',
+     "a case can set experiment.step or experiment.stop of the experiment"),
+    ('scenario = "step"\n[samples]\ncount = 2\n[[samples.variables]]\nvariable = "experiment.step"\n'
+     'distribution = "uniform"\nlow = 0.001\nhigh = 0.002\n', "experiment.step cannot be drawn at random"),
+    ('scenario = "step"\n[[conditions]]\nname = "odd step"\nvalues = { "experiment.step" = -0.001 }\n',
+     "case 1 (condition = odd step)"),
 ])
 def test_a_bad_study_exits_2_naming_the_key(tmp_path, capsys, text, fragment):
     path = tmp_path / "bad.toml"
@@ -199,10 +205,28 @@ def test_the_bundled_robustness_study_has_whole_periods_and_its_conditions():
     assert prepared.runs == ["pd_only", "fuzzy_observer", "lugre_observer"]
     conditions = {labels["condition"]: task["scenario"].settings for labels, task in
                   zip(prepared.labels, prepared.tasks)}
-    assert len(conditions) == 17 and conditions["nominal"] == {}
+    assert len(conditions) == 20 and conditions["nominal"] == {}
     assert conditions["sigma0 x0.5"] == {"plant": {"sigma0": 490.0}}
     assert conditions["encoder 16 bit, qd from encoder"] == {
         "plant": {"encoder_resolution": 2 * np.pi / 2 ** 16}, "controller": {"velocity_source": 2}}
+    experiments = {labels["condition"]: task["scenario"].experiment for labels, task in
+                   zip(prepared.labels, prepared.tasks)}
+    assert (experiments["nominal"].step, experiments["nominal"].stop) == (0.001, 100.0)
+    assert (experiments["step 2 ms"].step, experiments["step 2 ms"].stop) == (0.002, 100.0)
+    assert (experiments["step 0.5 ms"].step, experiments["step 0.5 ms"].stop) == (0.0005, 100.0)
+    assert (experiments["slower motion (0.05 Hz)"].step, experiments["slower motion (0.05 Hz)"].stop) == (0.001, 200.0)
+    assert conditions["slower motion (0.05 Hz)"] == {"reference": {"frequency": 0.05}}
+
+
+def test_a_case_sets_the_experiments_step_and_stop_and_its_key_follows(tmp_path):
+    text = SMALL.replace("[[axes]]\nname = \"noise\"", "[[axes]]\nname = \"step\"\nvariables = [\"experiment.step\"]\n"
+                         "values = [1.0, 2.0]\nrelative = true\n\n[[axes]]\nname = \"noise\"")
+    prepared = prepare(load_study(study_file(tmp_path, text=text)))
+    steps = [task["scenario"].experiment.step for task in prepared.tasks]
+    assert steps == [0.001, 0.001, 0.002, 0.002] * 4  # step (relative to the base 1 ms) x noise, per friction
+    assert all(task["scenario"].experiment.stop == 0.4 for task in prepared.tasks)
+    assert all(task["scenario"].settings.get("experiment") is None for task in prepared.tasks)
+    assert len({t["key"] for t in prepared.tasks}) == 16  # the experiment is part of each case's key
 
 
 def test_a_stop_time_that_cuts_a_reference_period_is_warned_about(tmp_path, capsys):

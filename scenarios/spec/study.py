@@ -17,7 +17,8 @@ A study file (TOML)::
     [[conditions]]                     # optional: named one-off conditions, one more axis ("condition")
     name = "sigma0 x0.5"
     scale = { "plant.sigma0" = 0.5 }   # factors of the base values
-    values = { "plant.noise_seed" = 2 }   # absolute values
+    values = { "plant.noise_seed" = 2 }   # absolute values; "experiment.step" and
+                                          # "experiment.stop" [s] set the case's experiment
 
     [samples]                          # optional Monte Carlo: `count` seeded draws per grid point
     count = 20
@@ -123,11 +124,18 @@ class Study:
     seed: int = 0
 
 
+#: The experiment's settings a case can change, as if they were variables of a component
+#: "experiment": the communication step and the stop time [s].
+EXPERIMENT_VARIABLES = ("experiment.step", "experiment.stop")
+
+
 def _variable(check, value, key, scenario_components=None):
     text = check.string(value, key, "component.variable")
     component, dot, variable = text.partition(".")
     if not dot or not component or not variable:
         check.fail(key, f"expected component.variable, e.g. plant.sigma0; got {text!r}")
+    if component == "experiment" and text not in EXPERIMENT_VARIABLES:
+        check.fail(key, f"a case can set {' or '.join(EXPERIMENT_VARIABLES)} of the experiment; got {text!r}")
     return text
 
 
@@ -238,6 +246,9 @@ def load_study(source):
             relative = body.get("relative", False)
             if not isinstance(relative, bool):
                 check.fail(f"{key}.relative", f"expected true or false; got {kind_of(relative)}")
+            if body.get("variable") in EXPERIMENT_VARIABLES:
+                check.fail(f"{key}.variable", f"{body['variable']} cannot be drawn at random; give its values "
+                                              f"in an axis or a condition")
             study.samples.append(SampledVariable(_variable(check, body["variable"], f"{key}.variable"),
                                                  distribution, a, b, relative))
     return study

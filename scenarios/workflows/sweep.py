@@ -46,7 +46,7 @@ from scenarios.spec.bind import bind
 from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.periods import period_warning
 from scenarios.spec.scenario import VariableRef, load
-from scenarios.spec.study import case_values
+from scenarios.spec.study import EXPERIMENT_VARIABLES, case_values
 from scenarios.workflows import cases as case_module
 from scenarios.workflows.run import _ctrl_c_held, _ctrl_c_sets
 
@@ -90,6 +90,14 @@ def prepare(study, fmu_dir=None, echo=None):
         raise ScenarioError(study.path, "torque", f"no component '{torque.component}'"
                                                   f"{closest(torque.component, scenario.components)}")
     scenario.record, scenario.decimation = [torque], 1  # the torque at every step, nothing else
+    variants = {(study.stop, study.step): scenario}  # the base scenario by (stop, step) of its experiment
+
+    def variant(stop, step):
+        if (stop, step) not in variants:
+            loaded = load(study.scenario, stop=stop, step=step)  # checks the experiment as a file would
+            loaded.record, loaded.decimation = [torque], 1
+            variants[(stop, step)] = loaded
+        return variants[(stop, step)]
     system = load_system(scenario, fmu_dir=fmu_dir, echo=echo)
     blobs, digests = {}, {}
     for name, component in system.components.items():
@@ -100,6 +108,8 @@ def prepare(study, fmu_dir=None, echo=None):
     paths = {name: component.fmu_path for name, component in system.components.items()}
 
     def base_value(text):
+        if text in EXPERIMENT_VARIABLES:
+            return getattr(scenario.experiment, text.split(".", 1)[1])
         ref = VariableRef(*text.split(".", 1))
         if ref.component not in system.components:
             raise ScenarioError(study.path, text, f"no component '{ref.component}'"
@@ -114,8 +124,10 @@ def prepare(study, fmu_dir=None, echo=None):
 
     tasks, labels = [], []
     for index, (case_labels, settings) in enumerate(case_values(study, base_value)):
-        case_scenario = _with_settings(scenario, settings)
+        experiment = {name.split(".", 1)[1]: settings.pop(name) for name in EXPERIMENT_VARIABLES if name in settings}
         try:
+            base = variant(experiment.get("stop", study.stop), experiment.get("step", study.step))
+            case_scenario = _with_settings(base, settings)
             case_system = bind(case_scenario, paths, descriptions)
         except ScenarioError as error:
             raise ScenarioError(study.path, f"case {index + 1} ({_describe(case_labels)})", error.message) from None
