@@ -110,6 +110,8 @@ relative = true
      'distribution = "uniform"\nlow = 0.001\nhigh = 0.002\n', "experiment.step cannot be drawn at random"),
     ('scenario = "step"\n[[conditions]]\nname = "odd step"\nvalues = { "experiment.step" = -0.001 }\n',
      "case 1 (condition = odd step)"),
+    ('scenario = "step"\n[[conditions]]\nname = "tiny step"\nvalues = { "experiment.step" = 1.5e-10 }\n',
+     "case 1 (condition = tiny step): 20000000000 steps of 1.5e-10 s need about"),
 ])
 def test_a_bad_study_exits_2_naming_the_key(tmp_path, capsys, text, fragment):
     path = tmp_path / "bad.toml"

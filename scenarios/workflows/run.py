@@ -45,7 +45,7 @@ from scenarios.output.results import CsvWriter, atomic_write, write_summary
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import VariableRef
 
-__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results", "scenario_warnings",
+__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results", "scenario_warnings", "check_memory",
            "provenance", "recorded_units"]
 
 
@@ -294,7 +294,7 @@ def _run_isolated(system, run, index, dirs, out_dir, forward_level, context, sha
             return result
 
 
-def _check_memory(system, runs, jobs):
+def check_memory(system, runs, jobs):
     """Refuse a run whose recorded values cannot fit in memory (rather than die of it midway).
 
     A master keeps its recorded rows and the full-rate metric signals in
@@ -425,7 +425,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     scenario = system.scenario
     names = list(runs) if runs else [run.name for run in scenario.runs]
     jobs = max(1, min(len(names), jobs or available_cpus()))
-    _check_memory(system, names, jobs)
+    check_memory(system, names, jobs)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     removed = remove_earlier_results(out_dir)

@@ -48,7 +48,7 @@ from scenarios.spec.periods import period_warning
 from scenarios.spec.scenario import VariableRef, load
 from scenarios.spec.study import EXPERIMENT_VARIABLES, case_values
 from scenarios.workflows import cases as case_module
-from scenarios.workflows.run import _ctrl_c_held, _ctrl_c_sets
+from scenarios.workflows.run import _ctrl_c_held, _ctrl_c_sets, check_memory
 
 __all__ = ["prepare", "sweep", "Prepared", "CASE_FORMAT", "METRIC_COLUMNS"]
 
@@ -129,6 +129,7 @@ def prepare(study, fmu_dir=None, echo=None):
             base = variant(experiment.get("stop", study.stop), experiment.get("step", study.step))
             case_scenario = _with_settings(base, settings)
             case_system = bind(case_scenario, paths, descriptions)
+            check_memory(case_system, runs, 1)  # a worker runs one case at a time
         except ScenarioError as error:
             raise ScenarioError(study.path, f"case {index + 1} ({_describe(case_labels)})", error.message) from None
         key = _case_key(case_system, runs, digests, study.torque)
