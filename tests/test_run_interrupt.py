@@ -17,7 +17,8 @@ import pytest
 from scenarios.engine.fmus import Unpacked, load_system
 from scenarios.engine.master import Master
 from scenarios.output.results import read_csv
-from scenarios.workflows.run import _ctrl_c_sets, run_scenario
+from scenarios.workflows.processes import ctrl_c_sets
+from scenarios.workflows.run import run_scenario
 from scenarios.spec.scenario import load
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -170,7 +171,7 @@ def test_sigint_to_parallel_runs_keeps_their_rows(toy_scenario, tmp_path):
 def test_ctrl_c_handler_stops_first_and_aborts_on_the_third_press():
     requests = []
     with pytest.raises(KeyboardInterrupt):
-        with _ctrl_c_sets(lambda: requests.append(time.monotonic())) as presses:
+        with ctrl_c_sets(lambda: requests.append(time.monotonic())) as presses:
             os.kill(os.getpid(), signal.SIGINT)
             os.kill(os.getpid(), signal.SIGINT)
             assert presses[0] == 2 and len(requests) == 1  # no exception yet: the runs stop on their own

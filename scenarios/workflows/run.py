@@ -18,9 +18,8 @@ never returns). A run's CSV is streamed as it runs (:class:`scenarios.output.res
 and the scenario incomplete, and replaced at the end, so a process that dies
 never leaves the summary of an earlier run of the same folder in place.
 """
-from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
+from concurrent.futures import wait, FIRST_COMPLETED
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 import hashlib
 import importlib.metadata
@@ -44,6 +43,7 @@ from scenarios.output.progress import ProgressBar
 from scenarios.output.results import CsvWriter, atomic_write, write_summary
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import VariableRef
+from scenarios.workflows.processes import ctrl_c_held, ctrl_c_sets, worker_pool
 
 __all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results", "scenario_warnings", "check_memory",
            "provenance", "recorded_units"]
@@ -151,37 +151,6 @@ def _worker_task(system, run, index, unzip_dirs, out_dir, forward_level):
     return execute_run(system, run, unzip_dirs, out_dir, forward_level, progress, _worker_stop.is_set)
 
 
-@contextmanager
-def _ctrl_c_sets(flag):
-    """While inside, Ctrl-C calls ``flag()`` instead of raising; the third one raises KeyboardInterrupt.
-
-    Yields a one-element list: the number of Ctrl-C presses so far.
-    """
-    presses = [0]
-    if threading.current_thread() is not threading.main_thread():
-        yield presses
-        return
-    previous = signal.getsignal(signal.SIGINT)
-
-    def handler(signum, frame):
-        presses[0] += 1
-        if presses[0] == 1:
-            print("\ninterrupted: stopping the runs and writing partial results", file=sys.stderr, flush=True)
-            flag()
-        elif presses[0] == 2:
-            print("still stopping: each run stops at its next stop check (a fraction of a second); "
-                  "Ctrl-C once more to abort without waiting", file=sys.stderr, flush=True)
-        else:
-            signal.signal(signal.SIGINT, previous)
-            raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, handler)
-    try:
-        yield presses
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def _not_run(system, run, why, status="interrupted"):
     empty = np.zeros((0, 1))
     return RunResult(name=run, status=status, message=why, columns=["time"], data=empty,
@@ -192,7 +161,7 @@ def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
     stop = threading.Event()
     fractions = [0.0] * len(runs)
     results = {}
-    with _ctrl_c_sets(stop.set) as presses:
+    with ctrl_c_sets(stop.set) as presses:
         for index, run in enumerate(runs):
             if stop.is_set():
                 results[run] = _not_run(system, run, "not started: interrupted")
@@ -209,39 +178,6 @@ def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
     return results
 
 
-@contextmanager
-def _ctrl_c_held():
-    """Hold SIGINT back while inside: worker processes started here inherit the mask and never see it.
-
-    (A worker still importing when a terminal's Ctrl-C reaches the whole
-    process group would otherwise die with a KeyboardInterrupt traceback
-    before its initializer can ignore SIGINT.) A Ctrl-C meanwhile reaches
-    this process's handler on the way out.
-    """
-    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: the initializer's SIG_IGN must do
-        yield
-        return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
-@contextmanager
-def _pool(context, jobs, shared, stop):
-    """A pool of worker processes; left by an exception (the abort of Ctrl-C), it kills them, never orphans them."""
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker,
-                               initargs=(shared, stop))
-    try:
-        yield pool
-    except BaseException:
-        # the workers ignore SIGINT and may be busy in an FMU; Python < 3.14 has no public way to stop them
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
 
 
 def _run_parallel(system, runs, dirs, out_dir, forward_level, bar, jobs):
@@ -249,9 +185,9 @@ def _run_parallel(system, runs, dirs, out_dir, forward_level, bar, jobs):
     shared = context.Array("d", len(runs), lock=False)
     stop = context.Event()
     results, broken = {}, []
-    with _ctrl_c_sets(stop.set):
-        with _pool(context, jobs, shared, stop) as pool:
-            with _ctrl_c_held():  # submit starts the worker processes
+    with ctrl_c_sets(stop.set):
+        with worker_pool(context, jobs, _init_worker, (shared, stop)) as pool:
+            with ctrl_c_held():  # submit starts the worker processes
                 futures = {pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level): run
                            for index, run in enumerate(runs)}
             pending = set(futures)
@@ -282,9 +218,9 @@ def _run_isolated(system, run, index, dirs, out_dir, forward_level, context, sha
     """One run in a process of its own; a crash of that process fails this run only."""
     if stop.is_set():
         return _not_run(system, run, "not started: interrupted")
-    with _pool(context, 1, shared, stop) as pool:
+    with worker_pool(context, 1, _init_worker, (shared, stop)) as pool:
         try:
-            with _ctrl_c_held():
+            with ctrl_c_held():
                 future = pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level)
             return future.result()
         except BrokenProcessPool:

@@ -21,7 +21,7 @@ not run again, so a study interrupted with Ctrl-C (or killed) resumes with the
 missing cases only. ``cases.csv`` and ``study.json`` are rewritten whole at the
 end, also after Ctrl-C (with the missing cases marked ``not run``).
 """
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, wait
 from concurrent.futures.process import BrokenProcessPool
 import copy
 from dataclasses import asdict
@@ -32,7 +32,6 @@ import json
 import logging
 import math
 import multiprocessing
-import os
 from pathlib import Path
 import signal
 import sys
@@ -48,7 +47,8 @@ from scenarios.spec.periods import period_warning
 from scenarios.spec.scenario import VariableRef, load
 from scenarios.spec.study import EXPERIMENT_VARIABLES, case_values
 from scenarios.workflows import cases as case_module
-from scenarios.workflows.run import _ctrl_c_held, _ctrl_c_sets, check_memory
+from scenarios.workflows.processes import ctrl_c_held, ctrl_c_sets, worker_pool
+from scenarios.workflows.run import check_memory
 
 __all__ = ["prepare", "sweep", "Prepared", "CASE_FORMAT", "METRIC_COLUMNS"]
 
@@ -197,7 +197,7 @@ def _lost(task, why):
 
 def _serial(prepared, todo, done):
     stop = threading.Event()
-    with _ctrl_c_sets(stop.set):
+    with ctrl_c_sets(stop.set):
         for task in todo:
             if stop.is_set():
                 raise KeyboardInterrupt
@@ -210,10 +210,8 @@ def _serial(prepared, todo, done):
 def _processes(prepared, todo, done, jobs):
     context = multiprocessing.get_context("spawn")  # no fork of a process that holds FMU libraries
     broken = []
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_init_worker,
-                               initargs=(prepared.blobs,))
-    try:
-        with _ctrl_c_held():
+    with worker_pool(context, jobs, _init_worker, (prepared.blobs,)) as pool:
+        with ctrl_c_held():
             futures = {pool.submit(_pool_task, task): task for task in todo}
         pending = set(futures)
         while pending:
@@ -223,32 +221,22 @@ def _processes(prepared, todo, done, jobs):
                     done(futures[future], future.result())
                 except BrokenProcessPool:
                     broken.append(futures[future])
-    except BaseException:
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
     # A worker that died broke the pool and every case still in it: each again, alone in a fresh process.
     for task in broken:
-        single = ProcessPoolExecutor(max_workers=1, mp_context=context, initializer=_init_worker,
-                                     initargs=(prepared.blobs,))
-        try:
-            with _ctrl_c_held():
+        with worker_pool(context, 1, _init_worker, (prepared.blobs,)) as single:
+            with ctrl_c_held():
                 future = single.submit(_pool_task, task)
             try:
                 done(task, future.result())
             except BrokenProcessPool:
                 done(task, _lost(task, "its worker process died twice (an FMU crashed the process)"))
-        finally:
-            single.shutdown(wait=True, cancel_futures=True)
 
 
 def _dask(prepared, todo, done, address, retries=2):
     from distributed import Client, LocalCluster, as_completed
     from distributed.client import FutureCancelledError
     cluster = None
-    with _ctrl_c_held():
+    with ctrl_c_held():
         if address.startswith("local:"):
             cluster = LocalCluster(n_workers=int(address.split(":", 1)[1]), threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=logging.ERROR)
