@@ -135,6 +135,7 @@ FAC_MAX = 5.0
 PI_EXPONENT = 0.7 / 4.0  # PI controller: fac = SAFETY err^-PI_EXPONENT err_prev^PI_MEMORY
 PI_MEMORY = 0.4 / 4.0
 ERR_FLOOR = 1e-4  # errors below this count as this (no infinite growth factors)
+ERR_FLOOR_MEMORY = ERR_FLOOR ** PI_MEMORY
 H_MAX = 0.1  # largest sub-step [s]
 # A sub-step whose velocity changes sign is retaken, shortened to end just past the
 # linear estimate of the crossing (KINK_OVERSHOOT of it), unless the crossing is
@@ -176,18 +177,49 @@ def bristle_constants(p):
     -------
     tuple
         ``(1/J, sigma0, sigma1, sigma2, Fc_pos, Fs_pos - Fc_pos, Fc_neg,
-        Fs_neg - Fc_neg, 1/vs, delta, rtol, atol_q, atol_qd, atol_z)``, the tolerances
-        scaled by :data:`TOLERANCE_SCALE`.
+        Fs_neg - Fc_neg, 1/vs, delta, rtol, atol_q, atol_qd, atol_z, v_cut)``, the
+        tolerances scaled by :data:`TOLERANCE_SCALE`, ``v_cut`` from :func:`stribeck_cut`.
     """
     s = TOLERANCE_SCALE
-    return (1.0 / p.J, p.sigma0, p.sigma1, p.sigma2, p.Fc_pos, p.Fs_pos - p.Fc_pos,
-            p.Fc_neg, p.Fs_neg - p.Fc_neg, 1.0 / p.vs, p.stribeck_exponent,
-            s * p.rel_tol, s * p.abs_tol_q, s * p.abs_tol_qd, s * p.abs_tol_q)
+    fc_p, dfs_p, fc_n, dfs_n = p.Fc_pos, p.Fs_pos - p.Fc_pos, p.Fc_neg, p.Fs_neg - p.Fc_neg
+    return (1.0 / p.J, p.sigma0, p.sigma1, p.sigma2, fc_p, dfs_p, fc_n, dfs_n, 1.0 / p.vs,
+            p.stribeck_exponent, s * p.rel_tol, s * p.abs_tol_q, s * p.abs_tol_qd, s * p.abs_tol_q,
+            stribeck_cut(min(fc_p, fc_n), max(dfs_p, dfs_n), p.vs, p.stribeck_exponent))
+
+
+def stribeck_cut(fc, dfs, vs, delta):
+    """Speed [rad/s] beyond which the LuGre kernel skips exp(): it cannot change g.
+
+    With ``x = (|v| / vs)^delta`` the kernel needs ``g = Fc + (Fs - Fc) exp(-x)`` and
+    ``|v| dg/d|v| = -delta x (Fs - Fc) exp(-x)``. Beyond the returned speed both
+    Stribeck terms are below ``2^-56 Fc``, less than half a unit in the last place of g,
+    so adding them cannot change g or ``g - |v| dg/d|v|``: skipping exp() there changes
+    no bit. With the default parameters it is 0.14 rad/s.
+
+    Parameters
+    ----------
+    fc : float
+        The smaller Coulomb level [N.m], > 0.
+    dfs : float
+        The larger ``Fs - Fc`` [N.m], >= 0.
+    vs : float
+        Stribeck velocity [rad/s], > 0.
+    delta : float
+        Stribeck exponent [1], > 0.
+    """
+    if dfs <= 0.0:
+        return 0.0  # no Stribeck term: g = Fc at every velocity
+    # x = ln(dfs / fc) + 56 ln 2 + ln(max(1, delta x)), a contraction: a few rounds suffice
+    x = 1.0
+    for _ in range(30):
+        x = math.log(dfs / fc) + 56.0 * math.log(2.0) + math.log(max(1.0, delta * x))
+    x += 1.0  # margin for the rounding of exp() and log()
+    return vs * x ** (1.0 / delta) * (1.0 + 1e-9)
 
 
 def scaled_tolerances(p):
     """``(rtol, atol_q, atol_qd, atol_z)`` of the parameters, scaled by :data:`TOLERANCE_SCALE`."""
-    return bristle_constants(p)[10:]
+    return bristle_constants(p)[10:14]
 
 
 def next_step_factor(err, err_prev, rejected_before):
@@ -216,7 +248,7 @@ def shrink_factor(err):
     return fac if fac > FAC_MIN else FAC_MIN
 
 
-def lugre_advance(q, v, z, h_sub, h, tau_app, c):
+def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
     """Advance the LuGre joint over ``h`` with the applied torque held constant.
 
     The right-hand side and the analytic Jacobian of :func:`plant.friction.lugre_rates`
@@ -236,26 +268,43 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
         Applied torque tau + tau_load [N.m], held over [t, t + h].
     c : tuple
         :func:`bristle_constants` of the parameters.
+    start : tuple, optional
+        The ``stribeck`` value a previous call returned; used when its velocity is
+        this call's ``v`` (the Stribeck term at the end of one step is that at the
+        start of the next, whatever the new torque), ignored otherwise.
 
     Returns
     -------
     tuple
-        ``(q, v, z, h_sub, n_accepted, n_rejected, F, qdd)`` at t + h; ``h_sub`` is the
-        next proposed sub-step, F [N.m] the friction torque and qdd [rad/s2] the
-        acceleration at the end state with the held torque.
+        ``(q, v, z, h_sub, n_accepted, n_rejected, F, qdd, stribeck)`` at t + h;
+        ``h_sub`` is the next proposed sub-step, F [N.m] the friction torque and qdd
+        [rad/s2] the acceleration at the end state with the held torque, ``stribeck``
+        the Stribeck term at the end velocity, for the next call's ``start``.
     """
     (inv_J, s0, s1, s2, fc_p, dfs_p, fc_n, dfs_n, inv_vs, delta,
-     rtol, atol_q, atol_v, atol_z) = c
+     rtol, atol_q, atol_v, atol_z, v_cut) = c
     (gamma, a21, a31, a32, c21, c31, c32, c41, c42, c43, m1, m2, m3, m4, e1, e2, e3, e4,
      p1, p2, p3, p4, q1, q2, q3, q4) = _TABLEAU
     exp = math.exp
-    safety, fac_min, fac_max, err_floor, pi_exponent, pi_memory = SAFETY, FAC_MIN, FAC_MAX, ERR_FLOOR, PI_EXPONENT, PI_MEMORY
+    inv_gamma = 1.0 / gamma
+    safety, fac_min, fac_max, pi_exponent, pi_memory = SAFETY, FAC_MIN, FAC_MAX, PI_EXPONENT, PI_MEMORY
+    err_floor, err_floor_memory = ERR_FLOOR, ERR_FLOOR_MEMORY
+    inv_atol_q = 1.0 / atol_q
+    q1 *= inv_atol_q  # the q error in units of its tolerance: h sum_i Q_i u_iv / atol_q
+    q2 *= inv_atol_q
+    q3 *= inv_atol_q
+    q4 *= inv_atol_q
     square = delta == 2.0
     inv_vs2 = inv_vs * inv_vs
+    # v' = tau_J - s0_J z - s1_J z' - s2_J v: the 1/J folded into the coefficients once
+    tau_J = tau_app * inv_J
+    s0_J = s0 * inv_J
+    s1_J = s1 * inv_J
+    s2_J = s2 * inv_J
     left = h
     n_acc = n_rej = 0
     h_resume = 0.0  # sub-step to resume after landing past a kink
-    err_prev = 1.0
+    err_memory = 1.0  # err_prev ** PI_MEMORY of the PI controller
     while True:
         # -- f and Jacobian at (v, z): once per state, reused by every try from it --
         if v >= 0.0:
@@ -268,28 +317,30 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             dfs = dfs_n
             a = -v
             sgn = -1.0
-        av = a  # |v|
-        az = z if z >= 0.0 else -z
-        if square:
-            e = dfs * exp(-a * a * inv_vs2)
-            dg = -2.0 * e * a * inv_vs2  # dg/d|v|
-        elif a > 0.0:
-            xd = (a * inv_vs) ** delta
-            e = dfs * exp(-xd)
-            dg = -delta * e * xd / a
+        if start is not None and start[0] == v:
+            e = start[1]
+            a_dg = start[2]
+            start = None
         else:
-            e = dfs
-            dg = 0.0
+            # Stribeck term e = (Fs - Fc) exp(-x), x = (|v| / vs)^delta, and |v| dg/d|v|
+            if a < v_cut:
+                x = a * a * inv_vs2 if square else (a * inv_vs) ** delta
+                e = dfs * exp(-x)
+                a_dg = -delta * e * x
+            else:
+                e = a_dg = 0.0
         g = fc + e
         rate = s0 * a / g
         zd = v - rate * z
-        fv = (tau_app - s0 * z - s1 * zd - s2 * v) * inv_J
+        fv = tau_J - s0_J * z - s1_J * zd - s2_J * v
         if left <= 0.0:
             break
-        drate = sgn * s0 * (g - a * dg) / (g * g)
+        av = a  # |v|
+        az = z if z >= 0.0 else -z
+        drate = sgn * s0 * (g - a_dg) / (g * g)
         jzv = 1.0 - drate * z
-        jvv = -(s1 * jzv + s2) * inv_J
-        jvz = -(s0 - s1 * rate) * inv_J
+        jvv = -(s1_J * jzv + s2_J)
+        jvz = s1_J * rate - s0_J
         rejected = False
         while True:  # tries from (v, z)
             if h_sub >= left:
@@ -299,7 +350,8 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
                 hs = 0.5 * left
             else:
                 hs = h_sub
-            w = 1.0 / (hs * gamma)
+            ih = 1.0 / hs
+            w = ih * inv_gamma
             w11 = w - jvv
             w22 = w + rate
             # W = [[w11, -jvz], [-jzv, w22]];  W^-1 = [[w22, jvz], [jzv, w11]] / det
@@ -315,14 +367,15 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             z2 = z + a21 * u1z
             if v2 >= 0.0:
                 a = v2
-                g2 = fc_p + dfs_p * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+                g2 = (fc_p + dfs_p * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
+                      if a < v_cut else fc_p)
             else:
                 a = -v2
-                g2 = fc_n + dfs_n * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+                g2 = (fc_n + dfs_n * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
+                      if a < v_cut else fc_n)
             zd2 = v2 - s0 * a / g2 * z2
-            ih = 1.0 / hs
             c21ih = c21 * ih
-            rv = (tau_app - s0 * z2 - s1 * zd2 - s2 * v2) * inv_J + c21ih * u1v
+            rv = tau_J - s0_J * z2 - s1_J * zd2 - s2_J * v2 + c21ih * u1v
             rz = zd2 + c21ih * u1z
             u2v = k11 * rv + k12 * rz
             u2z = k21 * rv + k22 * rz
@@ -331,12 +384,14 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             z3 = z + a31 * u1z + a32 * u2z
             if v3 >= 0.0:
                 a = v3
-                g3 = fc_p + dfs_p * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+                g3 = (fc_p + dfs_p * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
+                      if a < v_cut else fc_p)
             else:
                 a = -v3
-                g3 = fc_n + dfs_n * (exp(-a * a * inv_vs2) if square else exp(-(a * inv_vs) ** delta))
+                g3 = (fc_n + dfs_n * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
+                      if a < v_cut else fc_n)
             zd3 = v3 - s0 * a / g3 * z3
-            fv3 = (tau_app - s0 * z3 - s1 * zd3 - s2 * v3) * inv_J
+            fv3 = tau_J - s0_J * z3 - s1_J * zd3 - s2_J * v3
             rv = fv3 + (c31 * u1v + c32 * u2v) * ih
             rz = zd3 + (c31 * u1z + c32 * u2z) * ih
             u3v = k11 * rv + k12 * rz
@@ -351,7 +406,6 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             err = hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v)
             if err < 0.0:
                 err = -err
-            err /= atol_q
             a = vn if vn >= 0.0 else -vn
             b = e1 * u1v + e2 * u2v + e3 * u3v + e4 * u4v
             a = (b if b >= 0.0 else -b) / (atol_v + rtol * (av if av > a else a))
@@ -390,12 +444,13 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
         n_acc += 1
         if n_acc > MAX_SUBSTEPS:
             raise too_many_substeps(h, v)
-        # next_step_factor, inlined
+        # next_step_factor, inlined (the power of err kept for the next one)
         if err <= err_floor:
-            err = err_floor
             fac = fac_max
+            err_memory = err_floor_memory
         else:
-            fac = safety * err ** -pi_exponent * err_prev ** pi_memory
+            fac = safety * err ** -pi_exponent * err_memory
+            err_memory = err ** pi_memory
             if fac > fac_max:
                 fac = fac_max
             elif fac < fac_min:
@@ -403,7 +458,6 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
         if rejected and fac > 1.0:
             fac = 1.0
         hn = hs * fac
-        err_prev = err
         if hs < h_sub and left <= 0.0 and h_sub > hn:
             # A sub-step shortened to end on t + h says little about the next size.
             hn = h_sub
@@ -411,7 +465,7 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c):
             hn = h_resume
         h_resume = 0.0
         h_sub = hn if hn < H_MAX else H_MAX
-    return q, v, z, h_sub, n_acc, n_rej, s0 * z + s1 * zd + s2 * v, fv
+    return q, v, z, h_sub, n_acc, n_rej, s0 * z + s1 * zd + s2 * v, fv, (v, e, a_dg)
 
 
 def bristle_advance(q, v, z, h_sub, h, tau_app, rates, p, kinks=(0.0,)):

@@ -72,6 +72,7 @@ class FrictionJoint:
         self._v = float(p.qd0)
         self._z = float(p.z0)
         self._h_sub = _FIRST_SUBSTEP
+        self._stribeck = None  # LuGre: the kernel's Stribeck term at the end of the last step
         self._sensing = Sensing(p.encoder_resolution, p.position_noise_std, p.velocity_noise_std, p.noise_seed)
         # Velocities where the bristle right-hand side bends (see integrator.bristle_advance).
         self._kinks = (tuple(p.ts_rule_velocity[:p.ts_n_rules]) if self._law == LOCAL_TS else (0.0,))
@@ -162,8 +163,8 @@ class FrictionJoint:
         if not -math.inf < tau_app < math.inf:
             raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
         if self._law == LUGRE:
-            q, v, z, h_sub, n_substeps, n_rejected, F, qdd = integrator.lugre_advance(
-                self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants)
+            q, v, z, h_sub, n_substeps, n_rejected, F, qdd, stribeck = integrator.lugre_advance(
+                self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants, self._stribeck)
             if not -math.inf < qdd < math.inf:  # F is finite when qdd is
                 raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "
                                          f"tau + tau_load = {tau_app!r} N.m")
@@ -172,6 +173,7 @@ class FrictionJoint:
             self._v = self.qd = v
             self._z = self.bristle_state = z
             self._h_sub = h_sub
+            self._stribeck = stribeck
             self.n_substeps = n_substeps
             self.n_rejected = n_rejected
             self.qdd = qdd

@@ -166,6 +166,44 @@ def test_inlined_lugre_kernel_matches_the_readable_kernel():
         assert fast[7] == pytest.approx(slow[7], rel=1e-9, abs=1e-9)  # qdd at the end
 
 
+def test_stribeck_term_carried_between_steps_changes_no_bit():
+    """The end-of-step Stribeck term is reused only for the same velocity, and gives the same bits."""
+    p = JointParameters(stribeck_exponent=1.7)
+    c = integrator.bristle_constants(p)
+    rng = random.Random(3)
+    carried = (0.0, 0.01, 1e-5, 1e-4, None)
+    for k in range(300):
+        tau = rng.uniform(-0.09, 0.09)
+        q, v, z, h_sub, start = carried
+        with_start = integrator.lugre_advance(q, v, z, h_sub, 1e-3, tau, c, start)
+        fresh = integrator.lugre_advance(q, v, z, h_sub, 1e-3, tau, c)
+        assert with_start == fresh
+        # a start from another velocity must be ignored, not used
+        assert integrator.lugre_advance(q, v, z, h_sub, 1e-3, tau, c, (v + 0.1, 5.0, -7.0)) == fresh
+        carried = with_start[:4] + (with_start[8],)
+
+
+@pytest.mark.parametrize("exponent", [2.0, 1.7, 0.6, 3.0])
+def test_skipping_the_vanished_stribeck_term_changes_no_bit(exponent):
+    """Beyond stribeck_cut the kernel skips exp(): every result is the same as without the cut."""
+    p = JointParameters(stribeck_exponent=exponent)
+    c = integrator.bristle_constants(p)
+    v_cut = c[-1]
+    assert p.vs < v_cut < math.inf
+    uncut = c[:-1] + (math.inf,)
+    for v in (1.001 * v_cut, -1.001 * v_cut, 2.0 * v_cut, -0.999 * v_cut, 0.5):
+        for tau in (0.02, -0.03, 0.1):
+            z = math.copysign(p.Fc_pos / p.sigma0, v)
+            # (the carried Stribeck term, item 8, is the skipped exp() itself)
+            assert integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, c)[:8] == \
+                integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, uncut)[:8]
+    # the term really is below half an ulp of g there
+    for fc, dfs in ((p.Fc_pos, p.Fs_pos - p.Fc_pos), (p.Fc_neg, p.Fs_neg - p.Fc_neg)):
+        x = (v_cut / p.vs) ** exponent
+        term = dfs * math.exp(-x)
+        assert fc + term == fc and fc - exponent * x * term == fc
+
+
 def test_lugre_jacobian_is_the_derivative_of_the_rates():
     p = JointParameters(stribeck_exponent=1.7)
     for v in (0.3, 0.013, 1e-4, -1e-4, -0.02, -0.5):
@@ -307,7 +345,7 @@ def test_oversized_proposal_is_rejected_down_to_size_geometrically():
     """A proposal of H_MAX into a presliding transient: the floor bounds the rejections."""
     p = JointParameters()
     c = integrator.bristle_constants(p)
-    q, v, z, h_sub, n_acc, n_rej, F, qdd = integrator.lugre_advance(0.0, 0.0, 0.0, integrator.H_MAX, 1e-2, 0.05, c)
+    q, v, z, h_sub, n_acc, n_rej, F, qdd, _ = integrator.lugre_advance(0.0, 0.0, 0.0, integrator.H_MAX, 1e-2, 0.05, c)
     assert 2 <= n_rej <= 8  # each rejection cuts by 0.2 .. 0.9
     fresh = integrator.lugre_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, c)
     assert v == pytest.approx(fresh[1], abs=1e-7) and z == pytest.approx(fresh[2], rel=1e-5)
@@ -319,7 +357,7 @@ def test_carried_sub_step_saves_work_and_is_part_of_the_state():
     state = (0.0, 0.3, 0.0, 1e-4)
     carried = restarted = 0
     for _ in range(100):
-        q, v, z, h_sub, n_acc, n_rej, _, _ = integrator.lugre_advance(*state, 1e-3, 0.03, c)
+        q, v, z, h_sub, n_acc, n_rej, _, _, _ = integrator.lugre_advance(*state, 1e-3, 0.03, c)
         carried += n_acc + n_rej
         restarted += sum(integrator.lugre_advance(*state[:3], 1e-4, 1e-3, 0.03, c)[4:6])
         state = (q, v, z, h_sub)
