@@ -119,8 +119,12 @@ def _q_weights(m):
 P_WEIGHTS = _q_weights((M1, M2, M3, M4))  # P_0 = 1: a constant v is integrated exactly
 Q_WEIGHTS = _q_weights((E1, E2, E3, E4))  # Q_0 = 0
 # The tableau as one tuple, unpacked once per call into locals by the inlined kernel.
-_TABLEAU = ((GAMMA, A21, A31, A32, C21, C31, C32, C41, C42, C43, M1, M2, M3, M4, E1, E2, E3, E4)
-            + P_WEIGHTS[1:] + Q_WEIGHTS[1:])
+# The increment's and the embedded solution's weights differ only in the first three
+# stages (b_hat_4 = 0): M_HAT are those of the embedded solution. P_3 vanishes
+# (to round-off) by the order conditions, so u_3 does not enter the q row.
+M_HAT = (M1 - E1, M2 - E2, M3 - E3)
+_TABLEAU = ((1.0 / GAMMA, A21, A31, A32, C21, C31, C32, C41, C42, C43, M1, M2, M3, M4) + M_HAT
+            + (P_WEIGHTS[1], P_WEIGHTS[2], P_WEIGHTS[4]))
 
 # The error is measured against TOLERANCE_SCALE x the parameters' tolerances. The
 # estimate is that of the order-3 solution while the order-4 one is kept, so the kept
@@ -177,14 +181,22 @@ def bristle_constants(p):
     -------
     tuple
         ``(1/J, sigma0, sigma1, sigma2, Fc_pos, Fs_pos - Fc_pos, Fc_neg,
-        Fs_neg - Fc_neg, 1/vs, delta, rtol, atol_q, atol_qd, atol_z, v_cut)``, the
-        tolerances scaled by :data:`TOLERANCE_SCALE`, ``v_cut`` from :func:`stribeck_cut`.
+        Fs_neg - Fc_neg, 1/vs, delta, rtol, atol_q, atol_qd, atol_z, v_cut,
+        sigma0/J, sigma1/J, sigma2/J, sigma0/Fc_pos, sigma0/Fc_neg, Q_1..Q_4 / atol_q)``:
+        the tolerances scaled by :data:`TOLERANCE_SCALE`, ``v_cut`` from
+        :func:`stribeck_cut`, then products the LuGre kernel would otherwise form on
+        every call (the bristle rate per unit speed where g = Fc, the q error weights
+        :data:`Q_WEIGHTS` in units of the q tolerance).
     """
     s = TOLERANCE_SCALE
+    inv_J = 1.0 / p.J
     fc_p, dfs_p, fc_n, dfs_n = p.Fc_pos, p.Fs_pos - p.Fc_pos, p.Fc_neg, p.Fs_neg - p.Fc_neg
-    return (1.0 / p.J, p.sigma0, p.sigma1, p.sigma2, fc_p, dfs_p, fc_n, dfs_n, 1.0 / p.vs,
-            p.stribeck_exponent, s * p.rel_tol, s * p.abs_tol_q, s * p.abs_tol_qd, s * p.abs_tol_q,
-            stribeck_cut(min(fc_p, fc_n), max(dfs_p, dfs_n), p.vs, p.stribeck_exponent))
+    atol_q = s * p.abs_tol_q
+    return ((inv_J, p.sigma0, p.sigma1, p.sigma2, fc_p, dfs_p, fc_n, dfs_n, 1.0 / p.vs,
+             p.stribeck_exponent, s * p.rel_tol, atol_q, s * p.abs_tol_qd, s * p.abs_tol_q,
+             stribeck_cut(min(fc_p, fc_n), max(dfs_p, dfs_n), p.vs, p.stribeck_exponent),
+             p.sigma0 * inv_J, p.sigma1 * inv_J, p.sigma2 * inv_J, p.sigma0 / fc_p, p.sigma0 / fc_n)
+            + tuple(w / atol_q for w in Q_WEIGHTS[1:]))
 
 
 def stribeck_cut(fc, dfs, vs, delta):
@@ -281,26 +293,16 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
         [rad/s2] the acceleration at the end state with the held torque, ``stribeck``
         the Stribeck term at the end velocity, for the next call's ``start``.
     """
-    (inv_J, s0, s1, s2, fc_p, dfs_p, fc_n, dfs_n, inv_vs, delta,
-     rtol, atol_q, atol_v, atol_z, v_cut) = c
-    (gamma, a21, a31, a32, c21, c31, c32, c41, c42, c43, m1, m2, m3, m4, e1, e2, e3, e4,
-     p1, p2, p3, p4, q1, q2, q3, q4) = _TABLEAU
+    (inv_J, s0, s1, s2, fc_p, dfs_p, fc_n, dfs_n, inv_vs, delta, rtol, atol_q, atol_v, atol_z, v_cut,
+     s0_J, s1_J, s2_J, rate_p, rate_n, q1, q2, q3, q4) = c
+    (inv_gamma, a21, a31, a32, c21, c31, c32, c41, c42, c43, m1, m2, m3, m4, mh1, mh2, mh3,
+     p1, p2, p4) = _TABLEAU
     exp = math.exp
-    inv_gamma = 1.0 / gamma
     safety, fac_min, fac_max, pi_exponent, pi_memory = SAFETY, FAC_MIN, FAC_MAX, PI_EXPONENT, PI_MEMORY
     err_floor, err_floor_memory = ERR_FLOOR, ERR_FLOOR_MEMORY
-    inv_atol_q = 1.0 / atol_q
-    q1 *= inv_atol_q  # the q error in units of its tolerance: h sum_i Q_i u_iv / atol_q
-    q2 *= inv_atol_q
-    q3 *= inv_atol_q
-    q4 *= inv_atol_q
     square = delta == 2.0
     inv_vs2 = inv_vs * inv_vs
-    # v' = tau_J - s0_J z - s1_J z' - s2_J v: the 1/J folded into the coefficients once
-    tau_J = tau_app * inv_J
-    s0_J = s0 * inv_J
-    s1_J = s1 * inv_J
-    s2_J = s2 * inv_J
+    tau_J = tau_app * inv_J  # v' = tau_J - s0_J z - s1_J z' - s2_J v
     left = h
     n_acc = n_rej = 0
     h_resume = 0.0  # sub-step to resume after landing past a kink
@@ -311,33 +313,38 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
             fc = fc_p
             dfs = dfs_p
             a = v
-            sgn = 1.0
+            s0_sgn = s0
+            rate_fc = rate_p
         else:
             fc = fc_n
             dfs = dfs_n
             a = -v
-            sgn = -1.0
+            s0_sgn = -s0
+            rate_fc = rate_n
         if start is not None and start[0] == v:
             e = start[1]
             a_dg = start[2]
             start = None
-        else:
+        elif a < v_cut:
             # Stribeck term e = (Fs - Fc) exp(-x), x = (|v| / vs)^delta, and |v| dg/d|v|
-            if a < v_cut:
-                x = a * a * inv_vs2 if square else (a * inv_vs) ** delta
-                e = dfs * exp(-x)
-                a_dg = -delta * e * x
-            else:
-                e = a_dg = 0.0
-        g = fc + e
-        rate = s0 * a / g
+            x = a * a * inv_vs2 if square else (a * inv_vs) ** delta
+            e = dfs * exp(-x)
+            a_dg = -delta * e * x
+        else:
+            e = a_dg = 0.0
+        if e == 0.0:  # g = Fc: the rate and its slope without divisions
+            rate = a * rate_fc
+            drate = s0_sgn / fc
+        else:
+            g = fc + e
+            rate = s0 * a / g
+            drate = s0_sgn * (g - a_dg) / (g * g)
         zd = v - rate * z
         fv = tau_J - s0_J * z - s1_J * zd - s2_J * v
         if left <= 0.0:
             break
         av = a  # |v|
         az = z if z >= 0.0 else -z
-        drate = sgn * s0 * (g - a_dg) / (g * g)
         jzv = 1.0 - drate * z
         jvv = -(s1_J * jzv + s2_J)
         jvz = s1_J * rate - s0_J
@@ -362,18 +369,18 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
             k22 = w11 * idet
             u1v = k11 * fv + k12 * zd
             u1z = k21 * fv + k22 * zd
-            # -- stage 2: f at y + a21 u1 --
+            # -- stage 2: f at y + a21 u1 (beyond v_cut the rate is |v| s0 / Fc) --
             v2 = v + a21 * u1v
             z2 = z + a21 * u1z
             if v2 >= 0.0:
-                a = v2
-                g2 = (fc_p + dfs_p * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
-                      if a < v_cut else fc_p)
+                if v2 < v_cut:
+                    zd2 = v2 - s0 * v2 / (fc_p + dfs_p * exp(-(v2 * v2 * inv_vs2 if square else (v2 * inv_vs) ** delta))) * z2
+                else:
+                    zd2 = v2 - rate_p * v2 * z2
+            elif v2 > -v_cut:
+                zd2 = v2 + s0 * v2 / (fc_n + dfs_n * exp(-(v2 * v2 * inv_vs2 if square else (-v2 * inv_vs) ** delta))) * z2
             else:
-                a = -v2
-                g2 = (fc_n + dfs_n * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
-                      if a < v_cut else fc_n)
-            zd2 = v2 - s0 * a / g2 * z2
+                zd2 = v2 + rate_n * v2 * z2
             c21ih = c21 * ih
             rv = tau_J - s0_J * z2 - s1_J * zd2 - s2_J * v2 + c21ih * u1v
             rz = zd2 + c21ih * u1z
@@ -383,14 +390,14 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
             v3 = v + a31 * u1v + a32 * u2v
             z3 = z + a31 * u1z + a32 * u2z
             if v3 >= 0.0:
-                a = v3
-                g3 = (fc_p + dfs_p * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
-                      if a < v_cut else fc_p)
+                if v3 < v_cut:
+                    zd3 = v3 - s0 * v3 / (fc_p + dfs_p * exp(-(v3 * v3 * inv_vs2 if square else (v3 * inv_vs) ** delta))) * z3
+                else:
+                    zd3 = v3 - rate_p * v3 * z3
+            elif v3 > -v_cut:
+                zd3 = v3 + s0 * v3 / (fc_n + dfs_n * exp(-(v3 * v3 * inv_vs2 if square else (-v3 * inv_vs) ** delta))) * z3
             else:
-                a = -v3
-                g3 = (fc_n + dfs_n * exp(-(a * a * inv_vs2 if square else (a * inv_vs) ** delta))
-                      if a < v_cut else fc_n)
-            zd3 = v3 - s0 * a / g3 * z3
+                zd3 = v3 + rate_n * v3 * z3
             fv3 = tau_J - s0_J * z3 - s1_J * zd3 - s2_J * v3
             rv = fv3 + (c31 * u1v + c32 * u2v) * ih
             rz = zd3 + (c31 * u1z + c32 * u2z) * ih
@@ -400,19 +407,21 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
             rz = zd3 + (c41 * u1z + c42 * u2z + c43 * u3z) * ih
             u4v = k11 * rv + k12 * rz
             u4z = k21 * rv + k22 * rz
-            # -- error estimate (max-norm, scaled) --
-            vn = v + m1 * u1v + m2 * u2v + m3 * u3v + m4 * u4v
-            zn = z + m1 * u1z + m2 * u2z + m3 * u3z + m4 * u4z
+            # -- error estimate (max-norm, scaled): increment minus the embedded one --
+            dv = m1 * u1v + m2 * u2v + m3 * u3v + m4 * u4v
+            dz = m1 * u1z + m2 * u2z + m3 * u3z + m4 * u4z
+            vn = v + dv
+            zn = z + dz
             err = hs * (q1 * u1v + q2 * u2v + q3 * u3v + q4 * u4v)
             if err < 0.0:
                 err = -err
             a = vn if vn >= 0.0 else -vn
-            b = e1 * u1v + e2 * u2v + e3 * u3v + e4 * u4v
+            b = dv - (mh1 * u1v + mh2 * u2v + mh3 * u3v)
             a = (b if b >= 0.0 else -b) / (atol_v + rtol * (av if av > a else a))
             if a > err:
                 err = a
             a = zn if zn >= 0.0 else -zn
-            b = e1 * u1z + e2 * u2z + e3 * u3z + e4 * u4z
+            b = dz - (mh1 * u1z + mh2 * u2z + mh3 * u3z)
             a = (b if b >= 0.0 else -b) / (atol_z + rtol * (az if az > a else a))
             if a > err:
                 err = a
@@ -436,8 +445,8 @@ def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
             h_sub = hs * shrink_factor(err)
             if h_sub < H_MIN:
                 raise FloatingPointError(f"LuGre sub-step fell below {H_MIN} s at v = {v}, z = {z}")
-        # -- accepted --
-        q += hs * (v + p1 * u1v + p2 * u2v + p3 * u3v + p4 * u4v)
+        # -- accepted (P_3 = 0: u_3 does not enter q) --
+        q += hs * (v + p1 * u1v + p2 * u2v + p4 * u4v)
         v = vn
         z = zn
         left -= hs

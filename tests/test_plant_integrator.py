@@ -184,19 +184,22 @@ def test_stribeck_term_carried_between_steps_changes_no_bit():
 
 
 @pytest.mark.parametrize("exponent", [2.0, 1.7, 0.6, 3.0])
-def test_skipping_the_vanished_stribeck_term_changes_no_bit(exponent):
-    """Beyond stribeck_cut the kernel skips exp(): every result is the same as without the cut."""
+def test_skipping_the_vanished_stribeck_term_changes_only_round_off(exponent):
+    """Beyond stribeck_cut the kernel skips exp() and takes the rate as s0 |v| / Fc: the same
+    sub-steps and the same results to round-off as evaluating the Stribeck term everywhere."""
     p = JointParameters(stribeck_exponent=exponent)
     c = integrator.bristle_constants(p)
-    v_cut = c[-1]
+    v_cut = c[14]
     assert p.vs < v_cut < math.inf
-    uncut = c[:-1] + (math.inf,)
+    uncut = c[:14] + (math.inf,) + c[15:]
     for v in (1.001 * v_cut, -1.001 * v_cut, 2.0 * v_cut, -0.999 * v_cut, 0.5):
         for tau in (0.02, -0.03, 0.1):
             z = math.copysign(p.Fc_pos / p.sigma0, v)
-            # (the carried Stribeck term, item 8, is the skipped exp() itself)
-            assert integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, c)[:8] == \
-                integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, uncut)[:8]
+            cut = integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, c)
+            full = integrator.lugre_advance(0.0, v, z, 1e-4, 2e-3, tau, uncut)
+            assert cut[4:6] == full[4:6]
+            for i in (0, 1, 2, 6, 7):
+                assert cut[i] == pytest.approx(full[i], rel=1e-13, abs=1e-18)
     # the term really is below half an ulp of g there
     for fc, dfs in ((p.Fc_pos, p.Fs_pos - p.Fc_pos), (p.Fc_neg, p.Fs_neg - p.Fc_neg)):
         x = (v_cut / p.vs) ** exponent
