@@ -49,6 +49,11 @@ is part of the state), so a new step starts at the right size. The right-hand si
 and Jacobian at a state are evaluated once, however many tries start from it, and
 those at the end state give the outputs (friction torque, acceleration).
 
+The LuGre kernel also carries the Stribeck term of the end state to the next
+communication step (it depends on v only, not on the new torque), and beyond the speed
+:func:`stribeck_cut` (0.14 rad/s by default) it skips exp() and takes the bristle rate
+as ``sigma0 |v| / Fc``: the Stribeck term is below half an ulp of g there.
+
 The LuGre law has the inlined kernel :func:`lugre_advance`; the Dahl and local TS laws
 use :func:`bristle_advance`, the same method and controller with the right-hand side
 from :mod:`plant.friction` (the TS law also has kinks at its rule velocities, treated
@@ -128,10 +133,13 @@ _TABLEAU = ((1.0 / GAMMA, A21, A31, A32, C21, C31, C32, C41, C42, C43, M1, M2, M
 
 # The error is measured against TOLERANCE_SCALE x the parameters' tolerances. The
 # estimate is that of the order-3 solution while the order-4 one is kept, so the kept
-# error is smaller than the estimate; the scale was chosen on the paper's torque
-# history (its stick event near t = 2.81 s amplifies local errors about 1000-fold)
-# to keep every law within half the accuracy bars at 0.1, 1 and 10 ms steps.
-TOLERANCE_SCALE = 0.5
+# error is smaller than the estimate; but in sliding the bristle state is stiff and the
+# estimate of v misses part of the error that the stick event near t = 2.81 s of the
+# paper's torque history amplifies about 1000-fold (the q estimate, which sums the stage
+# velocities, sees it). On that history LuGre's worst error at 1 ms steps is 0.2 to 0.25
+# of the accuracy bars for scales from 0.5 to 0.8 and jumps to 0.89 at 1.0; 0.7 keeps a
+# margin below the cliff and takes 8 % fewer sub-steps than 0.5.
+TOLERANCE_SCALE = 0.7
 
 SAFETY = 0.9
 FAC_MIN = 0.2  # shrink floor of a rejected sub-step

@@ -7,6 +7,7 @@ import copy
 import math
 
 from . import integrator
+from .integrator import lugre_advance as _lugre_advance
 from .friction import BRISTLE_RATES, static_friction
 from .parameters import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, JointParameters
 from .sensing import STATE_LENGTH as _SENSING_LENGTH, Sensing
@@ -19,6 +20,7 @@ _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts i
 # Largest communication step [s] a joint accepts: a servo loop samples at 1 kHz or so,
 # and a step of seconds is a mistake (a time in ms given as s) rather than a request.
 MAX_COMMUNICATION_STEP = 1.0
+_INF = math.inf
 
 
 class FrictionJoint:
@@ -160,12 +162,12 @@ class FrictionJoint:
             raise ValueError(f"h = {h!r} is out of range: the communication step must be > 0 and "
                              f"<= {MAX_COMMUNICATION_STEP} s")
         tau_app = self.tau + self.tau_load
-        if not -math.inf < tau_app < math.inf:
+        if not -_INF < tau_app < _INF:
             raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
         if self._law == LUGRE:
-            q, v, z, h_sub, n_substeps, n_rejected, F, qdd, stribeck = integrator.lugre_advance(
+            q, v, z, h_sub, n_substeps, n_rejected, F, qdd, stribeck = _lugre_advance(
                 self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants, self._stribeck)
-            if not -math.inf < qdd < math.inf:  # F is finite when qdd is
+            if not -_INF < qdd < _INF:  # F is finite when qdd is
                 raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "
                                          f"tau + tau_load = {tau_app!r} N.m")
             # Commit: nothing above changed the joint.

@@ -166,13 +166,14 @@ class JointParameters:
         "N.m/s", "GMS attraction rate C of the slip law F_i' = sgn(v) C (a_i - F_i/s(v)), s(v) = sgn(v) g(v)",
         low=0.0, low_open=True, rule="must be > 0 N.m/s"))
     rel_tol: float = field(default=1e-6, metadata=_meta(
-        "1", "Relative local error tolerance of the internal integrator",
+        "1", "Relative local error tolerance of the internal integrator (its error estimate is held to 0.7 times it)",
         low=1e-12, high=1e-2, rule="must be in [1e-12, 1e-2]"))
     abs_tol_q: float = field(default=1e-11, metadata=_meta(
-        "rad", "Absolute local error tolerance on q, also used for z (GMS element forces: abs_tol_q * sigma0)",
+        "rad", "Absolute local error tolerance on q, also used for z (GMS element forces: abs_tol_q * sigma0); "
+        "the error estimate is held to 0.7 times it",
         low=0.0, low_open=True, rule="must be > 0 rad"))
     abs_tol_qd: float = field(default=1e-9, metadata=_meta(
-        "rad/s", "Absolute local error tolerance on qd",
+        "rad/s", "Absolute local error tolerance on qd (the error estimate is held to 0.7 times it)",
         low=0.0, low_open=True, rule="must be > 0 rad/s"))
     position_noise_std: float = field(default=0.0, metadata=_meta(
         "rad", "Standard deviation of the Gaussian noise on the encoder reading, added before quantization; "

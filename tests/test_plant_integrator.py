@@ -386,11 +386,11 @@ def test_carried_sub_step_saves_work_and_is_part_of_the_state():
 # bounds are the counts of the current method plus about 15 %: a change that makes the
 # integrator do more work fails here (and should be measured with benchmarks/plant_speed.py).
 SUBSTEP_BOUNDS = {  # law: {h: (max accepted, max rejected)}
-    STATIC: {1e-3: (4650, 20), 1e-2: (4550, 20)},
-    DAHL: {1e-3: (9100, 210), 1e-2: (9050, 240)},
-    LUGRE: {1e-3: (9350, 110), 1e-2: (10150, 365)},
-    LOCAL_TS: {1e-3: (12750, 1450), 1e-2: (11400, 720)},
-    GMS: {1e-3: (13100, 255), 1e-2: (13350, 335)},
+    STATIC: {1e-3: (4400, 15), 1e-2: (4200, 18)},
+    DAHL: {1e-3: (8550, 205), 1e-2: (8400, 240)},
+    LUGRE: {1e-3: (8700, 120), 1e-2: (9400, 360)},
+    LOCAL_TS: {1e-3: (11650, 1230), 1e-2: (10500, 710)},
+    GMS: {1e-3: (12100, 255), 1e-2: (12300, 330)},
 }
 
 
@@ -415,3 +415,13 @@ def test_substep_counts_stay_within_their_bounds(law, h):
     assert rejected <= max_rejected
     assert accepted >= 0.5 * max_accepted  # a count far below means the experiment changed
     assert math.isfinite(joint.q) and abs(joint.qd) < 1.0
+
+
+def test_tolerance_descriptions_state_the_scale_the_integrator_uses():
+    """The FMU's parameter descriptions say how tightly the error estimate is held."""
+    from dataclasses import fields
+    described = {f.name: f.metadata["description"] for f in fields(JointParameters)}
+    for name in ("rel_tol", "abs_tol_q", "abs_tol_qd"):
+        assert f"{integrator.TOLERANCE_SCALE:g} times it" in described[name]
+    c = integrator.bristle_constants(JointParameters(rel_tol=1e-5, abs_tol_q=1e-10, abs_tol_qd=1e-8))
+    assert c[10:14] == pytest.approx(tuple(integrator.TOLERANCE_SCALE * x for x in (1e-5, 1e-10, 1e-8, 1e-10)))
