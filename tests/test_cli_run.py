@@ -87,6 +87,7 @@ def test_a_failed_simulation_exits_1_and_names_the_fmu(toy_scenario, tmp_path, c
 def test_ctrl_c_writes_partial_results_marked_incomplete(toy_scenario, tmp_path, capsys):
     out = tmp_path / "out"
     path = toy_scenario(stop=1000.0)  # 100 000 steps: far longer than the 0.5 s before Ctrl-C
+    handler_before = signal.getsignal(signal.SIGINT)  # SIG_IGN when pytest runs in a background job
     timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:
@@ -103,7 +104,7 @@ def test_ctrl_c_writes_partial_results_marked_incomplete(toy_scenario, tmp_path,
     assert fast["status"] == "interrupted" and fast["steps_done"] == 0 and fast["csv"] is None
     assert len(read_csv(out / "slow.csv")[1]) == slow["steps_done"] + 1
     # the handler is gone again: the test process gets its usual Ctrl-C back
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is handler_before
 
 
 def test_ctrl_c_stops_parallel_workers(toy_scenario, tmp_path):

@@ -170,6 +170,7 @@ def test_sigint_to_parallel_runs_keeps_their_rows(toy_scenario, tmp_path):
 
 def test_ctrl_c_handler_stops_first_and_aborts_on_the_third_press():
     requests = []
+    handler_before = signal.getsignal(signal.SIGINT)  # SIG_IGN when pytest runs in a background job
     with pytest.raises(KeyboardInterrupt):
         with ctrl_c_sets(lambda: requests.append(time.monotonic())) as presses:
             os.kill(os.getpid(), signal.SIGINT)
@@ -177,7 +178,7 @@ def test_ctrl_c_handler_stops_first_and_aborts_on_the_third_press():
             assert presses[0] == 2 and len(requests) == 1  # no exception yet: the runs stop on their own
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1.0)  # interrupted by the third press
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is handler_before
 
 
 def test_an_interrupted_master_frees_every_instance(toy_scenario):
