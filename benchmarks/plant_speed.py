@@ -23,6 +23,11 @@ is put in one regime by its velocity at the start and end of the step: ``reversa
 (the sign changes), ``sliding`` (|v| >= 0.1 rad/s at both ends), ``presliding``
 (|v| < 1e-3 rad/s at both ends) or ``low velocity`` (the rest). It prints sub-steps
 (accepted + rejected) and us per step of both, and their ratio, per regime and overall.
+
+``--instructions`` also counts the instructions of both plants' replays of that history
+with valgrind (``--tool=cachegrind``, each plant in a process of its own, the set-up
+counted once more without the steps and taken away): a figure that other load on the
+machine does not move, where wall times on a shared machine move by tens of percent.
 """
 import argparse
 import importlib.util
@@ -234,6 +239,51 @@ def regimes(torques, p, baseline_module, repeat):
     return out
 
 
+def count_worker(plant_folder, torques_file, steps):
+    """Inside valgrind: replay the first ``steps`` torques into the plant package in ``plant_folder``."""
+    with open(torques_file) as f:
+        data = json.load(f)
+    spec = importlib.util.spec_from_file_location("plant_counted", os.path.join(plant_folder, "__init__.py"),
+                                                  submodule_search_locations=[plant_folder])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["plant_counted"] = module
+    spec.loader.exec_module(module)
+    p = module.JointParameters()
+    for name, value in data["parameters"].items():
+        setattr(p, name, value)
+    joint = module.FrictionJoint(p)
+    step = joint.step
+    for tau in data["torques"][:steps]:
+        joint.tau = tau
+        step(STEP)
+
+
+def instructions(plant_folder, torques, p):
+    """Instructions per step of replaying ``torques`` into the plant in ``plant_folder`` (cachegrind).
+
+    Two runs under ``valgrind --tool=cachegrind``, with and without the steps; their
+    difference over the number of steps. None when valgrind is not installed.
+    """
+    import shutil
+    if shutil.which("valgrind") is None:
+        return None
+    counts = []
+    with tempfile.TemporaryDirectory(prefix="plant-speed-") as folder:
+        torques_file = os.path.join(folder, "torques.json")
+        with open(torques_file, "w") as f:
+            json.dump({"torques": torques, "parameters": vars(p)}, f)
+        for steps in (0, len(torques)):
+            done = subprocess.run(
+                ["valgrind", "--tool=cachegrind", "--cache-sim=no", "--cachegrind-out-file=/dev/null",
+                 sys.executable, os.path.abspath(__file__), "--count-worker", plant_folder, torques_file,
+                 str(steps)], capture_output=True, text=True)
+            refs = [line for line in done.stderr.splitlines() if "I" in line and "refs:" in line]
+            if done.returncode != 0 or not refs:
+                raise RuntimeError(f"valgrind run failed: {done.stderr.strip()[-500:]}")
+            counts.append(int(refs[-1].split("refs:")[1].replace(",", "").split()[0]))
+    return (counts[1] - counts[0]) / len(torques)
+
+
 def print_regimes(table, has_baseline):
     head = f"{'regime':>13} {'share':>6} {'substeps':>9} {'us/step':>8}"
     if has_baseline:
@@ -263,7 +313,13 @@ def main(argv=None):
     parser.add_argument("--regime-history", choices=("paper", "pd"), default="paper",
                         help="torque history of the per-regime table: the paper scenario's run fuzzy_observer "
                              "(default) or this module's PD loop")
+    parser.add_argument("--instructions", action="store_true",
+                        help="also count the instructions per step of both plants on the regime history (valgrind)")
+    parser.add_argument("--count-worker", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.count_worker:
+        count_worker(args.count_worker[0], args.count_worker[1], int(args.count_worker[2]))
+        return 0
     params = JointParameters(friction_model=args.friction_model)
     results = []
     print(f"{FRICTION_MODEL_NAMES[args.friction_model]} plant, paper trajectory, PD K={K_GAIN} lambda={LAMBDA}, 1 ms steps "
@@ -291,6 +347,12 @@ def main(argv=None):
             history = paper_run_torques if args.regime_history == "paper" else pd_torques
             torques, p = history(args.regime_seconds, args.friction_model)
             regime_table = regimes(torques, p, baseline, args.repeat)
+            if args.instructions:
+                print("counting instructions with valgrind (about a minute) ...", flush=True)
+                counted = {"new": instructions(os.path.join(ROOT, "plant"), torques, p)}
+                if args.baseline:
+                    counted["baseline"] = instructions(os.path.join(folder, "plant"), torques, p)
+                regime_table["instructions_per_step"] = counted
         print(f"\nper regime, {args.regime_history} history, first {args.regime_seconds:g} s, "
               f"best of {args.repeat} interleaved replays"
               + (f", baseline = plant of {args.baseline}" if args.baseline else "")
@@ -299,6 +361,15 @@ def main(argv=None):
         whole = regime_table["whole_replay_cpu_us"]
         print("whole replays, CPU us per step: " + ", ".join(
             f"{key} " + " ".join(f"{x:.1f}" for x in values) for key, values in whole.items()))
+        counted = regime_table.get("instructions_per_step")
+        if counted and counted["new"] is not None:
+            line = f"instructions per step (valgrind): this plant {counted['new'] / 1e3:.1f} k"
+            if "baseline" in counted:
+                line += (f", baseline {counted['baseline'] / 1e3:.1f} k: speed-up "
+                         f"{counted['baseline'] / counted['new']:.3f}x")
+            print(line)
+        elif counted:
+            print("instructions per step: valgrind is not installed")
         if args.baseline:
             ratios = sorted(regime_table["whole_replay_speedups"])
             print(f"speed-up (baseline / this plant, each pair back to back): median {ratios[len(ratios) // 2]:.2f}x, "
