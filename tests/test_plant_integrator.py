@@ -95,6 +95,13 @@ def test_stability_function_is_l_stable():
 def test_q_weights_integrate_the_quadrature():
     assert I.P_WEIGHTS[0] == pytest.approx(1.0, abs=1e-15)  # constant v: q += h v exactly
     assert I.Q_WEIGHTS[0] == pytest.approx(0.0, abs=1e-15)  # ... and no error estimated
+    # what the inlined LuGre kernel leaves out: b_hat_4 = 0 (the embedded solution uses
+    # three stages, so its weights differ from the increment's in the first three only),
+    # and with it P_3 = 0 and P_4 = Q_4
+    assert I.E4 == I.M4
+    assert I.M_HAT == (I.M1 - I.E1, I.M2 - I.E2, I.M3 - I.E3)
+    assert I.P_WEIGHTS[3] == pytest.approx(0.0, abs=1e-15)
+    assert I.P_WEIGHTS[4] == pytest.approx(I.Q_WEIGHTS[4], rel=1e-15)
 
 
 def van_der_pol(mu=1.0):
