@@ -1,6 +1,7 @@
 """Accuracy of the plant, every friction law, against stiff references.
 
-Torque histories, each piecewise constant over 1 ms, are replayed open loop into
+Torque histories, each piecewise constant over 1 ms and recorded once per friction law
+with that law's plant in the closed loop, are replayed open loop into
 
 * the plant (:class:`plant.FrictionJoint`, each of the five laws with the history's
   other parameters) stepped with communication steps of 0.1, 1 and 10 ms, and
@@ -13,7 +14,7 @@ Torque histories, each piecewise constant over 1 ms, are replayed open loop into
   at rel_tol 1e-12 and absolute tolerances 1e-4 times the defaults, stepped once per
   interval (a convergence reference, not an independent one; it is labelled so).
 
-Histories (:func:`histories`):
+Histories (:func:`record_history`):
 
 * ``profile``: a PD loop tracking a slow motion profile with pauses (sticking),
   velocity reversals with and without a pause, stick-slip at low speed and sliding at
@@ -34,9 +35,13 @@ Run ``python benchmarks/plant_accuracy.py`` (``--histories paper``, ``--laws 3``
 ``--quick`` for the profile and the paper history with LuGre only); it prints, per
 history, law and communication step, max |dq| and max |dqd| as fractions of the bars
 (1e-6 rad, 1e-4 rad/s), the accepted and rejected sub-steps per communication step,
-and writes ``benchmarks/results/plant_accuracy.json``. References are cached in
-``benchmarks/results/reference_cache/`` (keyed by the input, the parameters and the
-reference's settings), so a second run costs the plant replays only.
+the reference's wall time and how much the joint moves (max |qd| of the reference, the
+share of steps with |qd| > :data:`MOVING_SPEED`; a row whose joint never moves measures
+nothing and is marked), then per law the worst fractions over all rows against the
+acceptance of at most half the bars, and writes ``benchmarks/results/plant_accuracy.json``.
+The bristle laws' references are cached in ``benchmarks/results/reference_cache/``
+(keyed by the input, the parameters and the reference's settings), so a second run
+costs their plant replays only; the hybrid laws' reference is the plant, never cached.
 """
 import argparse
 import json
@@ -325,6 +330,9 @@ def plant_replay(p, torques, hold, comm_step):
 
 
 BARS = {"max_abs_dq_rad": 1e-6, "max_abs_dqd_rad_s": 1e-4}
+#: A reference velocity above this counts the step as moving [rad/s]; a row with no
+#: moving step measures nothing (the joint rests) and is marked.
+MOVING_SPEED = 1e-3
 
 
 def compare(p, recorded, comm_step):
@@ -356,7 +364,25 @@ def compare(p, recorded, comm_step):
         "reference_cached": info["cached"],
         "reference_bdf_fallback_intervals": info["bdf_fallbacks"],
         "max_abs_qd_rad_s": float(np.abs(ref[:, 1]).max()),
+        "moving_share": float(np.mean(np.abs(ref[:, 1]) > MOVING_SPEED)),
+        "vacuous": bool(np.all(np.abs(ref[:, 1]) <= MOVING_SPEED)),
     }
+
+
+def summarize(results):
+    """Per law: the worst dq/bar and dqd/bar over the rows, where, and the rows whose joint never moves."""
+    out = {}
+    for r in results:
+        where = f"{r['history']} {r['comm_step_s'] * 1e3:g} ms"
+        w = out.setdefault(r["law"], {"dq_fraction_of_bar": -1.0, "dqd_fraction_of_bar": -1.0, "vacuous_rows": []})
+        for key, label in (("dq_fraction_of_bar", "dq_where"), ("dqd_fraction_of_bar", "dqd_where")):
+            if r[key] > w[key]:
+                w[key], w[label] = r[key], where
+        if r["vacuous"]:
+            w["vacuous_rows"].append(where)
+    for w in out.values():
+        w["within_half_the_bars"] = max(w["dq_fraction_of_bar"], w["dqd_fraction_of_bar"]) <= 0.5
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -367,14 +393,16 @@ def compare(p, recorded, comm_step):
 SCENARIO_SECONDS = {"paper": 4.0, "reversal": 2.6, "step": 1.0, "load_disturbance": 2.5}
 
 
-def scenario_torque(name, seconds):
+def scenario_torque(name, seconds, law=None):
     """Applied torque tau + tau_load of a bundled scenario's principal run, every 1 ms.
 
     The scenario's cores (plant, controller, trajectories; the parameters its FMU
     settings give) are stepped directly at the scenario's 1 ms step, each after its
     inputs are read from the current outputs of their sources in the scenario's
-    component order (Gauss-Seidel, as the scenarios run). Returns the torques and the
-    plant's parameters.
+    component order (Gauss-Seidel, as the scenarios run). ``law`` (a friction law; None:
+    the scenario's own) is set on the plant core before the run, so the history is
+    recorded with that law in the closed loop. Returns the torques and the plant's
+    parameters.
     """
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import speed  # the benchmark that maps scenario settings to the cores
@@ -392,6 +420,9 @@ def scenario_torque(name, seconds):
         inputs.setdefault(target[0], []).append((target[1], cores[source[0]], source[1]))
     plant_name = next(n for n, c in cores.items() if isinstance(c, FrictionJoint))
     joint = cores[plant_name]
+    if law is not None and law != joint.parameters.friction_model:
+        joint.parameters.friction_model = law
+        joint.reset()  # the law takes effect at a reset
     n = system.experiment.n_steps
     torques = np.empty(n)
     for k in range(n):
@@ -405,17 +436,18 @@ def scenario_torque(name, seconds):
     return torques, p
 
 
-def histories(names, paper_seconds):
-    """``{name: (torques every 1 ms, plant parameters)}`` for ``profile`` and bundled scenarios."""
-    out = {}
-    for name in names:
-        if name == "profile":
-            p = JointParameters()
-            out[name] = record_torque(p, profile_duration()), p
-        else:
-            seconds = paper_seconds if name == "paper" else SCENARIO_SECONDS[name]
-            out[name] = scenario_torque(name, seconds)
-    return out
+def record_history(name, law, paper_seconds):
+    """Torques every 1 ms and plant parameters of history ``name``, recorded with ``law`` in the loop.
+
+    A history recorded with one law and replayed into another can leave the joint
+    resting (the LuGre histories never reach the static law's break-away level), so
+    each law is measured on its own closed-loop history.
+    """
+    if name == "profile":
+        p = with_law(JointParameters(), law)
+        return record_torque(p, profile_duration()), p
+    seconds = paper_seconds if name == "paper" else SCENARIO_SECONDS[name]
+    return scenario_torque(name, seconds, law)
 
 
 def with_law(p, law):
@@ -439,16 +471,19 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.quick:
         args.histories, args.laws = ["profile", "paper"], [LUGRE]
-    data = histories(args.histories, args.paper_seconds)
     results = []
     print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static, GMS: the plant at "
-          f"rel_tol {HYBRID_REFERENCE_TOLERANCES['rel_tol']:g}), open-loop replays of 1 ms torque histories; "
-          f"errors as fractions of the bars 1e-6 rad, 1e-4 rad/s (load average {os.getloadavg()[0]:.1f})")
+          f"rel_tol {HYBRID_REFERENCE_TOLERANCES['rel_tol']:g}), open-loop replays of 1 ms torque histories, "
+          f"each recorded with the law under test in the loop; errors as fractions of the bars 1e-6 rad, "
+          f"1e-4 rad/s; motion of the reference: max |qd| and the share of steps with |qd| > "
+          f"{MOVING_SPEED:g} rad/s (load average {os.getloadavg()[0]:.1f})")
     print(f"{'history':>16} {'law':>9} {'step':>7} {'dq/bar':>8} {'dqd/bar':>8} {'at t [s]':>9} "
-          f"{'substeps':>9} {'rejected':>9} {'us/step':>8}")
-    for name, (torques, p0) in data.items():
+          f"{'substeps':>9} {'rejected':>9} {'us/step':>8} {'ref s':>6} {'max|qd|':>8} {'moving':>7}")
+    history_seconds = {}
+    for name in args.histories:
+        t_history = time.perf_counter()
         for law in args.laws:
-            p = with_law(p0, law)
+            torques, p = record_history(name, law, args.paper_seconds)
             for h in args.steps:
                 r = compare(p, torques, h)
                 r.update(history=name, law=FRICTION_MODEL_NAMES[law], seconds=len(torques) * RECORD_STEP)
@@ -456,16 +491,28 @@ def main(argv=None):
                 print(f"{name:>16} {r['law']:>9} {h * 1e3:5.1f}ms {r['dq_fraction_of_bar']:8.3f} "
                       f"{r['dqd_fraction_of_bar']:8.3f} {r['time_of_max_dqd_s']:9.3f} "
                       f"{r['substeps_per_comm_step']:9.2f} {r['rejected_per_comm_step']:9.3f} "
-                      f"{r['plant_us_per_comm_step']:8.1f}", flush=True)
+                      f"{r['plant_us_per_comm_step']:8.1f} {r['reference_seconds']:6.1f} {r['max_abs_qd_rad_s']:8.2g} "
+                      f"{100 * r['moving_share']:6.1f}%{'  NEVER MOVES' if r['vacuous'] else ''}", flush=True)
+        history_seconds[name] = time.perf_counter() - t_history
+        print(f"{name:>16}: {history_seconds[name]:.0f} s (recordings, references, replays)", flush=True)
+    summary = summarize(results)
+    print("per law, worst over the histories and steps (acceptance: at most half the bars):")
+    for law, w in summary.items():
+        print(f"{law:>9}: dq/bar {w['dq_fraction_of_bar']:.3f} ({w['dq_where']}), dqd/bar "
+              f"{w['dqd_fraction_of_bar']:.3f} ({w['dqd_where']}); within half the bars: "
+              f"{'yes' if w['within_half_the_bars'] else 'NO'}"
+              + (f"; rows where the joint never moves: {', '.join(w['vacuous_rows'])}" if w["vacuous_rows"] else ""))
     worst = max(max(r["dq_fraction_of_bar"], r["dqd_fraction_of_bar"]) for r in results)
+    vacuous = [row for w in summary.values() for row in w["vacuous_rows"]]
     print(f"worst fraction of a bar: {worst:.3f}; bars met: {'yes' if worst <= 1.0 else 'NO'}; "
-          f"within half the bars: {'yes' if worst <= 0.5 else 'NO'}")
+          f"within half the bars: {'yes' if worst <= 0.5 else 'NO'}; rows where the joint never moves: "
+          f"{len(vacuous)}")
     out_dir = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, "plant_accuracy.json")
     with open(path, "w") as f:
         json.dump({"bars": BARS, "worst_fraction_of_bar": worst, "load_average_1min": os.getloadavg()[0],
-                   "results": results}, f, indent=2)
+                   "per_law": summary, "history_wall_seconds": history_seconds, "results": results}, f, indent=2)
     print("wrote", path)
     return 0 if worst <= 1.0 else 1
 

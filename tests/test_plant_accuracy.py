@@ -56,3 +56,46 @@ def test_reference_model_agrees_with_the_plant_rates():
         r = lugre_rates(v, z, tau, p)
         assert f[1] == pytest.approx(r[0], rel=1e-12, abs=1e-12)
         assert f[2] == pytest.approx(r[1], rel=1e-12, abs=1e-18)
+
+
+def test_each_law_is_measured_on_a_history_that_moves_its_joint():
+    """A LuGre history stays below the static law's break-away level; the static law's own does not."""
+    from plant import LUGRE, STATIC
+    from plant.friction import breakaway_holds
+    lugre_torques, _ = bench.record_history("profile", LUGRE, 4.0)
+    static_torques, p = bench.record_history("profile", STATIC, 4.0)
+    assert p.friction_model == STATIC
+    # Replayed into the static law, the LuGre history never breaks the joint loose.
+    assert all(breakaway_holds(float(tau), p) for tau in lugre_torques)
+    assert not all(breakaway_holds(float(tau), p) for tau in static_torques)
+    states = bench.plant_replay(p, static_torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
+    assert np.mean(np.abs(states[:, 1]) > bench.MOVING_SPEED) > 0.2
+
+
+def test_profile_history_of_lugre_is_the_default_parameters_recording():
+    from plant import LUGRE
+    torques, p = bench.record_history("profile", LUGRE, 4.0)
+    assert np.array_equal(torques, bench.record_torque(JointParameters(), bench.profile_duration()))
+    assert vars(p) == vars(JointParameters())
+
+
+def test_scenario_history_is_recorded_with_the_law_in_the_loop():
+    from plant import LUGRE, STATIC
+    lugre, p_lugre = bench.scenario_torque("step", 0.3)
+    static, p_static = bench.scenario_torque("step", 0.3, STATIC)
+    assert p_lugre.friction_model == LUGRE and p_static.friction_model == STATIC
+    assert not np.array_equal(lugre, static)  # the loop saw the other law's motion
+    assert np.array_equal(bench.scenario_torque("step", 0.3, LUGRE)[0], lugre)
+
+
+def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary():
+    from plant import STATIC
+    p = bench.with_law(JointParameters(), STATIC)
+    resting = bench.compare(p, np.full(50, 0.5 * p.Fs_pos), bench.RECORD_STEP)
+    assert resting["vacuous"] and resting["moving_share"] == 0.0
+    moving = bench.compare(p, np.full(50, 1.5 * p.Fs_pos), bench.RECORD_STEP)
+    assert not moving["vacuous"] and moving["moving_share"] > 0.5
+    resting.update(history="rest", law="static")
+    moving.update(history="push", law="static")
+    summary = bench.summarize([resting, moving])
+    assert summary["static"]["vacuous_rows"] == ["rest 1 ms"]
