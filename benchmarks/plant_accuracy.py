@@ -10,9 +10,11 @@ with that law's plant in the closed loop, are replayed open loop into
   here with numpy and integrated by scipy's Radau (rtol 1e-11, atol 1e-15 rad /
   1e-14 rad/s / 1e-17 rad); an interval where Radau crawls (resting within 1e-17 rad/s
   of v = 0) is redone with BDF at the same tolerances (see RADAU_EVALUATION_BUDGET).
-  Hybrid laws (static/Karnopp, GMS: mode switches located as events): the plant itself
-  at rel_tol 1e-12 and absolute tolerances 1e-4 times the defaults, stepped once per
-  interval (a convergence reference, not an independent one; it is labelled so).
+  Static (Karnopp) law: written again here (:class:`StaticReference`), its sticks and
+  reversals located as events by scipy's DOP853 (rtol 1e-12). GMS (element switches
+  are events too): the plant itself at rel_tol 1e-12 and absolute tolerances 1e-4 times
+  the defaults, stepped once per interval (a convergence reference, not an independent
+  one; it is labelled so).
 
 Histories (:func:`record_history`):
 
@@ -39,9 +41,9 @@ the reference's wall time and how much the joint moves (max |qd| of the referenc
 share of steps with |qd| > :data:`MOVING_SPEED`; a row whose joint never moves measures
 nothing and is marked), then per law the worst fractions over all rows against the
 acceptance of at most half the bars, and writes ``benchmarks/results/plant_accuracy.json``.
-The bristle laws' references are cached in ``benchmarks/results/reference_cache/``
+The references of the bristle laws and the static law are cached in ``benchmarks/results/reference_cache/``
 (keyed by the input, the parameters and the reference's settings), so a second run
-costs their plant replays only; the hybrid laws' reference is the plant, never cached.
+costs their plant replays only; the GMS reference is the plant, never cached.
 """
 import argparse
 import json
@@ -162,8 +164,68 @@ class LocalTSReference(LuGreReference):
                          [0.0, 1.0 + self.slope(v) * z, self.alpha(v)]])
 
 
+class StaticReference:
+    """Static (Karnopp) law with its mode switches located as events by scipy.
+
+    Sliding in direction s: ``J v' = tau - s g_s(v) - sigma2 v`` (g_s with the levels of
+    side s). A constant input either holds the joint (|tau| within the static level of
+    the side it pushes to) or breaks it loose toward tau. Held: the joint sticks on
+    entering the band |v| < Dv (or on reaching v = 0), and sticks at the start of an
+    interval where it is inside the band. Not held: reaching v = 0 reverses the sliding
+    direction. State [q, v, 0] (no internal state).
+    """
+
+    def __init__(self, p):
+        self.p = p
+
+    def level(self, v, side):
+        p = self.p
+        fc, fs = (p.Fc_pos, p.Fs_pos) if side > 0 else (p.Fc_neg, p.Fs_neg)
+        return fc + (fs - fc) * math.exp(-(abs(v) / p.vs) ** p.stribeck_exponent)
+
+    def replay(self, torques, hold):
+        p = self.p
+        band = p.karnopp_velocity
+        q, v, stuck, side = p.q0, p.qd0, False, 1
+        out = np.zeros((len(torques), 3))
+        for k, tau in enumerate(torques):
+            tau = float(tau)
+            holds = abs(tau) <= (p.Fs_pos if tau >= 0.0 else p.Fs_neg)
+            if not stuck and abs(v) < band and holds:
+                stuck, v = True, 0.0
+            if stuck and not holds:
+                stuck, v, side = False, 0.0, (1 if tau > 0.0 else -1)
+            t = 0.0
+            while not stuck and t < hold:
+                def rhs(_, y, s=side):
+                    return [y[1], (tau - s * self.level(y[1], s) - p.sigma2 * y[1]) / p.J]
+
+                def stops(_, y, s=side):
+                    return s * y[1]
+
+                def enters_band(_, y, s=side):
+                    return s * y[1] - band
+
+                for event in (stops, enters_band):
+                    event.terminal, event.direction = True, -1
+                sol = solve_ivp(rhs, (t, hold), [q, v], method="DOP853", rtol=STATIC_REFERENCE_RTOL,
+                                atol=STATIC_REFERENCE_ATOL, events=[stops, enters_band] if holds else [stops])
+                if not sol.success:
+                    raise RuntimeError(sol.message)
+                (q, v), t = sol.y[:, -1], sol.t[-1]
+                if sol.status == 1:  # an event ended the integration
+                    if holds:
+                        stuck, v = True, 0.0
+                    else:
+                        side, v = -side, 0.0
+            out[k, :2] = q, (0.0 if stuck else v)
+        return out
+
+
 REFERENCE_MODELS = {DAHL: DahlReference, LUGRE: LuGreReference, LOCAL_TS: LocalTSReference}
-# Hybrid laws: the plant itself at these tolerances (a convergence reference).
+STATIC_REFERENCE_RTOL = 1e-12
+STATIC_REFERENCE_ATOL = (1e-16, 1e-15)  # q [rad], v [rad/s]
+# GMS: the plant itself at these tolerances (a convergence reference).
 HYBRID_REFERENCE_TOLERANCES = {"rel_tol": 1e-12, "abs_tol_q": 1e-15, "abs_tol_qd": 1e-13}
 
 REFERENCE_RTOL = 1e-11
@@ -198,7 +260,12 @@ def reference_replay(p, torques, hold, info=None):
     reference ("kind").
     """
     out = np.empty((len(torques), 3))
-    if p.friction_model in (STATIC, GMS):
+    if p.friction_model == STATIC:
+        if info is not None:
+            info["bdf_fallbacks"] = 0
+            info["kind"] = f"events, DOP853 rtol {STATIC_REFERENCE_RTOL:g}"
+        return StaticReference(p).replay(torques, hold)
+    if p.friction_model == GMS:
         tight = copy.deepcopy(p)
         for name, value in HYBRID_REFERENCE_TOLERANCES.items():
             setattr(tight, name, value)
@@ -225,15 +292,17 @@ def cached_reference(p, torques, hold):
     """:func:`reference_replay`, cached on disk by input, parameters and reference settings."""
     key = hashlib.sha256(repr((sorted(vars(p).items()), np.asarray(torques, dtype=float).tobytes(), hold,
                                REFERENCE_RTOL, REFERENCE_ATOL, RADAU_EVALUATION_BUDGET,
-                               sorted(HYBRID_REFERENCE_TOLERANCES.items()))).encode()).hexdigest()[:20]
+                               sorted(HYBRID_REFERENCE_TOLERANCES.items()))
+                         + ((STATIC_REFERENCE_RTOL, STATIC_REFERENCE_ATOL) if p.friction_model == STATIC else ())
+                         ).encode()).hexdigest()[:20]
     path = os.path.join(CACHE, key + ".npz")
-    if os.path.exists(path) and p.friction_model not in (STATIC, GMS):
+    if os.path.exists(path) and p.friction_model != GMS:
         with np.load(path, allow_pickle=False) as data:
             return data["states"], {"bdf_fallbacks": int(data["fallbacks"]), "kind": str(data["kind"]),
                                     "cached": True}
     info = {}
     states = reference_replay(p, torques, hold, info)
-    if p.friction_model not in (STATIC, GMS):  # the hybrid reference is the plant: never cached
+    if p.friction_model != GMS:  # the GMS reference is the plant: never cached
         os.makedirs(CACHE, exist_ok=True)
         np.savez(path, states=states, fallbacks=info["bdf_fallbacks"], kind=info["kind"])
     info["cached"] = False
@@ -472,7 +541,8 @@ def main(argv=None):
     if args.quick:
         args.histories, args.laws = ["profile", "paper"], [LUGRE]
     results = []
-    print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static, GMS: the plant at "
+    print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static: events, DOP853 rtol "
+          f"{STATIC_REFERENCE_RTOL:g}; GMS: the plant at "
           f"rel_tol {HYBRID_REFERENCE_TOLERANCES['rel_tol']:g}), open-loop replays of 1 ms torque histories, "
           f"each recorded with the law under test in the loop; errors as fractions of the bars 1e-6 rad, "
           f"1e-4 rad/s; motion of the reference: max |qd| and the share of steps with |qd| > "

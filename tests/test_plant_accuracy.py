@@ -88,8 +88,9 @@ def test_scenario_history_is_recorded_with_the_law_in_the_loop():
     assert np.array_equal(bench.scenario_torque("step", 0.3, LUGRE)[0], lugre)
 
 
-def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary():
+def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary(tmp_path, monkeypatch):
     from plant import STATIC
+    monkeypatch.setattr(bench, "CACHE", str(tmp_path))
     p = bench.with_law(JointParameters(), STATIC)
     resting = bench.compare(p, np.full(50, 0.5 * p.Fs_pos), bench.RECORD_STEP)
     assert resting["vacuous"] and resting["moving_share"] == 0.0
@@ -99,3 +100,19 @@ def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary():
     moving.update(history="push", law="static")
     summary = bench.summarize([resting, moving])
     assert summary["static"]["vacuous_rows"] == ["rest 1 ms"]
+
+
+def test_static_reference_agrees_with_the_plant_at_tight_tolerances():
+    """The event-located static reference and the plant (rel_tol 1e-12) share sticks and reversals."""
+    import copy
+    from plant import STATIC
+    torques, p = bench.record_history("profile", STATIC, 4.0)
+    torques = torques[:1200]  # rest, break-away, sliding at 0.5 rad/s, stick, the other way
+    ref = bench.StaticReference(p).replay(torques, bench.RECORD_STEP)
+    assert np.mean(np.abs(ref[:, 1]) > bench.MOVING_SPEED) > 0.3 and np.sum(ref[:, 1] == 0.0) > 100
+    tight = copy.deepcopy(p)
+    for name, value in bench.HYBRID_REFERENCE_TOLERANCES.items():
+        setattr(tight, name, value)
+    plant = bench.plant_replay(tight, torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
+    assert np.abs(plant[:, 0] - ref[:, 0]).max() <= 1e-11
+    assert np.abs(plant[:, 1] - ref[:, 1]).max() <= 1e-9
