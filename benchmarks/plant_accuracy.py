@@ -239,12 +239,29 @@ REFERENCE_ATOL = (1e-15, 1e-14, 1e-17)  # q [rad], v [rad/s], z [rad]
 RADAU_EVALUATION_BUDGET = 4000
 
 
+class _OverBudget(Exception):
+    """Raised from the right-hand side when Radau exceeds RADAU_EVALUATION_BUDGET."""
+
+
 def reference_interval(model, y0, tau, duration, method="Radau"):
     """Integrate the reference over one constant-input interval (a fresh solver start)."""
     y0 = np.asarray(y0, dtype=float)
-    sol = solve_ivp(model.rhs, (0.0, duration), y0, method=method, jac=model.jac, args=(tau,),
-                    rtol=REFERENCE_RTOL, atol=np.array(REFERENCE_ATOL))
-    if method == "Radau" and sol.nfev > RADAU_EVALUATION_BUDGET:
+    rhs = model.rhs
+    if method == "Radau":
+        # Stop Radau at the budget rather than after it: the BDF redo is decided by the
+        # same count, and the evaluations beyond the budget were thrown away anyway (a
+        # 10 ms interval of the lightly damped Dahl presliding took up to 12000).
+        evaluations = [0]
+
+        def rhs(t, y, tau):
+            evaluations[0] += 1
+            if evaluations[0] > RADAU_EVALUATION_BUDGET:
+                raise _OverBudget
+            return model.rhs(t, y, tau)
+    try:
+        sol = solve_ivp(rhs, (0.0, duration), y0, method=method, jac=model.jac, args=(tau,),
+                        rtol=REFERENCE_RTOL, atol=np.array(REFERENCE_ATOL))
+    except _OverBudget:
         model.fallbacks += 1
         return reference_interval(model, y0, tau, duration, method="BDF")
     if not sol.success:
