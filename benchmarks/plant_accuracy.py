@@ -585,8 +585,8 @@ def main(argv=None):
     summary = summarize(results)
     print("per law, worst over the histories and steps (acceptance: at most half the bars):")
     for law, w in summary.items():
-        print(f"{law:>9}: dq/bar {w['dq_fraction_of_bar']:.3f} ({w['dq_where']}), dqd/bar "
-              f"{w['dqd_fraction_of_bar']:.3f} ({w['dqd_where']}); within half the bars: "
+        print(f"{law:>9}: dq/bar {w['dq_fraction_of_bar']:.3g} ({w['dq_where']}), dqd/bar "
+              f"{w['dqd_fraction_of_bar']:.3g} ({w['dqd_where']}); within half the bars: "
               f"{'yes' if w['within_half_the_bars'] else 'NO'}"
               + (f"; rows where the joint never moves: {', '.join(w['vacuous_rows'])}" if w["vacuous_rows"] else ""))
     worst = max(max(r["dq_fraction_of_bar"], r["dqd_fraction_of_bar"]) for r in results)
