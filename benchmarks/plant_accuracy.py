@@ -522,18 +522,24 @@ def scenario_torque(name, seconds, law=None):
     return torques, p
 
 
-def record_history(name, law, paper_seconds):
-    """Torques every 1 ms and plant parameters of history ``name``, recorded with ``law`` in the loop.
+def record_history(name, law, paper_seconds, recorded_with="law"):
+    """Torques every 1 ms and plant parameters of history ``name`` for ``law``.
 
-    A history recorded with one law and replayed into another can leave the joint
+    ``recorded_with="law"`` (the default): recorded with ``law`` in the loop. A
+    history recorded with one law and replayed into another can leave the joint
     resting (the LuGre histories never reach the static law's break-away level), so
-    each law is measured on its own closed-loop history.
+    each law is measured on its own closed-loop history. ``"scenario"``: recorded with
+    the history's own plant (the scenario's LuGre joint; LuGre for the profile), the
+    same torques for every law, the parameters then given ``law``.
     """
+    recording_law = law if recorded_with == "law" else None
     if name == "profile":
-        p = with_law(JointParameters(), law)
-        return record_torque(p, profile_duration()), p
+        p = JointParameters() if recording_law is None else with_law(JointParameters(), law)
+        torques = record_torque(p, profile_duration())
+        return torques, with_law(p, law)
     seconds = paper_seconds if name == "paper" else SCENARIO_SECONDS[name]
-    return scenario_torque(name, seconds, law)
+    torques, p = scenario_torque(name, seconds, recording_law)
+    return torques, with_law(p, law)
 
 
 def with_law(p, law):
@@ -554,6 +560,9 @@ def main(argv=None):
     parser.add_argument("--steps", type=float, nargs="*", default=[1e-4, 1e-3, 1e-2],
                         help="communication steps [s]")
     parser.add_argument("--quick", action="store_true", help="profile and paper history, LuGre only")
+    parser.add_argument("--recorded-with", choices=("law", "scenario"), default="law",
+                        help="record each history with the law under test in the loop (default) or with the "
+                             "history's own plant (the scenarios' LuGre joint), the same torques for every law")
     args = parser.parse_args(argv)
     if args.quick:
         args.histories, args.laws = ["profile", "paper"], [LUGRE]
@@ -561,7 +570,9 @@ def main(argv=None):
     print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static: events, DOP853 rtol "
           f"{STATIC_REFERENCE_RTOL:g}; GMS: the plant at "
           f"rel_tol {HYBRID_REFERENCE_TOLERANCES['rel_tol']:g}), open-loop replays of 1 ms torque histories, "
-          f"each recorded with the law under test in the loop; errors as fractions of the bars 1e-6 rad, "
+          + ("each recorded with the law under test in the loop" if args.recorded_with == "law" else
+             "each recorded with its own plant (LuGre), the same torques for every law")
+          + "; errors as fractions of the bars 1e-6 rad, "
           f"1e-4 rad/s; motion of the reference: max |qd| and the share of steps with |qd| > "
           f"{MOVING_SPEED:g} rad/s (load average {os.getloadavg()[0]:.1f})")
     print(f"{'history':>16} {'law':>9} {'step':>7} {'dq/bar':>8} {'dqd/bar':>8} {'at t [s]':>9} "
@@ -570,7 +581,7 @@ def main(argv=None):
     for name in args.histories:
         t_history = time.perf_counter()
         for law in args.laws:
-            torques, p = record_history(name, law, args.paper_seconds)
+            torques, p = record_history(name, law, args.paper_seconds, args.recorded_with)
             for h in args.steps:
                 r = compare(p, torques, h)
                 r.update(history=name, law=FRICTION_MODEL_NAMES[law], seconds=len(torques) * RECORD_STEP)

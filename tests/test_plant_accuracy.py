@@ -88,6 +88,16 @@ def test_scenario_history_is_recorded_with_the_law_in_the_loop():
     assert np.array_equal(bench.scenario_torque("step", 0.3, LUGRE)[0], lugre)
 
 
+def test_histories_recorded_with_the_scenarios_own_plant_are_the_same_for_every_law():
+    from plant import LOCAL_TS, LUGRE
+    own, p_own = bench.record_history("step", LOCAL_TS, 4.0, recorded_with="scenario")
+    lugre, _ = bench.record_history("step", LUGRE, 4.0)
+    assert np.array_equal(own, lugre)  # the scenario's LuGre loop, whatever the law replayed
+    assert p_own.friction_model == LOCAL_TS
+    ts_loop, _ = bench.record_history("step", LOCAL_TS, 4.0)
+    assert not np.array_equal(ts_loop, lugre)
+
+
 def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary(tmp_path, monkeypatch):
     from plant import STATIC
     monkeypatch.setattr(bench, "CACHE", str(tmp_path))
