@@ -173,5 +173,9 @@ def ramp_weight_series(x):
 
 @pytest.mark.parametrize("x", [-0.9, -0.5, -9.99e-4, -1e-4, 0.0, 1e-4, 9.99e-4, 0.5, 0.9])
 def test_ramp_weight_to_round_off(x):
-    """Both formulas (series near 0, expm1 beyond 1e-3) to round-off, on either side of 0."""
-    assert ramp_weight(x) == pytest.approx(ramp_weight_series(x), rel=2e-14)
+    """Both formulas (series near 0, expm1 beyond 1e-3) to round-off, on either side of 0.
+
+    abs=0: pytest.approx's default absolute tolerance of 1e-12 would hide an error of
+    1e-13 in a value near 1/2, e.g. a wrong x^3 coefficient of the series (1/121 for 1/120
+    changes the result by 7e-14 at x = 1e-3)."""
+    assert ramp_weight(x) == pytest.approx(ramp_weight_series(x), rel=2e-14, abs=0.0)
