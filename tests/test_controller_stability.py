@@ -238,3 +238,38 @@ def test_schedule_report_default_grid_has_400_points_per_interval(monkeypatch):
     monkeypatch.setattr(stability, "pole_summary", lambda alpha, L, *args: calls.append(alpha) or (1.0, 1.0))
     assert stability.schedule_report(P)["stable"]
     assert len(calls) == N + (N - 1) * 400
+
+
+def test_damping_ratio_of_poles_on_the_unit_circle_and_at_the_origin():
+    """-Re(s)/|s|: 1 for a stable real pole, cos of the angle for a pair, -1 unstable, 0 at s = 0."""
+    from controller.stability import damping_ratio
+    assert damping_ratio(complex(-1.0, 0.0)) == 1.0
+    assert damping_ratio(complex(1.0, 0.0)) == -1.0
+    assert damping_ratio(complex(-0.6, 0.8)) == pytest.approx(0.6, rel=1e-15, abs=0.0)  # |s| = 1
+    assert damping_ratio(complex(-3.0, -4.0)) == pytest.approx(0.6, rel=1e-15, abs=0.0)
+    assert damping_ratio(0j) == 0.0
+
+
+def test_polish_refuses_steps_that_do_not_lower_the_residual():
+    """Newton polishing keeps a step only if |p| strictly drops; a zero slope ends it."""
+    from controller.stability import _polish
+    # p(s) = s^3 - 6 s^2 - 5 s + 5: from s = 0 (p = 5, p' = -5) the step lands on s = 1 where
+    # p = -5, no lower: refused, although steps from s = 1 would go on to the root at 0.605.
+    assert _polish(0.0, -6.0, -5.0, 5.0) == 0.0
+    # p(s) = s^3 - 8 at s = 0: zero slope, no step possible (and no division by zero).
+    assert _polish(0.0, 0.0, 0.0, -8.0) == 0.0
+    # from s = 1, the same cubic's steps do lower |p|: polishing reaches its root to round-off
+    root = _polish(1.0, -6.0, -5.0, 5.0)
+    assert abs(((root - 6.0) * root - 5.0) * root + 5.0) <= 4e-15 * (root ** 3 + 6 * root ** 2 + 5 * root + 5)
+
+
+def test_polish_is_eight_newton_steps_at_most():
+    """Polishing removes deflation round-off near a root; it is not a root finder: from far away it
+    stops after 8 Newton steps. p(s) = (s - 1)^2 (s + 2), whose double root Newton approaches
+    only linearly, each step lowering |p|."""
+    from controller.stability import _polish
+    s = 3.0
+    for _ in range(8):
+        s -= (s - 1.0) ** 2 * (s + 2.0) / (3.0 * s * s - 3.0)
+    assert 1.01 < s < 1.02
+    assert _polish(3.0, 0.0, -3.0, 2.0) == pytest.approx(s, rel=1e-14, abs=0.0)
