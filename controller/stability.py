@@ -116,12 +116,14 @@ def cubic_roots(a2, a1, a0):
             lo = mid
     real_root = _polish(0.5 * (lo + hi), a2, a1, a0)
     b1 = a2 + real_root
-    # Of the two ways to get the constant term of the quadratic factor, take
-    # the one that does not cancel.
-    if abs(real_root) > 1.0:
+    # The constant term of the quadratic factor is the product of its roots:
+    # -a0 / real_root has no cancellation at any scale, while a1 + real_root * b1
+    # loses the digits of a pair much smaller than real_root (roots -1, 1e-9 and
+    # 2e-9 came out 30 % wrong). The latter serves only at a root s = 0 (a0 = 0).
+    if real_root != 0.0:
         b0 = -a0 / real_root
     else:
-        b0 = a1 + real_root * b1
+        b0 = a1
     disc = cmath.sqrt(b1 * b1 - 4.0 * b0)
     # Citardauq form avoids cancellation in the smaller root.
     big = -0.5 * (b1 + (disc if b1 >= 0 else -disc))

@@ -273,3 +273,40 @@ def test_polish_is_eight_newton_steps_at_most():
         s -= (s - 1.0) ** 2 * (s + 2.0) / (3.0 * s * s - 3.0)
     assert 1.01 < s < 1.02
     assert _polish(3.0, 0.0, -3.0, 2.0) == pytest.approx(s, rel=1e-14, abs=0.0)
+
+
+def cubic_with_roots(*roots):
+    """Monic real cubic with the given roots (a conjugate pair for complex ones): (a2, a1, a0)."""
+    return tuple(float(c) for c in np.poly(roots).real[1:])
+
+
+# Well-conditioned roots of very different magnitudes, at scales from 1e-6 to 1e6: each root
+# comes out to relative accuracy (numpy's companion-matrix roots are only accurate relative to
+# the largest root). With a root 1e-17 times the others the quadratic factor's discriminant
+# equals b1^2 in floating point: only the non-cancelling (Citardauq) form keeps both of its roots.
+WIDE_ROOTS = [(-3, -1, -1e-12), (-1e-12, 1, 3), (-1, -1e-9, 2), (0.5, -1.5, 1e-10),
+              (-2, complex(-1e-6, 1), complex(-1e-6, -1)), (-1e-10, complex(-1, 2), complex(-1, -2)),
+              (1.5, -1.2, -1e-7), (-1.5, 1.2, 1e-7), (-3, -1, -1e-17), (-3, -0.5, -1e-17), (3, 1, 1e-17),
+              (3, 0.5, 1e-17),
+              # a pair 1e-9 times the real root: the quadratic factor's constant term from -a0 / s_real
+              (-1, 1e-9, 2e-9), (1, -1e-9, -3e-9), (2, -1e-9, -3e-9), (-0.5, 1e-9, 2e-9),
+              (-1.25, complex(1e-9, 1e-10), complex(1e-9, -1e-10))]
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6])
+def test_cubic_roots_of_every_magnitude_to_relative_accuracy(scale):
+    from controller.stability import cubic_roots
+    for roots in WIDE_ROOTS:
+        roots = [complex(r) * scale for r in roots]
+        ours = cubic_roots(*cubic_with_roots(*roots))
+        for r in roots:
+            assert min(abs(s - r) for s in ours) <= 1e-13 * abs(r), (roots, ours)
+
+
+def test_cubic_roots_with_a_double_root_at_the_origin():
+    """s^2 (s - 2): the deflated quadratic is s^2 itself (b1 = b0 = 0), so both of its roots are 0;
+    a double root is only sqrt(round-off) conditioned, hence the 1e-8."""
+    from controller.stability import cubic_roots
+    ours = cubic_roots(-2.0, 0.0, 0.0)
+    assert ours[0] == 2.0
+    assert abs(ours[1]) <= 1e-8 and abs(ours[2]) <= 1e-8
