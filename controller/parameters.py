@@ -256,7 +256,7 @@ class ControllerParameters:
                 for i, x in enumerate(value):
                     if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
                         fail(f"{name}[{i + 1}]", x, "a finite real number")
-            elif f.type in (int, "int"):
+            elif f.type is int:
                 is_integer = (not isinstance(value, bool) and isinstance(value, (int, float))
                               and math.isfinite(value) and value == int(value))
                 if not is_integer:

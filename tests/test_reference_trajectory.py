@@ -160,8 +160,10 @@ def test_default_segments_are_the_identification_grid():
 
 def test_torque_triangle():
     trajectory = make(profile=4, torque_amplitude=0.04, torque_period=20.0)
+    # the second period and negative times: periodic in t
     for t, expected in ((0.0, 0.0), (5.0, 0.04), (2.5, 0.02), (10.0, 0.0), (15.0, -0.04), (20.0, 0.0),
-                        (25.0, 0.04), (17.5, -0.02)):
+                        (25.0, 0.04), (17.5, -0.02), (30.0, 0.0), (32.5, -0.02), (37.5, -0.02), (-5.0, -0.04),
+                        (-17.5, 0.02)):
         q, qd, qdd, tau = trajectory.evaluate(t)
         assert tau == pytest.approx(expected, abs=1e-15)
         assert (q, qd, qdd) == (0.0, 0.0, 0.0)
@@ -289,3 +291,51 @@ def test_step_and_state_messages():
     with pytest.raises(ValueError) as info:
         trajectory.set_state((2, 0.0))
     assert str(info.value) == "not a ReferenceTrajectory state (version 1, 7 entries): (2, 0.0)"
+
+
+def test_a_fresh_trajectory_is_at_rest_at_t_zero_and_configures_on_first_use():
+    """Before reset: time 0 and zero outputs (the FMU's start values, which a host may read before
+    initialization ends); evaluate and step then read the parameters themselves."""
+    fresh = ReferenceTrajectory()
+    assert fresh.get_state() == (1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert fresh.evaluate(2.5) == make().evaluate(2.5)
+    started = make()
+    for _ in range(5):
+        fresh.step(H)
+        started.step(H)
+    assert fresh.get_state() == started.get_state()
+
+
+def test_parameters_are_read_on_reset():
+    trajectory = make(profile=2, amplitude=0.5, frequency=1.0)
+    before = trajectory.evaluate(0.1)
+    trajectory.parameters.amplitude = 2.0
+    assert trajectory.evaluate(0.1) == before
+    trajectory.reset()
+    assert trajectory.evaluate(0.1)[:3] == pytest.approx(tuple(4.0 * x for x in before[:3]), rel=1e-15, abs=0.0)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_an_infinite_output_of_either_sign_is_refused_and_the_step_undone(sign):
+    trajectory = make(profile=5, offset=sign * 1e308, step_height=sign * 1e308, step_time=0.5)
+    assert trajectory.q_ref == sign * 1e308  # finite at t = 0
+    state = trajectory.get_state()
+    with pytest.raises(FloatingPointError, match=rf"not finite \({'-' if sign < 0 else ''}inf, 0.0, 0.0, 0.0\)"):
+        trajectory.step(0.5)
+    assert trajectory.get_state() == state
+
+
+def test_the_largest_communication_step_is_accepted():
+    trajectory = make()
+    trajectory.step(ReferenceTrajectory.MAX_COMMUNICATION_STEP)
+    assert trajectory.time == 1.0 and trajectory.q_ref == trajectory.evaluate(1.0)[0]
+    with pytest.raises(ValueError, match="out of range"):
+        trajectory.step(math.nextafter(1.0, 2.0))
+
+
+@pytest.mark.parametrize("state", [(2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (1, 0.0, 0.0, 0.0, 0.0, 0.0),
+                                   (1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)])
+def test_set_state_refuses_another_version_or_length(state):
+    trajectory = make()
+    with pytest.raises(ValueError, match="not a ReferenceTrajectory state"):
+        trajectory.set_state(state)
