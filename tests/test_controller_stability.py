@@ -180,9 +180,11 @@ def test_cubic_roots_are_accurate_to_round_off():
         coefficients = np.poly([r, complex(re, im), complex(re, -im)]).real
         polynomials.append(tuple(coefficients[1:]))
     polynomials.append((1.0, -4.0, -4.0))  # roots -1, 2, -2: quadratic factor with b1 < 0
-    # the real root beyond 1 + max(|a1|, |a0|), and beyond 1 + max(|a2|, |a0|): the bracket needs all three
+    # the real root beyond 1 + max(|a1|, |a0|), beyond 1 + max(|a2|, |a0|) and beyond 1 + max(|a2|, |a1|)
+    # (s^3 - 1000: root 10): the bracket needs all three
     polynomials.append(tuple(np.poly([-1000.0, complex(-0.1, 0.1), complex(-0.1, -0.1)]).real[1:]))
     polynomials.append(tuple(np.poly([10.0, complex(-0.9, 0.2), complex(-0.9, -0.2)]).real[1:]))
+    polynomials.append((0.0, 0.0, -1000.0))
     for a2, a1, a0 in polynomials:
         ours = cubic_roots(a2, a1, a0)
         assert [s.real for s in ours] == sorted((s.real for s in ours), reverse=True)
@@ -310,3 +312,18 @@ def test_cubic_roots_with_a_double_root_at_the_origin():
     ours = cubic_roots(-2.0, 0.0, 0.0)
     assert ours[0] == 2.0
     assert abs(ours[1]) <= 1e-8 and abs(ours[2]) <= 1e-8
+
+
+@pytest.mark.parametrize("others", [(0.25, 0.5), (-1.0, 3.0), (0.5, 0.75), (complex(-1.0, 2.0), complex(-1.0, -2.0))])
+def test_cubic_roots_with_a_root_at_the_origin(others):
+    """a0 = 0: the root 0 comes out exactly (the bisection's first midpoint is 0, kept as the lower
+    end), and the quadratic factor keeps the other two (its constant term is then a1)."""
+    from controller.stability import cubic_roots
+    ours = cubic_roots(*cubic_with_roots(0.0, *others))
+    assert min(abs(s) for s in ours) == 0.0
+    for r in others:
+        assert min(abs(s - r) for s in ours) <= 1e-14 * abs(r), ours
+    # mode 2 at rest (alpha = 0, L = 0): a pole at s = 0 and the double PD pole at -K/(2 J) = -50/s
+    poles = error_poles(0.0, 0.0, P.J, P.K, P.lambda_, P.sigma0)
+    assert poles[0] == 0.0
+    assert poles[1] == pytest.approx(-50.0, rel=1e-7) and poles[2] == pytest.approx(-50.0, rel=1e-7)
