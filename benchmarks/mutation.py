@@ -82,6 +82,36 @@ EQUIVALENT = {
         "bound = 2.0 + max(abs(a2), abs(a1), abs(a0))",
         "round-off only: any bracket wider than the Cauchy bound 1 + max |a_i| holds every real root; "
         "bisection then ends on the same root, up to the last bits that polishing settles"),
+    "controller.stability.x_cubic_roots__mutmut_16": (
+        "for _ in range(2001):",
+        "round-off only: the bisection ends at its break (adjacent floats) within log2(bound) + 1076 halvings, "
+        "under 2000 unless a coefficient exceeds 2^924 (4e278); there one more halving moves a bracket narrower "
+        "than 2^-975, and Newton polishing settles the root"),
+    "controller.stability.x_cubic_roots__mutmut_68": (
+        "big = -0.5 * (b1 + (disc if b1 > 0 else -disc))",
+        "round-off only: differs only at b1 = 0, where either sign starts the pair +-sqrt(-b0) from the "
+        "complex conjugates of the same two points; polishing keeps conjugate symmetry, so the same roots come "
+        "out up to the last bits (a complex pair then possibly in the other order)"),
+    "controller.stability.x_cubic_roots__mutmut_82": (
+        "roots = [complex(real_root, )]",
+        "complex(x) is complex(x, 0.0): the same number"),
+    # controller/trajectory.py
+    "controller.trajectory.x_triangle_wave__mutmut_5": (
+        "if phase <= 0.25:",
+        "at phase = 0.25 both branches give the peak exactly: 4 A 0.25 = A (2 - 4 0.25) = A"),
+    "controller.trajectory.x_triangle_wave__mutmut_10": (
+        "if phase <= 0.75:",
+        "at phase = 0.75 both branches give -A exactly: A (2 - 4 0.75) = A (4 0.75 - 4) = -A"),
+    "controller.trajectory.xǁReferenceTrajectoryǁ__init____mutmut_11": (
+        "self._configured = None",
+        "_configured is read only as `not self._configured`: None and False are both false"),
+    "controller.trajectory.xǁReferenceTrajectoryǁevaluate__mutmut_37": (
+        "if k >= self._n_segments:",
+        "at k == n_segments the branch sets k = n_segments: no change"),
+    "controller.trajectory.xǁTrajectoryParametersǁvalidate__mutmut_70": (
+        "allowed = None if (isinstance(value, list)) and False else range_problem(f, value)",
+        "range_problem is None for a field without min and max, and the one list field (segment_velocity) "
+        "declares no range"),
 }
 
 KILLED = {"killed", "timeout", "caught by type check", "segfault"}
