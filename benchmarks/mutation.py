@@ -85,7 +85,7 @@ EQUIVALENT = {
     "controller.stability.x_cubic_roots__mutmut_16": (
         "for _ in range(2001):",
         "round-off only: the bisection ends at its break (adjacent floats) within log2(bound) + 1076 halvings, "
-        "under 2000 unless a coefficient exceeds 2^924 (4e278); there one more halving moves a bracket narrower "
+        "under 2000 unless a coefficient exceeds 2^924 (1.4e278); there one more halving moves a bracket narrower "
         "than 2^-975, and Newton polishing settles the root"),
     "controller.stability.x_cubic_roots__mutmut_68": (
         "big = -0.5 * (b1 + (disc if b1 > 0 else -disc))",
