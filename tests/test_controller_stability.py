@@ -180,9 +180,11 @@ def test_cubic_roots_are_accurate_to_round_off():
         coefficients = np.poly([r, complex(re, im), complex(re, -im)]).real
         polynomials.append(tuple(coefficients[1:]))
     polynomials.append((1.0, -4.0, -4.0))  # roots -1, 2, -2: quadratic factor with b1 < 0
-    # the real root beyond 1 + max(|a1|, |a0|), and beyond 1 + max(|a2|, |a0|): the bracket needs all three
+    # the real root beyond 1 + max(|a1|, |a0|), beyond 1 + max(|a2|, |a0|) and beyond 1 + max(|a2|, |a1|)
+    # (s^3 - 1000: root 10): the bracket needs all three
     polynomials.append(tuple(np.poly([-1000.0, complex(-0.1, 0.1), complex(-0.1, -0.1)]).real[1:]))
     polynomials.append(tuple(np.poly([10.0, complex(-0.9, 0.2), complex(-0.9, -0.2)]).real[1:]))
+    polynomials.append((0.0, 0.0, -1000.0))
     for a2, a1, a0 in polynomials:
         ours = cubic_roots(a2, a1, a0)
         assert [s.real for s in ours] == sorted((s.real for s in ours), reverse=True)
@@ -238,3 +240,90 @@ def test_schedule_report_default_grid_has_400_points_per_interval(monkeypatch):
     monkeypatch.setattr(stability, "pole_summary", lambda alpha, L, *args: calls.append(alpha) or (1.0, 1.0))
     assert stability.schedule_report(P)["stable"]
     assert len(calls) == N + (N - 1) * 400
+
+
+def test_damping_ratio_of_poles_on_the_unit_circle_and_at_the_origin():
+    """-Re(s)/|s|: 1 for a stable real pole, cos of the angle for a pair, -1 unstable, 0 at s = 0."""
+    from controller.stability import damping_ratio
+    assert damping_ratio(complex(-1.0, 0.0)) == 1.0
+    assert damping_ratio(complex(1.0, 0.0)) == -1.0
+    assert damping_ratio(complex(-0.6, 0.8)) == pytest.approx(0.6, rel=1e-15, abs=0.0)  # |s| = 1
+    assert damping_ratio(complex(-3.0, -4.0)) == pytest.approx(0.6, rel=1e-15, abs=0.0)
+    assert damping_ratio(0j) == 0.0
+
+
+def test_polish_refuses_steps_that_do_not_lower_the_residual():
+    """Newton polishing keeps a step only if |p| strictly drops; a zero slope ends it."""
+    from controller.stability import _polish
+    # p(s) = s^3 - 6 s^2 - 5 s + 5: from s = 0 (p = 5, p' = -5) the step lands on s = 1 where
+    # p = -5, no lower: refused, although steps from s = 1 would go on to the root at 0.605.
+    assert _polish(0.0, -6.0, -5.0, 5.0) == 0.0
+    # p(s) = s^3 - 8 at s = 0: zero slope, no step possible (and no division by zero).
+    assert _polish(0.0, 0.0, 0.0, -8.0) == 0.0
+    # from s = 1, the same cubic's steps do lower |p|: polishing reaches its root to round-off
+    root = _polish(1.0, -6.0, -5.0, 5.0)
+    assert abs(((root - 6.0) * root - 5.0) * root + 5.0) <= 4e-15 * (root ** 3 + 6 * root ** 2 + 5 * root + 5)
+
+
+def test_polish_is_eight_newton_steps_at_most():
+    """Polishing removes deflation round-off near a root; it is not a root finder: from far away it
+    stops after 8 Newton steps. p(s) = (s - 1)^2 (s + 2), whose double root Newton approaches
+    only linearly, each step lowering |p|."""
+    from controller.stability import _polish
+    s = 3.0
+    for _ in range(8):
+        s -= (s - 1.0) ** 2 * (s + 2.0) / (3.0 * s * s - 3.0)
+    assert 1.01 < s < 1.02
+    assert _polish(3.0, 0.0, -3.0, 2.0) == pytest.approx(s, rel=1e-14, abs=0.0)
+
+
+def cubic_with_roots(*roots):
+    """Monic real cubic with the given roots (a conjugate pair for complex ones): (a2, a1, a0)."""
+    return tuple(float(c) for c in np.poly(roots).real[1:])
+
+
+# Well-conditioned roots of very different magnitudes, at scales from 1e-6 to 1e6: each root
+# comes out to relative accuracy (numpy's companion-matrix roots are only accurate relative to
+# the largest root). With a root 1e-17 times the others the quadratic factor's discriminant
+# equals b1^2 in floating point: only the non-cancelling (Citardauq) form keeps both of its roots.
+WIDE_ROOTS = [(-3, -1, -1e-12), (-1e-12, 1, 3), (-1, -1e-9, 2), (0.5, -1.5, 1e-10),
+              (-2, complex(-1e-6, 1), complex(-1e-6, -1)), (-1e-10, complex(-1, 2), complex(-1, -2)),
+              (1.5, -1.2, -1e-7), (-1.5, 1.2, 1e-7), (-3, -1, -1e-17), (-3, -0.5, -1e-17), (3, 1, 1e-17),
+              (3, 0.5, 1e-17),
+              # a pair 1e-9 times the real root: the quadratic factor's constant term from -a0 / s_real
+              (-1, 1e-9, 2e-9), (1, -1e-9, -3e-9), (2, -1e-9, -3e-9), (-0.5, 1e-9, 2e-9),
+              (-1.25, complex(1e-9, 1e-10), complex(1e-9, -1e-10))]
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6])
+def test_cubic_roots_of_every_magnitude_to_relative_accuracy(scale):
+    from controller.stability import cubic_roots
+    for roots in WIDE_ROOTS:
+        roots = [complex(r) * scale for r in roots]
+        ours = cubic_roots(*cubic_with_roots(*roots))
+        for r in roots:
+            assert min(abs(s - r) for s in ours) <= 1e-13 * abs(r), (roots, ours)
+
+
+def test_cubic_roots_with_a_double_root_at_the_origin():
+    """s^2 (s - 2): the deflated quadratic is s^2 itself (b1 = b0 = 0), so both of its roots are 0;
+    a double root is only sqrt(round-off) conditioned, hence the 1e-8."""
+    from controller.stability import cubic_roots
+    ours = cubic_roots(-2.0, 0.0, 0.0)
+    assert ours[0] == 2.0
+    assert abs(ours[1]) <= 1e-8 and abs(ours[2]) <= 1e-8
+
+
+@pytest.mark.parametrize("others", [(0.25, 0.5), (-1.0, 3.0), (0.5, 0.75), (complex(-1.0, 2.0), complex(-1.0, -2.0))])
+def test_cubic_roots_with_a_root_at_the_origin(others):
+    """a0 = 0: the root 0 comes out exactly (the bisection's first midpoint is 0, kept as the lower
+    end), and the quadratic factor keeps the other two (its constant term is then a1)."""
+    from controller.stability import cubic_roots
+    ours = cubic_roots(*cubic_with_roots(0.0, *others))
+    assert min(abs(s) for s in ours) == 0.0
+    for r in others:
+        assert min(abs(s - r) for s in ours) <= 1e-14 * abs(r), ours
+    # mode 2 at rest (alpha = 0, L = 0): a pole at s = 0 and the double PD pole at -K/(2 J) = -50/s
+    poles = error_poles(0.0, 0.0, P.J, P.K, P.lambda_, P.sigma0)
+    assert poles[0] == 0.0
+    assert poles[1] == pytest.approx(-50.0, rel=1e-7) and poles[2] == pytest.approx(-50.0, rel=1e-7)
