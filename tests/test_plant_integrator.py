@@ -190,6 +190,55 @@ def test_stribeck_term_carried_between_steps_changes_no_bit():
         carried = with_start[:4] + (with_start[8],)
 
 
+def test_a_carried_stribeck_term_is_really_used_for_the_same_velocity():
+    """A start for this velocity replaces the kernel's own Stribeck evaluation (a wrong one shows)."""
+    p = JointParameters()
+    c = integrator.bristle_constants(p)
+    v, z = 0.01, 2e-5
+    fresh = integrator.lugre_advance(0.0, v, z, 1e-4, 1e-3, 0.03, c)
+    wrong = integrator.lugre_advance(0.0, v, z, 1e-4, 1e-3, 0.03, c, (v, 0.0, 0.0))
+    assert wrong[:8] != fresh[:8]
+
+
+def test_q_weights_from_the_tableau_match_exact_arithmetic():
+    """_q_weights against the same recursion in exact rational arithmetic."""
+    from fractions import Fraction as F
+    g = F(I.GAMMA)
+    stage_v = ((1, 0, 0, 0, 0), (1, F(I.A21), 0, 0, 0), (1, F(I.A31), F(I.A32), 0, 0), (1, F(I.A31), F(I.A32), 0, 0))
+    c = ((), (F(I.C21),), (F(I.C31), F(I.C32)), (F(I.C41), F(I.C42), F(I.C43)))
+    u = []
+    for i in range(4):
+        u.append([g * (stage_v[i][k] + (1 if k == i + 1 else 0) + sum(c[i][j] * u[j][k] for j in range(i)))
+                  for k in range(5)])
+    for m, got in (((I.M1, I.M2, I.M3, I.M4), I._q_weights((I.M1, I.M2, I.M3, I.M4))),
+                   ((I.E1, I.E2, I.E3, I.E4), I._q_weights((I.E1, I.E2, I.E3, I.E4)))):
+        exact = [float(sum(F(m[i]) * u[i][k] for i in range(4))) for k in range(5)]
+        assert got == pytest.approx(exact, rel=1e-14, abs=1e-15)
+    assert I.P_WEIGHTS == I._q_weights((I.M1, I.M2, I.M3, I.M4))
+    assert I.Q_WEIGHTS == I._q_weights((I.E1, I.E2, I.E3, I.E4))
+
+
+def test_a_step_from_rest_takes_the_right_sides_jacobian():
+    """At v = 0 exactly the kernel takes the levels of v >= 0, as lugre_rates does."""
+    p = JointParameters()
+    c = integrator.bristle_constants(p)
+    for tau in (0.03, -0.03, 0.07):
+        fast = integrator.lugre_advance(0.0, 0.0, 1e-5, 1e-4, 1e-3, tau, c)
+        slow = integrator.bristle_advance(0.0, 0.0, 1e-5, 1e-4, 1e-3, tau, lugre_rates, p)
+        assert fast[4:6] == slow[4:6]
+        for i in (0, 1, 2):
+            assert fast[i] == pytest.approx(slow[i], rel=1e-12, abs=1e-18)
+
+
+def test_too_many_sub_steps_raise_a_clear_error(monkeypatch):
+    monkeypatch.setattr(integrator, "MAX_SUBSTEPS", 3)
+    p = JointParameters()
+    with pytest.raises(FloatingPointError, match=r"more than 3 internal sub-steps in one communication step of 0\.01 s"):
+        integrator.lugre_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, integrator.bristle_constants(p))
+    with pytest.raises(FloatingPointError, match="use a smaller step or stabilize the controller"):
+        integrator.bristle_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, lugre_rates, p)
+
+
 @pytest.mark.parametrize("exponent", [2.0, 1.7, 0.6, 3.0])
 def test_skipping_the_vanished_stribeck_term_changes_only_round_off(exponent):
     """Beyond stribeck_cut the kernel skips exp() and takes the rate as s0 |v| / Fc: the same
