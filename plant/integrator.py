@@ -51,8 +51,9 @@ those at the end state give the outputs (friction torque, acceleration).
 
 The LuGre kernel also carries the Stribeck term of the end state to the next
 communication step (it depends on v only, not on the new torque), and beyond the speed
-:func:`stribeck_cut` (0.14 rad/s by default) it skips exp() and takes the bristle rate
-as ``sigma0 |v| / Fc``: the Stribeck term is below half an ulp of g there.
+:func:`stribeck_cut` (0.14 rad/s by default) it skips exp(), whose term is below half an
+ulp of g there, and takes the bristle rate as ``|v| (sigma0 / Fc)`` without a division
+(the same value to round-off).
 
 The LuGre law has the inlined kernel :func:`lugre_advance`; the Dahl and local TS laws
 use :func:`bristle_advance`, the same method and controller with the right-hand side
@@ -214,7 +215,8 @@ def stribeck_cut(fc, dfs, vs, delta):
     ``|v| dg/d|v| = -delta x (Fs - Fc) exp(-x)``. Beyond the returned speed both
     Stribeck terms are below ``2^-56 Fc``, less than half a unit in the last place of g,
     so adding them cannot change g or ``g - |v| dg/d|v|``: skipping exp() there changes
-    no bit. With the default parameters it is 0.14 rad/s.
+    no bit (the kernel then also forms the rate without a division, which moves its last
+    bits only). With the default parameters it is 0.14 rad/s.
 
     Parameters
     ----------
