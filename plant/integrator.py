@@ -197,13 +197,13 @@ def bristle_constants(p):
         every call (the bristle rate per unit speed where g = Fc, the q error weights
         :data:`Q_WEIGHTS` in units of the q tolerance).
     """
-    s = TOLERANCE_SCALE
     inv_J = 1.0 / p.J
     fc_p, dfs_p, fc_n, dfs_n = p.Fc_pos, p.Fs_pos - p.Fc_pos, p.Fc_neg, p.Fs_neg - p.Fc_neg
-    atol_q = s * p.abs_tol_q
-    return ((inv_J, p.sigma0, p.sigma1, p.sigma2, fc_p, dfs_p, fc_n, dfs_n, 1.0 / p.vs,
-             p.stribeck_exponent, s * p.rel_tol, atol_q, s * p.abs_tol_qd, s * p.abs_tol_q,
-             stribeck_cut(min(fc_p, fc_n), max(dfs_p, dfs_n), p.vs, p.stribeck_exponent),
+    tolerances = scaled_tolerances(p)
+    atol_q = tolerances[1]
+    return ((inv_J, p.sigma0, p.sigma1, p.sigma2, fc_p, dfs_p, fc_n, dfs_n, 1.0 / p.vs, p.stribeck_exponent)
+            + tolerances
+            + (stribeck_cut(min(fc_p, fc_n), max(dfs_p, dfs_n), p.vs, p.stribeck_exponent),
              p.sigma0 * inv_J, p.sigma1 * inv_J, p.sigma2 * inv_J, p.sigma0 / fc_p, p.sigma0 / fc_n)
             + tuple(w / atol_q for w in Q_WEIGHTS[1:]))
 
@@ -240,8 +240,12 @@ def stribeck_cut(fc, dfs, vs, delta):
 
 
 def scaled_tolerances(p):
-    """``(rtol, atol_q, atol_qd, atol_z)`` of the parameters, scaled by :data:`TOLERANCE_SCALE`."""
-    return bristle_constants(p)[10:14]
+    """``(rtol, atol_q, atol_qd, atol_z)`` of the parameters, scaled by :data:`TOLERANCE_SCALE`.
+
+    Called on every communication step by the other laws' kernels: it forms only these four.
+    """
+    s = TOLERANCE_SCALE
+    return (s * p.rel_tol, s * p.abs_tol_q, s * p.abs_tol_qd, s * p.abs_tol_q)
 
 
 def next_step_factor(err, err_prev, rejected_before):
