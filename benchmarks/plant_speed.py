@@ -132,8 +132,13 @@ def load_plant_revision(revision, folder):
                              capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", folder], input=archive, check=True)
     name = "plant_" + revision.replace("-", "_").replace("~", "_").replace("^", "_")
-    spec = importlib.util.spec_from_file_location(name, os.path.join(folder, "plant", "__init__.py"),
-                                                  submodule_search_locations=[os.path.join(folder, "plant")])
+    return import_plant(os.path.join(folder, "plant"), name)
+
+
+def import_plant(plant_folder, name):
+    """The plant package in ``plant_folder``, imported under the module name ``name``."""
+    spec = importlib.util.spec_from_file_location(name, os.path.join(plant_folder, "__init__.py"),
+                                                  submodule_search_locations=[plant_folder])
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
@@ -243,11 +248,7 @@ def count_worker(plant_folder, torques_file, steps):
     """Inside valgrind: replay the first ``steps`` torques into the plant package in ``plant_folder``."""
     with open(torques_file) as f:
         data = json.load(f)
-    spec = importlib.util.spec_from_file_location("plant_counted", os.path.join(plant_folder, "__init__.py"),
-                                                  submodule_search_locations=[plant_folder])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["plant_counted"] = module
-    spec.loader.exec_module(module)
+    module = import_plant(plant_folder, "plant_counted")
     p = module.JointParameters()
     for name, value in data["parameters"].items():
         setattr(p, name, value)
