@@ -88,4 +88,4 @@ def test_wrong_initial_estimate_decays_at_the_predicted_rate():
     # Late decay rate: log-slope of |z_tilde| once the faster modes have died out.
     window = (sol.t >= 0.15) & (sol.t <= t_end)
     rate = -np.polyfit(sol.t[window], np.log(np.abs(z_tilde[window])), 1)[0]
-    assert rate == pytest.approx(-slowest.real, rel=0.02)
+    assert rate == pytest.approx(-slowest.real, rel=0.02, abs=0)

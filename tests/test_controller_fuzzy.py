@@ -105,7 +105,7 @@ def test_paper_levels_match_the_default_true_plant_stribeck_curve():
         if v == 0.0:
             continue
         g = stribeck_level(v, 0.015, 0.06, 0.02, 0.08, 0.02, 2.0)
-        assert F == pytest.approx(g, rel=0.01)
+        assert F == pytest.approx(g, rel=0.01, abs=0)
 
 
 def test_alphas_from_levels_rejects_bad_input():

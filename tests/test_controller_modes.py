@@ -51,7 +51,7 @@ def test_mode_1_pd_only():
     set_inputs(c, **INPUTS)
     c.step(H)
     e, r, tau = pd_part(p, INPUTS)
-    assert c.tau == pytest.approx(tau, rel=1e-14)
+    assert c.tau == pytest.approx(tau, rel=1e-14, abs=0)
     assert c.tracking_error == e
     assert c.friction_estimate == 0.0
     assert c.z_hat == 1e-5
@@ -68,16 +68,17 @@ def test_fuzzy_modes_torque_and_timing(mode):
     v = INPUTS["qd"]
     # tau(t) uses z_hat(t) = z_hat0.
     assert c.z_hat == 2e-5
-    assert c.tau == pytest.approx(control_torque(INPUTS["qdd_ref"], r, 2e-5, v, p.J, p.K, p.sigma0, p.d0), rel=1e-14)
-    assert c.friction_estimate == pytest.approx(p.sigma0 * 2e-5 + p.d0 * v, rel=1e-14)
+    assert c.tau == pytest.approx(
+        control_torque(INPUTS["qdd_ref"], r, 2e-5, v, p.J, p.K, p.sigma0, p.d0), rel=1e-14, abs=0)
+    assert c.friction_estimate == pytest.approx(p.sigma0 * 2e-5 + p.d0 * v, rel=1e-14, abs=0)
     # Second step: z_hat(t + h) from the exact update with the samples of step 1.
     alpha = scheduled(v, p.rule_alpha, p.rule_velocity, p.n_rules)
     gain = 0.0 if mode == 2 else scheduled(v, p.rule_gain, p.rule_velocity, p.n_rules)
     assert mode == 2 or gain > 0.0
     z1 = exact_linear_step(2e-5, alpha, v + gain * r, H)
     c.step(H)
-    assert c.z_hat == pytest.approx(z1, rel=1e-12)
-    assert c.friction_estimate == pytest.approx(p.sigma0 * z1 + p.d0 * v, rel=1e-12)
+    assert c.z_hat == pytest.approx(z1, rel=1e-12, abs=0)
+    assert c.friction_estimate == pytest.approx(p.sigma0 * z1 + p.d0 * v, rel=1e-12, abs=0)
 
 
 def test_mode_2_ignores_the_injection_gains():
@@ -103,7 +104,7 @@ def test_mode_4_static_feed_forward_on_the_reference_velocity(qd_ref):
     assert c.friction_estimate == pytest.approx(expected, rel=1e-14, abs=1e-300)
     assert c.friction_estimate == pytest.approx(
         static_friction(qd_ref, p.Fc_pos, p.Fs_pos, p.Fc_neg, p.Fs_neg, p.vs, p.stribeck_exponent, p.sigma2))
-    assert c.tau == pytest.approx(tau + expected, rel=1e-14)
+    assert c.tau == pytest.approx(tau + expected, rel=1e-14, abs=0)
 
 
 def test_mode_4_levels():
@@ -111,7 +112,7 @@ def test_mode_4_levels():
     for v, level in ((1e-9, p.Fs_pos), (-1e-9, -p.Fs_neg), (5.0, p.Fc_pos), (-5.0, -p.Fc_neg)):
         set_inputs(c, q_ref=0.0, q=0.0, qd=v, qd_ref=v, qdd_ref=0.0)
         c.step(H)
-        assert c.friction_estimate == pytest.approx(level, rel=1e-6)
+        assert c.friction_estimate == pytest.approx(level, rel=1e-6, abs=0)
 
 
 @pytest.mark.parametrize("qd", [0.048, -0.01, 0.0])
@@ -124,14 +125,15 @@ def test_mode_5_lugre_observer(qd):
     g = stribeck_level(qd, p.Fc_pos, p.Fs_pos, p.Fc_neg, p.Fs_neg, p.vs, p.stribeck_exponent)
     rate = lugre_observer_rate(3e-5, qd, r, p.sigma0, g, p.lugre_gain)
     friction = p.sigma0 * 3e-5 + p.sigma1 * rate + p.sigma2 * qd
-    assert lugre_friction_estimate(3e-5, rate, qd, p.sigma0, p.sigma1, p.sigma2) == pytest.approx(friction, rel=1e-14)
-    assert c.friction_estimate == pytest.approx(friction, rel=1e-12)
-    assert c.tau == pytest.approx(tau_pd + friction, rel=1e-12)
+    assert lugre_friction_estimate(3e-5, rate, qd, p.sigma0, p.sigma1, p.sigma2) == pytest.approx(
+        friction, rel=1e-14, abs=0)
+    assert c.friction_estimate == pytest.approx(friction, rel=1e-12, abs=0)
+    assert c.tau == pytest.approx(tau_pd + friction, rel=1e-12, abs=0)
     # Exact exponential update for frozen v: pole -d = -sigma0 |v| / g(v).
     d = p.sigma0 * abs(qd) / g
     z1 = exact_linear_step(3e-5, -d, qd + p.lugre_gain * r, H)
     c.step(H)
-    assert c.z_hat == pytest.approx(z1, rel=1e-12)
+    assert c.z_hat == pytest.approx(z1, rel=1e-12, abs=0)
 
 
 def test_mode_5_steady_sliding_estimate_is_the_stribeck_level():
@@ -141,7 +143,7 @@ def test_mode_5_steady_sliding_estimate_is_the_stribeck_level():
         set_inputs(c, q_ref=0.0, q=0.0, qd_ref=v, qd=v, qdd_ref=0.0)
         c.step(H)
     g = stribeck_level(v, p.Fc_pos, p.Fs_pos, p.Fc_neg, p.Fs_neg, p.vs, p.stribeck_exponent)
-    assert c.friction_estimate == pytest.approx(g + p.sigma2 * v, rel=1e-9)
+    assert c.friction_estimate == pytest.approx(g + p.sigma2 * v, rel=1e-9, abs=0)
 
 
 @pytest.mark.parametrize("mode", [1, 2, 3, 4, 5])
@@ -200,4 +202,4 @@ def test_an_overflowing_step_is_refused_even_when_tau_is_clipped(mode, velocity_
 def test_stribeck_level_at_rest_is_the_positive_break_away_level():
     """g(0) = Fs_pos: v >= 0 selects the positive side, as in the plant."""
     assert stribeck_level(0.0, 0.015, 0.06, 0.02, 0.08, 0.02, 2.0) == 0.06
-    assert stribeck_level(-1e-9, 0.015, 0.06, 0.02, 0.08, 0.02, 2.0) == pytest.approx(0.08, rel=1e-12)
+    assert stribeck_level(-1e-9, 0.015, 0.06, 0.02, 0.08, 0.02, 2.0) == pytest.approx(0.08, rel=1e-12, abs=0)

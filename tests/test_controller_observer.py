@@ -24,7 +24,7 @@ def test_exact_update_matches_fine_integration(alpha):
 def test_zoh_gain_keeps_precision_for_tiny_alpha(alpha):
     # (exp(a h) - 1) / a = h (1 + a h / 2 + ...): naive exp(.) - 1 loses every digit here.
     expected = H * (1.0 + alpha * H / 2.0 + (alpha * H) ** 2 / 6.0)
-    assert zoh_gain(alpha, H) == pytest.approx(expected, rel=1e-14)
+    assert zoh_gain(alpha, H) == pytest.approx(expected, rel=1e-14, abs=0)
     assert zoh_gain(0.0, H) == H
 
 
@@ -70,12 +70,12 @@ def test_controller_observer_follows_the_scheduled_exact_update():
 def test_ramp_weight_against_quadrature(x):
     # c(x) = int_0^1 exp(x s) (1 - s) ds
     expected, _ = quad(lambda s: math.exp(x * s) * (1.0 - s), 0.0, 1.0, epsabs=0.0, epsrel=1e-13, limit=200)
-    assert ramp_weight(x) == pytest.approx(expected, rel=1e-11)
+    assert ramp_weight(x) == pytest.approx(expected, rel=1e-11, abs=0)
 
 
 def test_ramp_weight_is_continuous_at_the_series_switch():
-    for x in (-1e-3, 1e-3):
-        assert ramp_weight(x * (1 - 1e-12)) == pytest.approx(ramp_weight(x * (1 + 1e-12)), rel=1e-13)
+    for x in (-1e-3, 1e-3):  # the series and expm1 forms differ there by 1.2e-13 (relative)
+        assert ramp_weight(x * (1 - 1e-12)) == pytest.approx(ramp_weight(x * (1 + 1e-12)), rel=2e-13, abs=0)
 
 
 @pytest.mark.parametrize("alpha", [0.0, -24.5, -980.0, -13066.7])
@@ -97,7 +97,7 @@ def test_ramp_discretization_is_exact_for_linear_input(alpha):
     p.observer_discretization = 1
     zoh = observer_steps(p, samples, H)
     if alpha == 0.0:
-        assert zoh[-1] - exact[-1] == pytest.approx(-0.5 * slope * H * times[-1], rel=1e-6)
+        assert zoh[-1] - exact[-1] == pytest.approx(-0.5 * slope * H * times[-1], rel=1e-6, abs=0)
 
 
 def test_ramp_mean_compensation_is_the_hold_interval_average():
@@ -111,7 +111,7 @@ def test_ramp_mean_compensation_is_the_hold_interval_average():
     s = np.linspace(0.0, H, 100001)
     z = np.exp(alpha * s) * p.z_hat0 + np.expm1(alpha * s) / alpha * v
     mean = np.trapezoid(z, s) / H
-    assert c.friction_estimate == pytest.approx(p.sigma0 * mean + p.d0 * v, rel=1e-8)
+    assert c.friction_estimate == pytest.approx(p.sigma0 * mean + p.d0 * v, rel=1e-8, abs=0)
     assert c.z_hat == p.z_hat0
 
 
@@ -119,7 +119,7 @@ def test_ramp_filter_step_matches_integration():
     wc, h, x0, q0, q1 = 2 * math.pi * 100.0, 1e-3, 0.3, 0.31, 0.35
     rhs = lambda t, x: wc * (q0 + (q1 - q0) * t / h - x)
     reference = solve_ivp(rhs, (0.0, h), [x0], method="Radau", rtol=1e-12, atol=1e-15).y[0, -1]
-    assert ramp_filter_step(x0, q0, q1, wc, h) == pytest.approx(reference, rel=1e-10)
+    assert ramp_filter_step(x0, q0, q1, wc, h) == pytest.approx(reference, rel=1e-10, abs=0)
 
 
 @pytest.mark.parametrize("cutoff", [20.0, 100.0, 500.0])
@@ -137,7 +137,7 @@ def test_velocity_filter_converges_to_the_true_velocity_on_a_ramp(cutoff):
         t += H
     assert estimates[0] == 0.0  # the filter starts at rest
     settle = int(10.0 / (2 * math.pi * cutoff) / H) + 2
-    assert estimates[-1] == pytest.approx(velocity, rel=1e-9)
+    assert estimates[-1] == pytest.approx(velocity, rel=1e-9, abs=0)
     assert max(abs(e - velocity) for e in estimates[settle:]) < 1e-4 * abs(velocity)
     # The velocity used in r: with q_ref = q and qd_ref = 0, r = -v.
     assert c.tau == pytest.approx(p.K * (-estimates[-1]))
@@ -158,7 +158,7 @@ def test_velocity_filter_is_first_order_with_the_cutoff():
         est.append(c.velocity)
     est = np.array(est)[t > 0.5]
     gain = wc / math.hypot(w, wc)
-    assert np.max(np.abs(est)) == pytest.approx(gain, rel=2e-3)
+    assert np.max(np.abs(est)) == pytest.approx(gain, rel=2e-3, abs=0)
 
 
 def ramp_weight_series(x):

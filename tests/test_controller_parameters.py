@@ -135,10 +135,10 @@ def test_fifteen_rules():
     gain = (1 - w) * gains[13] + w * gains[14]
     r = -0.99  # e = 0, e' = -qd
     c.step(h)
-    assert c.tau == pytest.approx(p.K * r + p.d0 * 0.99, rel=1e-12)  # the estimate starts at 0
+    assert c.tau == pytest.approx(p.K * r + p.d0 * 0.99, rel=1e-12, abs=0)  # the estimate starts at 0
     z_hat = math.expm1(alpha * h) / alpha * (0.99 + gain * r)  # exact step of z' = alpha z + v + L r
     c.step(h)
-    assert c.tau == pytest.approx(p.K * r + p.sigma0 * z_hat + p.d0 * 0.99, rel=1e-12)
+    assert c.tau == pytest.approx(p.K * r + p.sigma0 * z_hat + p.d0 * 0.99, rel=1e-12, abs=0)
     assert abs(p.sigma0 * z_hat) > 1e-3  # the estimate weighs in the torque
 
 

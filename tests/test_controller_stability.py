@@ -146,7 +146,7 @@ def test_schedule_report_of_mode_2_has_the_marginal_pole_at_rest(paper_eq12):
     assert report["v_slowest"] == first and report["v_min_damping"] == first
     assert report["min_damping"] == pytest.approx(0.0, abs=1e-9)
     pd_rate = np.min(np.roots([1.0, P.K / P.J, P.K * P.lambda_ / P.J]).real * -1)
-    assert pd_rate == pytest.approx(50.0, rel=1e-6)
+    assert pd_rate == pytest.approx(50.0, rel=1e-6, abs=0)
     assert len(report["per_rule"]) == N
     for (v, alpha, L, damping, rate), v_i, alpha_i in zip(report["per_rule"], VEL, ALPHA):
         assert (v, alpha, L) == (v_i, alpha_i, 0.0)
@@ -196,7 +196,7 @@ def test_cubic_roots_are_accurate_to_round_off():
             assert abs(((s + a2) * s + a1) * s + a0) <= 1e-15 * scale, (a2, a1, a0)
     for alpha, L in ((0.0, 0.003), (-24.5, 0.01), (-9800.0, 0.1)):
         assert np.array(characteristic_polynomial(alpha, L, P.J, P.K, P.lambda_, P.sigma0)) == \
-            pytest.approx(np.poly(A(alpha, L))[1:], rel=1e-12)
+            pytest.approx(np.poly(A(alpha, L))[1:], rel=1e-12, abs=0)
 
 
 @pytest.mark.parametrize("paper_eq12", [False, True])
@@ -230,7 +230,7 @@ def test_a_slow_but_stable_schedule_is_stable():
     p = ControllerParameters(rule_gain=[1e-5] * len(P.rule_gain))
     report = schedule_report(p, points_per_interval=50)
     assert report["stable"]
-    assert report["slowest_rate"] == pytest.approx(P.sigma0 * 1e-5 / P.K, rel=0.01)
+    assert report["slowest_rate"] == pytest.approx(P.sigma0 * 1e-5 / P.K, rel=0.01, abs=0)
     assert report["v_slowest"] == 0.0
 
 
@@ -326,4 +326,4 @@ def test_cubic_roots_with_a_root_at_the_origin(others):
     # mode 2 at rest (alpha = 0, L = 0): a pole at s = 0 and the double PD pole at -K/(2 J) = -50/s
     poles = error_poles(0.0, 0.0, P.J, P.K, P.lambda_, P.sigma0)
     assert poles[0] == 0.0
-    assert poles[1] == pytest.approx(-50.0, rel=1e-7) and poles[2] == pytest.approx(-50.0, rel=1e-7)
+    assert poles[1] == pytest.approx(-50.0, rel=1e-7, abs=0) and poles[2] == pytest.approx(-50.0, rel=1e-7, abs=0)
