@@ -198,10 +198,10 @@ class JointParameters:
 
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.type is int or f.type == "int":
+            if f.type is int:
                 if isinstance(value, bool) or not isinstance(value, int):
                     bad(f.name, value, "must be an integer")
-            elif f.type is list or f.type == "list":
+            elif f.type is list:
                 if not isinstance(value, list) or len(value) != f.metadata["size"]:
                     bad(f.name, value, f"must be a list of {f.metadata['size']} numbers")
                 for i, x in enumerate(value):
