@@ -1,7 +1,6 @@
 """Accuracy of the plant, every friction law, against stiff references.
 
-Torque histories, each piecewise constant over 1 ms and recorded once per friction law
-with that law's plant in the closed loop, are replayed open loop into
+Torque histories, piecewise constant over 1 ms, are replayed open loop into
 
 * the plant (:class:`plant.FrictionJoint`, each of the five laws with the history's
   other parameters) stepped with communication steps of 0.1, 1 and 10 ms, and
@@ -10,40 +9,53 @@ with that law's plant in the closed loop, are replayed open loop into
   here with numpy and integrated by scipy's Radau (rtol 1e-11, atol 1e-15 rad /
   1e-14 rad/s / 1e-17 rad); an interval where Radau crawls (resting within 1e-17 rad/s
   of v = 0) is redone with BDF at the same tolerances (see RADAU_EVALUATION_BUDGET).
-  Static (Karnopp) law: written again here (:class:`StaticReference`), its sticks and
-  reversals located as events by scipy's DOP853 (rtol 1e-12). GMS (element switches
-  are events too): the plant itself at rel_tol 1e-12 and absolute tolerances 1e-4 times
-  the defaults, stepped once per interval (a convergence reference, not an independent
-  one; it is labelled so).
+  Static (Karnopp) law and GMS: written again here (:class:`StaticReference`,
+  :class:`GMSReference`), their mode switches (sticks, reversals, element slips)
+  located as events by scipy's DOP853 (rtol 1e-12).
+
+Every row also replays the reference's own solver at the plant's tolerances (the
+parameters' ``rel_tol``, ``abs_tol_q``, ``abs_tol_qd`` times the kernel's scale): its
+error (``ref@tol``) is what the history makes of tolerance-level local errors, whatever
+the solver. Where it is large, the history amplifies them (an open-loop replay deciding
+a break-away or a stick from differences at the tolerance level).
 
 Histories (:func:`record_history`):
 
-* ``profile``: a PD loop tracking a slow motion profile with pauses (sticking),
-  velocity reversals with and without a pause, stick-slip at low speed and sliding at
-  up to 0.5 rad/s (:data:`PROFILE`, :func:`record_torque`);
+* ``profile``: a PD loop, with the law under test on the plant, tracking a slow motion
+  profile with pauses (sticking), velocity reversals with and without a pause,
+  stick-slip at low speed and sliding at up to 0.5 rad/s (:data:`PROFILE`,
+  :func:`record_torque`);
 * ``paper``: the applied torque of the paper's closed loop (scenario ``paper``, run
-  ``fuzzy_observer``, the cores stepped at 1 ms in the scenario's order), its first
-  ``--paper-seconds`` (default 4 s: the start-up from z0, the break-away and the stick
-  event near t = 2.81 s, where the Stribeck curve amplifies local errors about
-  1000-fold within a few ms; ``--paper-seconds 20`` for the whole first 20 s);
+  ``fuzzy_observer``, its LuGre joint, the cores stepped at 1 ms in the scenario's
+  order), its first ``--paper-seconds`` (default 4 s: the start-up from z0, the
+  break-away and the stick event near t = 2.81 s, where the Stribeck curve amplifies
+  local errors about 1000-fold within a few ms; ``--paper-seconds 20`` for the whole
+  first 20 s);
 * the other bundled scenarios (``reversal``, ``step``, ``load_disturbance``: tau +
   tau_load of their principal run) over their reference windows
   (``python -m scenarios.workflows.reference``).
 
+A scenario history is the same torque for every law (the scenario's own loop); with
+``--recorded-with law`` each law's is recorded with that law in the scenario's loop
+instead. That is a stress test rather than a measure of the integrator: the closed loop
+holds the joint at its break-away and stick thresholds, so the open-loop replay of the
+local TS and GMS histories turns tolerance-level differences into different sticks
+(their ``ref@tol`` is far beyond the bars too).
+
 For the 10 ms step the torque is the history sampled and held every 10 ms (an input the
 master could really send); the reference replays that same held input.
 
-Run ``python benchmarks/plant_accuracy.py`` (``--histories paper``, ``--laws 3``,
+Run ``python benchmarks/plant_accuracy.py`` (``--histories profile paper``, ``--laws 3``,
 ``--quick`` for the profile and the paper history with LuGre only); it prints, per
 history, law and communication step, max |dq| and max |dqd| as fractions of the bars
-(1e-6 rad, 1e-4 rad/s), the accepted and rejected sub-steps per communication step,
-the reference's wall time and how much the joint moves (max |qd| of the reference, the
-share of steps with |qd| > :data:`MOVING_SPEED`; a row whose joint never moves measures
-nothing and is marked), then per law the worst fractions over all rows against the
-acceptance of at most half the bars, and writes ``benchmarks/results/plant_accuracy.json``.
-The references of the bristle laws and the static law are cached in ``benchmarks/results/reference_cache/``
-(keyed by the input, the parameters and the reference's settings), so a second run
-costs their plant replays only; the GMS reference is the plant, never cached.
+(1e-6 rad, 1e-4 rad/s), ``ref@tol``, the accepted and rejected sub-steps per
+communication step, the reference's wall time and how much the joint moves (max |qd| of
+the reference, the share of steps with |qd| > :data:`MOVING_SPEED`; a row whose joint
+never moves measures nothing and is marked), then per law the worst fractions over all
+rows against the acceptance of at most half the bars, and writes
+``benchmarks/results/plant_accuracy.json``. The references are cached in
+``benchmarks/results/reference_cache/`` (keyed by the input, the parameters and the
+reference's settings), so a second run costs the plant replays only.
 """
 import argparse
 import json
@@ -63,6 +75,7 @@ import copy  # noqa: E402
 import hashlib  # noqa: E402
 
 from plant import DAHL, FRICTION_MODEL_NAMES, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters  # noqa: E402
+from plant.integrator import scaled_tolerances  # noqa: E402
 
 RECORD_STEP = 1e-3  # hold time of the recorded torque [s]
 
@@ -175,8 +188,10 @@ class StaticReference:
     direction. State [q, v, 0] (no internal state).
     """
 
-    def __init__(self, p):
+    def __init__(self, p, rtol=None, atol=None):
         self.p = p
+        self.rtol = STATIC_REFERENCE_RTOL if rtol is None else rtol
+        self.atol = STATIC_REFERENCE_ATOL if atol is None else atol
 
     def level(self, v, side):
         p = self.p
@@ -208,8 +223,8 @@ class StaticReference:
 
                 for event in (stops, enters_band):
                     event.terminal, event.direction = True, -1
-                sol = solve_ivp(rhs, (t, hold), [q, v], method="DOP853", rtol=STATIC_REFERENCE_RTOL,
-                                atol=STATIC_REFERENCE_ATOL, events=[stops, enters_band] if holds else [stops])
+                sol = solve_ivp(rhs, (t, hold), [q, v], method="DOP853", rtol=self.rtol,
+                                atol=self.atol, events=[stops, enters_band] if holds else [stops])
                 if not sol.success:
                     raise RuntimeError(sol.message)
                 (q, v), t = sol.y[:, -1], sol.t[-1]
@@ -222,11 +237,112 @@ class StaticReference:
         return out
 
 
+class GMSReference:
+    """GMS law with its element switches located as events by scipy (DOP853).
+
+    State ``[q, v, F_1 .. F_n]`` and a mode per element. Sticking: ``F_i' = k_i v``.
+    Slipping: ``F_i' = C (s a_i - F_i / g(v))`` with s the direction of motion, fixed from
+    the first slip until the next reversal. ``J v' = tau - sum F_i - sigma2 v``. A
+    sticking element starts slipping when its force in the direction of motion reaches
+    its share of the Stribeck level, ``sgn(v) F_i >= a_i g(v)`` (checked at the start of
+    every segment too, and located as a rising event inside it); with any element
+    slipping, v reaching 0 is a reversal and every element sticks. The elements start
+    sticking with ``F_i = k_i z0`` limited to ``a_i min(Fs_pos, Fs_neg)``. Each segment
+    between two events is a fresh DOP853 start. Returned states: ``[q, v, sum F_i / sigma0]``.
+    """
+
+    def __init__(self, p, rtol=None, atol=None):
+        self.p = p
+        self.rtol = GMS_REFERENCE_RTOL if rtol is None else rtol
+        self.atol = GMS_REFERENCE_ATOL if atol is None else atol  # q [rad], v [rad/s], F_i / sigma0 [rad]
+        self.n = p.gms_n_elements
+        self.k = np.array(p.gms_stiffness[:self.n], dtype=float)
+        self.a = np.array(p.gms_fraction[:self.n], dtype=float)
+
+    def level(self, v):
+        """Stribeck level g(v) [N.m], levels picked by the sign of v."""
+        p = self.p
+        fc, fs = (p.Fc_pos, p.Fs_pos) if v >= 0.0 else (p.Fc_neg, p.Fs_neg)
+        return fc + (fs - fc) * math.exp(-(abs(v) / p.vs) ** p.stribeck_exponent)
+
+    def margin(self, i, v, force):
+        """``sgn(v) F_i - a_i g(v)`` [N.m]: the element slips when this reaches 0 (never at rest)."""
+        if v == 0.0:
+            return -self.a[i] * self.level(0.0)
+        return math.copysign(1.0, v) * force - self.a[i] * self.level(v)
+
+    def replay(self, torques, hold):
+        p, n = self.p, self.n
+        g0 = min(p.Fs_pos, p.Fs_neg)
+        forces = [max(-a * g0, min(a * g0, k * p.z0)) for a, k in zip(self.a, self.k)]
+        y = np.array([p.q0, p.qd0] + forces, dtype=float)
+        slipping = [False] * n
+        direction = 0.0
+        atol = np.array([self.atol[0], self.atol[1]] + [self.atol[2] * p.sigma0] * n)
+        out = np.empty((len(torques), 3))
+        for row, tau in enumerate(torques):
+            tau = float(tau)
+            t = 0.0
+            for _ in range(GMS_REFERENCE_MAX_SEGMENTS):
+                v = y[1]
+                for i in range(n):
+                    if not slipping[i] and self.margin(i, v, y[2 + i]) >= 0.0:
+                        if not any(slipping):
+                            direction = math.copysign(1.0, v)
+                        slipping[i] = True
+                if t >= hold:
+                    break
+                modes, s = tuple(slipping), direction
+
+                def rhs(_, yy, modes=modes, s=s):
+                    vv = yy[1]
+                    g = self.level(vv) if any(modes) else 1.0
+                    rates = [p.gms_attraction * (s * self.a[i] - yy[2 + i] / g) if modes[i] else self.k[i] * vv
+                             for i in range(n)]
+                    return [vv, (tau - sum(yy[2:]) - p.sigma2 * vv) / p.J] + rates
+
+                events = []
+                for i in range(n):
+                    if not modes[i]:
+                        def slips(_, yy, i=i):
+                            return self.margin(i, yy[1], yy[2 + i])
+                        slips.terminal, slips.direction = True, 1
+                        events.append(slips)
+                if any(modes):
+                    def reverses(_, yy, s=s):
+                        return s * yy[1]
+                    reverses.terminal, reverses.direction = True, -1
+                    events.append(reverses)
+                sol = solve_ivp(rhs, (t, hold), y, method="DOP853", rtol=self.rtol, atol=atol,
+                                events=events)
+                if not sol.success:
+                    raise RuntimeError(sol.message)
+                y, t = sol.y[:, -1].copy(), float(sol.t[-1])
+                if sol.status != 1:
+                    t = hold
+                    continue
+                fired = [j for j, te in enumerate(sol.t_events) if len(te)]
+                if any(modes) and fired[-1] == len(events) - 1:
+                    slipping = [False] * n  # reversal: every element sticks
+                    direction = 0.0
+                else:
+                    sticking = [i for i in range(n) if not modes[i]]
+                    for j in fired:
+                        if not any(slipping):
+                            direction = math.copysign(1.0, y[1])
+                        slipping[sticking[j]] = True
+            else:
+                raise RuntimeError(f"GMS reference: more than {GMS_REFERENCE_MAX_SEGMENTS} events in one interval")
+            out[row] = y[0], y[1], math.fsum(y[2:]) / p.sigma0
+        return out
+
+
 REFERENCE_MODELS = {DAHL: DahlReference, LUGRE: LuGreReference, LOCAL_TS: LocalTSReference}
 STATIC_REFERENCE_RTOL = 1e-12
 STATIC_REFERENCE_ATOL = (1e-16, 1e-15)  # q [rad], v [rad/s]
-# GMS: the plant itself at these tolerances (a convergence reference).
-HYBRID_REFERENCE_TOLERANCES = {"rel_tol": 1e-12, "abs_tol_q": 1e-15, "abs_tol_qd": 1e-13}
+GMS_REFERENCE_RTOL = 1e-12
+GMS_REFERENCE_ATOL = (1e-16, 1e-15, 1e-17)  # q [rad], v [rad/s], F_i / sigma0 [rad]
+GMS_REFERENCE_MAX_SEGMENTS = 10000  # events in one interval: a guard against chattering
 
 REFERENCE_RTOL = 1e-11
 REFERENCE_ATOL = (1e-15, 1e-14, 1e-17)  # q [rad], v [rad/s], z [rad]
@@ -243,8 +359,14 @@ class _OverBudget(Exception):
     """Raised from the right-hand side when Radau exceeds RADAU_EVALUATION_BUDGET."""
 
 
-def reference_interval(model, y0, tau, duration, method="Radau"):
-    """Integrate the reference over one constant-input interval (a fresh solver start)."""
+def reference_interval(model, y0, tau, duration, method="Radau", rtol=None, atol=None):
+    """Integrate the reference over one constant-input interval (a fresh solver start).
+
+    ``rtol``, ``atol`` (q [rad], v [rad/s], z [rad]): default :data:`REFERENCE_RTOL`,
+    :data:`REFERENCE_ATOL`.
+    """
+    rtol = REFERENCE_RTOL if rtol is None else rtol
+    atol = REFERENCE_ATOL if atol is None else atol
     y0 = np.asarray(y0, dtype=float)
     rhs = model.rhs
     if method == "Radau":
@@ -260,68 +382,69 @@ def reference_interval(model, y0, tau, duration, method="Radau"):
             return model.rhs(t, y, tau)
     try:
         sol = solve_ivp(rhs, (0.0, duration), y0, method=method, jac=model.jac, args=(tau,),
-                        rtol=REFERENCE_RTOL, atol=np.array(REFERENCE_ATOL))
+                        rtol=rtol, atol=np.array(atol))
     except _OverBudget:
         model.fallbacks += 1
-        return reference_interval(model, y0, tau, duration, method="BDF")
+        return reference_interval(model, y0, tau, duration, "BDF", rtol, atol)
     if not sol.success:
         raise RuntimeError(sol.message)
     return sol.y[:, -1].copy()
 
 
-def reference_replay(p, torques, hold, info=None):
+def reference_replay(p, torques, hold, info=None, tolerances=None):
     """Reference states [q, v, z] at the end of each hold interval of a piecewise-constant torque.
 
     z is the bristle deflection (GMS: sum F_i / sigma0; static law: 0). ``info``, a dict,
     receives the number of intervals redone with BDF ("bdf_fallbacks") and the kind of
-    reference ("kind").
+    reference ("kind"). ``tolerances``: ``(rtol, atol_q, atol_qd, atol_z)`` for the
+    reference's solver instead of its tight defaults (``scaled_tolerances(p)``: the ones
+    the plant holds each sub-step to).
     """
+    rtol, atol = (None, None) if tolerances is None else (tolerances[0], tuple(tolerances[1:]))
     out = np.empty((len(torques), 3))
     if p.friction_model == STATIC:
+        reference = StaticReference(p, rtol, None if atol is None else atol[:2])
         if info is not None:
             info["bdf_fallbacks"] = 0
-            info["kind"] = f"events, DOP853 rtol {STATIC_REFERENCE_RTOL:g}"
-        return StaticReference(p).replay(torques, hold)
+            info["kind"] = f"events, DOP853 rtol {reference.rtol:g}"
+        return reference.replay(torques, hold)
     if p.friction_model == GMS:
-        tight = copy.deepcopy(p)
-        for name, value in HYBRID_REFERENCE_TOLERANCES.items():
-            setattr(tight, name, value)
-        out = plant_replay(tight, torques, hold, hold)[0]
+        reference = GMSReference(p, rtol, atol)
         if info is not None:
             info["bdf_fallbacks"] = 0
-            info["kind"] = "plant at rel_tol 1e-12 (convergence)"
-        return out
+            info["kind"] = f"events, DOP853 rtol {reference.rtol:g}"
+        return reference.replay(torques, hold)
     model = REFERENCE_MODELS[p.friction_model](p)
     y = np.array([p.q0, p.qd0, p.z0])
     for k, tau in enumerate(torques):
-        y = reference_interval(model, y, float(tau), hold)
+        y = reference_interval(model, y, float(tau), hold, rtol=rtol, atol=atol)
         out[k] = y
     if info is not None:
         info["bdf_fallbacks"] = model.fallbacks
-        info["kind"] = f"Radau rtol {REFERENCE_RTOL:g}"
+        info["kind"] = f"Radau rtol {REFERENCE_RTOL if rtol is None else rtol:g}"
     return out
 
 
 CACHE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "reference_cache")
 
 
-def cached_reference(p, torques, hold):
+def cached_reference(p, torques, hold, tolerances=None):
     """:func:`reference_replay`, cached on disk by input, parameters and reference settings."""
     key = hashlib.sha256(repr((sorted(vars(p).items()), np.asarray(torques, dtype=float).tobytes(), hold,
-                               REFERENCE_RTOL, REFERENCE_ATOL, RADAU_EVALUATION_BUDGET,
-                               sorted(HYBRID_REFERENCE_TOLERANCES.items()))
+                               REFERENCE_RTOL, REFERENCE_ATOL, RADAU_EVALUATION_BUDGET)
+                         + (() if tolerances is None else ("tolerances",) + tuple(tolerances))
                          + ((STATIC_REFERENCE_RTOL, STATIC_REFERENCE_ATOL) if p.friction_model == STATIC else ())
+                         + ((GMS_REFERENCE_RTOL, GMS_REFERENCE_ATOL) if p.friction_model == GMS else ())
                          ).encode()).hexdigest()[:20]
     path = os.path.join(CACHE, key + ".npz")
-    if os.path.exists(path) and p.friction_model != GMS:
+    if os.path.exists(path):
         with np.load(path, allow_pickle=False) as data:
             return data["states"], {"bdf_fallbacks": int(data["fallbacks"]), "kind": str(data["kind"]),
                                     "cached": True}
     info = {}
-    states = reference_replay(p, torques, hold, info)
-    if p.friction_model != GMS:  # the GMS reference is the plant: never cached
-        os.makedirs(CACHE, exist_ok=True)
-        np.savez(path, states=states, fallbacks=info["bdf_fallbacks"], kind=info["kind"])
+    states = reference_replay(p, torques, hold, info, tolerances)
+    os.makedirs(CACHE, exist_ok=True)
+    np.savez(path, states=states, fallbacks=info["bdf_fallbacks"], kind=info["kind"])
     info["cached"] = False
     return states, info
 
@@ -421,15 +544,29 @@ BARS = {"max_abs_dq_rad": 1e-6, "max_abs_dqd_rad_s": 1e-4}
 MOVING_SPEED = 1e-3
 
 
+def fraction_of_bars(states, ref):
+    """``(max |dq| / 1e-6 rad, max |dqd| / 1e-4 rad/s)`` of states [n x 3] against the reference."""
+    d = np.abs(states - ref)
+    return float(d[:, 0].max()) / BARS["max_abs_dq_rad"], float(d[:, 1].max()) / BARS["max_abs_dqd_rad_s"]
+
+
 def compare(p, recorded, comm_step):
-    """Max |dq|, |dqd|, |dz| of the plant against the reference for one communication step."""
+    """Max |dq|, |dqd|, |dz| of the plant against the reference for one communication step.
+
+    Also the same figures for the reference's own solver run at the plant's tolerances
+    (``same_tolerance_*``): the error that history makes of tolerance-level local errors,
+    whatever the solver. A history that amplifies them strongly (an open-loop replay that
+    hovers at a break-away or stick event) shows it here.
+    """
     hold = max(comm_step, RECORD_STEP)
     stride = int(round(hold / RECORD_STEP))
     torques = recorded[::stride]
     t0 = time.perf_counter()
     ref, info = cached_reference(p, torques, hold)
     t_ref = time.perf_counter() - t0
+    same_tolerance = fraction_of_bars(cached_reference(p, torques, hold, scaled_tolerances(p))[0], ref)
     got, substeps, wall, rejected = plant_replay(p, torques, hold, comm_step)
+    fractions = fraction_of_bars(got, ref)
     d = np.abs(got - ref)
     n_steps = len(torques) * int(round(hold / comm_step))
     worst = int(np.argmax(d[:, 1]))
@@ -439,8 +576,10 @@ def compare(p, recorded, comm_step):
         "max_abs_dq_rad": float(d[:, 0].max()),
         "max_abs_dqd_rad_s": float(d[:, 1].max()),
         "max_abs_dz_rad": float(d[:, 2].max()),
-        "dq_fraction_of_bar": float(d[:, 0].max()) / BARS["max_abs_dq_rad"],
-        "dqd_fraction_of_bar": float(d[:, 1].max()) / BARS["max_abs_dqd_rad_s"],
+        "dq_fraction_of_bar": fractions[0],
+        "dqd_fraction_of_bar": fractions[1],
+        "same_tolerance_dq_fraction_of_bar": same_tolerance[0],
+        "same_tolerance_dqd_fraction_of_bar": same_tolerance[1],
         "time_of_max_dqd_s": (worst + 1) * hold,
         "substeps_per_comm_step": substeps / n_steps,
         "rejected_per_comm_step": rejected / n_steps,
@@ -456,14 +595,19 @@ def compare(p, recorded, comm_step):
 
 
 def summarize(results):
-    """Per law: the worst dq/bar and dqd/bar over the rows, where, and the rows whose joint never moves."""
+    """Per law: the worst dq/bar and dqd/bar over the rows, where, the rows whose joint never
+    moves, and the worst fraction of a bar of the reference's solver at the plant's tolerances."""
     out = {}
     for r in results:
         where = f"{r['history']} {r['comm_step_s'] * 1e3:g} ms"
-        w = out.setdefault(r["law"], {"dq_fraction_of_bar": -1.0, "dqd_fraction_of_bar": -1.0, "vacuous_rows": []})
+        w = out.setdefault(r["law"], {"dq_fraction_of_bar": -1.0, "dqd_fraction_of_bar": -1.0, "vacuous_rows": [],
+                                      "same_tolerance_fraction_of_bar": -1.0})
         for key, label in (("dq_fraction_of_bar", "dq_where"), ("dqd_fraction_of_bar", "dqd_where")):
             if r[key] > w[key]:
                 w[key], w[label] = r[key], where
+        same_tolerance = max(r["same_tolerance_dq_fraction_of_bar"], r["same_tolerance_dqd_fraction_of_bar"])
+        if same_tolerance > w["same_tolerance_fraction_of_bar"]:
+            w["same_tolerance_fraction_of_bar"], w["same_tolerance_where"] = same_tolerance, where
         if r["vacuous"]:
             w["vacuous_rows"].append(where)
     for w in out.values():
@@ -522,23 +666,24 @@ def scenario_torque(name, seconds, law=None):
     return torques, p
 
 
-def record_history(name, law, paper_seconds, recorded_with="law"):
+def record_history(name, law, paper_seconds, recorded_with="scenario"):
     """Torques every 1 ms and plant parameters of history ``name`` for ``law``.
 
-    ``recorded_with="law"`` (the default): recorded with ``law`` in the loop. A
-    history recorded with one law and replayed into another can leave the joint
-    resting (the LuGre histories never reach the static law's break-away level), so
-    each law is measured on its own closed-loop history. ``"scenario"``: recorded with
-    the history's own plant (the scenario's LuGre joint; LuGre for the profile), the
-    same torques for every law, the parameters then given ``law``.
+    The profile is always recorded with ``law`` in its PD loop, so that every law sticks,
+    breaks away and reverses in it (a LuGre recording stays below the static law's
+    break-away level). A scenario history, by default (``recorded_with="scenario"``), is
+    the applied torque of the scenario's own closed loop (its LuGre joint), the same
+    torques for every law, the parameters then given ``law``. ``"law"``: recorded with
+    ``law`` in the scenario's loop instead, a stress test: the controller holds the
+    joint near its break-away and stick events, so that an open-loop replay decides
+    them from tolerance-level differences (see the ``same_tolerance`` figures of
+    :func:`compare`).
     """
-    recording_law = law if recorded_with == "law" else None
     if name == "profile":
-        p = JointParameters() if recording_law is None else with_law(JointParameters(), law)
-        torques = record_torque(p, profile_duration())
-        return torques, with_law(p, law)
+        p = with_law(JointParameters(), law)
+        return record_torque(p, profile_duration()), p
     seconds = paper_seconds if name == "paper" else SCENARIO_SECONDS[name]
-    torques, p = scenario_torque(name, seconds, recording_law)
+    torques, p = scenario_torque(name, seconds, law if recorded_with == "law" else None)
     return torques, with_law(p, law)
 
 
@@ -560,22 +705,23 @@ def main(argv=None):
     parser.add_argument("--steps", type=float, nargs="*", default=[1e-4, 1e-3, 1e-2],
                         help="communication steps [s]")
     parser.add_argument("--quick", action="store_true", help="profile and paper history, LuGre only")
-    parser.add_argument("--recorded-with", choices=("law", "scenario"), default="law",
-                        help="record each history with the law under test in the loop (default) or with the "
-                             "history's own plant (the scenarios' LuGre joint), the same torques for every law")
+    parser.add_argument("--recorded-with", choices=("scenario", "law"), default="scenario",
+                        help="record the scenario histories with the scenario's own plant (LuGre), the same "
+                             "torques for every law (default), or with the law under test in the loop (a stress "
+                             "test); the profile is always recorded with the law under test")
     args = parser.parse_args(argv)
     if args.quick:
         args.histories, args.laws = ["profile", "paper"], [LUGRE]
     results = []
     print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static: events, DOP853 rtol "
-          f"{STATIC_REFERENCE_RTOL:g}; GMS: the plant at "
-          f"rel_tol {HYBRID_REFERENCE_TOLERANCES['rel_tol']:g}), open-loop replays of 1 ms torque histories, "
-          + ("each recorded with the law under test in the loop" if args.recorded_with == "law" else
-             "each recorded with its own plant (LuGre), the same torques for every law")
-          + "; errors as fractions of the bars 1e-6 rad, "
-          f"1e-4 rad/s; motion of the reference: max |qd| and the share of steps with |qd| > "
-          f"{MOVING_SPEED:g} rad/s (load average {os.getloadavg()[0]:.1f})")
-    print(f"{'history':>16} {'law':>9} {'step':>7} {'dq/bar':>8} {'dqd/bar':>8} {'at t [s]':>9} "
+          f"{STATIC_REFERENCE_RTOL:g}; GMS: events, DOP853 rtol {GMS_REFERENCE_RTOL:g}), open-loop replays of 1 ms torque histories, "
+          + "the profile recorded with the law under test in its PD loop, the scenario histories "
+          + ("with the law under test in the scenario's loop (stress test)" if args.recorded_with == "law" else
+             "with the scenario's own plant (LuGre), the same torques for every law")
+          + "; errors as fractions of the bars 1e-6 rad, 1e-4 rad/s; ref@tol: the larger of the two for the "
+          "reference's solver run at the plant's own tolerances; motion of the reference: max |qd| and the share "
+          f"of steps with |qd| > {MOVING_SPEED:g} rad/s (load average {os.getloadavg()[0]:.1f})")
+    print(f"{'history':>16} {'law':>9} {'step':>7} {'dq/bar':>8} {'dqd/bar':>8} {'ref@tol':>8} {'at t [s]':>9} "
           f"{'substeps':>9} {'rejected':>9} {'us/step':>8} {'ref s':>6} {'max|qd|':>8} {'moving':>7}")
     history_seconds = {}
     for name in args.histories:
@@ -586,8 +732,9 @@ def main(argv=None):
                 r = compare(p, torques, h)
                 r.update(history=name, law=FRICTION_MODEL_NAMES[law], seconds=len(torques) * RECORD_STEP)
                 results.append(r)
+                same_tolerance = max(r["same_tolerance_dq_fraction_of_bar"], r["same_tolerance_dqd_fraction_of_bar"])
                 print(f"{name:>16} {r['law']:>9} {h * 1e3:5.1f}ms {r['dq_fraction_of_bar']:8.3f} "
-                      f"{r['dqd_fraction_of_bar']:8.3f} {r['time_of_max_dqd_s']:9.3f} "
+                      f"{r['dqd_fraction_of_bar']:8.3f} {same_tolerance:8.3g} {r['time_of_max_dqd_s']:9.3f} "
                       f"{r['substeps_per_comm_step']:9.2f} {r['rejected_per_comm_step']:9.3f} "
                       f"{r['plant_us_per_comm_step']:8.1f} {r['reference_seconds']:6.1f} {r['max_abs_qd_rad_s']:8.2g} "
                       f"{100 * r['moving_share']:6.1f}%{'  NEVER MOVES' if r['vacuous'] else ''}", flush=True)
@@ -598,7 +745,8 @@ def main(argv=None):
     for law, w in summary.items():
         print(f"{law:>9}: dq/bar {w['dq_fraction_of_bar']:.3g} ({w['dq_where']}), dqd/bar "
               f"{w['dqd_fraction_of_bar']:.3g} ({w['dqd_where']}); within half the bars: "
-              f"{'yes' if w['within_half_the_bars'] else 'NO'}"
+              f"{'yes' if w['within_half_the_bars'] else 'NO'}; the reference's solver at the plant's tolerances: "
+              f"{w['same_tolerance_fraction_of_bar']:.3g} ({w['same_tolerance_where']})"
               + (f"; rows where the joint never moves: {', '.join(w['vacuous_rows'])}" if w["vacuous_rows"] else ""))
     worst = max(max(r["dq_fraction_of_bar"], r["dqd_fraction_of_bar"]) for r in results)
     vacuous = [row for w in summary.values() for row in w["vacuous_rows"]]

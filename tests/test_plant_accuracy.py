@@ -19,6 +19,8 @@ bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
 WINDOW = 1.0  # [s]
+#: The plant's tolerances for a convergence check against the event-located references.
+TIGHT = {"rel_tol": 1e-12, "abs_tol_q": 1e-15, "abs_tol_qd": 1e-13}
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +96,7 @@ def test_histories_recorded_with_the_scenarios_own_plant_are_the_same_for_every_
     lugre, _ = bench.record_history("step", LUGRE, 4.0)
     assert np.array_equal(own, lugre)  # the scenario's LuGre loop, whatever the law replayed
     assert p_own.friction_model == LOCAL_TS
-    ts_loop, _ = bench.record_history("step", LOCAL_TS, 4.0)
+    ts_loop, _ = bench.record_history("step", LOCAL_TS, 4.0, recorded_with="law")
     assert not np.array_equal(ts_loop, lugre)
 
 
@@ -121,8 +123,52 @@ def test_static_reference_agrees_with_the_plant_at_tight_tolerances():
     ref = bench.StaticReference(p).replay(torques, bench.RECORD_STEP)
     assert np.mean(np.abs(ref[:, 1]) > bench.MOVING_SPEED) > 0.3 and np.sum(ref[:, 1] == 0.0) > 100
     tight = copy.deepcopy(p)
-    for name, value in bench.HYBRID_REFERENCE_TOLERANCES.items():
+    for name, value in TIGHT.items():
         setattr(tight, name, value)
     plant = bench.plant_replay(tight, torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
     assert np.abs(plant[:, 0] - ref[:, 0]).max() <= 1e-11
     assert np.abs(plant[:, 1] - ref[:, 1]).max() <= 1e-9
+
+
+def test_gms_reference_agrees_with_the_plant_at_tight_tolerances():
+    """The event-located GMS reference (written from the law alone) and the plant at rel_tol 1e-12."""
+    import copy
+    from plant import GMS
+    torques, p = bench.record_history("profile", GMS, 4.0)
+    torques = torques[:1200]  # rest, break-away element by element, sliding, stick, the other way
+    ref = bench.GMSReference(p).replay(torques, bench.RECORD_STEP)
+    assert np.mean(np.abs(ref[:, 1]) > bench.MOVING_SPEED) > 0.3 and ref[:, 1].min() < -0.1
+    tight = copy.deepcopy(p)
+    for name, value in TIGHT.items():
+        setattr(tight, name, value)
+    plant = bench.plant_replay(tight, torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
+    assert np.abs(plant[:, 0] - ref[:, 0]).max() <= 1e-8
+    assert np.abs(plant[:, 1] - ref[:, 1]).max() <= 1e-6
+    assert np.abs(plant[:, 2] - ref[:, 2]).max() <= 1e-8  # sum F_i / sigma0: the elements agree
+
+
+def test_gms_reference_element_sticks_and_slips():
+    """Below the weakest element's level the joint only deflects; a torque beyond Fs slides it."""
+    from plant import GMS
+    p = bench.with_law(JointParameters(), GMS)
+    weakest = p.gms_fraction[0] * p.Fs_pos  # the first element's share of the static level
+    tau = 0.5 * weakest
+    resting = bench.GMSReference(p).replay(np.full(300, tau), bench.RECORD_STEP)
+    assert p.z0 == 0.0 and p.q0 == 0.0  # the elements start unloaded
+    k_total = sum(p.gms_stiffness[:p.gms_n_elements])
+    # All elements stick: a spring of the summed stiffness, settling (sigma2 damps it).
+    assert resting[-1, 0] == pytest.approx(tau / k_total, rel=1e-3)
+    assert abs(resting[-1, 1]) < 1e-5
+    sliding = bench.GMSReference(p).replay(np.full(200, 1.5 * p.Fs_pos), bench.RECORD_STEP)
+    assert sliding[-1, 1] > 0.1
+
+
+def test_reference_tolerances_reach_the_solver(replay):
+    """The reference at the plant's own tolerances differs from the tight one, within the bars here."""
+    from plant.integrator import scaled_tolerances
+    p, torques, ref = replay
+    n = 300
+    loose = bench.reference_replay(p, torques[:n], bench.RECORD_STEP, tolerances=scaled_tolerances(p))
+    d = np.abs(loose - ref[:n])
+    assert 0.0 < d[:, 1].max() <= 1e-4
+    assert bench.fraction_of_bars(loose, ref[:n]) == (d[:, 0].max() / 1e-6, d[:, 1].max() / 1e-4)
