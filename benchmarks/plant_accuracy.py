@@ -11,7 +11,7 @@ Torque histories, piecewise constant over 1 ms, are replayed open loop into
   of v = 0) is redone with BDF at the same tolerances (see RADAU_EVALUATION_BUDGET).
   Static (Karnopp) law and GMS: written again here (:class:`StaticReference`,
   :class:`GMSReference`), their mode switches (sticks, reversals, element slips)
-  located as events by scipy's DOP853 (rtol 1e-12).
+  located as events by scipy's DOP853 (rtol 1e-12; GMS 1e-13).
 
 Every row also replays the reference's own solver at the plant's tolerances (the
 parameters' ``rel_tol``, ``abs_tol_q``, ``abs_tol_qd`` times the kernel's scale): its
@@ -340,8 +340,12 @@ class GMSReference:
 REFERENCE_MODELS = {DAHL: DahlReference, LUGRE: LuGreReference, LOCAL_TS: LocalTSReference}
 STATIC_REFERENCE_RTOL = 1e-12
 STATIC_REFERENCE_ATOL = (1e-16, 1e-15)  # q [rad], v [rad/s]
-GMS_REFERENCE_RTOL = 1e-12
-GMS_REFERENCE_ATOL = (1e-16, 1e-15, 1e-17)  # q [rad], v [rad/s], F_i / sigma0 [rad]
+# An element slip is found only where a DOP853 step ends beyond it: at rtol 1e-12 the steps
+# jumped over a brief slip in the load_disturbance history (7.8 of the 1e-6 rad bar). At
+# rtol 1e-13 the reference agrees with rtol 1e-14 and with steps of at most 1e-5 s to 1e-8
+# of the bar there.
+GMS_REFERENCE_RTOL = 1e-13
+GMS_REFERENCE_ATOL = (1e-17, 1e-16, 1e-18)  # q [rad], v [rad/s], F_i / sigma0 [rad]
 GMS_REFERENCE_MAX_SEGMENTS = 10000  # events in one interval: a guard against chattering
 
 REFERENCE_RTOL = 1e-11
