@@ -5,6 +5,7 @@ figures): 1 s of recorded PD torque with sticking at rest, break-away, sliding u
 ~0.48 rad/s, stopping, and a reversal after the pause. Bars: |dq| <= 1e-6 rad,
 |dqd| <= 1e-4 rad/s at every 1 ms point, for communication steps of 0.1 ms and 1 ms.
 """
+import copy
 import importlib.util
 import os
 
@@ -114,34 +115,34 @@ def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary(tmp_path
     assert summary["static"]["vacuous_rows"] == ["rest 1 ms"]
 
 
+def tight_plant_replay(p, torques):
+    """The plant's states at the end of each 1 ms hold, with the tolerances of TIGHT."""
+    tight = copy.deepcopy(p)
+    for name, value in TIGHT.items():
+        setattr(tight, name, value)
+    return bench.plant_replay(tight, torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
+
+
 def test_static_reference_agrees_with_the_plant_at_tight_tolerances():
     """The event-located static reference and the plant (rel_tol 1e-12) share sticks and reversals."""
-    import copy
     from plant import STATIC
     torques, p = bench.record_history("profile", STATIC, 4.0)
     torques = torques[:1200]  # rest, break-away, sliding at 0.5 rad/s, stick, the other way
     ref = bench.StaticReference(p).replay(torques, bench.RECORD_STEP)
     assert np.mean(np.abs(ref[:, 1]) > bench.MOVING_SPEED) > 0.3 and np.sum(ref[:, 1] == 0.0) > 100
-    tight = copy.deepcopy(p)
-    for name, value in TIGHT.items():
-        setattr(tight, name, value)
-    plant = bench.plant_replay(tight, torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
+    plant = tight_plant_replay(p, torques)
     assert np.abs(plant[:, 0] - ref[:, 0]).max() <= 1e-11
     assert np.abs(plant[:, 1] - ref[:, 1]).max() <= 1e-9
 
 
 def test_gms_reference_agrees_with_the_plant_at_tight_tolerances():
     """The event-located GMS reference (written from the law alone) and the plant at rel_tol 1e-12."""
-    import copy
     from plant import GMS
     torques, p = bench.record_history("profile", GMS, 4.0)
     torques = torques[:1200]  # rest, break-away element by element, sliding, stick, the other way
     ref = bench.GMSReference(p).replay(torques, bench.RECORD_STEP)
     assert np.mean(np.abs(ref[:, 1]) > bench.MOVING_SPEED) > 0.3 and ref[:, 1].min() < -0.1
-    tight = copy.deepcopy(p)
-    for name, value in TIGHT.items():
-        setattr(tight, name, value)
-    plant = bench.plant_replay(tight, torques, bench.RECORD_STEP, bench.RECORD_STEP)[0]
+    plant = tight_plant_replay(p, torques)
     assert np.abs(plant[:, 0] - ref[:, 0]).max() <= 1e-8
     assert np.abs(plant[:, 1] - ref[:, 1]).max() <= 1e-6
     assert np.abs(plant[:, 2] - ref[:, 2]).max() <= 1e-8  # sum F_i / sigma0: the elements agree
