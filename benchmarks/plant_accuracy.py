@@ -15,8 +15,8 @@ Torque histories, piecewise constant over 1 ms, are replayed open loop into
 
 Every row also replays the reference's own solver at the plant's tolerances (the
 parameters' ``rel_tol``, ``abs_tol_q``, ``abs_tol_qd`` times the kernel's scale): its
-error (``ref@tol``) is what the history makes of tolerance-level local errors, whatever
-the solver. Where it is large, the history amplifies them (an open-loop replay deciding
+error (``ref@tol``) shows what the history makes of an ordinary solver's tolerance-level
+local errors. Where it is large, the history amplifies them (an open-loop replay deciding
 a break-away or a stick from differences at the tolerance level).
 
 Histories (:func:`record_history`):
@@ -558,9 +558,9 @@ def compare(p, recorded, comm_step):
     """Max |dq|, |dqd|, |dz| of the plant against the reference for one communication step.
 
     Also the same figures for the reference's own solver run at the plant's tolerances
-    (``same_tolerance_*``): the error that history makes of tolerance-level local errors,
-    whatever the solver. A history that amplifies them strongly (an open-loop replay that
-    hovers at a break-away or stick event) shows it here.
+    (``same_tolerance_*``): what the history makes of an ordinary solver's tolerance-level
+    local errors. A history that amplifies them strongly (an open-loop replay that hovers
+    at a break-away or stick event) shows it here.
     """
     hold = max(comm_step, RECORD_STEP)
     stride = int(round(hold / RECORD_STEP))
