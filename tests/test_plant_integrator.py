@@ -235,8 +235,87 @@ def test_too_many_sub_steps_raise_a_clear_error(monkeypatch):
     p = JointParameters()
     with pytest.raises(FloatingPointError, match=r"more than 3 internal sub-steps in one communication step of 0\.01 s"):
         integrator.lugre_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, integrator.bristle_constants(p))
-    with pytest.raises(FloatingPointError, match="use a smaller step or stabilize the controller"):
+    with pytest.raises(FloatingPointError, match=r"more than 3 internal sub-steps in one communication step of 0\.01 s "
+                                                 r"\(v = \d.*use a smaller step or stabilize the controller"):
         integrator.bristle_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, lugre_rates, p)
+
+
+def test_bristle_kernels_allow_exactly_max_substeps(monkeypatch):
+    p = JointParameters()
+    c = integrator.bristle_constants(p)
+    needed = integrator.lugre_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, c)[4]
+    assert needed == integrator.bristle_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, lugre_rates, p)[4] > 5
+    monkeypatch.setattr(integrator, "MAX_SUBSTEPS", needed)
+    assert integrator.lugre_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, c)[4] == needed
+    assert integrator.bristle_advance(0.0, 0.0, 0.0, 1e-5, 1e-2, 0.05, lugre_rates, p)[4] == needed
+
+
+class Tolerances:
+    """Just the tolerances a kernel reads from JointParameters (scaled by TOLERANCE_SCALE)."""
+    def __init__(self, rel_tol, abs_tol_q, abs_tol_qd):
+        self.rel_tol, self.abs_tol_q, self.abs_tol_qd = rel_tol, abs_tol_q, abs_tol_qd
+
+
+def jump_rates(v, z, tau_app, p):
+    """A right-hand side that jumps by 1e250 just above v = 0: no sub-step is ever accurate."""
+    fv = 1.0 if v <= 0.0 else 1e250
+    return fv, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+def counting_rates(rates):
+    def counted(*args):
+        counted.calls += 1
+        return rates(*args)
+    counted.calls = 0
+    return counted
+
+
+# 4.9999999999999995e-14 * FAC_MIN is H_MIN exactly: a sub-step of H_MIN is still tried, the
+# one after it (2e-15 s) is not: 2 tries of 2 stage evaluations, one evaluation of the state.
+BELOW_FLOOR_START = 4.9999999999999995e-14
+assert BELOW_FLOOR_START * integrator.FAC_MIN == integrator.H_MIN
+
+
+def test_bristle_kernel_gives_up_below_the_smallest_sub_step():
+    p = Tolerances(1e-6, 1e-11, 1e-9)
+    with pytest.raises(FloatingPointError, match=r"sub-step fell below 1e-14 s at v = 0\.0, z = 0\.0"):
+        integrator.bristle_advance(0.0, 0.0, 0.0, 1e-3, 1e-2, 0.0, jump_rates, p)
+    rates = counting_rates(jump_rates)
+    with pytest.raises(FloatingPointError, match="fell below"):
+        integrator.bristle_advance(0.0, 0.0, 0.0, BELOW_FLOOR_START, 1e-2, 0.0, rates, p)
+    assert rates.calls == 1 + 2 * 2
+
+
+def test_hybrid_kernel_gives_up_below_the_smallest_sub_step():
+    def jump(v, xs):
+        return jump_rates(v, 0.0, 0.0, None)[0], [], 0.0, [], [], []
+    rhs = counting(jump)
+    with pytest.raises(FloatingPointError, match=r"sub-step fell below 1e-14 s at v = 0\.0"):
+        integrator._hybrid_advance(0.0, [], 0.0, BELOW_FLOOR_START, 1e-2, rhs, never_switched, (1e-6, 1e-9, 1e-9, 1.0))
+    assert rhs.calls == 1 + 2 * 2
+
+
+def test_bristle_kernel_stops_on_a_step_that_is_not_finite():
+    def overflowing(v, z, tau_app, p):
+        return math.inf, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    with pytest.raises(FloatingPointError, match=r"bristle step is not finite at v = 0\.5, z = 1e-05, tau = 0\.03"):
+        integrator.bristle_advance(0.0, 0.5, 1e-5, 1e-3, 1e-2, 0.03, overflowing, Tolerances(1e-6, 1e-11, 1e-9))
+
+
+def test_bristle_sub_step_with_error_at_the_tolerance_is_accepted():
+    """The error norm is accepted when <= 1: a q error of exactly the q tolerance passes."""
+    def decay(v, z, tau_app, p):
+        return -v * v, 0.0, -2.0 * v, 0.0, 0.0, 0.0, 0.0
+    # the q error estimate of one sub-step of 0.1 s from v = 1 (z stays 0, the v error is let through)
+    ros = integrator._arrow_ros4(1.0, [], 0.0, 0.1, lambda v, xs: (-v * v, [], -2.0 * v, [], [], []))
+    eq = abs(ros[5])
+    atol_q = eq / integrator.TOLERANCE_SCALE
+    while integrator.TOLERANCE_SCALE * atol_q != eq:  # the tolerance that scales to eq exactly
+        atol_q = math.nextafter(atol_q, math.inf if integrator.TOLERANCE_SCALE * atol_q < eq else 0.0)
+    loose_v = Tolerances(0.0, atol_q, 1e300)
+    assert integrator.bristle_advance(0.0, 1.0, 0.0, 0.1, 0.1, 0.0, decay, loose_v)[4:6] == (1, 0)
+    tighter = Tolerances(0.0, 0.999 * atol_q, 1e300)
+    assert integrator.bristle_advance(0.0, 1.0, 0.0, 0.1, 0.1, 0.0, decay, tighter)[5] >= 1
 
 
 @pytest.mark.parametrize("exponent", [2.0, 1.7, 0.6, 3.0])
@@ -481,3 +560,218 @@ def test_tolerance_descriptions_state_the_scale_the_integrator_uses():
         assert f"{integrator.TOLERANCE_SCALE:g} times it" in described[name]
     c = integrator.bristle_constants(JointParameters(rel_tol=1e-5, abs_tol_q=1e-10, abs_tol_qd=1e-8))
     assert c[10:14] == pytest.approx(tuple(integrator.TOLERANCE_SCALE * x for x in (1e-5, 1e-10, 1e-8, 1e-10)))
+
+
+# --- the hybrid (arrowhead) kernel -------------------------------------------------------
+
+def lugre_as_arrowhead(tau, p):
+    """The LuGre joint as an arrowhead system: the bristle state z couples to v only."""
+    def rhs(v, xs):
+        fv, fz, jvv, jvz, jzv, jzz, _ = lugre_rates(v, xs[0], tau, p)
+        return fv, [fz], jvv, [jvz], [jzv], [jzz]
+    return rhs
+
+
+def never_switched(v0, xs0, v1, xs1):
+    return False
+
+
+def test_hybrid_kernel_without_events_is_the_bristle_kernel():
+    """With no mode switch and no kink retakes, _hybrid_advance and bristle_advance are one method
+    and one step-size controller: the same sub-steps accepted and rejected, the same proposal."""
+    p = JointParameters()
+    tolerances = integrator.scaled_tolerances(p)
+    rng = random.Random(5)
+    cases = [(0.3, 2e-5, 0.04, 1e-3, h_sub) for h_sub in (1e-3, 0.7e-3, 0.8e-3, 0.5e-3, 1e-4, 0.1)]
+    for _ in range(120):
+        h = rng.choice((1e-5, 1e-4, 1e-3, 1e-2))
+        cases.append((rng.uniform(-0.6, 0.6) * rng.choice((1.0, 1e-3, 1e-6)),
+                      rng.uniform(-1.0, 1.0) * p.Fs_neg / p.sigma0, rng.uniform(-0.12, 0.12), h,
+                      rng.choice((1e-4, h, 0.7 * h, 0.8 * h, integrator.H_MAX))))
+    for v, z, tau, h, h_sub in cases:
+        v1, xs, q, covered, h_next, n_acc, n_rej, event = integrator._hybrid_advance(
+            v, [z], 0.0, h_sub, h, lugre_as_arrowhead(tau, p), never_switched, tolerances)
+        bristle = integrator.bristle_advance(0.0, v, z, h_sub, h, tau, lugre_rates, p, kinks=())
+        assert (covered, event) == (h, False)
+        assert (n_acc, n_rej) == bristle[4:6]
+        assert h_next == pytest.approx(bristle[3], rel=1e-4)  # err is a difference: rounding
+        assert q == pytest.approx(bristle[0], rel=1e-9, abs=1e-15)
+        assert v1 == pytest.approx(bristle[1], rel=1e-9, abs=1e-13)
+        assert xs[0] == pytest.approx(bristle[2], rel=1e-9, abs=1e-15)
+
+
+def counting(rhs):
+    """rhs with a call counter (``counting.calls``)."""
+    def counted(v, xs):
+        counted.calls += 1
+        return rhs(v, xs)
+    counted.calls = 0
+    return counted
+
+
+def test_hybrid_kernel_evaluates_the_rhs_once_per_state():
+    """Every try from a state reuses the right-hand side and Jacobian there: n_acc states
+    (the end state is not evaluated) and two more evaluations per try."""
+    p = JointParameters()
+    for h_sub in (integrator.H_MAX, 1e-4):  # many rejections first, or none
+        rhs = counting(lugre_as_arrowhead(0.05, p))
+        n_acc, n_rej = integrator._hybrid_advance(0.0, [0.0], 0.0, h_sub, 1e-2, rhs, never_switched,
+                                                  integrator.scaled_tolerances(p))[5:7]
+        assert n_acc > 3 and (n_rej > 2 or h_sub < 1e-3)
+        assert rhs.calls == n_acc + 2 * (n_acc + n_rej)
+
+
+def uniform_deceleration(v, xs):
+    """v' = -1, x' = v: the method is exact on it (its solution is a quadratic)."""
+    return -1.0, [v], 0.0, [0.0], [1.0], [0.0]
+
+
+def test_hybrid_event_is_bracketed_by_bisection_from_the_stored_start():
+    """x = t - t^2 / 2 reaches 0.375 at t = 0.5: the event comes back just past it, within
+    EVENT_TIME_TOL, after the fewest halvings of the sub-step that bracket it that well,
+    each with two evaluations (the start state's are reused)."""
+    def reached(v0, xs0, v1, xs1):
+        return xs0[0] < 0.375 <= xs1[0]
+    tolerances = (1e-6, 1e-6, 1e-6, 1e-6)
+    for h_sub in (0.8, 1e-3):
+        rhs = counting(uniform_deceleration)
+        v, xs, q, t_event, h_next, n_acc, n_rej, event = integrator._hybrid_advance(
+            1.0, [0.0], 0.0, h_sub, 0.8, rhs, reached, tolerances)
+        assert event and n_rej == 0
+        assert 0.5 <= t_event <= 0.5 + integrator.EVENT_TIME_TOL
+        assert xs[0] >= 0.375 and xs[0] == pytest.approx(0.375, abs=2e-9)
+        assert v == pytest.approx(1.0 - t_event, abs=1e-15) and q == pytest.approx(xs[0], abs=1e-15)
+        assert h_next == integrator.H_MAX  # the size that held the event, at most H_MAX
+    # one sub-step of 0.8 s holds the event: 30 halvings reach 0.8 / 2^30 <= 1e-9 < 0.8 / 2^29
+    rhs = counting(uniform_deceleration)
+    integrator._hybrid_advance(1.0, [0.0], 0.0, 0.8, 0.8, rhs, reached, tolerances)
+    assert rhs.calls == 1 + 2 + 2 * 30
+
+
+def test_hybrid_sub_step_with_error_at_the_tolerance_is_accepted():
+    """The error norm is accepted when <= 1: exactly 1 passes."""
+    def decay(v, xs):
+        return -v * v, [], -2.0 * v, [], [], []
+    ev = integrator._arrow_ros4(1.0, [], 0.0, 0.1, decay)[3]
+    assert ev != 0.0
+    tolerances = (0.0, 1e300, abs(ev), 1.0)  # the v estimate alone counts: err = |ev| / |ev|
+    n_acc, n_rej = integrator._hybrid_advance(1.0, [], 0.0, 0.1, 0.1, decay, never_switched, tolerances)[5:7]
+    assert (n_acc, n_rej) == (1, 0)
+    # a hair tighter and the same sub-step is rejected
+    tolerances = (0.0, 1e300, 0.999 * abs(ev), 1.0)
+    assert integrator._hybrid_advance(1.0, [], 0.0, 0.1, 0.1, decay, never_switched, tolerances)[6] >= 1
+
+
+def test_hybrid_kernel_that_cannot_get_a_finite_step_says_so():
+    def blows_up(v, xs):
+        return math.nan, [], 0.0, [], [], []
+    with pytest.raises(FloatingPointError, match=r"sub-step fell below 1e-14 s at v = 0\.5"):
+        integrator._hybrid_advance(0.5, [], 0.0, 1e-3, 1e-2, blows_up, never_switched, (1e-6, 1e-9, 1e-9, 1.0))
+
+
+# Steps of the hybrid laws with events: (law, qd0, tau); h = 10 ms. The static joint reverses
+# (two segments), the GMS joint breaks loose element by element from rest (five segments).
+EVENT_STEPS = [(STATIC, 0.5, -0.15), (GMS, 0.0, 0.09)]
+
+
+def event_step(law, qd0, tau):
+    joint = FrictionJoint(JointParameters(friction_model=law, qd0=qd0))
+    joint.tau = tau
+    joint.step(1e-2)
+    return joint
+
+
+@pytest.mark.parametrize("law, qd0, tau", EVENT_STEPS)
+def test_hybrid_law_counts_the_sub_steps_of_every_segment(law, qd0, tau, monkeypatch):
+    segments = []
+    hybrid_advance = integrator._hybrid_advance
+
+    def recorded(*args):
+        out = hybrid_advance(*args)
+        segments.append(out[5:8])
+        return out
+    monkeypatch.setattr(integrator, "_hybrid_advance", recorded)
+    joint = event_step(law, qd0, tau)
+    assert len(segments) >= 2 and all(event for _, _, event in segments[:-1])
+    assert joint.n_substeps == sum(n_acc for n_acc, _, _ in segments)
+    assert joint.n_rejected == sum(n_rej for _, n_rej, _ in segments) > 0
+
+
+@pytest.mark.parametrize("law, qd0, tau", EVENT_STEPS)
+def test_hybrid_laws_allow_max_substeps_over_all_segments_and_raise_beyond(law, qd0, tau, monkeypatch):
+    """A step that needs exactly MAX_SUBSTEPS accepted sub-steps in all passes; one fewer allowed
+    raises the error that names the step and the velocity (no single segment is that long)."""
+    needed = event_step(law, qd0, tau).n_substeps
+    assert needed > 20
+    monkeypatch.setattr(integrator, "MAX_SUBSTEPS", needed)
+    assert event_step(law, qd0, tau).n_substeps == needed
+    monkeypatch.setattr(integrator, "MAX_SUBSTEPS", needed - 1)
+    with pytest.raises(FloatingPointError, match=rf"more than {needed - 1} internal sub-steps in one "
+                                                 rf"communication step of 0\.01 s \(v = -?\d"):
+        event_step(law, qd0, tau)
+
+
+def test_static_law_reversal_guard_counts_reversals(monkeypatch):
+    """A held torque reverses a sliding static joint once per step: one is allowed when
+    MAX_EVENTS_PER_STEP = 1, and none when it is 0, with an error that says so."""
+    monkeypatch.setattr(integrator, "MAX_EVENTS_PER_STEP", 1)
+    joint = event_step(STATIC, 0.5, -0.15)
+    assert joint.qd < 0.0 < 0.5
+    monkeypatch.setattr(integrator, "MAX_EVENTS_PER_STEP", 0)
+    with pytest.raises(FloatingPointError, match="static law: more than 0 reversals in one step"):
+        event_step(STATIC, 0.5, -0.15)
+
+
+@pytest.mark.parametrize("tau", [0.1, -0.12])
+def test_static_break_away_is_sliding_from_rest_toward_the_torque(tau):
+    """A stuck joint under a torque beyond break-away moves exactly as a joint sliding from
+    v = 0 in the direction of the torque: no reversal at the start of the step."""
+    p = JointParameters(friction_model=STATIC)
+    toward = 1 if tau > 0.0 else -1
+    for direction in (1, -1, 0):
+        broken = integrator.static_advance(0.25, 0.0, True, direction, 1e-4, 1e-3, tau, p)
+        sliding = integrator.static_advance(0.25, 0.0, False, toward, 1e-4, 1e-3, tau, p)
+        assert broken == sliding
+        assert broken[3] == toward and broken[2] is False
+
+
+def captured_right_hand_sides(law, qd0, tau, h=1e-3):
+    """The (rhs, switched) pairs a hybrid law hands to _hybrid_advance during one step."""
+    captured = []
+    hybrid_advance = integrator._hybrid_advance
+
+    def capture(v, xs, q, h_sub, h, rhs, switched, tolerances):
+        captured.append((rhs, switched, list(xs)))
+        return hybrid_advance(v, xs, q, h_sub, h, rhs, switched, tolerances)
+    joint = FrictionJoint(JointParameters(friction_model=law, qd0=qd0))
+    joint.tau = tau
+    original, integrator._hybrid_advance = integrator._hybrid_advance, capture
+    try:
+        joint.step(h)
+    finally:
+        integrator._hybrid_advance = original
+    return captured
+
+
+@pytest.mark.parametrize("law, qd0, tau", [(STATIC, 0.3, 0.02), (STATIC, -0.01, -0.1), (GMS, 0.0, 0.09),
+                                           (GMS, -0.2, -0.05), (GMS, 0.004, 0.06)])
+def test_hybrid_laws_hand_the_integrator_the_derivative_of_their_rates(law, qd0, tau):
+    """Central differences of each rhs a hybrid law integrates against the Jacobian it returns
+    (dv'/dv, dv'/dx_i, dx_i'/dv, dx_i'/dx_i), at states along the step."""
+    captured = captured_right_hand_sides(law, qd0, tau)
+    assert captured
+    for rhs, _, xs in captured:
+        for v in (qd0 * 1.3 + 1e-3 * math.copysign(1.0, tau), qd0 * 0.7 + 2e-4 * math.copysign(1.0, tau)):
+            fv, fx, jvv, jvx, jxv, jxx = rhs(v, xs)
+            dv = 1e-8
+            up, dn = rhs(v + dv, xs), rhs(v - dv, xs)
+            assert jvv == pytest.approx((up[0] - dn[0]) / (2 * dv), rel=1e-6, abs=1e-9)
+            for i in range(len(xs)):
+                assert jxv[i] == pytest.approx((up[1][i] - dn[1][i]) / (2 * dv), rel=1e-6, abs=1e-9)
+                dx = 1e-7 * max(abs(xs[i]), 1e-3)
+                x_up, x_dn = list(xs), list(xs)
+                x_up[i] += dx
+                x_dn[i] -= dx
+                up_x, dn_x = rhs(v, x_up), rhs(v, x_dn)
+                assert jvx[i] == pytest.approx((up_x[0] - dn_x[0]) / (2 * dx), rel=1e-6)
+                assert jxx[i] == pytest.approx((up_x[1][i] - dn_x[1][i]) / (2 * dx), rel=1e-6, abs=1e-9)

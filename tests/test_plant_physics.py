@@ -200,6 +200,38 @@ def test_karnopp_sticks_when_sliding_stops():
     assert joint.qd < 0.0
 
 
+def test_karnopp_sticks_on_entering_the_band_with_its_outputs():
+    """Sliding down under a holding torque, the joint sticks as it enters |v| < Dv (it never
+    reports a velocity inside the band), and from then on F = tau and qdd = 0."""
+    for qd0 in (0.02, -0.02):
+        joint = joint_of(STATIC, karnopp_velocity=0.01, qd0=qd0)
+        speeds = [abs(o[2]) for o in run(joint, lambda t: 0.0, 1e-3, h=1e-5)]
+        stuck_at = speeds.index(0.0)
+        assert 10 < stuck_at and min(speeds[:stuck_at]) >= 0.01 and max(speeds[stuck_at:]) == 0.0
+        assert joint.qdd == 0.0 and joint.friction_torque == 0.0 and joint.get_state()[6] is True
+    joint = joint_of(STATIC, qd0=0.3)
+    out = run(joint, lambda t: 0.01, 1.0, h=1e-2)
+    stop = next(k for k, o in enumerate(out) if o[2] == 0.0)
+    joint = joint_of(STATIC, qd0=0.3)
+    run(joint, lambda t: 0.01, (stop + 1) * 1e-2, h=1e-2)  # up to the step in which it sticks
+    assert joint.qd == 0.0 and joint.qdd == 0.0 and joint.friction_torque == 0.01
+
+
+def test_karnopp_joint_inside_the_band_sticks_at_once():
+    """A joint that starts a step inside the band under a holding torque sticks where it is,
+    with no integration; at exactly the band velocity it is still sliding and sticks just after."""
+    for qd0 in (5e-5, -5e-5):
+        joint = joint_of(STATIC, qd0=qd0, q0=0.25)
+        joint.tau = 0.03
+        joint.step(1e-3)
+        assert (joint.q, joint.qd, joint.n_substeps, joint.n_rejected) == (0.25, 0.0, 0, 0)
+    joint = joint_of(STATIC, qd0=P0.karnopp_velocity)
+    joint.tau = 0.0
+    joint.step(1e-3)
+    assert joint.qd == 0.0
+    assert 0.0 < joint.q < P0.karnopp_velocity * 1e-7  # slid for at most a few event brackets
+
+
 def test_karnopp_reversal_under_a_large_torque_does_not_stick():
     joint = joint_of(STATIC, qd0=0.5)
     out = run(joint, lambda t: -0.15, 0.1, h=1e-2)  # decelerates through 0 and goes on
