@@ -69,6 +69,92 @@ EQUIVALENT = {
     "plant.friction.x_gms_slip_margin__mutmut_14": (
         "sgn = 1.0 if v >= 0.0 else -1.0",
         "v = 0 returned earlier, so v >= 0 and v > 0 pick the same branch"),
+    # plant/integrator.py
+    "plant.integrator.x_next_step_factor__mutmut_9": (
+        "if fac >= FAC_MAX:",
+        "at fac == FAC_MAX the clamp sets fac = FAC_MAX: no change"),
+    "plant.integrator.x_next_step_factor__mutmut_11": (
+        "elif fac <= FAC_MIN:",
+        "at fac == FAC_MIN the clamp sets fac = FAC_MIN: no change"),
+    "plant.integrator.x_next_step_factor__mutmut_14": (
+        "if rejected_before and fac >= 1.0:",
+        "at fac == 1.0 the cap sets fac = 1.0: no change"),
+    "plant.integrator.x_shrink_factor__mutmut_8": (
+        "return fac if fac >= FAC_MIN else FAC_MIN",
+        "at fac == FAC_MIN both branches return FAC_MIN"),
+    "plant.integrator.x__arrow_ros4__mutmut_141": (
+        "q + hs * (v + p1 * u1v + p2 * u2v - p3 * u3v + p4 * u4v),",
+        "round-off only: P_3 is 0 by the order conditions and -2.8e-17 as a float, so the term moves the q "
+        "increment by 6e-17 |hs u3v|, below the rounding of the other terms of the same sum"),
+    "plant.integrator.x__hybrid_advance__mutmut_8": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (next_step_factor's `rejected_before and ...`): None and "
+        "False are both false"),
+    "plant.integrator.x__hybrid_advance__mutmut_94": (
+        "h_sub = min(hs * shrink_factor(err if (math.isfinite(err)) or True else 1e10), H_MAX)",
+        "shrink_factor(inf) = 0.9 inf^-0.25 = 0 and shrink_factor(nan) (nan > FAC_MIN is false) both return "
+        "FAC_MIN, as shrink_factor(1e10) does (0.9 1e10^-0.25 = 0.003 < FAC_MIN)"),
+    "plant.integrator.x__hybrid_advance__mutmut_96": (
+        "h_sub = min(hs * shrink_factor(err if math.isfinite(err) else 10000000001.0), H_MAX)",
+        "shrink_factor is FAC_MIN for every error beyond (0.9 / FAC_MIN)^4 = 410: 1e10 and 1e10 + 1 alike"),
+    "plant.integrator.x__hybrid_advance__mutmut_179": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (next_step_factor's `rejected_before and ...`): None and "
+        "False are both false"),
+    "plant.integrator.x_bristle_advance__mutmut_25": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (next_step_factor's `rejected_before and ...`): None and "
+        "False are both false"),
+    "plant.integrator.x_bristle_advance__mutmut_218": (
+        "if not err < 1e+300:",
+        "1e+300 is the literal 1e300 written another way: the same float"),
+    "plant.integrator.x_bristle_advance__mutmut_223": (
+        "theta = 2.0",
+        "theta is only compared with KINK_AIM_LIMIT (0.98) after min() with crossing estimates, which are in "
+        "(0, 1) (a sign change of v - vk): without a crossing 1.0 and 2.0 both skip the retake, with one the "
+        "min is the estimate either way"),
+    "plant.integrator.x_bristle_advance__mutmut_266": (
+        "q += hs * (v + p1 * u1v + p2 * u2v - p3 * u3v + p4 * u4v)",
+        "round-off only: P_3 is 0 by the order conditions and -2.8e-17 as a float, so the term moves the q "
+        "increment by 6e-17 |hs u3v|, below the rounding of the other terms of the same sum"),
+    "plant.integrator.x_static_advance__mutmut_14": (
+        "stuck, v = True, 1.0",
+        "this branch runs only when `holds`, so the `if stuck: if holds:` right after returns at once with "
+        "v = 0.0: the value assigned to v is never read"),
+    "plant.integrator.x_static_advance__mutmut_20": (
+        "stuck, v = True, 0.0",
+        "after break-away the local `stuck` is never read again (the returns give True or False literally)"),
+    "plant.integrator.x_static_advance__mutmut_26": (
+        "direction = 1 if tau_app >= 0.0 else -1  # break away toward the applied torque",
+        "the break-away branch runs only when the torque does not hold, and tau_app = 0 always holds "
+        "(|0| <= Fs_pos, Fs_pos >= Fc_pos >= 0 by validation): the two conditions differ only there"),
+    "plant.integrator.x_static_advance__mutmut_34": (
+        "tolerances = scaled_tolerances(p)[:3] + (2.0,)  # no internal state",
+        "the fourth tolerance is that of the internal states x_i, and the static law has none (m = 0): "
+        "_hybrid_advance never reads it"),
+    "plant.integrator.x_static_advance__mutmut_39": (
+        "while h + covered > 0.0:",
+        "the loop leaves by `break` after a segment without an event; the only extra passes are with "
+        "h - covered <= 0, where _hybrid_advance returns its inputs unchanged with no event, so the same "
+        "break follows with nothing changed"),
+    "plant.integrator.x_static_advance__mutmut_40": (
+        "while h - covered >= 0.0:",
+        "the extra pass at h - covered == 0 calls _hybrid_advance with nothing to cover, which returns its "
+        "inputs unchanged with no event: the break follows with nothing changed"),
+    "plant.integrator.x_static_advance__mutmut_96": (
+        "n_events = 1",
+        "a held torque reverses the static joint at most once per step: after a reversal v has the sign of "
+        "the torque, which exceeds that side's break-away level Fs >= g(v), so s v' > 0 near v = 0 and v "
+        "never returns to 0; n_events is 0 or 1 under the original and the mutant alike"),
+    "plant.integrator.x_gms_advance__mutmut_14": (
+        "while h + covered > 0.0:",
+        "the loop leaves by `break` after a segment without an event; the only extra passes are with "
+        "h - covered <= 0, where _hybrid_advance returns its inputs unchanged with no event (forces and modes "
+        "stay as they are), so the same break follows with nothing changed"),
+    "plant.integrator.x_gms_advance__mutmut_15": (
+        "while h - covered >= 0.0:",
+        "the extra pass at h - covered == 0 calls _hybrid_advance with nothing to cover, which returns its "
+        "inputs unchanged with no event: the break follows with nothing changed"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",

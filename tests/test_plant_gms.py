@@ -150,3 +150,13 @@ def test_break_away_levels_of_each_side():
                 assert 0.85 < f_before[i] / math.copysign(A[i] * g_ref(v_before), v_before) < 1.0
                 assert 0.95 < joint._forces[i] / math.copysign(A[i] * g_ref(v), v) < 1.15
     assert seen == {(i, positive) for i in range(N) for positive in (True, False)}
+
+
+def test_a_joint_at_rest_with_no_force_stays_at_rest_whatever_the_element_modes():
+    """At v = 0 the slip law has no direction (sgn = 0): with no torque and no element force,
+    slipping elements feel no pull either way, and nothing moves."""
+    from plant import integrator
+    for slipping in ([True] * N, [i % 2 == 0 for i in range(N)], [False] * N):
+        forces, modes = [0.0] * N, list(slipping)
+        q, v = integrator.gms_advance(0.25, 0.0, forces, modes, 1e-4, 1e-2, 0.0, P)[:2]
+        assert (q, v, forces, modes) == (0.25, 0.0, [0.0] * N, slipping)

@@ -477,6 +477,11 @@ def test_pi_controller_limits():
     assert nf(1.0, 1.0, False) == pytest.approx(integrator.SAFETY)
     # the memory term: a rising error (err > err_prev) grows the step less than a steady one
     assert nf(0.5, 0.1, False) < nf(0.5, 0.5, False)
+    # the clamp to [FAC_MIN, FAC_MAX] of the formula itself
+    assert 0.9 * 2e-4 ** -integrator.PI_EXPONENT * 10.0 ** integrator.PI_MEMORY > integrator.FAC_MAX
+    assert nf(2e-4, 10.0, False) == integrator.FAC_MAX
+    assert 0.9 * 1e4 ** -integrator.PI_EXPONENT * 1e-4 ** integrator.PI_MEMORY < integrator.FAC_MIN
+    assert nf(1e4, 1e-4, False) == nf(1e4, 1e-4, True) == integrator.FAC_MIN
 
 
 def test_oversized_proposal_is_rejected_down_to_size_geometrically():
