@@ -651,6 +651,13 @@ def test_hybrid_event_is_bracketed_by_bisection_from_the_stored_start():
     rhs = counting(uniform_deceleration)
     integrator._hybrid_advance(1.0, [0.0], 0.0, 0.8, 0.8, rhs, reached, tolerances)
     assert rhs.calls == 1 + 2 + 2 * 30
+    # an event 3e-10 s into a sub-step of 2^29 EVENT_TIME_TOL: the bracket [0, hi] halves 29 times to
+    # exactly EVENT_TIME_TOL wide, and its upper end is the event time
+    h = 2 ** 29 * integrator.EVENT_TIME_TOL
+    rhs = counting(uniform_deceleration)
+    t_event = integrator._hybrid_advance(1.0, [0.375 - 3e-10], 0.0, h, h, rhs, reached, tolerances)[3]
+    assert t_event == integrator.EVENT_TIME_TOL
+    assert rhs.calls == 1 + 2 + 2 * 29
 
 
 def test_hybrid_sub_step_with_error_at_the_tolerance_is_accepted():
