@@ -156,7 +156,7 @@ H_MAX = 0.1  # largest sub-step [s]
 # new side of the kink with the Jacobian of that side: the order is kept on both sides
 # instead of the order-1 error of a sub-step straddling the kink.
 # The sub-step after the landing one resumes the size of the sub-step that crossed.
-# Landing sub-steps are at least KINK_MIN_STEP; sub-steps below KINK_MIN_RETAKE are not
+# Landing sub-steps are at least KINK_MIN_STEP; sub-steps of KINK_MIN_RETAKE or less are not
 # retaken (this bounds the retakes of one crossing).
 KINK_OVERSHOOT = 1.01
 KINK_AIM_LIMIT = 0.98

@@ -787,3 +787,15 @@ def test_hybrid_laws_hand_the_integrator_the_derivative_of_their_rates(law, qd0,
                 up_x, dn_x = rhs(v, x_up), rhs(v, x_dn)
                 assert jvx[i] == pytest.approx((up_x[0] - dn_x[0]) / (2 * dx), rel=1e-6)
                 assert jxx[i] == pytest.approx((up_x[1][i] - dn_x[1][i]) / (2 * dx), rel=1e-6, abs=1e-9)
+
+
+def test_kink_retakes_stop_at_the_smallest_retaken_sub_step():
+    """A sub-step that crosses v = 0 is retaken to land past the crossing only when longer than
+    KINK_MIN_RETAKE: one of exactly that length is accepted as it is (this bounds the retakes)."""
+    p = JointParameters()
+    c = integrator.bristle_constants(p)
+    for h, counts in ((integrator.KINK_MIN_RETAKE, (1, 0)), (1.01 * integrator.KINK_MIN_RETAKE, (2, 1))):
+        fast = integrator.lugre_advance(0.0, 1e-11, 0.0, 1.0, h, -0.1, c)
+        slow = integrator.bristle_advance(0.0, 1e-11, 0.0, 1.0, h, -0.1, lugre_rates, p)
+        assert fast[4:6] == slow[4:6] == counts
+        assert fast[1] < 0.0 and slow[1] < 0.0  # crossed in that one communication step
