@@ -799,3 +799,14 @@ def test_kink_retakes_stop_at_the_smallest_retaken_sub_step():
         slow = integrator.bristle_advance(0.0, 1e-11, 0.0, 1.0, h, -0.1, lugre_rates, p)
         assert fast[4:6] == slow[4:6] == counts
         assert fast[1] < 0.0 and slow[1] < 0.0  # crossed in that one communication step
+
+
+def test_gms_mode_switch_guard_counts_the_switches(monkeypatch):
+    """From rest under 0.09 N.m the elements break loose one by one: four mode switches in one
+    10 ms step, allowed when MAX_EVENTS_PER_STEP = 4 and refused, with an error that says so, at 3."""
+    monkeypatch.setattr(integrator, "MAX_EVENTS_PER_STEP", 4)
+    joint = event_step(GMS, 0.0, 0.09)
+    assert joint._slipping == [True] * 4 + [False] * (len(joint._slipping) - 4)
+    monkeypatch.setattr(integrator, "MAX_EVENTS_PER_STEP", 3)
+    with pytest.raises(FloatingPointError, match="GMS: more than 3 mode switches in one step"):
+        event_step(GMS, 0.0, 0.09)
