@@ -155,6 +155,11 @@ EQUIVALENT = {
         "while h - covered >= 0.0:",
         "the extra pass at h - covered == 0 calls _hybrid_advance with nothing to cover, which returns its "
         "inputs unchanged with no event: the break follows with nothing changed"),
+    "plant.integrator.x_static_advance__mutmut_81": (
+        "covered = dt",
+        "covered is 0 before the first segment, so `covered = dt` and `covered += dt` differ only from the "
+        "third segment on, and a step has at most two: a held torque reverses the static joint at most once "
+        "(see x_static_advance__mutmut_96) and a stick event returns; after the last segment covered is not read"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",

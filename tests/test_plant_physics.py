@@ -200,15 +200,20 @@ def test_karnopp_sticks_when_sliding_stops():
     assert joint.qd < 0.0
 
 
-def test_karnopp_sticks_on_entering_the_band_with_its_outputs():
+@pytest.mark.parametrize("band, h, duration", [(0.01, 1e-5, 1e-3), (2.0, 1e-4, 0.05)])
+def test_karnopp_sticks_on_entering_the_band_with_its_outputs(band, h, duration):
     """Sliding down under a holding torque, the joint sticks as it enters |v| < Dv (it never
     reports a velocity inside the band), and from then on F = tau and qdd = 0."""
-    for qd0 in (0.02, -0.02):
-        joint = joint_of(STATIC, karnopp_velocity=0.01, qd0=qd0)
-        speeds = [abs(o[2]) for o in run(joint, lambda t: 0.0, 1e-3, h=1e-5)]
+    for qd0 in (2 * band, -2 * band):
+        joint = joint_of(STATIC, karnopp_velocity=band, qd0=qd0)
+        speeds = [abs(o[2]) for o in run(joint, lambda t: 0.0, duration, h=h)]
         stuck_at = speeds.index(0.0)
-        assert 10 < stuck_at and min(speeds[:stuck_at]) >= 0.01 and max(speeds[stuck_at:]) == 0.0
+        assert 10 < stuck_at and min(speeds[:stuck_at]) >= band and max(speeds[stuck_at:]) == 0.0
         assert joint.qdd == 0.0 and joint.friction_torque == 0.0 and joint.get_state()[6] is True
+
+
+def test_karnopp_step_in_which_the_joint_sticks_gives_the_stuck_outputs():
+    """The step in which the joint sticks already gives the stuck outputs."""
     joint = joint_of(STATIC, qd0=0.3)
     out = run(joint, lambda t: 0.01, 1.0, h=1e-2)
     stop = next(k for k, o in enumerate(out) if o[2] == 0.0)
