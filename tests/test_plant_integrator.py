@@ -220,14 +220,15 @@ def test_q_weights_from_the_tableau_match_exact_arithmetic():
 
 def test_a_step_from_rest_takes_the_right_sides_jacobian():
     """At v = 0 exactly the kernel takes the levels of v >= 0, as lugre_rates does."""
-    p = JointParameters()
-    c = integrator.bristle_constants(p)
-    for tau in (0.03, -0.03, 0.07):
-        fast = integrator.lugre_advance(0.0, 0.0, 1e-5, 1e-4, 1e-3, tau, c)
-        slow = integrator.bristle_advance(0.0, 0.0, 1e-5, 1e-4, 1e-3, tau, lugre_rates, p)
-        assert fast[4:6] == slow[4:6]
-        for i in (0, 1, 2):
-            assert fast[i] == pytest.approx(slow[i], rel=1e-12, abs=1e-18)
+    for p, scale in ((JointParameters(), 1.0),  # and a plant whose Stribeck term at rest is 1 N.m
+                     (JointParameters(Fc_pos=0.5, Fs_pos=1.5, Fc_neg=0.75, Fs_neg=1.75), 20.0)):
+        c = integrator.bristle_constants(p)
+        for tau in (0.03 * scale, -0.03 * scale, 0.07 * scale):
+            fast = integrator.lugre_advance(0.0, 0.0, 1e-5, 1e-4, 1e-3, tau, c)
+            slow = integrator.bristle_advance(0.0, 0.0, 1e-5, 1e-4, 1e-3, tau, lugre_rates, p)
+            assert fast[4:6] == slow[4:6]
+            for i in (0, 1, 2):
+                assert fast[i] == pytest.approx(slow[i], rel=1e-12, abs=1e-18)
 
 
 def test_too_many_sub_steps_raise_a_clear_error(monkeypatch):
@@ -585,6 +586,7 @@ def test_hybrid_kernel_without_events_is_the_bristle_kernel():
     """With no mode switch and no kink retakes, _hybrid_advance and bristle_advance are one method
     and one step-size controller: the same sub-steps accepted and rejected, the same proposal."""
     p = JointParameters()
+    c = integrator.bristle_constants(p)
     tolerances = integrator.scaled_tolerances(p)
     rng = random.Random(5)
     cases = [(0.3, 2e-5, 0.04, 1e-3, h_sub) for h_sub in (1e-3, 0.7e-3, 0.8e-3, 0.5e-3, 1e-4, 0.1)]
@@ -603,6 +605,11 @@ def test_hybrid_kernel_without_events_is_the_bristle_kernel():
         assert q == pytest.approx(bristle[0], rel=1e-9, abs=1e-15)
         assert v1 == pytest.approx(bristle[1], rel=1e-9, abs=1e-13)
         assert xs[0] == pytest.approx(bristle[2], rel=1e-9, abs=1e-15)
+        # and the inlined LuGre kernel takes the same sub-steps as the readable one (kinks included)
+        fast = integrator.lugre_advance(0.0, v, z, h_sub, h, tau, c)
+        slow = integrator.bristle_advance(0.0, v, z, h_sub, h, tau, lugre_rates, p)
+        assert fast[4:6] == slow[4:6]
+        assert fast[3] == pytest.approx(slow[3], rel=1e-4)
 
 
 def counting(rhs):
