@@ -160,6 +160,26 @@ EQUIVALENT = {
         "covered is 0 before the first segment, so `covered = dt` and `covered += dt` differ only from the "
         "third segment on, and a step has at most two: a held torque reverses the static joint at most once "
         "(see x_static_advance__mutmut_96) and a stick event returns; after the last segment covered is not read"),
+    "plant.integrator.x_lugre_advance__mutmut_6": (
+        "square = None",
+        "round-off only: with `square` false every stage forms x = (|v| / vs)^delta as (a * inv_vs) ** delta, "
+        "which for delta = 2 differs from a * a * inv_vs2 by an ulp or two (4e-16 relative); other exponents "
+        "take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_44": (
+        "elif a <= v_cut:",
+        "round-off only: at |v| = v_cut exactly the Stribeck term is below half an ulp of Fc (stribeck_cut), "
+        "so g = Fc + e = Fc and the rate s0 |v| / g differs from |v| (s0 / Fc) in the last bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_46": (
+        "x = a * a * inv_vs2 if (square) and False else (a * inv_vs) ** delta",
+        "round-off only: for delta = 2 the state's x is (a * inv_vs) ** 2.0 instead of a * a * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_95": (
+        "az = z if z > 0.0 else -z",
+        "differs only at z = 0, where az is -0.0 instead of 0.0: az is only compared (`az > a`) and added to "
+        "atol_z, where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_109": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (`if rejected and fac > 1.0`): None and False are both false"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
