@@ -817,3 +817,25 @@ def test_gms_mode_switch_guard_counts_the_switches(monkeypatch):
     monkeypatch.setattr(integrator, "MAX_EVENTS_PER_STEP", 3)
     with pytest.raises(FloatingPointError, match="GMS: more than 3 mode switches in one step"):
         event_step(GMS, 0.0, 0.09)
+
+
+@pytest.mark.parametrize("fc, dfs, vs, delta", [(0.05, 0.03, 0.01, 2.0), (0.05, 0.03, 0.01, 1.0),
+                                                (0.02, 0.5, 0.003, 1.7), (1.0, 1e-6, 0.1, 0.6),
+                                                (0.3, 0.3, 0.05, 3.0)])
+def test_stribeck_cut_is_just_beyond_where_the_stribeck_terms_vanish(fc, dfs, vs, delta):
+    """Beyond the cut both Stribeck terms, (Fs - Fc) exp(-x) and delta x (Fs - Fc) exp(-x) with
+    x = (|v| / vs)^delta, are below 2^-56 Fc; and the cut is tight: 1.5 lower in x they are not
+    (a cut far out would evaluate exp() where it cannot change g)."""
+    def largest_term(x):
+        return dfs * math.exp(-x) * max(1.0, delta * x)
+    v_cut = integrator.stribeck_cut(fc, dfs, vs, delta)
+    x_cut = (v_cut / vs) ** delta
+    assert largest_term(x_cut) < 2.0 ** -56 * fc
+    assert largest_term(x_cut - 1.5) > 2.0 ** -56 * fc
+
+
+def test_no_stribeck_term_no_cut():
+    """Fs = Fc: g = Fc at every velocity, so exp() is never needed (and the plant builds)."""
+    assert integrator.stribeck_cut(0.05, 0.0, 0.01, 2.0) == 0.0
+    p = JointParameters(Fs_pos=JointParameters().Fc_pos, Fs_neg=JointParameters().Fc_neg)
+    assert integrator.bristle_constants(p)[14] == 0.0
