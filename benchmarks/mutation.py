@@ -192,7 +192,7 @@ EQUIVALENT = {
         "a 31st round returns the same float"),
     "plant.integrator.x_stribeck_cut__mutmut_22": (
         "x = math.log(dfs / fc) + 56.0 * math.log(2.0) + math.log(max(2.0, delta * x))",
-        "round-off only: identical while delta x >= 2 (every exponent above 0.05 with Fs - Fc above 1e-12 Fc); "
+        "round-off only: identical while delta x >= 2 (every exponent >= 0.2 when Fs - Fc >= 1e-12 Fc); "
         "otherwise max(2, delta x) > max(1, delta x) moves the cut outward, never inward, and between the two "
         "cuts the Stribeck terms are below 2^-56 Fc, so the kernel only forms the same rate with a division "
         "instead of a product"),
