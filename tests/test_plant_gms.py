@@ -95,15 +95,18 @@ def cycle(t):
     return 0.1 * math.sin(2.0 * math.pi * t / 0.4)
 
 
+N_STEPS = int(round(0.45 / H))
+
+
 @pytest.fixture(scope="module")
-def runs():
-    n = int(round(0.45 / H))
-    return reference_run(cycle, n), joint_run(cycle, n)
+def reference():
+    """The reference run (it does not involve the plant, so one run serves every test)."""
+    return reference_run(cycle, N_STEPS)
 
 
-def test_reference_breaks_loose_element_by_element_in_both_directions(runs):
+def test_reference_breaks_loose_element_by_element_in_both_directions(reference):
     """The reference itself: from rest the elements slip in the order of a_i / k_i, in each direction."""
-    (modes, events), _ = runs
+    modes, events = reference
     stick = (False,) * N
     one_by_one = [tuple(i < m for i in range(N)) for m in range(N + 1)]  # 0, 1, ..., N slipping
     # positive break-away, the reversal sticks all, negative break-away, reversal, positive again
@@ -112,9 +115,14 @@ def test_reference_breaks_loose_element_by_element_in_both_directions(runs):
     assert all(a / k < a2 / k2 for a, k, a2, k2 in zip(A, K, A[1:], K[1:]))  # the order above
 
 
-def test_joint_modes_match_the_reference_after_every_event(runs):
-    """At every communication step away from a reference event the joint's modes are the reference's."""
-    (ref_modes, events), (modes, _) = runs
+def test_joint_modes_match_the_reference_after_every_event(reference):
+    """At every communication step away from a reference event the joint's modes are the reference's.
+
+    The joint runs here, in the test, not in a shared fixture, so that a tool that maps each
+    test to the plant functions it calls (mutation testing) sees this test call the GMS kernel.
+    """
+    ref_modes, events = reference
+    modes, _ = joint_run(cycle, N_STEPS)
     event_times = [t for t, _ in events]
     assert len(event_times) >= 3 * N
     compared = 0
@@ -160,3 +168,54 @@ def test_a_joint_at_rest_with_no_force_stays_at_rest_whatever_the_element_modes(
         forces, modes = [0.0] * N, list(slipping)
         q, v = integrator.gms_advance(0.25, 0.0, forces, modes, 1e-4, 1e-2, 0.0, P)[:2]
         assert (q, v, forces, modes) == (0.25, 0.0, [0.0] * N, slipping)
+
+
+def segment_modes_of_each_step(monkeypatch, step):
+    """Run ``step()`` repeatedly (it returns False to stop); per communication step, the list of
+    (slipping modes, direction) of the segments the GMS kernel integrated between its events."""
+    from plant import integrator
+    rates = integrator.gms_element_rates
+    steps = [[]]
+
+    def recorded(v, forces, slipping, p, direction):
+        segment = (tuple(slipping), direction)
+        if not steps[-1] or steps[-1][-1] != segment:
+            steps[-1].append(segment)
+        return rates(v, forces, slipping, p, direction)
+    monkeypatch.setattr(integrator, "gms_element_rates", recorded)
+    while step():
+        steps.append([])
+    return [s for s in steps if s]
+
+
+def test_within_a_step_only_a_reversal_sticks_slipping_elements(monkeypatch):
+    """Event by event inside each communication step: a slip event adds slipping elements and
+    keeps those already slipping; only a change of the direction of motion sticks them all."""
+    joint = FrictionJoint(P)
+    k = [0]
+
+    def cycle_step():
+        joint.tau = cycle(k[0] * 1e-3)
+        joint.step(1e-3)
+        k[0] += 1
+        return k[0] < 450
+    checked = {"slip": 0, "reversal": 0}
+    for segments in segment_modes_of_each_step(monkeypatch, cycle_step):
+        for (modes, sgn), (next_modes, next_sgn) in zip(segments, segments[1:]):
+            if sgn * next_sgn < 0.0:
+                assert next_modes == (False,) * N
+                checked["reversal"] += 1
+            else:
+                assert all(n or not m for m, n in zip(modes, next_modes)) and next_modes != modes
+                checked["slip"] += 1
+    assert checked["slip"] >= 2 * N and checked["reversal"] >= 2
+    # from rest with an element already marked slipping, setting off is not a reversal
+    from plant import integrator
+    forces, slipping = [0.0] * N, [True] + [False] * (N - 1)
+
+    def from_rest():
+        integrator.gms_advance(0.0, 0.0, forces, slipping, 1e-4, 1e-2, 0.09, P)
+        return False
+    (segments,) = segment_modes_of_each_step(monkeypatch, from_rest)
+    assert segments[0] == ((True,) + (False,) * (N - 1), 0.0) and len(segments) >= 3
+    assert all(modes[0] for modes, _ in segments) and slipping[0]
