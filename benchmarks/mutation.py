@@ -206,6 +206,52 @@ EQUIVALENT = {
         "round-off only: the cut moves inward by 2e-9 of itself, i.e. x by about 1e-7, well inside the margin of "
         "1 in x added for rounding, so beyond either cut the Stribeck terms are below 2^-56 Fc; between the two the "
         "kernel forms the same rate with a division or a product"),
+    "plant.integrator.x_lugre_advance__mutmut_158": (
+        "if v2 > 0.0:",
+        "differs only at a stage velocity of exactly 0 (either sign), where both branches give the stage's "
+        "z rate as 0 plus 0 times finite factors: a zero either way, and zeros of either sign compare and "
+        "add alike"),
+    "plant.integrator.x_lugre_advance__mutmut_160": (
+        "if v2 <= v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_170": (
+        "zd2 = v2 - s0 * v2 / (fc_p + dfs_p * exp(-(v2 * v2 * inv_vs2 if (square) and False else (v2 * inv_vs) ** delta))) * z2",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_180": (
+        "elif v2 >= -v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_191": (
+        "zd2 = v2 + s0 * v2 / (fc_n + dfs_n * exp(-(v2 * v2 * inv_vs2 if (square) and False else (-v2 * inv_vs) ** delta))) * z2",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_234": (
+        "if v3 > 0.0:",
+        "differs only at a stage velocity of exactly 0 (either sign), where both branches give the stage's "
+        "z rate as 0 plus 0 times finite factors: a zero either way, and zeros of either sign compare and "
+        "add alike"),
+    "plant.integrator.x_lugre_advance__mutmut_236": (
+        "if v3 <= v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_246": (
+        "zd3 = v3 - s0 * v3 / (fc_p + dfs_p * exp(-(v3 * v3 * inv_vs2 if (square) and False else (v3 * inv_vs) ** delta))) * z3",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_256": (
+        "elif v3 >= -v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_267": (
+        "zd3 = v3 + s0 * v3 / (fc_n + dfs_n * exp(-(v3 * v3 * inv_vs2 if (square) and False else (-v3 * inv_vs) ** delta))) * z3",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
