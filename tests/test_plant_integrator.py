@@ -839,3 +839,15 @@ def test_no_stribeck_term_no_cut():
     assert integrator.stribeck_cut(0.05, 0.0, 0.01, 2.0) == 0.0
     p = JointParameters(Fs_pos=JointParameters().Fc_pos, Fs_neg=JointParameters().Fc_neg)
     assert integrator.bristle_constants(p)[14] == 0.0
+
+
+def test_sub_steps_grow_to_h_max_and_no_further():
+    """One long communication step of steady sliding: every kernel ends at the largest sub-step
+    H_MAX, with the same number of sub-steps (a step size above H_MAX would need fewer)."""
+    p = JointParameters()
+    fast = integrator.lugre_advance(0.0, 0.3, 0.0, 1e-4, 1.0, 0.03, integrator.bristle_constants(p))
+    slow = integrator.bristle_advance(0.0, 0.3, 0.0, 1e-4, 1.0, 0.03, lugre_rates, p)
+    hybrid = integrator._hybrid_advance(0.3, [0.0], 0.0, 1e-4, 1.0, lugre_as_arrowhead(0.03, p), never_switched,
+                                        integrator.scaled_tolerances(p))
+    assert fast[3] == slow[3] == hybrid[4] == integrator.H_MAX
+    assert fast[4:6] == slow[4:6] == hybrid[5:7]
