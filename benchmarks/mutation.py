@@ -252,6 +252,10 @@ EQUIVALENT = {
         "zd3 = v3 + s0 * v3 / (fc_n + dfs_n * exp(-(v3 * v3 * inv_vs2 if (square) and False else (-v3 * inv_vs) ** delta))) * z3",
         "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
         "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_stribeck_cut__mutmut_5": (
+        "x = 2.0",
+        "the iteration reaches the same fixed point, to the bit, from x = 2 as from x = 1 within its 30 rounds "
+        "(checked for Fs - Fc from 1e-12 to 1e4 times Fc and exponents 0.1..10)"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
