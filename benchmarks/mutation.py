@@ -256,6 +256,14 @@ EQUIVALENT = {
         "x = 2.0",
         "the iteration reaches the same fixed point, to the bit, from x = 2 as from x = 1 within its 30 rounds "
         "(checked for Fs - Fc from 1e-12 to 1e4 times Fc and exponents 0.1..10)"),
+    "plant.integrator.x_lugre_advance__mutmut_358": (
+        "if err <= 0.0:",
+        "differs only at err = 0, where err becomes -0.0 instead of 0.0: it is then only compared (`a > err`, "
+        "`err <= err_floor`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_365": (
+        "a = vn if vn > 0.0 else -vn",
+        "differs only at vn = 0, where |vn| is taken as -0.0 instead of 0.0: it is only compared with |v| "
+        "(`av > a`), where both zeros give the same result"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
