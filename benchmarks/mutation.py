@@ -264,6 +264,64 @@ EQUIVALENT = {
         "a = vn if vn > 0.0 else -vn",
         "differs only at vn = 0, where |vn| is taken as -0.0 instead of 0.0: it is only compared with |v| "
         "(`av > a`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_379": (
+        "a = (b if b > 0.0 else -b) / (atol_v + rtol * (av if av > a else a))",
+        "differs only at b = 0, where |b| is taken as -0.0 instead of 0.0: the quotient is a zero either way "
+        "and is only compared with err (`a > err`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_386": (
+        "a = (b if b >= 0.0 else -b) / (atol_v + rtol * (av if av >= a else a))",
+        "at equality both branches pick the same value: the max of two floats either way"),
+    "plant.integrator.x_lugre_advance__mutmut_387": (
+        "if a >= err:",
+        "at a == err the assignment err = a changes nothing"),
+    "plant.integrator.x_lugre_advance__mutmut_392": (
+        "a = zn if zn > 0.0 else -zn",
+        "differs only at zn = 0, where |zn| is taken as -0.0 instead of 0.0: it is only compared with |z| "
+        "(`az > a`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_406": (
+        "a = (b if b > 0.0 else -b) / (atol_z + rtol * (az if az > a else a))",
+        "differs only at b = 0, where |b| is taken as -0.0 instead of 0.0: the quotient is a zero either way "
+        "and is only compared with err (`a > err`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_413": (
+        "a = (b if b >= 0.0 else -b) / (atol_z + rtol * (az if az >= a else a))",
+        "at equality both branches pick the same value: the max of two floats either way"),
+    "plant.integrator.x_lugre_advance__mutmut_414": (
+        "if a >= err:",
+        "at a == err the assignment err = a changes nothing"),
+    "plant.integrator.x_lugre_advance__mutmut_431": (
+        "if h_sub <= KINK_MIN_STEP:",
+        "at h_sub == KINK_MIN_STEP the branch sets h_sub = KINK_MIN_STEP: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_440": (
+        "if not err < 1e+300:  # NaN or inf: shrinking the step would loop for ever",
+        "1e+300 is the literal 1e300 written another way: the same float"),
+    "plant.integrator.x_lugre_advance__mutmut_483": (
+        "if fac >= fac_max:",
+        "at fac == fac_max the clamp sets fac = fac_max: no change (and the clamp is unreachable, see _484)"),
+    "plant.integrator.x_lugre_advance__mutmut_484": (
+        "fac = None",
+        "unreachable: here err is in (ERR_FLOOR, 1] (an accepted error above the floor) and err_memory in "
+        "[ERR_FLOOR^0.1, 1] (the memory of an earlier accepted error, or 1), so fac = 0.9 err^-0.175 "
+        "err_memory lies in [0.36, 4.52), inside [FAC_MIN, FAC_MAX]: the clamp never runs"),
+    "plant.integrator.x_lugre_advance__mutmut_485": (
+        "elif fac <= fac_min:",
+        "at fac == fac_min the clamp sets fac = fac_min: no change (and the clamp is unreachable, see _484)"),
+    "plant.integrator.x_lugre_advance__mutmut_486": (
+        "fac = None",
+        "unreachable: here err is in (ERR_FLOOR, 1] (an accepted error above the floor) and err_memory in "
+        "[ERR_FLOOR^0.1, 1] (the memory of an earlier accepted error, or 1), so fac = 0.9 err^-0.175 "
+        "err_memory lies in [0.36, 4.52), inside [FAC_MIN, FAC_MAX]: the clamp never runs"),
+    "plant.integrator.x_lugre_advance__mutmut_488": (
+        "if rejected and fac >= 1.0:",
+        "at fac == 1.0 the cap sets fac = 1.0: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_499": (
+        "if hs < h_sub and left <= 0.0 and h_sub >= hn:",
+        "at h_sub == hn the branch sets hn = h_sub: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_501": (
+        "if h_resume >= hn:",
+        "at h_resume == hn the branch sets hn = h_resume: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_508": (
+        "h_sub = hn if hn <= H_MAX else H_MAX",
+        "at hn == H_MAX both branches give H_MAX"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
