@@ -851,3 +851,28 @@ def test_sub_steps_grow_to_h_max_and_no_further():
                                         integrator.scaled_tolerances(p))
     assert fast[3] == slow[3] == hybrid[4] == integrator.H_MAX
     assert fast[4:6] == slow[4:6] == hybrid[5:7]
+
+
+def test_lugre_kernel_failures_name_the_problem():
+    p = JointParameters()
+    c = integrator.bristle_constants(p)
+    with pytest.raises(FloatingPointError, match=r"LuGre step is not finite at v = 0\.5, z = 1e-05, tau = 1e\+307"):
+        integrator.lugre_advance(0.0, 0.5, 1e-5, 1e-3, 1e-2, 1e307, c)
+    # a velocity tolerance of 1e-300 with no relative part: no sub-step is ever accurate enough
+    hopeless = c[:10] + (0.0, c[11], 1e-300, c[13]) + c[14:]
+    with pytest.raises(FloatingPointError, match=r"LuGre sub-step fell below 1e-14 s at v = 0\.3, z = 1e-05"):
+        integrator.lugre_advance(0.0, 0.3, 1e-5, 1e-3, 1e-2, 0.03, hopeless)
+
+
+@pytest.mark.parametrize("v, z, tau, h", [(-5.29e-4, -6.05e-5, -0.0606, 1e-4), (0.0219, 6.44e-5, -0.0413, 1e-5)])
+def test_a_proposal_that_covered_the_step_exactly_is_followed_by_the_error(v, z, tau, h):
+    """A proposal of exactly h is taken as it is (not shortened), so the next proposal comes
+    from that sub-step's error: here slightly below 1, so a slightly smaller sub-step."""
+    p = JointParameters()
+    fast = integrator.lugre_advance(0.0, v, z, h, h, tau, integrator.bristle_constants(p))
+    slow = integrator.bristle_advance(0.0, v, z, h, h, tau, lugre_rates, p)
+    hybrid = integrator._hybrid_advance(v, [z], 0.0, h, h, lugre_as_arrowhead(tau, p), never_switched,
+                                        integrator.scaled_tolerances(p))
+    assert fast[4:6] == slow[4:6] == hybrid[5:7] == (1, 0)
+    for proposal in (fast[3], slow[3], hybrid[4]):
+        assert 0.85 * h < proposal < 0.97 * h
