@@ -180,11 +180,6 @@ EQUIVALENT = {
     "plant.integrator.x_lugre_advance__mutmut_109": (
         "rejected = None",
         "`rejected` is read only as a truth value (`if rejected and fac > 1.0`): None and False are both false"),
-    "plant.integrator.x_stribeck_cut__mutmut_3": (
-        "return 1.0  # no Stribeck term: g = Fc at every velocity",
-        "round-off only: with Fs = Fc the Stribeck term (Fs - Fc) exp(-x) is 0.0 at every speed, so below a "
-        "cut of 1 rad/s the kernel takes e = 0 (the same branch as beyond the cut) at the state and forms the "
-        "stage rates as s0 v / (Fc + 0) instead of (s0 / Fc) v: the last bits only"),
     "plant.integrator.x_stribeck_cut__mutmut_7": (
         "for _ in range(31):",
         "the iteration contracts by about 1/x < 1/10 per round from x = 1 and reaches its fixed point, to the "
@@ -196,11 +191,6 @@ EQUIVALENT = {
         "otherwise max(2, delta x) > max(1, delta x) moves the cut outward, never inward, and between the two "
         "cuts the Stribeck terms are below 2^-56 Fc, so the kernel only forms the same rate with a division "
         "instead of a product"),
-    "plant.integrator.x_stribeck_cut__mutmut_27": (
-        "return vs * x ** (1.0 / delta) / (1.0 + 1e-9)",
-        "round-off only: the cut moves inward by 2e-9 of itself, i.e. x by about 1e-7, well inside the margin of "
-        "1 in x added for rounding, so beyond either cut the Stribeck terms are below 2^-56 Fc; between the two the "
-        "kernel forms the same rate with a division or a product"),
     "plant.integrator.x_stribeck_cut__mutmut_32": (
         "return vs * x ** (1.0 / delta) * (1.0 - 1e-9)",
         "round-off only: the cut moves inward by 2e-9 of itself, i.e. x by about 1e-7, well inside the margin of "

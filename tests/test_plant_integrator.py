@@ -876,3 +876,21 @@ def test_a_proposal_that_covered_the_step_exactly_is_followed_by_the_error(v, z,
     assert fast[4:6] == slow[4:6] == hybrid[5:7] == (1, 0)
     for proposal in (fast[3], slow[3], hybrid[4]):
         assert 0.85 * h < proposal < 0.97 * h
+
+
+def test_hybrid_kernel_allows_exactly_max_substeps_in_one_segment(monkeypatch):
+    """One segment without events: exactly MAX_SUBSTEPS accepted sub-steps pass, one more raises
+    the error that names the step and the velocity."""
+    p = JointParameters()
+
+    def segment():
+        return integrator._hybrid_advance(0.0, [0.0], 0.0, 1e-5, 1e-2, lugre_as_arrowhead(0.05, p), never_switched,
+                                          integrator.scaled_tolerances(p))
+    needed = segment()[5]
+    assert needed > 5
+    monkeypatch.setattr(integrator, "MAX_SUBSTEPS", needed)
+    assert segment()[5] == needed
+    monkeypatch.setattr(integrator, "MAX_SUBSTEPS", needed - 1)
+    with pytest.raises(FloatingPointError, match=rf"more than {needed - 1} internal sub-steps in one "
+                                                 rf"communication step of 0\.01 s \(v = \d"):
+        segment()
