@@ -69,6 +69,249 @@ EQUIVALENT = {
     "plant.friction.x_gms_slip_margin__mutmut_14": (
         "sgn = 1.0 if v >= 0.0 else -1.0",
         "v = 0 returned earlier, so v >= 0 and v > 0 pick the same branch"),
+    # plant/integrator.py
+    "plant.integrator.x_next_step_factor__mutmut_9": (
+        "if fac >= FAC_MAX:",
+        "at fac == FAC_MAX the clamp sets fac = FAC_MAX: no change"),
+    "plant.integrator.x_next_step_factor__mutmut_11": (
+        "elif fac <= FAC_MIN:",
+        "at fac == FAC_MIN the clamp sets fac = FAC_MIN: no change"),
+    "plant.integrator.x_next_step_factor__mutmut_14": (
+        "if rejected_before and fac >= 1.0:",
+        "at fac == 1.0 the cap sets fac = 1.0: no change"),
+    "plant.integrator.x_shrink_factor__mutmut_8": (
+        "return fac if fac >= FAC_MIN else FAC_MIN",
+        "at fac == FAC_MIN both branches return FAC_MIN"),
+    "plant.integrator.x__arrow_ros4__mutmut_141": (
+        "q + hs * (v + p1 * u1v + p2 * u2v - p3 * u3v + p4 * u4v),",
+        "round-off only: P_3 is 0 by the order conditions and -2.8e-17 as a float, so the term moves the q "
+        "increment by 6e-17 |hs u3v|, below the rounding of the other terms of the same sum"),
+    "plant.integrator.x__hybrid_advance__mutmut_8": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (next_step_factor's `rejected_before and ...`): None and "
+        "False are both false"),
+    "plant.integrator.x__hybrid_advance__mutmut_94": (
+        "h_sub = min(hs * shrink_factor(err if (math.isfinite(err)) or True else 1e10), H_MAX)",
+        "shrink_factor(inf) = 0.9 inf^-0.25 = 0 and shrink_factor(nan) (nan > FAC_MIN is false) both return "
+        "FAC_MIN, as shrink_factor(1e10) does (0.9 1e10^-0.25 = 0.003 < FAC_MIN)"),
+    "plant.integrator.x__hybrid_advance__mutmut_96": (
+        "h_sub = min(hs * shrink_factor(err if math.isfinite(err) else 10000000001.0), H_MAX)",
+        "shrink_factor is FAC_MIN for every error beyond (0.9 / FAC_MIN)^4 = 410: 1e10 and 1e10 + 1 alike"),
+    "plant.integrator.x__hybrid_advance__mutmut_179": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (next_step_factor's `rejected_before and ...`): None and "
+        "False are both false"),
+    "plant.integrator.x_bristle_advance__mutmut_25": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (next_step_factor's `rejected_before and ...`): None and "
+        "False are both false"),
+    "plant.integrator.x_bristle_advance__mutmut_218": (
+        "if not err < 1e+300:",
+        "1e+300 is the literal 1e300 written another way: the same float"),
+    "plant.integrator.x_bristle_advance__mutmut_223": (
+        "theta = 2.0",
+        "theta is only compared with KINK_AIM_LIMIT (0.98) after min() with crossing estimates, which are in "
+        "(0, 1) (a sign change of v - vk): without a crossing 1.0 and 2.0 both skip the retake, with one the "
+        "min is the estimate either way"),
+    "plant.integrator.x_bristle_advance__mutmut_266": (
+        "q += hs * (v + p1 * u1v + p2 * u2v - p3 * u3v + p4 * u4v)",
+        "round-off only: P_3 is 0 by the order conditions and -2.8e-17 as a float, so the term moves the q "
+        "increment by 6e-17 |hs u3v|, below the rounding of the other terms of the same sum"),
+    "plant.integrator.x_static_advance__mutmut_14": (
+        "stuck, v = True, 1.0",
+        "this branch runs only when `holds`, so the `if stuck: if holds:` right after returns at once with "
+        "v = 0.0: the value assigned to v is never read"),
+    "plant.integrator.x_static_advance__mutmut_20": (
+        "stuck, v = True, 0.0",
+        "after break-away the local `stuck` is never read again (the returns give True or False literally)"),
+    "plant.integrator.x_static_advance__mutmut_26": (
+        "direction = 1 if tau_app >= 0.0 else -1  # break away toward the applied torque",
+        "the break-away branch runs only when the torque does not hold, and tau_app = 0 always holds "
+        "(|0| <= Fs_pos, Fs_pos >= Fc_pos >= 0 by validation): the two conditions differ only there"),
+    "plant.integrator.x_static_advance__mutmut_34": (
+        "tolerances = scaled_tolerances(p)[:3] + (2.0,)  # no internal state",
+        "the fourth tolerance is that of the internal states x_i, and the static law has none (m = 0): "
+        "_hybrid_advance never reads it"),
+    "plant.integrator.x_static_advance__mutmut_39": (
+        "while h + covered > 0.0:",
+        "the loop leaves by `break` after a segment without an event; the only extra passes are with "
+        "h - covered <= 0, where _hybrid_advance returns its inputs unchanged with no event, so the same "
+        "break follows with nothing changed"),
+    "plant.integrator.x_static_advance__mutmut_40": (
+        "while h - covered >= 0.0:",
+        "the extra pass at h - covered == 0 calls _hybrid_advance with nothing to cover, which returns its "
+        "inputs unchanged with no event: the break follows with nothing changed"),
+    "plant.integrator.x_static_advance__mutmut_96": (
+        "n_events = 1",
+        "a held torque reverses the static joint at most once per step: after a reversal v has the sign of "
+        "the torque, which exceeds that side's break-away level Fs >= g(v), so s v' > 0 near v = 0 and v "
+        "never returns to 0; n_events is 0 or 1 under the original and the mutant alike"),
+    "plant.integrator.x_gms_advance__mutmut_14": (
+        "while h + covered > 0.0:",
+        "the loop leaves by `break` after a segment without an event; the only extra passes are with "
+        "h - covered <= 0, where _hybrid_advance returns its inputs unchanged with no event (forces and modes "
+        "stay as they are), so the same break follows with nothing changed"),
+    "plant.integrator.x_gms_advance__mutmut_15": (
+        "while h - covered >= 0.0:",
+        "the extra pass at h - covered == 0 calls _hybrid_advance with nothing to cover, which returns its "
+        "inputs unchanged with no event: the break follows with nothing changed"),
+    "plant.integrator.x_static_advance__mutmut_81": (
+        "covered = dt",
+        "covered is 0 before the first segment, so `covered = dt` and `covered += dt` differ only from the "
+        "third segment on, and a step has at most two: a held torque reverses the static joint at most once "
+        "(see x_static_advance__mutmut_96) and a stick event returns; after the last segment covered is not read"),
+    "plant.integrator.x_lugre_advance__mutmut_6": (
+        "square = None",
+        "round-off only: with `square` false every stage forms x = (|v| / vs)^delta as (a * inv_vs) ** delta, "
+        "which for delta = 2 differs from a * a * inv_vs2 by an ulp or two (4e-16 relative); other exponents "
+        "take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_44": (
+        "elif a <= v_cut:",
+        "round-off only: at |v| = v_cut exactly the Stribeck term is below half an ulp of Fc (stribeck_cut), "
+        "so g = Fc + e = Fc and the rate s0 |v| / g differs from |v| (s0 / Fc) in the last bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_46": (
+        "x = a * a * inv_vs2 if (square) and False else (a * inv_vs) ** delta",
+        "round-off only: for delta = 2 the state's x is (a * inv_vs) ** 2.0 instead of a * a * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_95": (
+        "az = z if z > 0.0 else -z",
+        "differs only at z = 0, where az is -0.0 instead of 0.0: az is only compared (`az > a`) and added to "
+        "atol_z, where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_109": (
+        "rejected = None",
+        "`rejected` is read only as a truth value (`if rejected and fac > 1.0`): None and False are both false"),
+    "plant.integrator.x_stribeck_cut__mutmut_7": (
+        "for _ in range(31):",
+        "the iteration contracts by about 1/x < 1/10 per round from x = 1 and reaches its fixed point, to the "
+        "bit, well within 30 rounds (checked for Fs - Fc from 1e-12 to 1e4 times Fc and exponents 0.1..10): "
+        "a 31st round returns the same float"),
+    "plant.integrator.x_stribeck_cut__mutmut_22": (
+        "x = math.log(dfs / fc) + 56.0 * math.log(2.0) + math.log(max(2.0, delta * x))",
+        "round-off only: identical while delta x >= 2 (every exponent >= 0.2 when Fs - Fc >= 1e-12 Fc); "
+        "otherwise max(2, delta x) > max(1, delta x) moves the cut outward, never inward, and between the two "
+        "cuts the Stribeck terms are below 2^-56 Fc, so the kernel only forms the same rate with a division "
+        "instead of a product"),
+    "plant.integrator.x_stribeck_cut__mutmut_32": (
+        "return vs * x ** (1.0 / delta) * (1.0 - 1e-9)",
+        "round-off only: the cut moves inward by 2e-9 of itself, i.e. x by about 1e-7, well inside the margin of "
+        "1 in x added for rounding, so beyond either cut the Stribeck terms are below 2^-56 Fc; between the two the "
+        "kernel forms the same rate with a division or a product"),
+    "plant.integrator.x_lugre_advance__mutmut_158": (
+        "if v2 > 0.0:",
+        "differs only at a stage velocity of exactly 0 (either sign), where both branches give the stage's "
+        "z rate as 0 plus 0 times finite factors: a zero either way, and zeros of either sign compare and "
+        "add alike"),
+    "plant.integrator.x_lugre_advance__mutmut_160": (
+        "if v2 <= v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_170": (
+        "zd2 = v2 - s0 * v2 / (fc_p + dfs_p * exp(-(v2 * v2 * inv_vs2 if (square) and False else (v2 * inv_vs) ** delta))) * z2",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_180": (
+        "elif v2 >= -v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_191": (
+        "zd2 = v2 + s0 * v2 / (fc_n + dfs_n * exp(-(v2 * v2 * inv_vs2 if (square) and False else (-v2 * inv_vs) ** delta))) * z2",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_234": (
+        "if v3 > 0.0:",
+        "differs only at a stage velocity of exactly 0 (either sign), where both branches give the stage's "
+        "z rate as 0 plus 0 times finite factors: a zero either way, and zeros of either sign compare and "
+        "add alike"),
+    "plant.integrator.x_lugre_advance__mutmut_236": (
+        "if v3 <= v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_246": (
+        "zd3 = v3 - s0 * v3 / (fc_p + dfs_p * exp(-(v3 * v3 * inv_vs2 if (square) and False else (v3 * inv_vs) ** delta))) * z3",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_lugre_advance__mutmut_256": (
+        "elif v3 >= -v_cut:",
+        "round-off only: at a stage speed of exactly v_cut the Stribeck term is below half an ulp of Fc "
+        "(stribeck_cut), so Fc + (Fs - Fc) exp(-x) = Fc and s0 v / Fc differs from (s0 / Fc) v in the last "
+        "bits only"),
+    "plant.integrator.x_lugre_advance__mutmut_267": (
+        "zd3 = v3 + s0 * v3 / (fc_n + dfs_n * exp(-(v3 * v3 * inv_vs2 if (square) and False else (-v3 * inv_vs) ** delta))) * z3",
+        "round-off only: for delta = 2 the stage forms x as (|v| inv_vs) ** 2.0 instead of v * v * inv_vs2, "
+        "4e-16 relative at most; other exponents take that form anyway"),
+    "plant.integrator.x_stribeck_cut__mutmut_5": (
+        "x = 2.0",
+        "the iteration reaches the same fixed point, to the bit, from x = 2 as from x = 1 within its 30 rounds "
+        "(checked for Fs - Fc from 1e-12 to 1e4 times Fc and exponents 0.1..10)"),
+    "plant.integrator.x_lugre_advance__mutmut_358": (
+        "if err <= 0.0:",
+        "differs only at err = 0, where err becomes -0.0 instead of 0.0: it is then only compared (`a > err`, "
+        "`err <= err_floor`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_365": (
+        "a = vn if vn > 0.0 else -vn",
+        "differs only at vn = 0, where |vn| is taken as -0.0 instead of 0.0: it is only compared with |v| "
+        "(`av > a`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_379": (
+        "a = (b if b > 0.0 else -b) / (atol_v + rtol * (av if av > a else a))",
+        "differs only at b = 0, where |b| is taken as -0.0 instead of 0.0: the quotient is a zero either way "
+        "and is only compared with err (`a > err`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_386": (
+        "a = (b if b >= 0.0 else -b) / (atol_v + rtol * (av if av >= a else a))",
+        "at equality both branches pick the same value: the max of two floats either way"),
+    "plant.integrator.x_lugre_advance__mutmut_387": (
+        "if a >= err:",
+        "at a == err the assignment err = a changes nothing"),
+    "plant.integrator.x_lugre_advance__mutmut_392": (
+        "a = zn if zn > 0.0 else -zn",
+        "differs only at zn = 0, where |zn| is taken as -0.0 instead of 0.0: it is only compared with |z| "
+        "(`az > a`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_406": (
+        "a = (b if b > 0.0 else -b) / (atol_z + rtol * (az if az > a else a))",
+        "differs only at b = 0, where |b| is taken as -0.0 instead of 0.0: the quotient is a zero either way "
+        "and is only compared with err (`a > err`), where both zeros give the same result"),
+    "plant.integrator.x_lugre_advance__mutmut_413": (
+        "a = (b if b >= 0.0 else -b) / (atol_z + rtol * (az if az >= a else a))",
+        "at equality both branches pick the same value: the max of two floats either way"),
+    "plant.integrator.x_lugre_advance__mutmut_414": (
+        "if a >= err:",
+        "at a == err the assignment err = a changes nothing"),
+    "plant.integrator.x_lugre_advance__mutmut_431": (
+        "if h_sub <= KINK_MIN_STEP:",
+        "at h_sub == KINK_MIN_STEP the branch sets h_sub = KINK_MIN_STEP: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_440": (
+        "if not err < 1e+300:  # NaN or inf: shrinking the step would loop for ever",
+        "1e+300 is the literal 1e300 written another way: the same float"),
+    "plant.integrator.x_lugre_advance__mutmut_483": (
+        "if fac >= fac_max:",
+        "at fac == fac_max the clamp sets fac = fac_max: no change (and the clamp is unreachable, see _484)"),
+    "plant.integrator.x_lugre_advance__mutmut_484": (
+        "fac = None",
+        "unreachable: here err is in (ERR_FLOOR, 1] (an accepted error above the floor) and err_memory in "
+        "[ERR_FLOOR^0.1, 1] (the memory of an earlier accepted error, or 1), so fac = 0.9 err^-0.175 "
+        "err_memory lies in [0.36, 4.52), inside [FAC_MIN, FAC_MAX]: the clamp never runs"),
+    "plant.integrator.x_lugre_advance__mutmut_485": (
+        "elif fac <= fac_min:",
+        "at fac == fac_min the clamp sets fac = fac_min: no change (and the clamp is unreachable, see _484)"),
+    "plant.integrator.x_lugre_advance__mutmut_486": (
+        "fac = None",
+        "unreachable: here err is in (ERR_FLOOR, 1] (an accepted error above the floor) and err_memory in "
+        "[ERR_FLOOR^0.1, 1] (the memory of an earlier accepted error, or 1), so fac = 0.9 err^-0.175 "
+        "err_memory lies in [0.36, 4.52), inside [FAC_MIN, FAC_MAX]: the clamp never runs"),
+    "plant.integrator.x_lugre_advance__mutmut_488": (
+        "if rejected and fac >= 1.0:",
+        "at fac == 1.0 the cap sets fac = 1.0: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_499": (
+        "if hs < h_sub and left <= 0.0 and h_sub >= hn:",
+        "at h_sub == hn the branch sets hn = h_sub: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_501": (
+        "if h_resume >= hn:",
+        "at h_resume == hn the branch sets hn = h_resume: no change"),
+    "plant.integrator.x_lugre_advance__mutmut_508": (
+        "h_sub = hn if hn <= H_MAX else H_MAX",
+        "at hn == H_MAX both branches give H_MAX"),
     # controller/laws.py
     "controller.laws.x_ramp_weight__mutmut_3": (
         "if -1e-3 <= x < 1e-3:",
