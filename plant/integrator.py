@@ -595,7 +595,11 @@ def bristle_advance(q, v, z, h_sub, h, tau_app, rates, p, kinks=(0.0,)):
 # modes are switched and integration goes on from that point.
 # ---------------------------------------------------------------------------
 
-EVENT_TIME_TOL = 1e-9  # [s] width of the bracket around a mode switch
+# The state past the switch has run up to EVENT_TIME_TOL in the old mode; the rate jump at
+# a GMS element slip (k_i v against C (a_i - F_i / g)) times 1e-9 s was the largest error
+# of the GMS joint at rel_tol 1e-12 (0.02 of the 1e-6 rad bar on the paper history, which
+# 1e-12 s brings to 4e-5: the joint then converges with its tolerances).
+EVENT_TIME_TOL = 1e-12  # [s] width of the bracket around a mode switch
 EVENT_MAX_BISECTIONS = 40
 MAX_EVENTS_PER_STEP = 10000  # a guard against Zeno chattering: raise rather than hang
 
