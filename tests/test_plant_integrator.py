@@ -654,15 +654,20 @@ def test_hybrid_event_is_bracketed_by_bisection_from_the_stored_start():
         assert xs[0] >= 0.375 and xs[0] == pytest.approx(0.375, abs=2e-9)
         assert v == pytest.approx(1.0 - t_event, abs=1e-15) and q == pytest.approx(xs[0], abs=1e-15)
         assert h_next == integrator.H_MAX  # the size that held the event, at most H_MAX
-    # one sub-step of 0.8 s holds the event: 30 halvings reach 0.8 / 2^30 <= 1e-9 < 0.8 / 2^29
+    # one sub-step of 1e-3 s holds an event 2e-4 s into it: the fewest halvings k with
+    # 1e-3 / 2^k <= EVENT_TIME_TOL (fewer than EVENT_MAX_BISECTIONS)
+    halvings = math.ceil(math.log2(1e-3 / integrator.EVENT_TIME_TOL))
+    assert 1e-3 / 2 ** halvings <= integrator.EVENT_TIME_TOL < 1e-3 / 2 ** (halvings - 1)
+    assert halvings < integrator.EVENT_MAX_BISECTIONS
     rhs = counting(uniform_deceleration)
-    integrator._hybrid_advance(1.0, [0.0], 0.0, 0.8, 0.8, rhs, reached, tolerances)
-    assert rhs.calls == 1 + 2 + 2 * 30
-    # an event 3e-10 s into a sub-step of 2^29 EVENT_TIME_TOL: the bracket [0, hi] halves 29 times to
-    # exactly EVENT_TIME_TOL wide, and its upper end is the event time
+    integrator._hybrid_advance(1.0, [0.375 - 2e-4], 0.0, 1e-3, 1e-3, rhs, reached, tolerances)
+    assert rhs.calls == 1 + 2 + 2 * halvings
+    # an event 0.3 EVENT_TIME_TOL into a sub-step of 2^29 EVENT_TIME_TOL: the bracket [0, hi] halves
+    # 29 times to exactly EVENT_TIME_TOL wide, and its upper end is the event time
     h = 2 ** 29 * integrator.EVENT_TIME_TOL
     rhs = counting(uniform_deceleration)
-    t_event = integrator._hybrid_advance(1.0, [0.375 - 3e-10], 0.0, h, h, rhs, reached, tolerances)[3]
+    t_event = integrator._hybrid_advance(1.0, [0.375 - 0.3 * integrator.EVENT_TIME_TOL], 0.0, h, h, rhs, reached,
+                                         tolerances)[3]
     assert t_event == integrator.EVENT_TIME_TOL
     assert rhs.calls == 1 + 2 + 2 * 29
 
