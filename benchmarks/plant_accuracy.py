@@ -177,6 +177,12 @@ class LocalTSReference(LuGreReference):
                          [0.0, 1.0 + self.slope(v) * z, self.alpha(v)]])
 
 
+def side_level(p, v, side):
+    """Stribeck level g(v) [N.m] with the levels of ``side`` (+1: Fc_pos, Fs_pos; -1: the negative ones)."""
+    fc, fs = (p.Fc_pos, p.Fs_pos) if side > 0 else (p.Fc_neg, p.Fs_neg)
+    return fc + (fs - fc) * math.exp(-(abs(v) / p.vs) ** p.stribeck_exponent)
+
+
 class StaticReference:
     """Static (Karnopp) law with its mode switches located as events by scipy.
 
@@ -191,12 +197,8 @@ class StaticReference:
     def __init__(self, p, rtol=None, atol=None):
         self.p = p
         self.rtol = STATIC_REFERENCE_RTOL if rtol is None else rtol
-        self.atol = STATIC_REFERENCE_ATOL if atol is None else atol
-
-    def level(self, v, side):
-        p = self.p
-        fc, fs = (p.Fc_pos, p.Fs_pos) if side > 0 else (p.Fc_neg, p.Fs_neg)
-        return fc + (fs - fc) * math.exp(-(abs(v) / p.vs) ** p.stribeck_exponent)
+        # q [rad], v [rad/s]; a third (z) entry is not used: the law has no internal state
+        self.atol = STATIC_REFERENCE_ATOL if atol is None else tuple(atol[:2])
 
     def replay(self, torques, hold):
         p = self.p
@@ -213,7 +215,7 @@ class StaticReference:
             t = 0.0
             while not stuck and t < hold:
                 def rhs(_, y, s=side):
-                    return [y[1], (tau - s * self.level(y[1], s) - p.sigma2 * y[1]) / p.J]
+                    return [y[1], (tau - s * side_level(p, y[1], s) - p.sigma2 * y[1]) / p.J]
 
                 def stops(_, y, s=side):
                     return s * y[1]
@@ -261,9 +263,7 @@ class GMSReference:
 
     def level(self, v):
         """Stribeck level g(v) [N.m], levels picked by the sign of v."""
-        p = self.p
-        fc, fs = (p.Fc_pos, p.Fs_pos) if v >= 0.0 else (p.Fc_neg, p.Fs_neg)
-        return fc + (fs - fc) * math.exp(-(abs(v) / p.vs) ** p.stribeck_exponent)
+        return side_level(self.p, v, 1 if v >= 0.0 else -1)
 
     def margin(self, i, v, force):
         """``sgn(v) F_i - a_i g(v)`` [N.m]: the element slips when this reaches 0 (never at rest)."""
@@ -293,10 +293,11 @@ class GMSReference:
                 if t >= hold:
                     break
                 modes, s = tuple(slipping), direction
+                any_slipping = any(modes)
 
-                def rhs(_, yy, modes=modes, s=s):
+                def rhs(_, yy, modes=modes, s=s, any_slipping=any_slipping):
                     vv = yy[1]
-                    g = self.level(vv) if any(modes) else 1.0
+                    g = self.level(vv) if any_slipping else 1.0
                     rates = [p.gms_attraction * (s * self.a[i] - yy[2 + i] / g) if modes[i] else self.k[i] * vv
                              for i in range(n)]
                     return [vv, (tau - sum(yy[2:]) - p.sigma2 * vv) / p.J] + rates
@@ -308,7 +309,7 @@ class GMSReference:
                             return self.margin(i, yy[1], yy[2 + i])
                         slips.terminal, slips.direction = True, 1
                         events.append(slips)
-                if any(modes):
+                if any_slipping:
                     def reverses(_, yy, s=s):
                         return s * yy[1]
                     reverses.terminal, reverses.direction = True, -1
@@ -322,7 +323,7 @@ class GMSReference:
                     t = hold
                     continue
                 fired = [j for j, te in enumerate(sol.t_events) if len(te)]
-                if any(modes) and fired[-1] == len(events) - 1:
+                if any_slipping and fired[-1] == len(events) - 1:
                     slipping = [False] * n  # reversal: every element sticks
                     direction = 0.0
                 else:
@@ -338,6 +339,7 @@ class GMSReference:
 
 
 REFERENCE_MODELS = {DAHL: DahlReference, LUGRE: LuGreReference, LOCAL_TS: LocalTSReference}
+EVENT_REFERENCES = {STATIC: StaticReference, GMS: GMSReference}
 STATIC_REFERENCE_RTOL = 1e-12
 STATIC_REFERENCE_ATOL = (1e-16, 1e-15)  # q [rad], v [rad/s]
 # An element slip is found only where a DOP853 step ends beyond it: at rtol 1e-12 the steps
@@ -406,14 +408,8 @@ def reference_replay(p, torques, hold, info=None, tolerances=None):
     """
     rtol, atol = (None, None) if tolerances is None else (tolerances[0], tuple(tolerances[1:]))
     out = np.empty((len(torques), 3))
-    if p.friction_model == STATIC:
-        reference = StaticReference(p, rtol, None if atol is None else atol[:2])
-        if info is not None:
-            info["bdf_fallbacks"] = 0
-            info["kind"] = f"events, DOP853 rtol {reference.rtol:g}"
-        return reference.replay(torques, hold)
-    if p.friction_model == GMS:
-        reference = GMSReference(p, rtol, atol)
+    if p.friction_model in EVENT_REFERENCES:
+        reference = EVENT_REFERENCES[p.friction_model](p, rtol, atol)
         if info is not None:
             info["bdf_fallbacks"] = 0
             info["kind"] = f"events, DOP853 rtol {reference.rtol:g}"
@@ -557,10 +553,11 @@ def fraction_of_bars(states, ref):
 def compare(p, recorded, comm_step):
     """Max |dq|, |dqd|, |dz| of the plant against the reference for one communication step.
 
-    Also the same figures for the reference's own solver run at the plant's tolerances
-    (``same_tolerance_*``): what the history makes of an ordinary solver's tolerance-level
-    local errors. A history that amplifies them strongly (an open-loop replay that hovers
-    at a break-away or stick event) shows it here.
+    Also the larger of the same two figures for the reference's own solver run at the
+    plant's tolerances (``same_tolerance_fraction_of_bar``): what the history makes of an
+    ordinary solver's tolerance-level local errors. A history that amplifies them
+    strongly (an open-loop replay that hovers at a break-away or stick event) shows it
+    here.
     """
     hold = max(comm_step, RECORD_STEP)
     stride = int(round(hold / RECORD_STEP))
@@ -568,7 +565,7 @@ def compare(p, recorded, comm_step):
     t0 = time.perf_counter()
     ref, info = cached_reference(p, torques, hold)
     t_ref = time.perf_counter() - t0
-    same_tolerance = fraction_of_bars(cached_reference(p, torques, hold, scaled_tolerances(p))[0], ref)
+    same_tolerance = max(fraction_of_bars(cached_reference(p, torques, hold, scaled_tolerances(p))[0], ref))
     got, substeps, wall, rejected = plant_replay(p, torques, hold, comm_step)
     fractions = fraction_of_bars(got, ref)
     d = np.abs(got - ref)
@@ -582,8 +579,7 @@ def compare(p, recorded, comm_step):
         "max_abs_dz_rad": float(d[:, 2].max()),
         "dq_fraction_of_bar": fractions[0],
         "dqd_fraction_of_bar": fractions[1],
-        "same_tolerance_dq_fraction_of_bar": same_tolerance[0],
-        "same_tolerance_dqd_fraction_of_bar": same_tolerance[1],
+        "same_tolerance_fraction_of_bar": same_tolerance,
         "time_of_max_dqd_s": (worst + 1) * hold,
         "substeps_per_comm_step": substeps / n_steps,
         "rejected_per_comm_step": rejected / n_steps,
@@ -609,9 +605,8 @@ def summarize(results):
         for key, label in (("dq_fraction_of_bar", "dq_where"), ("dqd_fraction_of_bar", "dqd_where")):
             if r[key] > w[key]:
                 w[key], w[label] = r[key], where
-        same_tolerance = max(r["same_tolerance_dq_fraction_of_bar"], r["same_tolerance_dqd_fraction_of_bar"])
-        if same_tolerance > w["same_tolerance_fraction_of_bar"]:
-            w["same_tolerance_fraction_of_bar"], w["same_tolerance_where"] = same_tolerance, where
+        if r["same_tolerance_fraction_of_bar"] > w["same_tolerance_fraction_of_bar"]:
+            w["same_tolerance_fraction_of_bar"], w["same_tolerance_where"] = r["same_tolerance_fraction_of_bar"], where
         if r["vacuous"]:
             w["vacuous_rows"].append(where)
     for w in out.values():
@@ -680,7 +675,7 @@ def record_history(name, law, paper_seconds, recorded_with="scenario"):
     torques for every law, the parameters then given ``law``. ``"law"``: recorded with
     ``law`` in the scenario's loop instead, a stress test: the controller holds the
     joint near its break-away and stick events, so that an open-loop replay decides
-    them from tolerance-level differences (see the ``same_tolerance`` figures of
+    them from tolerance-level differences (see the ``same_tolerance_fraction_of_bar`` of
     :func:`compare`).
     """
     if name == "profile":
@@ -718,7 +713,8 @@ def main(argv=None):
         args.histories, args.laws = ["profile", "paper"], [LUGRE]
     results = []
     print(f"plant vs reference (bristle laws: Radau rtol {REFERENCE_RTOL:g}; static: events, DOP853 rtol "
-          f"{STATIC_REFERENCE_RTOL:g}; GMS: events, DOP853 rtol {GMS_REFERENCE_RTOL:g}), open-loop replays of 1 ms torque histories, "
+          f"{STATIC_REFERENCE_RTOL:g}; GMS: events, DOP853 rtol {GMS_REFERENCE_RTOL:g}), "
+          "open-loop replays of 1 ms torque histories, "
           + "the profile recorded with the law under test in its PD loop, the scenario histories "
           + ("with the law under test in the scenario's loop (stress test)" if args.recorded_with == "law" else
              "with the scenario's own plant (LuGre), the same torques for every law")
@@ -736,9 +732,9 @@ def main(argv=None):
                 r = compare(p, torques, h)
                 r.update(history=name, law=FRICTION_MODEL_NAMES[law], seconds=len(torques) * RECORD_STEP)
                 results.append(r)
-                same_tolerance = max(r["same_tolerance_dq_fraction_of_bar"], r["same_tolerance_dqd_fraction_of_bar"])
                 print(f"{name:>16} {r['law']:>9} {h * 1e3:5.1f}ms {r['dq_fraction_of_bar']:8.3f} "
-                      f"{r['dqd_fraction_of_bar']:8.3f} {same_tolerance:8.3g} {r['time_of_max_dqd_s']:9.3f} "
+                      f"{r['dqd_fraction_of_bar']:8.3f} {r['same_tolerance_fraction_of_bar']:8.3g} "
+                      f"{r['time_of_max_dqd_s']:9.3f} "
                       f"{r['substeps_per_comm_step']:9.2f} {r['rejected_per_comm_step']:9.3f} "
                       f"{r['plant_us_per_comm_step']:8.1f} {r['reference_seconds']:6.1f} {r['max_abs_qd_rad_s']:8.2g} "
                       f"{100 * r['moving_share']:6.1f}%{'  NEVER MOVES' if r['vacuous'] else ''}", flush=True)
