@@ -96,7 +96,10 @@ def write_study_figures(prepared, rows, out_dir):
         data = [[row["improvement_over_baseline"] for row in _ratios(rows, run)] for run in runs]
         if any(data):
             figure, ax = plt.subplots(figsize=(7, 4.5))
-            ax.boxplot([d or [math.nan] for d in data], labels=runs)
+            ax.boxplot([d or [math.nan] for d in data])
+            # the run names as tick labels: boxplot's own keyword is labels= up to matplotlib 3.8
+            # and tick_labels= from 3.9 on (labels= is gone in 3.11); set_xticks takes them in both
+            ax.set_xticks(range(1, len(runs) + 1), runs)
             ax.set_yscale("log")
             ax.set_ylabel(label)
             ax.grid(True, which="both", alpha=0.3)
