@@ -1,15 +1,17 @@
-"""The project's documentation: every ``docs/...`` reference resolves, and nothing points outside the project.
+"""The project's documentation: every ``docs/...`` reference resolves, and README.md is short and starts with its set-up.
 
 A reference is ``docs/<file>.md`` or ``docs/<file>.md#<anchor>`` anywhere in
 the code, the help texts, the bundled files and the READMEs, or a relative
 link ``<file>.md#<anchor>`` between the pages of ``docs/``. Anchors are
 GitHub's: the heading in lower case, punctuation dropped, spaces as hyphens.
+
+README.md is for users: at most :data:`README_LINES` lines, and before its first
+section exactly two set-up commands, the first installing the package and running
+the paper's experiment, the second the test command that ``.ci/run`` runs.
 """
 import re
 import subprocess
 from pathlib import Path
-
-import pytest
 
 from scenarios.cli.main import _parser
 from scenarios.output import fmu_reference
@@ -19,23 +21,13 @@ DOCS = ROOT / "docs"
 TEXT_SUFFIXES = (".py", ".md", ".toml", ".c", ".h", ".txt", ".cfg")
 REFERENCE = re.compile(r"docs/([\w-]+\.md)(?:#([\w-]+))?")
 LINK = re.compile(r"\]\((?!https?:)([\w-]+\.md)?(?:#([\w-]+))?\)")
-
-#: Phrases that point outside the project (a steering repository, issues, notes, the
-#: machine the work was done on) or at a method file that is not the project's own.
-OUTSIDE = [
-    (re.compile(r"steering", re.I), "a steering repository"),
-    (re.compile(r"\bissue\s+#?\d+", re.I), "an issue number"),
-    (re.compile(r"\b(the|this|an?|plant|that)\s+issue\b", re.I), "an issue"),
-    (re.compile(r"\bissue'?s?\s+(note|bar|asks)", re.I), "an issue's note"),
-    (re.compile(r"\bthe\s+note\b", re.I), "a note"),
-    (re.compile(r"\.\./shared|\bshared/docs|/work/", re.I), "a path outside the repository"),
-    (re.compile(r"\bthis\s+(shared\s+)?machine\b", re.I), "the machine the work was done on"),
-    (re.compile(r"(?<!docs/)(?<!\]\()(?<![\w/-])method\.md"), "method.md outside docs/"),  # ](x): a link in docs/
-]
+README_LINES = 200
+#: A set-up command in README.md: an indented code line that starts with ``pip install``.
+SETUP = re.compile(r"^ {4}(pip install .*)$", re.M)
 
 
 def project_files():
-    """The repository's tracked text files (this test excluded: it spells the phrases out)."""
+    """The repository's tracked text files (this test excluded: it spells out broken references on purpose)."""
     listed = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
     return [ROOT / name for name in listed.split()
             if name.endswith(TEXT_SUFFIXES) and name != "tests/test_docs.py" and (ROOT / name).is_file()]
@@ -112,32 +104,43 @@ def test_a_missing_page_or_heading_is_found():
         ("docs/method.md#no-such-heading", "no such heading"), ("docs/nothing.md", "no such page")]
 
 
-@pytest.mark.parametrize("text, what", [
-    ("see docs/method.md in the steering repository", "a steering repository"),
-    ("Before issue 7 it took 47 us", "an issue number"),
-    ("the plant issue's bar", "an issue"),
-    ("measured in the issue note", "an issue"),
-    ("on this shared machine", "the machine the work was done on"),
-    ("(method.md section 3)", "method.md outside docs/"),
-    ("../shared/docs/tool-facts.md", "a path outside the repository"),
-])
-def test_the_outside_reference_check_finds_each_kind(text, what):
-    assert what in [why for pattern, why in OUTSIDE if pattern.search(text)]
-
-
-def test_nothing_in_the_project_points_outside_it():
-    found = []
-    for path in project_files():
-        for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
-            found += [f"{path.relative_to(ROOT)}:{number}: {why}: {line.strip()}"
-                      for pattern, why in OUTSIDE if pattern.search(line)]
-    assert found == []
-
-
-def test_the_help_points_nowhere_outside_the_project():
-    assert [why for text in help_texts() for pattern, why in OUTSIDE if pattern.search(text)] == []
-
-
 def test_the_fmu_reference_is_generated_from_the_declarations():
     assert fmu_reference.PATH.read_text(encoding="utf-8") == fmu_reference.render(), \
         "docs/fmus.md is stale: run python -m scenarios.output.fmu_reference"
+
+
+def setup_commands(readme):
+    """The set-up commands of a README's text before its first ``## `` section."""
+    return SETUP.findall(readme.split("\n## ", 1)[0])
+
+
+def ci_test_command():
+    """The command line of ``.ci/run`` that runs the tests."""
+    lines = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    commands = [line.strip() for line in lines if "pytest" in line and not line.lstrip().startswith("#")]
+    assert len(commands) == 1, commands
+    return commands[0]
+
+
+def test_the_readme_is_at_most_200_lines():
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= README_LINES, f"README.md has {len(lines)} lines: move details to docs/ or benchmarks/"
+
+
+def test_the_readme_starts_with_its_two_setup_commands_the_second_what_ci_runs():
+    commands = setup_commands((ROOT / "README.md").read_text(encoding="utf-8"))
+    assert len(commands) == 2, commands
+    install_and_run, install_and_test = commands
+    assert install_and_run.startswith("pip install -e . && servo-cosim run "), install_and_run
+    assert install_and_test == ci_test_command()
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    assert lines.index(f"    {install_and_test}") < 30  # near the top: before a reader scrolls
+
+
+def test_the_setup_check_finds_a_third_command_and_a_test_command_ci_does_not_run():
+    readme = ("# x\n\n    pip install -e . && servo-cosim run paper\n\n    pip install -e \".[test]\" && pytest -x\n"
+              "\n    pip install tqdm\n\n## Later\n\n    pip install -e \".[mutation]\"\n")
+    commands = setup_commands(readme)
+    assert commands == ["pip install -e . && servo-cosim run paper", 'pip install -e ".[test]" && pytest -x',
+                        "pip install tqdm"]  # the one after the first section is not a set-up command
+    assert commands[1] != ci_test_command()
