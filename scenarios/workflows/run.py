@@ -427,7 +427,7 @@ def provenance(system):
     Returns
     -------
     dict
-        The ``"provenance"`` entry of ``summary.json`` (docs/cli.md#where-a-result-comes-from).
+        The ``"provenance"`` entry of ``summary.json`` (README.md#scenario-tests).
     """
     scenario = system.scenario
     try:
