@@ -20,6 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 TEXT_SUFFIXES = (".py", ".md", ".toml", ".c", ".h", ".txt", ".cfg")
 REFERENCE = re.compile(r"docs/([\w-]+\.md)(?:#([\w-]+))?")
+#: A reference to a heading of one of the project's READMEs: ``README.md#<anchor>``, ``benchmarks/README.md#<anchor>``.
+README_REFERENCE = re.compile(r"((?:[\w.-]+/)*README\.md)#([\w-]+)")
 LINK = re.compile(r"\]\((?!https?:)([\w-]+\.md)?(?:#([\w-]+))?\)")
 README_LINES = 200
 #: A set-up command in README.md: an indented code line that starts with ``pip install``.
@@ -83,6 +85,28 @@ def test_every_docs_reference_in_the_project_resolves():
             references.append(match.groups())
     assert len(references) > 30  # the code does cite the documentation
     assert broken(references, pages) == []
+
+
+def broken_readme_references(text):
+    """``reference`` for each ``README.md#anchor`` in ``text`` whose README or heading does not exist."""
+    out = []
+    for name, anchor in README_REFERENCE.findall(text):
+        page = ROOT / name
+        if not page.is_file() or anchor not in anchors(page):
+            out.append(f"{name}#{anchor}")
+    return out
+
+
+def test_every_readme_heading_the_project_refers_to_exists():
+    found = [f"{path.relative_to(ROOT)}: {reference}" for path in project_files()
+             for reference in broken_readme_references(path.read_text(encoding="utf-8", errors="replace"))]
+    assert found == []
+
+
+def test_a_missing_readme_heading_is_found():
+    assert broken_readme_references("see README.md#the-commands and README.md#scenario-tests, "
+                                    "benchmarks/README.md#mutation-testing, nothing/README.md#x") == [
+        "README.md#scenario-tests", "nothing/README.md#x"]
 
 
 def test_every_link_between_the_docs_pages_resolves():

@@ -1,6 +1,6 @@
 """Scenario tests: run a scenario's checked run and compare it with a reference CSV.
 
-This is the public Python API for tests (README.md#scenario-tests), and the
+This is the public Python API for tests (docs/testing.md), and the
 code behind ``servo-cosim check`` and the bundled reference results::
 
     from scenarios.workflows.check import simulate, compare

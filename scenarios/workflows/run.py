@@ -427,7 +427,7 @@ def provenance(system):
     Returns
     -------
     dict
-        The ``"provenance"`` entry of ``summary.json`` (README.md#scenario-tests).
+        The ``"provenance"`` entry of ``summary.json`` (docs/cli.md#run).
     """
     scenario = system.scenario
     try:
