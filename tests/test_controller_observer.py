@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad, solve_ivp
+from scipy.integrate import quad, solve_ivp, trapezoid
 
 from controller import ControllerParameters, FuzzyFrictionController, exact_linear_step
 from controller.laws import ramp_filter_step, ramp_weight, zoh_gain
@@ -110,7 +110,7 @@ def test_ramp_mean_compensation_is_the_hold_interval_average():
     c.step(H)
     s = np.linspace(0.0, H, 100001)
     z = np.exp(alpha * s) * p.z_hat0 + np.expm1(alpha * s) / alpha * v
-    mean = np.trapezoid(z, s) / H
+    mean = trapezoid(z, s) / H  # scipy's: numpy has trapezoid from 2.0 on only
     assert c.friction_estimate == pytest.approx(p.sigma0 * mean + p.d0 * v, rel=1e-8, abs=0)
     assert c.z_hat == p.z_hat0
 
