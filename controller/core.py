@@ -20,6 +20,7 @@ Standard library only: this module runs inside the controller FMU.
 from bisect import bisect_right
 import math
 
+from . import disturbance
 from .laws import ramp_filter_step, ramp_weight
 from .parameters import (FUZZY_MODEL, FUZZY_OBSERVER, LUGRE_OBSERVER, STATIC_FEEDFORWARD,
                          ControllerParameters)
@@ -30,7 +31,8 @@ MAX_COMMUNICATION_STEP = 1.0
 
 __all__ = ["FuzzyFrictionController"]
 
-_STATE_VERSION = 1
+_STATE_VERSION = 2
+_STATE_LENGTH = 23
 
 
 class FuzzyFrictionController:
@@ -111,6 +113,8 @@ class FuzzyFrictionController:
         self._velocity_source = int(p.velocity_source)
         self._ramp = int(p.observer_discretization) == 2
         self._wc = 2.0 * math.pi * float(p.velocity_filter_cutoff)
+        self._eso = int(p.disturbance_observer) == 1
+        self._eso_bandwidth = float(p.disturbance_bandwidth)
         self._configured = True
 
     def _initial_state(self, z_hat0):
@@ -126,6 +130,9 @@ class FuzzyFrictionController:
         self._filter_started = False
         self._u_prev = 0.0
         self._ramp_gain = 0.0
+        self._eso_state = None  # (q_hat, v_hat, d_hat) predicted for the next sample; None before the first
+        self._eso_gain_step = 0.0  # the step [s] the gains below were computed for (0: none yet)
+        self._eso_gain = (0.0, 0.0, 0.0)
 
     def reset(self):
         """Validate the parameters and return to the initial state (outputs as before a first step).
@@ -182,8 +189,17 @@ class FuzzyFrictionController:
         # Internal state is computed into locals and committed at the end.
         filter_x, filter_started = self._filter_x, self._filter_started
         u_prev, ramp_gain, z_next = self._u_prev, self._ramp_gain, self._z_next
+        eso_state = None
+        if self._eso:
+            # Disturbance observer: correct the prediction with the position innovation.
+            if self._eso_state is None:
+                eso_state = disturbance.start(q)
+            else:
+                eso_state = disturbance.correct(self._eso_state, q, self._eso_gain)
         if self._velocity_source == 1:
             v = self.qd
+        elif self._velocity_source == 3:
+            v = eso_state[1]
         else:
             wc = self._wc
             if filter_started:
@@ -258,12 +274,23 @@ class FuzzyFrictionController:
             z_hat = z_next
             friction = 0.0
         tau += friction
+        if self._eso:
+            tau -= eso_state[2]  # the lumped disturbance estimate d_hat
         tau_max = self._tau_max
         if tau_max > 0.0:
             if tau > tau_max:
                 tau = tau_max
             elif tau < -tau_max:
                 tau = -tau_max
+        eso_next, eso_gain = None, self._eso_gain
+        if self._eso:
+            if h != self._eso_gain_step:  # the gains of this step, computed once (again if the step changes)
+                eso_gain = disturbance.gains(self._eso_bandwidth, h, self._J)
+            eso_next = disturbance.predict(eso_state, tau, friction, h, self._J)
+            if not -math.inf < sum(eso_next) < math.inf:
+                raise FloatingPointError(
+                    f"the disturbance observer overflows (d_hat = {eso_state[2]!r} N.m) at q = {q!r} rad: "
+                    f"the inputs, the gains or disturbance_bandwidth are far out of scale")
         # tau may be clipped to tau_max: the other outputs and the filter are checked too
         if not -math.inf < tau + z_next + z_hat + friction + e + v + filter_x < math.inf:
             raise FloatingPointError(
@@ -276,6 +303,8 @@ class FuzzyFrictionController:
             self._q_prev = q
             self._h_prev = h
         self._u_prev, self._ramp_gain, self._z_next = u_prev, ramp_gain, z_next
+        if self._eso:
+            self._eso_state, self._eso_gain, self._eso_gain_step = eso_next, eso_gain, h
         self.velocity = v
         self.tau = tau
         self.z_hat = z_hat
@@ -296,6 +325,7 @@ class FuzzyFrictionController:
             self.tau, self.z_hat, self.friction_estimate, self.tracking_error, self.velocity,
             self._z_next, self._filter_x, self._q_prev, self._h_prev, int(self._filter_started),
             self._u_prev, self._ramp_gain,
+            int(self._eso_state is not None), *(self._eso_state or (0.0, 0.0, 0.0)), self._eso_gain_step,
         )
 
     def set_state(self, state):
@@ -307,11 +337,16 @@ class FuzzyFrictionController:
             If ``state`` has the wrong length or version, or a parameter is invalid.
         """
         state = tuple(state)
-        if len(state) != 18 or state[0] != _STATE_VERSION:
-            raise ValueError(f"not a FuzzyFrictionController state (version {_STATE_VERSION}, 18 entries): {state!r}")
+        if len(state) != _STATE_LENGTH or state[0] != _STATE_VERSION:
+            raise ValueError(f"not a FuzzyFrictionController state (version {_STATE_VERSION}, "
+                             f"{_STATE_LENGTH} entries): {state!r}")
         self._configure()
         (self.q_ref, self.qd_ref, self.qdd_ref, self.q, self.qd,
          self.tau, self.z_hat, self.friction_estimate, self.tracking_error, self.velocity,
          self._z_next, self._filter_x, self._q_prev, self._h_prev) = (float(x) for x in state[1:15])
         self._filter_started = bool(state[15])
         self._u_prev, self._ramp_gain = float(state[16]), float(state[17])
+        self._eso_state = tuple(float(x) for x in state[19:22]) if state[18] else None
+        self._eso_gain_step = float(state[22])
+        if self._eso and self._eso_gain_step > 0.0:
+            self._eso_gain = disturbance.gains(self._eso_bandwidth, self._eso_gain_step, self._J)

@@ -223,8 +223,9 @@ class ControllerParameters:
     tau_max: float = field(default=0.0, metadata=_meta(
         "N.m", "Torque saturation magnitude (0 = none)", low=0.0))
     velocity_source: int = field(default=1, metadata=_meta(
-        "1", "Velocity used: 1 measured qd input, 2 filtered differentiation of q",
-        low=1, high=2, rule="1 (qd input) or 2 (filtered differentiation of q)"))
+        "1", "Velocity used: 1 measured qd input, 2 filtered differentiation of q, 3 disturbance observer's v_hat",
+        low=1, high=3,
+        rule="1 (qd input), 2 (filtered differentiation of q) or 3 (v_hat of the disturbance observer)"))
     velocity_filter_cutoff: float = field(default=100.0, metadata=_meta(
         "Hz", "Cutoff of the first-order differentiation filter (velocity_source 2)",
         low=0.0, low_open=True, rule="> 0 Hz"))
@@ -233,6 +234,15 @@ class ControllerParameters:
     observer_discretization: int = field(default=1, metadata=_meta(
         "1", "Observer sampling: 1 zero-order hold (frozen input), 2 ramp input with hold-interval mean",
         low=1, high=2, rule="1 (zero-order hold) or 2 (ramp input, hold-interval mean compensation)"))
+    # The disturbance estimate (controller/disturbance.py), off by default; usable in every mode.
+    disturbance_observer: int = field(default=0, metadata=_meta(
+        "1", "Disturbance estimate: 0 off, 1 extended-state observer of q, v and a lumped torque d, tau - d_hat applied",
+        low=0, high=1, rule="0 (off) or 1 (extended-state observer on)"))
+    # 200 rad/s: chosen by `servo-cosim design --choose-bandwidth` on the paper's experiment with a
+    # 12-bit encoder (docs/method.md#choosing-the-bandwidth).
+    disturbance_bandwidth: float = field(default=200.0, metadata=_meta(
+        "rad/s", "Bandwidth of the disturbance observer: its triple error pole at -bandwidth",
+        low=0.0, low_open=True, rule="> 0 rad/s"))
 
     def validate(self):
         """Check every parameter.
@@ -281,6 +291,9 @@ class ControllerParameters:
         for i in range(n):
             if not self.rule_alpha[i] <= 0.0:
                 fail(f"rule_alpha[{i + 1}]", self.rule_alpha[i], "<= 0 (a stable local model)")
+        if self.velocity_source == 3 and self.disturbance_observer != 1:
+            fail("velocity_source", self.velocity_source,
+                 "1 or 2 while disturbance_observer = 0 (v_hat needs disturbance_observer = 1)")
         for side in ("pos", "neg"):
             Fc, Fs = getattr(self, "Fc_" + side), getattr(self, "Fs_" + side)
             if not Fs >= Fc:

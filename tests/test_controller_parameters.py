@@ -10,8 +10,9 @@ EXPECTED_ORDER = [
     "mode", "J", "K", "lambda_", "sigma0", "d0", "n_rules", "rule_velocity", "rule_alpha", "rule_gain",
     "sigma1", "sigma2", "Fc_pos", "Fs_pos", "Fc_neg", "Fs_neg", "vs", "stribeck_exponent", "lugre_gain",
     "tau_max", "velocity_source", "velocity_filter_cutoff", "z_hat0", "observer_discretization",
+    "disturbance_observer", "disturbance_bandwidth",
 ]
-INTEGER_FIELDS = {"mode", "n_rules", "velocity_source", "observer_discretization"}
+INTEGER_FIELDS = {"mode", "n_rules", "velocity_source", "observer_discretization", "disturbance_observer"}
 ARRAY_FIELDS = {"rule_velocity", "rule_alpha", "rule_gain"}
 
 
@@ -35,6 +36,7 @@ def test_field_order_and_metadata():
     assert units["J"] == "kg.m2" and units["sigma0"] == "N.m/rad" and units["K"] == "N.m.s/rad"
     assert units["lambda_"] == "1/s" and units["rule_velocity"] == "rad/s" and units["rule_alpha"] == "1/s"
     assert units["velocity_filter_cutoff"] == "Hz" and units["z_hat0"] == "rad" and units["tau_max"] == "N.m"
+    assert units["disturbance_bandwidth"] == "rad/s"
 
 
 def test_defaults_are_the_paper_design():

@@ -19,6 +19,8 @@ A study file (TOML)::
     scale = { "plant.sigma0" = 0.5 }   # factors of the base values
     values = { "plant.noise_seed" = 2 }   # absolute values; "experiment.step" and
                                           # "experiment.stop" [s] set the case's experiment
+    runs = { fuzzy_observer_eso = { "controller.velocity_source" = 3 } }
+                                          # values for one run only, over the condition's values
 
     [samples]                          # optional Monte Carlo: `count` seeded draws per grid point
     count = 20
@@ -31,7 +33,7 @@ A study file (TOML)::
     relative = true
 
 A *case* is one grid point (and one sample): ``{component.variable: value}``
-in absolute values, resolved by :func:`cases` against the base values of the
+in absolute values (and the values of single runs, ``{run: {component.variable: value}}``), resolved by :func:`cases` against the base values of the
 bound scenario (relative values need one). Every case runs the chosen runs
 of the base scenario, so each ratio is against that case's own baseline.
 """
@@ -62,6 +64,8 @@ CONDITION_KEYS = {
     "name": 'the condition\'s name, e.g. name = "sigma0 x0.5"',
     "values": 'absolute values, e.g. values = { "plant.friction_model" = 2 }',
     "scale": 'factors of the base values, e.g. scale = { "plant.sigma0" = 0.5 }',
+    "runs": ('values for single runs, over the condition\'s values, '
+             'e.g. runs = { fuzzy_observer_eso = { "controller.velocity_source" = 3 } }'),
 }
 AXIS_KEYS = {
     "name": "a name for the axis, e.g. name = \"friction\"",
@@ -90,8 +94,9 @@ class Axis:
     variables: list  # "component.variable" strings
     values: list
     relative: bool = False
-    #: a condition axis: value (the condition's name) -> ``(absolute values, scale factors)``, each
-    #: ``{component.variable: number}``; ``variables`` lists every variable any condition sets
+    #: a condition axis: value (the condition's name) -> ``(absolute values, scale factors, run values)``,
+    #: the first two ``{component.variable: number}``, the third ``{run: {component.variable: number}}``;
+    #: ``variables`` lists every variable any condition sets
     conditions: dict = None
 
 
@@ -277,17 +282,29 @@ def _conditions(check, entries):
                 if variable not in variables:
                     variables.append(variable)
             tables.append(dict(table))
+        runs = body.get("runs", {})
+        if not isinstance(runs, dict):
+            check.fail(f"{key}.runs", f"expected {CONDITION_KEYS['runs']}; got {kind_of(runs)}")
+        for run, table in runs.items():
+            if not isinstance(table, dict):
+                check.fail(f"{key}.runs.{run}", f"expected {CONDITION_KEYS['runs']}; got {kind_of(table)}")
+            for variable in table:
+                if _variable(check, variable, f"{key}.runs.{run}") in EXPERIMENT_VARIABLES:
+                    check.fail(f"{key}.runs.{run}", f"{variable} is the same for every run of a case; "
+                                                    f"set it in the condition's values")
+        tables.append({run: dict(table) for run, table in runs.items()})
         conditions[name] = tuple(tables)
     return Axis("condition", variables, list(conditions), False, conditions)
 
 
 def case_values(study, base_value):
-    """The cases of a study: a list of ``(labels, settings)``.
+    """The cases of a study: a list of ``(labels, settings, run_settings)``.
 
     ``labels`` maps each axis name (and each sampled variable) to its value as
     written (a relative factor stays a factor), plus ``"sample"`` (its index)
     when the study has samples; ``settings`` maps ``component.variable`` to the
-    absolute value set in that case. ``base_value(name)`` gives the base
+    absolute value set in that case, ``run_settings`` maps a run's name to the
+    values of that run only (a condition's ``runs``). ``base_value(name)`` gives the base
     scenario's value of a variable (needed for relative values).
 
     Grid points in the order of :func:`itertools.product` (the first axis
@@ -300,12 +317,14 @@ def case_values(study, base_value):
     cases = []
     for point in grids:
         for sample in range(study.sample_count or 1):
-            labels, settings = {}, {}
+            labels, settings, run_settings = {}, {}, {}
             for axis, value in zip(study.axes, point):
                 labels[axis.name] = value
                 if axis.conditions is not None:
-                    absolute, scale = axis.conditions[value]
+                    absolute, scale, runs = axis.conditions[value]
                     settings.update(absolute)
+                    for run, values in runs.items():
+                        run_settings.setdefault(run, {}).update(values)
                     settings.update({name: factor * base_value(name) for name, factor in scale.items()})
                     continue
                 for name in axis.variables:
@@ -319,5 +338,5 @@ def case_values(study, base_value):
                         drawn = generator.gauss(entry.a, entry.b)
                     labels[entry.variable] = drawn
                     settings[entry.variable] = drawn * base_value(entry.variable) if entry.relative else drawn
-            cases.append((labels, settings))
+            cases.append((labels, settings, run_settings))
     return cases

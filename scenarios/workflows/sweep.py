@@ -24,7 +24,7 @@ end, also after Ctrl-C (with the missing cases marked ``not run``).
 from concurrent.futures import FIRST_COMPLETED, wait
 from concurrent.futures.process import BrokenProcessPool
 import copy
-from dataclasses import asdict
+from dataclasses import asdict, replace
 import csv
 import hashlib
 import io
@@ -123,18 +123,23 @@ def prepare(study, fmu_dir=None, echo=None):
         return value
 
     tasks, labels = [], []
-    for index, (case_labels, settings) in enumerate(case_values(study, base_value)):
+    for index, (case_labels, settings, run_settings) in enumerate(case_values(study, base_value)):
+        for run in run_settings:
+            if run not in runs:
+                raise ScenarioError(study.path, f"case {index + 1} ({_describe(case_labels)})",
+                                    f"values for the run '{run}', which the study does not run"
+                                    f"{closest(run, runs)}; its runs: {', '.join(runs)}")
         experiment = {name.split(".", 1)[1]: settings.pop(name) for name in EXPERIMENT_VARIABLES if name in settings}
         try:
             base = variant(experiment.get("stop", study.stop), experiment.get("step", study.step))
-            case_scenario = _with_settings(base, settings)
+            case_scenario = _with_run_settings(_with_settings(base, settings), run_settings)
             case_system = bind(case_scenario, paths, descriptions)
             check_memory(case_system, runs, 1)  # a worker runs one case at a time
         except ScenarioError as error:
             raise ScenarioError(study.path, f"case {index + 1} ({_describe(case_labels)})", error.message) from None
         key = _case_key(case_system, runs, digests, study.torque)
         tasks.append({"scenario": case_scenario, "fmus": digests, "runs": runs, "torque": study.torque,
-                      "key": key, "index": index})
+                      "key": key, "index": index, "settings": dict(settings), "run_settings": run_settings})
         labels.append(case_labels)
     warned = {}  # warning -> the case numbers it concerns
     for task in tasks:
@@ -153,6 +158,35 @@ def _with_settings(scenario, settings):
     for text, value in settings.items():
         component, variable = text.split(".", 1)
         case.settings.setdefault(component, {})[variable] = value
+    return case
+
+
+def _with_run_settings(scenario, run_settings):
+    """The case with the values of single runs, which win over the case's values for their run.
+
+    A variable that both the case and a run set moves from the case's settings (which win
+    over every run's parameters) into the parameters of every run: the case's value for the
+    others, the run's own for that run.
+    """
+    if not run_settings:
+        return scenario
+    case = copy.copy(scenario)
+    case.__dict__.pop("_run_index", None)  # the copied index would name the old runs
+    case.settings = copy.deepcopy(scenario.settings)
+    moved = {}
+    for text in {text for values in run_settings.values() for text in values}:
+        component, variable = text.split(".", 1)
+        if variable in case.settings.get(component, {}):
+            moved[text] = case.settings[component].pop(variable)
+            if not case.settings[component]:
+                del case.settings[component]
+    case.runs = []
+    for run in scenario.runs:
+        parameters = copy.deepcopy(run.parameters)
+        for text, value in {**moved, **run_settings.get(run.name, {})}.items():
+            component, variable = text.split(".", 1)
+            parameters.setdefault(component, {})[variable] = value
+        case.runs.append(replace(run, parameters=parameters))
     return case
 
 
@@ -399,7 +433,7 @@ def _write_outputs(prepared, results, out_dir, wall, interrupted, where):
         "samples": {"count": study.sample_count, "seed": study.seed,
                     "variables": [asdict(s) for s in study.samples]},
         "cases": [{"case": t["index"] + 1, "key": t["key"], "labels": labels,
-                   "settings": {f"{c}.{v}": x for c, vs in t["scenario"].settings.items() for v, x in vs.items()}}
+                   "settings": t["settings"], "run_settings": t["run_settings"]}
                   for t, labels in zip(prepared.tasks, prepared.labels)],
         "statuses": statuses, "where": where, "wall_time": round(wall, 3),
         "complete": not interrupted and set(statuses) <= {"ok"},
