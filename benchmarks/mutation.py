@@ -37,6 +37,7 @@ CORE_FILES = (
     "plant/integrator.py",
     "controller/laws.py",
     "controller/fuzzy.py",
+    "controller/disturbance.py",
     "controller/stability.py",
     "controller/trajectory.py",
 )

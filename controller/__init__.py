@@ -12,6 +12,7 @@ These cores run inside FMI 2.0 co-simulation FMUs (see ``fmu_src/``):
 The continuous-time laws are pure functions in :mod:`controller.fuzzy`,
 :mod:`controller.laws` and :mod:`controller.stability`.
 """
+from . import disturbance
 from .core import FuzzyFrictionController
 from .fuzzy import (PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels, memberships,
                     rule_interval, scheduled)
