@@ -6,6 +6,12 @@ right half plane anywhere; otherwise a schedule is chosen. Writes
 ``<out>/designed.toml``, ``<out>/damping_low_velocity.png`` (the paper's
 Fig. 4), ``<out>/damping_high_velocity.png`` (Fig. 5) and
 ``<out>/schedule.png``. The method: ``docs/method.md#choosing-the-gains``.
+
+The disturbance observer (``controller/disturbance.py``) is checked in the
+sampled loop with the final schedule at ``--disturbance-bandwidth`` (default
+the file's ``disturbance_bandwidth``), with the measured velocity and with its
+own; ``--choose-bandwidth`` picks the bandwidth by running the paper experiment
+(docs/method.md#choosing-the-bandwidth).
 """
 import argparse
 import datetime
@@ -21,7 +27,8 @@ from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
 from scenarios.workflows.design.choose import choose_schedule
 from scenarios.workflows.design.model import CRITERIA, DesignSettings, PAPER_SIGN_GAIN, rule_points, model_from_file
-from scenarios.workflows.design.paper import paper_rms
+from scenarios.workflows.design.disturbance import BandwidthChoice, choose_bandwidth, eso_check
+from scenarios.workflows.design.paper import paper_eso_metrics, paper_rms
 from scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
 from scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
 
@@ -65,6 +72,23 @@ def add_arguments(parser):
     parser.add_argument("--paper-check", type=float, default=0.0, metavar="SECONDS",
                         help="also run the paper scenario (fuzzy observer) for this long with the chosen and "
                              "the controller's default gains and print the RMS errors (default: skip)")
+    parser.add_argument("--disturbance-bandwidth", type=float, default=None, metavar="W",
+                        help="disturbance-observer bandwidth to check [rad/s] (default: the file's "
+                             "disturbance_bandwidth, else the controller's default)")
+    c = BandwidthChoice()
+    parser.add_argument("--choose-bandwidth", action="store_true",
+                        help="choose the disturbance-observer bandwidth: the smallest RMS error of the paper "
+                             "experiment among the stable candidates whose torque roughness is within the bound")
+    parser.add_argument("--bandwidths", type=_gain_list, default=list(c.candidates), metavar="W,W,...",
+                        help="candidate bandwidths [rad/s] (default " + ",".join(f"{b:g}" for b in c.candidates) + ")")
+    parser.add_argument("--encoder-resolution", type=float, default=c.encoder_resolution, metavar="RAD",
+                        help=f"encoder count of the bandwidth runs [rad] (default 2 pi / 2^12 = "
+                             f"{c.encoder_resolution:.4g})")
+    parser.add_argument("--max-roughness", type=float, default=None, metavar="NM",
+                        help="largest torque roughness [N.m] (default: that of PD alone differentiating the "
+                             "same encoder)")
+    parser.add_argument("--bandwidth-stop", type=float, default=c.stop, metavar="SECONDS",
+                        help=f"length of each bandwidth run [s] (default {c.stop:g}, the whole paper experiment)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -164,10 +188,23 @@ def run(args):
     if n == len(PAPER_RULE_VELOCITY) and tuple(velocity) == PAPER_RULE_VELOCITY:
         schedules.setdefault("controller default", list(DEFAULT_RULE_GAIN))
 
+    bandwidth = p.disturbance_bandwidth if args.disturbance_bandwidth is None else args.disturbance_bandwidth
+    if args.choose_bandwidth:
+        bandwidth = _choose_bandwidth(args, p, final, settings)
+        if bandwidth is None:
+            return EXIT_USAGE
+    elif not bandwidth > 0.0:
+        print(f"servo-cosim design: error: --disturbance-bandwidth = {bandwidth!r}: expected > 0 rad/s",
+              file=sys.stderr)
+        return EXIT_USAGE
+    observer = {source: eso_check(p, final, settings.sample_period, bandwidth, source) for source in (1, 3)}
+    print(_format_eso(bandwidth, settings.sample_period, observer))
+
     out = Path(args.out)
     final_check = checks["chosen" if "chosen" in checks else "given"]
-    written = [_write_designed(args, out, final, design_table(settings, final, final_check, boundary, sampled,
-                                                               chosen="chosen" in checks))]
+    table = design_table(settings, final, final_check, boundary, sampled, chosen="chosen" in checks)
+    table.update(eso_table(bandwidth, observer, chosen=args.choose_bandwidth))
+    written = [_write_designed(args, out, final, table, bandwidth if args.choose_bandwidth else None)]
     if not args.no_plots:
         written += _write_figures(p, schedules, final, out, settings)
     if args.paper_check > 0 and not _paper_check(args, final, schedules):
@@ -195,10 +232,79 @@ def design_table(settings, final, final_check, boundary, sampled, chosen):
     }
 
 
-def _write_designed(args, out, final, table):
-    """``<out>/designed.toml``: the parameter file with ``rule_gain`` set and the ``[design]`` table."""
+def _format_eso(bandwidth, h, observer):
+    """The lines of the disturbance observer's check in the sampled loop."""
+    lines = [f"disturbance observer, bandwidth {bandwidth:g} rad/s (triple pole at z = exp(-{bandwidth:g} h), "
+             f"h = {h:g} s), sampled loop with the schedule over the rule range:"]
+    for source, label in ((1, "measured velocity (velocity_source 1)"), (3, "its own v_hat (velocity_source 3)")):
+        c = observer[source]
+        low, high = c["inertia_margin"]
+        lines.append(f"    {label}: {'stable' if c['stable'] else 'UNSTABLE'}, largest |z| {c['max_modulus']:.6f} at "
+                     f"v = {c['v_max_modulus']:.6g} rad/s; smallest damping {c['min_damping']:.4f} at v = "
+                     f"{c['v_min_damping']:.6g}; slowest rate {c['slowest_rate']:.4g} 1/s at v = "
+                     f"{c['v_slowest']:.6g}; stable for a true inertia of {low:.3g} to {high:.3g} J")
+    return "\n".join(lines)
+
+
+def eso_table(bandwidth, observer, chosen):
+    """The disturbance observer's entries of the ``[design]`` table."""
+    table = {"disturbance_bandwidth": bandwidth,
+             "disturbance_bandwidth_chosen": bool(chosen)}
+    for source in (1, 3):
+        c = observer[source]
+        table.update({f"eso_v{source}_stable": c["stable"], f"eso_v{source}_max_modulus": c["max_modulus"],
+                      f"eso_v{source}_min_damping": c["min_damping"], f"eso_v{source}_slowest_rate": c["slowest_rate"],
+                      f"eso_v{source}_inertia_margin": [float(x) for x in c["inertia_margin"]]})
+    return table
+
+
+def _choose_bandwidth(args, p, final, settings):
+    """Run the paper experiment per candidate bandwidth and print the trade-off; the choice or None (error printed)."""
+    choice = BandwidthChoice(candidates=tuple(args.bandwidths), encoder_resolution=args.encoder_resolution,
+                             max_roughness=args.max_roughness if args.max_roughness is not None else 1.0,
+                             stop=args.bandwidth_stop)
+    try:
+        choice.check()
+        values = load_parameter_file(args.params)
+    except ValueError as error:
+        print(f"servo-cosim design: error: {error}", file=sys.stderr)
+        return None
+    values = {k: v for k, v in values.items() if not k.startswith("rule_gain[")}
+    values.update({f"rule_gain[{i + 1}]": float(g) for i, g in enumerate(final)})
+    try:
+        results = paper_eso_metrics(values, choice.candidates, choice.encoder_resolution, stop=choice.stop)
+    except RuntimeError as error:
+        print(f"servo-cosim design: the bandwidth runs failed: {error}", file=sys.stderr)
+        return None
+    pd = results.pop(None)
+    if args.max_roughness is None:
+        choice.max_roughness = pd["torque_roughness"]
+    stable = {b: eso_check(p, final, settings.sample_period, b, 3)["stable"] for b in choice.candidates}
+    print(f"bandwidth runs: the paper experiment, {choice.stop:g} s, encoder {choice.encoder_resolution:.4g} rad, "
+          f"fuzzy_observer_eso with its own v_hat; PD alone (velocity differentiated): RMS error "
+          f"{pd['rms_error']:.4e} rad, torque roughness {pd['torque_roughness']:.4e} N.m")
+    print(f"    {'bandwidth [rad/s]':>18s} {'RMS error [rad]':>16s} {'over PD':>8s} {'roughness [N.m]':>16s} "
+          f"{'sampled loop':>13s}")
+    for b in choice.candidates:
+        r = results[b]
+        print(f"    {b:18g} {r['rms_error']:16.4e} {pd['rms_error'] / r['rms_error']:8.2f} "
+              f"{r['torque_roughness']:16.4e} {'stable' if stable[b] else 'UNSTABLE':>13s}")
+    chosen = choose_bandwidth(results, choice, stable)
+    if chosen is None:
+        print(f"servo-cosim design: error: no candidate bandwidth is stable with a torque roughness <= "
+              f"{choice.max_roughness:.4g} N.m; give lower --bandwidths or a larger --max-roughness", file=sys.stderr)
+        return None
+    print(f"chosen bandwidth {chosen:g} rad/s: the smallest RMS error with a torque roughness <= "
+          f"{choice.max_roughness:.4g} N.m" + (" (PD alone's)" if args.max_roughness is None else ""))
+    return chosen
+
+
+def _write_designed(args, out, final, table, bandwidth=None):
+    """``<out>/designed.toml``: the parameter file with ``rule_gain`` (and a chosen bandwidth) set, the ``[design]`` table."""
     document = read_parameter_file(args.params)
     document[CONTROLLER_TABLE]["rule_gain"] = [float(x) for x in final]
+    if bandwidth is not None:
+        document[CONTROLLER_TABLE]["disturbance_bandwidth"] = float(bandwidth)
     document["design"] = table
     header = [f"designed by servo-cosim design from {args.params}, "
               f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",

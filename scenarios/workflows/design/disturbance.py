@@ -161,7 +161,7 @@ def inertia_margin(p, gains, h, bandwidth, velocity_source=3, points_per_interva
             bounds.append(far)
             continue
         inside, outside = 0.0, float(np.log(far))
-        for _ in range(30):
+        for _ in range(16):  # 2^-16 of log(span): the bound to 1e-4 relative
             mid = 0.5 * (inside + outside)
             if stable(float(np.exp(mid))):
                 inside = mid

@@ -52,3 +52,68 @@ def _paper_task(task):
     if result.status != "ok":
         raise RuntimeError(result.message)
     return label, run_metrics(result.signals, scenario.metrics)
+
+
+def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100.0, jobs=2):
+    """Tracking error and torque roughness of the paper's ``fuzzy_observer_eso`` run per bandwidth.
+
+    The run takes its velocity from the disturbance observer (``velocity_source = 3``)
+    and the plant reads its position with an encoder of ``encoder_resolution`` [rad]
+    (0: ideal).
+
+    Parameters
+    ----------
+    parameter_values : dict
+        Controller parameters by FMI name (the design's parameter file).
+    bandwidths : sequence of float
+        Observer bandwidths [rad/s].
+    encoder_resolution : float
+        Encoder count [rad].
+    stop : float
+        Length of the run [s].
+    jobs : int
+        Parallel processes.
+
+    Returns
+    -------
+    dict
+        ``{bandwidth: {"rms_error", "max_error", "reversal_peak_error" [rad], "torque_roughness" [N.m]}}``,
+        and under the key ``None`` the same for the paper's ``pd_only`` run differentiating
+        the same encoder (``velocity_source = 2``).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+
+    load_system(load("paper", stop=stop))  # build stale FMUs once, in this process
+    bandwidths = [None] + [float(b) for b in bandwidths]
+    tasks = [(dict(parameter_values), b, float(encoder_resolution), stop) for b in bandwidths]
+    if jobs > 1 and len(tasks) > 1:
+        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = list(pool.map(_eso_task, tasks))
+    else:
+        results = [_eso_task(task) for task in tasks]
+    return dict(zip(bandwidths, results))
+
+
+def _eso_task(task):
+    from scenarios.spec.scenario import VariableRef
+    from scenarios.workflows.cases import torque_roughness
+
+    values, bandwidth, resolution, stop = task
+    scenario = load("paper", stop=stop)
+    scenario.components["controller"].parameters.update(values)
+    scenario.components["plant"].parameters["encoder_resolution"] = resolution
+    if bandwidth is None:  # the PD loop, its velocity differentiated from the encoder
+        run, scenario.settings = "pd_only", {"controller": {"velocity_source": 2}}
+    else:
+        run, scenario.settings = "fuzzy_observer_eso", {"controller": {"velocity_source": 3,
+                                                                       "disturbance_bandwidth": bandwidth}}
+    scenario.record, scenario.decimation = [VariableRef("controller", "tau")], 1
+    system = load_system(scenario, build=False)
+    result = simulate(system, run)
+    if result.status != "ok":
+        raise RuntimeError(result.message)
+    metrics = run_metrics(result.signals, scenario.metrics)
+    tau = result.data[:result.steps_done + 1, result.columns.index("controller.tau")]
+    metrics["torque_roughness"] = torque_roughness(tau, scenario.experiment.step)
+    return metrics
