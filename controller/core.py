@@ -15,6 +15,12 @@ update (``observer_discretization = 1``), its ramp-input option (2), the
 velocity filter (``velocity_source = 2``) and the step-size limit of the
 sampled loop are in docs/method.md#sampling.
 
+With ``disturbance_observer = 1`` (any mode) the extended-state observer of
+:mod:`controller.disturbance` is corrected with ``q`` at each sample, its
+disturbance estimate ``d_hat`` is subtracted from the mode's torque before the
+clipping, and it is predicted with the torque applied; ``velocity_source = 3``
+uses its ``v_hat`` (docs/method.md#disturbance-estimate).
+
 Standard library only: this module runs inside the controller FMU.
 """
 from bisect import bisect_right

@@ -9,6 +9,10 @@ zero-order hold: ``doStep(t, h)`` samples the inputs at ``t`` and afterwards
 The default gains are designed for a communication step of 1 ms: keep the step
 at 1 ms or below. From 2 ms on, the held friction compensation destabilizes
 the presliding mode (modes 2 and 3; see :mod:`controller.core`).
+
+``disturbance_observer = 1`` adds the disturbance estimate (an extended-state
+observer, ``disturbance_bandwidth`` [rad/s]) to any mode, and
+``velocity_source = 3`` takes the velocity from it.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 

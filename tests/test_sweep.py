@@ -204,13 +204,19 @@ def test_a_study_interrupted_with_ctrl_c_resumes_with_the_missing_cases_only(tmp
 def test_the_bundled_robustness_study_has_whole_periods_and_its_conditions():
     prepared = prepare(load_study("robustness"))
     assert prepared.warnings == []
-    assert prepared.runs == ["pd_only", "fuzzy_observer", "lugre_observer"]
+    assert prepared.runs == ["pd_only", "fuzzy_observer", "lugre_observer", "fuzzy_observer_eso"]
     conditions = {labels["condition"]: task["scenario"].settings for labels, task in
                   zip(prepared.labels, prepared.tasks)}
     assert len(conditions) == 20 and conditions["nominal"] == {}
     assert conditions["sigma0 x0.5"] == {"plant": {"sigma0": 490.0}}
-    assert conditions["encoder 16 bit, qd from encoder"] == {
-        "plant": {"encoder_resolution": 2 * np.pi / 2 ** 16}, "controller": {"velocity_source": 2}}
+    # without a velocity sensor each run differentiates the encoder its own way
+    assert conditions["encoder 16 bit, qd from encoder"] == {"plant": {"encoder_resolution": 2 * np.pi / 2 ** 16}}
+    for labels, task in zip(prepared.labels, prepared.tasks):
+        sources = {run.name: run.parameters["controller"].get("velocity_source") for run in task["scenario"].runs}
+        encoder = labels["condition"].endswith("qd from encoder")
+        assert sources["fuzzy_observer_eso"] == (3 if encoder else None)
+        assert {sources[run] for run in ("pd_only", "fuzzy_observer", "lugre_observer")} == {2 if encoder else None}
+        assert task["settings"] == {k: v for k, v in task["settings"].items() if not k.startswith("experiment.")}
     experiments = {labels["condition"]: task["scenario"].experiment for labels, task in
                    zip(prepared.labels, prepared.tasks)}
     assert (experiments["nominal"].step, experiments["nominal"].stop) == (0.001, 100.0)
@@ -241,3 +247,47 @@ def test_a_stop_time_that_cuts_a_reference_period_is_warned_about(tmp_path, caps
     text = SMALL.replace('scenario = "step"', 'scenario = "paper"').replace("runs = [\"fuzzy_observer\"]", "")
     prepared = prepare(load_study(study_file(tmp_path, stop=40.0, text=text)))
     assert len(prepared.warnings) == 1 and prepared.warnings[0].startswith("every case: 40 s is 0.4 periods")
+
+
+def test_a_conditions_values_for_one_run_win_over_its_values_for_that_run_only(tmp_path):
+    text = """
+scenario = "step"
+runs = ["pd_only", "fuzzy_observer"]
+stop = 0.2
+
+[[conditions]]
+name = "both"
+values = { "controller.velocity_source" = 2, "plant.sigma0" = 490.0 }
+runs = { fuzzy_observer = { "controller.velocity_source" = 1, "controller.K" = 0.2 } }
+
+[[conditions]]
+name = "plain"
+"""
+    path = tmp_path / "per_run.toml"
+    path.write_text(text)
+    prepared = prepare(load_study(path))
+    both, plain = prepared.tasks
+    assert both["scenario"].settings == {"plant": {"sigma0": 490.0}}
+    assert both["run_settings"] == {"fuzzy_observer": {"controller.velocity_source": 1, "controller.K": 0.2}}
+    runs = {run.name: run.parameters["controller"] for run in both["scenario"].runs}
+    assert runs["pd_only"]["velocity_source"] == 2 and "K" not in runs["pd_only"]
+    assert runs["fuzzy_observer"]["velocity_source"] == 1 and runs["fuzzy_observer"]["K"] == 0.2
+    assert both["scenario"].run("fuzzy_observer").parameters["controller"]["K"] == 0.2  # no stale run index
+    assert plain["run_settings"] == {} and plain["scenario"].settings == {}
+    assert both["key"] != plain["key"]
+    base = {run.name: run.parameters for run in plain["scenario"].runs}
+    assert "velocity_source" not in base["fuzzy_observer"]["controller"]  # the base scenario is untouched
+
+
+@pytest.mark.parametrize("runs, fragment", [
+    ('{ fuzzy = { "controller.K" = 0.2 } }', "values for the run 'fuzzy', which the study does not run"),
+    ('{ fuzzy_observer = { "experiment.step" = 0.002 } }', "experiment.step is the same for every run of a case"),
+    ('{ fuzzy_observer = 2 }', "expected values for single runs"),
+    ('{ fuzzy_observer = { "controller.Kx" = 0.2 } }', "Kx"),
+])
+def test_a_bad_run_value_of_a_condition_exits_2_naming_it(tmp_path, capsys, runs, fragment):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'scenario = "step"\nruns = ["pd_only", "fuzzy_observer"]\n[[conditions]]\nname = "c"\nruns = {runs}\n')
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and len(err.strip().splitlines()) == 1, err

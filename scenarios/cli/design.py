@@ -87,6 +87,9 @@ def add_arguments(parser):
     parser.add_argument("--max-roughness", type=float, default=None, metavar="NM",
                         help="largest torque roughness [N.m] (default: that of PD alone differentiating the "
                              "same encoder)")
+    parser.add_argument("--bandwidth-velocity", type=int, choices=(1, 3), default=3, metavar="SOURCE",
+                        help="velocity of the bandwidth runs: 3 the observer's v_hat (default), 1 the plant's "
+                             "velocity output (then PD alone uses it too)")
     parser.add_argument("--bandwidth-stop", type=float, default=c.stop, metavar="SECONDS",
                         help=f"length of each bandwidth run [s] (default {c.stop:g}, the whole paper experiment)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -272,16 +275,19 @@ def _choose_bandwidth(args, p, final, settings):
     values = {k: v for k, v in values.items() if not k.startswith("rule_gain[")}
     values.update({f"rule_gain[{i + 1}]": float(g) for i, g in enumerate(final)})
     try:
-        results = paper_eso_metrics(values, choice.candidates, choice.encoder_resolution, stop=choice.stop)
+        results = paper_eso_metrics(values, choice.candidates, choice.encoder_resolution, stop=choice.stop,
+                                    velocity_source=args.bandwidth_velocity)
     except RuntimeError as error:
         print(f"servo-cosim design: the bandwidth runs failed: {error}", file=sys.stderr)
         return None
     pd = results.pop(None)
     if args.max_roughness is None:
         choice.max_roughness = pd["torque_roughness"]
-    stable = {b: eso_check(p, final, settings.sample_period, b, 3)["stable"] for b in choice.candidates}
+    source = args.bandwidth_velocity
+    stable = {b: eso_check(p, final, settings.sample_period, b, source)["stable"] for b in choice.candidates}
     print(f"bandwidth runs: the paper experiment, {choice.stop:g} s, encoder {choice.encoder_resolution:.4g} rad, "
-          f"fuzzy_observer_eso with its own v_hat; PD alone (velocity differentiated): RMS error "
+          f"fuzzy_observer_eso with {'its own v_hat' if source == 3 else 'the measured velocity'}; PD alone "
+          f"({'velocity differentiated' if source == 3 else 'measured velocity'}): RMS error "
           f"{pd['rms_error']:.4e} rad, torque roughness {pd['torque_roughness']:.4e} N.m")
     print(f"    {'bandwidth [rad/s]':>18s} {'RMS error [rad]':>16s} {'over PD':>8s} {'roughness [N.m]':>16s} "
           f"{'sampled loop':>13s}")

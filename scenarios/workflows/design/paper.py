@@ -54,12 +54,12 @@ def _paper_task(task):
     return label, run_metrics(result.signals, scenario.metrics)
 
 
-def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100.0, jobs=2):
+def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100.0, jobs=2, velocity_source=3):
     """Tracking error and torque roughness of the paper's ``fuzzy_observer_eso`` run per bandwidth.
 
-    The run takes its velocity from the disturbance observer (``velocity_source = 3``)
-    and the plant reads its position with an encoder of ``encoder_resolution`` [rad]
-    (0: ideal).
+    The run takes its velocity from the disturbance observer (``velocity_source = 3``,
+    the default) or the plant's velocity output (1), and the plant reads its position
+    with an encoder of ``encoder_resolution`` [rad] (0: ideal).
 
     Parameters
     ----------
@@ -73,20 +73,23 @@ def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100
         Length of the run [s].
     jobs : int
         Parallel processes.
+    velocity_source : int
+        3 (the observer's ``v_hat``) or 1 (the measured velocity).
 
     Returns
     -------
     dict
         ``{bandwidth: {"rms_error", "max_error", "reversal_peak_error" [rad], "torque_roughness" [N.m]}}``,
-        and under the key ``None`` the same for the paper's ``pd_only`` run differentiating
-        the same encoder (``velocity_source = 2``).
+        and under the key ``None`` the same for the paper's ``pd_only`` run with the
+        same encoder, differentiating it (``velocity_source = 2``) when the observer
+        runs on ``v_hat``, with the measured velocity otherwise.
     """
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
 
     load_system(load("paper", stop=stop))  # build stale FMUs once, in this process
     bandwidths = [None] + [float(b) for b in bandwidths]
-    tasks = [(dict(parameter_values), b, float(encoder_resolution), stop) for b in bandwidths]
+    tasks = [(dict(parameter_values), b, float(encoder_resolution), stop, velocity_source) for b in bandwidths]
     if jobs > 1 and len(tasks) > 1:
         with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
             results = list(pool.map(_eso_task, tasks))
@@ -99,14 +102,14 @@ def _eso_task(task):
     from scenarios.spec.scenario import VariableRef
     from scenarios.workflows.cases import torque_roughness
 
-    values, bandwidth, resolution, stop = task
+    values, bandwidth, resolution, stop, source = task
     scenario = load("paper", stop=stop)
     scenario.components["controller"].parameters.update(values)
     scenario.components["plant"].parameters["encoder_resolution"] = resolution
     if bandwidth is None:  # the PD loop, its velocity differentiated from the encoder
-        run, scenario.settings = "pd_only", {"controller": {"velocity_source": 2}}
+        run, scenario.settings = "pd_only", {"controller": {"velocity_source": 2 if source == 3 else 1}}
     else:
-        run, scenario.settings = "fuzzy_observer_eso", {"controller": {"velocity_source": 3,
+        run, scenario.settings = "fuzzy_observer_eso", {"controller": {"velocity_source": source,
                                                                        "disturbance_bandwidth": bandwidth}}
     scenario.record, scenario.decimation = [VariableRef("controller", "tau")], 1
     system = load_system(scenario, build=False)
