@@ -30,6 +30,11 @@ this process. The machines are shared: every repetition measures (a), (b)
 and (c) back to back, ratios are taken within one repetition (the median is
 printed) and the load average is printed with the results.
 
+Modes: (b) is repeated on the 10 s cut once per entry of the controller-mode
+registry (``controller.modes.MODES``, only ``mode`` changed), timing the
+controller's ``step`` alone (:func:`mode_step_costs`): a new mode is
+measured without a line here.
+
 Profile of (a), by layers, each a closed-loop run of the 10 s cut with the
 same data flow, the layers interleaved and repeated, every master run in
 fixed 500-step chunks (:func:`fixed_chunks`); a layer's cost is the sum over
@@ -96,6 +101,7 @@ if ROOT not in sys.path:
 import build_fmus  # noqa: E402
 from controller import ControllerParameters, FuzzyFrictionController, ReferenceTrajectory  # noqa: E402
 from controller import TrajectoryParameters  # noqa: E402
+from controller.modes import MODES  # noqa: E402
 from fmu_src.core_slave import variable_specs  # noqa: E402
 from plant import FrictionJoint, JointParameters  # noqa: E402
 from scenarios.engine import master as master_module  # noqa: E402
@@ -298,6 +304,34 @@ def step_cores_timed(cores, n, h):
         q[k + 1] = p.q
     total = clock() - start
     return {"controller": spent[0] / n, "plant": spent[1] / n, "reference": spent[2] / n, "total": total / n}
+
+
+def mode_step_costs(system, n, repeat):
+    """(b) once per controller mode: the controller's ``step`` in the paper loop, every registered mode.
+
+    The run's cores (:func:`make_cores`) with only the controller's ``mode``
+    changed to each entry of :data:`controller.modes.MODES`, ``n`` steps timed
+    as :func:`step_cores_timed` does, best of ``repeat`` (the modes interleaved).
+
+    Returns
+    -------
+    dict
+        Mode number -> ``{"name", "controller_ns", "loop_ns"}``: wall ns per
+        step of the controller's ``step`` and of the whole pass.
+    """
+    h = system.experiment.step
+    best = {}
+    for _ in range(repeat):
+        for number in MODES:
+            cores = make_cores(system, RUN)
+            cores["controller"].parameters.mode = number
+            cores["controller"].reset()
+            gc.collect()
+            split = step_cores_timed(cores, n, h)
+            if number not in best or split["controller"] < best[number]["controller"]:
+                best[number] = split
+    return {number: {"name": MODES[number].name, "controller_ns": split["controller"], "loop_ns": split["total"]}
+            for number, split in best.items()}
 
 
 # -- (c): the scipy closed loop ----------------------------------------------------------------
@@ -1181,6 +1215,14 @@ def print_profile(p, label, counts=None):
           + ", ".join(f"{k} {split[k]:.0f}" for k in ("controller", "plant", "reference")))
 
 
+def print_modes(costs, label):
+    """The controller's step per mode (:func:`mode_step_costs`)."""
+    print(f"\nThe controller's step per mode ({label}, (b), wall ns per step, best of the repetitions)")
+    print(f"{'mode':4s} {'name':20s} {'controller':>10s} {'whole pass':>10s}")
+    for number, row in costs.items():
+        print(f"{number:4d} {row['name']:20s} {row['controller_ns']:10.0f} {row['loop_ns']:10.0f}")
+
+
 def print_variants(v):
     """The master variants table (best and median of the interleaved repetitions)."""
     base_name = VARIANTS[0][0]
@@ -1266,6 +1308,8 @@ def main(argv=None):
         out["cut"] = measure_cut(cut_system, unpacked.dirs, args.repeat, plan)
         print("profile of (a) ...", flush=True)
         out["profile"] = profile(cut_system, unpacked.dirs, repeat_profile)
+        print("controller modes ...", flush=True)
+        out["modes"] = mode_step_costs(cut_system, cut_system.experiment.n_steps, 2 if args.quick else 3)
         print("master variants ...", flush=True)
         out["variants"] = variants(cut_system, unpacked.dirs, repeat_profile)
     if args.instructions:
@@ -1289,6 +1333,7 @@ def main(argv=None):
     if "full" in out:
         print_cut("Full paper run", out["full"])
     print_profile(out["profile"], "10 s cut", out.get("instructions"))
+    print_modes(out["modes"], "10 s cut")
     if args.instructions and out["instructions"] is None:
         print("(no instruction counts: valgrind, its headers (valgrind/callgrind.h) or gcc is missing)")
     print_variants(out["variants"])

@@ -2,27 +2,27 @@
 
 ``step(h)`` at time ``t`` samples the inputs, forms ``v(t)``, ``e(t)`` and
 ``r(t)``, computes the torque ``tau(t)`` to hold over ``[t, t + h]`` from
-these samples and the estimate ``z_hat(t)``, and advances the observer to
-``z_hat(t + h)``; the outputs and their values before the first step are
+these samples and the mode's friction estimate, and advances the mode's
+state to ``t + h``; the outputs and their values before the first step are
 the timing contract of docs/timing.md#the-controllers-sample-and-hold.
 
-The five modes (:data:`~controller.parameters.PD_ONLY` ...
-:data:`~controller.parameters.LUGRE_OBSERVER`) share ``K`` and ``lambda``
-(docs/method.md#controller-modes); in modes 1 and 4 the observer is not run
-and ``z_hat`` stays at ``z_hat0``. With ``tau_max > 0`` the torque is
-clipped to ``[-tau_max, tau_max]``. The observer's exact zero-order-hold
-update (``observer_discretization = 1``), its ramp-input option (2), the
-velocity filter (``velocity_source = 2``) and the step-size limit of the
-sampled loop are in docs/method.md#sampling.
+Every mode (the registry :data:`controller.modes.MODES`) shares ``K`` and
+``lambda`` (docs/method.md#controller-modes): the controller computes
+``J q_r'' + K r`` and the mode adds its friction compensation; in modes
+without an observer ``z_hat`` stays at ``z_hat0``. With ``tau_max > 0`` the
+torque is clipped to ``[-tau_max, tau_max]``. The observer's exact
+zero-order-hold update (``observer_discretization = 1``), its ramp-input
+option (2), the velocity filter (``velocity_source = 2``) and the step-size
+limit of the sampled loop are in docs/method.md#sampling.
 
 Standard library only: this module runs inside the controller FMU.
 """
-from bisect import bisect_right
 import math
 
-from .laws import ramp_filter_step, ramp_weight
-from .parameters import (FUZZY_MODEL, FUZZY_OBSERVER, LUGRE_OBSERVER, STATIC_FEEDFORWARD,
-                         ControllerParameters)
+from .laws import ramp_filter_step
+from .modes import MODES
+from .parameters import ControllerParameters
+from .state import StateField, StateLayout
 
 # Largest communication step [s] the controller accepts: it is a 1 kHz servo law, and
 # a step of seconds is a mistake (a time in ms given as s) rather than a request.
@@ -30,7 +30,17 @@ MAX_COMMUNICATION_STEP = 1.0
 
 __all__ = ["FuzzyFrictionController"]
 
-_STATE_VERSION = 1
+#: Layout version of :meth:`FuzzyFrictionController.get_state` (1 was a tuple by offset).
+STATE_VERSION = 2
+
+#: The controller's own saved state; the mode's follows it (its ``Compensation.STATE``).
+_STATE = (
+    StateField("q_ref"), StateField("qd_ref"), StateField("qdd_ref"), StateField("q"), StateField("qd"),
+    StateField("tau"), StateField("z_hat"), StateField("friction_estimate"), StateField("tracking_error"),
+    StateField("velocity"),
+    StateField("filter_x", "_filter_x"), StateField("q_prev", "_q_prev"), StateField("h_prev", "_h_prev"),
+    StateField("filter_started", "_filter_started", bool),
+)
 
 
 class FuzzyFrictionController:
@@ -76,40 +86,17 @@ class FuzzyFrictionController:
     # -- set-up -------------------------------------------------------------
 
     def _configure(self):
-        """Validate the parameters and precompute what depends only on them."""
+        """Validate the parameters, pick the mode's step logic and precompute what depends only on them."""
         p = self.parameters
         p.validate()
-        n = int(p.n_rules)
         self._mode = int(p.mode)
+        self._compensation = MODES[self._mode].compensation(p)
+        self._compensate = self._compensation.compensate
         self._J = float(p.J)
         self._K = float(p.K)
         self._lambda = float(p.lambda_)
-        self._sigma0 = float(p.sigma0)
-        self._d0 = float(p.d0)
-        self._n = n
-        velocity = [float(x) for x in p.rule_velocity[:n]]
-        alpha = [float(x) for x in p.rule_alpha[:n]]
-        gain = [0.0] * n if self._mode == FUZZY_MODEL else [float(x) for x in p.rule_gain[:n]]
-        self._rule_velocity = velocity
-        self._rule_alpha = alpha
-        self._rule_gain = gain
-        # Per-interval slopes so that scheduling is one bisect and two fused
-        # multiply-adds per step.
-        self._inv_width = [1.0 / (velocity[i + 1] - velocity[i]) for i in range(n - 1)]
-        self._alpha_slope = [alpha[i + 1] - alpha[i] for i in range(n - 1)]
-        self._gain_slope = [gain[i + 1] - gain[i] for i in range(n - 1)]
-        self._sigma1 = float(p.sigma1)
-        self._sigma2 = float(p.sigma2)
-        self._Fc_pos = float(p.Fc_pos)
-        self._dF_pos = float(p.Fs_pos) - float(p.Fc_pos)
-        self._Fc_neg = float(p.Fc_neg)
-        self._dF_neg = float(p.Fs_neg) - float(p.Fc_neg)
-        self._inv_vs = 1.0 / float(p.vs)
-        self._delta = float(p.stribeck_exponent)
-        self._lugre_gain = float(p.lugre_gain)
         self._tau_max = float(p.tau_max)
         self._velocity_source = int(p.velocity_source)
-        self._ramp = int(p.observer_discretization) == 2
         self._wc = 2.0 * math.pi * float(p.velocity_filter_cutoff)
         self._configured = True
 
@@ -119,13 +106,11 @@ class FuzzyFrictionController:
         self.friction_estimate = 0.0
         self.tracking_error = 0.0
         self.velocity = 0.0
-        self._z_next = z_hat0
         self._filter_x = 0.0
         self._q_prev = 0.0
         self._h_prev = 0.0
         self._filter_started = False
-        self._u_prev = 0.0
-        self._ramp_gain = 0.0
+        self._mode_state = self._compensation.initial_state(z_hat0) if self._configured else (z_hat0,)
 
     def reset(self):
         """Validate the parameters and return to the initial state (outputs as before a first step).
@@ -148,14 +133,14 @@ class FuzzyFrictionController:
             bad = [f"{name} = {value!r}" for name, value in values]
         return f"{', '.join(bad)}: out of range, the inputs must be finite"
 
-    def _stribeck(self, v):
-        """Controller's own Stribeck level g(v) [N.m]."""
-        if v >= 0.0:
-            return self._Fc_pos + self._dF_pos * math.exp(-(v * self._inv_vs) ** self._delta)
-        return self._Fc_neg + self._dF_neg * math.exp(-(-v * self._inv_vs) ** self._delta)
-
     def step(self, h):
         """Sample the inputs at t, output tau for [t, t+h], advance the estimate to t+h.
+
+        The step in stages: (1) the samples, the velocity ``v``, the errors ``e``
+        and ``r``; (2) the mode's friction compensation (``MODES[mode]``), added
+        to ``J q_r'' + K r``; (3) from that torque to the applied torque ``tau``
+        (the saturation); (4) the overflow check; (5) the commit of every
+        stage's new state. Nothing before (5) changes the controller.
 
         Parameters
         ----------
@@ -173,15 +158,15 @@ class FuzzyFrictionController:
         if not 0.0 < h <= MAX_COMMUNICATION_STEP:
             raise ValueError(f"h = {h!r} is out of range: the communication step must be > 0 and "
                              f"<= {MAX_COMMUNICATION_STEP} s")
+        q_ref, qd_ref, qdd_ref, q = self.q_ref, self.qd_ref, self.qdd_ref, self.q
         # A sum is finite only when every term is (a NaN or an inf term propagates).
-        if not -math.inf < self.q_ref + self.qd_ref + self.qdd_ref + self.q + self.qd < math.inf:
+        if not -math.inf < q_ref + qd_ref + qdd_ref + q + self.qd < math.inf:
             raise ValueError(self._non_finite_input())
         if not self._configured:
             self.reset()
-        q = self.q
-        # Internal state is computed into locals and committed at the end.
+
+        # (1) The samples at t. Internal state is computed into locals and committed in (5).
         filter_x, filter_started = self._filter_x, self._filter_started
-        u_prev, ramp_gain, z_next = self._u_prev, self._ramp_gain, self._z_next
         if self._velocity_source == 1:
             v = self.qd
         else:
@@ -193,89 +178,35 @@ class FuzzyFrictionController:
                 filter_x = q  # start at rest
                 filter_started = True
             v = wc * (q - filter_x)
+        e = q_ref - q
+        r = qd_ref - v + self._lambda * e
 
-        e = self.q_ref - q
-        r = self.qd_ref - v + self._lambda * e
-        tau = self._J * self.qdd_ref + self._K * r
-        mode = self._mode
-        if mode == FUZZY_OBSERVER or mode == FUZZY_MODEL or mode == LUGRE_OBSERVER:
-            # Observer z_hat' = a z_hat + u: fuzzy (a = alpha(v), u = v + L(v) r)
-            # or LuGre (a = -sigma0 |v| / g(v), u = v + k r).
-            if mode == LUGRE_OBSERVER:
-                a = -self._sigma0 * abs(v) / self._stribeck(v)
-                u = v + self._lugre_gain * r
-            else:
-                velocity = self._rule_velocity
-                k = bisect_right(velocity, v) - 1
-                if k < 0:
-                    a = self._rule_alpha[0]
-                    gain = self._rule_gain[0]
-                elif k >= self._n - 1:
-                    a = self._rule_alpha[-1]
-                    gain = self._rule_gain[-1]
-                else:
-                    w = (v - velocity[k]) * self._inv_width[k]
-                    a = self._rule_alpha[k] + w * self._alpha_slope[k]
-                    gain = self._rule_gain[k] + w * self._gain_slope[k]
-                u = v + gain * r
-            z_hat = z_next
-            if self._ramp:
-                # Complete the previous step for an input linear between samples.
-                z_hat += ramp_gain * (u - u_prev)
-                u_prev = u
-            x = a * h
-            if x == 0.0:
-                em1 = 0.0
-                phi = h
-            else:
-                em1 = math.expm1(x)
-                phi = em1 / a
-            z_next = z_hat + em1 * z_hat + phi * u
-            if self._ramp:
-                # Compensate the model's mean friction over the hold interval.
-                c2 = h * ramp_weight(x)
-                ramp_gain = c2
-                z_comp = (phi / h) * z_hat + c2 * u
-                rate = (z_next - z_hat) / h
-            else:
-                ramp_gain = 0.0
-                z_comp = z_hat
-                rate = a * z_hat + u
-            if mode == LUGRE_OBSERVER:
-                friction = self._sigma0 * z_comp + self._sigma1 * rate + self._sigma2 * v
-            else:
-                friction = self._sigma0 * z_comp + self._d0 * v
-        elif mode == STATIC_FEEDFORWARD:
-            z_hat = z_next
-            v_ref = self.qd_ref
-            if v_ref > 0.0:
-                friction = self._stribeck(v_ref) + self._sigma2 * v_ref
-            elif v_ref < 0.0:
-                friction = -self._stribeck(v_ref) + self._sigma2 * v_ref
-            else:
-                friction = 0.0
-        else:  # mode 1
-            z_hat = z_next
-            friction = 0.0
+        # (2) The mode: its friction compensation and its state at t + h.
+        friction, z_hat, mode_state = self._compensate(self._mode_state, v, r, qd_ref, h)
+        tau = self._J * qdd_ref + self._K * r
         tau += friction
+
+        # (3) The applied torque: what the mode asks for, saturated.
         tau_max = self._tau_max
         if tau_max > 0.0:
             if tau > tau_max:
                 tau = tau_max
             elif tau < -tau_max:
                 tau = -tau_max
-        # tau may be clipped to tau_max: the other outputs and the filter are checked too
-        if not -math.inf < tau + z_next + z_hat + friction + e + v + filter_x < math.inf:
+
+        # (4) tau may be clipped to tau_max: the other outputs and the states are checked too.
+        if not -math.inf < tau + mode_state[0] + z_hat + friction + e + v + filter_x < math.inf:
             raise FloatingPointError(
                 f"the controller's torque or friction estimate overflows (tau = {tau!r} N.m, "
-                f"z_hat = {z_hat!r} rad) at q = {q!r} rad, q_ref = {self.q_ref!r} rad: the inputs "
+                f"z_hat = {z_hat!r} rad) at q = {q!r} rad, q_ref = {q_ref!r} rad: the inputs "
                 f"or the gains are far out of scale")
-        # Commit: nothing above changed the controller.
+
+        # (5) Commit: nothing above changed the controller.
         self._filter_x, self._filter_started = filter_x, filter_started
         if self._velocity_source != 1:
             self._q_prev = q
             self._h_prev = h
-        self._u_prev, self._ramp_gain, self._z_next = u_prev, ramp_gain, z_next
+        self._mode_state = mode_state
         self.velocity = v
         self.tau = tau
         self.z_hat = z_hat
@@ -284,19 +215,23 @@ class FuzzyFrictionController:
 
     # -- state --------------------------------------------------------------
 
-    def get_state(self):
-        """Everything needed to continue exactly, as a flat JSON-serializable tuple.
+    @staticmethod
+    def _state_layout(mode):
+        """The layout of the state in ``mode`` (a registry entry): the controller's fields, then the mode's."""
+        return StateLayout({"state_of": "FuzzyFrictionController", "version": STATE_VERSION, "mode": mode.number},
+                           _STATE + tuple(StateField(name) for name in mode.compensation.STATE))
 
-        Contains inputs, outputs and internal state (not the parameters, which
-        the owner keeps; :meth:`set_state` re-reads them).
+    def get_state(self):
+        """Everything needed to continue exactly, as a dict of named JSON values.
+
+        Contains inputs, outputs, the velocity filter and the mode's state (not
+        the parameters, which the owner keeps; :meth:`set_state` re-reads them).
+        A controller never reset is reset first, as its first step would.
         """
-        return (
-            _STATE_VERSION,
-            self.q_ref, self.qd_ref, self.qdd_ref, self.q, self.qd,
-            self.tau, self.z_hat, self.friction_estimate, self.tracking_error, self.velocity,
-            self._z_next, self._filter_x, self._q_prev, self._h_prev, int(self._filter_started),
-            self._u_prev, self._ramp_gain,
-        )
+        if not self._configured:
+            self.reset()
+        values = [getattr(self, field.attribute) for field in _STATE] + list(self._mode_state)
+        return self._state_layout(MODES[self._mode]).save(values)
 
     def set_state(self, state):
         """Restore a state from :meth:`get_state` (parameters are taken as they are now).
@@ -304,14 +239,14 @@ class FuzzyFrictionController:
         Raises
         ------
         ValueError
-            If ``state`` has the wrong length or version, or a parameter is invalid.
+            If a parameter is invalid, or ``state`` is not a state of this
+            controller's mode and layout version (an entry missing, foreign or
+            not of its kind); then nothing has changed.
         """
-        state = tuple(state)
-        if len(state) != 18 or state[0] != _STATE_VERSION:
-            raise ValueError(f"not a FuzzyFrictionController state (version {_STATE_VERSION}, 18 entries): {state!r}")
+        self.parameters.validate()
+        values = self._state_layout(MODES[int(self.parameters.mode)]).restore(state)
         self._configure()
-        (self.q_ref, self.qd_ref, self.qdd_ref, self.q, self.qd,
-         self.tau, self.z_hat, self.friction_estimate, self.tracking_error, self.velocity,
-         self._z_next, self._filter_x, self._q_prev, self._h_prev) = (float(x) for x in state[1:15])
-        self._filter_started = bool(state[15])
-        self._u_prev, self._ramp_gain = float(state[16]), float(state[17])
+        own = len(_STATE)
+        for field, value in zip(_STATE, values[:own]):
+            setattr(self, field.attribute, value)
+        self._mode_state = tuple(values[own:])

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field, fields
 import math
 
 from .fuzzy import PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels
+from .modes import DEFAULT_MODE, MODES as _REGISTRY
+from .modes import fuzzy_observer, lugre_observer, pd_only, static_feedforward
 
 __all__ = [
     "MAX_RULES",
@@ -31,33 +33,20 @@ __all__ = [
 #: Fixed size of the rule arrays (FMU exposes rule_velocity[1]..[15]).
 MAX_RULES = 15
 
-# Controller modes (the FMU parameter ``mode``).
-PD_ONLY = 1  #: tau = J q_r'' + K r, no friction compensation
-FUZZY_MODEL = 2  #: the fuzzy (TS) friction model as compensation, no injection (L = 0)
-FUZZY_OBSERVER = 3  #: the fuzzy observer-compensator with scheduled injection gains L_i (the default)
-STATIC_FEEDFORWARD = 4  #: static Stribeck feed-forward on the reference velocity q_r'
-LUGRE_OBSERVER = 5  #: LuGre observer with one fixed gain (Canudas de Wit et al. 1995)
+# Controller modes (the FMU parameter ``mode``), by the names the paper's modes go by; every
+# mode, these and any other, is an entry of controller/modes/ (``_REGISTRY``).
+PD_ONLY = pd_only.MODE.number  #: tau = J q_r'' + K r, no friction compensation
+FUZZY_MODEL = fuzzy_observer.FUZZY_MODEL_MODE.number  #: the fuzzy (TS) friction model as compensation, no injection (L = 0)
+FUZZY_OBSERVER = fuzzy_observer.FUZZY_OBSERVER_MODE.number  #: the fuzzy observer-compensator with scheduled injection gains L_i (the default)
+STATIC_FEEDFORWARD = static_feedforward.MODE.number  #: static Stribeck feed-forward on the reference velocity q_r'
+LUGRE_OBSERVER = lugre_observer.MODE.number  #: LuGre observer with one fixed gain (Canudas de Wit et al. 1995)
 
 #: Controller mode -> what it does.
-MODES = {
-    PD_ONLY: "PD only: tau = J q_r'' + K r",
-    FUZZY_MODEL: "fuzzy model compensation, no injection (L = 0)",
-    FUZZY_OBSERVER: "fuzzy observer-compensator with scheduled injection gains L_i",
-    STATIC_FEEDFORWARD: "static Stribeck feed-forward on q_r'",
-    LUGRE_OBSERVER: "LuGre observer with one fixed gain (Canudas de Wit et al. 1995)",
-}
+MODES = {number: mode.summary for number, mode in _REGISTRY.items()}
 
 #: The friction-model parameters each mode reads (FMI names without the array index); the
 #: others of :data:`FRICTION_PARAMETERS` make no difference in that mode.
-_FUZZY_MODEL_PARAMETERS = ("sigma0", "d0", "n_rules", "rule_velocity", "rule_alpha")
-_STRIBECK_PARAMETERS = ("Fc_pos", "Fs_pos", "Fc_neg", "Fs_neg", "vs", "stribeck_exponent", "sigma2")
-MODE_PARAMETERS = {
-    PD_ONLY: (),
-    FUZZY_MODEL: _FUZZY_MODEL_PARAMETERS,
-    FUZZY_OBSERVER: _FUZZY_MODEL_PARAMETERS + ("rule_gain",),
-    STATIC_FEEDFORWARD: _STRIBECK_PARAMETERS,
-    LUGRE_OBSERVER: ("sigma0", "sigma1", "lugre_gain") + _STRIBECK_PARAMETERS,
-}
+MODE_PARAMETERS = {number: mode.parameters for number, mode in _REGISTRY.items()}
 FRICTION_PARAMETERS = frozenset(name for names in MODE_PARAMETERS.values() for name in names)
 
 
@@ -72,7 +61,7 @@ def ignored_in_mode(mode, name):
     base = name.split("[", 1)[0]
     if mode not in MODE_PARAMETERS or base not in FRICTION_PARAMETERS or base in MODE_PARAMETERS[mode]:
         return None
-    if mode == PD_ONLY:
+    if not MODE_PARAMETERS[mode]:
         return f"mode {mode} ({MODES[mode]}) compensates no friction: '{name}' and every friction parameter are ignored"
     return (f"mode {mode} ({MODES[mode]}) ignores '{name}'; its friction model is "
             f"{', '.join(MODE_PARAMETERS[mode])}")
@@ -178,10 +167,10 @@ class ControllerParameters:
     modes 4 and 5 (``sigma0`` is shared with mode 5).
     """
 
-    mode: int = field(default=FUZZY_OBSERVER, metadata=_meta(
-        "1", "Controller mode: 1 PD, 2 fuzzy model, 3 fuzzy observer, 4 static feed-forward, 5 LuGre observer",
-        low=min(MODES), high=max(MODES),
-        rule="1 (PD), 2 (fuzzy model), 3 (fuzzy observer), 4 (static), 5 (LuGre)"))
+    mode: int = field(default=DEFAULT_MODE, metadata=_meta(
+        "1", "Controller mode: " + ", ".join(f"{n} {m.label}" for n, m in _REGISTRY.items()),
+        low=min(_REGISTRY), high=max(_REGISTRY),
+        rule=", ".join(f"{n} ({m.label})" for n, m in _REGISTRY.items())))
     J: float = field(default=0.001, metadata=_meta(
         "kg.m2", "Joint inertia used by the control law", low=0.0, low_open=True))
     K: float = field(default=0.1, metadata=_meta(

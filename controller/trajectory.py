@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, fields
 import math
 
 from .parameters import _meta, range_problem  # the one way to declare a parameter and its range
+from .state import StateField, StateLayout
 
 __all__ = [
     "MAX_SEGMENTS",
@@ -204,6 +205,13 @@ class TrajectoryParameters:
             fail("transition_time", self.transition_time, f"0 .. segment_duration = {self.segment_duration!r}")
 
 
+#: The saved state (:meth:`ReferenceTrajectory.get_state`): the time, its summation carry and the outputs.
+_STATE = StateLayout({"state_of": "ReferenceTrajectory", "version": 2}, (
+    StateField("time"), StateField("carry", "_carry"),
+    StateField("q_ref"), StateField("qd_ref"), StateField("qdd_ref"), StateField("tau_ref"),
+))
+
+
 class ReferenceTrajectory:
     """Stateful shell: time plus the profile outputs at that time.
 
@@ -369,13 +377,20 @@ class ReferenceTrajectory:
         return outputs
 
     def get_state(self):
-        """Time, carry and outputs as a flat JSON-serializable tuple."""
-        return (1, self.time, self._carry, self.q_ref, self.qd_ref, self.qdd_ref, self.tau_ref)
+        """Time, carry and outputs as a dict of named JSON values (layout version 2)."""
+        return _STATE.save(getattr(self, field.attribute) for field in _STATE.fields)
 
     def set_state(self, state):
-        """Restore a state from :meth:`get_state` (parameters are taken as they are now)."""
-        state = tuple(state)
-        if len(state) != 7 or state[0] != 1:
-            raise ValueError(f"not a ReferenceTrajectory state (version 1, 7 entries): {state!r}")
+        """Restore a state from :meth:`get_state` (parameters are taken as they are now).
+
+        Raises
+        ------
+        ValueError
+            If ``state`` is not a ReferenceTrajectory state of this layout version
+            (an entry missing, foreign or not a number), or a parameter is invalid;
+            then nothing has changed.
+        """
+        values = _STATE.restore(state)
         self._configure()
-        self.time, self._carry, self.q_ref, self.qd_ref, self.qdd_ref, self.tau_ref = (float(x) for x in state[1:])
+        for field, value in zip(_STATE.fields, values):
+            setattr(self, field.attribute, value)

@@ -403,7 +403,7 @@ class CoreSlave(Fmi2Slave):
             "start_time": self.start_time,
             "parameters": parameters,
             "inputs": {name: getattr(self.core, name) for name, *_ in self.core_class.INPUTS},
-            "core": list(self.core.get_state()) if self._initialized else None,
+            "core": _copied(self.core.get_state()) if self._initialized else None,
         }
 
     def _set_fmu_state(self, state):
@@ -450,7 +450,10 @@ class CoreSlave(Fmi2Slave):
 
 
 def _copied(value):
-    return list(value) if isinstance(value, list) else value
+    """A JSON copy of a parameter or a core's state: a list for a list or tuple, a dict for a dict."""
+    if isinstance(value, dict):
+        return dict(value)
+    return list(value) if isinstance(value, (list, tuple)) else value
 
 
 # The range of an FMI 2.0 Integer (a C int): pythonfmu converts with PyLong_AsLong and a
@@ -492,11 +495,15 @@ def _state_problem(state, template):
     core = state["core"]
     if not state["initialized"]:
         return None if core is None else "a state that is not initialized but has a core state"
-    if not isinstance(core, list):
+    if isinstance(core, dict):  # named entries: the core's own layout checks names and kinds
+        entries = [(name, value) for name, value in core.items() if not isinstance(value, str)]
+    elif isinstance(core, list):
+        entries = list(enumerate(core))
+    else:
         return "an initialized state without the core's state"
-    for index, value in enumerate(core):
+    for key, value in entries:
         if not (isinstance(value, bool) or _same_kind(value, 0.0)):
-            return f"the core state's entry {index} = {_short(value)} is not a finite number"
+            return f"the core state's entry {key} = {_short(value)} is not a finite number"
     return None
 
 

@@ -15,12 +15,13 @@ from pythonfmu.default_experiment import DefaultExperiment
 from core_slave import CoreSlave
 from controller import ControllerParameters
 from controller import FuzzyFrictionController as ControllerCore
+from controller import modes
 
 class FuzzyFrictionController(CoreSlave):
     """Takagi-Sugeno friction observer plus PD tracking law, with baseline modes."""
 
     core_class = ControllerCore
     parameters_class = ControllerParameters
-    description = ("Fuzzy (Takagi-Sugeno) friction observer-compensator with PD tracking law; "
-                   "baselines: PD only, fuzzy model, static feed-forward, LuGre observer")
+    description = ("Fuzzy (Takagi-Sugeno) friction observer-compensator with PD tracking law; baselines: "
+                   + ", ".join(mode.label for mode in modes.MODES.values() if mode.number != modes.DEFAULT_MODE))
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)

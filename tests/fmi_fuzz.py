@@ -98,10 +98,16 @@ def damaged(data, rng, others):
         return rng.choice(others) if others else data
     if kind == 6:  # deep nesting or garbage
         return header + b"\n" + rng.choice([b"[" * 50000, b"\xff\xfe", b"{}", b"null", b"1e999"])
-    if kind == 7:  # a core state of the wrong length
+    if kind == 7:  # a core state of the wrong length or with the wrong names
         state = json.loads(body)
-        if isinstance(state.get("core"), list):
-            state["core"] = state["core"][:rng.randrange(len(state["core"]) + 1)] + [0.0] * rng.randrange(3)
+        core = state.get("core")
+        if isinstance(core, list):
+            state["core"] = core[:rng.randrange(len(core) + 1)] + [0.0] * rng.randrange(3)
+        elif isinstance(core, dict):  # named entries: some dropped, a foreign one added
+            names = sorted(core)
+            state["core"] = {name: core[name] for name in names[:rng.randrange(len(names) + 1)]}
+            if rng.random() < 0.5:
+                state["core"]["foreign"] = 0.0
         return header + b"\n" + json.dumps(state).encode()
     return data  # intact
 

@@ -196,7 +196,9 @@ def test_an_overflowing_step_is_refused_even_when_tau_is_clipped(mode, velocity_
     set_inputs(c, q_ref=1e308, q=-1e308)
     with pytest.raises(FloatingPointError, match="overflows"):
         c.step(H)
-    assert c.get_state()[6:] == before[6:]  # outputs and internal state as before (inputs are the new ones)
+    inputs = {name for name, *_ in FuzzyFrictionController.INPUTS}
+    after = {name: value for name, value in c.get_state().items() if name not in inputs}
+    assert after == {name: value for name, value in before.items() if name not in inputs}  # all but the new inputs
 
 
 def test_stribeck_level_at_rest_is_the_positive_break_away_level():

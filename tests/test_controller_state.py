@@ -1,10 +1,12 @@
 """get_state / set_state: a restored controller continues bit for bit."""
 import json
 import math
+import re
 
 import pytest
 
 from controller import ControllerParameters, FuzzyFrictionController
+from controller.modes import MODES
 from controller.trajectory import paper_profile
 
 H = 1e-3
@@ -40,7 +42,7 @@ def test_continuation_is_exact(mode, velocity_source, discretization):
     restored = FuzzyFrictionController(ControllerParameters(mode=mode, velocity_source=velocity_source,
                                                             observer_discretization=discretization, z_hat0=1e-5))
     restored.set_state(json.loads(json.dumps(state)))  # JSON round trip
-    assert restored.get_state() == tuple(json.loads(json.dumps(state)))
+    assert restored.get_state() == json.loads(json.dumps(state))
     assert (restored.tau, restored.z_hat) == (first.tau, first.z_hat)
     drive(restored, 250, 400, part)
     assert part == full
@@ -60,20 +62,56 @@ def test_state_can_rewind_the_same_instance():
     assert again == after
 
 
-def test_state_is_flat_and_json_serializable():
+def test_state_is_named_and_json_serializable():
+    c = FuzzyFrictionController(ControllerParameters(mode=5, velocity_source=2, observer_discretization=2))
+    c.reset()
+    log = []
+    drive(c, 0, 20, log)
+    state = c.get_state()
+    assert isinstance(state, dict)
+    assert (state["state_of"], state["version"], state["mode"]) == ("FuzzyFrictionController", 2, 5)
+    # the names say what each value is: the controller's own, then the mode's
+    assert state["tau"] == c.tau and state["z_hat"] == c.z_hat and state["velocity"] == c.velocity
+    assert state["filter_started"] is True
+    assert {"z_next", "u_prev", "ramp_gain"} <= set(state)
+    assert all(isinstance(x, (int, float)) for x in state.values() if not isinstance(x, str))
+    assert json.loads(json.dumps(state)) == state
+
+
+def test_every_mode_saves_the_state_it_declares():
+    for number, mode in MODES.items():
+        c = FuzzyFrictionController(ControllerParameters(mode=number))
+        c.reset()
+        state = c.get_state()
+        names = [name for name in state if name not in ("state_of", "version", "mode")]
+        assert names[-len(mode.compensation.STATE):] == list(mode.compensation.STATE), number
+        assert len(c._mode_state) == len(mode.compensation.STATE), number
+
+
+def _damaged(edit):
     c = FuzzyFrictionController()
     c.reset()
     state = c.get_state()
-    assert isinstance(state, tuple)
-    assert all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in state)
-    json.dumps(state)
+    edit(state)
+    return state
 
 
-def test_bad_state_is_rejected():
+@pytest.mark.parametrize("state, fragment", [
+    ((1, 2, 3), "not a FuzzyFrictionController state"),
+    (_damaged(lambda s: s.update(version=1)), "version 1"),
+    (_damaged(lambda s: s.update(mode=5)), "mode 5"),
+    (_damaged(lambda s: s.pop("z_next")), "the entries z_next missing"),
+    (_damaged(lambda s: s.update(z_extra=0.0)), "the unknown z_extra"),
+    (_damaged(lambda s: s.update(tau="x")), "tau = 'x' is not a number"),
+    (_damaged(lambda s: s.update(filter_started=1.0)), "filter_started = 1.0 is not true or false"),
+    (_damaged(lambda s: s.update(q=True)), "q = True is not a number"),
+])
+def test_bad_state_is_rejected_and_changes_nothing(state, fragment):
     c = FuzzyFrictionController()
-    with pytest.raises(ValueError):
-        c.set_state((1, 2, 3))
-    state = list(c.get_state())
-    state[0] = 99
-    with pytest.raises(ValueError):
+    c.reset()
+    log = []
+    drive(c, 0, 10, log)
+    before = c.get_state()
+    with pytest.raises(ValueError, match=re.escape(fragment)):
         c.set_state(state)
+    assert c.get_state() == before

@@ -141,3 +141,11 @@ def test_the_help_points_nowhere_outside_the_project():
 def test_the_fmu_reference_is_generated_from_the_declarations():
     assert fmu_reference.PATH.read_text(encoding="utf-8") == fmu_reference.render(), \
         "docs/fmus.md is stale: run python -m scenarios.output.fmu_reference"
+
+
+def test_the_mode_table_is_generated_from_the_registry():
+    text = fmu_reference.METHOD_PATH.read_text(encoding="utf-8")
+    assert text == fmu_reference.render_method(text), \
+        "the mode table of docs/method.md is stale: run python -m scenarios.output.fmu_reference"
+    with pytest.raises(ValueError, match="marker lines"):
+        fmu_reference.render_method(text.replace(fmu_reference.MODE_TABLE_END, ""))

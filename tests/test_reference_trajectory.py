@@ -2,6 +2,7 @@
 import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -290,14 +291,15 @@ def test_step_and_state_messages():
                                "bring them to a physical scale")
     with pytest.raises(ValueError) as info:
         trajectory.set_state((2, 0.0))
-    assert str(info.value) == "not a ReferenceTrajectory state (version 1, 7 entries): (2, 0.0)"
+    assert str(info.value) == "not a ReferenceTrajectory state (named values expected, got (2, 0.0))"
 
 
 def test_a_fresh_trajectory_is_at_rest_at_t_zero_and_configures_on_first_use():
     """Before reset: time 0 and zero outputs (the FMU's start values, which a host may read before
     initialization ends); evaluate and step then read the parameters themselves."""
     fresh = ReferenceTrajectory()
-    assert fresh.get_state() == (1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert fresh.get_state() == {"state_of": "ReferenceTrajectory", "version": 2, "time": 0.0, "carry": 0.0,
+                                 "q_ref": 0.0, "qd_ref": 0.0, "qdd_ref": 0.0, "tau_ref": 0.0}
     assert fresh.evaluate(2.5) == make().evaluate(2.5)
     started = make()
     for _ in range(5):
@@ -333,9 +335,25 @@ def test_the_largest_communication_step_is_accepted():
         trajectory.step(math.nextafter(1.0, 2.0))
 
 
-@pytest.mark.parametrize("state", [(2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (1, 0.0, 0.0, 0.0, 0.0, 0.0),
-                                   (1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)])
-def test_set_state_refuses_another_version_or_length(state):
+def _edited_state(edit):
+    state = make().get_state()
+    edit(state)
+    return state
+
+
+@pytest.mark.parametrize("state, fragment", [
+    ((1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), "not a ReferenceTrajectory state (named values expected"),
+    (_edited_state(lambda s: s.update(version=1)), "it has state_of 'ReferenceTrajectory', version 1"),
+    (_edited_state(lambda s: s.update(state_of="FuzzyFrictionController")), "it has state_of 'FuzzyFrictionController'"),
+    (_edited_state(lambda s: s.pop("carry")), "the entries carry missing"),
+    (_edited_state(lambda s: s.update(phase=0.0)), "the unknown phase"),
+    (_edited_state(lambda s: s.update(time="0")), "time = '0' is not a number"),
+])
+def test_set_state_refuses_another_version_or_layout(state, fragment):
     trajectory = make()
-    with pytest.raises(ValueError, match="not a ReferenceTrajectory state"):
+    for _ in range(3):
+        trajectory.step(H)
+    before = trajectory.get_state()
+    with pytest.raises(ValueError, match=re.escape(fragment)):
         trajectory.set_state(state)
+    assert trajectory.get_state() == before
