@@ -41,10 +41,10 @@ def test_entries_are_complete_and_numbered_without_gaps():
 
 
 def test_every_mode_is_documented():
-    method = (ROOT / "docs" / "method.md").read_text(encoding="utf-8")
+    method = (ROOT / "docs/method.md").read_text(encoding="utf-8")
     rows = re.findall(r"^\| (\d+) \| `(\w+)`", method, flags=re.MULTILINE)
     assert [(int(n), name) for n, name in rows] == [(n, m.name) for n, m in MODES.items()]
-    fmus = (ROOT / "docs" / "fmus.md").read_text(encoding="utf-8")
+    fmus = (ROOT / "docs/fmus.md").read_text(encoding="utf-8")
     mode_row = next(line for line in fmus.splitlines() if line.startswith("| `mode` |"))
     for number, mode in MODES.items():
         assert f"{number} {mode.label}" in mode_row, number
