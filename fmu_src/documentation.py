@@ -5,9 +5,10 @@ FMI 2.0 reserves the FMU's ``documentation/`` folder for documentation, with
 GUI open it). :func:`render_page` writes that page from what the build
 already knows: the slave's description and docstrings, the core's docstring
 summary, the variable list of ``core_slave.variable_specs`` (with the unit and
-start value the model description gets), the default experiment, and the
-CPython versions the native layer accepts and the parameter set baked in as
-start values.
+start value the model description gets; the ports table and the variables
+table are both written from it, so no docstring lists a port), the default
+experiment, and the CPython versions the native layer accepts and the
+parameter set baked in as start values.
 ``build_fmus.py`` passes these in; nothing here keeps its own list.
 
 The page is plain HTML with a little inline CSS and no JavaScript; every
@@ -66,6 +67,20 @@ def _start_values_paragraph(start_values):
             "defaults. A host that sets nothing gets this set.</p>"]
 
 
+def _ports_table(variables):
+    """The inputs and outputs of ``variables`` (as :func:`render_page` takes them) as an HTML table."""
+    lines = ["<p>The inputs and outputs (all variables, parameters included, are listed under "
+             "<a href=\"#variables\">Variables</a>):</p>",
+             '<table id="ports">',
+             "<thead><tr><th>port</th><th>causality</th><th>unit</th><th>description</th></tr></thead>",
+             "<tbody>"]
+    for spec, unit, _ in variables:
+        if spec.causality in ("input", "output"):
+            cells = (spec.name, spec.causality, unit, spec.description)
+            lines.append("<tr>" + "".join(f"<td>{html.escape(cell)}</td>" for cell in cells) + "</tr>")
+    return lines + ["</tbody>", "</table>"]
+
+
 def render_page(model_name, slave_class, slave_doc, variables, supported, tested, python_variable,
                 pythonfmu_version, inner_suffix, platform="linux64", start_values=None):
     """The documentation page of one FMU.
@@ -79,7 +94,7 @@ def render_page(model_name, slave_class, slave_doc, variables, supported, tested
         ``default_experiment``, ``core_class`` and its docstrings are used).
     slave_doc : str
         Docstring of the slave module: its first paragraph says what the FMU
-        is, the others its ports and timing contract.
+        is, the others its timing contract (the ports come from ``variables``).
     variables : list of (VariableSpec, str, float or int or None)
         Every FMI variable in value-reference order, with the unit written
         into ``modelDescription.xml`` (``""`` for none) and its start value.
@@ -130,6 +145,7 @@ def render_page(model_name, slave_class, slave_doc, variables, supported, tested
         f"{html.escape(core.__qualname__)}</code>. {_inline(core_summary)}</p>",
         "<p>An FMI 2.0 co-simulation FMU built by servo-cosim's <code>build_fmus.py</code>.</p>",
         "<h2>Ports and timing</h2>",
+        *_ports_table(variables),
         *(f"<p>{_inline(text)}</p>" for text in paragraphs[1:]),
         "<p>No output depends directly on an input (<code>modelDescription.xml</code> declares empty "
         "<code>dependencies</code>): a new input value changes the outputs only at the next "

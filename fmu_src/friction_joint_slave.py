@@ -1,9 +1,8 @@
 """FMU ``FrictionJoint``: the friction-laden robot joint of docs/method.md#plant.
 
-Inputs ``tau``, ``tau_load``; outputs ``q``, ``qd``, ``qdd``,
-``friction_torque``, ``bristle_state``, ``q_measured``; the parameters are the
-fields of :class:`plant.JointParameters`. After ``doStep(t, h)`` the outputs
-belong to ``t + h``; the inputs are held constant over ``[t, t + h]``.
+The parameters are the fields of :class:`plant.JointParameters`. After
+``doStep(t, h)`` the outputs belong to ``t + h``; the inputs are held
+constant over ``[t, t + h]``.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 

@@ -1,10 +1,9 @@
 """FMU ``FuzzyFrictionController``: the fuzzy friction observer-compensator.
 
-Inputs ``q_ref``, ``qd_ref``, ``qdd_ref``, ``q``, ``qd``; outputs ``tau``,
-``z_hat``, ``friction_estimate``, ``tracking_error``; the parameters are the
-fields of :class:`controller.ControllerParameters`. A sampled controller with a
-zero-order hold: ``doStep(t, h)`` samples the inputs at ``t`` and afterwards
-``tau`` is the torque to hold over ``[t, t + h]`` (run it before the plant).
+The parameters are the fields of :class:`controller.ControllerParameters`. A
+sampled controller with a zero-order hold: ``doStep(t, h)`` samples the inputs
+at ``t`` and afterwards ``tau`` is the torque to hold over ``[t, t + h]`` (run
+it before the plant).
 
 The default gains are designed for a communication step of 1 ms: keep the step
 at 1 ms or below. From 2 ms on, the held friction compensation destabilizes

@@ -1,8 +1,7 @@
 """FMU ``ReferenceTrajectory``: reference position (with analytic derivatives) and torque.
 
-Outputs ``q_ref``, ``qd_ref``, ``qdd_ref``, ``tau_ref``; the parameters are the
-fields of :class:`controller.TrajectoryParameters`. After ``doStep(t, h)`` the
-outputs belong to ``t + h``.
+The parameters are the fields of :class:`controller.TrajectoryParameters`.
+After ``doStep(t, h)`` the outputs belong to ``t + h``.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 

@@ -133,6 +133,24 @@ def test_page_lists_every_variable_as_the_model_description_does(built, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_page_lists_every_port_as_the_model_description_does(built, name):
+    fmu = built / f"{name}.fmu"
+    header, *rows = Page(read_member(fmu, documentation.PAGE).decode("utf-8")).tables["ports"]
+    assert header == ["port", "causality", "unit", "description"]
+    declared = [(variable, causality, unit, description)
+                for variable, (causality, _, unit, _, description) in model_variables(fmu).items()
+                if causality in ("input", "output")]
+    assert [tuple(row) for row in rows] == declared  # every port, in value-reference order
+    core = build_fmus.slave_class(name).core_class
+    assert [row[0] for row in rows] == [port[0] for port in core.INPUTS + core.OUTPUTS]
+
+
+def test_joint_page_lists_the_velocity_reading(built):
+    rows = Page(read_member(built / "FrictionJoint.fmu", documentation.PAGE).decode("utf-8")).tables["ports"]
+    assert ["qd_measured", "output", "rad/s", "Velocity reading: qd plus velocity noise"] in rows
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_page_states_the_python_it_needs(built, name):
     fmu = built / f"{name}.fmu"
     page = Page(read_member(fmu, documentation.PAGE).decode("utf-8"))
@@ -215,6 +233,7 @@ def test_page_escapes_every_text():
     assert "<VAR>" not in text and "<file>" not in text
     page = Page(text)
     assert page.variables() == {"x<1>": ("input", "Real", "N.m", 0.5, hostile)}
+    assert page.tables["ports"][1:] == [["x<1>", "input", "N.m", hostile]]  # from the variables, not the docstring
     assert page.text["python-tested"] == "<py>" and page.text["parameter-file"] == "<file>.toml"
     assert "<code>&lt;fake&gt;</code>" in text  # a docstring literal stays a literal
 
