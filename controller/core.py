@@ -202,8 +202,8 @@ class FuzzyFrictionController:
                 f"or the gains are far out of scale")
 
         # (5) Commit: nothing above changed the controller.
-        self._filter_x, self._filter_started = filter_x, filter_started
-        if self._velocity_source != 1:
+        if self._velocity_source != 1:  # the measured velocity leaves the filter as it is
+            self._filter_x, self._filter_started = filter_x, filter_started
             self._q_prev = q
             self._h_prev = h
         self._mode_state = mode_state

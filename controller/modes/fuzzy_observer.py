@@ -11,6 +11,7 @@ the default).
 Standard library only: this module runs inside the controller FMU.
 """
 from bisect import bisect_right
+import math
 
 from .registry import ControllerMode
 from .sampled_observer import SampledObserver
@@ -30,6 +31,7 @@ class FuzzyObserver(SampledObserver):
         velocity = [float(x) for x in p.rule_velocity[:n]]
         alpha = [float(x) for x in p.rule_alpha[:n]]
         gain = self._gains(p, n)
+        self._ramp = int(p.observer_discretization) == 2
         self._sigma0 = float(p.sigma0)
         self._d0 = float(p.d0)
         self._last = n - 1
@@ -60,8 +62,16 @@ class FuzzyObserver(SampledObserver):
             w = (v - velocity[k]) * self._inv_width[k]
             a = self._rule_alpha[k] + w * self._alpha_slope[k]
             gain = self._rule_gain[k] + w * self._gain_slope[k]
-        z_hat, z_comp, _, state = self.advance(state, a, v + gain * r, h)
-        return self._sigma0 * z_comp + self._d0 * v, z_hat, state
+        u = v + gain * r
+        if self._ramp:
+            z_hat, z_comp, _, state = self.advance(state, a, u, h)
+            return self._sigma0 * z_comp + self._d0 * v, z_hat, state
+        # SampledObserver._advance_hold written out: the paper's default path, one call less per sample.
+        z_hat, u_prev, _ = state
+        x = a * h
+        em1 = math.expm1(x) if x != 0.0 else 0.0
+        phi = em1 / a if x != 0.0 else h
+        return self._sigma0 * z_hat + self._d0 * v, z_hat, (z_hat + em1 * z_hat + phi * u, u_prev, 0.0)
 
 
 class FuzzyModel(FuzzyObserver):

@@ -65,12 +65,8 @@ class SampledObserver(Compensation):
         """
         z_hat, u_prev, _ = state
         x = a * h
-        if x == 0.0:
-            em1 = 0.0
-            phi = h
-        else:
-            em1 = math.expm1(x)
-            phi = em1 / a
+        em1 = math.expm1(x) if x != 0.0 else 0.0
+        phi = em1 / a if x != 0.0 else h  # the limit h at a h = 0
         return z_hat, z_hat, a * z_hat + u, (z_hat + em1 * z_hat + phi * u, u_prev, 0.0)
 
     @staticmethod
@@ -83,12 +79,8 @@ class SampledObserver(Compensation):
         z_hat, u_prev, ramp_gain = state
         z_hat += ramp_gain * (u - u_prev)  # the previous step, for an input linear between samples
         x = a * h
-        if x == 0.0:
-            em1 = 0.0
-            phi = h
-        else:
-            em1 = math.expm1(x)
-            phi = em1 / a
+        em1 = math.expm1(x) if x != 0.0 else 0.0
+        phi = em1 / a if x != 0.0 else h
         z_next = z_hat + em1 * z_hat + phi * u
         c2 = h * ramp_weight(x)
         return z_hat, (phi / h) * z_hat + c2 * u, (z_next - z_hat) / h, (z_next, u, c2)
