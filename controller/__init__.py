@@ -9,8 +9,11 @@ These cores run inside FMI 2.0 co-simulation FMUs (see ``fmu_src/``):
 * :class:`ReferenceTrajectory` with :class:`TrajectoryParameters`: the paper's
   eq. 13 and the identification profiles (:mod:`controller.trajectory`).
 
-The continuous-time laws are pure functions in :mod:`controller.fuzzy`,
-:mod:`controller.laws` and :mod:`controller.stability`.
+The controller modes are one entry each in :mod:`controller.modes` (the
+registry ``controller.modes.MODES``); the cores' saved states are named
+fields (:mod:`controller.state`). The continuous-time laws are pure
+functions in :mod:`controller.fuzzy`, :mod:`controller.laws` and
+:mod:`controller.stability`.
 """
 from .core import FuzzyFrictionController
 from .fuzzy import (PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels, memberships,

@@ -30,7 +30,7 @@ MAX_COMMUNICATION_STEP = 1.0
 
 __all__ = ["FuzzyFrictionController"]
 
-#: Layout version of :meth:`FuzzyFrictionController.get_state` (1 was a tuple by offset).
+#: Layout version of :meth:`FuzzyFrictionController.get_state`; raise it when a field changes.
 STATE_VERSION = 2
 
 #: The controller's own saved state; the mode's follows it (its ``Compensation.STATE``).
@@ -44,7 +44,7 @@ _STATE = (
 
 
 class FuzzyFrictionController:
-    """Stateful shell around the laws of :mod:`controller.laws`.
+    """Stateful shell: the velocity source, the PD law and the mode's step (:mod:`controller.modes`).
 
     Parameters
     ----------

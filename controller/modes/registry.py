@@ -17,7 +17,7 @@ class ControllerMode:
         The FMU parameter ``mode`` that selects it (1, 2, ...).
     name : str
         Its constant in the paper's vocabulary, e.g. ``"FUZZY_OBSERVER"``
-        (:mod:`controller.parameters` exports it with the number as value).
+        (the paper's five are also constants of :mod:`controller.parameters`).
     label : str
         A few words for lists, e.g. ``"fuzzy observer"`` (the ``mode``
         parameter's description names every mode by it).
