@@ -162,7 +162,9 @@ def test_off_by_default_and_velocity_source_3_needs_it():
     assert ControllerParameters().disturbance_bandwidth == 200.0
     plain = make()
     drive(plain, steps=5)
-    assert plain._eso_state is None and plain.get_state()[18:] == (0, 0.0, 0.0, 0.0, 0.0)
+    state = plain.get_state()
+    assert plain._eso_state is None and not state["eso_started"]
+    assert [state[k] for k in ("eso_q_hat", "eso_v_hat", "eso_d_hat", "eso_gain_step")] == [0.0] * 4
     with pytest.raises(ValueError, match=r"velocity_source = 3 is invalid; allowed: 1 or 2 while "
                                          r"disturbance_observer = 0"):
         ControllerParameters(velocity_source=3).validate()
@@ -175,7 +177,8 @@ def test_the_state_carries_the_observer_bit_for_bit():
     a = make(disturbance_observer=1, velocity_source=3)
     drive(a, steps=50)
     saved = a.get_state()
-    assert saved[18] == 1 and saved[19:22] == a._eso_state and saved[22] == H
+    assert saved["eso_started"] is True and saved["eso_gain_step"] == H
+    assert (saved["eso_q_hat"], saved["eso_v_hat"], saved["eso_d_hat"]) == a._eso_state
     rest_a = drive(a, steps=50)
     b = make(disturbance_observer=1, velocity_source=3)
     b.set_state(saved)
