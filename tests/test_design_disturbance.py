@@ -94,3 +94,27 @@ def test_the_bandwidth_choice_is_the_most_accurate_admissible_one():
                 dict(stop=0.0)):
         with pytest.raises(ValueError):
             BandwidthChoice(**bad).check()
+
+
+@pytest.mark.slow
+def test_design_chooses_the_bandwidth_by_the_paper_runs_and_writes_it(tmp_path, capsys):
+    from controller.parameter_file import read_parameter_file
+    from scenarios.cli.design import main
+
+    common = ["--params", str(COMMITTED), "--no-plots", "--choose-bandwidth", "--bandwidths", "100,400",
+              "--bandwidth-stop", "0.5"]
+    assert main(common + ["--out", str(tmp_path / "a"), "--max-roughness", "1.0"]) == 0
+    out = capsys.readouterr().out
+    rows = {float(line.split()[0]): float(line.split()[1]) for line in out.splitlines()
+            if line.strip() and line.split()[0] in ("100", "400")}
+    chosen = min(rows, key=rows.get)
+    assert f"chosen bandwidth {chosen:g} rad/s" in out
+    assert "its own v_hat (velocity_source 3): stable" in out
+    document = read_parameter_file(tmp_path / "a" / "designed.toml")
+    assert document["controller"]["disturbance_bandwidth"] == chosen
+    assert document["design"]["disturbance_bandwidth_chosen"] is True and document["design"]["eso_v3_stable"]
+    # a bound no candidate meets: one line, status 2
+    assert main(common + ["--out", str(tmp_path / "b"), "--max-roughness", "1e-12"]) == 2
+    err = capsys.readouterr().err
+    assert "no candidate bandwidth is stable with a torque roughness <= 1e-12 N.m" in err
+    assert len(err.strip().splitlines()) == 1
