@@ -26,7 +26,7 @@ def test_list_shows_every_bundled_scenario_on_one_line(capsys):
     assert [line.split()[0] for line in lines] == bundled_scenarios()
     assert {"paper", "reversal", "step", "load_disturbance"} <= set(bundled_scenarios())
     paper = next(line for line in lines if line.startswith("paper "))
-    assert "100 s" in paper and "5 runs" in paper
+    assert "100 s" in paper and "6 runs" in paper
 
 
 def test_run_writes_csv_summary_and_figures(toy_scenario, tmp_path, capsys):
