@@ -44,12 +44,12 @@ def test_the_loop_matrix_is_the_controller_on_the_local_plant(alpha, L, velocity
         return E[:3, :3] @ x + E[:3, 3] * controller.tau
 
     x = plant_step(x)  # the first sample starts the observer
-    state = np.array([*x, controller._z_next, *controller._eso_state])
+    state = np.array([*x, controller.get_state()["z_next"], *controller._eso_state])
     for _ in range(300):
         x = plant_step(x)
     M = sampled_eso_loop_matrix(alpha, L, p, H, 200.0, velocity_source, ratio)
     assert np.linalg.matrix_power(M, 300) @ state == pytest.approx(
-        np.array([*x, controller._z_next, *controller._eso_state]), rel=1e-7, abs=1e-14)
+        np.array([*x, controller.get_state()["z_next"], *controller._eso_state]), rel=1e-7, abs=1e-14)
 
 
 def test_at_v0_the_split_and_the_plants_invariant_are_two_eigenvalues_at_1():
