@@ -11,6 +11,8 @@ from dataclasses import dataclass, field, fields
 import math
 
 from .fuzzy import PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels
+from .modes import DEFAULT_MODE, MODES as _REGISTRY
+from .modes import fuzzy_observer, lugre_observer, pd_only, static_feedforward
 
 __all__ = [
     "MAX_RULES",
@@ -31,33 +33,20 @@ __all__ = [
 #: Fixed size of the rule arrays (FMU exposes rule_velocity[1]..[15]).
 MAX_RULES = 15
 
-# Controller modes (the FMU parameter ``mode``).
-PD_ONLY = 1  #: tau = J q_r'' + K r, no friction compensation
-FUZZY_MODEL = 2  #: the fuzzy (TS) friction model as compensation, no injection (L = 0)
-FUZZY_OBSERVER = 3  #: the fuzzy observer-compensator with scheduled injection gains L_i (the default)
-STATIC_FEEDFORWARD = 4  #: static Stribeck feed-forward on the reference velocity q_r'
-LUGRE_OBSERVER = 5  #: LuGre observer with one fixed gain (Canudas de Wit et al. 1995)
+# Controller modes (the FMU parameter ``mode``), by the names the paper's modes go by; every
+# mode, these and any other, is an entry of controller/modes/ (``_REGISTRY``).
+PD_ONLY = pd_only.MODE.number  #: tau = J q_r'' + K r, no friction compensation
+FUZZY_MODEL = fuzzy_observer.FUZZY_MODEL_MODE.number  #: the fuzzy (TS) friction model as compensation, no injection (L = 0)
+FUZZY_OBSERVER = fuzzy_observer.FUZZY_OBSERVER_MODE.number  #: the fuzzy observer-compensator with scheduled injection gains L_i (the default)
+STATIC_FEEDFORWARD = static_feedforward.MODE.number  #: static Stribeck feed-forward on the reference velocity q_r'
+LUGRE_OBSERVER = lugre_observer.MODE.number  #: LuGre observer with one fixed gain (Canudas de Wit et al. 1995)
 
 #: Controller mode -> what it does.
-MODES = {
-    PD_ONLY: "PD only: tau = J q_r'' + K r",
-    FUZZY_MODEL: "fuzzy model compensation, no injection (L = 0)",
-    FUZZY_OBSERVER: "fuzzy observer-compensator with scheduled injection gains L_i",
-    STATIC_FEEDFORWARD: "static Stribeck feed-forward on q_r'",
-    LUGRE_OBSERVER: "LuGre observer with one fixed gain (Canudas de Wit et al. 1995)",
-}
+MODES = {number: mode.summary for number, mode in _REGISTRY.items()}
 
 #: The friction-model parameters each mode reads (FMI names without the array index); the
 #: others of :data:`FRICTION_PARAMETERS` make no difference in that mode.
-_FUZZY_MODEL_PARAMETERS = ("sigma0", "d0", "n_rules", "rule_velocity", "rule_alpha")
-_STRIBECK_PARAMETERS = ("Fc_pos", "Fs_pos", "Fc_neg", "Fs_neg", "vs", "stribeck_exponent", "sigma2")
-MODE_PARAMETERS = {
-    PD_ONLY: (),
-    FUZZY_MODEL: _FUZZY_MODEL_PARAMETERS,
-    FUZZY_OBSERVER: _FUZZY_MODEL_PARAMETERS + ("rule_gain",),
-    STATIC_FEEDFORWARD: _STRIBECK_PARAMETERS,
-    LUGRE_OBSERVER: ("sigma0", "sigma1", "lugre_gain") + _STRIBECK_PARAMETERS,
-}
+MODE_PARAMETERS = {number: mode.parameters for number, mode in _REGISTRY.items()}
 FRICTION_PARAMETERS = frozenset(name for names in MODE_PARAMETERS.values() for name in names)
 
 
@@ -72,7 +61,7 @@ def ignored_in_mode(mode, name):
     base = name.split("[", 1)[0]
     if mode not in MODE_PARAMETERS or base not in FRICTION_PARAMETERS or base in MODE_PARAMETERS[mode]:
         return None
-    if mode == PD_ONLY:
+    if not MODE_PARAMETERS[mode]:
         return f"mode {mode} ({MODES[mode]}) compensates no friction: '{name}' and every friction parameter are ignored"
     return (f"mode {mode} ({MODES[mode]}) ignores '{name}'; its friction model is "
             f"{', '.join(MODE_PARAMETERS[mode])}")
@@ -178,10 +167,10 @@ class ControllerParameters:
     modes 4 and 5 (``sigma0`` is shared with mode 5).
     """
 
-    mode: int = field(default=FUZZY_OBSERVER, metadata=_meta(
-        "1", "Controller mode: 1 PD, 2 fuzzy model, 3 fuzzy observer, 4 static feed-forward, 5 LuGre observer",
-        low=min(MODES), high=max(MODES),
-        rule="1 (PD), 2 (fuzzy model), 3 (fuzzy observer), 4 (static), 5 (LuGre)"))
+    mode: int = field(default=DEFAULT_MODE, metadata=_meta(
+        "1", "Controller mode: " + ", ".join(f"{n} {m.label}" for n, m in _REGISTRY.items()),
+        low=min(_REGISTRY), high=max(_REGISTRY),
+        rule=", ".join(f"{n} ({m.label})" for n, m in _REGISTRY.items())))
     J: float = field(default=0.001, metadata=_meta(
         "kg.m2", "Joint inertia used by the control law", low=0.0, low_open=True))
     K: float = field(default=0.1, metadata=_meta(
@@ -223,8 +212,9 @@ class ControllerParameters:
     tau_max: float = field(default=0.0, metadata=_meta(
         "N.m", "Torque saturation magnitude (0 = none)", low=0.0))
     velocity_source: int = field(default=1, metadata=_meta(
-        "1", "Velocity used: 1 measured qd input, 2 filtered differentiation of q",
-        low=1, high=2, rule="1 (qd input) or 2 (filtered differentiation of q)"))
+        "1", "Velocity used: 1 measured qd input, 2 filtered differentiation of q, 3 disturbance observer's v_hat",
+        low=1, high=3,
+        rule="1 (qd input), 2 (filtered differentiation of q) or 3 (v_hat of the disturbance observer)"))
     velocity_filter_cutoff: float = field(default=100.0, metadata=_meta(
         "Hz", "Cutoff of the first-order differentiation filter (velocity_source 2)",
         low=0.0, low_open=True, rule="> 0 Hz"))
@@ -233,6 +223,15 @@ class ControllerParameters:
     observer_discretization: int = field(default=1, metadata=_meta(
         "1", "Observer sampling: 1 zero-order hold (frozen input), 2 ramp input with hold-interval mean",
         low=1, high=2, rule="1 (zero-order hold) or 2 (ramp input, hold-interval mean compensation)"))
+    # The disturbance estimate (controller/disturbance.py), off by default; usable in every mode.
+    disturbance_observer: int = field(default=0, metadata=_meta(
+        "1", "Disturbance estimate: 0 off, 1 extended-state observer of q, v and a lumped torque d, tau - d_hat applied",
+        low=0, high=1, rule="0 (off) or 1 (extended-state observer on)"))
+    # 200 rad/s: chosen by `servo-cosim design --choose-bandwidth` on the paper's experiment with a
+    # 12-bit encoder (docs/method.md#choosing-the-bandwidth).
+    disturbance_bandwidth: float = field(default=200.0, metadata=_meta(
+        "rad/s", "Bandwidth of the disturbance observer: its triple error pole at -bandwidth",
+        low=0.0, low_open=True, rule="> 0 rad/s"))
 
     def validate(self):
         """Check every parameter.
@@ -281,6 +280,9 @@ class ControllerParameters:
         for i in range(n):
             if not self.rule_alpha[i] <= 0.0:
                 fail(f"rule_alpha[{i + 1}]", self.rule_alpha[i], "<= 0 (a stable local model)")
+        if self.velocity_source == 3 and self.disturbance_observer != 1:
+            fail("velocity_source", self.velocity_source,
+                 "1 or 2 while disturbance_observer = 0 (v_hat needs disturbance_observer = 1)")
         for side in ("pos", "neg"):
             Fc, Fs = getattr(self, "Fc_" + side), getattr(self, "Fs_" + side)
             if not Fs >= Fc:

@@ -1,26 +1,30 @@
 """FMU ``FuzzyFrictionController``: the fuzzy friction observer-compensator.
 
-Inputs ``q_ref``, ``qd_ref``, ``qdd_ref``, ``q``, ``qd``; outputs ``tau``,
-``z_hat``, ``friction_estimate``, ``tracking_error``; the parameters are the
-fields of :class:`controller.ControllerParameters`. A sampled controller with a
-zero-order hold: ``doStep(t, h)`` samples the inputs at ``t`` and afterwards
-``tau`` is the torque to hold over ``[t, t + h]`` (run it before the plant).
+The parameters are the fields of :class:`controller.ControllerParameters`. A
+sampled controller with a zero-order hold: ``doStep(t, h)`` samples the inputs
+at ``t`` and afterwards ``tau`` is the torque to hold over ``[t, t + h]`` (run
+it before the plant).
 
 The default gains are designed for a communication step of 1 ms: keep the step
 at 1 ms or below. From 2 ms on, the held friction compensation destabilizes
 the presliding mode (modes 2 and 3; see :mod:`controller.core`).
+
+``disturbance_observer = 1`` adds the disturbance estimate (an extended-state
+observer, ``disturbance_bandwidth`` [rad/s]) to any mode, and
+``velocity_source = 3`` takes the velocity from it.
 """
 from pythonfmu.default_experiment import DefaultExperiment
 
 from core_slave import CoreSlave
 from controller import ControllerParameters
 from controller import FuzzyFrictionController as ControllerCore
+from controller import modes
 
 class FuzzyFrictionController(CoreSlave):
     """Takagi-Sugeno friction observer plus PD tracking law, with baseline modes."""
 
     core_class = ControllerCore
     parameters_class = ControllerParameters
-    description = ("Fuzzy (Takagi-Sugeno) friction observer-compensator with PD tracking law; "
-                   "baselines: PD only, fuzzy model, static feed-forward, LuGre observer")
+    description = ("Fuzzy (Takagi-Sugeno) friction observer-compensator with PD tracking law; baselines: "
+                   + ", ".join(mode.label for mode in modes.MODES.values() if mode.number != modes.DEFAULT_MODE))
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)

@@ -9,9 +9,11 @@ README.md is for users: at most :data:`README_LINES` lines, and before its first
 section exactly two set-up commands, the first installing the package and running
 the paper's experiment, the second the test command that ``.ci/run`` runs.
 """
+from pathlib import Path
 import re
 import subprocess
-from pathlib import Path
+
+import pytest
 
 from scenarios.cli.main import _parser
 from scenarios.output import fmu_reference
@@ -168,3 +170,9 @@ def test_the_setup_check_finds_a_third_command_and_a_test_command_ci_does_not_ru
     assert commands == ["pip install -e . && servo-cosim run paper", 'pip install -e ".[test]" && pytest -x',
                         "pip install tqdm"]  # the one after the first section is not a set-up command
     assert commands[1] != ci_test_command()
+def test_the_mode_table_is_generated_from_the_registry():
+    text = fmu_reference.METHOD_PATH.read_text(encoding="utf-8")
+    assert text == fmu_reference.render_method(text), \
+        "the mode table of docs/method.md is stale: run python -m scenarios.output.fmu_reference"
+    with pytest.raises(ValueError, match="marker lines"):
+        fmu_reference.render_method(text.replace(fmu_reference.MODE_TABLE_END, ""))
