@@ -62,7 +62,7 @@ def _lines_executed(function):
 
 def test_loading_and_selecting_runs_is_linear_in_the_number_of_runs(tmp_path):
     """Twice the runs cost about twice the work (a quadratic check costs four times)."""
-    from scenarios.cli.main import _selected_runs
+    from scenarios.cli.run import selected_runs as _selected_runs
 
     def work(n):
         path = tmp_path / f"runs{n}.toml"

@@ -16,7 +16,7 @@ from plant import JointParameters
 from scenarios import BUNDLED_DIR
 from scenarios.engine.fmus import load_system
 from controller.parameter_file import load_parameter_file, read_parameter_file
-from scenarios.cli.identify import main
+from scenarios.cli.main import main as servo_cosim
 from scenarios.workflows.identify.fits import fit_presliding, fit_stribeck
 from scenarios.workflows.identify.procedure import identify
 from scenarios.workflows.identify.rig import Rig, run_stribeck
@@ -79,7 +79,7 @@ def assert_identified(values, identification, tolerance):
 
 def test_identify_command_on_the_default_plant_is_within_5_percent(tmp_path):
     out = tmp_path / "identify"
-    status = main(["--out", str(out), "--slow-velocities", ",".join(map(str, SLOW)),
+    status = servo_cosim(["identify", "--out", str(out), "--slow-velocities", ",".join(map(str, SLOW)),
                    "--fast-velocities", ",".join(map(str, FAST)), "--slow-duration", "2",
                    "--presliding-period", "8"])
     assert status == 0
@@ -143,7 +143,7 @@ def test_stribeck_fit_recovers_an_asymmetric_curve():
 
 
 def test_a_missing_plant_output_is_a_usage_error(tmp_path, capsys):
-    assert main(["--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert servo_cosim(["identify", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
     error = capsys.readouterr().err
     assert "has no variable 'encoder'" in error and "q_measured" in error
 
@@ -183,7 +183,7 @@ def test_load_parameter_file_rejects_a_file_without_controller_table(tmp_path):
 
 
 def test_identify_fails_clearly_when_the_joint_does_not_slide_steadily(tmp_path, capsys):
-    status = main(["--out", str(tmp_path), "--slow-velocities", "0.01", "--fast-velocities", "0.2,0.5",
+    status = servo_cosim(["identify", "--out", str(tmp_path), "--slow-velocities", "0.01", "--fast-velocities", "0.2,0.5",
                    "--loop-gain", "0.1", "--loop-lambda", "25", "--loop-step", "0.001", "--no-plots"])
     assert status == 1
     error = capsys.readouterr().err
@@ -195,7 +195,6 @@ def test_identify_fails_clearly_when_the_joint_does_not_slide_steadily(tmp_path,
 def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits(tmp_path, capsys):
     """16 bits: one count (9.6e-5 rad) is larger than the presliding deflection (about 6e-5 rad)."""
     import warnings
-    from scenarios.cli.main import main as servo_cosim
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # none may reach the user
@@ -219,9 +218,21 @@ def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits
 
 
 def test_debug_gives_the_traceback_of_an_identify_error(tmp_path, capsys):
-    from scenarios.cli.main import main as servo_cosim
     assert servo_cosim(["identify", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
     assert "Traceback" not in capsys.readouterr().err
     assert servo_cosim(["identify", "--debug", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
     err = capsys.readouterr().err
     assert "Traceback (most recent call last)" in err and "has no variable 'encoder'" in err
+
+
+@pytest.mark.parametrize("options, named", [
+    (["--plant-param", "no_such=1"], "--plant-param no_such: "),
+    (["--torque-input", "torque"], "--torque-input: "),
+    (["--slow-duration", "0.1"], "--slow-duration: "),
+    (["--inertia", "0"], "--inertia: "),
+])
+def test_identify_errors_name_the_option_not_the_internal_scenario(tmp_path, capsys, options, named):
+    assert servo_cosim(["identify", "--out", str(tmp_path / "out"), "--no-plots", *options]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"servo-cosim: error: {named}"), err
+    assert "identify.toml" not in err and "components." not in err and "connections[" not in err

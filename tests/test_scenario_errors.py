@@ -424,11 +424,11 @@ def test_identify_and_design_check_out_before_any_work(tmp_path, capsys):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     assert main(["identify", "--out", str(a_file)]) == 2
-    assert capsys.readouterr().err == (f"servo-cosim identify: error: --out: {a_file} is a file, not a folder; "
+    assert capsys.readouterr().err == (f"servo-cosim: error: --out: {a_file} is a file, not a folder; "
                                        f"give a folder for the results\n")
     params = BUNDLED_DIR / "parameters" / "identified_default.toml"
     assert main(["design", "--params", str(params), "--out", str(a_file / "sub")]) == 2
-    assert capsys.readouterr().err == (f"servo-cosim design: error: --out: cannot create the folder {a_file / 'sub'}: "
+    assert capsys.readouterr().err == (f"servo-cosim: error: --out: cannot create the folder {a_file / 'sub'}: "
                                        f"{a_file} is a file; give a folder for the results\n")
 
 
@@ -438,7 +438,7 @@ def test_identify_with_a_broken_plant_fmu(tmp_path, capsys):
     assert main(["identify", "--plant", str(broken), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    assert err.endswith(f"servo-cosim identify: error: --plant: cannot read {broken} as an FMU (File is not a zip "
+    assert err.endswith(f"servo-cosim: error: --plant: cannot read {broken} as an FMU (File is not a zip "
                         f"file); expected an FMI 2.0 FMU, a zip archive with a modelDescription.xml\n")
 
 
@@ -447,18 +447,18 @@ def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
     assert main(["identify", "--plant-param", "J=0", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert err.startswith("servo-cosim identify: error: the identification co-simulation could not start: "
-                          "run 'experiment': FMU 'plant' (FrictionJoint, FrictionJoint.fmu) returned fmi2")
+    assert err.startswith("servo-cosim: error: --plant-param: the identification co-simulation could not start: "
+                          "FMU 'plant' (FrictionJoint, FrictionJoint.fmu) returned fmi2")
     assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("command", [["run"], ["export-ssp", "--out", "x.ssp"]])
 def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, capsys, command, tmp_path):
-    import scenarios.cli.main
+    import scenarios.cli.common
 
     def broken_build(*args, **kwargs):
         raise RuntimeError("gcc: command not found")
-    monkeypatch.setattr(scenarios.cli.main, "load_system", broken_build)
+    monkeypatch.setattr(scenarios.cli.common, "load_system", broken_build)
     argv = [command[0], str(toy_scenario())] + command[1:]
     argv = [a if a != "x.ssp" else str(tmp_path / "x.ssp") for a in argv]
     if command[0] == "run":

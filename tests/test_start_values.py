@@ -109,7 +109,7 @@ def other_set(tmp_path, **changes):
 
 def test_build_params_bakes_another_set_and_names_it_on_the_page(tmp_path):
     params = other_set(tmp_path, K=0.2, sigma0=1200.5)
-    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--dest", str(tmp_path / "out"),
+    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--fmu-dir", str(tmp_path / "out"),
                              "--params", str(params)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     fmu = tmp_path / "out" / f"{NAME}.fmu"
@@ -130,7 +130,7 @@ def test_build_params_bakes_another_set_and_names_it_on_the_page(tmp_path):
 ])
 def test_a_bad_parameter_file_is_refused_with_its_name(tmp_path, changes, message):
     params = other_set(tmp_path, **changes)
-    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--dest", str(tmp_path / "out"),
+    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--fmu-dir", str(tmp_path / "out"),
                              "--params", str(params)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode != 0
     assert str(params) in result.stderr and message in result.stderr, result.stderr

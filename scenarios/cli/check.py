@@ -5,13 +5,16 @@ Argument parsing and printing only; the work is :mod:`scenarios.workflows.check`
 from pathlib import Path
 import sys
 
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from scenarios.cli.common import add_fmu_dir, announce_fmu_folder
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
 from scenarios.workflows.check import compare, reference_path, simulate, write_reference
 from scenarios.output.check_plot import write_check_figure
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["PARSER", "add_arguments", "run"]
+
+PARSER = {"help": "run a scenario and compare it with its reference CSV (exit 0 match, 1 mismatch)"}
 
 
 def add_arguments(parser):
@@ -25,7 +28,7 @@ def add_arguments(parser):
     parser.add_argument("--out", metavar="DIR",
                         help="where a failed check draws the run against its reference band "
                              "(default results/<name>/check/)")
-    parser.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs (default dist/, built when stale)")
+    add_fmu_dir(parser)
 
 
 def run(args):
@@ -38,6 +41,7 @@ def run(args):
         raise ScenarioError(scenario.path, "check.reference",
                             f"no reference file {reference}; write one with `servo-cosim check "
                             f"{args.scenario} --update`")
+    announce_fmu_folder(args.fmu_dir)
     trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
     window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"
               f"{trajectory.scenario.experiment.stop:g} s, every {trajectory.scenario.decimation} steps")

@@ -10,12 +10,12 @@ Fig. 4), ``<out>/damping_high_velocity.png`` (Fig. 5) and
 import argparse
 import datetime
 from pathlib import Path
-import sys
 
 from controller.fuzzy import PAPER_RULE_VELOCITY
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 from controller.parameters import DEFAULT_RULE_GAIN
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE, debug_traceback
+from scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
+from scenarios.cli.exit_codes import EXIT_OK
 from scenarios.output.parameter_files import CONTROLLER_COMMENTS, write_parameter_file
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
@@ -25,7 +25,9 @@ from scenarios.workflows.design.paper import paper_rms
 from scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
 from scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
 
-__all__ = ["add_arguments", "run", "design_table", "main"]
+__all__ = ["PARSER", "add_arguments", "run", "design_table"]
+
+PARSER = {"help": "check or choose the observer gains by local stability (docs/method.md#stability)"}
 
 
 def _gain_list(text):
@@ -65,6 +67,7 @@ def add_arguments(parser):
     parser.add_argument("--paper-check", type=float, default=0.0, metavar="SECONDS",
                         help="also run the paper scenario (fuzzy observer) for this long with the chosen and "
                              "the controller's default gains and print the RMS errors (default: skip)")
+    add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -103,22 +106,18 @@ def run(args):
     settings = DesignSettings(min_damping=args.min_damping, min_rate=args.min_rate,
                               sample_period=args.sample_period, bandwidth=args.bandwidth,
                               max_gain=args.max_gain, points_per_interval=args.points, criterion=args.criterion)
+    check_output_folder(args.out)
     try:
-        check_output_folder(args.out)
         settings.check()
         p, has_gains = model_from_file(args.params)
-    except (ValueError, ScenarioError) as error:
-        debug_traceback(args)
-        print(f"servo-cosim design: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
+    except ValueError as error:  # a setting out of range, an unreadable parameter file: names the value
+        raise ScenarioError(None, None, str(error)) from None
     n = int(p.n_rules)
     velocity, alphas = rule_points(p)
     given = None
     if args.gains is not None:
         if len(args.gains) != n:
-            print(f"servo-cosim design: error: --gains has {len(args.gains)} values; the model has {n} rules",
-                  file=sys.stderr)
-            return EXIT_USAGE
+            raise ScenarioError(None, "--gains", f"{len(args.gains)} values; the model has {n} rules")
         given = list(args.gains)
     elif has_gains:
         given = list(p.rule_gain[:n])
@@ -138,18 +137,15 @@ def run(args):
         print(_format_check("given schedule L = [" + ", ".join(f"{g:g}" for g in given) + "]", check,
                             settings.points_per_interval, sampled))
         if not check["stable"]:
-            print(f"servo-cosim design: error: the given gain schedule is {instability_message(p, check)}; "
-                  f"refusing it (every L > L_min(alpha) is stable: in the paper's '-l r' sign, l = -L)",
-                  file=sys.stderr)
-            return EXIT_USAGE
+            raise ScenarioError(None, None, f"the given gain schedule is {instability_message(p, check)}; "
+                                            f"refusing it (every L > L_min(alpha) is stable: in the paper's "
+                                            f"'-l r' sign, l = -L)")
         schedules["given"] = given
     if given is None or args.choose:
         try:
             chosen = choose_schedule(p, settings)
-        except ValueError as error:
-            debug_traceback(args)
-            print(f"servo-cosim design: error: {error}", file=sys.stderr)
-            return EXIT_USAGE
+        except ValueError as error:  # no schedule meets the criteria: they are the user's options
+            raise ScenarioError(None, None, str(error)) from None
         check = check_schedule(p, chosen, settings)
         checks["chosen"] = check
         schedules["chosen"] = chosen
@@ -170,8 +166,8 @@ def run(args):
                                                                chosen="chosen" in checks))]
     if not args.no_plots:
         written += _write_figures(p, schedules, final, out, settings)
-    if args.paper_check > 0 and not _paper_check(args, final, schedules):
-        return EXIT_FAILED
+    if args.paper_check > 0:
+        _paper_check(args, final, schedules)
     print(f"wrote {', '.join(str(x) for x in written)}")
     return EXIT_OK
 
@@ -229,29 +225,23 @@ def _write_figures(p, schedules, final, out, settings):
 
 
 def _paper_check(args, final, schedules):
-    """Run the paper scenario with the designed (and the default) gains and print the errors; False on failure."""
+    """Run the paper scenario with the designed (and the default) gains and print the errors.
+
+    Raises
+    ------
+    CommandFailed
+        A run of the paper scenario failed.
+    """
     compare = {"designed": final}
     if "controller default" in schedules:
         compare["controller default"] = schedules["controller default"]
+    announce_fmu_folder(args.fmu_dir)
     try:
-        rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check)
+        rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check, fmu_dir=args.fmu_dir)
     except RuntimeError as error:
-        debug_traceback(args)
-        print(f"servo-cosim design: the paper check failed: {error}", file=sys.stderr)
-        return False
+        raise CommandFailed(f"the paper check failed: {error}") from error
     for label, metrics in rms.items():
         print(f"paper scenario, fuzzy_observer, {args.paper_check:g} s, {label} gains: RMS error "
               f"{metrics['rms_error']:.4e} rad, max {metrics['max_error']:.4e} rad, reversal peak "
               f"{metrics['reversal_peak_error']:.4e} rad")
-    return True
 
-
-def main(argv=None):
-    """``python -m scenarios.cli.design``: the same as ``servo-cosim design``."""
-    parser = argparse.ArgumentParser(prog="servo-cosim design", description="check or choose the observer gains by local stability")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

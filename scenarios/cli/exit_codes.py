@@ -5,16 +5,10 @@ error (bad arguments or scenario file, or a value an FMU rejects before the
 first step); 130 interrupted (Ctrl-C: the partial results are written and
 marked incomplete).
 """
-__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED", "debug_traceback"]
+__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED"]
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
-
-def debug_traceback(args):
-    """With ``--debug``, print the traceback of the exception being handled (stderr) before its one line."""
-    if getattr(args, "debug", False):
-        import traceback
-        traceback.print_exc()

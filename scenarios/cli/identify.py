@@ -10,15 +10,18 @@ from pathlib import Path
 import sys
 
 from scenarios.output.parameter_files import write_parameter_file
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE, debug_traceback
+from scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
+from scenarios.cli.exit_codes import EXIT_OK
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
 from scenarios.workflows.identify.plots import plot_presliding, plot_stribeck
 from scenarios.workflows.identify.procedure import IdentificationError, identification_tables, identify
 from scenarios.workflows.identify.rig import Rig
-from scenarios.workflows.identify.settings import Settings
+from scenarios.workflows.identify.settings import SettingError, Settings
 
-__all__ = ["add_arguments", "run", "summary_text", "main"]
+__all__ = ["PARSER", "add_arguments", "run", "summary_text"]
+
+PARSER = {"help": "identify the friction model on a plant FMU (docs/method.md#identification)"}
 
 
 def _parse_assignment(text):
@@ -85,8 +88,18 @@ def add_arguments(parser):
                         help="torque triangle peak / break-away level (default 0.8)")
     parser.add_argument("--presliding-period", type=float, default=defaults.presliding_period, metavar="S",
                         help=f"torque triangle period [s] (default {defaults.presliding_period:g})")
-    parser.add_argument("--fmu-dir", help="folder of the servo-cosim FMUs (default dist/)")
+    add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+
+
+#: Identification setting (:class:`Settings` field) -> the option that sets it.
+SETTING_OPTIONS = {
+    "slow_velocities": "--slow-velocities", "fast_velocities": "--fast-velocities", "stribeck_step": "--loop-step",
+    "pd_gain": "--loop-gain", "pd_lambda": "--loop-lambda", "slow_segment_duration": "--slow-duration",
+    "fast_segment_duration": "--fast-duration", "viscous_from": "--viscous-from",
+    "presliding_fraction": "--presliding-fraction", "presliding_period": "--presliding-period",
+    "inertia": "--inertia", "rule_velocity": "--rule-velocities",
+}
 
 
 def run(args):
@@ -94,9 +107,7 @@ def run(args):
     plant_parameters = dict(args.plant_param)
     if args.encoder_bits is not None:
         if not 1 <= args.encoder_bits <= 40:
-            print(f"servo-cosim identify: error: --encoder-bits {args.encoder_bits}: expected 1..40",
-                  file=sys.stderr)
-            return EXIT_USAGE
+            raise ScenarioError(None, "--encoder-bits", f"{args.encoder_bits}: expected 1..40")
         plant_parameters["encoder_resolution"] = 2.0 * math.pi / 2 ** args.encoder_bits
     settings = Settings(slow_velocities=tuple(args.slow_velocities), fast_velocities=tuple(args.fast_velocities),
                         stribeck_step=args.loop_step, pd_gain=args.loop_gain, pd_lambda=args.loop_lambda,
@@ -105,24 +116,22 @@ def run(args):
                         presliding_period=args.presliding_period,
                         inertia=args.inertia, rule_velocity=tuple(args.rule_velocities))
     velocity_output = None if args.velocity_output.lower() == "none" else args.velocity_output
+    check_output_folder(args.out)  # before the identification runs, not after
     try:
-        check_output_folder(args.out)  # before the identification runs, not after
         settings.check()
+    except SettingError as error:
+        option = SETTING_OPTIONS.get(error.setting)
+        raise ScenarioError(None, option, f"{error.value!r} is invalid: {error.rule}" if option else str(error)) \
+            from None
+    announce_fmu_folder(args.fmu_dir)
+    try:
         with Rig(args.plant, plant_parameters, args.torque_input, args.position_output, velocity_output,
                  args.fmu_dir) as rig:
             result = identify(rig, settings, echo=print)
     except IdentificationError as error:
-        debug_traceback(args)
-        print(f"servo-cosim identify: identification failed: {error}", file=sys.stderr)
-        return EXIT_FAILED
-    except (ScenarioError, ValueError) as error:
-        debug_traceback(args)
-        print(f"servo-cosim identify: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    except RuntimeError as error:
-        debug_traceback(args)
-        print(f"servo-cosim identify: {error}", file=sys.stderr)
-        return EXIT_FAILED
+        raise CommandFailed(f"identification failed: {error}") from error
+    except RuntimeError as error:  # a co-simulation that failed while stepping
+        raise CommandFailed(str(error)) from error
     out = Path(args.out)
     header, tables, comments = identification_tables(result)
     write_parameter_file(out / "identified.toml", header, tables, comments)
@@ -160,13 +169,3 @@ def summary_text(result):
         lines.append(f"{v:17.5g} {level:11.5g} {alpha:14.6g}")
     return "\n".join(lines)
 
-
-def main(argv=None):
-    """``python -m scenarios.cli.identify``: the same as ``servo-cosim identify``."""
-    parser = argparse.ArgumentParser(prog="servo-cosim identify", description="identify the friction model on a plant FMU")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

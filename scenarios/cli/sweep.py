@@ -4,6 +4,7 @@ from pathlib import Path
 import sys
 import time
 
+from scenarios.cli.common import add_fmu_dir, announce_fmu_folder, positive_int
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
@@ -11,10 +12,12 @@ from scenarios.spec.study import load_study
 from scenarios.workflows.run import available_cpus
 from scenarios.workflows.sweep import prepare, sweep
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["PARSER", "add_arguments", "run", "format_cases"]
+
+PARSER = {"help": "run a study: a scenario over a grid of values and random samples"}
 
 
-def add_arguments(parser, positive_int):
+def add_arguments(parser):
     parser.add_argument("study", metavar="STUDY", help="a study .toml file, or a bundled study (robustness)")
     parser.add_argument("--out", help="output folder (default results/<study>/); its finished cases are kept")
     where = parser.add_mutually_exclusive_group()
@@ -23,7 +26,7 @@ def add_arguments(parser, positive_int):
     where.add_argument("--dask", metavar="ADDRESS",
                        help="run the cases on a Dask distributed cluster: its scheduler's address "
                             "(tcp://host:8786), or local:N to start a local cluster of N worker processes")
-    parser.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs (default dist/, built when stale)")
+    add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -36,6 +39,7 @@ def run(args):
         count = args.dask.split(":", 1)[1]
         if not count.isdigit() or int(count) < 1:
             raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
+    announce_fmu_folder(args.fmu_dir)
     prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)

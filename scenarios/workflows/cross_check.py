@@ -128,14 +128,15 @@ class Experiment:
     expected: tuple = None
 
 
-def experiments(echo=None):
+def experiments(echo=None, fmu_dir=None):
     """The three experiments: model -> :class:`Experiment`.
 
-    The FMUs are those of the bundled ``paper`` scenario (``dist/``, built when stale).
+    The FMUs are those of the bundled ``paper`` scenario (``dist/``, built when stale, or
+    those of ``fmu_dir``, used as they are).
     """
     scenario = load(SOURCE_SCENARIO, stop=CONTROLLER_WINDOW)
     by_model = {}
-    system = load_system(scenario, echo=echo)
+    system = load_system(scenario, fmu_dir=fmu_dir, echo=echo)
     for name, component in system.components.items():
         by_model[component.model_identifier] = (name, component)
     descriptions = {model: read_model_description(str(c.fmu_path), validate=False)
@@ -250,8 +251,10 @@ def _readme(model, md, inputs, outputs, options, notes, python):
     return "\n".join(lines)
 
 
-def export_cross_check(out, echo=None):
+def export_cross_check(out, echo=None, fmu_dir=None):
     """Write one cross-check folder per FMU under ``out``; return the :class:`CrossCheckFolder` list.
+
+    ``fmu_dir``: the folder of ready-built FMUs (default ``dist/``, built when stale).
 
     Raises
     ------
@@ -259,7 +262,7 @@ def export_cross_check(out, echo=None):
         ``out`` cannot be written; a CSV would exceed the rules' 1 MB.
     """
     folders = []
-    for model, experiment in experiments(echo).items():
+    for model, experiment in experiments(echo, fmu_dir).items():
         fmu, table, options, notes = experiment.fmu, experiment.table, experiment.options, experiment.notes
         md = read_model_description(str(fmu), validate=False)
         outputs = _outputs(md)

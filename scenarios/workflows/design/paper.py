@@ -7,7 +7,7 @@ from scenarios.spec.scenario import load
 
 # -- the paper experiment ----------------------------------------------------------------------
 
-def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
+def paper_rms(parameter_values, schedules, stop=100.0, jobs=2, fmu_dir=None):
     """RMS tracking error of the paper's fuzzy-observer run for each gain schedule.
 
     Parameters
@@ -21,6 +21,8 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
         Length of the run [s] (the scenario's 100 s by default).
     jobs : int
         Parallel processes.
+    fmu_dir : str or pathlib.Path, optional
+        Folder of ready-built FMUs (default ``dist/``, built when stale).
 
     Returns
     -------
@@ -30,9 +32,9 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
 
-    load_system(load("paper", stop=stop))  # build stale FMUs once, in this process
+    load_system(load("paper", stop=stop), fmu_dir=fmu_dir)  # build stale FMUs once, in this process
     base = {k: v for k, v in parameter_values.items() if not k.startswith("rule_gain[")}
-    tasks = [(label, base, list(gains), stop) for label, gains in schedules.items()]
+    tasks = [(label, base, list(gains), stop, fmu_dir) for label, gains in schedules.items()]
     if jobs > 1 and len(tasks) > 1:
         with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
             results = list(pool.map(_paper_task, tasks))
@@ -42,12 +44,12 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
 
 
 def _paper_task(task):
-    label, values, gains, stop = task
+    label, values, gains, stop, fmu_dir = task
     scenario = load("paper", stop=stop)
     parameters = scenario.components["controller"].parameters
     parameters.update(values)
     parameters.update({f"rule_gain[{i + 1}]": float(g) for i, g in enumerate(gains)})
-    system = load_system(scenario, build=False)
+    system = load_system(scenario, fmu_dir=fmu_dir, build=False)
     result = simulate(system, "fuzzy_observer")
     if result.status != "ok":
         raise RuntimeError(result.message)

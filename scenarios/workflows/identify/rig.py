@@ -7,6 +7,7 @@ test rig measures: the encoder position and the commanded torque.
 """
 from dataclasses import dataclass
 from pathlib import Path
+import re
 
 import numpy as np
 
@@ -95,7 +96,8 @@ class Rig:
         ------
         scenarios.spec.errors.ScenarioError
             The FMU lacks a variable, a value has the wrong type, or the FMU
-            rejected its set-up (before the first step).
+            rejected its set-up (before the first step); the key is the
+            ``servo-cosim identify`` option that gave the value.
         RuntimeError
             The co-simulation failed while stepping (the message names the FMU and time).
         """
@@ -105,7 +107,10 @@ class Rig:
                 fmu, parameters = self.plant, {**self.plant_parameters, **parameters}
             table[name] = Component(name, fmu, dict(parameters))
         scenario = _scenario(table, connections, record, stop, step)
-        system = load_system(scenario, fmu_dir=self.fmu_dir)
+        try:
+            system = load_system(scenario, fmu_dir=self.fmu_dir)
+        except ScenarioError as error:  # the internal scenario's key -> the option the user gave
+            raise ScenarioError(None, self._option_of(error.key, connections, record), error.message) from None
         paths = [component.fmu_path for component in system.components.values()]
         if any(path not in self._dirs for path in paths):
             unpacked = Unpacked(system)
@@ -114,16 +119,49 @@ class Rig:
                 self._dirs.setdefault(path, folder)
         result = Master(system, "experiment", self._dirs).run()
         if result.status != "ok" and result.phase == "setup":  # e.g. a --plant-param value the FMU refuses
-            raise ScenarioError(None, None, f"the identification co-simulation could not start: {result.message}")
+            what = result.failure.describe() if result.failure is not None else result.message
+            raise ScenarioError(None, "--plant-param" if self.plant_parameters else "--plant",
+                                f"the identification co-simulation could not start: {what}")
         if result.status != "ok":
             raise RuntimeError(f"identification co-simulation failed: {result.message}")
         return {name: result.data[:, i] for i, name in enumerate(result.columns)}
+
+    def _option_of(self, key, connections, record):
+        """The ``servo-cosim identify`` option behind ``key``, a key of the internal scenario.
+
+        The plant's parameters are ``--plant-param NAME``, its FMU ``--plant``,
+        the plant variables of a connection or a recorded signal the option
+        that names them (``--torque-input``...); any other key is kept.
+        """
+        options = {self.torque_input: "--torque-input", self.position_output: "--position-output",
+                   self.velocity_output: "--velocity-output"}
+        prefix = "components.plant.parameters."
+        if key is None:
+            return None
+        if key.startswith(prefix):
+            return f"--plant-param {key[len(prefix):]}"
+        if key.startswith("components.plant."):
+            return "--plant"
+        match = (re.fullmatch(r"connections\[(\d+)\]\.(from|to)", key)
+                 or re.fullmatch(r"record\.variables\[(\d+)\]", key))
+        if match:
+            if key.startswith("connections"):
+                name = connections[int(match.group(1)) - 1][0 if match.group(2) == "from" else 1]
+            else:
+                name = record[int(match.group(1)) - 1]
+            component, _, variable = name.partition(".")
+            if component == "plant" and variable in options:
+                return options[variable]
+        return key
 
     def describe_plant(self):
         """Read the plant FMU's variables (names -> causality); sets ``plant_fmu_path``."""
         if self.plant_variables is None:
             scenario = _scenario({"plant": Component("plant", self.plant, {})}, stop=1.0, step=1.0)
-            path = locate(scenario, fmu_dir=self.fmu_dir)["plant"]
+            try:
+                path = locate(scenario, fmu_dir=self.fmu_dir)["plant"]
+            except ScenarioError as error:
+                raise ScenarioError(None, self._option_of(error.key, (), ()), error.message) from None
             description = read_fmu(path, None, "--plant")
             self.plant_fmu_path = path
             self.plant_variables = {v.name: v.causality for v in description.modelVariables}

@@ -17,6 +17,14 @@ DEFAULT_FAST_VELOCITIES = (0.05, 0.07, 0.1, 0.2, 0.5, 1.0)
 ENCODER_20_BIT = 2.0 * math.pi / 2 ** 20
 
 
+class SettingError(ValueError):
+    """A setting out of range: ``setting`` names the :class:`Settings` field, ``value`` and ``rule`` say why."""
+
+    def __init__(self, setting, value, rule):
+        super().__init__(f"identification setting {setting} = {value!r} is invalid: {rule}")
+        self.setting, self.value, self.rule = setting, value, rule
+
+
 @dataclass
 class Settings:
     """How the identification experiments are run and evaluated.
@@ -75,9 +83,9 @@ class Settings:
     rule_velocity: tuple = PAPER_RULE_VELOCITY
 
     def check(self):
-        """Raise ValueError naming the first setting out of range."""
+        """Raise :class:`SettingError` (a ValueError) naming the first setting out of range."""
         def bad(name, rule):
-            raise ValueError(f"identification setting {name} = {getattr(self, name)!r} is invalid: {rule}")
+            raise SettingError(name, getattr(self, name), rule)
 
         for name in ("slow_velocities", "fast_velocities"):
             values = getattr(self, name)
@@ -97,7 +105,8 @@ class Settings:
             bad("presliding_fraction", "must be in (0, 1): the triangle must stay below break-away")
         for name in ("slow_segment_duration", "fast_segment_duration"):
             if not self.transition_time < (1.0 - self.window_fraction) * getattr(self, name):
-                bad("transition_time", f"the transition must end before the averaging window of {name}")
+                bad(name, f"too short: the {self.transition_time:g} s transition must end before the averaging "
+                          f"window (the segment's last {self.window_fraction:g})")
         v = list(self.rule_velocity)
         if not 2 <= len(v) <= MAX_RULES or any(b <= a for a, b in zip(v, v[1:])):
             bad("rule_velocity", f"2..{MAX_RULES} strictly increasing velocities")

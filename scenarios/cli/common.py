@@ -1,0 +1,75 @@
+"""What several ``servo-cosim`` subcommands share: options, the FMU folder and the failure they raise.
+
+A subcommand raises :class:`scenarios.spec.errors.ScenarioError` for a user
+error and :class:`CommandFailed` for work that failed (an FMU build, an
+identification, a write); :func:`scenarios.cli.main.main` alone turns them
+into one line on stderr and an exit status (:mod:`scenarios.cli.exit_codes`).
+"""
+import argparse
+from pathlib import Path
+
+import build_fmus
+from scenarios.engine.fmus import load_system
+from scenarios.spec.errors import ScenarioError
+
+__all__ = ["CommandFailed", "positive_int", "add_set_option", "add_fmu_dir", "fmu_folder", "announce_fmu_folder",
+           "bound_system"]
+
+
+class CommandFailed(Exception):
+    """The work of a command failed, not the user's input (exit status 1); the message is one line."""
+
+
+def positive_int(text):
+    """``argparse`` type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+def add_set_option(parser):
+    """``--set COMPONENT.VARIABLE=VALUE`` (repeatable), read by :func:`scenarios.spec.settings.apply_settings`."""
+    parser.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE", dest="settings",
+                        help="set a parameter for every run (repeatable; a TOML value such as 0.5, 3, true or "
+                             "[1.0, 2.0]), checked like a scenario value and recorded in summary.json")
+
+
+def add_fmu_dir(parser):
+    """``--fmu-dir DIR``: the folder of the servo-cosim FMUs."""
+    parser.add_argument("--fmu-dir", metavar="DIR",
+                        help="folder of ready-built servo-cosim FMUs, used as they are "
+                             "(default dist/ in the current directory, built when stale)")
+
+
+def fmu_folder(fmu_dir):
+    """The folder of the servo-cosim FMUs a command uses: ``fmu_dir``, else the default (``dist/``)."""
+    return Path(fmu_dir) if fmu_dir else Path(build_fmus.DIST)
+
+
+def announce_fmu_folder(fmu_dir, echo=print, how=None):
+    """Print the one line that says which FMU folder the command uses (and how, by default whether it builds)."""
+    how = how or ("used as they are" if fmu_dir else "built when missing or stale")
+    echo(f"FMUs: {fmu_folder(fmu_dir)} ({how})")
+
+
+def bound_system(scenario, fmu_dir, echo=print):
+    """The scenario bound to its FMUs (``--fmu-dir``), building stale servo-cosim FMUs first.
+
+    Raises
+    ------
+    ScenarioError
+        The scenario does not fit its FMUs.
+    CommandFailed
+        Building an FMU failed (e.g. no C compiler).
+    """
+    announce_fmu_folder(fmu_dir, echo)
+    try:
+        return load_system(scenario, fmu_dir=fmu_dir, echo=echo)
+    except ScenarioError:
+        raise
+    except Exception as error:  # a build step (pythonfmu, gcc): not the user's scenario
+        raise CommandFailed(f"building the FMUs failed: {error}") from error
