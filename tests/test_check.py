@@ -38,6 +38,9 @@ def test_update_then_check_passes_and_a_moved_value_fails_naming_variable_and_ti
     scenario = folder / "my_scenario.toml"
     assert main(["check", str(scenario)]) == 2  # no reference yet: says how to write one
     assert "--update" in capsys.readouterr().err
+    elsewhere = tmp_path / "elsewhere_ref.csv"
+    assert main(["check", str(scenario), "--reference", str(elsewhere)]) == 2  # the hint names the file
+    assert f"`servo-cosim check {scenario} --reference {elsewhere} --update`" in capsys.readouterr().err
     assert main(["check", str(scenario), "--update"]) == 0
     reference = folder / "my_scenario_ref.csv"
     columns, data = read_csv(reference)
@@ -55,6 +58,8 @@ def test_update_then_check_passes_and_a_moved_value_fails_naming_variable_and_ti
     assert re.search(r"plant\.y: outside the band \(rtol 1e-06, atol 1e-09\) from t = 0\.3 s; "
                      r"largest deviation 1\.000e-03 at t = 0\.3 s", failing[0]), failing[0]
     assert (tmp_path / "figures" / "my_scenario_check.png").stat().st_size > 0
+    assert err.splitlines()[-1] == (f"servo-cosim: check my_scenario: FAILED, 1 of 7 variables outside their "
+                                    f"tolerances of {reference} (run slow, 0-0.5 s, every 1 steps)")
     assert main(["check", str(scenario), "--atol", "2e-3"]) == 0  # a wider band on the command line
     assert main(["check", str(scenario), "--update"]) == 0
     assert main(["check", str(scenario)]) == 0
@@ -108,3 +113,17 @@ def test_the_readme_example_passes_outside_the_repository_and_fails_when_the_fmu
     assert failed.returncode == 1, failed.stdout + failed.stderr
     assert "1 failed, 1 passed" in failed.stdout
     assert "plant.y: outside the band" in failed.stdout
+
+
+def test_the_check_figure_labels_each_axis_with_the_variable_s_unit(tmp_path, monkeypatch):
+    import scenarios.output.check_plot as check_plot
+
+    columns, data = read_csv(ROOT / "scenarios" / "bundled" / "step_ref.csv")
+    data[10, columns.index("plant.q")] += 1e-3  # far outside the band: plant.q fails
+    reference = tmp_path / "moved_ref.csv"
+    write_csv(reference, columns, data)
+    labels = []
+    monkeypatch.setattr(check_plot, "save_figure",
+                        lambda figure, path, **options: labels.extend(axis.get_ylabel() for axis in figure.axes))
+    assert main(["check", "step", "--reference", str(reference), "--out", str(tmp_path / "figures")]) == 1
+    assert labels == ["plant.q [rad]", "deviation of plant.q [rad]"]

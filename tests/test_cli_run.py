@@ -152,7 +152,8 @@ def test_progress_bar_draws_on_a_terminal_only():
 
 
 def test_build_command_builds_the_named_fmu(tmp_path, capsys):
-    assert main(["build", "ReferenceTrajectory", "--dest", str(tmp_path)]) == 0
-    assert capsys.readouterr().out == f"built {tmp_path / 'ReferenceTrajectory.fmu'}\n"
-    assert main(["build", "ReferenceTrajectroy", "--dest", str(tmp_path)]) == 2
+    assert main(["build", "ReferenceTrajectory", "--fmu-dir", str(tmp_path)]) == 0
+    assert capsys.readouterr().out == (f"FMUs: {tmp_path} (building into it)\n"
+                                       f"built {tmp_path / 'ReferenceTrajectory.fmu'}\n")
+    assert main(["build", "ReferenceTrajectroy", "--fmu-dir", str(tmp_path)]) == 2
     assert "unknown FMU 'ReferenceTrajectroy' (did you mean 'ReferenceTrajectory'?)" in capsys.readouterr().err

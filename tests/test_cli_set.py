@@ -42,6 +42,12 @@ def test_a_set_value_wins_over_the_runs_own_overrides(tmp_path):
     ("plant.J", "expected COMPONENT.VARIABLE=VALUE"),
     ("J=1.0", "expected COMPONENT.VARIABLE=VALUE"),
     ("plant.q=1.0", "'plant.q' is output Real; only parameters and input start values can be set"),
+    ("experiment.step=0.01", "--set experiment.step: --set sets FMU parameters, and the experiment is no "
+                             "component: to change experiment.step, give `--step H`"),
+    ("experiment.stop=1", "to change experiment.stop, give `--stop-time T`"),
+    ("experiment.ordering=\"jacobi\"", "to change experiment.ordering, give `--ordering NAME`"),
+    ("experiment.clock=\"nanoseconds\"", "to change experiment.clock, give `--clock NAME`"),
+    ("experiment.start=0.5", "to change experiment.start, edit the [experiment] table of the scenario file"),
 ])
 def test_a_bad_set_exits_2_with_one_line_naming_it(tmp_path, capsys, setting, fragment):
     assert main(["run", "step", "--out", str(tmp_path / "out"), "--set", setting]) == 2

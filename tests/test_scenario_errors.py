@@ -323,7 +323,7 @@ def test_fmu_dir_without_the_fmu_is_an_error_and_is_left_alone(tmp_path, capsys)
     status, err = run_cli(capsys, "step", "--fmu-dir", empty, "--out", tmp_path / "out")
     assert status == 2 and "Traceback" not in err
     assert err == (f"servo-cosim: error: {BUNDLED_DIR / 'step.toml'}: components.controller.fmu: --fmu-dir {empty}: "
-                   f"FMU file not found: {empty / 'FuzzyFrictionController.fmu'} (run `servo-cosim build --dest "
+                   f"FMU file not found: {empty / 'FuzzyFrictionController.fmu'} (run `servo-cosim build --fmu-dir "
                    f"{empty}`)\n")
     assert list(empty.iterdir()) == []  # nothing built into a folder the user named
     status, err = run_cli(capsys, "step", "--fmu-dir", tmp_path / "nowhere")

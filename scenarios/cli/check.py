@@ -38,10 +38,11 @@ def run(args):
             raise ScenarioError(None, option, f"expected a tolerance >= 0; got {value!r}")
     reference = Path(args.reference) if args.reference else reference_path(scenario)
     if not args.update and not reference.is_file():
-        raise ScenarioError(scenario.path, "check.reference",
-                            f"no reference file {reference}; write one with `servo-cosim check "
-                            f"{args.scenario} --update`")
-    announce_fmu_folder(args.fmu_dir)
+        given = f" --reference {args.reference}" if args.reference else ""
+        raise ScenarioError(scenario.path, "--reference" if given else "check.reference",
+                            f"no reference file {reference}; write it with `servo-cosim check "
+                            f"{args.scenario}{given} --update`")
+    announce_fmu_folder(args.fmu_dir, scenario)
     trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
     window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"
               f"{trajectory.scenario.experiment.stop:g} s, every {trajectory.scenario.decimation} steps")
@@ -62,4 +63,7 @@ def run(args):
         print(f"drew the run against its reference band: {figure}", file=sys.stderr)
     except (OSError, ValueError) as error:
         print(f"servo-cosim: no figure: {error}", file=sys.stderr)
+    print(f"servo-cosim: check {scenario.name}: FAILED, {len(comparison.mismatches)} of "
+          f"{len(comparison.compared) - 1} variables outside their tolerances of {reference} ({window})",
+          file=sys.stderr)
     return EXIT_FAILED

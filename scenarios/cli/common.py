@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 
 import build_fmus
-from scenarios.engine.fmus import load_system
+from scenarios.engine.fmus import known_fmus, load_system
 from scenarios.spec.errors import ScenarioError
 
 __all__ = ["CommandFailed", "positive_int", "add_set_option", "add_fmu_dir", "fmu_folder", "announce_fmu_folder",
@@ -50,8 +50,13 @@ def fmu_folder(fmu_dir):
     return Path(fmu_dir) if fmu_dir else Path(build_fmus.DIST)
 
 
-def announce_fmu_folder(fmu_dir, echo=print, how=None):
-    """Print the one line that says which FMU folder the command uses (and how, by default whether it builds)."""
+def announce_fmu_folder(fmu_dir, scenario=None, echo=print, how=None):
+    """Print the one line that says which FMU folder the command uses (and how: built when stale or not).
+
+    Nothing is printed for a ``scenario`` that names only FMU files of its own (no servo-cosim FMU).
+    """
+    if scenario is not None and not any(c.fmu in known_fmus() for c in scenario.components.values()):
+        return
     how = how or ("used as they are" if fmu_dir else "built when missing or stale")
     echo(f"FMUs: {fmu_folder(fmu_dir)} ({how})")
 
@@ -66,7 +71,7 @@ def bound_system(scenario, fmu_dir, echo=print):
     CommandFailed
         Building an FMU failed (e.g. no C compiler).
     """
-    announce_fmu_folder(fmu_dir, echo)
+    announce_fmu_folder(fmu_dir, scenario, echo)
     try:
         return load_system(scenario, fmu_dir=fmu_dir, echo=echo)
     except ScenarioError:

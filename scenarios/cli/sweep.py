@@ -39,8 +39,8 @@ def run(args):
         count = args.dask.split(":", 1)[1]
         if not count.isdigit() or int(count) < 1:
             raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
-    announce_fmu_folder(args.fmu_dir)
     prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
+    announce_fmu_folder(args.fmu_dir, prepared.scenario)
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
     jobs = args.jobs or available_cpus()

@@ -65,7 +65,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     build = build and fmu_dir is None  # a folder the user names holds FMUs they built: leave it alone
     if fmu_dir is not None and not dest.is_dir():
         raise ScenarioError(None, "--fmu-dir", f"{dest} is not a folder; give the folder of the FMUs "
-                                               f"(`servo-cosim build --dest DIR` makes one)")
+                                               f"(`servo-cosim build --fmu-dir DIR` makes one)")
     paths, stale = {}, []
     for name, component in scenario.components.items():
         key = f"components.{name}.fmu"
@@ -83,7 +83,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                     stale.append(component.fmu)
             elif not paths[name].is_file():
                 where = f"--fmu-dir {fmu_dir}: " if fmu_dir is not None else ""
-                fix = f"servo-cosim build --dest {dest}" if fmu_dir is not None else "servo-cosim build"
+                fix = f"servo-cosim build --fmu-dir {dest}" if fmu_dir is not None else "servo-cosim build"
                 raise ScenarioError(scenario.path, key, f"{where}FMU file not found: {paths[name]} "
                                                         f"(run `{fix}`)")
         else:

@@ -32,6 +32,7 @@ def write_check_figure(trajectory, comparison, path):
     rows = min(len(data), len(trajectory.data))
     time = data[:rows, 0]
     for (axis, near), mismatch in zip(axes, failing):
+        unit = trajectory.units.get(mismatch.variable) or "1"  # "1": a dimensionless or undeclared unit
         expected = data[:rows, columns.index(mismatch.variable)]
         actual = trajectory[mismatch.variable][:rows]
         band = mismatch.atol + mismatch.rtol * np.abs(expected)
@@ -39,11 +40,11 @@ def write_check_figure(trajectory, comparison, path):
                           label=f"reference +- (atol {mismatch.atol:g} + rtol {mismatch.rtol:g} |ref|)")
         axis.plot(time, expected, color="tab:green", lw=0.8)
         axis.plot(time, actual, color="tab:red", lw=0.8, label="this run")
-        axis.set_ylabel(mismatch.variable)
+        axis.set_ylabel(f"{mismatch.variable} [{unit}]")
         # the deviation against the band: visible however small both are against the values
         near.fill_between(time, -band, band, color="tab:green", alpha=0.3, label="band")
         near.plot(time, actual - expected, color="tab:red", lw=0.8, label="run - reference")
-        near.set_ylabel(f"deviation of {mismatch.variable}")
+        near.set_ylabel(f"deviation of {mismatch.variable} [{unit}]")
         for each in (axis, near):
             each.axvline(mismatch.first_time, color="k", ls=":", lw=0.8,
                          label=f"first outside, t = {mismatch.first_time:.4g} s")

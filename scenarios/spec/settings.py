@@ -15,6 +15,9 @@ from .errors import ScenarioError, closest
 __all__ = ["parse_settings", "apply_settings", "format_value"]
 
 FORM = "COMPONENT.VARIABLE=VALUE, e.g. --set plant.sigma0=500.0"
+#: ``[experiment]`` keys that an option of ``servo-cosim run`` overrides (``--set`` sets FMU parameters only).
+EXPERIMENT_OPTIONS = {"stop": "--stop-time T", "step": "--step H", "ordering": "--ordering NAME",
+                      "clock": "--clock NAME"}
 
 
 def _value(text, key, path):
@@ -49,12 +52,21 @@ def parse_settings(texts, scenario):
         key = f"--set {name.strip()}"
         if not equals or not dot or not component or not variable or not value.strip():
             raise ScenarioError(scenario.path, "--set", f"expected {FORM}; got {text!r}")
+        if component == "experiment" and component not in scenario.components:
+            raise ScenarioError(scenario.path, key, _experiment_hint(variable.strip()))
         if component not in scenario.components:
             raise ScenarioError(scenario.path, key, f"no component '{component}'"
                                                     f"{closest(component, scenario.components)}; components: "
                                                     f"{', '.join(scenario.components)}")
         settings.setdefault(component, {})[variable.strip()] = _value(value.strip(), key, scenario.path)
     return settings
+
+
+def _experiment_hint(key):
+    """Why ``--set experiment.KEY`` is refused, and what sets the key instead."""
+    where = (f"give `{EXPERIMENT_OPTIONS[key]}` (an option of servo-cosim run)" if key in EXPERIMENT_OPTIONS
+             else "edit the [experiment] table of the scenario file")
+    return f"--set sets FMU parameters, and the experiment is no component: to change experiment.{key}, {where}"
 
 
 def apply_settings(scenario, texts):

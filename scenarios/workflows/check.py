@@ -26,6 +26,7 @@ from scenarios.engine.master import simulate as simulate_run
 from scenarios.output.results import read_csv, write_csv
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
+from scenarios.workflows.run import recorded_units
 
 __all__ = ["Trajectory", "Mismatch", "Comparison", "simulate", "compare", "reference_path", "write_reference"]
 
@@ -44,6 +45,8 @@ class Trajectory:
         Shape ``(rows, len(columns))``; time in s, each variable in its unit.
     status, message : str
         The run's status (``"ok"``, ``"failed"``, ``"diverged"``) and why.
+    units : dict
+        Column -> its unit as the FMU declares it (``"s"`` for time, ``""`` for none).
     """
 
     scenario: object
@@ -52,6 +55,7 @@ class Trajectory:
     data: np.ndarray
     status: str = "ok"
     message: str = ""
+    units: dict = field(default_factory=dict)
 
     def __getitem__(self, name):
         """The column ``name`` (``"time"`` or ``"component.variable"``) as a numpy array."""
@@ -152,8 +156,10 @@ def simulate(source, *, parameters=None, run=None, stop=None, fmu_dir=None, buil
         chosen.parameters.setdefault(component, {})[variable] = value
     scenario.runs = [chosen]
     scenario.principal_run = run
-    result = simulate_run(load_system(scenario, fmu_dir=fmu_dir, build=build), run)
-    return Trajectory(scenario, run, list(result.columns), result.data, result.status, result.message)
+    system = load_system(scenario, fmu_dir=fmu_dir, build=build)
+    result = simulate_run(system, run)
+    return Trajectory(scenario, run, list(result.columns), result.data, result.status, result.message,
+                      recorded_units(system))
 
 
 def compare(trajectory, reference=None, *, rtol=None, atol=None):
