@@ -408,16 +408,15 @@ def test_a_failure_at_the_first_step_is_a_simulation_failure(toy_scenario, tmp_p
 def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
     text = (BUNDLED_DIR / "step.toml").read_text()
     path = tmp_path / "step.toml"
-    # J = 0.0 is inside the range the model description declares (min 0.0, inclusive in FMI), so the
-    # scenario loads and the FMU itself refuses it (J > 0)
-    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = 0.0 }')
+    # Fs_pos = 0.01 is inside its declared range; only the FMU knows it must be >= Fc_pos (0.015 N.m)
+    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { Fs_pos = 0.01 }')
                     .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
     status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--stop-time", "0.01", "--runs", "pd_only",
                           "--no-plots")
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith(f"servo-cosim: error: {path}: run 'pd_only': FMU 'plant' (FrictionJoint, "
                           f"FrictionJoint.fmu) returned fmi2")
-    assert re.search(r"\bJ = 0\.0\b", err.split("its log: ", 1)[1]), err  # the FMU names the value
+    assert re.search(r"\bFs_pos = 0\.01\b", err.split("its log: ", 1)[1]), err  # the FMU names the value
 
 
 def test_identify_and_design_check_out_before_any_work(tmp_path, capsys):
@@ -443,8 +442,8 @@ def test_identify_with_a_broken_plant_fmu(tmp_path, capsys):
 
 
 def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
-    # J = 0 passes the declared range (min 0.0); the FMU refuses it at initialization
-    assert main(["identify", "--plant-param", "J=0", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    # Fs_pos = 0.01 passes its declared range; the FMU refuses it at initialization (it must be >= Fc_pos)
+    assert main(["identify", "--plant-param", "Fs_pos=0.01", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith("servo-cosim: error: --plant-param: the identification co-simulation could not start: "
@@ -486,3 +485,36 @@ def test_a_relative_parameters_file_is_looked_for_in_the_scenario_folder_only(tm
     (tmp_path / "parameters" / "identified_default.toml").write_text("[controller]\nK = 0.2\n")
     path.write_text(text)
     assert load(path).components["controller"].parameters["K"] == 0.2
+
+
+@pytest.mark.parametrize("where", ["--set", "scenario", "parameters file"])
+def test_a_value_on_an_excluded_bound_is_refused_before_any_fmu_is_instantiated(tmp_path, capsys, monkeypatch,
+                                                                                 where):
+    """J > 0: FMI's min = 0.0 is inclusive, the joint's bound is not; the refusal names the bound."""
+    import scenarios.engine.master
+
+    def no_instance(*args, **kwargs):
+        raise AssertionError("an FMU was instantiated")
+    monkeypatch.setattr(scenarios.engine.master.Master, "run", no_instance)
+    text = (BUNDLED_DIR / "step.toml").read_text().replace('"parameters/identified_default.toml"',
+                                                           '"bundled:parameters/identified_default.toml"')
+    argv = ["run", str(tmp_path / "step.toml"), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-plots"]
+    if where == "--set":
+        argv += ["--set", "plant.J=0"]
+        key = "--set plant.J"
+    elif where == "scenario":
+        text = text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = 0.0 }')
+        key = "components.plant.parameters.J"
+    else:
+        params = (BUNDLED_DIR / "parameters" / "identified_default.toml").read_text()
+        start = params.index("\nlambda = ")
+        (tmp_path / "zero.toml").write_text(params[:start] + "\nlambda = 0.0" + params[params.index("\n", start + 1):])
+        text = text.replace('"bundled:parameters/identified_default.toml"', '"zero.toml"')
+        key = f"components.controller.parameters_file: {tmp_path / 'zero.toml'} [controller] lambda"
+    (tmp_path / "step.toml").write_text(text)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    variable, unit = ("J", "kg.m2") if where != "parameters file" else ("lambda", "1/s")
+    assert err == (f"servo-cosim: error: {tmp_path / 'step.toml'}: {key}: 0.0 is on the excluded lower bound of "
+                   f"'{variable}': it must be > 0.0 {unit}\n")
+    assert not (tmp_path / "out").exists()

@@ -4,10 +4,14 @@
 the model descriptions of its FMUs into a :class:`System`, everything a
 master needs, checked and picklable.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+import functools
 from pathlib import Path
 import re
 
+from controller.parameters import ControllerParameters
+from controller.trajectory import TrajectoryParameters
+from plant.parameters import JointParameters
 from scenarios.spec.errors import closest, kind_of
 from scenarios.spec.scenario import Checker, Scenario, VariableRef
 
@@ -27,6 +31,7 @@ class Variable:
     min: object = None  # declared range, as written in the XML (None: none declared)
     max: object = None
     unit: str = None  # as declared (of the variable or its type), None when none is
+    min_excluded: bool = False  # ``min`` itself is refused (FMI's min is inclusive; see EXCLUDED_MINIMA)
 
 
 @dataclass
@@ -83,6 +88,33 @@ class System:
         return variable.start
 
 
+#: The parameter classes of the servo-cosim FMUs (model identifier -> dataclass). A field whose
+#: declared lower bound is excluded (``min_open``: J > 0) is written as FMI's inclusive ``min``;
+#: :func:`bind` refuses a value on that bound before any FMU is instantiated.
+PARAMETER_CLASSES = {
+    "FrictionJoint": JointParameters,
+    "FuzzyFrictionController": ControllerParameters,
+    "ReferenceTrajectory": TrajectoryParameters,
+}
+
+
+@functools.lru_cache(maxsize=None)
+def excluded_minima(model_identifier):
+    """FMI names of the scalar parameters of a servo-cosim FMU whose lower bound is excluded.
+
+    Returns
+    -------
+    frozenset of str
+        Empty for an FMU that is not one of :data:`PARAMETER_CLASSES`.
+    """
+    cls = PARAMETER_CLASSES.get(model_identifier)
+    if cls is None:
+        return frozenset()
+    # the FMI name drops a trailing underscore (lambda_ -> lambda), as the slaves declare them
+    return frozenset(f.name.removesuffix("_") for f in fields(cls)
+                     if f.metadata.get("min_open") and "size" not in f.metadata)
+
+
 def _describe(variable):
     return f"{variable.causality} {variable.type}"
 
@@ -118,8 +150,10 @@ def bind(scenario, fmu_paths, model_descriptions):
         if md.coSimulation is None:
             check.fail(f"components.{name}.fmu", f"{fmu_paths[name]} is not a co-simulation FMU (model exchange "
                                                  f"only); servo-cosim runs FMI 2.0 co-simulation FMUs")
+        open_low = excluded_minima(md.coSimulation.modelIdentifier)
         variables = {v.name: Variable(v.name, v.valueReference, v.type, v.causality, v.variability, v.start,
-                                      v.min, v.max, v.unit or getattr(v.declaredType, "unit", None))
+                                      v.min, v.max, v.unit or getattr(v.declaredType, "unit", None),
+                                      v.name in open_low and v.min is not None)
                      for v in md.modelVariables}
         components[name] = BoundComponent(name, Path(fmu_paths[name]), md.coSimulation.modelIdentifier,
                                           md.guid, variables)
@@ -212,6 +246,10 @@ def _in_range(check, variable, value, key):
     if (low is not None and value < low) or (high is not None and value > high):
         declared = f"{variable.min if low is not None else '-inf'}..{variable.max if high is not None else 'inf'}"
         check.fail(key, f"{value!r} is outside the range the FMU declares for '{variable.name}': {declared}")
+    if variable.min_excluded and value == low:
+        unit = f" {variable.unit}" if variable.unit and variable.unit != "1" else ""
+        check.fail(key, f"{value!r} is on the excluded lower bound of '{variable.name}': it must be > "
+                        f"{variable.min}{unit}")
     return value
 
 
