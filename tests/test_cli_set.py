@@ -7,7 +7,7 @@ import pytest
 from scenarios.cli.main import main
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
-from scenarios.spec.settings import parse_settings
+from scenarios.spec.settings import apply_settings, parse_settings
 from test_ssp import parameter_values
 
 
@@ -73,3 +73,24 @@ def test_export_ssp_writes_the_set_value_into_the_parameter_set(tmp_path):
         values = parameter_values(archive.read("resources/plant.ssv"))
     assert ("sigma0", "Real", 500.0) in values
     assert main(["export-ssp", "step", "--out", str(package), "--set", "plant.sigma=1.0"]) == 2
+
+
+def test_an_array_sets_its_leading_elements_and_the_rest_keep_their_values(tmp_path, capsys):
+    from controller.parameter_file import load_parameter_file
+    from scenarios import BUNDLED_DIR
+    from scenarios.engine.fmus import load_system
+
+    designed = load_parameter_file(BUNDLED_DIR / "parameters" / "identified_default.toml")
+    scenario = load("step")
+    scenario.components["plant"].parameters["ts_rule_velocity"] = [-2.0]  # in the scenario's own table
+    system = load_system(apply_settings(scenario, ["controller.rule_gain=[0.5, 0.25]"]))
+    for run in scenario.runs:
+        values = {variable.name: value for component in ("plant", "controller")
+                  for variable, value in system.values[run.name][component]}
+        assert values["rule_gain[1]"] == 0.5 and values["rule_gain[2]"] == 0.25
+        assert values["rule_gain[3]"] == designed["rule_gain[3]"]  # the parameter file's, unchanged
+        assert values["ts_rule_velocity[1]"] == -2.0 and "ts_rule_velocity[2]" not in values  # the FMU's own
+    too_long = "[" + ", ".join(["0.1"] * 16) + "]"
+    assert main(["run", "step", "--out", str(tmp_path / "out"), "--set", f"controller.rule_gain={too_long}"]) == 2
+    assert "'rule_gain' has 15 elements (rule_gain[1]..rule_gain[15]); got an array of 16 values" \
+        in capsys.readouterr().err

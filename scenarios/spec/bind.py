@@ -212,7 +212,10 @@ def bind(scenario, fmu_paths, model_descriptions):
 
 
 def _expand(check, component, name, value, key, connected):
-    """``[(Variable, converted value)]`` for one ``name = value`` entry (arrays give several)."""
+    """``[(Variable, converted value)]`` for one ``name = value`` entry.
+
+    An array sets ``name[1]``, ``name[2]``, ... up to its length: the whole array or a leading part.
+    """
     if isinstance(value, list):
         elements = sorted((int(m.group(1)), v) for v_name, v in component.variables.items()
                           if (m := re.fullmatch(re.escape(name) + r"\[(\d+)\]", v_name)))
@@ -220,9 +223,10 @@ def _expand(check, component, name, value, key, connected):
             if name in component.variables:
                 check.fail(key, f"'{name}' is a scalar; expected one value, got an array")
             _unknown_settable(check, component, name, key)
-        if len(value) != len(elements):
+        if not 1 <= len(value) <= len(elements):
             check.fail(key, f"'{name}' has {len(elements)} elements ({name}[1]..{name}[{len(elements)}]); "
-                            f"got an array of {len(value)} values")
+                            f"got an array of {len(value)} values (give the leading 1 to {len(elements)})")
+        # a leading part: the elements after it keep their values (the FMU's start values or earlier settings)
         return [(variable, _convert(check, variable, x, f"{key}[{i + 1}]"))
                 for i, ((_, variable), x) in enumerate(zip(elements, value))]
     variable = component.variables.get(name)
