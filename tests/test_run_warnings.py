@@ -32,7 +32,7 @@ def test_the_divergence_bound_is_a_scenario_key(toy_scenario, tmp_path):
 
 def _step_copy(tmp_path, controller_parameters=""):
     text = (BUNDLED_DIR / "step.toml").read_text().replace(
-        'parameters_file = "parameters/identified_default.toml"',
+        'parameters_file = "bundled:parameters/identified_default.toml"',
         'parameters_file = "bundled:parameters/identified_default.toml"' + controller_parameters)
     path = tmp_path / "my_step.toml"
     path.write_text(text)

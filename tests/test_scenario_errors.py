@@ -7,6 +7,7 @@ when it is set up (before the first step).
 import json
 from pathlib import Path
 import re
+import shutil
 import sys
 
 import pytest
@@ -174,8 +175,7 @@ def test_typo_in_a_bundled_scenario_copy_names_the_key(tmp_path, capsys):
     text = (BUNDLED_DIR / "paper.toml").read_text()
     assert "reversal_velocity =" in text
     path = tmp_path / "my_paper.toml"
-    path.write_text(text.replace("reversal_velocity =", "reversal_velocty =")
-                    .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
+    path.write_text(text.replace("reversal_velocity =", "reversal_velocty ="))
     assert main(["run", str(path)]) == 2
     err = capsys.readouterr().err
     assert err == (f"servo-cosim: error: {path}: metrics.reversal_velocty: unknown key 'reversal_velocty' in "
@@ -409,8 +409,7 @@ def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
     text = (BUNDLED_DIR / "step.toml").read_text()
     path = tmp_path / "step.toml"
     # Fs_pos = 0.01 is inside its declared range; only the FMU knows it must be >= Fc_pos (0.015 N.m)
-    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { Fs_pos = 0.01 }')
-                    .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
+    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { Fs_pos = 0.01 }'))
     status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--stop-time", "0.01", "--runs", "pd_only",
                           "--no-plots")
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
@@ -468,8 +467,9 @@ def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, ca
 
 
 def test_a_relative_parameters_file_is_looked_for_in_the_scenario_folder_only(tmp_path, capsys):
-    """A copy of a bundled scenario outside the repository does not silently get the bundled file."""
-    text = (BUNDLED_DIR / "step.toml").read_text()
+    """A relative parameters_file never silently gets the bundled file of that name."""
+    text = (BUNDLED_DIR / "step.toml").read_text().replace('"bundled:parameters/identified_default.toml"',
+                                                           '"parameters/identified_default.toml"')
     path = tmp_path / "step.toml"
     path.write_text(text)
     with pytest.raises(ScenarioError) as error:
@@ -496,8 +496,7 @@ def test_a_value_on_an_excluded_bound_is_refused_before_any_fmu_is_instantiated(
     def no_instance(*args, **kwargs):
         raise AssertionError("an FMU was instantiated")
     monkeypatch.setattr(scenarios.engine.master.Master, "run", no_instance)
-    text = (BUNDLED_DIR / "step.toml").read_text().replace('"parameters/identified_default.toml"',
-                                                           '"bundled:parameters/identified_default.toml"')
+    text = (BUNDLED_DIR / "step.toml").read_text()
     argv = ["run", str(tmp_path / "step.toml"), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-plots"]
     if where == "--set":
         argv += ["--set", "plant.J=0"]
@@ -518,3 +517,21 @@ def test_a_value_on_an_excluded_bound_is_refused_before_any_fmu_is_instantiated(
     assert err == (f"servo-cosim: error: {tmp_path / 'step.toml'}: {key}: 0.0 is on the excluded lower bound of "
                    f"'{variable}': it must be > 0.0 {unit}\n")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("name", ["paper", "step", "reversal", "load_disturbance"])
+def test_a_bundled_scenario_copied_to_an_empty_folder_runs_there(tmp_path, monkeypatch, capsys, name):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    shutil.copy(BUNDLED_DIR / f"{name}.toml", folder / f"{name}.toml")
+    monkeypatch.chdir(folder)
+    assert main(["run", f"{name}.toml", "--stop-time", "0.05", "--runs", "pd_only", "--no-plots"]) == 0, \
+        capsys.readouterr().err
+    assert (folder / "results" / name / "pd_only.csv").is_file()
+
+
+def test_the_bundled_study_copied_to_an_empty_folder_finds_its_scenario(tmp_path):
+    from scenarios.spec.study import load_study
+
+    shutil.copy(BUNDLED_DIR / "studies" / "robustness.toml", tmp_path / "robustness.toml")
+    assert load_study(tmp_path / "robustness.toml").scenario.resolve() == (BUNDLED_DIR / "paper.toml").resolve()

@@ -141,7 +141,7 @@ def test_a_bad_parameter_file_is_refused_with_its_name(tmp_path, changes, messag
 def bare_controller_scenario(tmp_path, stop):
     """paper.toml with nothing set on the controller (no parameters_file, no parameters): only the run's mode."""
     text = (ROOT / "scenarios" / "bundled" / "paper.toml").read_text(encoding="utf-8")
-    text, n_file = re.subn(r'(?m)^parameters_file = "parameters/identified_default.toml"\n', "", text)
+    text, n_file = re.subn(r'(?m)^parameters_file = "bundled:parameters/identified_default.toml"\n', "", text)
     text, n_parameters = re.subn(r"(?m)^parameters = \{ J = .*\}\n", "", text)
     assert n_file == 1 and n_parameters == 1
     path = tmp_path / "bare_controller.toml"
