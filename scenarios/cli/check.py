@@ -5,7 +5,7 @@ Argument parsing and printing only; the work is :mod:`scenarios.workflows.check`
 from pathlib import Path
 import sys
 
-from scenarios.cli.common import add_fmu_dir, announce_fmu_folder
+from scenarios.cli.common import add_fmu_dir, bound_system
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
@@ -42,7 +42,7 @@ def run(args):
         raise ScenarioError(scenario.path, "--reference" if given else "check.reference",
                             f"no reference file {reference}; write it with `servo-cosim check "
                             f"{args.scenario}{given} --update`")
-    announce_fmu_folder(args.fmu_dir, scenario)
+    bound_system(scenario, args.fmu_dir)  # stale FMUs built here: a failed build is not a failed check
     trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
     window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"
               f"{trajectory.scenario.experiment.stop:g} s, every {trajectory.scenario.decimation} steps")

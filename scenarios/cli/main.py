@@ -4,7 +4,7 @@ Every subcommand is a module of :mod:`scenarios.cli` with ``PARSER`` (the
 keywords of its ``add_parser``: help, description...), ``add_arguments(parser)``
 and ``run(args)``, which returns the exit status of a command that ran.
 A user error raises :class:`~scenarios.spec.errors.ScenarioError` (exit 2),
-failed work :class:`~scenarios.cli.common.CommandFailed` (exit 1);
+failed work :class:`~scenarios.cli.common.CommandFailed` or an ``OSError`` (exit 1);
 :func:`main` prints either as one line, the traceback only with ``--debug``
 (``docs/cli.md#exit-status``).
 """
@@ -78,6 +78,8 @@ def main(argv=None):
         return _error(args, error, EXIT_USAGE)
     except CommandFailed as error:
         return _error(args, error, EXIT_FAILED)
+    except OSError as error:  # a file the work needed could not be read or written (a full disk ...)
+        return _error(args, f"input/output failed: {error}", EXIT_FAILED)
     except KeyboardInterrupt:
         print("servo-cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

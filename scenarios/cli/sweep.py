@@ -4,10 +4,11 @@ from pathlib import Path
 import sys
 import time
 
-from scenarios.cli.common import add_fmu_dir, announce_fmu_folder, positive_int
+from scenarios.cli.common import add_fmu_dir, bound_system, positive_int
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import load
 from scenarios.spec.study import load_study
 from scenarios.workflows.run import available_cpus
 from scenarios.workflows.sweep import prepare, sweep
@@ -39,8 +40,8 @@ def run(args):
         count = args.dask.split(":", 1)[1]
         if not count.isdigit() or int(count) < 1:
             raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
+    bound_system(load(study.scenario, stop=study.stop, step=study.step), args.fmu_dir)  # builds stale FMUs
     prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
-    announce_fmu_folder(args.fmu_dir, prepared.scenario)
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
     jobs = args.jobs or available_cpus()
