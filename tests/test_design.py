@@ -26,6 +26,11 @@ ALPHA = np.array(MODEL.rule_alpha[:N])
 J, K, LAMBDA, SIGMA0 = MODEL.J, MODEL.K, MODEL.lambda_, MODEL.sigma0
 
 
+def main(argv):
+    """``servo-cosim design ARGV``; returns the exit status."""
+    return servo_cosim(["design", *argv])
+
+
 def routh(alpha, L):
     """Routh-Hurwitz margins of p(s) = s^3 + a2 s^2 + a1 s + a0 (docs/method.md#stability); stable iff all > 0."""
     a2 = K / J - alpha
@@ -85,7 +90,7 @@ def test_paper_positive_sign_gains_are_reported_unstable_at_v0():
 
 def test_design_refuses_the_paper_gains_naming_the_velocity(tmp_path, capsys):
     gains = ",".join(str(-x) for x in PAPER_SIGN_GAIN)
-    assert servo_cosim(["design", "--params", str(COMMITTED), "--out", str(tmp_path), f"--gains={gains}", "--no-plots"]) == 2
+    assert main(["--params", str(COMMITTED), "--out", str(tmp_path), f"--gains={gains}", "--no-plots"]) == 2
     error = capsys.readouterr().err
     assert "is unstable at v = " in error and "v = 0 rad/s (rule L = -0.01" in error and "refusing" in error
     assert not (tmp_path / "designed.toml").exists()
@@ -96,7 +101,7 @@ def test_design_refuses_the_paper_gains_naming_the_velocity(tmp_path, capsys):
     end = text.index("\n", start + 1)
     given.write_text(text[:start] + f"\nrule_gain = [{gains}]" + text[end:])
     assert load_parameter_file(given)["rule_gain[3]"] == -0.05
-    assert servo_cosim(["design", "--params", str(given), "--out", str(tmp_path), "--no-plots"]) == 2
+    assert main(["--params", str(given), "--out", str(tmp_path), "--no-plots"]) == 2
     assert "v = 0 rad/s (rule L = -0.01" in capsys.readouterr().err
 
 
@@ -161,7 +166,7 @@ def test_design_command_writes_the_schedule_and_accepts_it_back(tmp_path, capsys
     end = text.index("\n", start + 1)
     source.write_text(text[:start] + text[end:])  # an identify output: no rule_gain
     out = tmp_path / "design"
-    assert servo_cosim(["design", "--params", str(source), "--out", str(out)]) == 0
+    assert main(["--params", str(source), "--out", str(out)]) == 0
     stdout = capsys.readouterr().out
     assert "chosen schedule" in stdout and "paper eq. 12 pairings" in stdout
     designed = out / "designed.toml"
@@ -170,7 +175,7 @@ def test_design_command_writes_the_schedule_and_accepts_it_back(tmp_path, capsys
     for figure in ("damping_low_velocity.png", "damping_high_velocity.png", "schedule.png"):
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     # a designed file carries a given schedule: design checks it and accepts it
-    assert servo_cosim(["design", "--params", str(designed), "--out", str(tmp_path / "again"), "--no-plots"]) == 0
+    assert main(["--params", str(designed), "--out", str(tmp_path / "again"), "--no-plots"]) == 0
     assert "given schedule" in capsys.readouterr().out
 
 

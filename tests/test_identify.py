@@ -34,6 +34,11 @@ TEST_SETTINGS = dict(slow_velocities=SLOW, fast_velocities=FAST, slow_segment_du
                      presliding_period=8.0)
 
 
+def main(argv):
+    """``servo-cosim identify ARGV``; returns the exit status."""
+    return servo_cosim(["identify", *argv])
+
+
 def implied_stribeck(v):
     """g(v) [N.m] of the default plant, from its parameters (docs/method.md#plant)."""
     if v >= 0.0:
@@ -79,7 +84,7 @@ def assert_identified(values, identification, tolerance):
 
 def test_identify_command_on_the_default_plant_is_within_5_percent(tmp_path):
     out = tmp_path / "identify"
-    status = servo_cosim(["identify", "--out", str(out), "--slow-velocities", ",".join(map(str, SLOW)),
+    status = main(["--out", str(out), "--slow-velocities", ",".join(map(str, SLOW)),
                    "--fast-velocities", ",".join(map(str, FAST)), "--slow-duration", "2",
                    "--presliding-period", "8"])
     assert status == 0
@@ -143,7 +148,7 @@ def test_stribeck_fit_recovers_an_asymmetric_curve():
 
 
 def test_a_missing_plant_output_is_a_usage_error(tmp_path, capsys):
-    assert servo_cosim(["identify", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert main(["--out", str(tmp_path), "--position-output", "encoder"]) == 2
     error = capsys.readouterr().err
     assert "has no variable 'encoder'" in error and "q_measured" in error
 
@@ -183,7 +188,7 @@ def test_load_parameter_file_rejects_a_file_without_controller_table(tmp_path):
 
 
 def test_identify_fails_clearly_when_the_joint_does_not_slide_steadily(tmp_path, capsys):
-    status = servo_cosim(["identify", "--out", str(tmp_path), "--slow-velocities", "0.01", "--fast-velocities", "0.2,0.5",
+    status = main(["--out", str(tmp_path), "--slow-velocities", "0.01", "--fast-velocities", "0.2,0.5",
                    "--loop-gain", "0.1", "--loop-lambda", "25", "--loop-step", "0.001", "--no-plots"])
     assert status == 1
     error = capsys.readouterr().err
@@ -198,7 +203,7 @@ def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # none may reach the user
-        status = servo_cosim(["identify", "--encoder-bits", "16", "--out", str(tmp_path), "--no-plots",
+        status = main(["--encoder-bits", "16", "--out", str(tmp_path), "--no-plots",
                               "--slow-velocities", ",".join(map(str, SLOW)),
                               "--fast-velocities", ",".join(map(str, FAST)), "--slow-duration", "2",
                               "--presliding-period", "8"])
@@ -218,9 +223,9 @@ def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits
 
 
 def test_debug_gives_the_traceback_of_an_identify_error(tmp_path, capsys):
-    assert servo_cosim(["identify", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert main(["--out", str(tmp_path), "--position-output", "encoder"]) == 2
     assert "Traceback" not in capsys.readouterr().err
-    assert servo_cosim(["identify", "--debug", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert main(["--debug", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
     err = capsys.readouterr().err
     assert "Traceback (most recent call last)" in err and "has no variable 'encoder'" in err
 
@@ -232,7 +237,7 @@ def test_debug_gives_the_traceback_of_an_identify_error(tmp_path, capsys):
     (["--inertia", "0"], "--inertia: "),
 ])
 def test_identify_errors_name_the_option_not_the_internal_scenario(tmp_path, capsys, options, named):
-    assert servo_cosim(["identify", "--out", str(tmp_path / "out"), "--no-plots", *options]) == 2
+    assert main(["--out", str(tmp_path / "out"), "--no-plots", *options]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"servo-cosim: error: {named}"), err
     assert "identify.toml" not in err and "components." not in err and "connections[" not in err

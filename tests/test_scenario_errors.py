@@ -507,7 +507,8 @@ def test_a_value_on_an_excluded_bound_is_refused_before_any_fmu_is_instantiated(
     else:
         params = (BUNDLED_DIR / "parameters" / "identified_default.toml").read_text()
         start = params.index("\nlambda = ")
-        (tmp_path / "zero.toml").write_text(params[:start] + "\nlambda = 0.0" + params[params.index("\n", start + 1):])
+        end = params.index("\n", start + 1)
+        (tmp_path / "zero.toml").write_text(params[:start] + "\nlambda = 0.0" + params[end:])
         text = text.replace('"bundled:parameters/identified_default.toml"', '"zero.toml"')
         key = f"components.controller.parameters_file: {tmp_path / 'zero.toml'} [controller] lambda"
     (tmp_path / "step.toml").write_text(text)

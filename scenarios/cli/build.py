@@ -18,7 +18,8 @@ def add_arguments(parser):
                         help="the folder to build into (default dist/ in the current directory)")
     parser.add_argument("--params", metavar="FILE",
                         help="parameter file (from identify or design) baked into the controller FMU as its start "
-                             "values and named on its page (default scenarios/bundled/parameters/identified_default.toml)")
+                             "values and named on its page "
+                             "(default scenarios/bundled/parameters/identified_default.toml)")
 
 
 def run(args):

@@ -80,7 +80,8 @@ def format_table(summary):
     lines = [header, "-" * len(header)]
     for entry in summary["runs"]:
         ratio = entry["improvement_over_baseline"]
-        status = "ok" if entry["status"] == "ok" else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}"
+        status = ("ok" if entry["status"] == "ok"
+                  else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}")
         mode = "-" if entry["mode"] is None else str(entry["mode"])
         lines.append(f"{entry['name']:20s} {mode:>5s} {_fmt(entry['rms_error']):>11s} "
                      f"{_fmt(entry['max_error']):>11s} {_fmt(entry['reversal_peak_error']):>11s} "

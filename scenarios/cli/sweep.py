@@ -1,4 +1,7 @@
-"""``servo-cosim sweep STUDY.toml``: argument parsing and printing only (the work is :mod:`scenarios.workflows.sweep`)."""
+"""``servo-cosim sweep STUDY.toml``: argument parsing and printing only.
+
+The work is :mod:`scenarios.workflows.sweep`.
+"""
 import csv
 from pathlib import Path
 import sys
@@ -50,8 +53,8 @@ def run(args):
     print(format_cases(out_dir / "cases.csv", prepared))
     print()
     statuses = ", ".join(f"{n} {s}" for s, n in sorted(summary["statuses"].items()))
-    print(f"wrote cases.csv ({statuses}), study.json{', ' + str(len(summary.get('figures', []))) + ' figures' if summary.get('figures') else ''} "
-          f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
+    figures = f", {len(summary['figures'])} figures" if summary.get("figures") else ""
+    print(f"wrote cases.csv ({statuses}), study.json{figures} to {out_dir}/ in {time.perf_counter() - started:.1f} s")
     if summary["interrupted"]:
         print("servo-cosim: interrupted; the finished cases are kept (run the same command again to resume)",
               file=sys.stderr)
