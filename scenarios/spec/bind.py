@@ -31,7 +31,7 @@ class Variable:
     min: object = None  # declared range, as written in the XML (None: none declared)
     max: object = None
     unit: str = None  # as declared (of the variable or its type), None when none is
-    min_excluded: bool = False  # ``min`` itself is refused (FMI's min is inclusive; see EXCLUDED_MINIMA)
+    min_excluded: bool = False  # ``min`` itself is refused (FMI's min is inclusive; see excluded_minima)
 
 
 @dataclass
