@@ -71,8 +71,8 @@ def test_controller_samples_q_ref_and_q_at_the_same_instant(ordering):
 
 def test_an_invalid_parameter_fails_in_initialization_with_the_fmus_name(tmp_path):
     scenario = load("paper", stop=0.01)
-    # inside the declared range (min 0.0, inclusive in FMI), refused by the FMU (J > 0)
-    scenario.run("pd_only").parameters["controller"] = {"J": 0.0}
+    # inside every declared range, refused by the FMU: the rule velocities must increase (-1.0 before it)
+    scenario.run("pd_only").parameters["controller"] = {"rule_velocity[2]": -5.0}
     result = simulate(load_system(scenario), "pd_only")
     assert result.status == "failed" and result.steps_done == 0
     assert result.message.startswith("run 'pd_only': FMU 'controller' (FuzzyFrictionController, "
