@@ -10,7 +10,7 @@ import pytest
 from controller import error_poles
 from controller.parameters import DEFAULT_RULE_GAIN
 from scenarios import BUNDLED_DIR
-from scenarios.cli.design import main
+from scenarios.cli.main import main as servo_cosim
 from scenarios.workflows.design.choose import choose_schedule
 from scenarios.workflows.design.model import PAPER_SIGN_GAIN, DesignSettings, model_from_file
 from scenarios.workflows.design.paper import paper_rms
@@ -24,6 +24,11 @@ N = MODEL.n_rules
 VELOCITY = np.array(MODEL.rule_velocity[:N])
 ALPHA = np.array(MODEL.rule_alpha[:N])
 J, K, LAMBDA, SIGMA0 = MODEL.J, MODEL.K, MODEL.lambda_, MODEL.sigma0
+
+
+def main(argv):
+    """``servo-cosim design ARGV``; returns the exit status."""
+    return servo_cosim(["design", *argv])
 
 
 def routh(alpha, L):

@@ -16,7 +16,7 @@ from plant import JointParameters
 from scenarios import BUNDLED_DIR
 from scenarios.engine.fmus import load_system
 from controller.parameter_file import load_parameter_file, read_parameter_file
-from scenarios.cli.identify import main
+from scenarios.cli.main import main as servo_cosim
 from scenarios.workflows.identify.fits import fit_presliding, fit_stribeck
 from scenarios.workflows.identify.procedure import identify
 from scenarios.workflows.identify.rig import Rig, run_stribeck
@@ -32,6 +32,11 @@ SLOW = (0.002, 0.005, 0.01, 0.02)
 FAST = (0.05, 0.2, 0.5, 1.0)
 TEST_SETTINGS = dict(slow_velocities=SLOW, fast_velocities=FAST, slow_segment_duration=2.0,
                      presliding_period=8.0)
+
+
+def main(argv):
+    """``servo-cosim identify ARGV``; returns the exit status."""
+    return servo_cosim(["identify", *argv])
 
 
 def implied_stribeck(v):
@@ -195,11 +200,10 @@ def test_identify_fails_clearly_when_the_joint_does_not_slide_steadily(tmp_path,
 def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits(tmp_path, capsys):
     """16 bits: one count (9.6e-5 rad) is larger than the presliding deflection (about 6e-5 rad)."""
     import warnings
-    from scenarios.cli.main import main as servo_cosim
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # none may reach the user
-        status = servo_cosim(["identify", "--encoder-bits", "16", "--out", str(tmp_path), "--no-plots",
+        status = main(["--encoder-bits", "16", "--out", str(tmp_path), "--no-plots",
                               "--slow-velocities", ",".join(map(str, SLOW)),
                               "--fast-velocities", ",".join(map(str, FAST)), "--slow-duration", "2",
                               "--presliding-period", "8"])
@@ -219,9 +223,21 @@ def test_an_encoder_too_coarse_for_presliding_says_so_and_keeps_the_sliding_fits
 
 
 def test_debug_gives_the_traceback_of_an_identify_error(tmp_path, capsys):
-    from scenarios.cli.main import main as servo_cosim
-    assert servo_cosim(["identify", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert main(["--out", str(tmp_path), "--position-output", "encoder"]) == 2
     assert "Traceback" not in capsys.readouterr().err
-    assert servo_cosim(["identify", "--debug", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
+    assert main(["--debug", "--out", str(tmp_path), "--position-output", "encoder"]) == 2
     err = capsys.readouterr().err
     assert "Traceback (most recent call last)" in err and "has no variable 'encoder'" in err
+
+
+@pytest.mark.parametrize("options, named", [
+    (["--plant-param", "no_such=1"], "--plant-param no_such: "),
+    (["--torque-input", "torque"], "--torque-input: "),
+    (["--slow-duration", "0.1"], "--slow-duration: "),
+    (["--inertia", "0"], "--inertia: "),
+])
+def test_identify_errors_name_the_option_not_the_internal_scenario(tmp_path, capsys, options, named):
+    assert main(["--out", str(tmp_path / "out"), "--no-plots", *options]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"servo-cosim: error: {named}"), err
+    assert "identify.toml" not in err and "components." not in err and "connections[" not in err

@@ -7,6 +7,7 @@ when it is set up (before the first step).
 import json
 from pathlib import Path
 import re
+import shutil
 import sys
 
 import pytest
@@ -174,8 +175,7 @@ def test_typo_in_a_bundled_scenario_copy_names_the_key(tmp_path, capsys):
     text = (BUNDLED_DIR / "paper.toml").read_text()
     assert "reversal_velocity =" in text
     path = tmp_path / "my_paper.toml"
-    path.write_text(text.replace("reversal_velocity =", "reversal_velocty =")
-                    .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
+    path.write_text(text.replace("reversal_velocity =", "reversal_velocty ="))
     assert main(["run", str(path)]) == 2
     err = capsys.readouterr().err
     assert err == (f"servo-cosim: error: {path}: metrics.reversal_velocty: unknown key 'reversal_velocty' in "
@@ -323,7 +323,7 @@ def test_fmu_dir_without_the_fmu_is_an_error_and_is_left_alone(tmp_path, capsys)
     status, err = run_cli(capsys, "step", "--fmu-dir", empty, "--out", tmp_path / "out")
     assert status == 2 and "Traceback" not in err
     assert err == (f"servo-cosim: error: {BUNDLED_DIR / 'step.toml'}: components.controller.fmu: --fmu-dir {empty}: "
-                   f"FMU file not found: {empty / 'FuzzyFrictionController.fmu'} (run `servo-cosim build --dest "
+                   f"FMU file not found: {empty / 'FuzzyFrictionController.fmu'} (run `servo-cosim build --fmu-dir "
                    f"{empty}`)\n")
     assert list(empty.iterdir()) == []  # nothing built into a folder the user named
     status, err = run_cli(capsys, "step", "--fmu-dir", tmp_path / "nowhere")
@@ -408,27 +408,25 @@ def test_a_failure_at_the_first_step_is_a_simulation_failure(toy_scenario, tmp_p
 def test_the_joint_fmu_rejecting_a_parameter_exits_2(tmp_path, capsys):
     text = (BUNDLED_DIR / "step.toml").read_text()
     path = tmp_path / "step.toml"
-    # J = 0.0 is inside the range the model description declares (min 0.0, inclusive in FMI), so the
-    # scenario loads and the FMU itself refuses it (J > 0)
-    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = 0.0 }')
-                    .replace('"parameters/identified_default.toml"', '"bundled:parameters/identified_default.toml"'))
+    # Fs_pos = 0.01 is inside its declared range; only the FMU knows it must be >= Fc_pos (0.015 N.m)
+    path.write_text(text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { Fs_pos = 0.01 }'))
     status, err = run_cli(capsys, path, "--out", tmp_path / "out", "--stop-time", "0.01", "--runs", "pd_only",
                           "--no-plots")
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith(f"servo-cosim: error: {path}: run 'pd_only': FMU 'plant' (FrictionJoint, "
                           f"FrictionJoint.fmu) returned fmi2")
-    assert re.search(r"\bJ = 0\.0\b", err.split("its log: ", 1)[1]), err  # the FMU names the value
+    assert re.search(r"\bFs_pos = 0\.01\b", err.split("its log: ", 1)[1]), err  # the FMU names the value
 
 
 def test_identify_and_design_check_out_before_any_work(tmp_path, capsys):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     assert main(["identify", "--out", str(a_file)]) == 2
-    assert capsys.readouterr().err == (f"servo-cosim identify: error: --out: {a_file} is a file, not a folder; "
+    assert capsys.readouterr().err == (f"servo-cosim: error: --out: {a_file} is a file, not a folder; "
                                        f"give a folder for the results\n")
     params = BUNDLED_DIR / "parameters" / "identified_default.toml"
     assert main(["design", "--params", str(params), "--out", str(a_file / "sub")]) == 2
-    assert capsys.readouterr().err == (f"servo-cosim design: error: --out: cannot create the folder {a_file / 'sub'}: "
+    assert capsys.readouterr().err == (f"servo-cosim: error: --out: cannot create the folder {a_file / 'sub'}: "
                                        f"{a_file} is a file; give a folder for the results\n")
 
 
@@ -438,27 +436,27 @@ def test_identify_with_a_broken_plant_fmu(tmp_path, capsys):
     assert main(["identify", "--plant", str(broken), "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    assert err.endswith(f"servo-cosim identify: error: --plant: cannot read {broken} as an FMU (File is not a zip "
+    assert err.endswith(f"servo-cosim: error: --plant: cannot read {broken} as an FMU (File is not a zip "
                         f"file); expected an FMI 2.0 FMU, a zip archive with a modelDescription.xml\n")
 
 
 def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
-    # J = 0 passes the declared range (min 0.0); the FMU refuses it at initialization
-    assert main(["identify", "--plant-param", "J=0", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
+    # Fs_pos = 0.01 passes its declared range; the FMU refuses it at initialization (it must be >= Fc_pos)
+    assert main(["identify", "--plant-param", "Fs_pos=0.01", "--out", str(tmp_path / "out"), "--no-plots"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
-    assert err.startswith("servo-cosim identify: error: the identification co-simulation could not start: "
-                          "run 'experiment': FMU 'plant' (FrictionJoint, FrictionJoint.fmu) returned fmi2")
+    assert err.startswith("servo-cosim: error: --plant-param: the identification co-simulation could not start: "
+                          "FMU 'plant' (FrictionJoint, FrictionJoint.fmu) returned fmi2")
     assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("command", [["run"], ["export-ssp", "--out", "x.ssp"]])
 def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, capsys, command, tmp_path):
-    import scenarios.cli.main
+    import scenarios.cli.common
 
     def broken_build(*args, **kwargs):
         raise RuntimeError("gcc: command not found")
-    monkeypatch.setattr(scenarios.cli.main, "load_system", broken_build)
+    monkeypatch.setattr(scenarios.cli.common, "load_system", broken_build)
     argv = [command[0], str(toy_scenario())] + command[1:]
     argv = [a if a != "x.ssp" else str(tmp_path / "x.ssp") for a in argv]
     if command[0] == "run":
@@ -469,8 +467,9 @@ def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, ca
 
 
 def test_a_relative_parameters_file_is_looked_for_in_the_scenario_folder_only(tmp_path, capsys):
-    """A copy of a bundled scenario outside the repository does not silently get the bundled file."""
-    text = (BUNDLED_DIR / "step.toml").read_text()
+    """A relative parameters_file never silently gets the bundled file of that name."""
+    text = (BUNDLED_DIR / "step.toml").read_text().replace('"bundled:parameters/identified_default.toml"',
+                                                           '"parameters/identified_default.toml"')
     path = tmp_path / "step.toml"
     path.write_text(text)
     with pytest.raises(ScenarioError) as error:
@@ -486,3 +485,54 @@ def test_a_relative_parameters_file_is_looked_for_in_the_scenario_folder_only(tm
     (tmp_path / "parameters" / "identified_default.toml").write_text("[controller]\nK = 0.2\n")
     path.write_text(text)
     assert load(path).components["controller"].parameters["K"] == 0.2
+
+
+@pytest.mark.parametrize("where", ["--set", "scenario", "parameters file"])
+def test_a_value_on_an_excluded_bound_is_refused_before_any_fmu_is_instantiated(tmp_path, capsys, monkeypatch,
+                                                                                 where):
+    """J > 0: FMI's min = 0.0 is inclusive, the joint's bound is not; the refusal names the bound."""
+    import scenarios.engine.master
+
+    def no_instance(*args, **kwargs):
+        raise AssertionError("an FMU was instantiated")
+    monkeypatch.setattr(scenarios.engine.master.Master, "run", no_instance)
+    text = (BUNDLED_DIR / "step.toml").read_text()
+    argv = ["run", str(tmp_path / "step.toml"), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-plots"]
+    if where == "--set":
+        argv += ["--set", "plant.J=0"]
+        key = "--set plant.J"
+    elif where == "scenario":
+        text = text.replace('fmu = "FrictionJoint"', 'fmu = "FrictionJoint"\nparameters = { J = 0.0 }')
+        key = "components.plant.parameters.J"
+    else:
+        params = (BUNDLED_DIR / "parameters" / "identified_default.toml").read_text()
+        start = params.index("\nlambda = ")
+        end = params.index("\n", start + 1)
+        (tmp_path / "zero.toml").write_text(params[:start] + "\nlambda = 0.0" + params[end:])
+        text = text.replace('"bundled:parameters/identified_default.toml"', '"zero.toml"')
+        key = f"components.controller.parameters_file: {tmp_path / 'zero.toml'} [controller] lambda"
+    (tmp_path / "step.toml").write_text(text)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    variable, unit = ("J", "kg.m2") if where != "parameters file" else ("lambda", "1/s")
+    assert err == (f"servo-cosim: error: {tmp_path / 'step.toml'}: {key}: 0.0 is on the excluded lower bound of "
+                   f"'{variable}': it must be > 0.0 {unit}\n")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("name", ["paper", "step", "reversal", "load_disturbance"])
+def test_a_bundled_scenario_copied_to_an_empty_folder_runs_there(tmp_path, monkeypatch, capsys, name):
+    folder = tmp_path / "mine"
+    folder.mkdir()
+    shutil.copy(BUNDLED_DIR / f"{name}.toml", folder / f"{name}.toml")
+    monkeypatch.chdir(folder)
+    assert main(["run", f"{name}.toml", "--stop-time", "0.05", "--runs", "pd_only", "--no-plots"]) == 0, \
+        capsys.readouterr().err
+    assert (folder / "results" / name / "pd_only.csv").is_file()
+
+
+def test_the_bundled_study_copied_to_an_empty_folder_finds_its_scenario(tmp_path):
+    from scenarios.spec.study import load_study
+
+    shutil.copy(BUNDLED_DIR / "studies" / "robustness.toml", tmp_path / "robustness.toml")
+    assert load_study(tmp_path / "robustness.toml").scenario.resolve() == (BUNDLED_DIR / "paper.toml").resolve()

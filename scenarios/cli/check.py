@@ -5,13 +5,16 @@ Argument parsing and printing only; the work is :mod:`scenarios.workflows.check`
 from pathlib import Path
 import sys
 
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from scenarios.cli.common import add_fmu_dir, bound_system
+from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
 from scenarios.workflows.check import compare, reference_path, simulate, write_reference
 from scenarios.output.check_plot import write_check_figure
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["PARSER", "add_arguments", "run"]
+
+PARSER = {"help": "run a scenario and compare it with its reference CSV (exit 0 match, 1 mismatch)"}
 
 
 def add_arguments(parser):
@@ -25,7 +28,7 @@ def add_arguments(parser):
     parser.add_argument("--out", metavar="DIR",
                         help="where a failed check draws the run against its reference band "
                              "(default results/<name>/check/)")
-    parser.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs (default dist/, built when stale)")
+    add_fmu_dir(parser)
 
 
 def run(args):
@@ -35,9 +38,11 @@ def run(args):
             raise ScenarioError(None, option, f"expected a tolerance >= 0; got {value!r}")
     reference = Path(args.reference) if args.reference else reference_path(scenario)
     if not args.update and not reference.is_file():
-        raise ScenarioError(scenario.path, "check.reference",
-                            f"no reference file {reference}; write one with `servo-cosim check "
-                            f"{args.scenario} --update`")
+        given = f" --reference {args.reference}" if args.reference else ""
+        raise ScenarioError(scenario.path, "--reference" if given else "check.reference",
+                            f"no reference file {reference}; write it with `servo-cosim check "
+                            f"{args.scenario}{given} --update`")
+    bound_system(scenario, args.fmu_dir)  # stale FMUs built here: a failed build is not a failed check
     trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
     window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"
               f"{trajectory.scenario.experiment.stop:g} s, every {trajectory.scenario.decimation} steps")
@@ -58,4 +63,7 @@ def run(args):
         print(f"drew the run against its reference band: {figure}", file=sys.stderr)
     except (OSError, ValueError) as error:
         print(f"servo-cosim: no figure: {error}", file=sys.stderr)
+    print(f"servo-cosim: check {scenario.name}: FAILED, {len(comparison.mismatches)} of "
+          f"{len(comparison.compared) - 1} variables outside their tolerances of {reference} ({window})",
+          file=sys.stderr)
     return EXIT_FAILED

@@ -16,12 +16,12 @@ own; ``--choose-bandwidth`` picks the bandwidth by running the paper experiment
 import argparse
 import datetime
 from pathlib import Path
-import sys
 
 from controller.fuzzy import PAPER_RULE_VELOCITY
 from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 from controller.parameters import DEFAULT_RULE_GAIN
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE, debug_traceback
+from scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
+from scenarios.cli.exit_codes import EXIT_OK
 from scenarios.output.parameter_files import CONTROLLER_COMMENTS, write_parameter_file
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
@@ -32,7 +32,9 @@ from scenarios.workflows.design.paper import paper_eso_metrics, paper_rms
 from scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
 from scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
 
-__all__ = ["add_arguments", "run", "design_table", "main"]
+__all__ = ["PARSER", "add_arguments", "run", "design_table"]
+
+PARSER = {"help": "check or choose the observer gains by local stability (docs/method.md#stability)"}
 
 
 def _gain_list(text):
@@ -92,6 +94,7 @@ def add_arguments(parser):
                              "velocity output (then PD alone uses it too)")
     parser.add_argument("--bandwidth-stop", type=float, default=c.stop, metavar="SECONDS",
                         help=f"length of each bandwidth run [s] (default {c.stop:g}, the whole paper experiment)")
+    add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -130,22 +133,18 @@ def run(args):
     settings = DesignSettings(min_damping=args.min_damping, min_rate=args.min_rate,
                               sample_period=args.sample_period, bandwidth=args.bandwidth,
                               max_gain=args.max_gain, points_per_interval=args.points, criterion=args.criterion)
+    check_output_folder(args.out)
     try:
-        check_output_folder(args.out)
         settings.check()
         p, has_gains = model_from_file(args.params)
-    except (ValueError, ScenarioError) as error:
-        debug_traceback(args)
-        print(f"servo-cosim design: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
+    except ValueError as error:  # a setting out of range, an unreadable parameter file: names the value
+        raise ScenarioError(None, None, str(error)) from None
     n = int(p.n_rules)
     velocity, alphas = rule_points(p)
     given = None
     if args.gains is not None:
         if len(args.gains) != n:
-            print(f"servo-cosim design: error: --gains has {len(args.gains)} values; the model has {n} rules",
-                  file=sys.stderr)
-            return EXIT_USAGE
+            raise ScenarioError(None, "--gains", f"{len(args.gains)} values; the model has {n} rules")
         given = list(args.gains)
     elif has_gains:
         given = list(p.rule_gain[:n])
@@ -165,18 +164,15 @@ def run(args):
         print(_format_check("given schedule L = [" + ", ".join(f"{g:g}" for g in given) + "]", check,
                             settings.points_per_interval, sampled))
         if not check["stable"]:
-            print(f"servo-cosim design: error: the given gain schedule is {instability_message(p, check)}; "
-                  f"refusing it (every L > L_min(alpha) is stable: in the paper's '-l r' sign, l = -L)",
-                  file=sys.stderr)
-            return EXIT_USAGE
+            raise ScenarioError(None, None, f"the given gain schedule is {instability_message(p, check)}; "
+                                            f"refusing it (every L > L_min(alpha) is stable: in the paper's "
+                                            f"'-l r' sign, l = -L)")
         schedules["given"] = given
     if given is None or args.choose:
         try:
             chosen = choose_schedule(p, settings)
-        except ValueError as error:
-            debug_traceback(args)
-            print(f"servo-cosim design: error: {error}", file=sys.stderr)
-            return EXIT_USAGE
+        except ValueError as error:  # no schedule meets the criteria: they are the user's options
+            raise ScenarioError(None, None, str(error)) from None
         check = check_schedule(p, chosen, settings)
         checks["chosen"] = check
         schedules["chosen"] = chosen
@@ -194,12 +190,8 @@ def run(args):
     bandwidth = p.disturbance_bandwidth if args.disturbance_bandwidth is None else args.disturbance_bandwidth
     if args.choose_bandwidth:
         bandwidth = _choose_bandwidth(args, p, final, settings)
-        if bandwidth is None:
-            return EXIT_USAGE
     elif not bandwidth > 0.0:
-        print(f"servo-cosim design: error: --disturbance-bandwidth = {bandwidth!r}: expected > 0 rad/s",
-              file=sys.stderr)
-        return EXIT_USAGE
+        raise ScenarioError(None, "--disturbance-bandwidth", f"{bandwidth!r}: expected > 0 rad/s")
     observer = {source: eso_check(p, final, settings.sample_period, bandwidth, source) for source in (1, 3)}
     print(_format_eso(bandwidth, settings.sample_period, observer))
 
@@ -210,8 +202,8 @@ def run(args):
     written = [_write_designed(args, out, final, table, bandwidth if args.choose_bandwidth else None)]
     if not args.no_plots:
         written += _write_figures(p, schedules, final, out, settings)
-    if args.paper_check > 0 and not _paper_check(args, final, schedules):
-        return EXIT_FAILED
+    if args.paper_check > 0:
+        _paper_check(args, final, schedules)
     print(f"wrote {', '.join(str(x) for x in written)}")
     return EXIT_OK
 
@@ -262,7 +254,15 @@ def eso_table(bandwidth, observer, chosen):
 
 
 def _choose_bandwidth(args, p, final, settings):
-    """Run the paper experiment per candidate bandwidth and print the trade-off; the choice or None (error printed)."""
+    """Run the paper experiment per candidate bandwidth, print the trade-off and return the choice [rad/s].
+
+    Raises
+    ------
+    ScenarioError
+        Bad options or parameter file, or no candidate meets the bound.
+    CommandFailed
+        The runs failed.
+    """
     choice = BandwidthChoice(candidates=tuple(args.bandwidths), encoder_resolution=args.encoder_resolution,
                              max_roughness=args.max_roughness if args.max_roughness is not None else 1.0,
                              stop=args.bandwidth_stop)
@@ -270,16 +270,14 @@ def _choose_bandwidth(args, p, final, settings):
         choice.check()
         values = load_parameter_file(args.params)
     except ValueError as error:
-        print(f"servo-cosim design: error: {error}", file=sys.stderr)
-        return None
+        raise ScenarioError(None, None, str(error)) from None
     values = {k: v for k, v in values.items() if not k.startswith("rule_gain[")}
     values.update({f"rule_gain[{i + 1}]": float(g) for i, g in enumerate(final)})
     try:
         results = paper_eso_metrics(values, choice.candidates, choice.encoder_resolution, stop=choice.stop,
                                     velocity_source=args.bandwidth_velocity)
     except RuntimeError as error:
-        print(f"servo-cosim design: the bandwidth runs failed: {error}", file=sys.stderr)
-        return None
+        raise CommandFailed(f"the bandwidth runs failed: {error}") from error
     pd = results.pop(None)
     if args.max_roughness is None:
         choice.max_roughness = pd["torque_roughness"]
@@ -297,9 +295,9 @@ def _choose_bandwidth(args, p, final, settings):
               f"{r['torque_roughness']:16.4e} {'stable' if stable[b] else 'UNSTABLE':>13s}")
     chosen = choose_bandwidth(results, choice, stable)
     if chosen is None:
-        print(f"servo-cosim design: error: no candidate bandwidth is stable with a torque roughness <= "
-              f"{choice.max_roughness:.4g} N.m; give lower --bandwidths or a larger --max-roughness", file=sys.stderr)
-        return None
+        raise ScenarioError(None, "--bandwidths", f"no candidate bandwidth is stable with a torque roughness <= "
+                                                  f"{choice.max_roughness:.4g} N.m; give lower --bandwidths or a "
+                                                  f"larger --max-roughness")
     print(f"chosen bandwidth {chosen:g} rad/s: the smallest RMS error with a torque roughness <= "
           f"{choice.max_roughness:.4g} N.m" + (" (PD alone's)" if args.max_roughness is None else ""))
     return chosen
@@ -341,29 +339,23 @@ def _write_figures(p, schedules, final, out, settings):
 
 
 def _paper_check(args, final, schedules):
-    """Run the paper scenario with the designed (and the default) gains and print the errors; False on failure."""
+    """Run the paper scenario with the designed (and the default) gains and print the errors.
+
+    Raises
+    ------
+    CommandFailed
+        A run of the paper scenario failed.
+    """
     compare = {"designed": final}
     if "controller default" in schedules:
         compare["controller default"] = schedules["controller default"]
+    announce_fmu_folder(args.fmu_dir)
     try:
-        rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check)
+        rms = paper_rms(load_parameter_file(args.params), compare, stop=args.paper_check, fmu_dir=args.fmu_dir)
     except RuntimeError as error:
-        debug_traceback(args)
-        print(f"servo-cosim design: the paper check failed: {error}", file=sys.stderr)
-        return False
+        raise CommandFailed(f"the paper check failed: {error}") from error
     for label, metrics in rms.items():
         print(f"paper scenario, fuzzy_observer, {args.paper_check:g} s, {label} gains: RMS error "
               f"{metrics['rms_error']:.4e} rad, max {metrics['max_error']:.4e} rad, reversal peak "
               f"{metrics['reversal_peak_error']:.4e} rad")
-    return True
 
-
-def main(argv=None):
-    """``python -m scenarios.cli.design``: the same as ``servo-cosim design``."""
-    parser = argparse.ArgumentParser(prog="servo-cosim design", description="check or choose the observer gains by local stability")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,20 +1,27 @@
-"""``servo-cosim sweep STUDY.toml``: argument parsing and printing only (the work is :mod:`scenarios.workflows.sweep`)."""
+"""``servo-cosim sweep STUDY.toml``: argument parsing and printing only.
+
+The work is :mod:`scenarios.workflows.sweep`.
+"""
 import csv
 from pathlib import Path
 import sys
 import time
 
+from scenarios.cli.common import add_fmu_dir, bound_system, positive_int
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from scenarios.output.results import check_output_folder
 from scenarios.spec.errors import ScenarioError
+from scenarios.spec.scenario import load
 from scenarios.spec.study import load_study
 from scenarios.workflows.run import available_cpus
 from scenarios.workflows.sweep import prepare, sweep
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["PARSER", "add_arguments", "run", "format_cases"]
+
+PARSER = {"help": "run a study: a scenario over a grid of values and random samples"}
 
 
-def add_arguments(parser, positive_int):
+def add_arguments(parser):
     parser.add_argument("study", metavar="STUDY", help="a study .toml file, or a bundled study (robustness)")
     parser.add_argument("--out", help="output folder (default results/<study>/); its finished cases are kept")
     where = parser.add_mutually_exclusive_group()
@@ -23,7 +30,7 @@ def add_arguments(parser, positive_int):
     where.add_argument("--dask", metavar="ADDRESS",
                        help="run the cases on a Dask distributed cluster: its scheduler's address "
                             "(tcp://host:8786), or local:N to start a local cluster of N worker processes")
-    parser.add_argument("--fmu-dir", help="folder of ready-built servo-cosim FMUs (default dist/, built when stale)")
+    add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -36,6 +43,7 @@ def run(args):
         count = args.dask.split(":", 1)[1]
         if not count.isdigit() or int(count) < 1:
             raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
+    bound_system(load(study.scenario, stop=study.stop, step=study.step), args.fmu_dir)  # builds stale FMUs
     prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
@@ -45,8 +53,8 @@ def run(args):
     print(format_cases(out_dir / "cases.csv", prepared))
     print()
     statuses = ", ".join(f"{n} {s}" for s, n in sorted(summary["statuses"].items()))
-    print(f"wrote cases.csv ({statuses}), study.json{', ' + str(len(summary.get('figures', []))) + ' figures' if summary.get('figures') else ''} "
-          f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
+    figures = f", {len(summary['figures'])} figures" if summary.get("figures") else ""
+    print(f"wrote cases.csv ({statuses}), study.json{figures} to {out_dir}/ in {time.perf_counter() - started:.1f} s")
     if summary["interrupted"]:
         print("servo-cosim: interrupted; the finished cases are kept (run the same command again to resume)",
               file=sys.stderr)
