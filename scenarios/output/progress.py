@@ -1,57 +1,80 @@
-"""A one-line progress bar on the terminal; silent when the stream is not a terminal."""
+"""Progress of a long job: a tqdm bar with its ETA on a terminal, plain lines otherwise (CI logs)."""
+import math
 import sys
 import time
 
-__all__ = ["ProgressBar"]
+from tqdm import tqdm
+
+__all__ = ["Progress"]
 
 
-class ProgressBar:
-    """Draws ``label [#####-----]  42%  2/5 runs done  12 s`` on one line.
+class Progress:
+    """Progress of ``total`` units of work (runs, cases), drawn by tqdm or printed as plain lines.
+
+    On a terminal: a tqdm bar (ETA included). Elsewhere (a pipe, a CI log):
+    one line ``label: done/total units, elapsed s, ETA s`` each time another
+    ``1/lines`` of the work is done, and at the end.
 
     Parameters
     ----------
     label : str
-        Shown first (the scenario name).
-    n_runs : int
-        Number of runs whose fractions are averaged.
+        First on the line (the scenario's or command's name).
+    total : int
+        Units of work.
+    unit : str
+        Name of one unit (``"run"``, ``"case"``).
     stream : file, optional
-        Default ``sys.stderr``. Nothing is drawn unless it is a terminal.
+        Default ``sys.stderr``.
+    initial : float
+        Units done before this process started (resumed work); no ETA is based on them.
+    started : float, optional
+        ``time.perf_counter()`` when the job started (e.g. before building
+        the FMUs), default now; the elapsed time counts from there.
+    leave : bool
+        Keep the bar on the terminal when closed (False: erase it).
     delay : float
-        Seconds before the first draw, so that short runs stay quiet.
+        [s] before a bar is first drawn (short jobs stay quiet on a terminal).
+    lines : int
+        Plain lines for the whole job.
     """
 
-    WIDTH = 30
-
-    def __init__(self, label, n_runs, stream=None, delay=1.0):
-        self.label, self.n_runs = label, max(n_runs, 1)
+    def __init__(self, label, total, unit, stream=None, initial=0, started=None, leave=True, delay=0.0,
+                 lines=20):
+        self.label, self.total, self.unit = label, total, unit
         self.stream = stream if stream is not None else sys.stderr
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.started = time.monotonic()
-        self.delay = delay
-        self.last_draw = 0.0
-        self.drawn = False
+        self.started = time.perf_counter() if started is None else started
+        self.initial, self.done, self.lines, self.last_tick = initial, initial, lines, -1
+        self.bar, self.printed = None, None
+        if getattr(self.stream, "isatty", lambda: False)():
+            self.bar = tqdm(total=total, initial=initial, unit=unit, desc=label, file=self.stream,
+                            dynamic_ncols=True, leave=leave, delay=delay)
+            self.bar.start_t -= time.perf_counter() - self.started  # the clock includes what came first
 
-    def update(self, fractions, force=False):
-        """Redraw for the per-run fractions done (each 0..1), at most 10 times a second."""
-        if not self.enabled:
+    def update(self, done):
+        """Report ``done`` units of work so far (fractions allowed; it never goes back)."""
+        done = min(max(done, self.done), self.total)
+        if self.bar is not None:
+            self.bar.update(done - self.done)
+            self.done = done
             return
-        now = time.monotonic()
-        if not force and (now - self.started < self.delay or now - self.last_draw < 0.1):
-            return
-        self.last_draw = now
-        fractions = list(fractions)
-        done = sum(fractions) / self.n_runs
-        filled = int(round(done * self.WIDTH))
-        finished = sum(1 for f in fractions if f >= 1.0)
-        line = (f"\r{self.label} [{'#' * filled}{'-' * (self.WIDTH - filled)}] {100 * done:3.0f}%  "
-                f"{finished}/{self.n_runs} runs done  {now - self.started:.0f} s")
-        self.stream.write(line)
-        self.stream.flush()
-        self.drawn = True
+        self.done = done
+        tick = int(self.lines * done / max(self.total, 1))
+        if tick != self.last_tick:  # the end is a tick of its own
+            self.last_tick = tick
+            self._line()
 
-    def clear(self):
-        """Erase the bar (before printing anything else on the terminal)."""
-        if self.drawn:
-            self.stream.write("\r" + " " * (len(self.label) + self.WIDTH + 40) + "\r")
-            self.stream.flush()
-            self.drawn = False
+    def _line(self):
+        self.printed = self.done
+        elapsed = time.perf_counter() - self.started
+        ran = self.done - self.initial
+        eta = elapsed / ran * (self.total - self.done) if ran > 0 else math.nan
+        count = f"{self.done:g}" if float(self.done).is_integer() else f"{self.done:.1f}"
+        print(f"{self.label}: {count}/{self.total} {self.unit}s, {elapsed:.1f} s, ETA {eta:.0f} s",
+              file=self.stream, flush=True)
+
+    def close(self):
+        """Finish the bar, or print the last line (of work that stopped short) if not printed yet."""
+        if self.bar is not None:
+            self.bar.close()
+        elif self.printed is not None and self.printed != self.done:
+            self._line()

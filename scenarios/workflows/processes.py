@@ -1,16 +1,32 @@
-"""Worker processes and Ctrl-C for the workflows that run things in parallel (run, sweep).
+"""Worker processes and Ctrl-C for the workflows that run things in parallel (run, sweep, design).
 
-A parent process handles Ctrl-C (:func:`ctrl_c_sets`); worker processes are
-started with SIGINT held back (:func:`ctrl_c_held`) and live in a pool that
-kills them when left by an exception (:func:`worker_pool`).
+:func:`run_in_processes` is the one way to run tasks in worker processes:
+*spawn* processes (no fork of a process that holds FMU libraries) started
+with SIGINT held back and ignoring it (the parent handles Ctrl-C), a task
+whose process died (an FMU crashed it) run again alone in a fresh process,
+and every worker killed, never orphaned, when the parent leaves by an
+exception (the abort of Ctrl-C). :func:`ctrl_c_sets` turns Ctrl-C into a
+stop request that the tasks poll.
 """
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
+import multiprocessing
 import signal
 import sys
 import threading
 
-__all__ = ["ctrl_c_sets", "ctrl_c_held", "worker_pool"]
+__all__ = ["ctrl_c_sets", "ctrl_c_held", "run_in_processes", "ProcessDied", "NOT_STARTED"]
+
+#: What :func:`run_in_processes` gives for a task that ``stop`` cancelled before it started.
+NOT_STARTED = None
+
+
+class ProcessDied:
+    """What :func:`run_in_processes` gives for a task whose worker process died twice (once in a process of its own)."""
+
+    def __repr__(self):
+        return "ProcessDied()"
 
 
 @contextmanager
@@ -63,10 +79,17 @@ def ctrl_c_held():
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+def _start_worker(initializer, initargs):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    if initializer is not None:
+        initializer(*initargs)
+
+
 @contextmanager
-def worker_pool(context, jobs, initializer, initargs):
+def _worker_pool(context, jobs, initializer, initargs):
     """A pool of worker processes; left by an exception (the abort of Ctrl-C), it kills them, never orphans them."""
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=initializer, initargs=initargs)
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_start_worker,
+                               initargs=(initializer, initargs))
     try:
         yield pool
     except BaseException:
@@ -76,3 +99,82 @@ def worker_pool(context, jobs, initializer, initargs):
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+def run_in_processes(function, tasks, jobs, *, initializer=None, initargs=(), done=None, poll=None, stop=None,
+                     interval=0.1):
+    """Run ``function(task)`` for every task in ``jobs`` worker processes; return the results in task order.
+
+    A worker that dies (an FMU crashed the process) takes the pool and every
+    task still in it down: each of those tasks runs again, one by one, in a
+    fresh process of its own, so the others complete and the culprit fails
+    on its own (:class:`ProcessDied`).
+
+    Parameters
+    ----------
+    function : callable
+        A module-level function (it is pickled by name); runs in a worker.
+    tasks : list
+        Its arguments, one per call (picklable).
+    jobs : int
+        Worker processes (at most ``len(tasks)`` are started).
+    initializer, initargs : optional
+        Called in every worker process once, after SIGINT is ignored there;
+        ``initargs`` is the way to hand workers shared memory or an event.
+    done : callable, optional
+        ``done(index, result)`` in this process as each task ends (a
+        :class:`ProcessDied` result included), in the order they end.
+    poll : callable, optional
+        Called about every ``interval`` seconds while tasks run (a progress display).
+    stop : callable, optional
+        Polled as often; once true, the tasks not started yet are cancelled
+        (their result is :data:`NOT_STARTED`).
+    interval : float
+        [s] between the calls of ``poll`` and ``stop``.
+
+    Returns
+    -------
+    list
+        Per task: ``function``'s return value, :class:`ProcessDied` or :data:`NOT_STARTED`.
+    """
+    context = multiprocessing.get_context("spawn")
+    results, broken = [NOT_STARTED] * len(tasks), []
+    finish = done or (lambda index, result: None)
+    jobs = max(1, min(jobs, len(tasks)))
+    with _worker_pool(context, jobs, initializer, initargs) as pool:
+        with ctrl_c_held():  # submit starts the worker processes
+            futures = {pool.submit(function, task): index for index, task in enumerate(tasks)}
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=interval, return_when=FIRST_COMPLETED)
+            for future in finished:
+                if future.cancelled():
+                    continue
+                try:
+                    results[futures[future]] = future.result()
+                except BrokenProcessPool:
+                    broken.append(futures[future])
+                else:
+                    finish(futures[future], results[futures[future]])
+            if poll is not None:
+                poll()
+            if stop is not None and stop():
+                for future in pending:
+                    future.cancel()  # those not started yet
+    for index in sorted(broken):
+        if stop is not None and stop():
+            continue
+        results[index] = _run_alone(context, function, tasks[index], initializer, initargs)
+        finish(index, results[index])
+    return results
+
+
+def _run_alone(context, function, task, initializer, initargs):
+    """One task in a process of its own; a crash of that process fails this task only."""
+    with _worker_pool(context, 1, initializer, initargs) as pool:
+        with ctrl_c_held():
+            future = pool.submit(function, task)
+        try:
+            return future.result()
+        except BrokenProcessPool:
+            return ProcessDied()
