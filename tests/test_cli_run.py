@@ -14,7 +14,7 @@ import pytest
 
 from scenarios import bundled_scenarios
 from scenarios.cli.main import main
-from scenarios.output.progress import ProgressBar
+from scenarios.output.progress import Progress
 from scenarios.output.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,18 +137,55 @@ class FakeTerminal(io.StringIO):
         return True
 
 
-def test_progress_bar_draws_on_a_terminal_only():
+def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere():
     terminal = FakeTerminal()
-    bar = ProgressBar("paper", 2, stream=terminal, delay=0.0)
-    bar.update([1.0, 0.5], force=True)
-    assert terminal.getvalue().startswith("\rpaper [" + "#" * 22 + "-" * 8 + "]  75%  1/2 runs done")
-    bar.clear()
-    assert terminal.getvalue().endswith("\r")
+    bar = Progress("paper", 2, "run", stream=terminal, started=time.perf_counter() - 30.0)
+    bar.update(1.5)
+    bar.close()
+    drawn = terminal.getvalue()
+    assert "\r" in drawn and "paper:  75%" in drawn and "1.5/2" in drawn
+    assert "[00:3" in drawn  # the clock counts from `started` (e.g. before the FMU build), not from the bar
     pipe = io.StringIO()
-    quiet = ProgressBar("paper", 2, stream=pipe, delay=0.0)
-    quiet.update([0.5, 0.5], force=True)
-    quiet.clear()
-    assert pipe.getvalue() == ""
+    plain = Progress("paper", 2, "run", stream=pipe, lines=4, started=time.perf_counter() - 30.0)
+    for done in (0.1, 0.2, 0.5, 0.6, 1.0, 1.7, 2.0):
+        plain.update(done)
+    plain.close()
+    lines = pipe.getvalue().splitlines()
+    assert "\r" not in pipe.getvalue()
+    assert [line.split(",")[0] for line in lines] == ["paper: 0.1/2 runs", "paper: 0.5/2 runs", "paper: 1/2 runs",
+                                                      "paper: 1.7/2 runs", "paper: 2/2 runs"]
+    assert all(30.0 <= float(line.split(", ")[1].split()[0]) < 60.0 for line in lines)
+
+
+def test_run_prints_plain_progress_lines_when_not_on_a_terminal(toy_scenario, tmp_path, capsys, monkeypatch):
+    import scenarios.engine.fmus as fmus
+    real_locate = fmus.locate
+
+    def slow_build(*args, **kwargs):  # as if the FMUs took 1 s to build
+        time.sleep(1.0)
+        return real_locate(*args, **kwargs)
+
+    monkeypatch.setattr(fmus, "locate", slow_build)
+    assert main(["run", str(toy_scenario()), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-plots"]) == 0
+    err = capsys.readouterr().err  # not a terminal, as in a CI log
+    lines = [line for line in err.splitlines() if line.startswith("toy: ")]
+    assert len(lines) >= 2 and lines[-1].startswith("toy: 2/2 runs, ") and "\r" not in err
+    # the clock starts with the command, the FMU build included
+    assert all(float(line.split(", ")[1].split()[0]) >= 1.0 for line in lines)
+
+
+def test_ctrl_c_does_not_wait_for_the_figures(toy_scenario, tmp_path, capsys):
+    out = tmp_path / "out"
+    timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        status = main(["run", str(toy_scenario(stop=1000.0)), "--out", str(out), "--jobs", "1"])  # plots on
+    finally:
+        timer.cancel()
+    assert status == 130
+    assert json.loads((out / "summary.json").read_text())["complete"] is False
+    assert not list(out.glob("*.png"))
+    assert "wrote 1 CSV files, summary.json to" in capsys.readouterr().out
 
 
 def test_build_command_builds_the_named_fmu(tmp_path, capsys):

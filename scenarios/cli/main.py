@@ -259,7 +259,7 @@ def _run(args):
             print(f"servo-cosim: warning: {scenario.path}: {warning}", file=sys.stderr)
     try:
         outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
-                               forward_level=0 if args.verbose else 1, echo=print)
+                               forward_level=0 if args.verbose else 1, echo=print, started=started)
     except OSError as error:  # e.g. a full disk: the results could not be written
         if args.debug:
             traceback.print_exc()

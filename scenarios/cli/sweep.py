@@ -6,10 +6,9 @@ import time
 
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from scenarios.output.results import check_output_folder
-from scenarios.spec.errors import ScenarioError
 from scenarios.spec.study import load_study
 from scenarios.workflows.run import available_cpus
-from scenarios.workflows.sweep import prepare, sweep
+from scenarios.workflows.sweep import check_dask_address, prepare, sweep
 
 __all__ = ["add_arguments", "run"]
 
@@ -32,10 +31,8 @@ def run(args):
     study = load_study(args.study)
     out_dir = Path(args.out) if args.out else Path("results") / study.name
     check_output_folder(out_dir)
-    if args.dask and args.dask.startswith("local:"):
-        count = args.dask.split(":", 1)[1]
-        if not count.isdigit() or int(count) < 1:
-            raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
+    if args.dask:
+        check_dask_address(args.dask)  # before anything is built or bound
     prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)

@@ -6,7 +6,7 @@ communication point of the run, not only at the recorded (decimated) rows.
 """
 import numpy as np
 
-__all__ = ["tracking_error", "run_metrics", "improvement", "divergence"]
+__all__ = ["tracking_error", "run_metrics", "improvement", "divergence", "run_mode"]
 
 
 def tracking_error(signals):
@@ -93,3 +93,11 @@ def divergence(signals, spec):
     first = int(np.argmax(size > bound))
     return (f"the tracking error reached {size[first]:.3g} rad at t = {signals['time'][first]:.6g} s, beyond "
             f"{key} = {bound:.3g} rad: the loop diverged (a step too long for the gains?)")
+def run_mode(system, run):
+    """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
+    metrics = system.scenario.metrics
+    if metrics is None or metrics.mode is None:
+        return None
+    return system.value(run, metrics.mode)
+
+

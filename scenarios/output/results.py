@@ -26,8 +26,8 @@ import numpy as np
 from build_fmus import PLAIN_FILE_MODE
 from scenarios.spec.errors import ScenarioError
 
-__all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "write_csv", "read_csv",
-           "write_summary"]
+__all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "CsvSink", "write_csv",
+           "read_csv", "write_summary"]
 
 # 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
 CSV_FORMAT = "%.12g"
@@ -190,6 +190,24 @@ class CsvWriter:
             self.close()
         else:
             self.discard()
+
+
+class CsvSink:
+    """Where the runs of a scenario stream their rows: ``<out_dir>/<run>.csv``, one :class:`CsvWriter` per run.
+
+    Picklable (a folder name): worker processes stream their runs' CSVs themselves.
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+    """
+
+    def __init__(self, out_dir):
+        self.out_dir = Path(out_dir)
+
+    def open(self, run):
+        """The :class:`CsvWriter` of ``run`` (a context manager; ``write(columns, data)``, ``discard()``)."""
+        return CsvWriter(self.out_dir / f"{run}.csv")
 
 
 def write_csv(path, columns, data):

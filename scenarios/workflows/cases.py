@@ -1,7 +1,7 @@
 """One case of a study, run where it is sent: in this process, a worker process or a Dask worker.
 
-:func:`run_case` is the whole task. It receives the case's scenario (already
-bound and checked by the parent, ``--set`` values included) and the FMUs as
+:func:`run_case` is the whole task. It receives the case's scenario bound and
+checked by the parent (``--set`` values included: it is bound once) and the FMUs as
 bytes, so a worker needs nothing but ``pip install servo-cosim``: no shared
 file system, no build. Each worker process writes an FMU it has not seen
 before into a temporary folder of its own, extracts it once and keeps it for
@@ -14,6 +14,7 @@ and wall time. The same case gives the same numbers, bit for bit, wherever it
 runs: the computation is the same function of the same inputs.
 """
 import atexit
+from dataclasses import replace
 import hashlib
 import os
 from pathlib import Path
@@ -27,10 +28,8 @@ from fmpy import extract
 
 from scenarios.engine.fmus import read_fmu
 from scenarios.engine.master import Master
-from scenarios.output.metrics import run_metrics
+from scenarios.output.metrics import run_metrics, run_mode
 from scenarios.output.results import atomic_write
-from scenarios.spec.bind import bind
-from scenarios.workflows.run import run_mode
 
 __all__ = ["run_case", "torque_roughness", "ROUGHNESS_WINDOW", "fmu_digest"]
 
@@ -99,9 +98,9 @@ def run_case(task, blobs):
     Parameters
     ----------
     task : dict
-        ``scenario`` (a :class:`scenarios.spec.scenario.Scenario` whose
-        ``settings`` are the case's values and whose ``record`` is the torque
-        at every step), ``fmus`` (component -> FMU digest), ``runs`` (names),
+        ``system`` (the case's scenario bound by the parent, a
+        :class:`scenarios.spec.bind.System`: its ``settings`` are the case's
+        values, its ``record`` the torque at every step), ``fmus`` (component -> FMU digest), ``runs`` (names),
         ``torque`` (the recorded column), ``key`` (the case's hash).
     blobs : dict
         FMU digest -> the FMU's bytes.
@@ -114,9 +113,11 @@ def run_case(task, blobs):
         ``reversal_peak_error`` [rad], ``torque_roughness`` [N.m],
         ``status`` ("ok", "failed", "interrupted"), ``message``, ``wall_time`` [s].
     """
-    scenario = task["scenario"]
     fmus = {name: _fmu(digest, blobs) for name, digest in task["fmus"].items()}
-    system = bind(scenario, {name: f[0] for name, f in fmus.items()}, {name: f[2] for name, f in fmus.items()})
+    bound = task["system"]  # bound by the parent: here it only needs this process's copies of the FMUs
+    system = replace(bound, components={name: replace(component, fmu_path=fmus[name][0])
+                                        for name, component in bound.components.items()})
+    scenario = system.scenario
     dirs = {f[0]: f[1] for f in fmus.values()}
     runs = []
     for run in task["runs"]:

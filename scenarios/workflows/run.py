@@ -1,10 +1,16 @@
-"""Run every run of a scenario, in parallel processes when there are several, and write the results.
+"""Run the runs of a bound scenario, in parallel processes when there are several; then write the results.
 
-Output folder: one ``<run>.csv`` per run (plus ``<run>.log`` when its FMUs
-logged anything), ``summary.json`` and the figures of :mod:`scenarios.output.plots`.
+Running and writing are apart: :func:`run_runs` runs the runs and returns
+their results in memory (:class:`ScenarioRuns`: per run its status, metrics
+and recorded rows); :mod:`scenarios.workflows.run_files` writes them (CSVs,
+``summary.json``, figures). :func:`run_scenario` does one after the other,
+as ``servo-cosim run`` does. So that a long run does not hold its rows in
+memory, it passes :func:`run_runs` a *sink* (:class:`scenarios.output.results.CsvSink`),
+which streams each run's CSV while it runs; without a sink the rows stay in
+the results.
 
-Parallel runs use a ``ProcessPoolExecutor`` with the *spawn* start method:
-each worker process loads its own FMU instances from the folders the parent
+Parallel runs use worker processes (:func:`scenarios.workflows.processes.run_in_processes`):
+each worker loads its own FMU instances from the folders the parent
 extracted once. Workers ignore Ctrl-C; the parent catches it, sets a shared
 stop flag that every master polls, and the interrupted runs return what they
 have, which is written and marked ``"complete": false``.
@@ -13,40 +19,34 @@ Ctrl-C while runs execute only ever sets that flag (the master polls it every
 500 steps and frees its instances): a KeyboardInterrupt raised inside a
 Python FMU's code would come back as fmi2Fatal and fail the run instead. The
 third Ctrl-C gives up waiting and raises KeyboardInterrupt (for an FMU that
-never returns). A run's CSV is streamed as it runs (:class:`scenarios.output.results.CsvWriter`);
-``summary.json`` is written before the runs, marking every run ``"running"``
-and the scenario incomplete, and replaced at the end, so a process that dies
-never leaves the summary of an earlier run of the same folder in place.
+never returns). ``summary.json`` is written before the runs, marking every
+run ``"running"`` and the scenario incomplete, and replaced at the end, so a
+process that dies never leaves the summary of an earlier run of the same
+folder in place. After Ctrl-C no figures are drawn.
 """
-from concurrent.futures import wait, FIRST_COMPLETED
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-import hashlib
-import importlib.metadata
-import json
-import multiprocessing
 import os
 from pathlib import Path
-import signal
 import sys
 import threading
 import time
 
-import numpy as np
-
 from controller.parameters import ignored_in_mode
 from scenarios.engine.fmus import Unpacked
 from scenarios.engine.master import Master, RunResult
-from scenarios.output.metrics import divergence, improvement, run_metrics
-from scenarios.output.plots import write_figures
-from scenarios.output.progress import ProgressBar
-from scenarios.output.results import CsvWriter, atomic_write, write_summary
+from scenarios.output.metrics import divergence, improvement, run_metrics, run_mode
+from scenarios.output.progress import Progress
+from scenarios.output.results import CsvSink, write_summary
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import VariableRef
-from scenarios.workflows.processes import ctrl_c_held, ctrl_c_sets, worker_pool
+from scenarios.workflows import run_files
+from scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
 
-__all__ = ["Outcome", "available_cpus", "run_scenario", "execute_run", "run_mode", "remove_earlier_results", "scenario_warnings", "check_memory",
-           "provenance", "recorded_units"]
+__all__ = ["ScenarioRuns", "Outcome", "available_cpus", "chosen_runs", "run_runs", "run_scenario", "execute_run",
+           "scenario_warnings", "check_memory", "METRIC_NAMES"]
+
+#: The tracking metrics of every run (:func:`scenarios.output.metrics.run_metrics`) and the ratio to the baseline.
+METRIC_NAMES = ("rms_error", "max_error", "reversal_peak_error", "improvement_over_baseline")
 
 
 def available_cpus():
@@ -58,30 +58,79 @@ def available_cpus():
 
 
 @dataclass
+class ScenarioRuns:
+    """The runs of a scenario, run: what :func:`run_runs` returns, in memory.
+
+    Attributes
+    ----------
+    system : scenarios.spec.bind.System
+    names : list of str
+        The runs, in the order they were given.
+    results : dict
+        Run name -> :class:`scenarios.engine.master.RunResult`; its ``data``
+        (the recorded rows) is None when a sink took them.
+    metrics : dict
+        Run name -> ``{"rms_error", "max_error", "reversal_peak_error"}``
+        [rad] and ``"improvement_over_baseline"`` (RMS(baseline) / RMS); None
+        each for a run that failed or never stepped, or a scenario without ``[metrics]``.
+    jobs : int
+        Worker processes used (1: the runs ran in this process).
+    wall_time : float
+        [s] from the extraction of the FMUs to the end of the last run.
+    """
+
+    system: object
+    names: list
+    results: dict
+    metrics: dict
+    jobs: int
+    wall_time: float
+
+    @property
+    def interrupted(self):
+        """Some run was interrupted (Ctrl-C)."""
+        return any(r.status == "interrupted" for r in self.results.values())
+
+    @property
+    def failed(self):
+        """Some run failed or diverged."""
+        return any(r.status in ("failed", "diverged") for r in self.results.values())
+
+
+@dataclass
 class Outcome:
-    """What :func:`run_scenario` did.
+    """What :func:`run_scenario` did: the runs and the files written.
 
     Attributes
     ----------
     summary : dict
         The content of ``summary.json``.
-    results : dict
-        Run name -> :class:`scenarios.engine.master.RunResult` (``data`` dropped once written).
+    runs : ScenarioRuns
     out_dir : pathlib.Path
-    jobs : int
-        Worker processes used (1: the runs ran in this process).
-    interrupted, failed : bool
-        Some run was interrupted / failed.
     figures : list of pathlib.Path
     """
 
     summary: dict
-    results: dict
+    runs: ScenarioRuns
     out_dir: Path
-    jobs: int
-    interrupted: bool
-    failed: bool
     figures: list = field(default_factory=list)
+
+    @property
+    def results(self):
+        """Run name -> :class:`scenarios.engine.master.RunResult`."""
+        return self.runs.results
+
+    @property
+    def jobs(self):
+        return self.runs.jobs
+
+    @property
+    def interrupted(self):
+        return self.runs.interrupted
+
+    @property
+    def failed(self):
+        return self.runs.failed
 
 
 def _stderr_line(line, status=None):
@@ -94,10 +143,8 @@ def _warnings_line(line, status):
         _stderr_line(line)
 
 
-def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None, should_stop=None):
-    """Run one run, stream its CSV, write its log; return the result without the recorded rows.
-
-    A run that failed before its first step gets no CSV.
+def execute_run(system, run, unzip_dirs, forward_level=1, progress=None, should_stop=None, sink=None):
+    """Run one run; with a sink, its rows go there as it runs and not into the result.
 
     Parameters
     ----------
@@ -105,28 +152,28 @@ def execute_run(system, run, unzip_dirs, out_dir, forward_level=1, progress=None
     run : str
     unzip_dirs : dict
         From :class:`scenarios.engine.fmus.Unpacked`.
-    out_dir : pathlib.Path
     forward_level : int
         Lowest fmi2Status of the FMU log messages printed on stderr; at 1
         and above the Error and Fatal ones are left to the failure message.
     progress, should_stop : callable, optional
         See :meth:`scenarios.engine.master.Master.run`.
+    sink : scenarios.output.results.CsvSink, optional
+        Takes the recorded rows while the run runs (a run that failed before
+        its first step leaves nothing there).
 
     Returns
     -------
     scenarios.engine.master.RunResult
-        With ``data`` set to None (it is in ``<out_dir>/<run>.csv``).
+        With ``data`` None when a sink took the rows.
     """
     forward = _stderr_line if forward_level < 1 else _warnings_line
     master = Master(system, run, unzip_dirs, forward=forward, forward_level=forward_level)
-    out_dir = Path(out_dir)
-    with CsvWriter(out_dir / f"{run}.csv") as csv:
-        result = master.run(progress=progress, should_stop=should_stop, rows=csv.write)
+    if sink is None:
+        return master.run(progress=progress, should_stop=should_stop)
+    with sink.open(run) as rows:
+        result = master.run(progress=progress, should_stop=should_stop, rows=rows.write)
         if result.phase == "setup":  # it never stepped: no rows to keep
-            csv.discard()
-    if result.log:
-        with atomic_write(out_dir / f"{run}.log") as handle:
-            handle.write("\n".join(result.log) + "\n")
+            rows.discard()
     result.data = None
     return result
 
@@ -138,26 +185,26 @@ _worker_stop = None
 
 def _init_worker(progress, stop):
     global _worker_progress, _worker_stop
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C through `stop`
     _worker_progress, _worker_stop = progress, stop
 
 
-def _worker_task(system, run, index, unzip_dirs, out_dir, forward_level):
+def _worker_task(task):
+    system, run, index, unzip_dirs, forward_level, sink = task
     if _worker_stop.is_set():  # queued before Ctrl-C, picked up after it
         return _not_run(system, run, "not started: interrupted")
 
     def progress(fraction):
         _worker_progress[index] = fraction
-    return execute_run(system, run, unzip_dirs, out_dir, forward_level, progress, _worker_stop.is_set)
+    return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_stop.is_set, sink)
 
 
 def _not_run(system, run, why, status="interrupted"):
-    empty = np.zeros((0, 1))
-    return RunResult(name=run, status=status, message=why, columns=["time"], data=empty,
+    """The result of a run that never started (no rows: ``data`` None)."""
+    return RunResult(name=run, status=status, message=why, columns=["time"], data=None,
                      signals={}, steps_done=0, n_steps=system.experiment.n_steps, wall_time=0.0)
 
 
-def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
+def _run_serial(system, runs, dirs, forward_level, sink, progress):
     stop = threading.Event()
     fractions = [0.0] * len(runs)
     results = {}
@@ -167,10 +214,10 @@ def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
                 results[run] = _not_run(system, run, "not started: interrupted")
                 continue
 
-            def progress(fraction, index=index):
+            def report(fraction, index=index):
                 fractions[index] = fraction
-                bar.update(fractions)
-            result = execute_run(system, run, dirs, out_dir, forward_level, progress, stop.is_set)
+                progress(sum(fractions))
+            result = execute_run(system, run, dirs, forward_level, report, stop.is_set, sink)
             if presses[0] >= 3 and result.status == "failed":
                 # the abort's KeyboardInterrupt landed in a Python FMU, which turned it into fmi2Fatal
                 result.status, result.message = "interrupted", f"aborted with Ctrl-C: {result.message}"
@@ -178,64 +225,174 @@ def _run_serial(system, runs, dirs, out_dir, forward_level, bar):
     return results
 
 
-
-
-def _run_parallel(system, runs, dirs, out_dir, forward_level, bar, jobs):
-    context = multiprocessing.get_context("spawn")  # no fork of a process that holds FMU libraries
+def _run_parallel(system, runs, dirs, forward_level, sink, progress, jobs):
+    import multiprocessing
+    context = multiprocessing.get_context("spawn")  # that of run_in_processes: the workers inherit these
     shared = context.Array("d", len(runs), lock=False)
     stop = context.Event()
-    results, broken = {}, []
+    tasks = [(system, run, index, dirs, forward_level, sink) for index, run in enumerate(runs)]
     with ctrl_c_sets(stop.set):
-        with worker_pool(context, jobs, _init_worker, (shared, stop)) as pool:
-            with ctrl_c_held():  # submit starts the worker processes
-                futures = {pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level): run
-                           for index, run in enumerate(runs)}
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
-                bar.update(shared[:])
-                if stop.is_set():
-                    for future in pending:
-                        future.cancel()  # those not started yet
-            for future, run in futures.items():
-                if future.cancelled():
-                    results[run] = _not_run(system, run, "not started: interrupted")
-                    continue
-                try:
-                    results[run] = future.result()
-                except BrokenProcessPool:
-                    broken.append(run)
-        # A worker that dies (an FMU crashed the process) takes the pool and every run still in
-        # it down. Retry those one by one in a fresh process each: the others complete, the
-        # culprit fails on its own.
-        for run in broken:
-            results[run] = _run_isolated(system, run, runs.index(run), dirs, out_dir, forward_level,
-                                         context, shared, stop)
+        returned = run_in_processes(_worker_task, tasks, jobs, initializer=_init_worker, initargs=(shared, stop),
+                                    poll=lambda: progress(sum(shared[:])), stop=stop.is_set)
+    results = {}
+    for run, result in zip(runs, returned):
+        if result is NOT_STARTED:
+            result = _not_run(system, run, "not started: interrupted")
+        elif isinstance(result, ProcessDied):
+            result = _not_run(system, run, f"run '{run}': its process died during the run (an FMU crashed "
+                                           f"the process; exit without an FMI status); see the FMU log above",
+                              status="failed")
+        results[run] = result
     return results
 
 
-def _run_isolated(system, run, index, dirs, out_dir, forward_level, context, shared, stop):
-    """One run in a process of its own; a crash of that process fails this run only."""
-    if stop.is_set():
-        return _not_run(system, run, "not started: interrupted")
-    with worker_pool(context, 1, _init_worker, (shared, stop)) as pool:
-        try:
-            with ctrl_c_held():
-                future = pool.submit(_worker_task, system, run, index, dirs, out_dir, forward_level)
-            return future.result()
-        except BrokenProcessPool:
-            result = _not_run(system, run, f"run '{run}': its process died during the run (an FMU crashed "
-                                           f"the process; exit without an FMI status); see the FMU log above")
-            result.status = "failed"
-            return result
+def chosen_runs(system, runs=None, jobs=None):
+    """The runs to run (default all, in file order) and the worker processes for them.
+
+    Returns
+    -------
+    tuple
+        ``(names, jobs)``: ``jobs`` defaults to ``min(number of runs, available CPUs)``.
+    """
+    names = list(runs) if runs else [run.name for run in system.scenario.runs]
+    return names, max(1, min(len(names), jobs or available_cpus()))
 
 
-def check_memory(system, runs, jobs):
+def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=None):
+    """Run the runs of a bound scenario and return their results in memory; write nothing.
+
+    Parameters
+    ----------
+    system : scenarios.spec.bind.System
+    runs : list of str, optional
+        Names of the runs to execute; default all, in file order.
+    jobs : int, optional
+        Worker processes; default ``min(number of runs, available CPUs)``.
+        With 1 (or a single run) the runs execute in this process.
+    forward_level : int
+        Lowest fmi2Status of FMU log messages printed on stderr (1 warnings).
+    sink : scenarios.output.results.CsvSink, optional
+        Where the recorded rows go as the runs run (then not in memory);
+        default they stay in the results.
+    progress : callable, optional
+        Called with the runs done so far (a float: the fractions of the runs summed).
+
+    Returns
+    -------
+    ScenarioRuns
+        A run that diverged has the status ``"diverged"``.
+    """
+    names, jobs = chosen_runs(system, runs, jobs)
+    progress = progress or (lambda done: None)
+    started = time.perf_counter()
+    with Unpacked(system) as unpacked:
+        if jobs > 1:
+            results = _run_parallel(system, names, unpacked.dirs, forward_level, sink, progress, jobs)
+        else:
+            results = _run_serial(system, names, unpacked.dirs, forward_level, sink, progress)
+    wall_time = time.perf_counter() - started
+    metrics = system.scenario.metrics
+    if metrics is not None:
+        for result in results.values():
+            reason = divergence(result.signals, metrics) if result.status == "ok" else None
+            if reason is not None:
+                result.status, result.message = "diverged", f"run '{result.name}' diverged: {reason}"
+    return ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, wall_time)
+
+
+def _metrics(system, names, results):
+    """Run name -> its metrics (:data:`METRIC_NAMES`), None each where there are none."""
+    spec = system.scenario.metrics
+    metrics = {}
+    for name in names:
+        result = results[name]
+        if spec is not None and result.status != "failed" and result.steps_done > 0:
+            metrics[name] = dict(run_metrics(result.signals, spec))
+        else:
+            metrics[name] = {"rms_error": None, "max_error": None, "reversal_peak_error": None}
+        metrics[name]["improvement_over_baseline"] = None
+    baseline = spec.baseline if spec is not None else None
+    if baseline in metrics:
+        for name in names:
+            metrics[name]["improvement_over_baseline"] = improvement(metrics[baseline]["rms_error"],
+                                                                     metrics[name]["rms_error"])
+    return metrics
+
+
+def pending_runs(system, names, jobs):
+    """:class:`ScenarioRuns` with every run ``"running"``: the summary written before the runs."""
+    results = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
+                                            "the end of the runs)", status="running") for name in names}
+    return ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, 0.0)
+
+
+def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_level=1, echo=None,
+                 progress_stream=None, started=None, keep_rows=False):
+    """Run the runs of a bound scenario (:func:`run_runs`), then write CSVs, ``summary.json`` and figures.
+
+    Parameters
+    ----------
+    system : scenarios.spec.bind.System
+    out_dir : str or pathlib.Path
+        Created when missing.
+    jobs, runs, forward_level
+        See :func:`run_runs`.
+    plots : bool
+        Write the figures of :mod:`scenarios.output.plots` (not after Ctrl-C).
+    echo : callable, optional
+        Receives progress messages (one line each).
+    progress_stream : file, optional
+        Where the progress goes (default stderr): a bar on a terminal, plain lines elsewhere.
+    started : float, optional
+        ``time.perf_counter()`` when the command started (before building
+        the FMUs): the progress's clock counts from there.
+    keep_rows : bool
+        Keep the recorded rows in memory (``Outcome.results[run].data``) and
+        write the CSVs after the runs, instead of streaming them.
+
+    Returns
+    -------
+    Outcome
+
+    Raises
+    ------
+    scenarios.spec.errors.ScenarioError
+        The recorded values of the runs would not fit in memory (checked
+        before anything is written).
+    """
+    echo = echo or (lambda line: None)
+    scenario, experiment = system.scenario, system.experiment
+    names, jobs = chosen_runs(system, runs, jobs)
+    check_memory(system, names, jobs, keep_rows=keep_rows)
+    out_dir = Path(out_dir)
+    run_files.clear_folder(out_dir, names, echo)
+    warnings = scenario_warnings(system, names)
+    for line in warnings:
+        _stderr_line(f"servo-cosim: warning: {line}")
+    origin = run_files.provenance(system)
+    write_summary(out_dir / "summary.json", run_files.summary(pending_runs(system, names, jobs), out_dir, origin))
+    progress = Progress(scenario.name, len(names), "run", stream=progress_stream, started=started, leave=False,
+                        delay=1.0)
+    where = f"in {jobs} parallel processes" if jobs > 1 else "in this process"
+    echo(f"{scenario.name}: {len(names)} run{'s' if len(names) > 1 else ''} {where}, "
+         f"{experiment.n_steps} steps of {experiment.step:g} s each")
+    try:
+        done = run_runs(system, names, jobs, forward_level, sink=None if keep_rows else CsvSink(out_dir),
+                        progress=progress.update)
+        progress.update(sum(1.0 if r.complete else r.steps_done / max(r.n_steps, 1) for r in done.results.values()))
+    finally:
+        progress.close()
+    summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)
+    return Outcome(summary=summary, runs=done, out_dir=out_dir, figures=figures)
+
+
+def check_memory(system, runs, jobs, keep_rows=False):
     """Refuse a run whose recorded values cannot fit in memory (rather than die of it midway).
 
     A master keeps its recorded rows and the full-rate metric signals in
     memory for the whole run; the parent keeps every run's signals for the
-    summary and the figures. Allow at most half the machine's memory.
+    summary and the figures, and with ``keep_rows`` their recorded rows
+    too. Allow at most half the machine's memory.
     """
     try:
         physical = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
@@ -248,41 +405,13 @@ def check_memory(system, runs, jobs):
                                            for v in c.variables.values())
     per_run = 8 * ((n + 1) * signals + 2 * (n // d + 1) * (recorded + 1))  # float64; rows twice (record, CSV)
     need = jobs * per_run + 8 * (n + 1) * signals * len(runs)
+    if keep_rows:
+        need += 8 * (n // d + 1) * (recorded + 1) * len(runs)
     if need > physical / 2:
         raise ScenarioError(scenario.path, "experiment",
                             f"{n} steps of {experiment.step:g} s need about {need / 1e9:.3g} GB of memory for "
                             f"the recorded values; this computer has {physical / 1e9:.3g} GB; shorten the run "
                             f"(stop, --stop-time), lengthen the step or raise record.decimation")
-
-
-def remove_earlier_results(out_dir):
-    """Remove what an earlier ``servo-cosim run`` wrote into ``out_dir``, as its ``summary.json`` lists it.
-
-    The runs' CSVs and logs, their figures and ``comparison.png``: beside a
-    new ``summary.json`` they would pass for results of the new run. Files the
-    earlier summary does not name are left alone (a summary that cannot be
-    read names none).
-
-    Returns
-    -------
-    list of str
-        The names of the files removed.
-    """
-    try:
-        earlier = json.loads((Path(out_dir) / "summary.json").read_text(encoding="utf-8"))
-        names = [entry["name"] for entry in earlier["runs"]]
-    except (OSError, ValueError, KeyError, TypeError):
-        return []
-    removed = []
-    files = [f"{name}{suffix}" for name in names for suffix in (".csv", ".log", ".png")] + ["comparison.png"]
-    for filename in files:
-        if "/" in filename or filename.startswith("."):  # a summary.json names files of this folder only
-            continue
-        path = Path(out_dir) / filename
-        if path.is_file():
-            path.unlink()
-            removed.append(filename)
-    return removed
 
 
 def scenario_warnings(system, names):
@@ -314,186 +443,3 @@ def scenario_warnings(system, names):
                 if why is not None:
                     lines.append(f"{scenario.path}: run '{run}': {name}.{parameter} makes no difference: {why}")
     return lines
-
-
-def run_mode(system, run):
-    """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
-    metrics = system.scenario.metrics
-    if metrics is None or metrics.mode is None:
-        return None
-    return system.value(run, metrics.mode)
-
-
-def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_level=1, echo=None,
-                 progress_stream=None):
-    """Run the runs of a bound scenario and write CSVs, ``summary.json`` and figures.
-
-    Parameters
-    ----------
-    system : scenarios.spec.bind.System
-    out_dir : str or pathlib.Path
-        Created when missing.
-    jobs : int, optional
-        Worker processes; default ``min(number of runs, available CPUs)``.
-        With 1 (or a single run) the runs execute in this process.
-    runs : list of str, optional
-        Names of the runs to execute; default all, in file order.
-    plots : bool
-        Write the figures of :mod:`scenarios.output.plots`.
-    forward_level : int
-        Lowest fmi2Status of FMU log messages printed on stderr (1 warnings).
-    echo : callable, optional
-        Receives progress messages (one line each).
-    progress_stream : file, optional
-        Where the progress bar goes (default stderr, drawn only on a terminal).
-
-    Returns
-    -------
-    Outcome
-
-    Raises
-    ------
-    scenarios.spec.errors.ScenarioError
-        The recorded values of the runs would not fit in memory (checked
-        before anything is written).
-    """
-    echo = echo or (lambda line: None)
-    scenario = system.scenario
-    names = list(runs) if runs else [run.name for run in scenario.runs]
-    jobs = max(1, min(len(names), jobs or available_cpus()))
-    check_memory(system, names, jobs)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    removed = remove_earlier_results(out_dir)
-    if removed:
-        echo(f"removed the results of an earlier run in {out_dir}/: {', '.join(removed)}")
-    for name in names:  # files of an earlier run of the same name would pass for this one's
-        for suffix in (".csv", ".log", ".png"):
-            (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
-            for leftover in out_dir.glob(f".{name}{suffix}.*.tmp"):  # of a process that was killed
-                leftover.unlink(missing_ok=True)
-    running = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
-                                            "the end of the runs)", status="running") for name in names}
-    warnings = scenario_warnings(system, names)
-    for line in warnings:
-        _stderr_line(f"servo-cosim: warning: {line}")
-    origin = provenance(system)
-    write_summary(out_dir / "summary.json", _summary(system, names, running, out_dir, 0.0, origin))
-    bar = ProgressBar(scenario.name, len(names), stream=progress_stream)
-    experiment = system.experiment
-    started = time.perf_counter()
-    if jobs > 1:
-        echo(f"{scenario.name}: {len(names)} runs in {jobs} parallel processes, "
-             f"{experiment.n_steps} steps of {experiment.step:g} s each")
-    else:
-        echo(f"{scenario.name}: {len(names)} run{'s' if len(names) > 1 else ''} in this process, "
-             f"{experiment.n_steps} steps of {experiment.step:g} s each")
-    with Unpacked(system) as unpacked:
-        if jobs > 1:
-            results = _run_parallel(system, names, unpacked.dirs, out_dir, forward_level, bar, jobs)
-        else:
-            results = _run_serial(system, names, unpacked.dirs, out_dir, forward_level, bar)
-    bar.update([1.0 if results[n].complete else results[n].steps_done / max(results[n].n_steps, 1)
-                for n in names], force=True)
-    bar.clear()
-
-    if scenario.metrics is not None:
-        for result in results.values():
-            reason = divergence(result.signals, scenario.metrics) if result.status == "ok" else None
-            if reason is not None:
-                result.status, result.message = "diverged", f"run '{result.name}' diverged: {reason}"
-    summary = _summary(system, names, results, out_dir, time.perf_counter() - started, origin)
-    summary["warnings"] = warnings
-    write_summary(out_dir / "summary.json", summary)
-    outcome = Outcome(summary=summary, results=results, out_dir=out_dir, jobs=jobs,
-                      interrupted=any(r.status == "interrupted" for r in results.values()),
-                      failed=any(r.status in ("failed", "diverged") for r in results.values()))
-    if plots and scenario.metrics is not None:
-        outcome.figures = write_figures(system, summary, results, out_dir)
-    return outcome
-
-
-def _sha256(path):
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def provenance(system):
-    """Where a result comes from: the scenario's text and hash, each FMU's SHA-256 and GUID, the version, the clock.
-
-    Returns
-    -------
-    dict
-        The ``"provenance"`` entry of ``summary.json`` (README.md#scenario-tests).
-    """
-    scenario = system.scenario
-    try:
-        version = importlib.metadata.version("servo-cosim")
-    except importlib.metadata.PackageNotFoundError:  # run from a source tree that is not installed
-        version = None
-    return {
-        "servo_cosim_version": version,
-        "python": sys.version.split()[0],
-        "clock": system.experiment.clock,
-        "scenario_sha256": hashlib.sha256(scenario.text.encode("utf-8")).hexdigest(),
-        "scenario_text": scenario.text,
-        "fmus": {name: {"file": str(component.fmu_path), "sha256": _sha256(component.fmu_path),
-                        "guid": component.guid, "model_identifier": component.model_identifier}
-                 for name, component in system.components.items()},
-    }
-
-
-def recorded_units(system):
-    """``"component.variable"`` -> unit (``""`` when none is declared) of every recorded variable, and time."""
-    refs = system.scenario.record or [VariableRef(name, v.name) for name, c in system.components.items()
-                                      for v in c.variables.values() if v.causality == "output"]
-    return {"time": "s", **{str(ref): system.variable(ref).unit or "" for ref in refs}}
-
-
-def _summary(system, names, results, out_dir, wall_time, origin=None):
-    scenario, experiment = system.scenario, system.experiment
-    entries = []
-    for name in names:
-        result = results[name]
-        entry = {"name": name, "mode": run_mode(system, name)}
-        if scenario.metrics is not None and result.status != "failed" and result.steps_done > 0:
-            entry.update(run_metrics(result.signals, scenario.metrics))
-        else:
-            entry.update({"rms_error": None, "max_error": None, "reversal_peak_error": None})
-        entry["improvement_over_baseline"] = None
-        entry.update({"status": result.status, "complete": result.complete or result.status == "diverged",
-                      "steps_done": result.steps_done, "n_steps": result.n_steps,
-                      "wall_time": round(result.wall_time, 3), "cpu_time": round(result.cpu_time, 3),
-                      "message": result.message,
-                      "failure": result.failure.summary() if result.failure is not None else None,
-                      "csv": f"{name}.csv" if (out_dir / f"{name}.csv").exists() else None,
-                      "description": scenario.run(name).description,
-                      "parameters": {component: {variable.name: value for variable, value in settings}
-                                     for component, settings in system.values[name].items()}})
-        entries.append(entry)
-    baseline = scenario.metrics.baseline if scenario.metrics is not None else None
-    base = next((e for e in entries if e["name"] == baseline), None)
-    for entry in entries:
-        if base is not None:
-            entry["improvement_over_baseline"] = improvement(base["rms_error"], entry["rms_error"])
-    return {
-        "scenario": scenario.name,
-        "file": str(scenario.path),
-        "experiment": {"start": experiment.start, "stop": experiment.stop, "step": experiment.step,
-                       "ordering": experiment.ordering, "decimation": scenario.decimation},
-        "metrics": None if scenario.metrics is None else {
-            "error": f"{scenario.metrics.reference} - {scenario.metrics.position}",
-            "transient": scenario.metrics.transient,
-            "reversal_velocity": scenario.metrics.reversal_velocity,
-            "reversal_signal": str(scenario.metrics.reference_velocity),
-            "baseline": baseline},
-        "settings": {f"{c}.{v}": value for c, values in scenario.settings.items() for v, value in values.items()},
-        "complete": all(e["complete"] for e in entries),
-        "wall_time": round(wall_time, 3),
-        "units": recorded_units(system),
-        "provenance": origin if origin is not None else provenance(system),
-        "runs": entries,
-    }

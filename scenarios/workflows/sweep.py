@@ -21,8 +21,6 @@ not run again, so a study interrupted with Ctrl-C (or killed) resumes with the
 missing cases only. ``cases.csv`` and ``study.json`` are rewritten whole at the
 end, also after Ctrl-C (with the missing cases marked ``not run``).
 """
-from concurrent.futures import FIRST_COMPLETED, wait
-from concurrent.futures.process import BrokenProcessPool
 import copy
 from dataclasses import asdict
 import csv
@@ -30,16 +28,14 @@ import hashlib
 import io
 import json
 import logging
-import math
-import multiprocessing
 from pathlib import Path
-import signal
 import sys
 import threading
 import time
 
 from scenarios.engine.fmus import load_system
 from scenarios.output.metrics import improvement
+from scenarios.output.progress import Progress
 from scenarios.output.results import atomic_write
 from scenarios.spec.bind import bind
 from scenarios.spec.errors import ScenarioError, closest
@@ -47,10 +43,10 @@ from scenarios.spec.periods import period_warning
 from scenarios.spec.scenario import VariableRef, load
 from scenarios.spec.study import EXPERIMENT_VARIABLES, case_values
 from scenarios.workflows import cases as case_module
-from scenarios.workflows.processes import ctrl_c_held, ctrl_c_sets, worker_pool
+from scenarios.workflows.processes import ProcessDied, ctrl_c_held, ctrl_c_sets, run_in_processes
 from scenarios.workflows.run import check_memory
 
-__all__ = ["prepare", "sweep", "Prepared", "CASE_FORMAT", "METRIC_COLUMNS"]
+__all__ = ["prepare", "sweep", "Prepared", "check_dask_address", "CASE_FORMAT", "METRIC_COLUMNS"]
 
 CASE_FORMAT = "servo-cosim case 1"  # part of every case key: a new format reruns every case
 METRIC_COLUMNS = ("rms_error", "max_error", "reversal_peak_error", "improvement_over_baseline", "torque_roughness")
@@ -133,13 +129,12 @@ def prepare(study, fmu_dir=None, echo=None):
         except ScenarioError as error:
             raise ScenarioError(study.path, f"case {index + 1} ({_describe(case_labels)})", error.message) from None
         key = _case_key(case_system, runs, digests, study.torque)
-        tasks.append({"scenario": case_scenario, "fmus": digests, "runs": runs, "torque": study.torque,
-                      "key": key, "index": index})
+        tasks.append({"scenario": case_scenario, "system": case_system, "fmus": digests, "runs": runs,
+                      "torque": study.torque, "key": key, "index": index})
         labels.append(case_labels)
     warned = {}  # warning -> the case numbers it concerns
     for task in tasks:
-        case_system = bind(task["scenario"], paths, descriptions)
-        for warning in dict.fromkeys(period_warning(case_system, run) for run in runs):
+        for warning in dict.fromkeys(period_warning(task["system"], run) for run in runs):
             if warning:
                 warned.setdefault(warning, []).append(task["index"] + 1)
     warnings = [f"{'every case' if len(cases) == len(tasks) else 'cases ' + ', '.join(map(str, cases))}: {warning}"
@@ -182,7 +177,6 @@ _worker_blobs = None
 
 def _init_worker(blobs):
     global _worker_blobs
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     _worker_blobs = blobs
 
 
@@ -208,28 +202,46 @@ def _serial(prepared, todo, done):
 
 
 def _processes(prepared, todo, done, jobs):
-    context = multiprocessing.get_context("spawn")  # no fork of a process that holds FMU libraries
-    broken = []
-    with worker_pool(context, jobs, _init_worker, (prepared.blobs,)) as pool:
-        with ctrl_c_held():
-            futures = {pool.submit(_pool_task, task): task for task in todo}
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for future in finished:
-                try:
-                    done(futures[future], future.result())
-                except BrokenProcessPool:
-                    broken.append(futures[future])
-    # A worker that died broke the pool and every case still in it: each again, alone in a fresh process.
-    for task in broken:
-        with worker_pool(context, 1, _init_worker, (prepared.blobs,)) as single:
-            with ctrl_c_held():
-                future = single.submit(_pool_task, task)
-            try:
-                done(task, future.result())
-            except BrokenProcessPool:
-                done(task, _lost(task, "its worker process died twice (an FMU crashed the process)"))
+    """The cases in worker processes; Ctrl-C (a KeyboardInterrupt here) stops them at once, the finished ones kept."""
+    def finished(index, result):
+        if isinstance(result, ProcessDied):
+            result = _lost(todo[index], "its worker process died twice (an FMU crashed the process)")
+        done(todo[index], result)
+    run_in_processes(_pool_task, todo, jobs, initializer=_init_worker, initargs=(prepared.blobs,), done=finished,
+                     interval=0.2)
+
+
+#: The protocols of a Dask scheduler's address (``inproc`` is for one process: none a sweep can reach).
+DASK_PROTOCOLS = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def check_dask_address(address):
+    """Refuse, before any work, a ``--dask`` value that is no address: ``local:N`` or ``[protocol://]host:port``.
+
+    Raises
+    ------
+    scenarios.spec.errors.ScenarioError
+        With the expected forms. (An address of the right form that no
+        scheduler answers fails later, when the sweep connects to it.)
+    """
+    if address.startswith("local:"):
+        count = address.split(":", 1)[1]
+        if not count.isdigit() or int(count) < 1:
+            raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {address!r}")
+        return
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+    fix = "give a scheduler's address, e.g. tcp://host:8786, or local:N to start N worker processes here"
+    try:
+        protocol, location = parse_address(address)
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as error:
+        raise ScenarioError(None, "--dask", f"{address!r} is no Dask address ({error}); {fix}") from None
+    if protocol not in DASK_PROTOCOLS:
+        raise ScenarioError(None, "--dask", f"{address!r}: unknown protocol {protocol!r} (expected "
+                                            f"{', '.join(DASK_PROTOCOLS)}); {fix}")
+    if not host or not 0 < port < 65536:
+        raise ScenarioError(None, "--dask", f"{address!r} needs a host and a port 1..65535; {fix}")
 
 
 def _dask(prepared, todo, done, address, retries=2):
@@ -267,37 +279,6 @@ def _dask(prepared, todo, done, address, retries=2):
 
 # -- the study --------------------------------------------------------------------------------------
 
-class _Progress:
-    """A tqdm bar with its ETA on a terminal; plain lines (about every 5 % and at the end) otherwise."""
-
-    def __init__(self, total, resumed, stream=None):
-        self.stream = stream or sys.stdout
-        self.total, self.count, self.started = total, resumed, time.monotonic()
-        self.resumed, self.last_line = resumed, -1
-        self.bar = None
-        if getattr(self.stream, "isatty", lambda: False)():
-            from tqdm import tqdm
-            self.bar = tqdm(total=total, initial=resumed, unit="case", file=self.stream, dynamic_ncols=True)
-
-    def step(self):
-        self.count += 1
-        if self.bar is not None:
-            self.bar.update(1)
-            return
-        elapsed = time.monotonic() - self.started
-        ran = self.count - self.resumed
-        eta = elapsed / ran * (self.total - self.count) if ran else math.nan
-        tick = int(20 * self.count / max(self.total, 1))
-        if tick != self.last_line or self.count == self.total:
-            self.last_line = tick
-            print(f"sweep: {self.count}/{self.total} cases, {elapsed:.1f} s, ETA {eta:.0f} s", file=self.stream,
-                  flush=True)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
 def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=None):
     """Run the cases of a prepared study not yet in ``out_dir``; write ``cases.csv``, ``study.json``, figures.
 
@@ -307,6 +288,8 @@ def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=No
         The content of ``study.json`` (``interrupted`` true after Ctrl-C).
     """
     echo = echo or (lambda line: None)
+    if dask:
+        check_dask_address(dask)
     out_dir = Path(out_dir)
     (out_dir / "cases").mkdir(parents=True, exist_ok=True)
     results = {}
@@ -322,7 +305,8 @@ def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=No
              else "in this process")
     echo(f"{prepared.study.name}: {len(prepared.tasks)} cases x {len(prepared.runs)} runs; "
          f"{len(prepared.tasks) - len(todo)} already in {out_dir}/cases, {len(todo)} to run {where}")
-    progress = _Progress(len(prepared.tasks), len(prepared.tasks) - len(todo), stream)
+    progress = Progress("sweep", len(prepared.tasks), "case", stream=stream or sys.stdout,
+                        initial=len(prepared.tasks) - len(todo))
     started = time.perf_counter()
 
     def done(task, result):
@@ -330,7 +314,7 @@ def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=No
         if "lost" not in result and all(run["status"] == "ok" or run["status"] == "failed" for run in result["runs"]):
             with atomic_write(out_dir / "cases" / f"{task['key']}.json") as handle:
                 handle.write(json.dumps(result) + "\n")
-        progress.step()
+        progress.update(progress.done + 1)
 
     interrupted = False
     try:
@@ -399,7 +383,7 @@ def _write_outputs(prepared, results, out_dir, wall, interrupted, where):
         "samples": {"count": study.sample_count, "seed": study.seed,
                     "variables": [asdict(s) for s in study.samples]},
         "cases": [{"case": t["index"] + 1, "key": t["key"], "labels": labels,
-                   "settings": {f"{c}.{v}": x for c, vs in t["scenario"].settings.items() for v, x in vs.items()}}
+                   "settings": {f"{c}.{v}": x for c, vs in t["system"].scenario.settings.items() for v, x in vs.items()}}
                   for t, labels in zip(prepared.tasks, prepared.labels)],
         "statuses": statuses, "where": where, "wall_time": round(wall, 3),
         "complete": not interrupted and set(statuses) <= {"ok"},

@@ -3,6 +3,7 @@ from scenarios.engine.fmus import load_system
 from scenarios.engine.master import simulate
 from scenarios.output.metrics import run_metrics
 from scenarios.spec.scenario import load
+from scenarios.workflows.processes import ProcessDied, run_in_processes
 
 
 # -- the paper experiment ----------------------------------------------------------------------
@@ -20,24 +21,24 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2):
     stop : float
         Length of the run [s] (the scenario's 100 s by default).
     jobs : int
-        Parallel processes.
+        Parallel processes (:func:`scenarios.workflows.processes.run_in_processes`).
 
     Returns
     -------
     dict
         ``{label: {"rms_error", "max_error", "reversal_peak_error"}}`` [rad].
     """
-    from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing
-
     load_system(load("paper", stop=stop))  # build stale FMUs once, in this process
     base = {k: v for k, v in parameter_values.items() if not k.startswith("rule_gain[")}
     tasks = [(label, base, list(gains), stop) for label, gains in schedules.items()]
     if jobs > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(_paper_task, tasks))
+        results = run_in_processes(_paper_task, tasks, jobs)
     else:
         results = [_paper_task(task) for task in tasks]
+    for (label, *_), result in zip(tasks, results):
+        if isinstance(result, ProcessDied):
+            raise RuntimeError(f"the paper run of the schedule {label!r}: its process died twice (an FMU "
+                               f"crashed the process)")
     return dict(results)
 
 
