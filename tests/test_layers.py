@@ -5,7 +5,7 @@ The layers, bottom to top (``docs/architecture.md#layers``): ``plant`` and
 ``build_fmus``, then the sub-packages of ``scenarios``: ``spec`` (the
 scenario language), ``engine`` (FMU files, the master, the C stepping loop),
 ``output`` (files, figures, SSP), ``workflows`` (run, identify, design,
-reference) and ``cli`` (the command line). Every ``import`` statement counts,
+reference), and ``cli`` (the command line) beside ``api`` (the Python API). Every ``import`` statement counts,
 also one inside a function, so that hiding a cycle in a function does not
 hide it from this test.
 """
@@ -29,6 +29,7 @@ LAYERS = {
     "scenarios.output": 5,
     "scenarios.workflows": 6,
     "scenarios.cli": 7,
+    "scenarios.api": 7,  # the Python API, beside the command line
 }
 #: Inside an FMU the slaves import the bundled support module by its own name.
 ALIASES = {"core_slave": "fmu_src.core_slave"}

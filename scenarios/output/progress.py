@@ -36,16 +36,19 @@ class Progress:
         [s] before a bar is first drawn (short jobs stay quiet on a terminal).
     lines : int
         Plain lines for the whole job.
+    shown : bool
+        False: show nothing (the work is done quietly).
     """
 
     def __init__(self, label, total, unit, stream=None, initial=0, started=None, leave=True, delay=0.0,
-                 lines=20):
+                 lines=20, shown=True):
         self.label, self.total, self.unit = label, total, unit
         self.stream = stream if stream is not None else sys.stderr
         self.started = time.perf_counter() if started is None else started
         self.initial, self.done, self.lines, self.last_tick = initial, initial, lines, -1
+        self.shown = shown
         self.bar, self.printed = None, None
-        if getattr(self.stream, "isatty", lambda: False)():
+        if shown and getattr(self.stream, "isatty", lambda: False)():
             self.bar = tqdm(total=total, initial=initial, unit=unit, desc=label, file=self.stream,
                             dynamic_ncols=True, leave=leave, delay=delay)
             self.bar.start_t -= time.perf_counter() - self.started  # the clock includes what came first
@@ -58,6 +61,8 @@ class Progress:
             self.done = done
             return
         self.done = done
+        if not self.shown:
+            return
         tick = int(self.lines * done / max(self.total, 1))
         if tick != self.last_tick:  # the end is a tick of its own
             self.last_tick = tick

@@ -1,19 +1,12 @@
 """Scenario tests: run a scenario's checked run and compare it with a reference CSV.
 
-This is the public Python API for tests (README.md#scenario-tests), and the
-code behind ``servo-cosim check`` and the bundled reference results::
-
-    from scenarios.workflows.check import simulate, compare
-
-    trajectory = simulate("my_scenario.toml", parameters={"plant.k": 2.0})
-    trajectory["plant.y"]                      # numpy array, one value per recorded row
-    assert compare(trajectory).ok, compare(trajectory).report()
-
-:func:`simulate` runs the run named by the scenario's ``[check]`` table
-(default its principal run) over the check window (``[check]`` ``stop`` and
-``decimation``); :func:`compare` compares every recorded variable with the
-reference, ``|run - reference| <= atol + rtol |reference|`` with the
-tolerances of ``[check]`` (per variable in ``[check.tolerances]``);
+The code behind ``servo-cosim check``, :func:`scenarios.api.check` (the way
+to check a scenario from Python, docs/api.md) and the bundled reference
+results. :func:`simulate` runs the run named by the scenario's ``[check]``
+table (default its principal run) over the check window (``[check]``
+``stop`` and ``decimation``); :func:`compare` compares every recorded
+variable with the reference, ``|run - reference| <= atol + rtol |reference|``
+with the tolerances of ``[check]`` (per variable in ``[check.tolerances]``);
 :func:`write_reference` writes the reference (atomically).
 """
 from dataclasses import dataclass, field
@@ -26,6 +19,8 @@ from scenarios.engine.master import simulate as simulate_run
 from scenarios.output.results import read_csv, write_csv
 from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
+from scenarios.spec.settings import apply_settings
+from scenarios.workflows.run_files import recorded_units
 
 __all__ = ["Trajectory", "Mismatch", "Comparison", "simulate", "compare", "reference_path", "write_reference"]
 
@@ -44,6 +39,8 @@ class Trajectory:
         Shape ``(rows, len(columns))``; time in s, each variable in its unit.
     status, message : str
         The run's status (``"ok"``, ``"failed"``, ``"diverged"``) and why.
+    units : dict
+        Each column -> its unit as the FMU declares it (``""`` when none).
     """
 
     scenario: object
@@ -52,6 +49,7 @@ class Trajectory:
     data: np.ndarray
     status: str = "ok"
     message: str = ""
+    units: dict = field(default_factory=dict)
 
     def __getitem__(self, name):
         """The column ``name`` (``"time"`` or ``"component.variable"``) as a numpy array."""
@@ -112,16 +110,16 @@ def reference_path(scenario):
     return Path(scenario.path).parent / f"{scenario.name}_ref.csv"
 
 
-def simulate(source, *, parameters=None, run=None, stop=None, fmu_dir=None, build=True):
+def simulate(source, *, settings=None, run=None, stop=None, fmu_dir=None, build=True):
     """Run the checked run of a scenario over its check window and return its recorded rows.
 
     Parameters
     ----------
     source : str or pathlib.Path
         A bundled name or a scenario file.
-    parameters : dict, optional
-        ``{"component.variable": value}`` overriding the run's values (e.g.
-        ``{"plant.Fc": 0.2}``), checked against the FMU like the file's.
+    settings : list of str, optional
+        ``"component.variable=value"`` texts, as ``--set`` (e.g.
+        ``["plant.Fc_pos=0.2"]``), checked against the FMU like the file's values.
     run : str, optional
         Default ``[check] run`` (the principal run).
     stop : float, optional
@@ -135,7 +133,7 @@ def simulate(source, *, parameters=None, run=None, stop=None, fmu_dir=None, buil
         Also when the run failed (``status`` says so; the rows up to the failure).
     """
     scenario = load(source)
-    scenario = load(source, stop=stop if stop is not None else scenario.check.stop)
+    scenario = apply_settings(load(source, stop=stop if stop is not None else scenario.check.stop), settings)
     run = run or scenario.check.run
     if scenario.check.decimation is not None:
         scenario.decimation = scenario.check.decimation
@@ -144,16 +142,13 @@ def simulate(source, *, parameters=None, run=None, stop=None, fmu_dir=None, buil
     except KeyError:
         raise ScenarioError(scenario.path, "run", f"no run named '{run}'; runs: "
                                                   f"{', '.join(r.name for r in scenario.runs)}") from None
-    for name, value in (parameters or {}).items():
-        component, dot, variable = str(name).partition(".")
-        if not dot or component not in scenario.components:
-            raise ScenarioError(scenario.path, f"parameters[{name!r}]",
-                                f"expected 'component.variable' with a component of {', '.join(scenario.components)}")
-        chosen.parameters.setdefault(component, {})[variable] = value
     scenario.runs = [chosen]
     scenario.principal_run = run
-    result = simulate_run(load_system(scenario, fmu_dir=fmu_dir, build=build), run)
-    return Trajectory(scenario, run, list(result.columns), result.data, result.status, result.message)
+    system = load_system(scenario, fmu_dir=fmu_dir, build=build)
+    result = simulate_run(system, run)
+    units = recorded_units(system)
+    return Trajectory(scenario, run, list(result.columns), result.data, result.status, result.message,
+                      {column: units.get(column, "") for column in result.columns})
 
 
 def compare(trajectory, reference=None, *, rtol=None, atol=None):

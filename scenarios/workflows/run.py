@@ -327,7 +327,7 @@ def pending_runs(system, names, jobs):
 
 
 def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_level=1, echo=None,
-                 progress_stream=None, started=None, keep_rows=False):
+                 progress_stream=None, started=None, keep_rows=False, show_progress=True):
     """Run the runs of a bound scenario (:func:`run_runs`), then write CSVs, ``summary.json`` and figures.
 
     Parameters
@@ -343,6 +343,8 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
         Receives progress messages (one line each).
     progress_stream : file, optional
         Where the progress goes (default stderr): a bar on a terminal, plain lines elsewhere.
+    show_progress : bool
+        Show the progress (False: nothing).
     started : float, optional
         ``time.perf_counter()`` when the command started (before building
         the FMUs): the progress's clock counts from there.
@@ -372,7 +374,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     origin = run_files.provenance(system)
     write_summary(out_dir / "summary.json", run_files.summary(pending_runs(system, names, jobs), out_dir, origin))
     progress = Progress(scenario.name, len(names), "run", stream=progress_stream, started=started, leave=False,
-                        delay=1.0)
+                        delay=1.0, shown=show_progress)
     where = f"in {jobs} parallel processes" if jobs > 1 else "in this process"
     echo(f"{scenario.name}: {len(names)} run{'s' if len(names) > 1 else ''} {where}, "
          f"{experiment.n_steps} steps of {experiment.step:g} s each")

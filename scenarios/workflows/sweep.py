@@ -46,7 +46,7 @@ from scenarios.workflows import cases as case_module
 from scenarios.workflows.processes import ProcessDied, ctrl_c_held, ctrl_c_sets, run_in_processes
 from scenarios.workflows.run import check_memory
 
-__all__ = ["prepare", "sweep", "Prepared", "check_dask_address", "CASE_FORMAT", "METRIC_COLUMNS"]
+__all__ = ["prepare", "sweep", "run_study", "Prepared", "check_dask_address", "CASE_FORMAT", "METRIC_COLUMNS"]
 
 CASE_FORMAT = "servo-cosim case 1"  # part of every case key: a new format reruns every case
 METRIC_COLUMNS = ("rms_error", "max_error", "reversal_peak_error", "improvement_over_baseline", "torque_roughness")
@@ -287,6 +287,17 @@ def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=No
     dict
         The content of ``study.json`` (``interrupted`` true after Ctrl-C).
     """
+    return run_study(prepared, out_dir, jobs, dask, plots, echo, stream)[0]
+
+
+def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=None):
+    """:func:`sweep`, returning also the rows of ``cases.csv`` (as values: numbers, labels, statuses).
+
+    Returns
+    -------
+    tuple
+        ``(summary, rows)``: the content of ``study.json`` and a list of dicts, one per case and run.
+    """
     echo = echo or (lambda line: None)
     if dask:
         check_dask_address(dask)
@@ -331,13 +342,14 @@ def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=No
     finally:
         progress.close()
     wall = time.perf_counter() - started
-    summary = _write_outputs(prepared, results, out_dir, wall, interrupted, dask or f"jobs={jobs}")
+    rows = _rows(prepared, results)
+    summary = _write_outputs(prepared, rows, out_dir, wall, interrupted, dask or f"jobs={jobs}")
     if plots and not interrupted:
         from scenarios.output.study_figures import write_study_figures
-        summary["figures"] = [p.name for p in write_study_figures(prepared, _rows(prepared, results), out_dir)]
+        summary["figures"] = [p.name for p in write_study_figures(prepared, rows, out_dir)]
         with atomic_write(out_dir / "study.json") as handle:
             handle.write(json.dumps(summary, indent=2, default=str) + "\n")
-    return summary
+    return summary, rows
 
 
 def _rows(prepared, results):
@@ -360,8 +372,7 @@ def _rows(prepared, results):
     return rows
 
 
-def _write_outputs(prepared, results, out_dir, wall, interrupted, where):
-    rows = _rows(prepared, results)
+def _write_outputs(prepared, rows, out_dir, wall, interrupted, where):
     columns = list(dict.fromkeys(key for row in rows for key in row))
     text = io.StringIO()
     writer = csv.DictWriter(text, columns, lineterminator="\n")

@@ -1,0 +1,48 @@
+"""Build the servo-cosim FMUs into a folder (``servo-cosim build``, :func:`scenarios.api.build`)."""
+from pathlib import Path
+
+import build_fmus
+from scenarios.engine import stepping
+from scenarios.spec.errors import ScenarioError, closest
+
+__all__ = ["build_into"]
+
+
+def build_into(dest=None, names=None, params=None):
+    """Build the named FMUs (default all) into ``dest``; into ``dist/`` also the master's C stepping loop.
+
+    Parameters
+    ----------
+    dest : str or pathlib.Path, optional
+        The folder, created when missing (default ``dist/``, where runs look).
+    names : list of str, optional
+        Model identifiers (``"FrictionJoint"`` ...); default every FMU.
+    params : str or pathlib.Path, optional
+        A parameter file (from ``identify`` or ``design``) baked into the
+        controller FMU as its start values.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The FMUs written.
+
+    Raises
+    ------
+    scenarios.spec.errors.ScenarioError
+        An unknown FMU name (the closest suggested), a parameter file that
+        is unreadable or refused.
+    build_fmus.NativeLayerError
+        The native layer could not be built (e.g. no C compiler; the message names the fix).
+    """
+    dest = Path(dest) if dest is not None else Path(build_fmus.DIST)
+    unknown = [name for name in names or () if name not in build_fmus.FMUS]
+    if unknown:
+        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], build_fmus.FMUS)}; "
+                                        f"choose from {', '.join(build_fmus.FMUS)}")
+    try:
+        built = build_fmus.build(list(names) if names else None, dest, params)
+    except ValueError as error:  # a parameter file that is unreadable or refused: names the file and value
+        raise ScenarioError(None, None, str(error)) from None
+    if dest.resolve() == Path(build_fmus.DIST).resolve():
+        stepping.build()  # the master's C stepping loop lives in dist/ too
+    return built
