@@ -241,3 +241,26 @@ def test_a_stop_time_that_cuts_a_reference_period_is_warned_about(tmp_path, caps
     text = SMALL.replace('scenario = "step"', 'scenario = "paper"').replace("runs = [\"fuzzy_observer\"]", "")
     prepared = prepare(load_study(study_file(tmp_path, stop=40.0, text=text)))
     assert len(prepared.warnings) == 1 and prepared.warnings[0].startswith("every case: 40 s is 0.4 periods")
+
+
+@pytest.mark.parametrize("address, fragment", [
+    ("scheduler", "'scheduler' is no Dask address (missing port number"),
+    ("http://scheduler:8786", "unknown protocol 'http'"),
+    ("tcp://:8786", "needs a host and a port"),
+    ("local:0", "expected local:N with N >= 1"),
+])
+def test_a_dask_address_that_is_not_one_fails_at_once(tmp_path, capsys, address, fragment):
+    assert main(["sweep", str(study_file(tmp_path)), "--out", str(tmp_path / "out"), "--dask", address]) == 2
+    out, err = capsys.readouterr()
+    assert fragment in err and "local:N" in err and len(err.strip().splitlines()) == 1, err
+    assert out == "" and not (tmp_path / "out").exists()  # before any FMU is built or case bound
+
+
+def test_a_case_is_bound_once(tmp_path, monkeypatch):
+    import scenarios.workflows.sweep as sweeping
+    calls = []
+    real_bind = sweeping.bind
+    monkeypatch.setattr(sweeping, "bind", lambda *args: calls.append(args) or real_bind(*args))
+    prepared = prepare(load_study(study_file(tmp_path)))
+    assert len(calls) == len(prepared.tasks) == 8
+    assert all(task["system"].scenario is task["scenario"] for task in prepared.tasks)  # the task carries it bound
