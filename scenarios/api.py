@@ -31,7 +31,7 @@ from scenarios.spec.settings import apply_settings, format_value
 from scenarios.spec.study import load_study
 from scenarios.workflows import check as checking, sweep as sweeping
 from scenarios.workflows.build import build_into
-from scenarios.workflows.run import run_runs, run_scenario
+from scenarios.workflows.run import run_runs, run_scenario, select_runs
 from scenarios.workflows.run_files import recorded_units
 
 __all__ = ["run", "check", "sweep", "build", "Result", "RunData", "Verdict", "StudyResult", "ScenarioError"]
@@ -140,17 +140,7 @@ def _run_names(scenario, runs):
     """The runs asked for (None: all), each checked."""
     if runs is None:
         return None
-    names = [runs] if isinstance(runs, str) else list(runs)
-    known = [r.name for r in scenario.runs]
-    if not names:
-        raise ScenarioError(scenario.path, "runs", f"no run name given; runs: {', '.join(known)}")
-    for name in names:
-        if name not in known:
-            raise ScenarioError(scenario.path, "runs", f"no run named '{name}'{closest(str(name), known)}; "
-                                                       f"runs: {', '.join(known)}")
-    if len(set(names)) != len(names):
-        raise ScenarioError(scenario.path, "runs", "a run is listed twice; give each run once")
-    return names
+    return select_runs(scenario, [runs] if isinstance(runs, str) else list(runs), key="runs")
 
 
 def _run_data(result, metrics, units):

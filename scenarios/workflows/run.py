@@ -25,6 +25,7 @@ process that dies never leaves the summary of an earlier run of the same
 folder in place. After Ctrl-C no figures are drawn.
 """
 from dataclasses import dataclass, field
+import multiprocessing
 import os
 from pathlib import Path
 import sys
@@ -37,12 +38,12 @@ from scenarios.engine.master import Master, RunResult
 from scenarios.output.metrics import divergence, improvement, run_metrics, run_mode
 from scenarios.output.progress import Progress
 from scenarios.output.results import CsvSink, write_summary
-from scenarios.spec.errors import ScenarioError
+from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.scenario import VariableRef
 from scenarios.workflows import run_files
 from scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
 
-__all__ = ["ScenarioRuns", "Outcome", "available_cpus", "chosen_runs", "run_runs", "run_scenario", "execute_run",
+__all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario", "execute_run",
            "scenario_warnings", "check_memory", "METRIC_NAMES"]
 
 #: The tracking metrics of every run (:func:`scenarios.output.metrics.run_metrics`) and the ratio to the baseline.
@@ -226,7 +227,6 @@ def _run_serial(system, runs, dirs, forward_level, sink, progress):
 
 
 def _run_parallel(system, runs, dirs, forward_level, sink, progress, jobs):
-    import multiprocessing
     context = multiprocessing.get_context("spawn")  # that of run_in_processes: the workers inherit these
     shared = context.Array("d", len(runs), lock=False)
     stop = context.Event()
@@ -244,6 +244,40 @@ def _run_parallel(system, runs, dirs, forward_level, sink, progress, jobs):
                               status="failed")
         results[run] = result
     return results
+
+
+def select_runs(scenario, names, key="--runs"):
+    """Check the names of the runs asked for: each a run of the scenario, none twice.
+
+    Parameters
+    ----------
+    scenario : scenarios.spec.scenario.Scenario
+    names : list of str
+    key : str
+        Where the names were given, for the message (``"--runs"``, ``"runs"``).
+
+    Returns
+    -------
+    list of str
+        ``names``, in their order.
+
+    Raises
+    ------
+    scenarios.spec.errors.ScenarioError
+        No name, an unknown run (the closest named), a run named twice.
+    """
+    known = [run.name for run in scenario.runs]
+    if not names:
+        raise ScenarioError(scenario.path, key, f"no run name given; runs: {', '.join(known)}")
+    known_set, given = set(known), set()  # sets: linear in the number of runs
+    for name in names:
+        if name not in known_set:
+            raise ScenarioError(scenario.path, key, f"no run named '{name}'{closest(str(name), known)}; "
+                                                    f"runs: {', '.join(known)}")
+        if name in given:
+            raise ScenarioError(scenario.path, key, f"'{name}' is listed twice; give each run once")
+        given.add(name)
+    return list(names)
 
 
 def chosen_runs(system, runs=None, jobs=None):
@@ -319,7 +353,7 @@ def _metrics(system, names, results):
     return metrics
 
 
-def pending_runs(system, names, jobs):
+def _pending_runs(system, names, jobs):
     """:class:`ScenarioRuns` with every run ``"running"``: the summary written before the runs."""
     results = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
                                             "the end of the runs)", status="running") for name in names}
@@ -372,7 +406,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     for line in warnings:
         _stderr_line(f"servo-cosim: warning: {line}")
     origin = run_files.provenance(system)
-    write_summary(out_dir / "summary.json", run_files.summary(pending_runs(system, names, jobs), out_dir, origin))
+    write_summary(out_dir / "summary.json", run_files.summary(_pending_runs(system, names, jobs), out_dir, origin))
     progress = Progress(scenario.name, len(names), "run", stream=progress_stream, started=started, leave=False,
                         delay=1.0, shown=show_progress)
     where = f"in {jobs} parallel processes" if jobs > 1 else "in this process"
