@@ -35,7 +35,7 @@ import time
 from controller.parameters import ignored_in_mode
 from scenarios.engine.fmus import Unpacked
 from scenarios.engine.master import Master, RunResult
-from scenarios.output.metrics import divergence, improvement, run_metrics, run_mode
+from scenarios.output.metrics import divergence, improvement, run_metrics
 from scenarios.output.progress import Progress
 from scenarios.output.results import CsvSink, write_summary
 from scenarios.spec.errors import ScenarioError, closest
@@ -44,11 +44,7 @@ from scenarios.workflows import run_files
 from scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
 
 __all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario", "execute_run",
-           "scenario_warnings", "check_memory", "METRIC_NAMES"]
-
-#: The tracking metrics of every run (:func:`scenarios.output.metrics.run_metrics`) and the ratio to the baseline.
-METRIC_NAMES = ("rms_error", "max_error", "reversal_peak_error", "improvement_over_baseline")
-
+           "scenario_warnings", "check_memory"]
 
 def available_cpus():
     """CPUs this process may use."""
@@ -335,7 +331,7 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
 
 
 def _metrics(system, names, results):
-    """Run name -> its metrics (:data:`METRIC_NAMES`), None each where there are none."""
+    """Run name -> its tracking metrics (:func:`run_metrics`) and ratio to the baseline; None each where there are none."""
     spec = system.scenario.metrics
     metrics = {}
     for name in names:
