@@ -43,8 +43,8 @@ from scenarios.spec.scenario import VariableRef
 from scenarios.workflows import run_files
 from scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
 
-__all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario", "execute_run",
-           "scenario_warnings", "check_memory"]
+__all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario",
+           "execute_run", "scenario_warnings", "check_memory"]
 
 def available_cpus():
     """CPUs this process may use."""
@@ -331,7 +331,7 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
 
 
 def _metrics(system, names, results):
-    """Run name -> its tracking metrics (:func:`run_metrics`) and ratio to the baseline; None each where there are none."""
+    """Run name -> its tracking metrics (:func:`run_metrics`) and ratio to the baseline (None each: none)."""
     spec = system.scenario.metrics
     metrics = {}
     for name in names:

@@ -394,7 +394,7 @@ def _write_outputs(prepared, rows, out_dir, wall, interrupted, where):
         "samples": {"count": study.sample_count, "seed": study.seed,
                     "variables": [asdict(s) for s in study.samples]},
         "cases": [{"case": t["index"] + 1, "key": t["key"], "labels": labels,
-                   "settings": {f"{c}.{v}": x for c, vs in t["system"].scenario.settings.items() for v, x in vs.items()}}
+                   "settings": {f"{c}.{v}": x for c, vs in t["scenario"].settings.items() for v, x in vs.items()}}
                   for t, labels in zip(prepared.tasks, prepared.labels)],
         "statuses": statuses, "where": where, "wall_time": round(wall, 3),
         "complete": not interrupted and set(statuses) <= {"ok"},
