@@ -31,7 +31,7 @@ from scenarios.spec.settings import apply_settings, format_value
 from scenarios.spec.study import load_study
 from scenarios.workflows import check as checking, sweep as sweeping
 from scenarios.workflows.build import build_into
-from scenarios.workflows.run import run_runs, run_scenario, select_runs
+from scenarios.workflows.run import check_memory, chosen_runs, run_runs, run_scenario, select_runs
 from scenarios.workflows.run_files import recorded_units
 
 __all__ = ["run", "check", "sweep", "build", "Result", "RunData", "Verdict", "StudyResult", "ScenarioError"]
@@ -192,7 +192,8 @@ def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_di
     ------
     ScenarioError
         The scenario, a run name, a setting or a value the FMU refuses, an
-        ``out`` that is no writable folder.
+        ``out`` that is no writable folder, recorded values that would not
+        fit in memory.
     """
     loaded = load(scenario, stop=stop_time, step=step, ordering=ordering, clock=clock)
     apply_settings(loaded, _settings_texts(settings))
@@ -203,6 +204,7 @@ def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_di
     units = recorded_units(system)
     summary, figures = None, []
     if out is None:
+        check_memory(system, *chosen_runs(system, names, jobs), keep_rows=True)
         done = run_runs(system, names, jobs)
     else:
         outcome = run_scenario(system, out, jobs=jobs, runs=names, plots=plots, keep_rows=True, show_progress=False)
