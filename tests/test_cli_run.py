@@ -139,7 +139,7 @@ class FakeTerminal(io.StringIO):
 
 def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere():
     terminal = FakeTerminal()
-    bar = Progress("paper", 2, "run", stream=terminal, started=time.perf_counter() - 30.0)
+    bar = Progress("paper", 2, "run", stream=terminal, started=time.perf_counter() - 30.0, fractional=True)
     bar.update(1.5)
     bar.close()
     drawn = terminal.getvalue()

@@ -38,10 +38,13 @@ class Progress:
         Plain lines for the whole job.
     shown : bool
         False: show nothing (the work is done quietly).
+    fractional : bool
+        The work is done in fractions of a unit (the runs' steps): the
+        count is shown with one decimal.
     """
 
     def __init__(self, label, total, unit, stream=None, initial=0, started=None, leave=True, delay=0.0,
-                 lines=20, shown=True):
+                 lines=20, shown=True, fractional=False):
         self.label, self.total, self.unit = label, total, unit
         self.stream = stream if stream is not None else sys.stderr
         self.started = time.perf_counter() if started is None else started
@@ -49,8 +52,9 @@ class Progress:
         self.shown = shown
         self.bar, self.printed = None, None
         if shown and getattr(self.stream, "isatty", lambda: False)():
+            count = "{l_bar}{bar}| {n:.1f}/{total_fmt} [{elapsed}<{remaining}]" if fractional else None
             self.bar = tqdm(total=total, initial=initial, unit=unit, desc=label, file=self.stream,
-                            dynamic_ncols=True, leave=leave, delay=delay)
+                            dynamic_ncols=True, leave=leave, delay=delay, bar_format=count)
             self.bar.start_t -= time.perf_counter() - self.started  # the clock includes what came first
 
     def update(self, done):

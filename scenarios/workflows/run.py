@@ -404,7 +404,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     origin = run_files.provenance(system)
     write_summary(out_dir / "summary.json", run_files.summary(_pending_runs(system, names, jobs), out_dir, origin))
     progress = Progress(scenario.name, len(names), "run", stream=progress_stream, started=started, leave=False,
-                        delay=1.0, shown=show_progress)
+                        delay=1.0, shown=show_progress, fractional=True)
     where = f"in {jobs} parallel processes" if jobs > 1 else "in this process"
     echo(f"{scenario.name}: {len(names)} run{'s' if len(names) > 1 else ''} {where}, "
          f"{experiment.n_steps} steps of {experiment.step:g} s each")
