@@ -18,9 +18,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "api.md"
 
 
-def examples():
+def code_blocks():
     """The ``python`` code blocks of docs/api.md, in page order."""
     return re.findall(r"^```python\n(.*?)^```$", PAGE.read_text(encoding="utf-8"), re.S | re.M)
+
+
+def examples():
+    """The examples that run as they stand: every block but a pytest file (``# test_....py``; tests/test_check.py)."""
+    return [block for block in code_blocks() if not re.match(r"# test_\w+\.py\n", block)]
 
 
 def test_the_page_has_an_example_of_every_function():

@@ -1,9 +1,9 @@
-"""``servo-cosim check`` and the scenario-test API of README.md#scenario-tests.
+"""``servo-cosim check`` and the scenario test of docs/api.md#a-test-of-your-own-scenario.
 
 A user's own scenario with user-built FMUs (the toy loop of conftest.py) in a folder outside the
 repository: the reference is written with ``--update``, the check passes, a reference value moved
-beyond its tolerance fails with exit 1 naming the variable and the time, and the README's pytest
-example, copied out of README.md, passes and fails when the FMU's behaviour changes.
+beyond its tolerance fails with exit 1 naming the variable and the time, and the pytest file of
+docs/api.md, copied out of the page, passes and fails when the FMU's behaviour changes.
 """
 from pathlib import Path
 import re
@@ -74,18 +74,18 @@ def test_per_variable_tolerances_of_the_check_table(tmp_path, toy_fmus, capsys):
     assert "plant.y: outside the band (rtol 1e-06, atol 1e-05) from t = 0.1 s" in capsys.readouterr().err
 
 
-def readme_example():
-    """The pytest example of README.md#scenario-tests, as written there."""
-    text = (ROOT / "README.md").read_text()
-    section = text.split("## Scenario tests", 1)[1]
+def docs_example():
+    """The pytest file of docs/api.md#a-test-of-your-own-scenario, as written there."""
+    text = (ROOT / "docs" / "api.md").read_text()
+    section = text.split("## A test of your own scenario", 1)[1]
     return section.split("```python\n", 1)[1].split("```", 1)[0]
 
 
 @pytest.mark.slow
-def test_the_readme_example_passes_outside_the_repository_and_fails_when_the_fmu_changes(tmp_path, toy_fmus):
+def test_the_docs_example_passes_outside_the_repository_and_fails_when_the_fmu_changes(tmp_path, toy_fmus):
     folder = user_folder(tmp_path, toy_fmus)
     assert main(["check", str(folder / "my_scenario.toml"), "--update"]) == 0
-    (folder / "test_my_scenario.py").write_text(readme_example())
+    (folder / "test_my_scenario.py").write_text(docs_example())
 
     def pytest_in_folder():
         return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(folder)],
