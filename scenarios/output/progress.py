@@ -3,8 +3,6 @@ import math
 import sys
 import time
 
-from tqdm import tqdm
-
 __all__ = ["Progress"]
 
 
@@ -52,6 +50,7 @@ class Progress:
         self.shown = shown
         self.bar, self.printed = None, None
         if shown and getattr(self.stream, "isatty", lambda: False)():
+            from tqdm import tqdm  # on a terminal only: a run in a CI log or a worker needs no tqdm
             count = "{l_bar}{bar}| {n:.1f}/{total_fmt} [{elapsed}<{remaining}]" if fractional else None
             self.bar = tqdm(total=total, initial=initial, unit=unit, desc=label, file=self.stream,
                             dynamic_ncols=True, leave=leave, delay=delay, bar_format=count)
