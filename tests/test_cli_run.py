@@ -152,8 +152,8 @@ def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere():
     plain.close()
     lines = pipe.getvalue().splitlines()
     assert "\r" not in pipe.getvalue()
-    assert [line.split(",")[0] for line in lines] == ["paper: 0.1/2 runs", "paper: 0.5/2 runs", "paper: 1/2 runs",
-                                                      "paper: 1.7/2 runs", "paper: 2/2 runs"]
+    assert [line.split(",")[0] for line in lines] == ["paper: 0.5/2 runs", "paper: 1/2 runs", "paper: 1.7/2 runs",
+                                                      "paper: 2/2 runs"]  # a line per quarter done
     assert all(30.0 <= float(line.split(", ")[1].split()[0]) < 60.0 for line in lines)
 
 
@@ -167,9 +167,9 @@ def test_run_prints_plain_progress_lines_when_not_on_a_terminal(toy_scenario, tm
 
     monkeypatch.setattr(fmus, "locate", slow_build)
     assert main(["run", str(toy_scenario()), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-plots"]) == 0
-    err = capsys.readouterr().err  # not a terminal, as in a CI log
-    lines = [line for line in err.splitlines() if line.startswith("toy: ")]
-    assert len(lines) >= 2 and lines[-1].startswith("toy: 2/2 runs, ") and "\r" not in err
+    out = capsys.readouterr().out  # not a terminal, as in a CI log
+    lines = [line for line in out.splitlines() if line.startswith("toy: ") and " runs, " in line]
+    assert len(lines) >= 2 and lines[-1].startswith("toy: 2/2 runs, ") and "\r" not in out
     # the clock starts with the command, the FMU build included
     assert all(float(line.split(", ")[1].split()[0]) >= 1.0 for line in lines)
 

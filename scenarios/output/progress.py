@@ -11,7 +11,7 @@ class Progress:
 
     On a terminal: a tqdm bar (ETA included). Elsewhere (a pipe, a CI log):
     one line ``label: done/total units, elapsed s, ETA s`` each time another
-    ``1/lines`` of the work is done, and at the end.
+    ``1/lines`` of the work is done (the end included).
 
     Parameters
     ----------
@@ -22,7 +22,7 @@ class Progress:
     unit : str
         Name of one unit (``"run"``, ``"case"``).
     stream : file, optional
-        Default ``sys.stderr``.
+        Default ``sys.stdout``, in order with the command's other lines (errors and warnings go to stderr).
     initial : float
         Units done before this process started (resumed work); no ETA is based on them.
     started : float, optional
@@ -44,9 +44,10 @@ class Progress:
     def __init__(self, label, total, unit, stream=None, initial=0, started=None, leave=True, delay=0.0,
                  lines=20, shown=True, fractional=False):
         self.label, self.total, self.unit = label, total, unit
-        self.stream = stream if stream is not None else sys.stderr
+        self.stream = stream if stream is not None else sys.stdout
         self.started = time.perf_counter() if started is None else started
-        self.initial, self.done, self.lines, self.last_tick = initial, initial, lines, -1
+        self.initial, self.done, self.lines = initial, initial, lines
+        self.last_tick = int(lines * initial / max(total, 1))  # a line once some work is done
         self.shown = shown
         self.bar, self.printed = None, None
         if shown and getattr(self.stream, "isatty", lambda: False)():

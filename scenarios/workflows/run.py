@@ -372,7 +372,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     echo : callable, optional
         Receives progress messages (one line each).
     progress_stream : file, optional
-        Where the progress goes (default stderr): a bar on a terminal, plain lines elsewhere.
+        Where the progress goes (default stdout): a bar on a terminal, plain lines elsewhere.
     show_progress : bool
         Show the progress (False: nothing).
     started : float, optional

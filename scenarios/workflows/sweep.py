@@ -29,7 +29,6 @@ import io
 import json
 import logging
 from pathlib import Path
-import sys
 import threading
 import time
 
@@ -316,7 +315,7 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
              else "in this process")
     echo(f"{prepared.study.name}: {len(prepared.tasks)} cases x {len(prepared.runs)} runs; "
          f"{len(prepared.tasks) - len(todo)} already in {out_dir}/cases, {len(todo)} to run {where}")
-    progress = Progress("sweep", len(prepared.tasks), "case", stream=stream or sys.stdout,
+    progress = Progress("sweep", len(prepared.tasks), "case", stream=stream,
                         initial=len(prepared.tasks) - len(todo))
     started = time.perf_counter()
 
