@@ -1,9 +1,9 @@
-"""``servo-cosim check`` and the scenario-test API of docs/testing.md.
+"""``servo-cosim check`` and the scenario test of docs/api.md#a-test-of-your-own-scenario.
 
 A user's own scenario with user-built FMUs (the toy loop of conftest.py) in a folder outside the
 repository: the reference is written with ``--update``, the check passes, a reference value moved
-beyond its tolerance fails with exit 1 naming the variable and the time, and the pytest
-example of docs/testing.md, copied out of it, passes and fails when the FMU's behaviour changes.
+beyond its tolerance fails with exit 1 naming the variable and the time, and the pytest file of
+docs/api.md, copied out of the page, passes and fails when the FMU's behaviour changes.
 """
 from pathlib import Path
 import re
@@ -80,9 +80,10 @@ def test_per_variable_tolerances_of_the_check_table(tmp_path, toy_fmus, capsys):
 
 
 def docs_example():
-    """The pytest example of docs/testing.md, as written there."""
-    text = (ROOT / "docs" / "testing.md").read_text()
-    return text.split("```python\n", 1)[1].split("```", 1)[0]
+    """The pytest file of docs/api.md#a-test-of-your-own-scenario, as written there."""
+    text = (ROOT / "docs" / "api.md").read_text()
+    section = text.split("## A test of your own scenario", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
 
 
 @pytest.mark.slow

@@ -291,3 +291,24 @@ def test_a_bad_run_value_of_a_condition_exits_2_naming_it(tmp_path, capsys, runs
     assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert fragment in err and len(err.strip().splitlines()) == 1, err
+@pytest.mark.parametrize("address, fragment", [
+    ("scheduler", "'scheduler' is no Dask address (missing port number"),
+    ("http://scheduler:8786", "unknown protocol 'http'"),
+    ("tcp://:8786", "needs a host and a port"),
+    ("local:0", "expected local:N with N >= 1"),
+])
+def test_a_dask_address_that_is_not_one_fails_at_once(tmp_path, capsys, address, fragment):
+    assert main(["sweep", str(study_file(tmp_path)), "--out", str(tmp_path / "out"), "--dask", address]) == 2
+    out, err = capsys.readouterr()
+    assert fragment in err and "local:N" in err and len(err.strip().splitlines()) == 1, err
+    assert out == "" and not (tmp_path / "out").exists()  # before any FMU is built or case bound
+
+
+def test_a_case_is_bound_once(tmp_path, monkeypatch):
+    import scenarios.workflows.sweep as sweeping
+    calls = []
+    real_bind = sweeping.bind
+    monkeypatch.setattr(sweeping, "bind", lambda *args: calls.append(args) or real_bind(*args))
+    prepared = prepare(load_study(study_file(tmp_path)))
+    assert len(calls) == len(prepared.tasks) == 8
+    assert all(task["system"].scenario is task["scenario"] for task in prepared.tasks)  # the task carries it bound

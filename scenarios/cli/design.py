@@ -273,9 +273,10 @@ def _choose_bandwidth(args, p, final, settings):
         raise ScenarioError(None, None, str(error)) from None
     values = {k: v for k, v in values.items() if not k.startswith("rule_gain[")}
     values.update({f"rule_gain[{i + 1}]": float(g) for i, g in enumerate(final)})
+    announce_fmu_folder(args.fmu_dir)
     try:
         results = paper_eso_metrics(values, choice.candidates, choice.encoder_resolution, stop=choice.stop,
-                                    velocity_source=args.bandwidth_velocity)
+                                    velocity_source=args.bandwidth_velocity, fmu_dir=args.fmu_dir)
     except RuntimeError as error:
         raise CommandFailed(f"the bandwidth runs failed: {error}") from error
     pd = results.pop(None)

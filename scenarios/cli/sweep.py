@@ -10,11 +10,10 @@ import time
 from scenarios.cli.common import add_fmu_dir, bound_system, positive_int
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from scenarios.output.results import check_output_folder
-from scenarios.spec.errors import ScenarioError
 from scenarios.spec.scenario import load
 from scenarios.spec.study import load_study
 from scenarios.workflows.run import available_cpus
-from scenarios.workflows.sweep import prepare, sweep
+from scenarios.workflows.sweep import check_dask_address, prepare, sweep
 
 __all__ = ["PARSER", "add_arguments", "run", "format_cases"]
 
@@ -39,10 +38,8 @@ def run(args):
     study = load_study(args.study)
     out_dir = Path(args.out) if args.out else Path("results") / study.name
     check_output_folder(out_dir)
-    if args.dask and args.dask.startswith("local:"):
-        count = args.dask.split(":", 1)[1]
-        if not count.isdigit() or int(count) < 1:
-            raise ScenarioError(None, "--dask", f"expected local:N with N >= 1 worker processes; got {args.dask!r}")
+    if args.dask:
+        check_dask_address(args.dask)  # before anything is built or bound
     bound_system(load(study.scenario, stop=study.stop, step=study.step), args.fmu_dir)  # builds stale FMUs
     prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
     for warning in prepared.warnings:

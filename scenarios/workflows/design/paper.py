@@ -3,6 +3,7 @@ from scenarios.engine.fmus import load_system
 from scenarios.engine.master import simulate
 from scenarios.output.metrics import run_metrics
 from scenarios.spec.scenario import load
+from scenarios.workflows.processes import ProcessDied, run_in_processes
 
 
 # -- the paper experiment ----------------------------------------------------------------------
@@ -20,7 +21,7 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2, fmu_dir=None):
     stop : float
         Length of the run [s] (the scenario's 100 s by default).
     jobs : int
-        Parallel processes.
+        Parallel processes (:func:`scenarios.workflows.processes.run_in_processes`).
     fmu_dir : str or pathlib.Path, optional
         Folder of ready-built FMUs (default ``dist/``, built when stale).
 
@@ -29,17 +30,17 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2, fmu_dir=None):
     dict
         ``{label: {"rms_error", "max_error", "reversal_peak_error"}}`` [rad].
     """
-    from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing
-
     load_system(load("paper", stop=stop), fmu_dir=fmu_dir)  # build stale FMUs once, in this process
     base = {k: v for k, v in parameter_values.items() if not k.startswith("rule_gain[")}
     tasks = [(label, base, list(gains), stop, fmu_dir) for label, gains in schedules.items()]
     if jobs > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(_paper_task, tasks))
+        results = run_in_processes(_paper_task, tasks, jobs)
     else:
         results = [_paper_task(task) for task in tasks]
+    for (label, *_), result in zip(tasks, results):
+        if isinstance(result, ProcessDied):
+            raise RuntimeError(f"the paper run of the schedule {label!r}: its process died twice (an FMU "
+                               f"crashed the process)")
     return dict(results)
 
 
@@ -56,7 +57,8 @@ def _paper_task(task):
     return label, run_metrics(result.signals, scenario.metrics)
 
 
-def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100.0, jobs=2, velocity_source=3):
+def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100.0, jobs=2, velocity_source=3,
+                      fmu_dir=None):
     """Tracking error and torque roughness of the paper's ``fuzzy_observer_eso`` run per bandwidth.
 
     The run takes its velocity from the disturbance observer (``velocity_source = 3``,
@@ -77,6 +79,8 @@ def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100
         Parallel processes.
     velocity_source : int
         3 (the observer's ``v_hat``) or 1 (the measured velocity).
+    fmu_dir : str or pathlib.Path, optional
+        Folder of ready-built FMUs (default ``dist/``, built when stale).
 
     Returns
     -------
@@ -86,17 +90,17 @@ def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100
         same encoder, differentiating it (``velocity_source = 2``) when the observer
         runs on ``v_hat``, with the measured velocity otherwise.
     """
-    from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing
-
-    load_system(load("paper", stop=stop))  # build stale FMUs once, in this process
+    load_system(load("paper", stop=stop), fmu_dir=fmu_dir)  # build stale FMUs once, in this process
     bandwidths = [None] + [float(b) for b in bandwidths]
-    tasks = [(dict(parameter_values), b, float(encoder_resolution), stop, velocity_source) for b in bandwidths]
+    tasks = [(dict(parameter_values), b, float(encoder_resolution), stop, velocity_source, fmu_dir)
+             for b in bandwidths]
     if jobs > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")) as pool:
-            results = list(pool.map(_eso_task, tasks))
+        results = run_in_processes(_eso_task, tasks, jobs)
     else:
         results = [_eso_task(task) for task in tasks]
+    for bandwidth, result in zip(bandwidths, results):
+        if isinstance(result, ProcessDied):
+            raise RuntimeError(f"the run at bandwidth {bandwidth}: its process died twice (an FMU crashed the process)")
     return dict(zip(bandwidths, results))
 
 
@@ -104,7 +108,7 @@ def _eso_task(task):
     from scenarios.spec.scenario import VariableRef
     from scenarios.workflows.cases import torque_roughness
 
-    values, bandwidth, resolution, stop, source = task
+    values, bandwidth, resolution, stop, source, fmu_dir = task
     scenario = load("paper", stop=stop)
     scenario.components["controller"].parameters.update(values)
     scenario.components["plant"].parameters["encoder_resolution"] = resolution
@@ -114,7 +118,7 @@ def _eso_task(task):
         run, scenario.settings = "fuzzy_observer_eso", {"controller": {"velocity_source": source,
                                                                        "disturbance_bandwidth": bandwidth}}
     scenario.record, scenario.decimation = [VariableRef("controller", "tau")], 1
-    system = load_system(scenario, build=False)
+    system = load_system(scenario, fmu_dir=fmu_dir, build=False)
     result = simulate(system, run)
     if result.status != "ok":
         raise RuntimeError(result.message)
