@@ -1,11 +1,8 @@
 """``servo-cosim build``: build the FMUs (and the master's C stepping loop) into a folder."""
-from pathlib import Path
-
 import build_fmus
 from scenarios.cli.common import CommandFailed, announce_fmu_folder, fmu_folder
 from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.engine import stepping
-from scenarios.spec.errors import ScenarioError, closest
+from scenarios.workflows.build import build_into
 
 __all__ = ["PARSER", "add_arguments", "run"]
 
@@ -23,18 +20,10 @@ def add_arguments(parser):
 
 
 def run(args):
-    unknown = [n for n in args.names if n not in build_fmus.FMUS]
-    if unknown:
-        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], build_fmus.FMUS)}; "
-                                        f"choose from {', '.join(build_fmus.FMUS)}")
     dest = fmu_folder(args.fmu_dir)
     announce_fmu_folder(args.fmu_dir, how="building into it")
     try:
-        built = build_fmus.build(args.names or None, dest, args.params)
-        if dest.resolve() == Path(build_fmus.DIST).resolve():
-            stepping.build()  # the master's C stepping loop lives in dist/ too
-    except ValueError as error:  # a parameter file that is unreadable or refused: names the file and value
-        raise ScenarioError(None, None, str(error)) from None
+        built = build_into(dest, args.names, args.params)
     except build_fmus.NativeLayerError as error:  # e.g. no gcc: the message names the fix
         raise CommandFailed(f"building the FMUs failed: {error}") from error
     for path in built:

@@ -7,11 +7,10 @@ from scenarios.cli.common import CommandFailed, add_fmu_dir, add_set_option, bou
 from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from scenarios.output.results import check_output_folder, default_output_folder
 from scenarios.spec.clock import CLOCKS
-from scenarios.spec.errors import ScenarioError, closest
 from scenarios.spec.periods import period_warning
 from scenarios.spec.scenario import ORDERINGS, load
 from scenarios.spec.settings import apply_settings
-from scenarios.workflows.run import run_scenario
+from scenarios.workflows.run import run_scenario, select_runs
 
 __all__ = ["PARSER", "add_arguments", "run", "format_table", "selected_runs"]
 
@@ -90,22 +89,10 @@ def format_table(summary):
 
 
 def selected_runs(scenario, text):
-    """The run names of ``--runs`` (None: all), each checked."""
+    """The run names of ``--runs`` (None: all), each checked (:func:`~scenarios.workflows.run.select_runs`)."""
     if text is None:
         return None
-    known = [run.name for run in scenario.runs]
-    runs = [name.strip() for name in text.split(",") if name.strip()]
-    if not runs:
-        raise ScenarioError(scenario.path, "--runs", f"no run name given; runs: {', '.join(known)}")
-    known_set, given = set(known), set()  # sets: linear in the number of runs
-    for name in runs:
-        if name not in known_set:
-            raise ScenarioError(scenario.path, "--runs", f"no run named '{name}'{closest(name, known)}; "
-                                                         f"runs: {', '.join(known)}")
-        if name in given:
-            raise ScenarioError(scenario.path, "--runs", f"'{name}' is listed twice; give each run once")
-        given.add(name)
-    return runs
+    return select_runs(scenario, [name.strip() for name in text.split(",") if name.strip()])
 
 
 def _failure_lines(outcome, path):
