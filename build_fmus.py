@@ -5,7 +5,7 @@ Usage::
     python build_fmus.py [--dest DIR] [--params FILE] [NAME ...]
 
 Each FMU is a pythonfmu slave from ``fmu_src/`` bundled with the core package
-it wraps and with ``fmu_src/core_slave.py``; its linux64 binary is our native
+it wraps, the package ``common/`` the cores share, and ``fmu_src/core_slave.py``; its linux64 binary is our native
 layer (``fmu_src/native/``, compiled with gcc), which finds a CPython on the
 host at run time and forwards every FMI call to pythonfmu's binary, so C hosts
 can load the FMU; nothing of the build machine is recorded. The controller
@@ -43,7 +43,7 @@ from fmu_src import documentation
 from fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
                                   add_native_layer, supported_python)
 from controller.parameter_file import load_parameter_file
-from fmu_src.namespace import isolate_python_code
+from fmu_src.namespace import SHARED_PACKAGES, isolate_python_code
 from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
 ROOT = Path(__file__).resolve().parent
@@ -61,7 +61,7 @@ def _umask():
 #: What a plain ``open()`` gives a new file (``tempfile.mkstemp``'s files are private).
 PLAIN_FILE_MODE = 0o666 & ~_umask()
 
-# model identifier -> (slave script, core package bundled with it)
+# model identifier -> (slave script, core package bundled with it; every FMU also bundles SHARED_PACKAGES)
 FMUS = {
     "FrictionJoint": ("friction_joint_slave.py", "plant"),
     "FuzzyFrictionController": ("fuzzy_friction_controller_slave.py", "controller"),
@@ -72,7 +72,7 @@ FMUS = {
 # the paper's experiment uses (``servo-cosim build --params FILE`` bakes another).
 DEFAULT_PARAMETER_FILE = ROOT / "scenarios" / "bundled" / "parameters" / "identified_default.toml"
 BAKED_FMUS = ("FuzzyFrictionController",)  # the FMUs whose parameters a parameter file sets
-# Design-time modules of the core packages that the FMUs do not bundle (not imported at run time;
+# Design-time modules of the bundled packages that the FMUs leave out (not imported at run time;
 # parameter_file.py needs tomllib, CPython 3.11+, and would raise the FMUs' minimum version).
 BUILD_ONLY = ("parameter_file.py",)
 
@@ -108,7 +108,8 @@ def sources_of(name):
     script, package = FMUS[name]
     files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__),
              FMU_SRC / "namespace.py"]
-    files += sorted((ROOT / package).rglob("*.py"))
+    for bundled in (package,) + SHARED_PACKAGES:
+        files += sorted((ROOT / bundled).rglob("*.py"))
     if name in BAKED_FMUS:
         files.append(DEFAULT_PARAMETER_FILE)
     return files
@@ -368,8 +369,9 @@ def build(names=None, dest=DIST, params=None):
         script, package = FMUS[name]
         baked = start_values(name, params)
         with tempfile.TemporaryDirectory(prefix=".build_", dir=dest) as staging:
-            bundle = [Path(shutil.copytree(ROOT / package, Path(staging) / "bundle" / package,
-                                           ignore=shutil.ignore_patterns("__pycache__", *BUILD_ONLY))), SUPPORT]
+            bundle = [Path(shutil.copytree(ROOT / bundled, Path(staging) / "bundle" / bundled,
+                                           ignore=shutil.ignore_patterns("__pycache__", *BUILD_ONLY)))
+                      for bundled in (package,) + SHARED_PACKAGES] + [SUPPORT]
             if baked:
                 bundle.append(_write_start_values(Path(staging) / "bundle", baked))
             page = documentation_page(name, baked)

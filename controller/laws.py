@@ -21,6 +21,7 @@ Standard library only: this module runs inside the controller FMU.
 """
 import math
 
+from common.stribeck import stribeck_level
 from .fuzzy import scheduled
 
 __all__ = [
@@ -103,19 +104,6 @@ def control_torque(qdd_ref, r, z_hat, v, J, K, sigma0, d0):
         Viscous coefficient of the local model [N.m.s/rad].
     """
     return J * qdd_ref + K * r + sigma0 * z_hat + d0 * v
-
-
-def stribeck_level(v, Fc_pos, Fs_pos, Fc_neg, Fs_neg, vs, delta):
-    """Asymmetric Stribeck curve ``g(v) = Fc + (Fs - Fc) exp(-|v / vs|^delta)`` [N.m].
-
-    ``Fc, Fs = Fc_pos, Fs_pos`` for ``v >= 0`` and ``Fc_neg, Fs_neg`` for ``v < 0``
-    (all magnitudes, N.m); ``vs`` Stribeck velocity [rad/s], ``delta`` exponent [1].
-    """
-    if v >= 0.0:
-        Fc, Fs = Fc_pos, Fs_pos
-    else:
-        Fc, Fs = Fc_neg, Fs_neg
-    return Fc + (Fs - Fc) * math.exp(-abs(v / vs) ** delta)
 
 
 def static_friction(v, Fc_pos, Fs_pos, Fc_neg, Fs_neg, vs, delta, sigma2):

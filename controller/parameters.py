@@ -10,6 +10,7 @@ Standard library only: this module runs inside the controller FMU.
 from dataclasses import dataclass, field, fields
 import math
 
+from common.declarations import meta as _meta, range_problem  # noqa: F401 (controller.trajectory uses both)
 from .fuzzy import PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels
 
 __all__ = [
@@ -122,45 +123,6 @@ DEFAULT_RULE_GAIN = (0.0, 1.0, 0.003, 0.003, 0.003, 1.0, 0.0)
 def _padded(values):
     """A MAX_RULES-long list of floats: ``values`` then zeros."""
     return [float(x) for x in values] + [0.0] * (MAX_RULES - len(values))
-
-
-def _meta(unit, description, size=None, *, low=None, high=None, low_open=False, rule=None):
-    """Field metadata: SI unit, one-line description, array size and the allowed range.
-
-    ``low`` and ``high`` are inclusive bounds (``low_open``: ``low`` itself is
-    excluded); ``validate()`` enforces them (:func:`range_problem`) and the FMU
-    build writes them as ``min`` and ``max`` into ``modelDescription.xml``: one
-    source for a range. ``rule`` is the allowed range in words for the error
-    message (default: from the bounds).
-    """
-    meta = {"unit": unit, "description": description}
-    if size is not None:
-        meta["size"] = size
-    if low is not None:
-        meta["min"] = low
-    if high is not None:
-        meta["max"] = high
-    if low_open:
-        meta["min_open"] = True
-    if rule is not None:
-        meta["rule"] = rule
-    return meta
-
-
-def range_problem(f, value):
-    """The allowed range of dataclass field ``f`` in words when ``value`` is outside it, else None."""
-    low, high, low_open = f.metadata.get("min"), f.metadata.get("max"), f.metadata.get("min_open", False)
-    if (low is None or (value > low if low_open else value >= low)) and (high is None or value <= high):
-        return None
-    if "rule" in f.metadata:
-        return f.metadata["rule"]
-    if high is None:
-        return f"{'>' if low_open else '>='} {low:g}"
-    if low is None:
-        return f"<= {high:g}"
-    if isinstance(low, int) and isinstance(high, int):
-        return f"{low}..{high}"
-    return f"in [{low:g}, {high:g}]"
 
 
 @dataclass

@@ -9,13 +9,13 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from core_slave import CoreSlave
 from plant import FrictionJoint as JointCore
-from plant import JointParameters
+from plant import FRICTION_LAWS, JointParameters
 
 class FrictionJoint(CoreSlave):
     """Robot joint J q'' = tau + tau_load - F with a selectable friction law."""
 
     core_class = JointCore
     parameters_class = JointParameters
-    description = ("Robot joint with friction (static/Karnopp, Dahl, LuGre, local TS, GMS), "
+    description = (f"Robot joint with friction ({', '.join(law.label for law in FRICTION_LAWS.values())}), "
                    "stiff-accurate internal integration, encoder quantization")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)

@@ -12,8 +12,10 @@ had loaded its copy first.
 package ``servo_cosim_fmu_<id>_<build>`` (``<build>``: the GUID's hex digits)
 with the slave script and ``core_slave`` inside it, imported relatively, and
 ``resources/slavemodule.txt`` names a small entry module next to the package
-(:data:`ENTRY_TEMPLATE`). The physics packages import their own modules
-relatively already, so only the slave script's imports change.
+(:data:`ENTRY_TEMPLATE`). The core package imports its own modules relatively
+already; its imports of the shared package (``from common.stribeck import ...``),
+bundled next to it, become relative ones (``from ..common.stribeck import ...``),
+and so do the slave script's imports of the core package and ``core_slave``.
 
 This module runs at build time only (standard library).
 """
@@ -24,6 +26,8 @@ from xml.etree import ElementTree
 
 RESOURCES = "resources/"
 SUPPORT_MODULE = "core_slave"
+#: Packages every FMU bundles next to its core package (what the plant and controller share).
+SHARED_PACKAGES = ("common",)
 
 ENTRY_TEMPLATE = '''"""Entry module of the FMU {name}, build {guid} (written by build_fmus.py).
 
@@ -51,8 +55,11 @@ def package_name(name, guid):
     return f"servo_cosim_fmu_{name}_{digits}"
 
 
-def relative_imports(source, modules):
+def relative_imports(source, modules, level=1):
     """``source`` with every ``from <module> import`` of ``modules`` made relative.
+
+    ``level`` is the number of leading dots: 1 for a module at the top of the
+    package, one more per sub-package it sits in.
 
     Raises
     ------
@@ -63,9 +70,10 @@ def relative_imports(source, modules):
     names = "|".join(map(re.escape, modules))
     bare = re.search(rf"^\s*import\s+({names})\b", source, flags=re.MULTILINE)
     if bare:
-        raise ValueError(f"the slave script imports {bare.group(1)} with a plain `import`; write "
+        raise ValueError(f"the FMU's code imports {bare.group(1)} with a plain `import`; write "
                          f"`from {bare.group(1)} import ...` so the build can give it a package of its own")
-    return re.sub(rf"^(\s*)from\s+({names})(\s+import\b)", r"\1from .\2\3", source, flags=re.MULTILINE)
+    return re.sub(rf"^(\s*)from\s+({names})(\.[\w.]+)?(\s+import\b)", rf"\1from {'.' * level}\2\3\4", source,
+                  flags=re.MULTILINE)
 
 
 def isolate_python_code(fmu_path, name, script, package):
@@ -81,7 +89,8 @@ def isolate_python_code(fmu_path, name, script, package):
     script : str
         File name of the slave script, e.g. ``"friction_joint_slave.py"``.
     package : str
-        The core package bundled with it (``"plant"`` or ``"controller"``).
+        The core package bundled with it (``"plant"`` or ``"controller"``); the
+        :data:`SHARED_PACKAGES` are bundled next to it.
 
     Returns
     -------
@@ -96,8 +105,9 @@ def isolate_python_code(fmu_path, name, script, package):
     isolated = package_name(name, guid)
     stem = Path(script).stem
     moved = {RESOURCES + script, RESOURCES + SUPPORT_MODULE + ".py"}
-    moved |= {member for member in members if member.startswith(f"{RESOURCES}{package}/")}
-    missing = sorted(m for m in moved if m not in members)
+    packages = (package,) + SHARED_PACKAGES
+    moved |= {member for member in members if member.startswith(tuple(f"{RESOURCES}{p}/" for p in packages))}
+    missing = sorted(m for m in moved | {f"{RESOURCES}{p}/__init__.py" for p in packages} if m not in members)
     if missing or RESOURCES + "slavemodule.txt" not in members:
         raise ValueError(f"{fmu_path}: not a pythonfmu build of {script} (missing {missing or 'slavemodule.txt'})")
     date = next(info.date_time for info in infos if info.filename == RESOURCES + script)
@@ -109,6 +119,9 @@ def isolate_python_code(fmu_path, name, script, package):
                 data = f"{isolated}_entry\n".encode()
             elif member == RESOURCES + script:
                 data = relative_imports(data.decode("utf-8"), [SUPPORT_MODULE, package]).encode("utf-8")
+            elif member in moved and member.endswith(".py") and member != RESOURCES + SUPPORT_MODULE + ".py":
+                depth = member[len(RESOURCES):].count("/")  # plant/joint.py: 1, plant/laws/base.py: 2
+                data = relative_imports(data.decode("utf-8"), SHARED_PACKAGES, depth + 1).encode("utf-8")
             if member in moved:
                 info = _entry(f"{RESOURCES}{isolated}/{member[len(RESOURCES):]}", info.date_time, info.external_attr)
             archive.writestr(info, data)

@@ -11,7 +11,7 @@ Stribeck curve (asymmetric: each direction of motion has its own levels)::
                                                           Fc_neg, Fs_neg if v <  0
 
 All levels are magnitudes [N.m]; g(v) > 0 is the sliding friction without the
-viscous part.
+viscous part (:mod:`common.stribeck`, shared with the controller).
 
 Laws (``friction_model``):
 
@@ -42,48 +42,7 @@ Standard library only: this module runs inside the FMU.
 """
 import math
 
-from .parameters import DAHL, LOCAL_TS, LUGRE
-
-
-def stribeck_level(v, Fc_pos, Fs_pos, Fc_neg, Fs_neg, vs, delta):
-    """Stribeck level g(v) [N.m], the sliding friction magnitude without viscous part.
-
-    Parameters
-    ----------
-    v : float
-        Velocity [rad/s]; ``v >= 0`` selects the positive-side levels.
-    Fc_pos, Fs_pos, Fc_neg, Fs_neg : float
-        Coulomb and static levels of each side [N.m] (magnitudes).
-    vs : float
-        Stribeck velocity [rad/s].
-    delta : float
-        Stribeck exponent [1].
-
-    Returns
-    -------
-    float
-        ``Fc + (Fs - Fc) exp(-|v / vs|^delta)`` [N.m].
-    """
-    if v >= 0.0:
-        return Fc_pos + (Fs_pos - Fc_pos) * math.exp(-(v / vs) ** delta)
-    return Fc_neg + (Fs_neg - Fc_neg) * math.exp(-(-v / vs) ** delta)
-
-
-def stribeck_level_and_slope(v, Fc_pos, Fs_pos, Fc_neg, Fs_neg, vs, delta):
-    """Stribeck level g(v) [N.m] and its derivative dg/dv [N.m.s/rad].
-
-    At ``v = 0`` the slope is the right-hand one (zero for delta > 1).
-    """
-    if v >= 0.0:
-        fc, dfs, x, sign = Fc_pos, Fs_pos - Fc_pos, v / vs, 1.0
-    else:
-        fc, dfs, x, sign = Fc_neg, Fs_neg - Fc_neg, -v / vs, -1.0
-    if x == 0.0:
-        return fc + dfs, 0.0
-    xd = x ** delta
-    e = dfs * math.exp(-xd)
-    # d/dv exp(-(|v|/vs)^delta) = -delta x^delta / |v| * exp(...) * sgn(v)
-    return fc + e, -sign * e * delta * xd / (x * vs)
+from common.stribeck import stribeck_level, stribeck_level_and_slope  # noqa: F401 (part of this module's API)
 
 
 def stribeck_level_of(v, p):
@@ -265,8 +224,6 @@ def local_ts_rates(v, z, tau_app, p):
     return ((tau_app - F) * inv_J, zd, -p.sigma2 * inv_J, -p.sigma0 * inv_J,
             1.0 + dalpha * z, alpha, F)
 
-
-BRISTLE_RATES = {DAHL: dahl_rates, LUGRE: lugre_rates, LOCAL_TS: local_ts_rates}
 
 
 # ---------------------------------------------------------------------------

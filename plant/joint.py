@@ -1,19 +1,28 @@
-"""The joint as a stateful object: a thin shell around :mod:`plant.friction` and
-:mod:`plant.integrator`, with the interface the FMU wrapper (``fmu_src``) expects.
+"""The joint as a stateful object: a thin shell around the friction laws of
+:mod:`plant.laws`, with the interface the FMU wrapper (``fmu_src``) expects.
 
 Standard library only: this module runs inside the FMU.
 """
 import copy
 import math
 
-from . import integrator
-from .integrator import lugre_advance as _lugre_advance
-from .friction import BRISTLE_RATES, static_friction
-from .parameters import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, JointParameters
+from common.state import Field, StateLayout
+from .laws import friction_law
+from .parameters import JointParameters
 from .sensing import STATE_LENGTH as _SENSING_LENGTH, Sensing
 
-_STATE_VERSION = 3  # first entry of get_state(): layout version of the tuple
-_STATE_HEAD = 13  # entries of get_state() before the GMS element forces
+#: Layout version of :meth:`FrictionJoint.get_state` (4: each law saves its own fields).
+STATE_VERSION = 4
+#: The saved fields every law has before its own, as (field, joint attribute).
+_COMMON_STATE = (
+    ("q", "_q"),  # position [rad]
+    ("qd", "_v"),  # velocity [rad/s]
+    ("h_sub", "_h_sub"),  # next internal sub-step [s]
+    ("tau", "tau"),  # inputs [N.m] and the outputs below as the last step left them: they
+    ("tau_load", "tau_load"),  # depend on that step's inputs, which the host may have changed since
+    ("qdd", "qdd"),  # [rad/s2]
+    ("friction_torque", "friction_torque"),  # [N.m]
+)
 
 _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts it at once
 
@@ -21,6 +30,20 @@ _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts i
 # and a step of seconds is a mistake (a time in ms given as s) rather than a request.
 MAX_COMMUNICATION_STEP = 1.0
 _INF = math.inf
+
+
+def state_layout(p):
+    """The layout of a joint's saved state with parameters ``p``.
+
+    ``friction_model``, the common fields (q [rad], qd [rad/s], h_sub [s], tau,
+    tau_load [N.m], qdd [rad/s2], friction_torque [N.m]), the law's own fields
+    (``FrictionLaw.state``: z [rad]; stuck and direction; the GMS element forces [N.m]
+    and slipping flags) and ``sensing`` (:meth:`plant.sensing.Sensing.get_state`: the
+    last readings and the noise generator).
+    """
+    fields = ((Field("friction_model", int),) + tuple(Field(name) for name, _ in _COMMON_STATE)
+              + friction_law(p.friction_model).state_fields(p) + (Field("sensing", None, _SENSING_LENGTH),))
+    return StateLayout("FrictionJoint", STATE_VERSION, fields)
 
 
 class FrictionJoint:
@@ -68,32 +91,13 @@ class FrictionJoint:
         self.parameters.validate()
         # A private copy: edits of self.parameters take effect at the next reset only.
         p = self._p = copy.deepcopy(self.parameters)
-        self._law = p.friction_model
-        self._constants = integrator.bristle_constants(p)
+        law = self._law = friction_law(p.friction_model)
+        self._layout = state_layout(p)
         self._q = float(p.q0)
         self._v = float(p.qd0)
-        self._z = float(p.z0)
         self._h_sub = _FIRST_SUBSTEP
-        self._stribeck = None  # LuGre: the kernel's Stribeck term at the end of the last step
         self._sensing = Sensing(p.encoder_resolution, p.position_noise_std, p.velocity_noise_std, p.noise_seed)
-        # Velocities where the bristle right-hand side bends (see integrator.bristle_advance).
-        self._kinks = (tuple(p.ts_rule_velocity[:p.ts_n_rules]) if self._law == LOCAL_TS else (0.0,))
-        # Hybrid laws.
-        self._stuck = False
-        self._direction = 0  # static law: side of the last motion (+1 / -1), 0 = none yet
-        n = p.gms_n_elements
-        self._forces = [0.0] * n
-        self._slipping = [False] * n
-        if self._law == STATIC:
-            self._z = 0.0
-            if self._v == 0.0:
-                self._stuck = True
-            self._direction = 1 if self._v > 0.0 else (-1 if self._v < 0.0 else 0)
-        elif self._law == GMS:
-            g0 = min(p.Fs_pos, p.Fs_neg)
-            for i in range(n):
-                limit = p.gms_fraction[i] * g0
-                self._forces[i] = max(-limit, min(limit, p.gms_stiffness[i] * p.z0))
+        law.start(self, p)
         self.n_substeps = 0
         self.n_rejected = 0
         self._update_outputs()
@@ -102,38 +106,36 @@ class FrictionJoint:
     def get_state(self) -> tuple:
         """Everything needed to continue exactly, as a flat JSON-serializable tuple.
 
-        Layout: layout version (2), friction_model, q [rad], qd [rad/s], z [rad],
-        h_sub (next internal sub-step [s]), stuck (static law), direction (static law:
-        +1 / -1 / 0), tau, tau_load [N.m], qdd [rad/s2] and friction_torque [N.m] as
-        the last step left them (they depend on the inputs of that step, which the
-        host may have changed since), n (GMS elements), the n element forces [N.m],
-        the n element slipping flags, then the sensing state
-        (:meth:`plant.sensing.Sensing.get_state`: the last readings and the noise
-        generator). Only ints, floats and bools.
+        The fields of :func:`state_layout` behind its version :data:`STATE_VERSION`:
+        only ints, floats and bools.
         """
-        return ((_STATE_VERSION, self._law, self._q, self._v, self._z, self._h_sub, self._stuck,
-                 self._direction, self.tau, self.tau_load, self.qdd, self.friction_torque, len(self._forces))
-                + tuple(self._forces) + tuple(self._slipping) + self._sensing.get_state())
+        values = {name: getattr(self, attribute) for name, attribute in _COMMON_STATE}
+        values.update({f.name: getattr(self, "_" + f.name) for f in self._law.state})
+        values["friction_model"] = self._law.number
+        values["sensing"] = self._sensing.get_state()
+        return self._layout.pack(values)
+
+    def state_by_name(self) -> dict:
+        """:meth:`get_state` as ``{field: value}`` (list fields as lists), for reading it."""
+        return self._layout.unpack(self.get_state())
 
     def set_state(self, state: tuple) -> None:
-        """Restore a state from :meth:`get_state` (same parameters), outputs included."""
-        state = tuple(state)
-        if len(state) < _STATE_HEAD or state[0] != _STATE_VERSION:
-            raise ValueError(f"not a FrictionJoint state (version {_STATE_VERSION}): {state[:1]!r}")
-        if state[1] != self._law:
-            raise ValueError(f"state of friction_model {state[1]} given to a joint with friction_model {self._law}")
-        n = int(state[_STATE_HEAD - 1])
-        if len(state) != _STATE_HEAD + 2 * n + _SENSING_LENGTH or n != len(self._forces):
-            raise ValueError(f"state has {n} GMS elements, the joint {len(self._forces)}")
-        self._sensing.set_state(state[_STATE_HEAD + 2 * n:])  # first: it may refuse its part
-        (_, _, q, v, z, h_sub, stuck, direction, tau, tau_load, qdd, friction, _) = state[:_STATE_HEAD]
-        self._q, self._v, self._z, self._h_sub = float(q), float(v), float(z), float(h_sub)
-        self._stuck, self._direction = bool(stuck), int(direction)
-        self.tau, self.tau_load = float(tau), float(tau_load)
-        self._forces = [float(x) for x in state[_STATE_HEAD:_STATE_HEAD + n]]
-        self._slipping = [bool(x) for x in state[_STATE_HEAD + n:_STATE_HEAD + 2 * n]]
+        """Restore a state from :meth:`get_state` (same parameters), outputs included.
+
+        Raises
+        ------
+        ValueError
+            Naming the problem (another layout version or friction law, another
+            number of entries, an entry of the wrong kind); the joint is unchanged.
+        """
+        values = self._layout.unpack(state, expect={"friction_model": self._law.number})
+        self._sensing.set_state(values["sensing"])  # first: it may refuse its part
+        for name, attribute in _COMMON_STATE:
+            setattr(self, attribute, values[name])
+        for f in self._law.state:
+            setattr(self, "_" + f.name, values[f.name])
         self._update_outputs()
-        self.qdd, self.friction_torque = float(qdd), float(friction)
+        self.qdd, self.friction_torque = values["qdd"], values["friction_torque"]
         self.q_measured, self.qd_measured = self._sensing.q_measured, self._sensing.qd_measured
 
     # ------------------------------------------------------------------- step
@@ -164,72 +166,31 @@ class FrictionJoint:
         tau_app = self.tau + self.tau_load
         if not -_INF < tau_app < _INF:
             raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
-        if self._law == LUGRE:
-            q, v, z, h_sub, n_substeps, n_rejected, F, qdd, stribeck = _lugre_advance(
-                self._q, self._v, self._z, self._h_sub, h, tau_app, self._constants, self._stribeck)
-            if not -_INF < qdd < _INF:  # F is finite when qdd is
-                raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "
-                                         f"tau + tau_load = {tau_app!r} N.m")
-            # Commit: nothing above changed the joint.
-            self._q = self.q = q
-            self._v = self.qd = v
-            self._z = self.bristle_state = z
-            self._h_sub = h_sub
-            self._stribeck = stribeck
-            self.n_substeps = n_substeps
-            self.n_rejected = n_rejected
-            self.qdd = qdd
-            self.friction_torque = F
-            self.q_measured, self.qd_measured = self._sensing.read(q, v)
-            return
-        saved = self.get_state()  # outputs included
-        diagnostics = self.n_substeps, self.n_rejected
-        try:
-            if self._law in (DAHL, LOCAL_TS):
-                (self._q, self._v, self._z, self._h_sub, self.n_substeps,
-                 self.n_rejected, _, _) = integrator.bristle_advance(
-                    self._q, self._v, self._z, self._h_sub, h, tau_app, BRISTLE_RATES[self._law], self._p,
-                    self._kinks)
-            elif self._law == STATIC:
-                (self._q, self._v, self._stuck, self._direction, self._h_sub, self.n_substeps,
-                 self.n_rejected) = integrator.static_advance(
-                    self._q, self._v, self._stuck, self._direction, self._h_sub, h, tau_app, self._p)
-            else:
-                (self._q, self._v, self._h_sub, self.n_substeps,
-                 self.n_rejected) = integrator.gms_advance(
-                    self._q, self._v, self._forces, self._slipping, self._h_sub, h, tau_app, self._p)
-            self._update_outputs()
-            if not -math.inf < self.qdd < math.inf or not -math.inf < self.bristle_state < math.inf:
-                raise FloatingPointError(f"the joint's acceleration overflows at v = {self._v!r} rad/s, "
-                                         f"tau + tau_load = {tau_app!r} N.m")
-        except ArithmeticError:
-            self.set_state(saved)
-            self.n_substeps, self.n_rejected = diagnostics
-            raise
+        law = self._law
+        if law.step is not None:  # a whole step that leaves the joint unchanged when it raises
+            law.step(self, h, tau_app)
+        else:
+            saved = self.get_state()  # outputs included
+            diagnostics = self.n_substeps, self.n_rejected
+            try:
+                law.advance(self, h, tau_app)
+                self._update_outputs()
+                if not -_INF < self.qdd < _INF or not -_INF < self.bristle_state < _INF:
+                    raise FloatingPointError(f"the joint's acceleration overflows at v = {self._v!r} rad/s, "
+                                             f"tau + tau_load = {tau_app!r} N.m")
+            except ArithmeticError:
+                self.set_state(saved)
+                self.n_substeps, self.n_rejected = diagnostics
+                raise
         self.q_measured, self.qd_measured = self._sensing.read(self._q, self._v)
 
     # ---------------------------------------------------------------- outputs
-    def _friction_now(self, tau_app):
-        """Friction torque [N.m] at the current state with the applied torque tau_app."""
-        p = self._p
-        v = self._v
-        if self._law in BRISTLE_RATES:
-            return BRISTLE_RATES[self._law](v, self._z, tau_app, p)[6]
-        if self._law == STATIC:
-            return static_friction(v, self._stuck, self._direction, tau_app, p)
-        return math.fsum(self._forces) + p.sigma2 * v
-
     def _update_outputs(self):
-        p = self._p
+        law = self._law
         tau_app = self.tau + self.tau_load
-        F = self._friction_now(tau_app)
+        F = law.friction(self, tau_app)
         self.q = self._q
         self.qd = self._v
-        self.qdd = 0.0 if (self._law == STATIC and self._stuck) else (tau_app - F) / p.J
+        self.qdd = 0.0 if law.held(self) else (tau_app - F) / self._p.J
         self.friction_torque = F
-        if self._law == GMS:
-            self.bristle_state = math.fsum(self._forces) / p.sigma0
-        elif self._law == STATIC:
-            self.bristle_state = 0.0
-        else:
-            self.bristle_state = self._z
+        self.bristle_state = law.bristle_state(self)

@@ -12,14 +12,19 @@ Standard library only: this module runs inside the FMU.
 import math
 from dataclasses import dataclass, field, fields
 
-# Friction laws, the values of ``JointParameters.friction_model``.
-STATIC = 1  #: Coulomb + viscous + Stribeck with a Karnopp stick band (no state)
-DAHL = 2  #: Dahl bristle model
-LUGRE = 3  #: LuGre bristle model (the default "true" plant)
-LOCAL_TS = 4  #: the paper's local Takagi-Sugeno model (eq. 2-6)
-GMS = 5  #: generalized Maxwell-slip, a few elements (Al-Bender et al. 2005)
+from common.declarations import meta as _meta, range_problem
+from common.stribeck import stribeck_level
+from .laws import FRICTION_LAWS, accepted_values, friction_law
 
-FRICTION_MODEL_NAMES = {STATIC: "static", DAHL: "Dahl", LUGRE: "LuGre", LOCAL_TS: "local TS", GMS: "GMS"}
+# Friction laws, the values of ``JointParameters.friction_model`` (their entries: plant/laws/).
+_NUMBERS = {law.constant: number for number, law in FRICTION_LAWS.items()}
+STATIC = _NUMBERS["STATIC"]  #: Coulomb + viscous + Stribeck with a Karnopp stick band (no state)
+DAHL = _NUMBERS["DAHL"]  #: Dahl bristle model
+LUGRE = _NUMBERS["LUGRE"]  #: LuGre bristle model (the default "true" plant)
+LOCAL_TS = _NUMBERS["LOCAL_TS"]  #: the paper's local Takagi-Sugeno model (eq. 2-6)
+GMS = _NUMBERS["GMS"]  #: generalized Maxwell-slip, a few elements (Al-Bender et al. 2005)
+
+FRICTION_MODEL_NAMES = {number: law.name for number, law in FRICTION_LAWS.items()}
 
 TS_MAX_RULES = 15
 GMS_MAX_ELEMENTS = 8
@@ -36,12 +41,8 @@ PAPER_RULE_VELOCITIES = (-1.0, -0.2, -0.002, 0.0, 0.002, 0.2, 1.0)
 
 
 def _default_stribeck_level(v):
-    """Stribeck level g(v) of the default plant [N.m] (kept local: no import cycle)."""
-    if v >= 0.0:
-        fc, fs = _FC_POS, _FS_POS
-    else:
-        fc, fs = _FC_NEG, _FS_NEG
-    return fc + (fs - fc) * math.exp(-abs(v / _VS) ** _DELTA)
+    """Stribeck level g(v) of the default plant [N.m]."""
+    return stribeck_level(v, _FC_POS, _FS_POS, _FC_NEG, _FS_NEG, _VS, _DELTA)
 
 
 def _padded(values, size, fill):
@@ -73,34 +74,6 @@ def _default_gms_fraction():
     return _padded(_GMS_DEFAULT_FRACTION, GMS_MAX_ELEMENTS, 0.0)
 
 
-def _meta(unit, description, size=None, *, low=None, high=None, low_open=False, rule=None):
-    """Field metadata: SI unit, one-line description, array size and the allowed range.
-
-    ``low`` and ``high`` are inclusive bounds (``low_open``: ``low`` itself is
-    excluded); ``validate()`` enforces them and the FMU build writes them as
-    ``min`` and ``max`` into ``modelDescription.xml``: one source for a range.
-    ``rule`` says the range in words for the error message.
-    """
-    meta = {"unit": unit, "description": description}
-    if size is not None:
-        meta["size"] = size
-    if low is not None:
-        meta["min"] = low
-    if high is not None:
-        meta["max"] = high
-    if low_open:
-        meta["min_open"] = True
-    if rule is not None:
-        meta["rule"] = rule
-    return meta
-
-
-def _outside_declared_range(f, value):
-    """True when ``value`` is outside the range declared on dataclass field ``f``."""
-    low, high, low_open = f.metadata.get("min"), f.metadata.get("max"), f.metadata.get("min_open", False)
-    return not ((low is None or (value > low if low_open else value >= low)) and (high is None or value <= high))
-
-
 @dataclass
 class JointParameters:
     """Parameters of one robot joint with friction, J q'' = tau + tau_load - F.
@@ -113,9 +86,8 @@ class JointParameters:
     J: float = field(default=_J, metadata=_meta("kg.m2", "Joint inertia",
         low=0.0, low_open=True, rule="the joint inertia must be > 0 kg.m2"))
     friction_model: int = field(default=LUGRE, metadata=_meta(
-        "1", "Friction law: 1 static/Karnopp, 2 Dahl, 3 LuGre, 4 local TS, 5 GMS",
-        low=min(FRICTION_MODEL_NAMES), high=max(FRICTION_MODEL_NAMES),
-        rule="must be 1 (static), 2 (Dahl), 3 (LuGre), 4 (local TS) or 5 (GMS)"))
+        "1", "Friction law: " + ", ".join(f"{number} {law.label}" for number, law in FRICTION_LAWS.items()),
+        low=min(FRICTION_LAWS), high=max(FRICTION_LAWS), rule=accepted_values()))
     sigma0: float = field(default=_SIGMA0, metadata=_meta(
         "N.m/rad", "Bristle (presliding) stiffness sigma0",
         low=0.0, low_open=True, rule="the bristle stiffness must be > 0 N.m/rad"))
@@ -213,21 +185,14 @@ class JointParameters:
 
         for f in fields(self):  # the ranges declared on the fields
             value = getattr(self, f.name)
-            if not isinstance(value, list) and _outside_declared_range(f, value):
-                bad(f.name, value, f.metadata["rule"])
+            allowed = None if isinstance(value, list) else range_problem(f, value)
+            if allowed:
+                bad(f.name, value, allowed)
         if not self.Fs_pos >= self.Fc_pos:
             bad("Fs_pos", self.Fs_pos, f"the static level must be >= Fc_pos = {self.Fc_pos} N.m")
         if not self.Fs_neg >= self.Fc_neg:
             bad("Fs_neg", self.Fs_neg, f"the static level must be >= Fc_neg = {self.Fc_neg} N.m")
-        if self.friction_model in (DAHL, LUGRE):
-            # The bristle rate sigma0 |v| / g(v) needs a positive level.
-            for name in ("Fc_pos", "Fc_neg"):
-                if not getattr(self, name) > 0.0:
-                    bad(name, getattr(self, name), "Dahl and LuGre need a Coulomb level > 0 N.m")
-        if self.friction_model == GMS:
-            for name in ("Fc_pos", "Fc_neg"):
-                if not getattr(self, name) > 0.0:
-                    bad(name, getattr(self, name), "GMS needs a Coulomb level > 0 N.m")
+        friction_law(self.friction_model).check(self)  # the law's own conditions (plant/laws/)
 
         n = self.ts_n_rules
         velocities = self.ts_rule_velocity[:n]

@@ -1,4 +1,4 @@
-"""Runtime constraints of controller/: standard library only; sampled loop sanity."""
+"""Runtime constraints of controller/: standard library and common/ only; sampled loop sanity."""
 import ast
 import math
 import pathlib
@@ -24,8 +24,8 @@ def test_controller_package_imports_only_the_standard_library():
                 names = [node.module]
             else:
                 continue
-            for name in names:
-                assert name.split(".")[0] in sys.stdlib_module_names, f"{path.name} imports {name}"
+            for name in names:  # common/: the package the cores share, bundled into every FMU
+                assert name.split(".")[0] in sys.stdlib_module_names | {"common"}, f"{path.name} imports {name}"
 
 
 def ts_plant_step(state, tau, h, p, substeps=20):

@@ -1,7 +1,7 @@
 """The project's modules import one way: no cycle, and no import of a layer above.
 
-The layers, bottom to top (``docs/architecture.md#layers``): ``plant`` and
-``controller`` (the physics and control laws), ``fmu_src`` (the slaves),
+The layers, bottom to top (``docs/architecture.md#layers``): ``common``
+(what the cores share), ``plant`` and ``controller`` (the physics and control laws), ``fmu_src`` (the slaves),
 ``build_fmus``, then the sub-packages of ``scenarios``: ``spec`` (the
 scenario language), ``engine`` (FMU files, the master, the C stepping loop),
 ``output`` (files, figures, SSP), ``workflows`` (run, identify, design,
@@ -15,20 +15,21 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("plant", "controller", "fmu_src", "scenarios")
+PACKAGES = ("common", "plant", "controller", "fmu_src", "scenarios")
 
 #: Module prefix -> layer (a module may import its own layer or a lower one).
 LAYERS = {
-    "plant": 0,
-    "controller": 0,
-    "fmu_src": 1,
-    "build_fmus": 2,
-    "scenarios": 3,  # the package itself: the bundled scenarios' folder
-    "scenarios.spec": 3,
-    "scenarios.engine": 4,
-    "scenarios.output": 5,
-    "scenarios.workflows": 6,
-    "scenarios.cli": 7,
+    "common": 0,
+    "plant": 1,
+    "controller": 1,
+    "fmu_src": 2,
+    "build_fmus": 3,
+    "scenarios": 4,  # the package itself: the bundled scenarios' folder
+    "scenarios.spec": 4,
+    "scenarios.engine": 5,
+    "scenarios.output": 6,
+    "scenarios.workflows": 7,
+    "scenarios.cli": 8,
 }
 #: Inside an FMU the slaves import the bundled support module by its own name.
 ALIASES = {"core_slave": "fmu_src.core_slave"}

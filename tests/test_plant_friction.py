@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from plant import DAHL, GMS, LOCAL_TS, LUGRE, JointParameters
+from plant import DAHL, FRICTION_LAWS, GMS, LOCAL_TS, LUGRE, JointParameters
 from plant import friction
 
 P = JointParameters()
@@ -150,7 +150,7 @@ TS_INNER = [-0.5, -0.1, -0.0015, -5e-4, 5e-4, 0.0015, 0.1, 0.5]  # between the T
 @pytest.mark.parametrize("z", [-7e-5, 2e-5, 9e-5])
 def test_bristle_rates_and_jacobian(law, rates, reference, v, z):
     tau = 0.04
-    assert friction.BRISTLE_RATES[law] is rates
+    assert FRICTION_LAWS[law].rates is rates  # the joint runs these
     vd, zd, dvd_dv, dvd_dz, dzd_dv, dzd_dz, F = rates(v, z, tau, P)
     want_vd, want_zd, want_F = reference(v, z, tau)
     assert (vd, zd, F) == pytest.approx((want_vd, want_zd, want_F), rel=1e-12, abs=1e-18)

@@ -4,9 +4,9 @@ import random
 
 import pytest
 
-from plant import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
+from plant import DAHL, FRICTION_LAWS, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
 from plant import integrator
-from plant.friction import BRISTLE_RATES, gms_element_rates, lugre_rates, static_sliding_rates
+from plant.friction import gms_element_rates, lugre_rates, static_sliding_rates
 
 I = integrator
 
@@ -361,7 +361,7 @@ def test_lugre_jacobian_is_the_derivative_of_the_rates():
 @pytest.mark.parametrize("law", [DAHL, LOCAL_TS])
 def test_other_bristle_jacobians(law):
     p = JointParameters(friction_model=law)
-    rates = BRISTLE_RATES[law]
+    rates = FRICTION_LAWS[law].rates
     for v in (0.5, 0.1, 1e-3, -1e-3, -0.1, -0.5):  # away from the TS rule kinks
         z = 2e-5
         r = rates(v, z, 0.0, p)
@@ -400,7 +400,7 @@ def test_substep_size_is_remembered_across_calls():
         counts.append(joint.n_substeps + joint.n_rejected)
     # steady sliding: one accepted sub-step per communication step, no re-growth from scratch
     assert counts[-50:] == [1] * 50
-    assert joint.get_state()[5] >= 1e-3
+    assert joint.state_by_name()["h_sub"] >= 1e-3
 
 
 # --- Jacobians the integrator uses: central differences ------------------------------

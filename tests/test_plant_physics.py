@@ -209,7 +209,7 @@ def test_karnopp_sticks_on_entering_the_band_with_its_outputs(band, h, duration)
         speeds = [abs(o[2]) for o in run(joint, lambda t: 0.0, duration, h=h)]
         stuck_at = speeds.index(0.0)
         assert 10 < stuck_at and min(speeds[:stuck_at]) >= band and max(speeds[stuck_at:]) == 0.0
-        assert joint.qdd == 0.0 and joint.friction_torque == 0.0 and joint.get_state()[6] is True
+        assert joint.qdd == 0.0 and joint.friction_torque == 0.0 and joint.state_by_name()["stuck"] is True
 
 
 def test_karnopp_step_in_which_the_joint_sticks_gives_the_stuck_outputs():

@@ -93,12 +93,13 @@ def test_a_failed_step_leaves_state_and_outputs_as_they_were(law):
     joint.tau = 0.05
     for _ in range(20):
         joint.step(1e-3)
-    outputs, state = _outputs(joint), joint.get_state()
+    outputs, state = _outputs(joint), joint.state_by_name()
     joint.tau = 1e300  # the integration overflows
     with pytest.raises(ArithmeticError):
         joint.step(1e-3)
     assert _outputs(joint) == outputs
-    assert joint.get_state()[2:8] == state[2:8] and joint.get_state()[10:] == state[10:]
+    after = joint.state_by_name()
+    assert after.pop("tau") == 1e300 and {**after, "tau": state["tau"]} == state
 
 
 @pytest.mark.parametrize("law", [1, 2, 3, 4, 5])

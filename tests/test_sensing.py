@@ -121,7 +121,7 @@ def test_without_noise_the_readings_are_the_quantized_position_and_the_velocity(
         assert joint.qd_measured == joint.qd
     state = joint.get_state()
     silent = FrictionJoint(JointParameters(encoder_resolution=resolution, noise_seed=99))
-    assert silent.get_state()[-625:] != state[-625:]  # another seed, another generator ...
+    assert silent.state_by_name()["sensing"][2:] != joint.state_by_name()["sensing"][2:]  # another seed, another generator ...
     silent.set_state(state)
     silent.step(H)
     joint.step(H)
