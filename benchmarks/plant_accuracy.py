@@ -74,7 +74,7 @@ if ROOT not in sys.path:
 import copy  # noqa: E402
 import hashlib  # noqa: E402
 
-from plant import DAHL, FRICTION_MODEL_NAMES, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters  # noqa: E402
+from plant import DAHL, FRICTION_LAWS, FRICTION_MODEL_NAMES, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters  # noqa: E402
 from plant.integrator import scaled_tolerances  # noqa: E402
 
 RECORD_STEP = 1e-3  # hold time of the recorded torque [s]
@@ -697,8 +697,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--histories", nargs="*", default=["profile"] + list(SCENARIO_SECONDS),
                         help="profile and/or bundled scenario names (default: all)")
-    parser.add_argument("--laws", type=int, nargs="*", default=[STATIC, DAHL, LUGRE, LOCAL_TS, GMS],
-                        help="friction laws: 1 static, 2 Dahl, 3 LuGre, 4 local TS, 5 GMS (default: all)")
+    parser.add_argument("--laws", type=int, nargs="*", default=list(FRICTION_LAWS), choices=list(FRICTION_LAWS),
+                        help="friction laws: " + ", ".join(f"{n} {name}" for n, name in FRICTION_MODEL_NAMES.items())
+                        + " (default: all)")
     parser.add_argument("--paper-seconds", type=float, default=SCENARIO_SECONDS["paper"],
                         help="seconds of the paper history (default 4: through the stick event at 2.81 s)")
     parser.add_argument("--steps", type=float, nargs="*", default=[1e-4, 1e-3, 1e-2],

@@ -305,8 +305,9 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--durations", type=float, nargs="*", default=[20.0, 100.0])
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--friction-model", type=int, default=3,
-                        help="1 static, 2 Dahl, 3 LuGre (the bar), 4 local TS, 5 GMS")
+    parser.add_argument("--friction-model", type=int, default=3, choices=list(FRICTION_MODEL_NAMES),
+                        help=", ".join(f"{n} {name}" + (" (the bar)" if n == 3 else "")
+                                       for n, name in FRICTION_MODEL_NAMES.items()))
     parser.add_argument("--baseline", default=BASELINE,
                         help=f"git revision whose plant is timed beside this one (default {BASELINE}; '' for none)")
     parser.add_argument("--regime-seconds", type=float, default=20.0,

@@ -117,8 +117,8 @@ class StateLayout:
         """
         state = tuple(state)
         if not state or state[0] != self.version or isinstance(state[0], bool):
-            raise ValueError(f"not a {self.owner} state of layout version {self.version} "
-                             f"(first entry {state[:1][0] if state else 'missing'!r})")
+            found = f"first entry {state[0]!r}" if state else "empty"
+            raise ValueError(f"not a {self.owner} state of layout version {self.version} ({found})")
         values, position = {}, 1
         for f in self.fields:
             count = 1 if f.size is None else f.size

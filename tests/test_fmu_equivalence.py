@@ -5,6 +5,7 @@ import pytest
 from fmpy.fmi2 import FMU2Slave
 
 import build_fmus
+from plant import FRICTION_LAWS
 
 STEP = 1e-3  # communication step [s]
 
@@ -83,7 +84,7 @@ def assert_same(fmu_history, core_history):
             assert x == pytest.approx(y, rel=1e-12, abs=1e-15), f"step {k}: FMU {a} core {b}"
 
 
-@pytest.mark.parametrize("friction_model", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("friction_model", list(FRICTION_LAWS))
 def test_plant_fmu_equals_core(unzipped, friction_model):
     # a torque that sticks, breaks away both ways and reverses
     def torque(k, _):

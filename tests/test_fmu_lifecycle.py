@@ -10,6 +10,7 @@ import math
 
 import pytest
 import build_fmus
+from plant import FRICTION_LAWS
 from fmi_driver import ERROR, OK, Driver, all_finite
 
 H = 1e-3
@@ -24,7 +25,7 @@ DRIVE = {
 }
 # Parameters that reach the internal state a plain run leaves untouched.
 RICH = {
-    "FrictionJoint": [{"friction_model": m} for m in (1, 2, 3, 4, 5)]
+    "FrictionJoint": [{"friction_model": m} for m in FRICTION_LAWS]
                      + [{"friction_model": m, "position_noise_std": 1e-5, "velocity_noise_std": 1e-3, "noise_seed": 4}
                         for m in (1, 3)],
     "FuzzyFrictionController": [

@@ -374,7 +374,7 @@ for k in range(50):
             s.setReal(inputs, [tau] * len(inputs))
         s.doStep(k * 1e-3, 1e-3)
         trace.append(s.getReal([output])[0])
-print(json.dumps({"q": q, "modules": sorted(m for m in sys.modules if m.split(".")[0] in ("plant", "controller", "core_slave"))}))
+print(json.dumps({"q": q, "modules": sorted(m for m in sys.modules if m.split(".")[0] in ("common", "plant", "controller", "core_slave"))}))
 '''
 
 
@@ -429,7 +429,7 @@ def test_two_builds_of_one_fmu_each_run_their_own_code_through_the_c_host(two_bu
 
 HOST_MODULES = '''
 import sys, types
-for name in ("plant", "controller", "core_slave", "friction_joint_slave", "fuzzy_friction_controller_slave",
+for name in ("common", "plant", "controller", "core_slave", "friction_joint_slave", "fuzzy_friction_controller_slave",
              "reference_trajectory_slave"):
     sys.modules[name] = types.ModuleType(name)  # the host's own modules of these names, with nothing in them
 '''
@@ -440,7 +440,7 @@ def test_a_host_with_modules_of_the_same_names_runs_the_fmus(fmus, tmp_path):
     plain = run_fmpy(folders, tmp_path=tmp_path)
     with_host_modules = run_fmpy(folders, prelude=HOST_MODULES, tmp_path=tmp_path)
     assert with_host_modules["q"] == plain["q"]
-    assert with_host_modules["modules"] == sorted(["plant", "controller", "core_slave"])  # still the host's own
+    assert with_host_modules["modules"] == sorted(["common", "plant", "controller", "core_slave"])  # still the host's own
 
 
 @pytest.fixture

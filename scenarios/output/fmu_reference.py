@@ -1,10 +1,13 @@
-"""``docs/fmus.md``: the FMU reference, from the declarations the FMUs and their pages are built from.
+"""``docs/fmus.md``: the FMU reference, from the declarations the FMUs and their pages are built from;
+and the friction-law table of ``docs/method.md``, from the plant's law registry.
 
 Every table row comes from ``build_fmus.variables_of`` (the cores' port
 declarations and parameter dataclasses, as ``modelDescription.xml`` gets
 them) with the start value a freshly built core has; nothing here keeps
-its own list. ``tests/test_docs.py`` checks that the committed file is what
-:func:`render` gives. Regenerate it after changing a declaration::
+its own list. The law table's rows are the entries of ``plant.FRICTION_LAWS``.
+``tests/test_docs.py`` checks that the committed files hold what :func:`render`
+and :func:`friction_law_table` give. Regenerate both after changing a declaration
+or a law::
 
     python -m scenarios.output.fmu_reference
 """
@@ -12,12 +15,16 @@ import ast
 from pathlib import Path
 
 import build_fmus
+from plant import FRICTION_LAWS, JointParameters
 from scenarios.output.results import atomic_write
 
-__all__ = ["PATH", "render", "main"]
+__all__ = ["PATH", "METHOD", "render", "friction_law_table", "main"]
 
 #: The generated file.
 PATH = Path(build_fmus.ROOT) / "docs" / "fmus.md"
+#: The page whose friction-law table is generated (the rest of it is written by hand).
+METHOD = Path(build_fmus.ROOT) / "docs" / "method.md"
+_LAW_TABLE_HEAD = "| `friction_model` | law | internal state | friction |\n|---|---|---|---|\n"
 
 _HEADER = """# FMU reference
 
@@ -74,10 +81,39 @@ def render():
     return "\n".join(parts)
 
 
+def friction_law_table():
+    """The friction-law table of ``docs/method.md``: one row per registered law, in number order."""
+    default = JointParameters().friction_model
+    rows = [f"| {number} `{law.constant}`{' (default)' if number == default else ''} | {law.summary} | "
+            f"{law.state_doc} | {law.equations} |\n" for number, law in FRICTION_LAWS.items()]
+    return _LAW_TABLE_HEAD + "".join(rows)
+
+
+def with_friction_law_table(text):
+    """``text`` (of ``docs/method.md``) with its friction-law table replaced by :func:`friction_law_table`.
+
+    Raises
+    ------
+    ValueError
+        When the text has no such table (its header line is missing).
+    """
+    start = text.find(_LAW_TABLE_HEAD)
+    if start < 0:
+        raise ValueError(f"{METHOD.name} has no friction-law table (a line {_LAW_TABLE_HEAD.splitlines()[0]!r})")
+    end = start + len(_LAW_TABLE_HEAD)
+    while text.startswith("|", end):
+        end = text.index("\n", end) + 1
+    return text[:start] + friction_law_table() + text[end:]
+
+
 def main():
     with atomic_write(PATH) as handle:
         handle.write(render())
     print(f"wrote {PATH}")
+    method = with_friction_law_table(METHOD.read_text(encoding="utf-8"))
+    with atomic_write(METHOD) as handle:
+        handle.write(method)
+    print(f"wrote the friction-law table of {METHOD}")
 
 
 if __name__ == "__main__":
