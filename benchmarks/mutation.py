@@ -33,6 +33,7 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 CORE_FILES = (
+    "common/stribeck.py",
     "plant/friction.py",
     "plant/integrator.py",
     "controller/laws.py",

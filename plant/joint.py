@@ -24,6 +24,9 @@ _COMMON_STATE = (
     ("friction_torque", "friction_torque"),  # [N.m]
 )
 
+_STEP_ATTRIBUTES = ("_q", "_v", "_h_sub", "n_substeps", "n_rejected",
+                    "q", "qd", "qdd", "friction_torque", "bristle_state")
+
 _FIRST_SUBSTEP = 1e-4  # first sub-step after reset [s]; the controller adapts it at once
 
 # Largest communication step [s] a joint accepts: a servo loop samples at 1 kHz or so,
@@ -92,6 +95,9 @@ class FrictionJoint:
         # A private copy: edits of self.parameters take effect at the next reset only.
         p = self._p = copy.deepcopy(self.parameters)
         law = self._law = friction_law(p.friction_model)
+        self._law_step = law.step  # looked up once: the step is the plant's cost
+        # What law.advance and the outputs change, put back when a step fails half-way.
+        self._step_attributes = (_STEP_ATTRIBUTES + tuple("_" + f.name for f in law.state))
         self._layout = state_layout(p)
         self._q = float(p.q0)
         self._v = float(p.qd0)
@@ -166,23 +172,30 @@ class FrictionJoint:
         tau_app = self.tau + self.tau_load
         if not -_INF < tau_app < _INF:
             raise ValueError(f"tau + tau_load = {tau_app!r} is out of range: the inputs must be finite")
-        law = self._law
-        if law.step is not None:  # a whole step that leaves the joint unchanged when it raises
-            law.step(self, h, tau_app)
+        law_step = self._law_step
+        if law_step is not None:  # a whole step that leaves the joint unchanged when it raises
+            law_step(self, h, tau_app)
         else:
-            saved = self.get_state()  # outputs included
-            diagnostics = self.n_substeps, self.n_rejected
+            saved = self._values_a_step_changes()
             try:
-                law.advance(self, h, tau_app)
+                self._law.advance(self, h, tau_app)
                 self._update_outputs()
                 if not -_INF < self.qdd < _INF or not -_INF < self.bristle_state < _INF:
                     raise FloatingPointError(f"the joint's acceleration overflows at v = {self._v!r} rad/s, "
                                              f"tau + tau_load = {tau_app!r} N.m")
             except ArithmeticError:
-                self.set_state(saved)
-                self.n_substeps, self.n_rejected = diagnostics
+                for attribute, value in zip(self._step_attributes, saved):
+                    setattr(self, attribute, value)
                 raise
         self.q_measured, self.qd_measured = self._sensing.read(self._q, self._v)
+
+    def _values_a_step_changes(self):
+        """The values of :attr:`_step_attributes` (lists copied), to put back after a failed step.
+
+        The sensing is read after a step has succeeded, so it is not among them.
+        """
+        return [list(value) if isinstance(value, list) else value
+                for value in map(self.__getattribute__, self._step_attributes)]
 
     # ---------------------------------------------------------------- outputs
     def _update_outputs(self):

@@ -6,7 +6,7 @@ copy of the joint.
 
 Standard library only: this module runs inside the FMU.
 """
-from .. import integrator
+from ..integrator import bristle_constants, lugre_advance
 from ..friction import lugre_rates
 from .base import Field, FrictionLaw, bristle_deflection, bristle_friction, needs_coulomb_levels
 
@@ -15,12 +15,12 @@ _INF = float("inf")
 
 def start(joint, p):
     joint._z = float(p.z0)
-    joint._constants = integrator.bristle_constants(p)
+    joint._constants = bristle_constants(p)
     joint._stribeck = None  # the kernel's Stribeck term at the end of the last step
 
 
 def step(joint, h, tau_app):
-    q, v, z, h_sub, n_substeps, n_rejected, F, qdd, stribeck = integrator.lugre_advance(
+    q, v, z, h_sub, n_substeps, n_rejected, F, qdd, stribeck = lugre_advance(
         joint._q, joint._v, joint._z, joint._h_sub, h, tau_app, joint._constants, joint._stribeck)
     if not -_INF < qdd < _INF:  # F is finite when qdd is
         raise FloatingPointError(f"the joint's acceleration overflows at v = {v!r} rad/s, "

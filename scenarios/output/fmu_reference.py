@@ -23,7 +23,7 @@ __all__ = ["PATH", "METHOD", "render", "friction_law_table", "main"]
 #: The generated file.
 PATH = Path(build_fmus.ROOT) / "docs" / "fmus.md"
 #: The page whose friction-law table is generated (the rest of it is written by hand).
-METHOD = Path(build_fmus.ROOT) / "docs" / "method.md"
+METHOD = Path(build_fmus.ROOT) / "docs/method.md"
 _LAW_TABLE_HEAD = "| `friction_model` | law | internal state | friction |\n|---|---|---|---|\n"
 
 _HEADER = """# FMU reference
