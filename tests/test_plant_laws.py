@@ -51,8 +51,12 @@ def test_each_entry_names_real_parameters_and_a_way_to_step(number):
     for f in law.state:
         assert f.size is None or isinstance(f.size, int) or f.size in PARAMETER_NAMES
     assert (law.advance is None) != (law.step is None)  # exactly one of them
+
+
+def test_the_plants_constants_are_the_registered_numbers():
     import plant
-    assert getattr(plant, law.constant) == number
+    for name in ("STATIC", "DAHL", "LUGRE", "LOCAL_TS", "GMS"):
+        assert FRICTION_LAWS[getattr(plant, name)].constant == name
 
 
 @pytest.mark.parametrize("number", LAWS)
@@ -72,8 +76,12 @@ def test_each_law_saves_its_own_fields_by_name(number):
 
 
 def test_a_number_no_law_has_is_refused_naming_the_laws():
-    with pytest.raises(ValueError, match=r"friction_model = 9 is out of range: must be 1 \(static\), .* or 5 \(GMS\)"):
-        JointParameters(friction_model=9).validate()
+    unknown = max(LAWS) + 1
+    with pytest.raises(ValueError) as refused:
+        JointParameters(friction_model=unknown).validate()
+    message = str(refused.value)
+    assert message.startswith(f"friction_model = {unknown} is out of range: must be 1 (static), ")
+    assert all(f"{n} ({law.name})" in message for n, law in FRICTION_LAWS.items())
     with pytest.raises(ValueError, match="friction_model = 0 is out of range"):
         friction_law(0)
 
