@@ -259,6 +259,13 @@ DAMAGED_STATES = {
     "a damaged core state": (lambda good: _edited(good, lambda s: s["core"].__setitem__(2, "x")),
                              "entry 2 = 'x' is not a finite number"),
     "a short core state": (lambda good: _edited(good, lambda s: s["core"].pop()), "does not fit this instance"),
+    # the joint's own check of its state's named layout (plant/joint.py, common/state.py)
+    "another layout version": (lambda good: _edited(good, lambda s: s["core"].__setitem__(0, 3)),
+                               "not a FrictionJoint state of layout version 4"),
+    "a state of another friction law": (lambda good: _edited(good, lambda s: s["core"].__setitem__(1, 5)),
+                                        "FrictionJoint state with friction_model = 5 given to one with friction_model = 3"),
+    "a fraction for an integer field": (lambda good: _edited(good, lambda s: s["core"].__setitem__(1, 3.5)),
+                                        "state field friction_model = 3.5 is not an integer"),
     "a NaN in the core state": (lambda good: _edited(good, lambda s: s["core"].__setitem__(2, math.nan)),
                                 "entry 2 = nan is not a finite number"),
     "an infinite start time": (lambda good: _edited(good, lambda s: s.update(start_time=math.inf)),
