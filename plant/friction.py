@@ -13,7 +13,7 @@ Stribeck curve (asymmetric: each direction of motion has its own levels)::
 All levels are magnitudes [N.m]; g(v) > 0 is the sliding friction without the
 viscous part (:mod:`common.stribeck`, shared with the controller).
 
-Laws (``friction_model``):
+Laws (``friction_model``; each has its entry in the registry :mod:`plant.laws`):
 
 1. static: ``F_ss(v) = sgn(v) g(v) + sigma2 v`` with a Karnopp stick band
    (stuck while |v| < Dv and |tau_app| <= the break-away level of the side
