@@ -34,14 +34,17 @@ def test_both_cores_use_the_one_stribeck_level_and_metadata_helper():
 
 
 def test_no_core_module_writes_the_stribeck_curve_again():
-    """Outside common/stribeck.py only the plant's inlined kernels (integrator.py, friction.py's
-    one-sided variant) and the controller's sampled core spell out exp(-(v / vs)^delta)."""
-    allowed = {"plant/integrator.py", "plant/friction.py", "controller/core.py"}
+    """Outside common/stribeck.py no core module spells out exp(-(v / vs)^delta) but the
+    controller's sampled core; the plant's inlined kernels (integrator.py, and friction.py's
+    one-sided variant for the static law) form exp(-x) of a power computed beforehand."""
+    allowed = {"controller/core.py"}  # the controller's sampled core (its own owner's to merge)
     found = []
     for package in ("plant", "controller"):
         for path in sorted((ROOT / package).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text())):
-                if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "exp"
+                name = getattr(node, "func", None)
+                name = getattr(name, "attr", None) or getattr(name, "id", None)
+                if (isinstance(node, ast.Call) and name == "exp" and node.args
                         and isinstance(node.args[0], ast.UnaryOp) and isinstance(node.args[0].operand, ast.BinOp)
                         and isinstance(node.args[0].operand.op, ast.Pow)):
                     found.append(path.relative_to(ROOT).as_posix())
