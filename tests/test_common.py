@@ -35,9 +35,10 @@ def test_both_cores_use_the_one_stribeck_level_and_metadata_helper():
 
 def test_no_core_module_writes_the_stribeck_curve_again():
     """Outside common/stribeck.py no core module spells out exp(-(v / vs)^delta) but the
-    controller's sampled core; the plant's inlined kernels (integrator.py, and friction.py's
+    controller's sampled core (controller/modes/stribeck.py: it multiplies by 1 / vs, once computed,
+    which gives other bits than the division of common/stribeck.py); the plant's inlined kernels (integrator.py, and friction.py's
     one-sided variant for the static law) form exp(-x) of a power computed beforehand."""
-    allowed = {"controller/core.py"}  # the controller's sampled core (its own owner's to merge)
+    allowed = {"controller/modes/stribeck.py"}
     found = []
     for package in ("plant", "controller"):
         for path in sorted((ROOT / package).rglob("*.py")):
