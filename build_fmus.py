@@ -39,12 +39,12 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-from fmu_src import documentation
-from fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
+from servo_cosim.fmu_src import documentation
+from servo_cosim.fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
                                   add_native_layer, supported_python)
-from controller.parameter_file import load_parameter_file
-from fmu_src.namespace import SHARED_PACKAGES, isolate_python_code
-from fmu_src.native_layer import SOURCES as NATIVE_SOURCES
+from servo_cosim.controller.parameter_file import load_parameter_file
+from servo_cosim.fmu_src.namespace import SHARED_PACKAGES, isolate_python_code
+from servo_cosim.fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
 ROOT = Path(__file__).resolve().parent
 DIST = ROOT / "dist"

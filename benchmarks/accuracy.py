@@ -60,12 +60,12 @@ for _path in (ROOT, BENCH):
         sys.path.insert(0, _path)
 
 import plant_accuracy  # noqa: E402  (the plant engineer's reference ODE; not edited here)
-from plant import FrictionJoint  # noqa: E402
+from servo_cosim.plant import FrictionJoint  # noqa: E402
 import speed  # noqa: E402
-from scenarios.engine.fmus import Unpacked, load_system  # noqa: E402
-from scenarios.engine.master import Master  # noqa: E402
-from scenarios.output.metrics import run_metrics  # noqa: E402
-from scenarios.spec.scenario import load  # noqa: E402
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system  # noqa: E402
+from servo_cosim.scenarios.engine.master import Master  # noqa: E402
+from servo_cosim.scenarios.output.metrics import run_metrics  # noqa: E402
+from servo_cosim.scenarios.language.scenario import load  # noqa: E402
 
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 STEPS = (1e-4, 1e-3, 1e-2)

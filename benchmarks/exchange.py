@@ -32,11 +32,11 @@ from fmpy.validation import validate_fmu
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from scenarios.engine.fmus import load_system  # noqa: E402
-from scenarios.engine.master import simulate  # noqa: E402
-from scenarios.spec.scenario import load  # noqa: E402
-from scenarios.workflows.container import export_container  # noqa: E402
-from scenarios.workflows.cross_check import export_cross_check, reproduce  # noqa: E402
+from servo_cosim.scenarios.engine.fmus import load_system  # noqa: E402
+from servo_cosim.scenarios.engine.master import simulate  # noqa: E402
+from servo_cosim.scenarios.language.scenario import load  # noqa: E402
+from servo_cosim.scenarios.workflows.container import export_container  # noqa: E402
+from servo_cosim.scenarios.workflows.cross_check import export_cross_check, reproduce  # noqa: E402
 from instance_memory import cpu_model  # noqa: E402  (benchmarks/ is the script's folder)
 
 

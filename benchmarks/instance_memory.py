@@ -28,7 +28,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
-import build_fmus  # noqa: E402
+from servo_cosim import build_fmus  # noqa: E402
 from script_host import compile_host, run_script  # noqa: E402
 
 

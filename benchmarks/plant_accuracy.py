@@ -33,7 +33,7 @@ Histories (:func:`record_history`):
   first 20 s);
 * the other bundled scenarios (``reversal``, ``step``, ``load_disturbance``: tau +
   tau_load of their principal run) over their reference windows
-  (``python -m scenarios.workflows.reference``).
+  (``python -m servo_cosim.scenarios.workflows.reference``).
 
 A scenario history is the same torque for every law (the scenario's own loop); with
 ``--recorded-with law`` each law's is recorded with that law in the scenario's loop
@@ -74,8 +74,8 @@ if ROOT not in sys.path:
 import copy  # noqa: E402
 import hashlib  # noqa: E402
 
-from plant import DAHL, FRICTION_LAWS, FRICTION_MODEL_NAMES, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters  # noqa: E402
-from plant.integrator import scaled_tolerances  # noqa: E402
+from servo_cosim.plant import DAHL, FRICTION_LAWS, FRICTION_MODEL_NAMES, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters  # noqa: E402
+from servo_cosim.plant.integrator import scaled_tolerances  # noqa: E402
 
 RECORD_STEP = 1e-3  # hold time of the recorded torque [s]
 
@@ -635,8 +635,8 @@ def scenario_torque(name, seconds, law=None):
     """
     sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
     import speed  # the benchmark that maps scenario settings to the cores
-    from scenarios.engine.fmus import load_system
-    from scenarios.spec.scenario import load
+    from servo_cosim.scenarios.engine.fmus import load_system
+    from servo_cosim.scenarios.language.scenario import load
 
     scenario = load(name, stop=seconds)
     if scenario.experiment.step != RECORD_STEP or any(c.delay for c in scenario.connections):

@@ -44,7 +44,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from plant import FRICTION_MODEL_NAMES, FrictionJoint, JointParameters  # noqa: E402
+from servo_cosim.plant import FRICTION_MODEL_NAMES, FrictionJoint, JointParameters  # noqa: E402
 
 STEP = 1e-3
 F_REF = 0.1

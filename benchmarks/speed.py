@@ -5,7 +5,7 @@ joint with z0 = 3e-5 rad, the controller's identified parameters, run
 ``fuzzy_observer``), stepped as
 
 (a) the three FMUs of ``dist/`` through the servo-cosim master
-    (:class:`scenarios.engine.master.Master`, the code ``servo-cosim run`` runs for
+    (:class:`servo_cosim.scenarios.engine.master.Master`, the code ``servo-cosim run`` runs for
     each run, with its C stepping loop when built), one run in this process;
 (b) the same Python cores (``plant.FrictionJoint``,
     ``controller.FuzzyFrictionController``, ``controller.ReferenceTrajectory``)
@@ -31,7 +31,7 @@ and (c) back to back, ratios are taken within one repetition (the median is
 printed) and the load average is printed with the results.
 
 Modes: (b) is repeated on the 10 s cut once per entry of the controller-mode
-registry (``controller.modes.MODES``, only ``mode`` changed), timing the
+registry (``servo_cosim.controller.modes.MODES``, only ``mode`` changed), timing the
 controller's ``step`` alone (:func:`mode_step_costs`): a new mode is
 measured without a line here.
 
@@ -98,16 +98,16 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-import build_fmus  # noqa: E402
-from controller import ControllerParameters, FuzzyFrictionController, ReferenceTrajectory  # noqa: E402
-from controller import TrajectoryParameters  # noqa: E402
-from controller.modes import MODES  # noqa: E402
-from fmu_src.core_slave import variable_specs  # noqa: E402
-from plant import FrictionJoint, JointParameters  # noqa: E402
-from scenarios.engine import master as master_module  # noqa: E402
-from scenarios.engine.fmus import Unpacked, load_system  # noqa: E402
-from scenarios.engine.master import Master  # noqa: E402
-from scenarios.spec.scenario import load  # noqa: E402
+from servo_cosim import build_fmus  # noqa: E402
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController, ReferenceTrajectory  # noqa: E402
+from servo_cosim.controller import TrajectoryParameters  # noqa: E402
+from servo_cosim.controller.modes import MODES  # noqa: E402
+from servo_cosim.fmu_src.core_slave import variable_specs  # noqa: E402
+from servo_cosim.plant import FrictionJoint, JointParameters  # noqa: E402
+from servo_cosim.scenarios.engine import master as master_module  # noqa: E402
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system  # noqa: E402
+from servo_cosim.scenarios.engine.master import Master  # noqa: E402
+from servo_cosim.scenarios.language.scenario import load  # noqa: E402
 
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 RUN = "fuzzy_observer"
@@ -207,7 +207,7 @@ def core_settings(system, run, name):
 
     The scenario's FMI settings (``System.values``) are mapped back to the
     core's parameter fields through the slaves' own variable list
-    (:func:`fmu_src.core_slave.variable_specs`).
+    (:func:`servo_cosim.fmu_src.core_slave.variable_specs`).
     """
     core_class, parameters_class = CORES[system.components[name].model_identifier]
     parameters = parameters_class()
@@ -310,7 +310,7 @@ def mode_step_costs(system, n, repeat):
     """(b) once per controller mode: the controller's ``step`` in the paper loop, every registered mode.
 
     The run's cores (:func:`make_cores`) with only the controller's ``mode``
-    changed to each entry of :data:`controller.modes.MODES`, ``n`` steps timed
+    changed to each entry of :data:`servo_cosim.controller.modes.MODES`, ``n`` steps timed
     as :func:`step_cores_timed` does, best of ``repeat`` (the modes interleaved).
 
     Returns
@@ -472,7 +472,7 @@ def run_master(system, dirs, run=RUN, **options):
     to the last, ``setup_*`` the time before the first step (instantiation,
     parameters, initialization), ``teardown_*`` after the last (freeing the
     instances). ``stamps`` holds ``(steps done, cpu time)`` at every callback.
-    ``options`` go to :class:`scenarios.engine.master.Master` (``native_loop``).
+    ``options`` go to :class:`servo_cosim.scenarios.engine.master.Master` (``native_loop``).
     """
     n = system.experiment.n_steps
     stamps = []
@@ -915,7 +915,7 @@ def variants(system, dirs, repeat):
 def cli_run(stop):
     """``servo-cosim run paper`` (no plots) in a subprocess: wall time and the jobs line it prints."""
     with tempfile.TemporaryDirectory(prefix="speed-cli-") as out:
-        command = [sys.executable, "-m", "scenarios.cli.main", "run", "paper", "--no-plots", "--out", out]
+        command = [sys.executable, "-m", "servo_cosim.scenarios.cli.main", "run", "paper", "--no-plots", "--out", out]
         if stop is not None:
             command += ["--stop-time", str(stop)]
         clock = Clock()

@@ -28,8 +28,8 @@ import platform
 import tempfile
 import time
 
-from scenarios.spec.study import load_study
-from scenarios.workflows.sweep import prepare, sweep
+from servo_cosim.scenarios.language.study import load_study
+from servo_cosim.scenarios.workflows.sweep import prepare, sweep
 
 STUDY = """
 description = "throughput"

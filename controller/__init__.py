@@ -5,15 +5,15 @@ These cores run inside FMI 2.0 co-simulation FMUs (see ``fmu_src/``):
 * :class:`FuzzyFrictionController` with :class:`ControllerParameters`: the
   paper's Takagi-Sugeno friction observer-compensator
   (docs/method.md#observer-and-control) plus baseline modes, sampled with a zero-order hold (timing contract in
-  :mod:`controller.core`);
+  :mod:`servo_cosim.controller.core`);
 * :class:`ReferenceTrajectory` with :class:`TrajectoryParameters`: the paper's
-  eq. 13 and the identification profiles (:mod:`controller.trajectory`).
+  eq. 13 and the identification profiles (:mod:`servo_cosim.controller.trajectory`).
 
-The controller modes are one entry each in :mod:`controller.modes` (the
-registry ``controller.modes.MODES``); the cores' saved states are named
-fields (:mod:`controller.state`). The continuous-time laws are pure
-functions in :mod:`controller.fuzzy`, :mod:`controller.laws` and
-:mod:`controller.stability`.
+The controller modes are one entry each in :mod:`servo_cosim.controller.modes` (the
+registry ``servo_cosim.controller.modes.MODES``); the cores' saved states are named
+fields (:mod:`servo_cosim.controller.state`). The continuous-time laws are pure
+functions in :mod:`servo_cosim.controller.fuzzy`, :mod:`servo_cosim.controller.laws` and
+:mod:`servo_cosim.controller.stability`.
 """
 from . import disturbance
 from .core import FuzzyFrictionController

@@ -6,7 +6,7 @@ these samples and the mode's friction estimate, and advances the mode's
 state to ``t + h``; the outputs and their values before the first step are
 the timing contract of docs/timing.md#the-controllers-sample-and-hold.
 
-Every mode (the registry :data:`controller.modes.MODES`) shares ``K`` and
+Every mode (the registry :data:`servo_cosim.controller.modes.MODES`) shares ``K`` and
 ``lambda`` (docs/method.md#controller-modes): the controller computes
 ``J q_r'' + K r`` and the mode adds its friction compensation; in modes
 without an observer ``z_hat`` stays at ``z_hat0``. With ``tau_max > 0`` the
@@ -16,7 +16,7 @@ option (2), the velocity filter (``velocity_source = 2``) and the step-size
 limit of the sampled loop are in docs/method.md#sampling.
 
 With ``disturbance_observer = 1`` (any mode) the extended-state observer of
-:mod:`controller.disturbance` is corrected with ``q`` at each sample, its
+:mod:`servo_cosim.controller.disturbance` is corrected with ``q`` at each sample, its
 disturbance estimate ``d_hat`` is subtracted from the mode's torque before the
 clipping, and it is predicted with the torque applied; ``velocity_source = 3``
 uses its ``v_hat`` (docs/method.md#disturbance-estimate).
@@ -55,7 +55,7 @@ _STATE = (
 
 
 class FuzzyFrictionController:
-    """Stateful shell: the velocity source, the PD law and the mode's step (:mod:`controller.modes`).
+    """Stateful shell: the velocity source, the PD law and the mode's step (:mod:`servo_cosim.controller.modes`).
 
     Parameters
     ----------

@@ -11,7 +11,7 @@ Vocabulary (paper, signs as in docs/method.md#observer-and-control):
   the LuGre observer of Canudas de Wit et al. (1995)
   ``z_hat' = v - sigma0 |v| z_hat / g(v) + k r``.
 
-The sampled controller (:mod:`controller.core`) advances every first-order
+The sampled controller (:mod:`servo_cosim.controller.core`) advances every first-order
 state by the zero-order-hold solution of ``x' = a x + u`` for frozen ``a``
 and ``u``, written out inline in its step; :func:`exact_linear_step` is the
 same solution as a function, and these functions are what a test closes a
@@ -21,7 +21,7 @@ Standard library only: this module runs inside the controller FMU.
 """
 import math
 
-from common.stribeck import stribeck_level
+from ..common.stribeck import stribeck_level
 from .fuzzy import scheduled
 
 __all__ = [

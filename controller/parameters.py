@@ -10,7 +10,7 @@ Standard library only: this module runs inside the controller FMU.
 from dataclasses import dataclass, field, fields
 import math
 
-from common.declarations import meta as _meta, range_problem  # noqa: F401 (controller.trajectory uses both)
+from ..common.declarations import meta as _meta, range_problem  # noqa: F401 (servo_cosim.controller.trajectory uses both)
 from .fuzzy import PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, alphas_from_levels
 from .modes import DEFAULT_MODE, MODES as _REGISTRY
 from .modes import fuzzy_observer, lugre_observer, pd_only, static_feedforward

@@ -7,8 +7,8 @@ constant over ``[t, t + h]``.
 from pythonfmu.default_experiment import DefaultExperiment
 
 from core_slave import CoreSlave
-from plant import FrictionJoint as JointCore
-from plant import FRICTION_LAWS, JointParameters
+from servo_cosim.plant import FrictionJoint as JointCore
+from servo_cosim.plant import FRICTION_LAWS, JointParameters
 
 class FrictionJoint(CoreSlave):
     """Robot joint J q'' = tau + tau_load - F with a selectable friction law."""

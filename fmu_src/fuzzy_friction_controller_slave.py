@@ -7,7 +7,7 @@ it before the plant).
 
 The default gains are designed for a communication step of 1 ms: keep the step
 at 1 ms or below. From 2 ms on, the held friction compensation destabilizes
-the presliding mode (modes 2 and 3; see :mod:`controller.core`).
+the presliding mode (modes 2 and 3; see :mod:`servo_cosim.controller.core`).
 
 ``disturbance_observer = 1`` adds the disturbance estimate (an extended-state
 observer, ``disturbance_bandwidth`` [rad/s]) to any mode, and
@@ -16,9 +16,9 @@ observer, ``disturbance_bandwidth`` [rad/s]) to any mode, and
 from pythonfmu.default_experiment import DefaultExperiment
 
 from core_slave import CoreSlave
-from controller import ControllerParameters
-from controller import FuzzyFrictionController as ControllerCore
-from controller import modes
+from servo_cosim.controller import ControllerParameters
+from servo_cosim.controller import FuzzyFrictionController as ControllerCore
+from servo_cosim.controller import modes
 
 class FuzzyFrictionController(CoreSlave):
     """Takagi-Sugeno friction observer plus PD tracking law, with baseline modes."""

@@ -13,7 +13,7 @@ package ``servo_cosim_fmu_<id>_<build>`` (``<build>``: the GUID's hex digits)
 with the slave script and ``core_slave`` inside it, imported relatively, and
 ``resources/slavemodule.txt`` names a small entry module next to the package
 (:data:`ENTRY_TEMPLATE`). The core package imports its own modules relatively
-already; its imports of the shared package (``from common.stribeck import ...``),
+already; its imports of the shared package (``from servo_cosim.common.stribeck import ...``),
 bundled next to it, become relative ones (``from ..common.stribeck import ...``),
 and so do the slave script's imports of the core package and ``core_slave``.
 

@@ -6,8 +6,8 @@ After ``doStep(t, h)`` the outputs belong to ``t + h``.
 from pythonfmu.default_experiment import DefaultExperiment
 
 from core_slave import CoreSlave
-from controller import ReferenceTrajectory as TrajectoryCore
-from controller import TrajectoryParameters
+from servo_cosim.controller import ReferenceTrajectory as TrajectoryCore
+from servo_cosim.controller import TrajectoryParameters
 
 class ReferenceTrajectory(CoreSlave):
     """Reference profiles: the paper's eq. 13, sine, velocity segments, torque triangle, step."""

@@ -1,7 +1,7 @@
 """Plant core of servo-cosim: one robot joint with friction (docs/method.md#plant).
 
 ``J q'' = tau + tau_load - F`` with a selectable friction law (the registry
-:data:`FRICTION_LAWS` of :mod:`plant.laws`: static/Karnopp, Dahl, LuGre, the paper's
+:data:`FRICTION_LAWS` of :mod:`servo_cosim.plant.laws`: static/Karnopp, Dahl, LuGre, the paper's
 local Takagi-Sugeno model, generalized Maxwell-slip), integrated
 with an adaptive L-stable Rosenbrock method inside each communication step.
 

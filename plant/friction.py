@@ -11,14 +11,14 @@ Stribeck curve (asymmetric: each direction of motion has its own levels)::
                                                           Fc_neg, Fs_neg if v <  0
 
 All levels are magnitudes [N.m]; g(v) > 0 is the sliding friction without the
-viscous part (:mod:`common.stribeck`, shared with the controller).
+viscous part (:mod:`servo_cosim.common.stribeck`, shared with the controller).
 
-Laws (``friction_model``; each has its entry in the registry :mod:`plant.laws`):
+Laws (``friction_model``; each has its entry in the registry :mod:`servo_cosim.plant.laws`):
 
 1. static: ``F_ss(v) = sgn(v) g(v) + sigma2 v`` with a Karnopp stick band
    (stuck while |v| < Dv and |tau_app| <= the break-away level of the side
    tau_app pushes to; while stuck F = tau_app and v = 0). The hybrid logic
-   lives in :mod:`plant.integrator`.
+   lives in :mod:`servo_cosim.plant.integrator`.
 2. Dahl: ``z' = v - sigma0 |v| z / Fc``, ``F = sigma0 z + sigma2 v`` (Fc of the sign of v).
 3. LuGre: ``z' = v - sigma0 |v| z / g(v)``, ``F = sigma0 z + sigma1 z' + sigma2 v``.
 4. local Takagi-Sugeno (the paper's eq. 2-6): ``z' = alpha(v) z + v``,
@@ -42,7 +42,7 @@ Standard library only: this module runs inside the FMU.
 """
 import math
 
-from common.stribeck import stribeck_level, stribeck_level_and_slope  # noqa: F401 (part of this module's API)
+from ..common.stribeck import stribeck_level, stribeck_level_and_slope  # noqa: F401 (part of this module's API)
 
 
 def stribeck_level_of(v, p):

@@ -57,7 +57,7 @@ ulp of g there, and takes the bristle rate as ``|v| (sigma0 / Fc)`` without a di
 
 The LuGre law has the inlined kernel :func:`lugre_advance`; the Dahl and local TS laws
 use :func:`bristle_advance`, the same method and controller with the right-hand side
-from :mod:`plant.friction` (the TS law also has kinks at its rule velocities, treated
+from :mod:`servo_cosim.plant.friction` (the TS law also has kinks at its rule velocities, treated
 the same way). The hybrid laws (static/Karnopp in :func:`static_advance`, GMS in
 :func:`gms_advance`) use the same tableau on an "arrowhead" system in
 :func:`_hybrid_advance`, with event location for mode switches.
@@ -277,7 +277,7 @@ def shrink_factor(err):
 def lugre_advance(q, v, z, h_sub, h, tau_app, c, start=None):
     """Advance the LuGre joint over ``h`` with the applied torque held constant.
 
-    The right-hand side and the analytic Jacobian of :func:`plant.friction.lugre_rates`
+    The right-hand side and the analytic Jacobian of :func:`servo_cosim.plant.friction.lugre_rates`
     are inlined here because this loop is the plant's cost: a few sub-steps per
     communication step, each with three right-hand-side evaluations, where Python
     function calls and tuple packing would add a large share of the time.
@@ -496,7 +496,7 @@ def bristle_advance(q, v, z, h_sub, h, tau_app, rates, p, kinks=(0.0,)):
 
     Same method, controller and returns as :func:`lugre_advance`, with the
     right-hand side and Jacobian taken from ``rates`` (one of
-    :data:`plant.friction.BRISTLE_RATES`). Used for the Dahl and local TS laws
+    :data:`servo_cosim.plant.friction.BRISTLE_RATES`). Used for the Dahl and local TS laws
     (the LuGre law takes the inlined kernel; the tests check the two agree).
 
     Parameters
@@ -808,7 +808,7 @@ def gms_advance(q, v, forces, slipping, h_sub, h, tau_app, p):
     (so that F_i tends to a_i s(v), which has the sign of v);
     ``J v' = tau_app - sum F_i - sigma2 v``. Switches are events: a sticking element
     starts slipping when its force in the direction of motion reaches a_i g(v)
-    (:func:`plant.friction.gms_slip_margin`); every slipping element sticks when v
+    (:func:`servo_cosim.plant.friction.gms_slip_margin`); every slipping element sticks when v
     changes sign.
 
     Returns

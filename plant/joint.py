@@ -1,12 +1,12 @@
 """The joint as a stateful object: a thin shell around the friction laws of
-:mod:`plant.laws`, with the interface the FMU wrapper (``fmu_src``) expects.
+:mod:`servo_cosim.plant.laws`, with the interface the FMU wrapper (``fmu_src``) expects.
 
 Standard library only: this module runs inside the FMU.
 """
 import copy
 import math
 
-from common.state import Field, StateLayout
+from ..common.state import Field, StateLayout
 from .laws import friction_law
 from .parameters import JointParameters
 from .sensing import STATE_LENGTH as _SENSING_LENGTH, Sensing
@@ -41,7 +41,7 @@ def state_layout(p):
     ``friction_model``, the common fields (q [rad], qd [rad/s], h_sub [s], tau,
     tau_load [N.m], qdd [rad/s2], friction_torque [N.m]), the law's own fields
     (``FrictionLaw.state``: z [rad]; stuck and direction; the GMS element forces [N.m]
-    and slipping flags) and ``sensing`` (:meth:`plant.sensing.Sensing.get_state`: the
+    and slipping flags) and ``sensing`` (:meth:`servo_cosim.plant.sensing.Sensing.get_state`: the
     last readings and the noise generator).
     """
     fields = ((Field("friction_model", int),) + tuple(Field(name) for name, _ in _COMMON_STATE)

@@ -12,8 +12,8 @@ Standard library only: this module runs inside the FMU.
 import math
 from dataclasses import dataclass, field, fields
 
-from common.declarations import meta as _meta, range_problem
-from common.stribeck import stribeck_level
+from ..common.declarations import meta as _meta, range_problem
+from ..common.stribeck import stribeck_level
 from .laws import FRICTION_LAWS, accepted_values, friction_law
 
 # Friction laws, the values of ``JointParameters.friction_model`` (their entries: plant/laws/).
@@ -80,7 +80,7 @@ class JointParameters:
 
     Defaults are the project's "true" plant: LuGre, asymmetric Stribeck curve
     (the negative side sticks harder), levels matching the paper's Appendix A.
-    See :mod:`plant.friction` for the equations of each law.
+    See :mod:`servo_cosim.plant.friction` for the equations of each law.
     """
 
     J: float = field(default=_J, metadata=_meta("kg.m2", "Joint inertia",

@@ -1,13 +1,13 @@
 """Co-simulation master, scenario files and the ``servo-cosim`` command line.
 
-A *scenario* (a TOML file, :mod:`scenarios.spec.scenario`) names the FMUs of a
+A *scenario* (a TOML file, :mod:`servo_cosim.scenarios.language.scenario`) names the FMUs of a
 co-simulation, wires their outputs to inputs, fixes the experiment (start,
 stop, communication step, ordering), the recorded variables, the metrics and
-a list of *runs* that vary parameters. The *master* (:mod:`scenarios.engine.master`)
-steps one run on fmpy's ``FMU2Slave``; :mod:`scenarios.workflows.run` runs every run
+a list of *runs* that vary parameters. The *master* (:mod:`servo_cosim.scenarios.engine.master`)
+steps one run on fmpy's ``FMU2Slave``; :mod:`servo_cosim.scenarios.workflows.run` runs every run
 of a scenario (in parallel processes when it can), writes one CSV per run and
-``summary.json``; :mod:`scenarios.output.metrics` and :mod:`scenarios.output.plots`
-summarize; :mod:`scenarios.cli.main` is the command line.
+``summary.json``; :mod:`servo_cosim.scenarios.output.metrics` and :mod:`servo_cosim.scenarios.output.plots`
+summarize; :mod:`servo_cosim.scenarios.cli.main` is the command line.
 
 The sub-packages import one way, ``spec`` <- ``engine`` <- ``output`` <-
 ``workflows`` <- ``cli`` (docs/architecture.md#layers). The bundled

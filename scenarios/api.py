@@ -3,7 +3,7 @@
 Four functions, each the Python form of a ``servo-cosim`` command
 (docs/api.md has examples)::
 
-    from scenarios.api import build, check, run, sweep
+    from servo_cosim.scenarios.api import build, check, run, sweep
 
     result = run("paper", runs=["pd_only", "fuzzy_observer"], stop_time=5.0)
     result["fuzzy_observer"].metrics["rms_error"]          # [rad]
@@ -23,16 +23,16 @@ import tempfile
 
 import numpy as np
 
-from scenarios.engine.fmus import load_system
-from scenarios.output.results import check_output_folder
-from scenarios.spec.errors import ScenarioError, closest
-from scenarios.spec.scenario import load
-from scenarios.spec.settings import apply_settings, format_value
-from scenarios.spec.study import load_study
-from scenarios.workflows import check as checking, sweep as sweeping
-from scenarios.workflows.build import build_into
-from scenarios.workflows.run import check_memory, chosen_runs, run_runs, run_scenario, select_runs
-from scenarios.workflows.run_files import recorded_units
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.output.results import check_output_folder
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.language.settings import apply_settings, format_value
+from servo_cosim.scenarios.language.study import load_study
+from servo_cosim.scenarios.workflows import check as checking, sweep as sweeping
+from servo_cosim.scenarios.workflows.build import build_into
+from servo_cosim.scenarios.workflows.run import check_memory, chosen_runs, run_runs, run_scenario, select_runs
+from servo_cosim.scenarios.workflows.run_files import recorded_units
 
 __all__ = ["run", "check", "sweep", "build", "Result", "RunData", "Verdict", "StudyResult", "ScenarioError"]
 

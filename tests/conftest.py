@@ -115,7 +115,7 @@ TOY_SOURCES = {
 @pytest.fixture(scope="session")
 def extracted_fmus(tmp_path_factory):
     """servo-cosim FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
-    import build_fmus
+    from servo_cosim import build_fmus
     from fmpy import extract, read_model_description
 
     stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]

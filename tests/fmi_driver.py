@@ -14,7 +14,7 @@ import math
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CoSimulation, fmi2False
 
-from scenarios.engine import master
+from servo_cosim.scenarios.engine import master
 
 STATUS_NAMES = dict(enumerate(master.STATUS_NAMES))
 WARNING = 1
@@ -30,7 +30,7 @@ _serial = itertools.count()
 
 
 class _Router:
-    """Takes the place of scenarios.engine.master's running master for the logger."""
+    """Takes the place of servo_cosim.scenarios.engine.master's running master for the logger."""
 
     @staticmethod
     def _on_log(instance_name, status, category, message):

@@ -182,7 +182,7 @@ class Tally:
 
 def fuzz(cases, seed=1, batch=2000, dist=None, report=print):
     """Run ``cases`` random cases; returns a :class:`Tally`."""
-    import build_fmus
+    from servo_cosim import build_fmus
     from fmpy import extract
     dist = Path(dist) if dist else build_fmus.DIST
     if dist == build_fmus.DIST:

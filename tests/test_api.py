@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.api import ScenarioError, check, run, sweep
-from scenarios.cli.main import main
-from scenarios.output.results import read_csv
+from servo_cosim.scenarios.api import ScenarioError, check, run, sweep
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.output.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "api.md"

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from scenarios.output import results
-from scenarios.output.figures import save_figure
-from scenarios.output.results import CsvWriter, atomic_write, read_csv, write_csv, write_summary
+from servo_cosim.scenarios.output import results
+from servo_cosim.scenarios.output.figures import save_figure
+from servo_cosim.scenarios.output.results import CsvWriter, atomic_write, read_csv, write_csv, write_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -149,7 +149,7 @@ def test_streamed_csv_failing_otherwise_leaves_the_previous_file(tmp_path):
 
 BUILD_INTERRUPTED = """
 import sys
-import build_fmus
+from servo_cosim import build_fmus
 dest = sys.argv[1]
 build_fmus.build(["ReferenceTrajectory"], dest)
 with open(dest + "/before", "wb") as handle:
@@ -178,7 +178,7 @@ def test_an_interrupted_fmu_build_keeps_the_previous_fmu(tmp_path):
 
 
 def test_every_output_file_goes_through_the_helper():
-    """No module of scenarios/ writes a file but through scenarios.output.results (atomic_write, save_figure, CsvWriter)."""
+    """No module of scenarios/ writes a file but through servo_cosim.scenarios.output.results (atomic_write, save_figure, CsvWriter)."""
     raw = re.compile(r"\.savefig\(|\.write_text\(|\.write_bytes\(|open\([^)]*[\"'][wa]b?[\"']")
     offenders = []
     for path in sorted((ROOT / "scenarios").rglob("*.py")):

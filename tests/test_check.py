@@ -15,8 +15,8 @@ import textwrap
 import pytest
 
 from conftest import TOY_SOURCES, toy_scenario_text
-from scenarios.cli.main import main
-from scenarios.output.results import read_csv, write_csv
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.output.results import read_csv, write_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -116,7 +116,7 @@ def test_the_docs_example_passes_outside_the_repository_and_fails_when_the_fmu_c
 
 
 def test_the_check_figure_labels_each_axis_with_the_variable_s_unit(tmp_path, monkeypatch):
-    import scenarios.output.check_plot as check_plot
+    import servo_cosim.scenarios.output.check_plot as check_plot
 
     columns, data = read_csv(ROOT / "scenarios" / "bundled" / "step_ref.csv")
     data[10, columns.index("plant.q")] += 1e-3  # far outside the band: plant.q fails

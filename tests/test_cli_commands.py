@@ -5,11 +5,11 @@ from pathlib import Path
 
 import pytest
 
-import build_fmus
-from scenarios.cli import listing
-from scenarios.cli.common import CommandFailed
-from scenarios.cli.main import COMMANDS, _parser, main, version
-from scenarios.spec.errors import ScenarioError
+from servo_cosim import build_fmus
+from servo_cosim.scenarios.cli import listing
+from servo_cosim.scenarios.cli.common import CommandFailed
+from servo_cosim.scenarios.cli.main import COMMANDS, _parser, main, version
+from servo_cosim.scenarios.language.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The subcommands that use the servo-cosim FMUs (design only with --paper-check).

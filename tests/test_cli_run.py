@@ -12,10 +12,10 @@ import time
 import numpy as np
 import pytest
 
-from scenarios import bundled_scenarios
-from scenarios.cli.main import main
-from scenarios.output.progress import Progress
-from scenarios.output.results import read_csv
+from servo_cosim.scenarios import bundled_scenarios
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.output.progress import Progress
+from servo_cosim.scenarios.output.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,7 +111,7 @@ def test_ctrl_c_stops_parallel_workers(toy_scenario, tmp_path):
     out = tmp_path / "out"
     path = toy_scenario(stop=6000.0)  # 600 000 steps: still running when Ctrl-C comes 2 s after the first line
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    process = subprocess.Popen([sys.executable, "-m", "scenarios.cli.main", "run", str(path), "--out", str(out),
+    process = subprocess.Popen([sys.executable, "-m", "servo_cosim.scenarios.cli.main", "run", str(path), "--out", str(out),
                                 "--jobs", "2", "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env=env, start_new_session=True)
     try:
@@ -158,7 +158,7 @@ def test_progress_is_a_bar_on_a_terminal_and_plain_lines_elsewhere():
 
 
 def test_run_prints_plain_progress_lines_when_not_on_a_terminal(toy_scenario, tmp_path, capsys, monkeypatch):
-    import scenarios.engine.fmus as fmus
+    import servo_cosim.scenarios.engine.fmus as fmus
     real_locate = fmus.locate
 
     def slow_build(*args, **kwargs):  # as if the FMUs took 1 s to build

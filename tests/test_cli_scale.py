@@ -5,10 +5,10 @@ import sys
 
 import pytest
 
-from scenarios.cli.main import main
-from scenarios.output.results import default_output_folder
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import load
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.output.results import default_output_folder
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import load
 
 HEAD = '''
 [experiment]
@@ -62,7 +62,7 @@ def _lines_executed(function):
 
 def test_loading_and_selecting_runs_is_linear_in_the_number_of_runs(tmp_path):
     """Twice the runs cost about twice the work (a quadratic check costs four times)."""
-    from scenarios.cli.run import selected_runs as _selected_runs
+    from servo_cosim.scenarios.cli.run import selected_runs as _selected_runs
 
     def work(n):
         path = tmp_path / f"runs{n}.toml"
@@ -80,7 +80,7 @@ def test_loading_and_selecting_runs_is_linear_in_the_number_of_runs(tmp_path):
 
 def test_binding_is_linear_in_the_number_of_runs(tmp_path, toy_fmus):
     from fmpy import read_model_description
-    from scenarios.spec.bind import bind
+    from servo_cosim.scenarios.language.bind import bind
     from conftest import toy_scenario_text
 
     text = toy_scenario_text(toy_fmus).split("[[runs]]")[0]

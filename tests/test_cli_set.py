@@ -4,10 +4,10 @@ import zipfile
 
 import pytest
 
-from scenarios.cli.main import main
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import load
-from scenarios.spec.settings import apply_settings, parse_settings
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.language.settings import apply_settings, parse_settings
 from test_ssp import parameter_values
 
 
@@ -76,9 +76,9 @@ def test_export_ssp_writes_the_set_value_into_the_parameter_set(tmp_path):
 
 
 def test_an_array_sets_its_leading_elements_and_the_rest_keep_their_values(tmp_path, capsys):
-    from controller.parameter_file import load_parameter_file
-    from scenarios import BUNDLED_DIR
-    from scenarios.engine.fmus import load_system
+    from servo_cosim.controller.parameter_file import load_parameter_file
+    from servo_cosim.scenarios import BUNDLED_DIR
+    from servo_cosim.scenarios.engine.fmus import load_system
 
     designed = load_parameter_file(BUNDLED_DIR / "parameters" / "identified_default.toml")
     scenario = load("step")

@@ -13,24 +13,24 @@ from pathlib import Path
 
 import pytest
 
-import controller.laws
-import controller.parameters
-import plant.friction
-import plant.parameters
-from common.declarations import meta, range_problem
-from common.state import Field, StateLayout
-from common.stribeck import stribeck_level, stribeck_level_and_slope
-from fmu_src.namespace import SHARED_PACKAGES, relative_imports
+import servo_cosim.controller.laws
+import servo_cosim.controller.parameters
+import servo_cosim.plant.friction
+import servo_cosim.plant.parameters
+from servo_cosim.common.declarations import meta, range_problem
+from servo_cosim.common.state import Field, StateLayout
+from servo_cosim.common.stribeck import stribeck_level, stribeck_level_and_slope
+from servo_cosim.fmu_src.namespace import SHARED_PACKAGES, relative_imports
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVELS = (0.015, 0.06, 0.02, 0.08, 0.02, 2.0)
 
 
 def test_both_cores_use_the_one_stribeck_level_and_metadata_helper():
-    assert plant.friction.stribeck_level is controller.laws.stribeck_level is stribeck_level
-    assert plant.friction.stribeck_level_and_slope is stribeck_level_and_slope
-    assert plant.parameters._meta is controller.parameters._meta is meta
-    assert controller.parameters.range_problem is range_problem
+    assert servo_cosim.plant.friction.stribeck_level is servo_cosim.controller.laws.stribeck_level is stribeck_level
+    assert servo_cosim.plant.friction.stribeck_level_and_slope is stribeck_level_and_slope
+    assert servo_cosim.plant.parameters._meta is servo_cosim.controller.parameters._meta is meta
+    assert servo_cosim.controller.parameters.range_problem is range_problem
 
 
 def test_no_core_module_writes_the_stribeck_curve_again():
@@ -121,14 +121,14 @@ def test_a_state_layout_names_each_field_once_and_packs_whole_lists():
 
 
 def test_inside_an_fmu_the_imports_of_common_become_relative():
-    source = ("from common.stribeck import stribeck_level\nfrom common import state\n"
-              "    from common.state import Field  # indented\nfrom commonplace import x\nfrom .laws import y\n")
+    source = ("from servo_cosim.common.stribeck import stribeck_level\nfrom common import state\n"
+              "    from servo_cosim.common.state import Field  # indented\nfrom commonplace import x\nfrom .laws import y\n")
     assert relative_imports(source, SHARED_PACKAGES, 2) == (
         "from ..common.stribeck import stribeck_level\nfrom ..common import state\n"
         "    from ..common.state import Field  # indented\nfrom commonplace import x\nfrom .laws import y\n")
     assert relative_imports("from plant import FrictionJoint\n", ["plant"]) == "from .plant import FrictionJoint\n"
     with pytest.raises(ValueError, match="imports common with a plain `import`"):
-        relative_imports("import common.state\n", SHARED_PACKAGES, 2)
+        relative_imports("import servo_cosim.common.state\n", SHARED_PACKAGES, 2)
 
 
 def test_common_imports_only_the_standard_library():

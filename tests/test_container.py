@@ -16,11 +16,11 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from scenarios.cli.main import main
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import simulate
-from scenarios.spec.scenario import VariableRef, load
-from scenarios.workflows.container import caveats, export_container
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.language.scenario import VariableRef, load
+from servo_cosim.scenarios.workflows.container import caveats, export_container
 
 STOP = 0.5  # s: 500 communication steps, the start-up from z0 and the first motion
 

@@ -2,7 +2,7 @@
 
 Plant: J q'' = tau - sigma0 z - d0 q',  z' = alpha(q') z + q'  (the controller's
 own Takagi-Sugeno friction model), controller: the pure functions of
-controller.laws. With the true initial state the tracking error must stay at
+servo_cosim.controller.laws. With the true initial state the tracking error must stay at
 round-off level; from a wrong z_hat the error state must decay as the
 eigenvalues of A predict.
 """
@@ -13,9 +13,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from controller import ControllerParameters, control_torque, filtered_error, observer_rate, scheduled
-from controller.stability import error_dynamics_matrix
-from controller.trajectory import paper_profile
+from servo_cosim.controller import ControllerParameters, control_torque, filtered_error, observer_rate, scheduled
+from servo_cosim.controller.stability import error_dynamics_matrix
+from servo_cosim.controller.trajectory import paper_profile
 
 P = ControllerParameters()
 N = P.n_rules

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from controller import ControllerParameters, FuzzyFrictionController, disturbance
-from controller.parameters import FUZZY_OBSERVER, PD_ONLY
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController, disturbance
+from servo_cosim.controller.parameters import FUZZY_OBSERVER, PD_ONLY
 
 H = 1e-3
 J = 1e-3

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from controller import (DEFAULT_RULE_ALPHA, PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, ControllerParameters,
+from servo_cosim.controller import (DEFAULT_RULE_ALPHA, PAPER_FRICTION_LEVEL, PAPER_RULE_VELOCITY, ControllerParameters,
                         alphas_from_levels, memberships, scheduled, stribeck_level)
 
 N = len(PAPER_RULE_VELOCITY)

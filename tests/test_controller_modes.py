@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from controller import (ControllerParameters, FuzzyFrictionController, control_torque, exact_linear_step,
+from servo_cosim.controller import (ControllerParameters, FuzzyFrictionController, control_torque, exact_linear_step,
                         filtered_error, lugre_friction_estimate, lugre_observer_rate, scheduled, static_friction,
                         stribeck_level)
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp, trapezoid
 
-from controller import ControllerParameters, FuzzyFrictionController, exact_linear_step
-from controller.laws import ramp_filter_step, ramp_weight, zoh_gain
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController, exact_linear_step
+from servo_cosim.controller.laws import ramp_filter_step, ramp_weight, zoh_gain
 
 H = 1e-3
 ALPHAS = [0.0, -1e-9, -0.5, -24.5, -32.7, -980.0, -13066.7, -65333.3]
@@ -57,7 +57,7 @@ def test_controller_observer_follows_the_scheduled_exact_update():
     rng = np.random.default_rng(3)
     samples = list(zip(rng.uniform(-0.3, 0.3, 40), rng.uniform(-1e-3, 1e-3, 40)))
     z_outputs = observer_steps(p, samples, H)
-    from controller import scheduled
+    from servo_cosim.controller import scheduled
     z = p.z_hat0
     for (v, r), z_out in zip(samples, z_outputs):
         assert z_out == pytest.approx(z, rel=1e-12, abs=1e-20)

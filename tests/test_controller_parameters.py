@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from controller import ControllerParameters, FuzzyFrictionController
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController
 
 EXPECTED_ORDER = [
     "mode", "J", "K", "lambda_", "sigma0", "d0", "n_rules", "rule_velocity", "rule_alpha", "rule_gain",

@@ -1,6 +1,6 @@
 """The controller-mode registry: every registered mode documented, benchmarked and reachable from the FMU.
 
-A mode is one entry of ``controller.modes.MODES``; these tests fail when an
+A mode is one entry of ``servo_cosim.controller.modes.MODES``; these tests fail when an
 entry is missing from the docs' mode table or the ``mode`` parameter's
 description, when the speed benchmark does not run it, or when the built
 controller FMU does not run it exactly as the core does (and cannot save and
@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from controller import ControllerParameters, FuzzyFrictionController
-from controller import parameters as parameters_module
-from controller.modes import DEFAULT_MODE, MODES, Compensation
-from fmu_src.core_slave import variable_specs
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController
+from servo_cosim.controller import parameters as parameters_module
+from servo_cosim.controller.modes import DEFAULT_MODE, MODES, Compensation
+from servo_cosim.fmu_src.core_slave import variable_specs
 from fmi_driver import OK, Driver
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,8 +67,8 @@ def _speed_module():
 
 
 def test_every_mode_is_benchmarked(extracted_fmus):
-    from scenarios.engine.fmus import load_system
-    from scenarios.spec.scenario import load
+    from servo_cosim.scenarios.engine.fmus import load_system
+    from servo_cosim.scenarios.language.scenario import load
 
     speed = _speed_module()
     costs = speed.mode_step_costs(load_system(load("paper", stop=0.02)), n=20, repeat=1)

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-import controller
-from controller import ControllerParameters, FuzzyFrictionController, ReferenceTrajectory, scheduled
+from servo_cosim import controller
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController, ReferenceTrajectory, scheduled
 
 PACKAGE = pathlib.Path(controller.__file__).parent
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controller import ControllerParameters, error_dynamics_matrix, error_poles, schedule_report
+from servo_cosim.controller import ControllerParameters, error_dynamics_matrix, error_poles, schedule_report
 
 P = ControllerParameters()
 N = P.n_rules
@@ -170,7 +170,7 @@ def test_schedule_report_of_mode_3_names_where_the_schedule_is_weakest():
 def test_cubic_roots_are_accurate_to_round_off():
     """The bracketed, deflated and polished roots agree with numpy's to 1e-10 (relative), and
     each leaves a residual at round-off level (Newton polishing on the undeflated cubic)."""
-    from controller.stability import characteristic_polynomial, cubic_roots
+    from servo_cosim.controller.stability import characteristic_polynomial, cubic_roots
     rng = np.random.default_rng(11)
     polynomials = [characteristic_polynomial(-10 ** rng.uniform(-3, 5), 10 ** rng.uniform(-6, 1), P.J, P.K,
                                              P.lambda_, P.sigma0) for _ in range(200)]
@@ -202,7 +202,7 @@ def test_cubic_roots_are_accurate_to_round_off():
 @pytest.mark.parametrize("paper_eq12", [False, True])
 def test_schedule_report_visits_every_interval_on_a_uniform_grid(monkeypatch, paper_eq12):
     """Every rule, then points_per_interval velocities on each interval, end points included."""
-    import controller.stability as stability
+    import servo_cosim.controller.stability as stability
     visited = []
     real = stability.pole_summary
 
@@ -235,7 +235,7 @@ def test_a_slow_but_stable_schedule_is_stable():
 
 
 def test_schedule_report_default_grid_has_400_points_per_interval(monkeypatch):
-    import controller.stability as stability
+    import servo_cosim.controller.stability as stability
     calls = []
     monkeypatch.setattr(stability, "pole_summary", lambda alpha, L, *args: calls.append(alpha) or (1.0, 1.0))
     assert stability.schedule_report(P)["stable"]
@@ -244,7 +244,7 @@ def test_schedule_report_default_grid_has_400_points_per_interval(monkeypatch):
 
 def test_damping_ratio_of_poles_on_the_unit_circle_and_at_the_origin():
     """-Re(s)/|s|: 1 for a stable real pole, cos of the angle for a pair, -1 unstable, 0 at s = 0."""
-    from controller.stability import damping_ratio
+    from servo_cosim.controller.stability import damping_ratio
     assert damping_ratio(complex(-1.0, 0.0)) == 1.0
     assert damping_ratio(complex(1.0, 0.0)) == -1.0
     assert damping_ratio(complex(-0.6, 0.8)) == pytest.approx(0.6, rel=1e-15, abs=0.0)  # |s| = 1
@@ -254,7 +254,7 @@ def test_damping_ratio_of_poles_on_the_unit_circle_and_at_the_origin():
 
 def test_polish_refuses_steps_that_do_not_lower_the_residual():
     """Newton polishing keeps a step only if |p| strictly drops; a zero slope ends it."""
-    from controller.stability import _polish
+    from servo_cosim.controller.stability import _polish
     # p(s) = s^3 - 6 s^2 - 5 s + 5: from s = 0 (p = 5, p' = -5) the step lands on s = 1 where
     # p = -5, no lower: refused, although steps from s = 1 would go on to the root at 0.605.
     assert _polish(0.0, -6.0, -5.0, 5.0) == 0.0
@@ -269,7 +269,7 @@ def test_polish_is_eight_newton_steps_at_most():
     """Polishing removes deflation round-off near a root; it is not a root finder: from far away it
     stops after 8 Newton steps. p(s) = (s - 1)^2 (s + 2), whose double root Newton approaches
     only linearly, each step lowering |p|."""
-    from controller.stability import _polish
+    from servo_cosim.controller.stability import _polish
     s = 3.0
     for _ in range(8):
         s -= (s - 1.0) ** 2 * (s + 2.0) / (3.0 * s * s - 3.0)
@@ -297,7 +297,7 @@ WIDE_ROOTS = [(-3, -1, -1e-12), (-1e-12, 1, 3), (-1, -1e-9, 2), (0.5, -1.5, 1e-1
 
 @pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6])
 def test_cubic_roots_of_every_magnitude_to_relative_accuracy(scale):
-    from controller.stability import cubic_roots
+    from servo_cosim.controller.stability import cubic_roots
     for roots in WIDE_ROOTS:
         roots = [complex(r) * scale for r in roots]
         ours = cubic_roots(*cubic_with_roots(*roots))
@@ -308,7 +308,7 @@ def test_cubic_roots_of_every_magnitude_to_relative_accuracy(scale):
 def test_cubic_roots_with_a_double_root_at_the_origin():
     """s^2 (s - 2): the deflated quadratic is s^2 itself (b1 = b0 = 0), so both of its roots are 0;
     a double root is only sqrt(round-off) conditioned, hence the 1e-8."""
-    from controller.stability import cubic_roots
+    from servo_cosim.controller.stability import cubic_roots
     ours = cubic_roots(-2.0, 0.0, 0.0)
     assert ours[0] == 2.0
     assert abs(ours[1]) <= 1e-8 and abs(ours[2]) <= 1e-8
@@ -318,7 +318,7 @@ def test_cubic_roots_with_a_double_root_at_the_origin():
 def test_cubic_roots_with_a_root_at_the_origin(others):
     """a0 = 0: the root 0 comes out exactly (the bisection's first midpoint is 0, kept as the lower
     end), and the quadratic factor keeps the other two (its constant term is then a1)."""
-    from controller.stability import cubic_roots
+    from servo_cosim.controller.stability import cubic_roots
     ours = cubic_roots(*cubic_with_roots(0.0, *others))
     assert min(abs(s) for s in ours) == 0.0
     for r in others:

@@ -5,9 +5,9 @@ import re
 
 import pytest
 
-from controller import ControllerParameters, FuzzyFrictionController
-from controller.modes import MODES
-from controller.trajectory import paper_profile
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController
+from servo_cosim.controller.modes import MODES
+from servo_cosim.controller.trajectory import paper_profile
 
 H = 1e-3
 

@@ -17,8 +17,8 @@ from fmpy import read_model_description
 from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 from fmpy.util import read_ref_opt_file
 
-from scenarios.cli.main import main
-from scenarios.workflows.cross_check import MAX_CSV_BYTES, folder_of, read_table, reproduce
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.workflows.cross_check import MAX_CSV_BYTES, folder_of, read_table, reproduce
 
 MODELS = ("FrictionJoint", "FuzzyFrictionController", "ReferenceTrajectory")
 

@@ -1,22 +1,22 @@
 """servo-cosim design (docs/method.md#stability): stability region, refusals, the chosen schedule.
 
 The Routh-Hurwitz conditions and the error matrix are written out here from
-docs/method.md#stability, independently of ``controller.stability`` and of the
+docs/method.md#stability, independently of ``servo_cosim.controller.stability`` and of the
 code under test.
 """
 import numpy as np
 import pytest
 
-from controller import error_poles
-from controller.parameters import DEFAULT_RULE_GAIN
-from scenarios import BUNDLED_DIR
-from scenarios.cli.main import main as servo_cosim
-from scenarios.workflows.design.choose import choose_schedule
-from scenarios.workflows.design.model import PAPER_SIGN_GAIN, DesignSettings, model_from_file
-from scenarios.workflows.design.paper import paper_rms
-from scenarios.workflows.design.stability import (check_schedule, error_poles_grid, pole_measures, sampled_check,
+from servo_cosim.controller import error_poles
+from servo_cosim.controller.parameters import DEFAULT_RULE_GAIN
+from servo_cosim.scenarios import BUNDLED_DIR
+from servo_cosim.scenarios.cli.main import main as servo_cosim
+from servo_cosim.scenarios.workflows.design.choose import choose_schedule
+from servo_cosim.scenarios.workflows.design.model import PAPER_SIGN_GAIN, DesignSettings, model_from_file
+from servo_cosim.scenarios.workflows.design.paper import paper_rms
+from servo_cosim.scenarios.workflows.design.stability import (check_schedule, error_poles_grid, pole_measures, sampled_check,
                                                   stability_boundary)
-from controller.parameter_file import load_parameter_file, read_parameter_file
+from servo_cosim.controller.parameter_file import load_parameter_file, read_parameter_file
 
 COMMITTED = BUNDLED_DIR / "parameters" / "identified_default.toml"
 MODEL, _ = model_from_file(COMMITTED)

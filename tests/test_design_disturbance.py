@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from controller import ControllerParameters, FuzzyFrictionController
-from scenarios import BUNDLED_DIR
-from scenarios.workflows.design.disturbance import (BandwidthChoice, choose_bandwidth, eso_check, inertia_margin,
+from servo_cosim.controller import ControllerParameters, FuzzyFrictionController
+from servo_cosim.scenarios import BUNDLED_DIR
+from servo_cosim.scenarios.workflows.design.disturbance import (BandwidthChoice, choose_bandwidth, eso_check, inertia_margin,
                                                     sampled_eso_loop_matrix)
-from scenarios.workflows.design.model import model_from_file
-from scenarios.workflows.design.stability import schedule_grid
+from servo_cosim.scenarios.workflows.design.model import model_from_file
+from servo_cosim.scenarios.workflows.design.stability import schedule_grid
 
 COMMITTED = BUNDLED_DIR / "parameters" / "identified_default.toml"
 MODEL, _ = model_from_file(COMMITTED)
@@ -98,8 +98,8 @@ def test_the_bandwidth_choice_is_the_most_accurate_admissible_one():
 
 @pytest.mark.slow
 def test_design_chooses_the_bandwidth_by_the_paper_runs_and_writes_it(tmp_path, capsys):
-    from controller.parameter_file import read_parameter_file
-    from scenarios.cli.design import main
+    from servo_cosim.controller.parameter_file import read_parameter_file
+    from servo_cosim.scenarios.cli.design import main
 
     common = ["--params", str(COMMITTED), "--no-plots", "--choose-bandwidth", "--bandwidths", "100,400",
               "--bandwidth-stop", "0.5"]

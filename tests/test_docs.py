@@ -15,8 +15,8 @@ import subprocess
 
 import pytest
 
-from scenarios.cli.main import _parser
-from scenarios.output import fmu_reference
+from servo_cosim.scenarios.cli.main import _parser
+from servo_cosim.scenarios.output import fmu_reference
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -132,7 +132,7 @@ def test_a_missing_page_or_heading_is_found():
 
 def test_the_fmu_reference_is_generated_from_the_declarations():
     assert fmu_reference.PATH.read_text(encoding="utf-8") == fmu_reference.render(), \
-        "docs/fmus.md is stale: run python -m scenarios.output.fmu_reference"
+        "docs/fmus.md is stale: run python -m servo_cosim.scenarios.output.fmu_reference"
 
 
 def setup_commands(readme):
@@ -173,6 +173,6 @@ def test_the_setup_check_finds_a_third_command_and_a_test_command_ci_does_not_ru
 def test_the_mode_table_is_generated_from_the_registry():
     text = fmu_reference.METHOD_PATH.read_text(encoding="utf-8")
     assert text == fmu_reference.render_method(text), \
-        "the mode table of docs/method.md is stale: run python -m scenarios.output.fmu_reference"
+        "the mode table of docs/method.md is stale: run python -m servo_cosim.scenarios.output.fmu_reference"
     with pytest.raises(ValueError, match="marker lines"):
         fmu_reference.render_method(text.replace(fmu_reference.MODE_TABLE_END, ""))

@@ -23,30 +23,30 @@ from pathlib import Path
 
 import pytest
 
-from scenarios.cli.main import main
-import scenarios.output.plots as plots
-import scenarios.output.study_figures as study_figures
+from servo_cosim.scenarios.cli.main import main
+import servo_cosim.scenarios.output.plots as plots
+import servo_cosim.scenarios.output.study_figures as study_figures
 
 ROOT = Path(__file__).resolve().parent.parent
 PNG = b"\x89PNG\r\n\x1a\n"
 
 #: ``module:function`` that writes a figure -> ``tests/module.py::test`` that draws it with the plots on.
 DRAWN_BY = {
-    "scenarios.output.plots:plot_run": "tests/test_cli_run.py::test_run_writes_csv_summary_and_figures",
-    "scenarios.output.plots:plot_comparison": "tests/test_cli_run.py::test_run_writes_csv_summary_and_figures",
-    "scenarios.output.check_plot:write_check_figure":
+    "servo_cosim.scenarios.output.plots:plot_run": "tests/test_cli_run.py::test_run_writes_csv_summary_and_figures",
+    "servo_cosim.scenarios.output.plots:plot_comparison": "tests/test_cli_run.py::test_run_writes_csv_summary_and_figures",
+    "servo_cosim.scenarios.output.check_plot:write_check_figure":
         "tests/test_check.py::test_update_then_check_passes_and_a_moved_value_fails_naming_variable_and_time",
-    "scenarios.workflows.identify.plots:plot_presliding":
+    "servo_cosim.scenarios.workflows.identify.plots:plot_presliding":
         "tests/test_identify.py::test_identify_command_on_the_default_plant_is_within_5_percent",
-    "scenarios.workflows.identify.plots:plot_stribeck":
+    "servo_cosim.scenarios.workflows.identify.plots:plot_stribeck":
         "tests/test_identify.py::test_identify_command_on_the_default_plant_is_within_5_percent",
-    "scenarios.workflows.design.plots:plot_damping_maps":
+    "servo_cosim.scenarios.workflows.design.plots:plot_damping_maps":
         "tests/test_design.py::test_design_command_writes_the_schedule_and_accepts_it_back",
-    "scenarios.workflows.design.plots:plot_schedule":
+    "servo_cosim.scenarios.workflows.design.plots:plot_schedule":
         "tests/test_design.py::test_design_command_writes_the_schedule_and_accepts_it_back",
-    "scenarios.output.study_figures:write_study_figures":
+    "servo_cosim.scenarios.output.study_figures:write_study_figures":
         "tests/test_figures.py::test_a_study_with_samples_and_three_axes_exits_0_with_its_box_plot",
-    "scenarios.output.study_figures:_conditions_figure":
+    "servo_cosim.scenarios.output.study_figures:_conditions_figure":
         "tests/test_figures.py::test_a_study_of_conditions_draws_a_bar_per_condition_and_run",
 }
 

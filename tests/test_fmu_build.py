@@ -9,7 +9,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-import build_fmus
+from servo_cosim import build_fmus
 
 
 @pytest.fixture(scope="session")

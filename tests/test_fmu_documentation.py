@@ -17,9 +17,9 @@ from xml.etree import ElementTree
 
 import pytest
 
-import build_fmus
-from fmu_src import documentation, native_layer
-from fmu_src.core_slave import VariableSpec
+from servo_cosim import build_fmus
+from servo_cosim.fmu_src import documentation, native_layer
+from servo_cosim.fmu_src.core_slave import VariableSpec
 
 NAMES = list(build_fmus.FMUS)
 

@@ -4,8 +4,8 @@ import math
 import pytest
 from fmpy.fmi2 import FMU2Slave
 
-import build_fmus
-from plant import FRICTION_LAWS
+from servo_cosim import build_fmus
+from servo_cosim.plant import FRICTION_LAWS
 
 STEP = 1e-3  # communication step [s]
 

@@ -9,8 +9,8 @@ import json
 import math
 
 import pytest
-import build_fmus
-from plant import FRICTION_LAWS
+from servo_cosim import build_fmus
+from servo_cosim.plant import FRICTION_LAWS
 from fmi_driver import ERROR, OK, Driver, all_finite
 
 H = 1e-3

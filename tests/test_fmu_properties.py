@@ -13,7 +13,7 @@ drives each FMU through fmpy. Checked on every example:
 
 The examples are derandomized (the same every run); set SERVO_COSIM_EXPLORE=1 to
 draw new ones. Hangs are excluded by construction: a joint step gives up after
-``plant.integrator.MAX_SUBSTEPS`` sub-steps (tested in test_fmu_lifecycle.py).
+``servo_cosim.plant.integrator.MAX_SUBSTEPS`` sub-steps (tested in test_fmu_lifecycle.py).
 """
 import math
 import os
@@ -22,7 +22,7 @@ import re
 from hypothesis import HealthCheck, event, given, settings, strategies as st
 import pytest
 
-import build_fmus
+from servo_cosim import build_fmus
 from fmi_driver import ERROR, OK, Driver, all_finite
 
 SPECIAL = [0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf]

@@ -18,7 +18,7 @@ from xml.etree import ElementTree
 import pytest
 from fmpy.validation import validate_fmu
 
-import build_fmus
+from servo_cosim import build_fmus
 
 NAMES = list(build_fmus.FMUS)
 
@@ -118,7 +118,7 @@ def test_validate_enforces_exactly_the_declared_range(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_page_lists_the_ranges(built, name):
     from test_fmu_documentation import Page, read_member
-    from fmu_src import documentation
+    from servo_cosim.fmu_src import documentation
 
     ranges = Page(read_member(built / f"{name}.fmu", documentation.PAGE).decode("utf-8")).ranges()
     for spec in build_fmus.variables_of(name):
@@ -151,9 +151,9 @@ def test_fmutool_check_finds_no_problem(built, name):
 
 def test_a_scenario_value_outside_the_declared_range_is_refused_when_it_loads(tmp_path):
     """The scenario loader reads min/max from the model description: no run starts."""
-    from scenarios.engine.fmus import load_system
-    from scenarios.spec.errors import ScenarioError
-    from scenarios.spec.scenario import load
+    from servo_cosim.scenarios.engine.fmus import load_system
+    from servo_cosim.scenarios.language.errors import ScenarioError
+    from servo_cosim.scenarios.language.scenario import load
 
     scenario = load("paper", stop=0.01)
     scenario.run("pd_only").parameters["controller"] = {"mode": 9}

@@ -28,7 +28,7 @@ from urllib.parse import quote
 
 import pytest
 
-import build_fmus
+from servo_cosim import build_fmus
 from fmi_driver import ERROR, OK, Driver, InstantiationFailed
 from script_host import compile_host, guid_of, run_script
 

@@ -12,17 +12,17 @@ import math
 import numpy as np
 import pytest
 
-from plant import JointParameters
-from scenarios import BUNDLED_DIR
-from scenarios.engine.fmus import load_system
-from controller.parameter_file import load_parameter_file, read_parameter_file
-from scenarios.cli.main import main as servo_cosim
-from scenarios.workflows.identify.fits import fit_presliding, fit_stribeck
-from scenarios.workflows.identify.procedure import identify
-from scenarios.workflows.identify.rig import Rig, run_stribeck
-from scenarios.workflows.identify.settings import ENCODER_20_BIT, Settings
-from scenarios.engine.master import simulate
-from scenarios.spec.scenario import load
+from servo_cosim.plant import JointParameters
+from servo_cosim.scenarios import BUNDLED_DIR
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.controller.parameter_file import load_parameter_file, read_parameter_file
+from servo_cosim.scenarios.cli.main import main as servo_cosim
+from servo_cosim.scenarios.workflows.identify.fits import fit_presliding, fit_stribeck
+from servo_cosim.scenarios.workflows.identify.procedure import identify
+from servo_cosim.scenarios.workflows.identify.rig import Rig, run_stribeck
+from servo_cosim.scenarios.workflows.identify.settings import ENCODER_20_BIT, Settings
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.language.scenario import load
 
 PLANT = JointParameters()
 COMMITTED = BUNDLED_DIR / "parameters" / "identified_default.toml"

@@ -25,15 +25,15 @@ LAYERS = {
     "fmu_src": 2,
     "build_fmus": 3,
     "scenarios": 4,  # the package itself: the bundled scenarios' folder
-    "scenarios.spec": 4,
-    "scenarios.engine": 5,
-    "scenarios.output": 6,
-    "scenarios.workflows": 7,
-    "scenarios.cli": 8,
-    "scenarios.api": 8,  # the Python API, beside the command line
+    "servo_cosim.scenarios.language": 4,
+    "servo_cosim.scenarios.engine": 5,
+    "servo_cosim.scenarios.output": 6,
+    "servo_cosim.scenarios.workflows": 7,
+    "servo_cosim.scenarios.cli": 8,
+    "servo_cosim.scenarios.api": 8,  # the Python API, beside the command line
 }
 #: Inside an FMU the slaves import the bundled support module by its own name.
-ALIASES = {"core_slave": "fmu_src.core_slave"}
+ALIASES = {"core_slave": "servo_cosim.fmu_src.core_slave"}
 
 
 def project_modules():
@@ -137,10 +137,10 @@ def graph():
 
 def test_the_graph_sees_the_imports_it_should(graph):
     # a guard against a graph that finds nothing (and so no cycle)
-    assert "scenarios.spec.scenario" in graph["scenarios.engine.master"] | graph["scenarios.engine.fmus"]
-    assert "fmu_src.core_slave" in graph["fmu_src.friction_joint_slave"]
-    assert "scenarios.engine.stepping" in graph["scenarios.engine.master"]  # `from scenarios.engine import stepping`
-    assert "controller.parameters" in graph["controller.parameter_file"]  # a relative import
+    assert "servo_cosim.scenarios.language.scenario" in graph["servo_cosim.scenarios.engine.master"] | graph["servo_cosim.scenarios.engine.fmus"]
+    assert "servo_cosim.fmu_src.core_slave" in graph["servo_cosim.fmu_src.friction_joint_slave"]
+    assert "servo_cosim.scenarios.engine.stepping" in graph["servo_cosim.scenarios.engine.master"]  # `from servo_cosim.scenarios.engine import stepping`
+    assert "servo_cosim.controller.parameters" in graph["servo_cosim.controller.parameter_file"]  # a relative import
 
 
 def test_no_import_cycle_among_the_projects_modules(graph):
@@ -159,10 +159,10 @@ def test_the_checks_fail_on_a_cycle_and_on_an_upward_import():
     cyclic = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert find_cycle(cyclic) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) is None
-    assert upward_imports({"scenarios.spec.scenario": {"scenarios.engine.master"},
-                           "scenarios.engine.master": {"scenarios.spec.scenario"}}) == \
-        [("scenarios.spec.scenario", "scenarios.engine.master")]
-    assert upward_imports({"build_fmus": {"scenarios.output.results"}}) == [("build_fmus", "scenarios.output.results")]
+    assert upward_imports({"servo_cosim.scenarios.language.scenario": {"servo_cosim.scenarios.engine.master"},
+                           "servo_cosim.scenarios.engine.master": {"servo_cosim.scenarios.language.scenario"}}) == \
+        [("servo_cosim.scenarios.language.scenario", "servo_cosim.scenarios.engine.master")]
+    assert upward_imports({"build_fmus": {"servo_cosim.scenarios.output.results"}}) == [("build_fmus", "servo_cosim.scenarios.output.results")]
 
 
 def test_a_module_outside_every_layer_is_named():
@@ -181,7 +181,7 @@ def test_the_install_takes_every_package_and_its_data():
                for path in (ROOT / package).rglob("__init__.py")}
     assert installed == on_disk
     data = config["package-data"]
-    for package, suffixes in (("scenarios", (".toml", ".csv")), ("scenarios.engine", (".c",)), ("fmu_src", (".c", ".h"))):
+    for package, suffixes in (("scenarios", (".toml", ".csv")), ("servo_cosim.scenarios.engine", (".c",)), ("fmu_src", (".c", ".h"))):
         folder = ROOT.joinpath(*package.split("."))
         files = {p for p in folder.rglob("*") if p.suffix in suffixes and "__pycache__" not in p.parts}
         covered = {p for pattern in data[package] for p in folder.glob(pattern)}

@@ -14,10 +14,10 @@ import types
 import numpy as np
 import pytest
 
-from scenarios.engine import master as master_module
-from scenarios.engine.fmus import Unpacked, load_system
-from scenarios.engine.master import Master, _keeps_gil
-from scenarios.spec.scenario import load
+from servo_cosim.scenarios.engine import master as master_module
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system
+from servo_cosim.scenarios.engine.master import Master, _keeps_gil
+from servo_cosim.scenarios.language.scenario import load
 
 
 def run_toy(toy_scenario, chunk=500, native_loop=True, **options):

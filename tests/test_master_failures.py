@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from scenarios.engine.fmus import Unpacked, load_system
-from scenarios.engine.master import Master, simulate
-from scenarios.workflows.run import run_scenario
-from scenarios.spec.scenario import load
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system
+from servo_cosim.scenarios.engine.master import Master, simulate
+from servo_cosim.scenarios.workflows.run import run_scenario
+from servo_cosim.scenarios.language.scenario import load
 
 
 def failing_system(toy_scenario, mode, time=0.3):

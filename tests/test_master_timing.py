@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import communication_grid, simulate
-from scenarios.spec.scenario import Experiment, load
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import communication_grid, simulate
+from servo_cosim.scenarios.language.scenario import Experiment, load
 
 H, GAIN, Y0, OMEGA = 0.01, 5.0, 0.25, 3.0
 

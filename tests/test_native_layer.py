@@ -32,8 +32,8 @@ from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE,  # noq
                        fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.validation import validate_fmu  # noqa: E402
 
-import build_fmus  # noqa: E402
-from fmu_src import native_layer  # noqa: E402
+from servo_cosim import build_fmus  # noqa: E402
+from servo_cosim.fmu_src import native_layer  # noqa: E402
 
 HOST_SOURCE = Path(__file__).resolve().parent / "c_host" / "host.c"
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)

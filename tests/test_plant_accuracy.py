@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-from plant import JointParameters
+from servo_cosim.plant import JointParameters
 
 _PATH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks", "plant_accuracy.py")
 _spec = importlib.util.spec_from_file_location("plant_accuracy_benchmark", _PATH)
@@ -51,7 +51,7 @@ def test_lugre_plant_matches_the_reference(replay, comm_step):
 
 def test_reference_model_agrees_with_the_plant_rates():
     """The reference's own right-hand side (written in numpy) equals friction.lugre_rates."""
-    from plant.friction import lugre_rates
+    from servo_cosim.plant.friction import lugre_rates
     p = JointParameters()
     model = bench.LuGreReference(p)
     for v, z, tau in ((0.3, 1e-5, 0.02), (-0.01, -4e-5, 0.0), (1e-6, 5e-5, 0.07), (0.0, 2e-5, -0.01)):
@@ -63,8 +63,8 @@ def test_reference_model_agrees_with_the_plant_rates():
 
 def test_each_law_is_measured_on_a_history_that_moves_its_joint():
     """A LuGre history stays below the static law's break-away level; the static law's own does not."""
-    from plant import LUGRE, STATIC
-    from plant.friction import breakaway_holds
+    from servo_cosim.plant import LUGRE, STATIC
+    from servo_cosim.plant.friction import breakaway_holds
     lugre_torques, _ = bench.record_history("profile", LUGRE, 4.0)
     static_torques, p = bench.record_history("profile", STATIC, 4.0)
     assert p.friction_model == STATIC
@@ -76,14 +76,14 @@ def test_each_law_is_measured_on_a_history_that_moves_its_joint():
 
 
 def test_profile_history_of_lugre_is_the_default_parameters_recording():
-    from plant import LUGRE
+    from servo_cosim.plant import LUGRE
     torques, p = bench.record_history("profile", LUGRE, 4.0)
     assert np.array_equal(torques, bench.record_torque(JointParameters(), bench.profile_duration()))
     assert vars(p) == vars(JointParameters())
 
 
 def test_scenario_history_is_recorded_with_the_law_in_the_loop():
-    from plant import LUGRE, STATIC
+    from servo_cosim.plant import LUGRE, STATIC
     lugre, p_lugre = bench.scenario_torque("step", 0.3)
     static, p_static = bench.scenario_torque("step", 0.3, STATIC)
     assert p_lugre.friction_model == LUGRE and p_static.friction_model == STATIC
@@ -92,7 +92,7 @@ def test_scenario_history_is_recorded_with_the_law_in_the_loop():
 
 
 def test_histories_recorded_with_the_scenarios_own_plant_are_the_same_for_every_law():
-    from plant import LOCAL_TS, LUGRE
+    from servo_cosim.plant import LOCAL_TS, LUGRE
     own, p_own = bench.record_history("step", LOCAL_TS, 4.0, recorded_with="scenario")
     lugre, _ = bench.record_history("step", LUGRE, 4.0)
     assert np.array_equal(own, lugre)  # the scenario's LuGre loop, whatever the law replayed
@@ -102,7 +102,7 @@ def test_histories_recorded_with_the_scenarios_own_plant_are_the_same_for_every_
 
 
 def test_a_row_where_the_joint_rests_is_marked_and_named_in_the_summary(tmp_path, monkeypatch):
-    from plant import STATIC
+    from servo_cosim.plant import STATIC
     monkeypatch.setattr(bench, "CACHE", str(tmp_path))
     p = bench.with_law(JointParameters(), STATIC)
     resting = bench.compare(p, np.full(50, 0.5 * p.Fs_pos), bench.RECORD_STEP)
@@ -125,7 +125,7 @@ def tight_plant_replay(p, torques):
 
 def test_static_reference_agrees_with_the_plant_at_tight_tolerances():
     """The event-located static reference and the plant (rel_tol 1e-12) share sticks and reversals."""
-    from plant import STATIC
+    from servo_cosim.plant import STATIC
     torques, p = bench.record_history("profile", STATIC, 4.0)
     torques = torques[:1200]  # rest, break-away, sliding at 0.5 rad/s, stick, the other way
     ref = bench.StaticReference(p).replay(torques, bench.RECORD_STEP)
@@ -137,7 +137,7 @@ def test_static_reference_agrees_with_the_plant_at_tight_tolerances():
 
 def test_gms_reference_agrees_with_the_plant_at_tight_tolerances():
     """The event-located GMS reference (written from the law alone) and the plant at rel_tol 1e-12."""
-    from plant import GMS
+    from servo_cosim.plant import GMS
     torques, p = bench.record_history("profile", GMS, 4.0)
     torques = torques[:1200]  # rest, break-away element by element, sliding, stick, the other way
     ref = bench.GMSReference(p).replay(torques, bench.RECORD_STEP)
@@ -150,7 +150,7 @@ def test_gms_reference_agrees_with_the_plant_at_tight_tolerances():
 
 def test_gms_reference_element_sticks_and_slips():
     """Below the weakest element's level the joint only deflects; a torque beyond Fs slides it."""
-    from plant import GMS
+    from servo_cosim.plant import GMS
     p = bench.with_law(JointParameters(), GMS)
     weakest = p.gms_fraction[0] * p.Fs_pos  # the first element's share of the static level
     tau = 0.5 * weakest
@@ -166,7 +166,7 @@ def test_gms_reference_element_sticks_and_slips():
 
 def test_reference_tolerances_reach_the_solver(replay):
     """The reference at the plant's own tolerances differs from the tight one, within the bars here."""
-    from plant.integrator import scaled_tolerances
+    from servo_cosim.plant.integrator import scaled_tolerances
     p, torques, ref = replay
     n = 300
     loose = bench.reference_replay(p, torques[:n], bench.RECORD_STEP, tolerances=scaled_tolerances(p))

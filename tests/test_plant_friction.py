@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from plant import DAHL, FRICTION_LAWS, GMS, LOCAL_TS, LUGRE, JointParameters
-from plant import friction
+from servo_cosim.plant import DAHL, FRICTION_LAWS, GMS, LOCAL_TS, LUGRE, JointParameters
+from servo_cosim.plant import friction
 
 P = JointParameters()
 VELOCITIES = [-1.3, -0.2, -P.vs, -0.013, -1e-3, 0.0, 1e-3, 0.013, P.vs, 0.05, 0.2, 1.3]

@@ -16,7 +16,7 @@ import math
 
 import pytest
 
-from plant import GMS, FrictionJoint, JointParameters
+from servo_cosim.plant import GMS, FrictionJoint, JointParameters
 
 P = JointParameters(friction_model=GMS)
 N = P.gms_n_elements
@@ -163,7 +163,7 @@ def test_break_away_levels_of_each_side():
 def test_a_joint_at_rest_with_no_force_stays_at_rest_whatever_the_element_modes():
     """At v = 0 the slip law has no direction (sgn = 0): with no torque and no element force,
     slipping elements feel no pull either way, and nothing moves."""
-    from plant import integrator
+    from servo_cosim.plant import integrator
     for slipping in ([True] * N, [i % 2 == 0 for i in range(N)], [False] * N):
         forces, modes = [0.0] * N, list(slipping)
         q, v = integrator.gms_advance(0.25, 0.0, forces, modes, 1e-4, 1e-2, 0.0, P)[:2]
@@ -173,7 +173,7 @@ def test_a_joint_at_rest_with_no_force_stays_at_rest_whatever_the_element_modes(
 def segment_modes_of_each_step(monkeypatch, step):
     """Run ``step()`` repeatedly (it returns False to stop); per communication step, the list of
     (slipping modes, direction) of the segments the GMS kernel integrated between its events."""
-    from plant import integrator
+    from servo_cosim.plant import integrator
     rates = integrator.gms_element_rates
     steps = [[]]
 
@@ -210,7 +210,7 @@ def test_within_a_step_only_a_reversal_sticks_slipping_elements(monkeypatch):
                 checked["slip"] += 1
     assert checked["slip"] >= 2 * N and checked["reversal"] >= 2
     # from rest with an element already marked slipping, setting off is not a reversal
-    from plant import integrator
+    from servo_cosim.plant import integrator
     forces, slipping = [0.0] * N, [True] + [False] * (N - 1)
 
     def from_rest():

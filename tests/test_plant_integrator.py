@@ -1,12 +1,12 @@
-"""The Rosenbrock method of plant.integrator: order, L-stability, kernel agreement, step sizes."""
+"""The Rosenbrock method of servo_cosim.plant.integrator: order, L-stability, kernel agreement, step sizes."""
 import math
 import random
 
 import pytest
 
-from plant import DAHL, FRICTION_LAWS, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
-from plant import integrator
-from plant.friction import gms_element_rates, lugre_rates, static_sliding_rates
+from servo_cosim.plant import DAHL, FRICTION_LAWS, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
+from servo_cosim.plant import integrator
+from servo_cosim.plant.friction import gms_element_rates, lugre_rates, static_sliding_rates
 
 I = integrator
 

@@ -16,9 +16,9 @@ from dataclasses import fields
 import pytest
 
 from fmi_driver import OK, Driver
-from plant import FRICTION_LAWS, FRICTION_MODEL_NAMES, FrictionJoint, JointParameters
-from plant.laws import friction_law
-from scenarios.output import fmu_reference
+from servo_cosim.plant import FRICTION_LAWS, FRICTION_MODEL_NAMES, FrictionJoint, JointParameters
+from servo_cosim.plant.laws import friction_law
+from servo_cosim.scenarios.output import fmu_reference
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAWS = list(FRICTION_LAWS)
@@ -54,7 +54,7 @@ def test_each_entry_names_real_parameters_and_a_way_to_step(number):
 
 
 def test_the_plants_constants_are_the_registered_numbers():
-    import plant
+    from servo_cosim import plant
     for name in ("STATIC", "DAHL", "LUGRE", "LOCAL_TS", "GMS"):
         assert FRICTION_LAWS[getattr(plant, name)].constant == name
 
@@ -104,7 +104,7 @@ def test_each_law_is_documented(number):
     law = FRICTION_LAWS[number]
     method = fmu_reference.METHOD_PATH.read_text(encoding="utf-8")
     assert fmu_reference.friction_law_table() in method, \
-        "docs/method.md's friction-law table is stale: run python -m scenarios.output.fmu_reference"
+        "docs/method.md's friction-law table is stale: run python -m servo_cosim.scenarios.output.fmu_reference"
     assert f"| {number} `{law.constant}`" in fmu_reference.friction_law_table()
     description = next(f for f in fields(JointParameters) if f.name == "friction_model").metadata["description"]
     assert f"{number} {law.label}" in description

@@ -5,8 +5,8 @@ import random
 
 import pytest
 
-from plant import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
-from plant.friction import ts_alpha, ts_memberships
+from servo_cosim.plant import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint, JointParameters
+from servo_cosim.plant.friction import ts_alpha, ts_memberships
 
 ALL_LAWS = [STATIC, DAHL, LUGRE, LOCAL_TS, GMS]
 P0 = JointParameters()

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from plant import GMS, LUGRE, STATIC, FrictionJoint, JointParameters
+from servo_cosim.plant import GMS, LUGRE, STATIC, FrictionJoint, JointParameters
 
 
 @st.composite

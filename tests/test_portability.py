@@ -35,8 +35,8 @@ if shutil.which("gcc") is None:
 
 from fmpy import extract, read_model_description  # noqa: E402
 
-import build_fmus  # noqa: E402
-from fmu_src import native_layer  # noqa: E402
+from servo_cosim import build_fmus  # noqa: E402
+from servo_cosim.fmu_src import native_layer  # noqa: E402
 from test_native_layer import run_fmpy  # noqa: E402  (the C host's call sequence through fmpy)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -313,7 +313,7 @@ def test_fmpy_under_another_minor_version_runs_paper_like_this_one(fmus, other_v
     for label, python in (("build", sys.executable), ("other", str(other_venv))):
         out = tmp_path / label
         env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the project's sources, not an installed copy
-        result = subprocess.run([python, "-m", "scenarios.cli.main", "run", "paper", "--stop-time", "5",
+        result = subprocess.run([python, "-m", "servo_cosim.scenarios.cli.main", "run", "paper", "--stop-time", "5",
                                  "--runs", "fuzzy_observer", "--fmu-dir", str(fmu_dir), "--no-plots",
                                  "--out", str(out)], capture_output=True, text=True, env=env, timeout=600,
                                 cwd=tmp_path)

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from scenarios.workflows.processes import ProcessDied, run_in_processes
+from servo_cosim.scenarios.workflows.processes import ProcessDied, run_in_processes
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a process that exits hard")
 

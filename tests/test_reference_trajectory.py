@@ -7,8 +7,8 @@ import re
 import numpy as np
 import pytest
 
-from controller import ReferenceTrajectory, TrajectoryParameters
-from controller.trajectory import paper_profile, triangle_wave
+from servo_cosim.controller import ReferenceTrajectory, TrajectoryParameters
+from servo_cosim.controller.trajectory import paper_profile, triangle_wave
 
 H = 1e-3
 

@@ -14,12 +14,12 @@ import time
 import numpy as np
 import pytest
 
-from scenarios.engine.fmus import Unpacked, load_system
-from scenarios.engine.master import Master
-from scenarios.output.results import read_csv
-from scenarios.workflows.processes import ctrl_c_sets
-from scenarios.workflows.run import run_scenario
-from scenarios.spec.scenario import load
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system
+from servo_cosim.scenarios.engine.master import Master
+from servo_cosim.scenarios.output.results import read_csv
+from servo_cosim.scenarios.workflows.processes import ctrl_c_sets
+from servo_cosim.scenarios.workflows.run import run_scenario
+from servo_cosim.scenarios.language.scenario import load
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc, sends POSIX signals")
@@ -28,7 +28,7 @@ PATIENCE = 120.0  # s: the longest any wait below may take on a very loaded mach
 
 def start(path, out, *options):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    return subprocess.Popen([sys.executable, "-m", "scenarios.cli.main", "run", str(path), "--out", str(out),
+    return subprocess.Popen([sys.executable, "-m", "servo_cosim.scenarios.cli.main", "run", str(path), "--out", str(out),
                              "--no-plots", *options], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, start_new_session=True)  # its own process group, as a terminal job
 
@@ -207,7 +207,7 @@ def test_streamed_rows_stack_up_to_the_recorded_data(toy_scenario, extra, status
 
 
 def test_an_earlier_summary_is_replaced_before_the_runs(toy_scenario, tmp_path, monkeypatch):
-    import scenarios.workflows.run as runner
+    import servo_cosim.scenarios.workflows.run as runner
     out = tmp_path / "out"
     out.mkdir()
     (out / "summary.json").write_text(json.dumps({"complete": True, "runs": []}))
@@ -224,7 +224,7 @@ def test_an_earlier_summary_is_replaced_before_the_runs(toy_scenario, tmp_path, 
 
 
 def test_a_ctrl_c_during_the_clean_up_still_removes_the_extracted_fmus(toy_scenario, monkeypatch):
-    import scenarios.engine.fmus as fmus
+    import servo_cosim.scenarios.engine.fmus as fmus
     system = load_system(load(toy_scenario()))
     unpacked = Unpacked(system)
     root = Path(unpacked.root)

@@ -4,7 +4,7 @@ import json
 
 from fmpy import read_model_description
 
-from scenarios.cli.main import main
+from servo_cosim.scenarios.cli.main import main
 
 
 def test_a_second_run_into_a_folder_removes_the_files_of_the_first(toy_scenario, tmp_path, capsys):

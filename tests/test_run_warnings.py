@@ -2,9 +2,9 @@
 were not designed for."""
 import json
 
-from scenarios import BUNDLED_DIR
-from scenarios.cli.main import main
-from controller.parameters import MODE_PARAMETERS, ignored_in_mode
+from servo_cosim.scenarios import BUNDLED_DIR
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.controller.parameters import MODE_PARAMETERS, ignored_in_mode
 
 
 def test_a_run_whose_error_grows_beyond_the_bound_is_diverged_not_ok(toy_scenario, tmp_path, capsys):
@@ -75,8 +75,8 @@ def test_a_step_other_than_the_designed_sample_period_is_warned_about(tmp_path, 
 def test_metrics_of_a_run_gone_to_infinity_raise_no_runtime_warning():
     import warnings
     import numpy as np
-    from scenarios.output.metrics import divergence, run_metrics
-    from scenarios.spec.scenario import MetricsSpec, VariableRef
+    from servo_cosim.scenarios.output.metrics import divergence, run_metrics
+    from servo_cosim.scenarios.language.scenario import MetricsSpec, VariableRef
 
     ref = VariableRef("reference", "q_ref")
     spec = MetricsSpec(reference=ref, position=ref, reference_velocity=ref, transient=0.0)

@@ -9,10 +9,10 @@ communication step.
 import numpy as np
 import pytest
 
-from plant import LOCAL_TS, JointParameters
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import simulate
-from scenarios.spec.scenario import load
+from servo_cosim.plant import LOCAL_TS, JointParameters
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.language.scenario import load
 
 
 def matched_model_error(step, stop=2.0):

@@ -12,11 +12,11 @@ import sys
 
 import pytest
 
-from scenarios.cli.main import main
-from scenarios.engine.fmus import load_system
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import load
-from scenarios import BUNDLED_DIR, bundled_scenarios
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
 
 # (replace this, with that) in the toy scenario -> fragments the message must contain
 CASES = {
@@ -171,7 +171,7 @@ def test_bad_scenario_gets_one_clear_line(toy_scenario, case, capsys):
 
 
 def test_typo_in_a_bundled_scenario_copy_names_the_key(tmp_path, capsys):
-    from scenarios import BUNDLED_DIR
+    from servo_cosim.scenarios import BUNDLED_DIR
     text = (BUNDLED_DIR / "paper.toml").read_text()
     assert "reversal_velocity =" in text
     path = tmp_path / "my_paper.toml"
@@ -452,11 +452,11 @@ def test_identify_with_a_plant_value_the_fmu_rejects(tmp_path, capsys):
 
 @pytest.mark.parametrize("command", [["run"], ["export-ssp", "--out", "x.ssp"]])
 def test_a_failing_fmu_build_exits_1_with_one_line(toy_scenario, monkeypatch, capsys, command, tmp_path):
-    import scenarios.cli.common
+    import servo_cosim.scenarios.cli.common
 
     def broken_build(*args, **kwargs):
         raise RuntimeError("gcc: command not found")
-    monkeypatch.setattr(scenarios.cli.common, "load_system", broken_build)
+    monkeypatch.setattr(servo_cosim.scenarios.cli.common, "load_system", broken_build)
     argv = [command[0], str(toy_scenario())] + command[1:]
     argv = [a if a != "x.ssp" else str(tmp_path / "x.ssp") for a in argv]
     if command[0] == "run":
@@ -491,11 +491,11 @@ def test_a_relative_parameters_file_is_looked_for_in_the_scenario_folder_only(tm
 def test_a_value_on_an_excluded_bound_is_refused_before_any_fmu_is_instantiated(tmp_path, capsys, monkeypatch,
                                                                                  where):
     """J > 0: FMI's min = 0.0 is inclusive, the joint's bound is not; the refusal names the bound."""
-    import scenarios.engine.master
+    import servo_cosim.scenarios.engine.master
 
     def no_instance(*args, **kwargs):
         raise AssertionError("an FMU was instantiated")
-    monkeypatch.setattr(scenarios.engine.master.Master, "run", no_instance)
+    monkeypatch.setattr(servo_cosim.scenarios.engine.master.Master, "run", no_instance)
     text = (BUNDLED_DIR / "step.toml").read_text()
     argv = ["run", str(tmp_path / "step.toml"), "--out", str(tmp_path / "out"), "--jobs", "1", "--no-plots"]
     if where == "--set":
@@ -532,7 +532,7 @@ def test_a_bundled_scenario_copied_to_an_empty_folder_runs_there(tmp_path, monke
 
 
 def test_the_bundled_study_copied_to_an_empty_folder_finds_its_scenario(tmp_path):
-    from scenarios.spec.study import load_study
+    from servo_cosim.scenarios.language.study import load_study
 
     shutil.copy(BUNDLED_DIR / "studies" / "robustness.toml", tmp_path / "robustness.toml")
     assert load_study(tmp_path / "robustness.toml").scenario.resolve() == (BUNDLED_DIR / "paper.toml").resolve()

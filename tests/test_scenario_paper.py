@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from scenarios import bundled_scenarios
-from scenarios.engine.fmus import Unpacked, load_system
-from scenarios.engine.master import simulate
-from scenarios.output.metrics import run_metrics
-from scenarios.spec.scenario import VariableRef, load
+from servo_cosim.scenarios import bundled_scenarios
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.output.metrics import run_metrics
+from servo_cosim.scenarios.language.scenario import VariableRef, load
 
 
 @pytest.fixture(scope="module")

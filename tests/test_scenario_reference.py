@@ -1,15 +1,15 @@
 """Each bundled scenario reproduces its committed reference result scenarios/bundled/<name>_ref.csv.
 
-The comparison is ``servo-cosim check``'s (:func:`scenarios.workflows.check.compare`) with the
+The comparison is ``servo-cosim check``'s (:func:`servo_cosim.scenarios.workflows.check.compare`) with the
 tolerances of each scenario's ``[check]`` table. Regenerate the references (on purpose, after a
-change meant to alter results) with ``python -m scenarios.workflows.reference``.
+change meant to alter results) with ``python -m servo_cosim.scenarios.workflows.reference``.
 """
 import pytest
 
-from scenarios import bundled_scenarios
-from scenarios.spec.scenario import load
-from scenarios.workflows.check import compare, reference_path
-from scenarios.workflows.reference import reference_result
+from servo_cosim.scenarios import bundled_scenarios
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.workflows.check import compare, reference_path
+from servo_cosim.scenarios.workflows.reference import reference_result
 
 
 @pytest.mark.parametrize("name", bundled_scenarios())

@@ -13,8 +13,8 @@ import statistics
 import pytest
 
 from fmi_driver import ERROR, OK, Driver
-from plant import FrictionJoint, JointParameters
-from plant.sensing import Sensing
+from servo_cosim.plant import FrictionJoint, JointParameters
+from servo_cosim.plant.sensing import Sensing
 
 H = 1e-3
 NOISY = {"position_noise_std": 2e-5, "velocity_noise_std": 1e-3, "noise_seed": 11}

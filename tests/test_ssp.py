@@ -18,12 +18,12 @@ import fmpy
 import numpy as np
 import pytest
 
-from scenarios import BUNDLED_DIR
-from scenarios.cli.main import main
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import simulate
-from scenarios.spec.scenario import VariableRef, load
-from scenarios.output.ssp import NAMESPACES, OSP_ANNOTATION_TYPE, SSD_NAME, caveats, export_ssp
+from servo_cosim.scenarios import BUNDLED_DIR
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.language.scenario import VariableRef, load
+from servo_cosim.scenarios.output.ssp import NAMESPACES, OSP_ANNOTATION_TYPE, SSD_NAME, caveats, export_ssp
 
 SCHEMAS = Path(fmpy.__file__).resolve().parent / "ssp" / "schema"
 HOST = Path(__file__).resolve().parent / "libcosim_host.py"

@@ -18,13 +18,13 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-import build_fmus
-from controller.parameter_file import load_parameter_file
-from controller.parameters import ControllerParameters
-from scenarios.engine.fmus import Unpacked, load_system
-from scenarios.engine.master import simulate
-from scenarios.output.metrics import run_metrics
-from scenarios.spec.scenario import load
+from servo_cosim import build_fmus
+from servo_cosim.controller.parameter_file import load_parameter_file
+from servo_cosim.controller.parameters import ControllerParameters
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.output.metrics import run_metrics
+from servo_cosim.scenarios.language.scenario import load
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = "FuzzyFrictionController"
@@ -109,7 +109,7 @@ def other_set(tmp_path, **changes):
 
 def test_build_params_bakes_another_set_and_names_it_on_the_page(tmp_path):
     params = other_set(tmp_path, K=0.2, sigma0=1200.5)
-    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--fmu-dir", str(tmp_path / "out"),
+    result = subprocess.run([sys.executable, "-m", "servo_cosim.scenarios.cli.main", "build", NAME, "--fmu-dir", str(tmp_path / "out"),
                              "--params", str(params)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode == 0, result.stderr
     fmu = tmp_path / "out" / f"{NAME}.fmu"
@@ -130,7 +130,7 @@ def test_build_params_bakes_another_set_and_names_it_on_the_page(tmp_path):
 ])
 def test_a_bad_parameter_file_is_refused_with_its_name(tmp_path, changes, message):
     params = other_set(tmp_path, **changes)
-    result = subprocess.run([sys.executable, "-m", "scenarios.cli.main", "build", NAME, "--fmu-dir", str(tmp_path / "out"),
+    result = subprocess.run([sys.executable, "-m", "servo_cosim.scenarios.cli.main", "build", NAME, "--fmu-dir", str(tmp_path / "out"),
                              "--params", str(params)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert result.returncode != 0
     assert str(params) in result.stderr and message in result.stderr, result.stderr

@@ -13,11 +13,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from scenarios.engine import master as master_module
-from scenarios.engine import stepping
-from scenarios.engine.fmus import Unpacked, load_system
-from scenarios.engine.master import Master
-from scenarios.spec.scenario import load
+from servo_cosim.scenarios.engine import master as master_module
+from servo_cosim.scenarios.engine import stepping
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system
+from servo_cosim.scenarios.engine.master import Master
+from servo_cosim.scenarios.language.scenario import load
 
 if shutil.which("gcc") is None:
     pytest.skip("gcc not found on the PATH: the C stepping loop cannot be built", allow_module_level=True)

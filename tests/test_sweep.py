@@ -18,10 +18,10 @@ import time
 import numpy as np
 import pytest
 
-from scenarios.cli.main import main
-from scenarios.spec.study import load_study, case_values
-from scenarios.workflows.cases import torque_roughness
-from scenarios.workflows.sweep import prepare, sweep
+from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.language.study import load_study, case_values
+from servo_cosim.scenarios.workflows.cases import torque_roughness
+from servo_cosim.scenarios.workflows.sweep import prepare, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("case", "friction", "noise", "run", "mode", "rms_error", "max_error", "reversal_peak_error",
@@ -182,7 +182,7 @@ def test_a_killed_dask_worker_loses_no_case(tmp_path):
 def test_a_study_interrupted_with_ctrl_c_resumes_with_the_missing_cases_only(tmp_path):
     path = study_file(tmp_path, stop=1.0)
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "scenarios.cli.main", "sweep", str(path), "--out", str(out), "--jobs", "1",
+    command = [sys.executable, "-m", "servo_cosim.scenarios.cli.main", "sweep", str(path), "--out", str(out), "--jobs", "1",
                "--no-plots"]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
@@ -305,7 +305,7 @@ def test_a_dask_address_that_is_not_one_fails_at_once(tmp_path, capsys, address,
 
 
 def test_a_case_is_bound_once(tmp_path, monkeypatch):
-    import scenarios.workflows.sweep as sweeping
+    import servo_cosim.scenarios.workflows.sweep as sweeping
     calls = []
     real_bind = sweeping.bind
     monkeypatch.setattr(sweeping, "bind", lambda *args: calls.append(args) or real_bind(*args))

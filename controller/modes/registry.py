@@ -1,4 +1,4 @@
-"""What one controller mode is: :class:`ControllerMode`, an entry of :data:`controller.modes.MODES`.
+"""What one controller mode is: :class:`ControllerMode`, an entry of :data:`servo_cosim.controller.modes.MODES`.
 
 Standard library only: this module runs inside the controller FMU.
 """
@@ -17,12 +17,12 @@ class ControllerMode:
         The FMU parameter ``mode`` that selects it (1, 2, ...).
     name : str
         Its constant in the paper's vocabulary, e.g. ``"FUZZY_OBSERVER"``
-        (the paper's five are also constants of :mod:`controller.parameters`).
+        (the paper's five are also constants of :mod:`servo_cosim.controller.parameters`).
     label : str
         A few words for lists, e.g. ``"fuzzy observer"`` (the ``mode``
         parameter's description names every mode by it).
     summary : str
-        What it does in one line (``controller.parameters.MODES``, warnings).
+        What it does in one line (``servo_cosim.controller.parameters.MODES``, warnings).
     torque : str
         The torque it applies, as docs/method.md writes it.
     parameters : tuple of str

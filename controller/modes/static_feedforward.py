@@ -1,7 +1,7 @@
 """Mode 4, ``STATIC_FEEDFORWARD``: static Stribeck feed-forward on the reference velocity.
 
 ``F_ss(q_r') = sgn(q_r') g(q_r') + sigma2 q_r'`` with the controller's own
-(identified) Stribeck level ``g`` (:class:`~controller.modes.stribeck.StribeckLevel`),
+(identified) Stribeck level ``g`` (:class:`~servo_cosim.controller.modes.stribeck.StribeckLevel`),
 ``F_ss(0) = 0``; a baseline from the literature. No observer: the estimate
 stays at ``z_hat0``.
 

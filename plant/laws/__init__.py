@@ -1,9 +1,9 @@
 """The registry of the joint's friction laws: one :class:`FrictionLaw` per law, by number.
 
-The joint's dispatch (:class:`plant.joint.FrictionJoint`), the ``friction_model``
-parameter's description, range and validation (:mod:`plant.parameters`), the FMU's
+The joint's dispatch (:class:`servo_cosim.plant.joint.FrictionJoint`), the ``friction_model``
+parameter's description, range and validation (:mod:`servo_cosim.plant.parameters`), the FMU's
 description and the docs' law table all read :data:`FRICTION_LAWS`. A new law is a
-module here with its ``LAW`` entry (see :mod:`plant.laws.base`) and one line below.
+module here with its ``LAW`` entry (see :mod:`servo_cosim.plant.laws.base`) and one line below.
 
 Standard library only: this package runs inside the FMU.
 """

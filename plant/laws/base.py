@@ -3,7 +3,7 @@
 An entry holds the law's number (the value of ``JointParameters.friction_model``),
 its names, the rows of the docs' law table, the parameters it reads, its own
 validation, the fields of its state and the functions the joint calls
-(:class:`plant.joint.FrictionJoint`):
+(:class:`servo_cosim.plant.joint.FrictionJoint`):
 
 ``start(joint, p)``
     Set the law's state from the validated parameters ``p`` (``z0`` for instance)
@@ -23,14 +23,14 @@ validation, the fields of its state and the functions the joint calls
     The ``bristle_state`` output [rad].
 
 The law's state fields are joint attributes: field ``z`` is ``joint._z``. They are
-saved, in their order, in the joint's state (:meth:`plant.joint.FrictionJoint.get_state`).
+saved, in their order, in the joint's state (:meth:`servo_cosim.plant.joint.FrictionJoint.get_state`).
 
 Standard library only: this module runs inside the FMU.
 """
 from dataclasses import dataclass
 from typing import Callable, Optional
 
-from common.state import Field
+from ...common.state import Field
 
 __all__ = ["FrictionLaw", "Field", "out_of_range", "needs_coulomb_levels", "bristle_friction", "bristle_deflection"]
 
@@ -47,7 +47,7 @@ class FrictionLaw:
     state_doc: str  #: the docs' law table, "internal state" column
     equations: str  #: the docs' law table, "friction" column
     parameters: tuple  #: the JointParameters fields the law's friction reads
-    state: tuple  #: the law's state fields (:class:`common.state.Field`; a size names a parameter)
+    state: tuple  #: the law's state fields (:class:`servo_cosim.common.state.Field`; a size names a parameter)
     start: Callable
     friction: Callable
     bristle_state: Callable

@@ -2,7 +2,7 @@
 
 A sticking element: ``F_i' = k_i v``; a slipping one: ``F_i' = sgn(v) C (a_i - F_i / s(v))``
 with ``s(v) = sgn(v) g(v)``; ``F = sum F_i + sigma2 v``
-(:func:`plant.friction.gms_element_rates`, :func:`plant.integrator.gms_advance`).
+(:func:`servo_cosim.plant.friction.gms_element_rates`, :func:`servo_cosim.plant.integrator.gms_advance`).
 
 Standard library only: this module runs inside the FMU.
 """

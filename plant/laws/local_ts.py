@@ -1,7 +1,7 @@
 """Law 4, the paper's local Takagi-Sugeno model: ``z' = alpha(v) z + v``, ``F = sigma0 z + d0 v``.
 
 ``alpha(v)`` interpolates the rule eigenvalues between the rule velocities
-(:func:`plant.friction.local_ts_rates`); ``d0`` is ``sigma2``.
+(:func:`servo_cosim.plant.friction.local_ts_rates`); ``d0`` is ``sigma2``.
 
 Standard library only: this module runs inside the FMU.
 """

@@ -1,6 +1,6 @@
 """Law 3, LuGre (the default plant): ``z' = v - sigma0 |v| z / g(v)``, ``F = sigma0 z + sigma1 z' + sigma2 v``.
 
-Its step is :func:`plant.integrator.lugre_advance`, the inlined kernel that returns the
+Its step is :func:`servo_cosim.plant.integrator.lugre_advance`, the inlined kernel that returns the
 end state without touching the joint, so the step commits at the end and needs no saved
 copy of the joint.
 

@@ -2,7 +2,7 @@
 
 Sliding: ``F = sgn(v) g(v) + sigma2 v``; stuck (v = 0, F = tau_app) while
 ``|v| < Dv`` and the applied torque is within the break-away level
-(:func:`plant.friction.static_friction`, :func:`plant.integrator.static_advance`).
+(:func:`servo_cosim.plant.friction.static_friction`, :func:`servo_cosim.plant.integrator.static_advance`).
 
 Standard library only: this module runs inside the FMU.
 """

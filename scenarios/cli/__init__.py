@@ -1,5 +1,5 @@
 """The ``servo-cosim`` command line: argparse and printing only (docs/cli.md).
 
-The console script is :func:`scenarios.cli.main.console`; the exit codes are
-:mod:`scenarios.cli.exit_codes`.
+The console script is :func:`servo_cosim.scenarios.cli.main.console`; the exit codes are
+:mod:`servo_cosim.scenarios.cli.exit_codes`.
 """

@@ -1,8 +1,8 @@
 """``servo-cosim build``: build the FMUs (and the master's C stepping loop) into a folder."""
-import build_fmus
-from scenarios.cli.common import CommandFailed, announce_fmu_folder, fmu_folder
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.workflows.build import build_into
+from servo_cosim import build_fmus
+from servo_cosim.scenarios.cli.common import CommandFailed, announce_fmu_folder, fmu_folder
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.workflows.build import build_into
 
 __all__ = ["PARSER", "add_arguments", "run"]
 

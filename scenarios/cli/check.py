@@ -1,16 +1,16 @@
 """``servo-cosim check``: run a scenario's checked run and compare it with its reference CSV.
 
-Argument parsing and printing only; the work is :mod:`scenarios.workflows.check`.
+Argument parsing and printing only; the work is :mod:`servo_cosim.scenarios.workflows.check`.
 """
 from pathlib import Path
 import sys
 
-from scenarios.cli.common import add_fmu_dir, bound_system
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import load
-from scenarios.workflows.check import compare, reference_path, simulate, write_reference
-from scenarios.output.check_plot import write_check_figure
+from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system
+from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.workflows.check import compare, reference_path, simulate, write_reference
+from servo_cosim.scenarios.output.check_plot import write_check_figure
 
 __all__ = ["PARSER", "add_arguments", "run"]
 

@@ -1,16 +1,16 @@
 """What several ``servo-cosim`` subcommands share: options, the FMU folder and the failure they raise.
 
-A subcommand raises :class:`scenarios.spec.errors.ScenarioError` for a user
+A subcommand raises :class:`servo_cosim.scenarios.language.errors.ScenarioError` for a user
 error and :class:`CommandFailed` for work that failed (an FMU build, an
-identification, a write); :func:`scenarios.cli.main.main` alone turns them
-into one line on stderr and an exit status (:mod:`scenarios.cli.exit_codes`).
+identification, a write); :func:`servo_cosim.scenarios.cli.main.main` alone turns them
+into one line on stderr and an exit status (:mod:`servo_cosim.scenarios.cli.exit_codes`).
 """
 import argparse
 from pathlib import Path
 
-import build_fmus
-from scenarios.engine.fmus import known_fmus, load_system
-from scenarios.spec.errors import ScenarioError
+from servo_cosim import build_fmus
+from servo_cosim.scenarios.engine.fmus import known_fmus, load_system
+from servo_cosim.scenarios.language.errors import ScenarioError
 
 __all__ = ["CommandFailed", "positive_int", "add_set_option", "add_fmu_dir", "fmu_folder", "announce_fmu_folder",
            "bound_system"]
@@ -32,7 +32,7 @@ def positive_int(text):
 
 
 def add_set_option(parser):
-    """``--set COMPONENT.VARIABLE=VALUE`` (repeatable), read by :func:`scenarios.spec.settings.apply_settings`."""
+    """``--set COMPONENT.VARIABLE=VALUE`` (repeatable), read by :func:`servo_cosim.scenarios.language.settings.apply_settings`."""
     parser.add_argument("--set", action="append", default=[], metavar="COMPONENT.VARIABLE=VALUE", dest="settings",
                         help="set a parameter for every run (repeatable; a TOML value such as 0.5, 3, true or "
                              "[1.0, 2.0]), checked like a scenario value and recorded in summary.json")

@@ -17,20 +17,20 @@ import argparse
 import datetime
 from pathlib import Path
 
-from controller.fuzzy import PAPER_RULE_VELOCITY
-from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
-from controller.parameters import DEFAULT_RULE_GAIN
-from scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.output.parameter_files import CONTROLLER_COMMENTS, write_parameter_file
-from scenarios.output.results import check_output_folder
-from scenarios.spec.errors import ScenarioError
-from scenarios.workflows.design.choose import choose_schedule
-from scenarios.workflows.design.model import CRITERIA, DesignSettings, PAPER_SIGN_GAIN, rule_points, model_from_file
-from scenarios.workflows.design.disturbance import BandwidthChoice, choose_bandwidth, eso_check
-from scenarios.workflows.design.paper import paper_eso_metrics, paper_rms
-from scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
-from scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
+from servo_cosim.controller.fuzzy import PAPER_RULE_VELOCITY
+from servo_cosim.controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
+from servo_cosim.controller.parameters import DEFAULT_RULE_GAIN
+from servo_cosim.scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.output.parameter_files import CONTROLLER_COMMENTS, write_parameter_file
+from servo_cosim.scenarios.output.results import check_output_folder
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.workflows.design.choose import choose_schedule
+from servo_cosim.scenarios.workflows.design.model import CRITERIA, DesignSettings, PAPER_SIGN_GAIN, rule_points, model_from_file
+from servo_cosim.scenarios.workflows.design.disturbance import BandwidthChoice, choose_bandwidth, eso_check
+from servo_cosim.scenarios.workflows.design.paper import paper_eso_metrics, paper_rms
+from servo_cosim.scenarios.workflows.design.plots import plot_damping_maps, plot_schedule
+from servo_cosim.scenarios.workflows.design.stability import check_schedule, instability_message, sampled_check, stability_boundary
 
 __all__ = ["PARSER", "add_arguments", "run", "design_table"]
 
@@ -105,7 +105,7 @@ def _format_check(label, check, points, sampled=None):
         f"{check['min_damping']:.4f} at v = {check['v_min_damping']:.6g} rad/s, slowest rate "
         f"{check['slowest_rate']:.4g} 1/s at v = {check['v_slowest']:.6g} rad/s, largest loop-pole modulus "
         f"{check['loop_modulus']:.4g} rad/s at v = {check['v_loop_modulus']:.6g} rad/s",
-        f"    controller.stability.schedule_report (blended, {min(points, 400)} points/interval): damping "
+        f"    servo_cosim.controller.stability.schedule_report (blended, {min(points, 400)} points/interval): damping "
         f"{r['min_damping']:.4f} at v = {r['v_min_damping']:.6g}, rate {r['slowest_rate']:.4g} at v = "
         f"{r['v_slowest']:.6g}, stable {r['stable']}",
         f"    paper eq. 12 pairings A(alpha_i, L(v)), A(alpha_i+1, L(v)): damping {e['min_damping']:.4f} at v = "

@@ -2,10 +2,10 @@
 (``docs/cli.md#export-container``)."""
 import argparse
 
-from scenarios.cli.common import add_fmu_dir, bound_system
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.spec.scenario import load
-from scenarios.workflows import container
+from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.workflows import container
 
 __all__ = ["PARSER", "add_arguments", "run"]
 

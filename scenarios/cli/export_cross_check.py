@@ -1,10 +1,10 @@
 """``servo-cosim export-cross-check``: the FMUs as FMI Cross-Check folders (``docs/cli.md#export-cross-check``)."""
 from pathlib import Path
 
-from scenarios.cli.common import add_fmu_dir, announce_fmu_folder
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.spec.errors import ScenarioError
-from scenarios.workflows import cross_check
+from servo_cosim.scenarios.cli.common import add_fmu_dir, announce_fmu_folder
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.workflows import cross_check
 
 __all__ = ["PARSER", "add_arguments", "run"]
 

@@ -1,11 +1,11 @@
 """``servo-cosim export-ssp``: one run of a scenario as an SSP 1.0 package (``docs/cli.md#export-ssp``)."""
 import argparse
 
-from scenarios.cli.common import add_fmu_dir, add_set_option, bound_system
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.output.ssp import caveats, check_request, export_ssp
-from scenarios.spec.scenario import load
-from scenarios.spec.settings import apply_settings
+from servo_cosim.scenarios.cli.common import add_fmu_dir, add_set_option, bound_system
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.output.ssp import caveats, check_request, export_ssp
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.language.settings import apply_settings
 
 __all__ = ["PARSER", "add_arguments", "run"]
 

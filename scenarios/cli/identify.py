@@ -9,15 +9,15 @@ import math
 from pathlib import Path
 import sys
 
-from scenarios.output.parameter_files import write_parameter_file
-from scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.output.results import check_output_folder
-from scenarios.spec.errors import ScenarioError
-from scenarios.workflows.identify.plots import plot_presliding, plot_stribeck
-from scenarios.workflows.identify.procedure import IdentificationError, identification_tables, identify
-from scenarios.workflows.identify.rig import Rig
-from scenarios.workflows.identify.settings import SettingError, Settings
+from servo_cosim.scenarios.output.parameter_files import write_parameter_file
+from servo_cosim.scenarios.cli.common import CommandFailed, add_fmu_dir, announce_fmu_folder
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.output.results import check_output_folder
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.workflows.identify.plots import plot_presliding, plot_stribeck
+from servo_cosim.scenarios.workflows.identify.procedure import IdentificationError, identification_tables, identify
+from servo_cosim.scenarios.workflows.identify.rig import Rig
+from servo_cosim.scenarios.workflows.identify.settings import SettingError, Settings
 
 __all__ = ["PARSER", "add_arguments", "run", "summary_text"]
 
@@ -103,7 +103,7 @@ SETTING_OPTIONS = {
 
 
 def run(args):
-    """Run ``servo-cosim identify``; returns the exit status (:mod:`scenarios.cli.exit_codes`)."""
+    """Run ``servo-cosim identify``; returns the exit status (:mod:`servo_cosim.scenarios.cli.exit_codes`)."""
     plant_parameters = dict(args.plant_param)
     if args.encoder_bits is not None:
         if not 1 <= args.encoder_bits <= 40:

@@ -1,8 +1,8 @@
 """``servo-cosim list``: the bundled scenarios, one line each."""
-from scenarios import bundled_scenarios
-from scenarios.cli.exit_codes import EXIT_OK
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import load
+from servo_cosim.scenarios import bundled_scenarios
+from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import load
 
 __all__ = ["PARSER", "add_arguments", "run"]
 

@@ -1,10 +1,10 @@
 """The ``servo-cosim`` command line: one table of subcommands, and the one place errors become exit codes.
 
-Every subcommand is a module of :mod:`scenarios.cli` with ``PARSER`` (the
+Every subcommand is a module of :mod:`servo_cosim.scenarios.cli` with ``PARSER`` (the
 keywords of its ``add_parser``: help, description...), ``add_arguments(parser)``
 and ``run(args)``, which returns the exit status of a command that ran.
-A user error raises :class:`~scenarios.spec.errors.ScenarioError` (exit 2),
-failed work :class:`~scenarios.cli.common.CommandFailed` or an ``OSError`` (exit 1);
+A user error raises :class:`~servo_cosim.scenarios.language.errors.ScenarioError` (exit 2),
+failed work :class:`~servo_cosim.scenarios.cli.common.CommandFailed` or an ``OSError`` (exit 1);
 :func:`main` prints either as one line, the traceback only with ``--debug``
 (``docs/cli.md#exit-status``).
 """
@@ -14,11 +14,11 @@ import signal
 import sys
 import traceback
 
-from scenarios.cli import (build, check, design, export_container, export_cross_check, export_ssp, identify,
+from servo_cosim.scenarios.cli import (build, check, design, export_container, export_cross_check, export_ssp, identify,
                            listing, run, sweep)
-from scenarios.cli.common import CommandFailed
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE
-from scenarios.spec.errors import ScenarioError
+from servo_cosim.scenarios.cli.common import CommandFailed
+from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE
+from servo_cosim.scenarios.language.errors import ScenarioError
 
 __all__ = ["COMMANDS", "main", "console", "version"]
 

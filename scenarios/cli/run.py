@@ -3,14 +3,14 @@ from pathlib import Path
 import sys
 import time
 
-from scenarios.cli.common import CommandFailed, add_fmu_dir, add_set_option, bound_system, positive_int
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
-from scenarios.output.results import check_output_folder, default_output_folder
-from scenarios.spec.clock import CLOCKS
-from scenarios.spec.periods import period_warning
-from scenarios.spec.scenario import ORDERINGS, load
-from scenarios.spec.settings import apply_settings
-from scenarios.workflows.run import run_scenario, select_runs
+from servo_cosim.scenarios.cli.common import CommandFailed, add_fmu_dir, add_set_option, bound_system, positive_int
+from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
+from servo_cosim.scenarios.output.results import check_output_folder, default_output_folder
+from servo_cosim.scenarios.language.clock import CLOCKS
+from servo_cosim.scenarios.language.periods import period_warning
+from servo_cosim.scenarios.language.scenario import ORDERINGS, load
+from servo_cosim.scenarios.language.settings import apply_settings
+from servo_cosim.scenarios.workflows.run import run_scenario, select_runs
 
 __all__ = ["PARSER", "add_arguments", "run", "format_table", "selected_runs"]
 
@@ -89,7 +89,7 @@ def format_table(summary):
 
 
 def selected_runs(scenario, text):
-    """The run names of ``--runs`` (None: all), each checked (:func:`~scenarios.workflows.run.select_runs`)."""
+    """The run names of ``--runs`` (None: all), each checked (:func:`~servo_cosim.scenarios.workflows.run.select_runs`)."""
     if text is None:
         return None
     return select_runs(scenario, [name.strip() for name in text.split(",") if name.strip()])

@@ -1,19 +1,19 @@
 """``servo-cosim sweep STUDY.toml``: argument parsing and printing only.
 
-The work is :mod:`scenarios.workflows.sweep`.
+The work is :mod:`servo_cosim.scenarios.workflows.sweep`.
 """
 import csv
 from pathlib import Path
 import sys
 import time
 
-from scenarios.cli.common import add_fmu_dir, bound_system, positive_int
-from scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
-from scenarios.output.results import check_output_folder
-from scenarios.spec.scenario import load
-from scenarios.spec.study import load_study
-from scenarios.workflows.run import available_cpus
-from scenarios.workflows.sweep import check_dask_address, prepare, sweep
+from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system, positive_int
+from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from servo_cosim.scenarios.output.results import check_output_folder
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.language.study import load_study
+from servo_cosim.scenarios.workflows.run import available_cpus
+from servo_cosim.scenarios.workflows.sweep import check_dask_address, prepare, sweep
 
 __all__ = ["PARSER", "add_arguments", "run", "format_cases"]
 

@@ -1,4 +1,4 @@
 """The co-simulation engine: FMU files, the master that steps one run, its plan and its C stepping loop.
 
-Imports :mod:`scenarios.spec` and ``build_fmus`` (docs/architecture.md#layers).
+Imports :mod:`servo_cosim.scenarios.language` and ``build_fmus`` (docs/architecture.md#layers).
 """

@@ -18,12 +18,12 @@ import tempfile
 
 from fmpy import extract, platform, read_model_description, supported_platforms
 
-import build_fmus
-from scenarios.engine import stepping
+from servo_cosim import build_fmus
+from servo_cosim.scenarios.engine import stepping
 
-from scenarios.spec.bind import bind
+from servo_cosim.scenarios.language.bind import bind
 
-from scenarios.spec.errors import ScenarioError, closest
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
 
 __all__ = ["known_fmus", "locate", "load_system", "read_fmu", "Unpacked"]
 
@@ -38,14 +38,14 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
 
     Parameters
     ----------
-    scenario : scenarios.spec.scenario.Scenario
+    scenario : servo_cosim.scenarios.language.scenario.Scenario
     fmu_dir : str or pathlib.Path, optional
         Folder of ready-built servo-cosim FMUs, used as they are; default
         ``build_fmus.DIST`` (``dist/``).
     build : bool
         Build a servo-cosim FMU of ``dist/`` that is missing or older than
         its sources (never one of ``fmu_dir``), and the master's C stepping
-        loop (:mod:`scenarios.engine.stepping`) when it is missing or stale.
+        loop (:mod:`servo_cosim.scenarios.engine.stepping`) when it is missing or stale.
     echo : callable, optional
         Receives one line per FMU built (and one when the stepping loop
         could not be built).
@@ -104,7 +104,7 @@ def load_system(scenario, fmu_dir=None, build=True, echo=None):
 
     Returns
     -------
-    scenarios.spec.bind.System
+    servo_cosim.scenarios.language.bind.System
     """
     paths = locate(scenario, fmu_dir, build, echo)
     descriptions = {name: read_fmu(path, scenario.path, f"components.{name}.fmu") for name, path in paths.items()}

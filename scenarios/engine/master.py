@@ -8,7 +8,7 @@ How a step is made: per FMU one ``fmi2SetReal`` of all its connected inputs,
 one ``fmi2DoStep`` and one ``fmi2GetReal`` of the outputs anyone needs, on
 the FMU's own C functions (from the library fmpy loaded), with no
 ``argtypes``, on ctypes arguments built once per run (a
-:class:`~scenarios.engine.plan.PlanEntry` per component). A pythonfmu FMU's
+:class:`~servo_cosim.scenarios.engine.plan.PlanEntry` per component). A pythonfmu FMU's
 functions are called through a ``ctypes.PyDLL`` view, which keeps the GIL
 over the call (pythonfmu takes it at every call anyway); any other FMU's
 through a ``ctypes.CDLL`` view, which releases it (:func:`_keeps_gil`). All
@@ -16,7 +16,7 @@ values live in one ctypes array (``store``): ``fmi2GetReal`` writes a
 component's outputs into its slice, a gather copies sources into input
 slices, ``fmi2SetReal`` reads them from there.
 
-A chunk of steps is one call of the C loop of :mod:`scenarios.engine.stepping`
+A chunk of steps is one call of the C loop of :mod:`servo_cosim.scenarios.engine.stepping`
 when its library is built, else :meth:`Master._step`; both run the same
 steps on the same memory and give bit-identical results. After each step
 the whole store is copied into a buffer of one chunk; once per chunk the
@@ -39,11 +39,11 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
-from scenarios.engine import stepping
-from scenarios.engine.plan import FATAL, STATUS_NAMES, Failure, FmiCallFailed, PlanEntry
-from scenarios.engine.fmus import Unpacked
-from scenarios.spec.clock import CLOCKS, whole_nanoseconds
-from scenarios.spec.scenario import VariableRef
+from servo_cosim.scenarios.engine import stepping
+from servo_cosim.scenarios.engine.plan import FATAL, STATUS_NAMES, Failure, FmiCallFailed, PlanEntry
+from servo_cosim.scenarios.engine.fmus import Unpacked
+from servo_cosim.scenarios.language.clock import CLOCKS, whole_nanoseconds
+from servo_cosim.scenarios.language.scenario import VariableRef
 
 __all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate",
            "communication_grid"]
@@ -98,7 +98,7 @@ def communication_grid(experiment, clock="seconds"):
 
     Parameters
     ----------
-    experiment : scenarios.spec.scenario.Experiment
+    experiment : servo_cosim.scenarios.language.scenario.Experiment
     clock : str
         ``"seconds"``: ``t_k = start + k h``, every step ``h``.
         ``"nanoseconds"``: libcosim's ``t_k = (start_ns + k h_ns) / 1e9`` and
@@ -158,10 +158,10 @@ class RunResult:
     freed : dict
         Component -> True when its instance was freed, False when FMI forbids
         any further call (after fmi2Fatal).
-    failure : scenarios.engine.plan.Failure or None
+    failure : servo_cosim.scenarios.engine.plan.Failure or None
         Why a failed run failed, as fields; None when it did not fail.
     stepping : str
-        The loop that stepped the run: ``"C"`` (:mod:`scenarios.engine.stepping`)
+        The loop that stepped the run: ``"C"`` (:mod:`servo_cosim.scenarios.engine.stepping`)
         or ``"Python"``; the results are the same.
     """
 
@@ -186,7 +186,7 @@ class RunResult:
 
     @property
     def phase(self):
-        """``"setup"`` or ``"step"`` for a failed run (see :class:`~scenarios.engine.plan.Failure`), else ``""``."""
+        """``"setup"`` or ``"step"`` for a failed run (see :class:`~servo_cosim.scenarios.engine.plan.Failure`), else ``""``."""
         return self.failure.phase if self.failure is not None else ""
 
 
@@ -284,12 +284,12 @@ class Master:
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
         The scenario bound to its FMUs.
     run : str
         Name of the run (selects its parameter values).
     unzip_dirs : dict
-        FMU path -> folder where it is extracted (:class:`scenarios.engine.fmus.Unpacked`).
+        FMU path -> folder where it is extracted (:class:`servo_cosim.scenarios.engine.fmus.Unpacked`).
     forward : callable, optional
         Called as ``forward(line, status)`` with each FMU log line at or above
         ``forward_level`` and its fmi2Status (default: none).
@@ -300,7 +300,7 @@ class Master:
         are computed (docs/timing.md#clocks); ``"nanoseconds"`` reproduces libcosim.
         Default: the scenario's ``experiment.clock``.
     native_loop : bool
-        Step with the C loop of :mod:`scenarios.engine.stepping` when its library is
+        Step with the C loop of :mod:`servo_cosim.scenarios.engine.stepping` when its library is
         built and every FMI function in the plan is the FMU's own C function;
         False always steps in Python. Both give the same results.
 
@@ -411,7 +411,7 @@ class Master:
 
         Returns
         -------
-        list of scenarios.engine.plan.PlanEntry
+        list of servo_cosim.scenarios.engine.plan.PlanEntry
             One per component, in stepping order.
         """
         store = self.store
@@ -656,7 +656,7 @@ class Master:
             snapshots[k - k0] = store_np
 
     def _failure(self, failed_call):
-        """The :class:`~scenarios.engine.plan.Failure` record of a failed FMI call."""
+        """The :class:`~servo_cosim.scenarios.engine.plan.Failure` record of a failed FMI call."""
         name = self.order[failed_call.index]
         component = self.system.components[name]
         if failed_call.status is None:
@@ -742,11 +742,11 @@ def simulate(system, run=None, unzip_dirs=None, **options):
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     run : str, optional
         Run name; default the scenario's principal run.
     unzip_dirs : dict, optional
-        From :class:`scenarios.engine.fmus.Unpacked`; default extract to a temporary folder.
+        From :class:`servo_cosim.scenarios.engine.fmus.Unpacked`; default extract to a temporary folder.
     **options
         Passed to :class:`Master` (``forward``, ``forward_level``, ``clock``).
 

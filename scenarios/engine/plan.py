@@ -3,7 +3,7 @@
 :class:`PlanEntry` is one component's part of a step: its FMI functions and
 the ctypes arguments of their calls, built once per run by
 ``Master._plan``; the Python loop (``Master._step``) and the C loop
-(:mod:`scenarios.engine.stepping`) both read it. :class:`FmiCallFailed` is
+(:mod:`servo_cosim.scenarios.engine.stepping`) both read it. :class:`FmiCallFailed` is
 raised when a call returns Discard, Error or Fatal (or raises), and
 :class:`Failure` is the record of it on a ``RunResult``, read by the runner
 and the command line.

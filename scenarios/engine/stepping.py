@@ -1,6 +1,6 @@
 """The master's stepping loop in C (``scenarios/engine/native/stepping.c``): build, load, drive.
 
-The master (:mod:`scenarios.engine.master`) steps a chunk of communication points
+The master (:mod:`servo_cosim.scenarios.engine.master`) steps a chunk of communication points
 per call of ``servo_step`` when this library is there, and in Python
 otherwise; both run the same steps on the same memory and give bit-identical
 results. The C loop saves the Python work around the FMI calls of every step
@@ -24,9 +24,9 @@ import tempfile
 
 import numpy as np
 
-import build_fmus
-from fmu_src.native_layer import NativeLayerError, find_compiler
-from scenarios.engine.plan import FmiCallFailed
+from servo_cosim import build_fmus
+from servo_cosim.fmu_src.native_layer import NativeLayerError, find_compiler
+from servo_cosim.scenarios.engine.plan import FmiCallFailed
 
 __all__ = ["SOURCE", "library_path", "is_stale", "build", "ensure_built", "load", "NativeLoop"]
 
@@ -81,7 +81,7 @@ def build(path=None, cc=None):
 
     Raises
     ------
-    fmu_src.native_layer.NativeLayerError
+    servo_cosim.fmu_src.native_layer.NativeLayerError
         No C compiler, or the compilation failed (the message names the fix).
     """
     path = Path(path) if path is not None else library_path()
@@ -179,10 +179,10 @@ class NativeLoop:
 
     Parameters
     ----------
-    master : scenarios.engine.master.Master
+    master : servo_cosim.scenarios.engine.master.Master
         Laid out and planned (``store``, ``position``, ``inputs``, ``order``,
         ``times``, ``steps``), its delay lines filled with their initial values.
-    plan : list of scenarios.engine.plan.PlanEntry
+    plan : list of servo_cosim.scenarios.engine.plan.PlanEntry
         From ``Master._plan``.
     function : ctypes function
         ``servo_step`` from :func:`load`.

@@ -1,8 +1,8 @@
 """The figure of a failed ``servo-cosim check``: each failing variable against its reference band."""
 import numpy as np
 
-from scenarios.output.figures import pyplot, save_figure
-from scenarios.output.results import read_csv
+from servo_cosim.scenarios.output.figures import pyplot, save_figure
+from servo_cosim.scenarios.output.results import read_csv
 
 __all__ = ["write_check_figure"]
 
@@ -12,8 +12,8 @@ def write_check_figure(trajectory, comparison, path):
 
     Parameters
     ----------
-    trajectory : scenarios.workflows.check.Trajectory
-    comparison : scenarios.workflows.check.Comparison
+    trajectory : servo_cosim.scenarios.workflows.check.Trajectory
+    comparison : servo_cosim.scenarios.workflows.check.Comparison
     path : str or pathlib.Path
 
     Returns

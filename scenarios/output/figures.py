@@ -5,7 +5,7 @@ so that importing a module that draws costs nothing until it draws.
 """
 from pathlib import Path
 
-from scenarios.output.results import atomic_write
+from servo_cosim.scenarios.output.results import atomic_write
 
 __all__ = ["pyplot", "save_figure"]
 
@@ -19,7 +19,7 @@ def pyplot():
 
 
 def save_figure(figure, path, **options):
-    """``figure.savefig`` through :func:`~scenarios.output.results.atomic_write`; the format follows the suffix.
+    """``figure.savefig`` through :func:`~servo_cosim.scenarios.output.results.atomic_write`; the format follows the suffix.
 
     Parameters
     ----------

@@ -32,7 +32,7 @@ def run_metrics(signals, spec):
     signals : dict
         ``RunResult.signals``: ``"time"`` [s], ``"reference"`` [rad],
         ``"position"`` [rad], ``"reference_velocity"`` [rad/s].
-    spec : scenarios.spec.scenario.MetricsSpec
+    spec : servo_cosim.scenarios.language.scenario.MetricsSpec
         ``transient`` [s] is excluded from the max and reversal errors (the
         start-up transient, e.g. from an initial bristle deflection);
         ``reversal_velocity`` [rad/s]: the samples with ``|qd_ref|`` below

@@ -1,4 +1,4 @@
-"""Writing a parameter file (``docs/scenarios.md#parameter-files``); reading it is :mod:`controller.parameter_file`.
+"""Writing a parameter file (``docs/scenarios.md#parameter-files``); reading it is :mod:`servo_cosim.controller.parameter_file`.
 
 A parameter file is TOML: a comment header, then one table per block
 (``[controller]`` ...), each value followed by a comment with its unit and
@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 import tomllib
 
-from scenarios.output.results import atomic_write
+from servo_cosim.scenarios.output.results import atomic_write
 
 
 def _toml_value(value):

@@ -13,9 +13,9 @@ from the recorded (decimated) CSV.
 """
 import numpy as np
 
-from scenarios.output.figures import pyplot, save_figure
-from scenarios.output.metrics import tracking_error
-from scenarios.output.results import read_csv
+from servo_cosim.scenarios.output.figures import pyplot, save_figure
+from servo_cosim.scenarios.output.metrics import tracking_error
+from servo_cosim.scenarios.output.results import read_csv
 
 #: rad -> mrad, the unit of every error axis.
 MRAD = 1e3

@@ -23,8 +23,8 @@ import tempfile
 
 import numpy as np
 
-from build_fmus import PLAIN_FILE_MODE
-from scenarios.spec.errors import ScenarioError
+from servo_cosim.build_fmus import PLAIN_FILE_MODE
+from servo_cosim.scenarios.language.errors import ScenarioError
 
 __all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "CsvSink", "write_csv",
            "read_csv", "write_summary"]
@@ -41,7 +41,7 @@ def default_output_folder(scenario, option="--out"):
 
     Raises
     ------
-    scenarios.spec.errors.ScenarioError
+    servo_cosim.scenarios.language.errors.ScenarioError
         The stem is not letters, digits, ``_``, ``-`` and ``.`` starting with
         a letter, digit or ``_``.
     """
@@ -64,7 +64,7 @@ def check_output_folder(path, option="--out"):
 
     Raises
     ------
-    scenarios.spec.errors.ScenarioError
+    servo_cosim.scenarios.language.errors.ScenarioError
         ``path`` is a file, lies under a file, or its nearest existing
         folder is not writable.
     """

@@ -53,9 +53,9 @@ import zipfile
 
 from fmpy import read_model_description
 
-from scenarios.spec.clock import whole_nanoseconds
-from scenarios.output.results import atomic_write
-from scenarios.spec.errors import ScenarioError, closest
+from servo_cosim.scenarios.language.clock import whole_nanoseconds
+from servo_cosim.scenarios.output.results import atomic_write
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
 
 __all__ = ["NAMESPACES", "OSP_ANNOTATION_TYPE", "SSD_NAME", "SspLayout", "run_name", "check_request", "layout", "caveats",
            "system_structure", "parameter_set", "export_ssp"]
@@ -128,7 +128,7 @@ def check_request(scenario, run, out):
 
     Parameters
     ----------
-    scenario : scenarios.spec.scenario.Scenario
+    scenario : servo_cosim.scenarios.language.scenario.Scenario
     run : str or None
         Run name; None means the principal run.
     out : str or pathlib.Path
@@ -179,7 +179,7 @@ def caveats(system):
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
 
     Returns
     -------
@@ -222,7 +222,7 @@ def system_structure(system, run, layout_):
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     run : str
         Run name (its description goes into the system's description).
     layout_ : SspLayout
@@ -301,7 +301,7 @@ def parameter_set(system, run, component):
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     run : str
         Run name; it is also the parameter set's name.
     component : str
@@ -350,8 +350,8 @@ def export_ssp(system, out, run=None):
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
-        The scenario bound to its FMUs (:func:`scenarios.engine.fmus.load_system`).
+    system : servo_cosim.scenarios.language.bind.System
+        The scenario bound to its FMUs (:func:`servo_cosim.scenarios.engine.fmus.load_system`).
     out : str or pathlib.Path
         The ``.ssp`` file to write; its folder is created when missing.
     run : str, optional

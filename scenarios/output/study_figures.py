@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from scenarios.output.figures import pyplot, save_figure
+from servo_cosim.scenarios.output.figures import pyplot, save_figure
 
 __all__ = ["write_study_figures"]
 

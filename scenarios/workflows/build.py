@@ -1,9 +1,9 @@
-"""Build the servo-cosim FMUs into a folder (``servo-cosim build``, :func:`scenarios.api.build`)."""
+"""Build the servo-cosim FMUs into a folder (``servo-cosim build``, :func:`servo_cosim.scenarios.api.build`)."""
 from pathlib import Path
 
-import build_fmus
-from scenarios.engine import stepping
-from scenarios.spec.errors import ScenarioError, closest
+from servo_cosim import build_fmus
+from servo_cosim.scenarios.engine import stepping
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
 
 __all__ = ["build_into"]
 
@@ -28,7 +28,7 @@ def build_into(dest=None, names=None, params=None):
 
     Raises
     ------
-    scenarios.spec.errors.ScenarioError
+    servo_cosim.scenarios.language.errors.ScenarioError
         An unknown FMU name (the closest suggested), a parameter file that
         is unreadable or refused.
     build_fmus.NativeLayerError

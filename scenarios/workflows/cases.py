@@ -8,7 +8,7 @@ before into a temporary folder of its own, extracts it once and keeps it for
 the next cases (keyed by the content hash of the bytes).
 
 A case runs every chosen run of the base scenario in turn and returns plain
-numbers: the tracking metrics of :func:`scenarios.output.metrics.run_metrics`
+numbers: the tracking metrics of :func:`servo_cosim.scenarios.output.metrics.run_metrics`
 and the torque roughness (:func:`torque_roughness`), with each run's status
 and wall time. The same case gives the same numbers, bit for bit, wherever it
 runs: the computation is the same function of the same inputs.
@@ -26,10 +26,10 @@ import time
 import numpy as np
 from fmpy import extract
 
-from scenarios.engine.fmus import read_fmu
-from scenarios.engine.master import Master
-from scenarios.output.metrics import run_metrics, run_mode
-from scenarios.output.results import atomic_write
+from servo_cosim.scenarios.engine.fmus import read_fmu
+from servo_cosim.scenarios.engine.master import Master
+from servo_cosim.scenarios.output.metrics import run_metrics, run_mode
+from servo_cosim.scenarios.output.results import atomic_write
 
 __all__ = ["run_case", "torque_roughness", "ROUGHNESS_WINDOW", "fmu_digest"]
 
@@ -99,7 +99,7 @@ def run_case(task, blobs):
     ----------
     task : dict
         ``system`` (the case's scenario bound by the parent, a
-        :class:`scenarios.spec.bind.System`: its ``settings`` are the case's
+        :class:`servo_cosim.scenarios.language.bind.System`: its ``settings`` are the case's
         values, its ``record`` the torque at every step), ``fmus`` (component -> FMU digest), ``runs`` (names),
         ``torque`` (the recorded column), ``key`` (the case's hash).
     blobs : dict

@@ -1,6 +1,6 @@
 """Scenario tests: run a scenario's checked run and compare it with a reference CSV.
 
-The code behind ``servo-cosim check``, :func:`scenarios.api.check` (the way
+The code behind ``servo-cosim check``, :func:`servo_cosim.scenarios.api.check` (the way
 to check a scenario from Python, docs/api.md) and the bundled reference
 results. :func:`simulate` runs the run named by the scenario's ``[check]``
 table (default its principal run) over the check window (``[check]``
@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import simulate as simulate_run
-from scenarios.output.results import read_csv, write_csv
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import load
-from scenarios.spec.settings import apply_settings
-from scenarios.workflows.run_files import recorded_units
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate as simulate_run
+from servo_cosim.scenarios.output.results import read_csv, write_csv
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.language.settings import apply_settings
+from servo_cosim.scenarios.workflows.run_files import recorded_units
 
 __all__ = ["Trajectory", "Mismatch", "Comparison", "simulate", "compare", "reference_path", "write_reference"]
 
@@ -31,7 +31,7 @@ class Trajectory:
 
     Attributes
     ----------
-    scenario : scenarios.spec.scenario.Scenario
+    scenario : servo_cosim.scenarios.language.scenario.Scenario
     run : str
     columns : list of str
         ``"time"`` then ``component.variable``.
@@ -198,7 +198,7 @@ def compare(trajectory, reference=None, *, rtol=None, atol=None):
     for index, name in enumerate(columns):
         if name in missing:
             continue
-        # time: the CSV's 12 significant digits (see scenarios.output.results.CSV_FORMAT), nothing more
+        # time: the CSV's 12 significant digits (see servo_cosim.scenarios.output.results.CSV_FORMAT), nothing more
         run_rtol, run_atol = spec.tolerance(name) if name != "time" else (1e-11, 1e-12)
         if name != "time":
             run_rtol = run_rtol if rtol is None else rtol

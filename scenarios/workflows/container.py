@@ -42,9 +42,9 @@ import zipfile
 
 from fmpy import read_model_description
 
-from scenarios.output.results import atomic_write
-from scenarios.output.ssp import run_name
-from scenarios.spec.errors import ScenarioError
+from servo_cosim.scenarios.output.results import atomic_write
+from servo_cosim.scenarios.output.ssp import run_name
+from servo_cosim.scenarios.language.errors import ScenarioError
 
 __all__ = ["ContainerPlan", "check_request", "plan", "caveats", "export_container"]
 
@@ -257,8 +257,8 @@ def export_container(system, out, run=None):
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
-        The scenario bound to its FMUs (:func:`scenarios.engine.fmus.load_system`).
+    system : servo_cosim.scenarios.language.bind.System
+        The scenario bound to its FMUs (:func:`servo_cosim.scenarios.engine.fmus.load_system`).
     out : str or pathlib.Path
         The ``.fmu`` file to write (replaced atomically); its folder is created when missing.
     run : str, optional

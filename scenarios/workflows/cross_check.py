@@ -36,11 +36,11 @@ import zipfile
 import numpy as np
 from fmpy import platform as fmpy_platform, read_model_description, simulate_fmu
 
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import simulate
-from scenarios.output.results import atomic_write
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import VariableRef, load
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.output.results import atomic_write
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import VariableRef, load
 
 __all__ = ["TOOL", "MAX_CSV_BYTES", "CrossCheckFolder", "Experiment", "folder_of", "experiments", "export_cross_check",
            "read_table", "reproduce"]

@@ -2,20 +2,20 @@
 
 Usage (from the project root, after a change that is meant to alter results)::
 
-    python -m scenarios.workflows.reference            # every bundled scenario
-    python -m scenarios.workflows.reference paper step
+    python -m servo_cosim.scenarios.workflows.reference            # every bundled scenario
+    python -m servo_cosim.scenarios.workflows.reference paper step
 
 the same as ``servo-cosim check NAME --update`` for each: the checked run of
 the scenario's ``[check]`` table over its window (``stop``, ``decimation``),
 stepped by the master with the FMUs in ``dist/`` (built first when stale),
-written by :func:`scenarios.workflows.check.write_reference`.
+written by :func:`servo_cosim.scenarios.workflows.check.write_reference`.
 """
 import argparse
 
-from scenarios import bundled_scenarios
-from scenarios.spec.scenario import load
-from scenarios.workflows.check import reference_path as check_reference_path
-from scenarios.workflows.check import simulate, write_reference
+from servo_cosim.scenarios import bundled_scenarios
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.workflows.check import reference_path as check_reference_path
+from servo_cosim.scenarios.workflows.check import simulate, write_reference
 
 __all__ = ["reference_path", "reference_result", "main"]
 
@@ -26,7 +26,7 @@ def reference_path(name):
 
 
 def reference_result(name):
-    """The checked run of a bundled scenario over its window (:class:`scenarios.workflows.check.Trajectory`)."""
+    """The checked run of a bundled scenario over its window (:class:`servo_cosim.scenarios.workflows.check.Trajectory`)."""
     trajectory = simulate(name)
     if trajectory.status != "ok":
         raise RuntimeError(f"{name}: {trajectory.message}")

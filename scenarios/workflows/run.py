@@ -2,14 +2,14 @@
 
 Running and writing are apart: :func:`run_runs` runs the runs and returns
 their results in memory (:class:`ScenarioRuns`: per run its status, metrics
-and recorded rows); :mod:`scenarios.workflows.run_files` writes them (CSVs,
+and recorded rows); :mod:`servo_cosim.scenarios.workflows.run_files` writes them (CSVs,
 ``summary.json``, figures). :func:`run_scenario` does one after the other,
 as ``servo-cosim run`` does. So that a long run does not hold its rows in
-memory, it passes :func:`run_runs` a *sink* (:class:`scenarios.output.results.CsvSink`),
+memory, it passes :func:`run_runs` a *sink* (:class:`servo_cosim.scenarios.output.results.CsvSink`),
 which streams each run's CSV while it runs; without a sink the rows stay in
 the results.
 
-Parallel runs use worker processes (:func:`scenarios.workflows.processes.run_in_processes`):
+Parallel runs use worker processes (:func:`servo_cosim.scenarios.workflows.processes.run_in_processes`):
 each worker loads its own FMU instances from the folders the parent
 extracted once. Workers ignore Ctrl-C; the parent catches it, sets a shared
 stop flag that every master polls, and the interrupted runs return what they
@@ -32,16 +32,16 @@ import sys
 import threading
 import time
 
-from controller.parameters import ignored_in_mode
-from scenarios.engine.fmus import Unpacked
-from scenarios.engine.master import Master, RunResult
-from scenarios.output.metrics import divergence, improvement, run_metrics
-from scenarios.output.progress import Progress
-from scenarios.output.results import CsvSink, write_summary
-from scenarios.spec.errors import ScenarioError, closest
-from scenarios.spec.scenario import VariableRef
-from scenarios.workflows import run_files
-from scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
+from servo_cosim.controller.parameters import ignored_in_mode
+from servo_cosim.scenarios.engine.fmus import Unpacked
+from servo_cosim.scenarios.engine.master import Master, RunResult
+from servo_cosim.scenarios.output.metrics import divergence, improvement, run_metrics
+from servo_cosim.scenarios.output.progress import Progress
+from servo_cosim.scenarios.output.results import CsvSink, write_summary
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
+from servo_cosim.scenarios.language.scenario import VariableRef
+from servo_cosim.scenarios.workflows import run_files
+from servo_cosim.scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
 
 __all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario",
            "execute_run", "scenario_warnings", "check_memory"]
@@ -60,11 +60,11 @@ class ScenarioRuns:
 
     Attributes
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     names : list of str
         The runs, in the order they were given.
     results : dict
-        Run name -> :class:`scenarios.engine.master.RunResult`; its ``data``
+        Run name -> :class:`servo_cosim.scenarios.engine.master.RunResult`; its ``data``
         (the recorded rows) is None when a sink took them.
     metrics : dict
         Run name -> ``{"rms_error", "max_error", "reversal_peak_error"}``
@@ -114,7 +114,7 @@ class Outcome:
 
     @property
     def results(self):
-        """Run name -> :class:`scenarios.engine.master.RunResult`."""
+        """Run name -> :class:`servo_cosim.scenarios.engine.master.RunResult`."""
         return self.runs.results
 
     @property
@@ -145,22 +145,22 @@ def execute_run(system, run, unzip_dirs, forward_level=1, progress=None, should_
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     run : str
     unzip_dirs : dict
-        From :class:`scenarios.engine.fmus.Unpacked`.
+        From :class:`servo_cosim.scenarios.engine.fmus.Unpacked`.
     forward_level : int
         Lowest fmi2Status of the FMU log messages printed on stderr; at 1
         and above the Error and Fatal ones are left to the failure message.
     progress, should_stop : callable, optional
-        See :meth:`scenarios.engine.master.Master.run`.
-    sink : scenarios.output.results.CsvSink, optional
+        See :meth:`servo_cosim.scenarios.engine.master.Master.run`.
+    sink : servo_cosim.scenarios.output.results.CsvSink, optional
         Takes the recorded rows while the run runs (a run that failed before
         its first step leaves nothing there).
 
     Returns
     -------
-    scenarios.engine.master.RunResult
+    servo_cosim.scenarios.engine.master.RunResult
         With ``data`` None when a sink took the rows.
     """
     forward = _stderr_line if forward_level < 1 else _warnings_line
@@ -247,7 +247,7 @@ def select_runs(scenario, names, key="--runs"):
 
     Parameters
     ----------
-    scenario : scenarios.spec.scenario.Scenario
+    scenario : servo_cosim.scenarios.language.scenario.Scenario
     names : list of str
     key : str
         Where the names were given, for the message (``"--runs"``, ``"runs"``).
@@ -259,7 +259,7 @@ def select_runs(scenario, names, key="--runs"):
 
     Raises
     ------
-    scenarios.spec.errors.ScenarioError
+    servo_cosim.scenarios.language.errors.ScenarioError
         No name, an unknown run (the closest named), a run named twice.
     """
     known = [run.name for run in scenario.runs]
@@ -293,7 +293,7 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     runs : list of str, optional
         Names of the runs to execute; default all, in file order.
     jobs : int, optional
@@ -301,7 +301,7 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
         With 1 (or a single run) the runs execute in this process.
     forward_level : int
         Lowest fmi2Status of FMU log messages printed on stderr (1 warnings).
-    sink : scenarios.output.results.CsvSink, optional
+    sink : servo_cosim.scenarios.output.results.CsvSink, optional
         Where the recorded rows go as the runs run (then not in memory);
         default they stay in the results.
     progress : callable, optional
@@ -362,13 +362,13 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
 
     Parameters
     ----------
-    system : scenarios.spec.bind.System
+    system : servo_cosim.scenarios.language.bind.System
     out_dir : str or pathlib.Path
         Created when missing.
     jobs, runs, forward_level
         See :func:`run_runs`.
     plots : bool
-        Write the figures of :mod:`scenarios.output.plots` (not after Ctrl-C).
+        Write the figures of :mod:`servo_cosim.scenarios.output.plots` (not after Ctrl-C).
     echo : callable, optional
         Receives progress messages (one line each).
     progress_stream : file, optional
@@ -388,7 +388,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
 
     Raises
     ------
-    scenarios.spec.errors.ScenarioError
+    servo_cosim.scenarios.language.errors.ScenarioError
         The recorded values of the runs would not fit in memory (checked
         before anything is written).
     """

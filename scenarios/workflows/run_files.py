@@ -1,10 +1,10 @@
 """The files of a scenario's runs: ``<run>.csv`` (and ``<run>.log``), ``summary.json``, the figures.
 
-Writing only; the runs are :mod:`scenarios.workflows.run`. Before the runs
+Writing only; the runs are :mod:`servo_cosim.scenarios.workflows.run`. Before the runs
 :func:`clear_folder` removes what an earlier run left in the folder; after
 them :func:`write_results` writes every file from the runs' results (the CSVs
 of runs whose rows stayed in memory: a streamed run's CSV is written already,
-by :class:`scenarios.output.results.CsvSink`).
+by :class:`servo_cosim.scenarios.output.results.CsvSink`).
 """
 import hashlib
 import importlib.metadata
@@ -12,10 +12,10 @@ import json
 from pathlib import Path
 import sys
 
-from scenarios.output.metrics import run_mode
-from scenarios.output.plots import write_figures
-from scenarios.output.results import atomic_write, write_csv, write_summary
-from scenarios.spec.scenario import VariableRef
+from servo_cosim.scenarios.output.metrics import run_mode
+from servo_cosim.scenarios.output.plots import write_figures
+from servo_cosim.scenarios.output.results import atomic_write, write_csv, write_summary
+from servo_cosim.scenarios.language.scenario import VariableRef
 
 __all__ = ["clear_folder", "remove_earlier_results", "write_results", "summary", "provenance", "recorded_units"]
 
@@ -117,7 +117,7 @@ def summary(runs, out_dir, origin=None, warnings=None):
 
     Parameters
     ----------
-    runs : scenarios.workflows.run.ScenarioRuns
+    runs : servo_cosim.scenarios.workflows.run.ScenarioRuns
     out_dir : pathlib.Path
         Where the runs' CSVs are (a run whose CSV is there names it).
     origin : dict, optional
@@ -174,12 +174,12 @@ def write_results(runs, out_dir, origin=None, warnings=None, plots=True):
 
     Parameters
     ----------
-    runs : scenarios.workflows.run.ScenarioRuns
+    runs : servo_cosim.scenarios.workflows.run.ScenarioRuns
     out_dir : pathlib.Path
     origin, warnings
         See :func:`summary`.
     plots : bool
-        Draw the figures of :mod:`scenarios.output.plots` (for a scenario
+        Draw the figures of :mod:`servo_cosim.scenarios.output.plots` (for a scenario
         with ``[metrics]``); never after Ctrl-C, which asks for the end.
 
     Returns

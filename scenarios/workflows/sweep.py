@@ -8,7 +8,7 @@ Where the cases run (:func:`sweep`, ``executor``):
 * ``dask = "host:port"``: the workers of an existing Dask distributed
   cluster; ``dask = "local:N"`` starts a ``LocalCluster`` of ``N``
   single-threaded worker processes. The FMUs' bytes are scattered to every
-  worker once; a case is one task (:func:`scenarios.workflows.cases.run_case`).
+  worker once; a case is one task (:func:`servo_cosim.scenarios.workflows.cases.run_case`).
 
 No case is lost. A worker process that dies takes its case with it: the case
 is run again (Dask retries it on another worker; the local pool retries it in
@@ -32,18 +32,18 @@ from pathlib import Path
 import threading
 import time
 
-from scenarios.engine.fmus import load_system
-from scenarios.output.metrics import improvement
-from scenarios.output.progress import Progress
-from scenarios.output.results import atomic_write
-from scenarios.spec.bind import bind
-from scenarios.spec.errors import ScenarioError, closest
-from scenarios.spec.periods import period_warning
-from scenarios.spec.scenario import VariableRef, load
-from scenarios.spec.study import EXPERIMENT_VARIABLES, case_values
-from scenarios.workflows import cases as case_module
-from scenarios.workflows.processes import ProcessDied, ctrl_c_held, ctrl_c_sets, run_in_processes
-from scenarios.workflows.run import check_memory
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.output.metrics import improvement
+from servo_cosim.scenarios.output.progress import Progress
+from servo_cosim.scenarios.output.results import atomic_write
+from servo_cosim.scenarios.language.bind import bind
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
+from servo_cosim.scenarios.language.periods import period_warning
+from servo_cosim.scenarios.language.scenario import VariableRef, load
+from servo_cosim.scenarios.language.study import EXPERIMENT_VARIABLES, case_values
+from servo_cosim.scenarios.workflows import cases as case_module
+from servo_cosim.scenarios.workflows.processes import ProcessDied, ctrl_c_held, ctrl_c_sets, run_in_processes
+from servo_cosim.scenarios.workflows.run import check_memory
 
 __all__ = ["prepare", "sweep", "run_study", "Prepared", "check_dask_address", "CASE_FORMAT", "METRIC_COLUMNS"]
 
@@ -254,7 +254,7 @@ def check_dask_address(address):
 
     Raises
     ------
-    scenarios.spec.errors.ScenarioError
+    servo_cosim.scenarios.language.errors.ScenarioError
         With the expected forms. (An address of the right form that no
         scheduler answers fails later, when the sweep connects to it.)
     """
@@ -379,7 +379,7 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
     rows = _rows(prepared, results)
     summary = _write_outputs(prepared, rows, out_dir, wall, interrupted, dask or f"jobs={jobs}")
     if plots and not interrupted:
-        from scenarios.output.study_figures import write_study_figures
+        from servo_cosim.scenarios.output.study_figures import write_study_figures
         summary["figures"] = [p.name for p in write_study_figures(prepared, rows, out_dir)]
         with atomic_write(out_dir / "study.json") as handle:
             handle.write(json.dumps(summary, indent=2, default=str) + "\n")

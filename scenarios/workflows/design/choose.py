@@ -5,8 +5,8 @@ damping: ``docs/method.md#choosing-the-gains``.
 """
 import numpy as np
 
-from scenarios.workflows.design.model import rule_points
-from scenarios.workflows.design.stability import error_poles_grid, pole_measures
+from servo_cosim.scenarios.workflows.design.model import rule_points
+from servo_cosim.scenarios.workflows.design.stability import error_poles_grid, pole_measures
 
 
 # -- choosing a schedule -----------------------------------------------------------------------

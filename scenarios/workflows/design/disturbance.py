@@ -1,8 +1,8 @@
 """The disturbance observer in the sampled loop: its poles over the rule range and its bandwidth.
 
 ``sampled_eso_loop_matrix`` extends the local loop of
-:func:`scenarios.workflows.design.stability.sampled_loop_matrix` with the states of the
-extended-state observer (:mod:`controller.disturbance`); ``eso_check`` reports its damping,
+:func:`servo_cosim.scenarios.workflows.design.stability.sampled_loop_matrix` with the states of the
+extended-state observer (:mod:`servo_cosim.controller.disturbance`); ``eso_check`` reports its damping,
 its decay rate and its inertia margin over the rule range; ``choose_bandwidth`` runs the
 paper experiment at a given encoder resolution for a list of bandwidths and picks one by the
 stated trade-off between tracking error and torque roughness. The method:
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller import disturbance
-from scenarios.workflows.design.stability import schedule_grid
+from servo_cosim.controller import disturbance
+from servo_cosim.scenarios.workflows.design.stability import schedule_grid
 
 __all__ = ["sampled_eso_loop_matrix", "eso_check", "inertia_margin", "BandwidthChoice", "choose_bandwidth"]
 
@@ -27,8 +27,8 @@ def sampled_eso_loop_matrix(alpha, L, p, h, bandwidth, velocity_source=3, inerti
 
     Plant: the local model at frozen ``alpha`` (``z' = alpha z + v``, ``J_true v' = tau -
     sigma0 z - d0 v``, ``J_true = inertia_ratio J``), torque held over the sample. Controller,
-    as :mod:`controller.core` runs it with the reference at rest: the observer corrected with
-    ``q`` (gains of :func:`controller.disturbance.gains`), the velocity ``v`` (source 1) or
+    as :mod:`servo_cosim.controller.core` runs it with the reference at rest: the observer corrected with
+    ``q`` (gains of :func:`servo_cosim.controller.disturbance.gains`), the velocity ``v`` (source 1) or
     ``v_hat`` (source 3), ``r = -v - lambda q``, ``tau = K r + sigma0 z_hat + d0 v - d_hat``,
     the exact fuzzy-observer update and the observer's prediction with ``tau``.
 

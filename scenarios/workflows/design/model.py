@@ -3,8 +3,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from controller.parameter_file import CONTROLLER_TABLE, read_parameter_file
-from controller.parameters import MAX_RULES, ControllerParameters
+from servo_cosim.controller.parameter_file import CONTROLLER_TABLE, read_parameter_file
+from servo_cosim.controller.parameters import MAX_RULES, ControllerParameters
 
 
 #: The paper's Appendix A column "K_i" (its observer gains l_i, "-l r" sign) at

@@ -1,9 +1,9 @@
 """The paper experiment with a given gain schedule: RMS errors of the fuzzy observer run."""
-from scenarios.engine.fmus import load_system
-from scenarios.engine.master import simulate
-from scenarios.output.metrics import run_metrics
-from scenarios.spec.scenario import load
-from scenarios.workflows.processes import ProcessDied, run_in_processes
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate
+from servo_cosim.scenarios.output.metrics import run_metrics
+from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.workflows.processes import ProcessDied, run_in_processes
 
 
 # -- the paper experiment ----------------------------------------------------------------------
@@ -14,14 +14,14 @@ def paper_rms(parameter_values, schedules, stop=100.0, jobs=2, fmu_dir=None):
     Parameters
     ----------
     parameter_values : dict
-        Controller parameters by FMI name (:func:`controller.parameter_file.load_parameter_file`);
+        Controller parameters by FMI name (:func:`servo_cosim.controller.parameter_file.load_parameter_file`);
         the ``rule_gain`` entries are replaced by each schedule's.
     schedules : dict
         ``{label: gains}``.
     stop : float
         Length of the run [s] (the scenario's 100 s by default).
     jobs : int
-        Parallel processes (:func:`scenarios.workflows.processes.run_in_processes`).
+        Parallel processes (:func:`servo_cosim.scenarios.workflows.processes.run_in_processes`).
     fmu_dir : str or pathlib.Path, optional
         Folder of ready-built FMUs (default ``dist/``, built when stale).
 
@@ -105,8 +105,8 @@ def paper_eso_metrics(parameter_values, bandwidths, encoder_resolution, stop=100
 
 
 def _eso_task(task):
-    from scenarios.spec.scenario import VariableRef
-    from scenarios.workflows.cases import torque_roughness
+    from servo_cosim.scenarios.language.scenario import VariableRef
+    from servo_cosim.scenarios.workflows.cases import torque_roughness
 
     values, bandwidth, resolution, stop, source, fmu_dir = task
     scenario = load("paper", stop=stop)

@@ -1,9 +1,9 @@
 """The figures of a design: damping maps over (velocity, gain) (the paper's Fig. 4 and 5) and the schedule."""
 import numpy as np
 
-from scenarios.output.figures import pyplot, save_figure
-from scenarios.workflows.design.model import rule_points
-from scenarios.workflows.design.stability import error_poles_grid, pole_measures, schedule_grid, stability_boundary
+from servo_cosim.scenarios.output.figures import pyplot, save_figure
+from servo_cosim.scenarios.workflows.design.model import rule_points
+from servo_cosim.scenarios.workflows.design.stability import error_poles_grid, pole_measures, schedule_grid, stability_boundary
 
 
 # -- figures -----------------------------------------------------------------------------------

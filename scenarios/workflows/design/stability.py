@@ -7,10 +7,10 @@ from dataclasses import fields
 
 import numpy as np
 
-from controller.parameters import MAX_RULES, ControllerParameters
-from controller.parameters import FUZZY_OBSERVER
-from controller.stability import error_dynamics_matrix, schedule_report
-from scenarios.workflows.design.model import rule_points
+from servo_cosim.controller.parameters import MAX_RULES, ControllerParameters
+from servo_cosim.controller.parameters import FUZZY_OBSERVER
+from servo_cosim.controller.stability import error_dynamics_matrix, schedule_report
+from servo_cosim.scenarios.workflows.design.model import rule_points
 
 
 # -- poles on grids ----------------------------------------------------------------------------
@@ -18,7 +18,7 @@ from scenarios.workflows.design.model import rule_points
 def error_poles_grid(alpha, L, p):
     """Eigenvalues of ``A(alpha, L)`` for arrays of ``alpha`` [1/s] and ``L`` [1] (broadcast).
 
-    The matrices come from :func:`controller.stability.error_dynamics_matrix`
+    The matrices come from :func:`servo_cosim.controller.stability.error_dynamics_matrix`
     (with array entries) and are solved in one batched ``numpy.linalg.eigvals``.
 
     Returns
@@ -162,7 +162,7 @@ def check_schedule(p, gains, settings):
         ``loop_modulus`` and ``v_loop_modulus``, ``meets_criteria`` (damping,
         rate and bandwidth), ``per_rule`` (list of dicts), ``eq12`` (the same
         worst values for the paper's eq.-12 pairings), and ``report`` /
-        ``report_eq12``: :func:`controller.stability.schedule_report` on the same grid.
+        ``report_eq12``: :func:`servo_cosim.controller.stability.schedule_report` on the same grid.
     """
     velocity, alphas = rule_points(p)
     gains = [float(x) for x in gains][:velocity.size]

@@ -1,8 +1,8 @@
 """The figures of an identification: the presliding curve (the paper's Fig. 1) and the Stribeck curve (Fig. 2)."""
 import numpy as np
 
-from scenarios.output.figures import pyplot, save_figure
-from scenarios.workflows.identify.fits import dahl_position
+from servo_cosim.scenarios.output.figures import pyplot, save_figure
+from servo_cosim.scenarios.workflows.identify.fits import dahl_position
 
 
 # -- figures -----------------------------------------------------------------------------------

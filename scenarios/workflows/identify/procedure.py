@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.fuzzy import alphas_from_levels
-from controller.parameter_file import CONTROLLER_TABLE
-from controller.parameters import ControllerParameters
-from scenarios.output.parameter_files import CONTROLLER_COMMENTS
-from scenarios.workflows.identify.fits import (PreslidingFit, StribeckFit, fit_presliding, fit_stribeck, fit_viscous,
+from servo_cosim.controller.fuzzy import alphas_from_levels
+from servo_cosim.controller.parameter_file import CONTROLLER_TABLE
+from servo_cosim.controller.parameters import ControllerParameters
+from servo_cosim.scenarios.output.parameter_files import CONTROLLER_COMMENTS
+from servo_cosim.scenarios.workflows.identify.fits import (PreslidingFit, StribeckFit, fit_presliding, fit_stribeck, fit_viscous,
                                               levels_at, presliding_resolution_problem, virgin_curve)
-from scenarios.workflows.identify.rig import run_presliding, run_stribeck
-from scenarios.workflows.identify.settings import Settings
+from servo_cosim.scenarios.workflows.identify.rig import run_presliding, run_stribeck
+from servo_cosim.scenarios.workflows.identify.settings import Settings
 
 
 # -- the workflow ------------------------------------------------------------------------------

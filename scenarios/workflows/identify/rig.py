@@ -11,12 +11,12 @@ import re
 
 import numpy as np
 
-from controller.parameters import PD_ONLY
-from controller.trajectory import MAX_SEGMENTS
-from scenarios.engine.fmus import Unpacked, load_system, locate, read_fmu
-from scenarios.engine.master import Master
-from scenarios.spec.errors import ScenarioError
-from scenarios.spec.scenario import Component, Connection, Experiment, Run, Scenario, VariableRef
+from servo_cosim.controller.parameters import PD_ONLY
+from servo_cosim.controller.trajectory import MAX_SEGMENTS
+from servo_cosim.scenarios.engine.fmus import Unpacked, load_system, locate, read_fmu
+from servo_cosim.scenarios.engine.master import Master
+from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.language.scenario import Component, Connection, Experiment, Run, Scenario, VariableRef
 
 
 # -- the rig: co-simulations on the plant FMU ---------------------------------------------------
@@ -94,7 +94,7 @@ class Rig:
 
         Raises
         ------
-        scenarios.spec.errors.ScenarioError
+        servo_cosim.scenarios.language.errors.ScenarioError
             The FMU lacks a variable, a value has the wrong type, or the FMU
             rejected its set-up (before the first step); the key is the
             ``servo-cosim identify`` option that gave the value.

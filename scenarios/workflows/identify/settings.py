@@ -2,9 +2,9 @@
 from dataclasses import dataclass
 import math
 
-from controller.fuzzy import PAPER_RULE_VELOCITY
-from controller.parameters import MAX_RULES
-from controller.trajectory import MAX_SEGMENTS
+from servo_cosim.controller.fuzzy import PAPER_RULE_VELOCITY
+from servo_cosim.controller.parameters import MAX_RULES
+from servo_cosim.controller.trajectory import MAX_SEGMENTS
 
 
 #: Velocity magnitudes [rad/s] of the slow segments (long segments: the joint

@@ -1,6 +1,6 @@
 """Binding a scenario to its FMUs: every name, type, range and causality checked against the model descriptions.
 
-:func:`bind` turns a loaded :class:`~scenarios.spec.scenario.Scenario` and
+:func:`bind` turns a loaded :class:`~servo_cosim.scenarios.language.scenario.Scenario` and
 the model descriptions of its FMUs into a :class:`System`, everything a
 master needs, checked and picklable.
 """
@@ -9,11 +9,11 @@ import functools
 from pathlib import Path
 import re
 
-from controller.parameters import ControllerParameters
-from controller.trajectory import TrajectoryParameters
-from plant.parameters import JointParameters
-from scenarios.spec.errors import closest, kind_of
-from scenarios.spec.scenario import Checker, Scenario, VariableRef
+from servo_cosim.controller.parameters import ControllerParameters
+from servo_cosim.controller.trajectory import TrajectoryParameters
+from servo_cosim.plant.parameters import JointParameters
+from servo_cosim.scenarios.language.errors import closest, kind_of
+from servo_cosim.scenarios.language.scenario import Checker, Scenario, VariableRef
 
 __all__ = ["Variable", "BoundComponent", "System", "bind"]
 

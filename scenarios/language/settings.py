@@ -36,14 +36,14 @@ def parse_settings(texts, scenario):
     texts : list of str
         ``"COMPONENT.VARIABLE=VALUE"`` each; a later one for the same
         variable replaces an earlier one.
-    scenario : scenarios.spec.scenario.Scenario
+    scenario : servo_cosim.scenarios.language.scenario.Scenario
 
     Raises
     ------
     ScenarioError
         Not of the form, an unknown component (the closest named), a value
         that is not a TOML value. The variable and the value's type and
-        range are checked by :func:`scenarios.spec.bind.bind`.
+        range are checked by :func:`servo_cosim.scenarios.language.bind.bind`.
     """
     settings = {}
     for text in texts or ():

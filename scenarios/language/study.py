@@ -42,7 +42,7 @@ import itertools
 from pathlib import Path
 import random
 
-from scenarios import BUNDLED_DIR, bundled_scenarios
+from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
 
 from .errors import ScenarioError, closest, kind_of
 from .scenario import Checker, find_scenario, read_document

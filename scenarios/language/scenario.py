@@ -4,9 +4,9 @@ The file format, key by key, is docs/scenarios.md. :func:`load` checks the
 structure, the types, that numbers are finite, ``start < stop``,
 ``0 < step <= stop - start`` on the step grid, the names of components and
 runs, one source per input and the parameter files; the binding to the
-FMUs (:mod:`scenarios.spec.bind`) then checks every variable against the
+FMUs (:mod:`servo_cosim.scenarios.language.bind`) then checks every variable against the
 model descriptions. Both run before any FMU is instantiated and raise
-:class:`~scenarios.spec.errors.ScenarioError`, one line naming the file, the
+:class:`~servo_cosim.scenarios.language.errors.ScenarioError`, one line naming the file, the
 key and the expected form.
 """
 from dataclasses import dataclass, field
@@ -15,11 +15,11 @@ from pathlib import Path
 import re
 import tomllib
 
-from controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
+from servo_cosim.controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 
-from scenarios import BUNDLED_DIR, bundled_scenarios
-from scenarios.spec.clock import CLOCKS, whole_nanoseconds
-from scenarios.spec.errors import ScenarioError, closest, kind_of
+from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
+from servo_cosim.scenarios.language.clock import CLOCKS, whole_nanoseconds
+from servo_cosim.scenarios.language.errors import ScenarioError, closest, kind_of
 
 __all__ = [
     "ORDERINGS",
