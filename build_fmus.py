@@ -1,8 +1,8 @@
-"""Build every servo-cosim FMU into ``dist/``.
+"""Build every servo-cosim FMU into a folder (default ``dist/`` in the current directory).
 
 Usage::
 
-    python build_fmus.py [--dest DIR] [--params FILE] [NAME ...]
+    python build_fmus.py [--fmu-dir DIR] [--params FILE] [NAME ...]
 
 Each FMU is a pythonfmu slave from ``fmu_src/`` bundled with the core package
 it wraps, the package ``common/`` the cores share, and ``fmu_src/core_slave.py``; its linux64 binary is our native
@@ -39,34 +39,17 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-from servo_cosim.fmu_src import documentation
+from servo_cosim.fmu_src import FMUS, PLAIN_FILE_MODE, default_fmu_dir, documentation
 from servo_cosim.fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
                                   add_native_layer, supported_python)
 from servo_cosim.controller.parameter_file import load_parameter_file
 from servo_cosim.fmu_src.namespace import SHARED_PACKAGES, isolate_python_code
 from servo_cosim.fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 
-ROOT = Path(__file__).resolve().parent
-DIST = ROOT / "dist"
+ROOT = Path(__file__).resolve().parent  # the package servo_cosim
 FMU_SRC = ROOT / "fmu_src"
 SUPPORT = FMU_SRC / "core_slave.py"
 
-
-def _umask():
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-#: What a plain ``open()`` gives a new file (``tempfile.mkstemp``'s files are private).
-PLAIN_FILE_MODE = 0o666 & ~_umask()
-
-# model identifier -> (slave script, core package bundled with it; every FMU also bundles SHARED_PACKAGES)
-FMUS = {
-    "FrictionJoint": ("friction_joint_slave.py", "plant"),
-    "FuzzyFrictionController": ("fuzzy_friction_controller_slave.py", "controller"),
-    "ReferenceTrajectory": ("reference_trajectory_slave.py", "controller"),
-}
 
 # The parameter set the controller FMU carries as start values: the identified and designed set that
 # the paper's experiment uses (``servo-cosim build --params FILE`` bakes another).
@@ -115,9 +98,13 @@ def sources_of(name):
     return files
 
 
-def is_stale(name, dest=DIST):
-    """True when ``dest/<name>.fmu`` or its page is missing, or older than one of its sources."""
-    fmu = Path(dest) / f"{name}.fmu"
+def is_stale(name, dest=None):
+    """True when ``dest/<name>.fmu`` or its page is missing, or older than one of its sources.
+
+    ``dest`` defaults to :func:`~servo_cosim.fmu_src.default_fmu_dir` (``dist/`` here).
+    """
+    dest = Path(dest) if dest is not None else default_fmu_dir()
+    fmu = dest / f"{name}.fmu"
     if not fmu.exists() or not page_path(name, dest).exists():
         return True
     built = fmu.stat().st_mtime
@@ -229,9 +216,9 @@ def _write_start_values(folder, baked):
     return path
 
 
-def page_path(name, dest=DIST):
-    """Where the documentation page of FMU ``name`` is written next to the FMUs."""
-    return Path(dest) / "documentation" / f"{name}.html"
+def page_path(name, dest=None):
+    """Where the documentation page of FMU ``name`` is written next to the FMUs (``dest``, default ``dist/``)."""
+    return (Path(dest) if dest is not None else default_fmu_dir()) / "documentation" / f"{name}.html"
 
 
 def documentation_page(name, baked=None):
@@ -335,15 +322,16 @@ def _write_range(variable, spec):
         element.set("max", text(spec.maximum))
 
 
-def build(names=None, dest=DIST, params=None):
+def build(names=None, dest=None, params=None):
     """Build the named FMUs (all by default) into ``dest``.
 
     Parameters
     ----------
     names : iterable of str, optional
         Model identifiers; default every FMU in ``FMUS``.
-    dest : str or pathlib.Path
-        Output folder, created when missing.
+    dest : str or pathlib.Path, optional
+        Output folder, created when missing; default ``dist/`` in the current directory
+        (:func:`~servo_cosim.fmu_src.default_fmu_dir`).
     params : str or pathlib.Path, optional
         Parameter file whose values become the controller FMU's start values
         (default ``DEFAULT_PARAMETER_FILE``; see :func:`start_values`).
@@ -355,15 +343,14 @@ def build(names=None, dest=DIST, params=None):
     """
     from pythonfmu import FmuBuilder
 
-    dest = Path(dest)
+    dest = Path(dest) if dest is not None else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
     names = list(FMUS) if names is None else list(names)
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise ValueError(f"unknown FMU {', '.join(unknown)}; choose from {', '.join(FMUS)}")
-    for path in (str(ROOT), str(FMU_SRC)):
-        if path not in sys.path:
-            sys.path.insert(0, path)
+    if str(FMU_SRC) not in sys.path:
+        sys.path.insert(0, str(FMU_SRC))  # the slave scripts import ``core_slave`` by its own name
     built = []
     for name in names:
         script, package = FMUS[name]
@@ -406,12 +393,12 @@ def build(names=None, dest=DIST, params=None):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", metavar="NAME", help=f"FMUs to build (default all: {', '.join(FMUS)})")
-    parser.add_argument("--dest", default=str(DIST), help="output folder (default dist/)")
+    parser.add_argument("--fmu-dir", help="output folder (default dist/ in the current directory)")
     parser.add_argument("--params", metavar="FILE", help="parameter file baked into the controller FMU as "
                         "start values (default scenarios/bundled/parameters/identified_default.toml)")
     args = parser.parse_args(argv)
     try:
-        for path in build(args.names or None, args.dest, args.params):
+        for path in build(args.names or None, args.fmu_dir, args.params):
             print(f"built {path}")
     except (ValueError, NativeLayerError) as error:
         parser.error(str(error))

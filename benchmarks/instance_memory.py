@@ -28,7 +28,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
-from servo_cosim import build_fmus  # noqa: E402
+from servo_cosim import build_fmus
+from servo_cosim.fmu_src import default_fmu_dir  # noqa: E402
 from script_host import compile_host, run_script  # noqa: E402
 
 
@@ -91,7 +92,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as scratch:
         host = compile_host(scratch)
         for name in names:
-            path = str(build_fmus.DIST / f"{name}.fmu")
+            path = str(default_fmu_dir() / f"{name}.fmu")
             md = read_model_description(path)
             folder = extract(path, str(Path(scratch) / name))
             for label, measure in (("fmpy", lambda: fmpy_cycles(md, folder, args.warmup, args.cycles)),

@@ -55,11 +55,11 @@ def package_name(name, guid):
     return f"servo_cosim_fmu_{name}_{digits}"
 
 
-def relative_imports(source, modules, level=1):
-    """``source`` with every ``from <module> import`` of ``modules`` made relative.
+def relative_imports(source, modules):
+    """``source`` with every ``from [servo_cosim.]<module> import`` of ``modules`` made relative.
 
-    ``level`` is the number of leading dots: 1 for a module at the top of the
-    package, one more per sub-package it sits in.
+    In the source tree a slave script imports its core as ``servo_cosim.plant``; inside
+    the FMU that core sits beside the script in the build's package, as ``.plant``.
 
     Raises
     ------
@@ -68,11 +68,11 @@ def relative_imports(source, modules, level=1):
         which a package cannot rename.
     """
     names = "|".join(map(re.escape, modules))
-    bare = re.search(rf"^\s*import\s+({names})\b", source, flags=re.MULTILINE)
+    bare = re.search(rf"^\s*import\s+(?:servo_cosim\.)?({names})\b", source, flags=re.MULTILINE)
     if bare:
-        raise ValueError(f"the FMU's code imports {bare.group(1)} with a plain `import`; write "
-                         f"`from {bare.group(1)} import ...` so the build can give it a package of its own")
-    return re.sub(rf"^(\s*)from\s+({names})(\.[\w.]+)?(\s+import\b)", rf"\1from {'.' * level}\2\3\4", source,
+        raise ValueError(f"the slave script imports {bare.group(1)} with a plain `import`; write "
+                         f"`from servo_cosim.{bare.group(1)} import ...` so the build can give it a package of its own")
+    return re.sub(rf"^(\s*)from\s+(?:servo_cosim\.)?({names})(\s+import\b)", r"\1from .\2\3", source,
                   flags=re.MULTILINE)
 
 
@@ -119,9 +119,6 @@ def isolate_python_code(fmu_path, name, script, package):
                 data = f"{isolated}_entry\n".encode()
             elif member == RESOURCES + script:
                 data = relative_imports(data.decode("utf-8"), [SUPPORT_MODULE, package]).encode("utf-8")
-            elif member in moved and member.endswith(".py") and member != RESOURCES + SUPPORT_MODULE + ".py":
-                depth = member[len(RESOURCES):].count("/")  # plant/joint.py: 1, plant/laws/base.py: 2
-                data = relative_imports(data.decode("utf-8"), SHARED_PACKAGES, depth + 1).encode("utf-8")
             if member in moved:
                 info = _entry(f"{RESOURCES}{isolated}/{member[len(RESOURCES):]}", info.date_time, info.external_attr)
             archive.writestr(info, data)

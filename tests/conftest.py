@@ -116,6 +116,7 @@ TOY_SOURCES = {
 def extracted_fmus(tmp_path_factory):
     """servo-cosim FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
     from servo_cosim import build_fmus
+    from servo_cosim.fmu_src import default_fmu_dir
     from fmpy import extract, read_model_description
 
     stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
@@ -123,7 +124,7 @@ def extracted_fmus(tmp_path_factory):
         build_fmus.build(stale)
     out = {}
     for name in build_fmus.FMUS:
-        path = str(build_fmus.DIST / f"{name}.fmu")
+        path = str(default_fmu_dir() / f"{name}.fmu")
         out[name] = (read_model_description(path), extract(path, str(tmp_path_factory.mktemp(name))))
     return out
 

@@ -183,9 +183,10 @@ class Tally:
 def fuzz(cases, seed=1, batch=2000, dist=None, report=print):
     """Run ``cases`` random cases; returns a :class:`Tally`."""
     from servo_cosim import build_fmus
+    from servo_cosim.fmu_src import default_fmu_dir
     from fmpy import extract
-    dist = Path(dist) if dist else build_fmus.DIST
-    if dist == build_fmus.DIST:
+    dist = Path(dist) if dist else default_fmu_dir()
+    if dist == default_fmu_dir():
         stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
         if stale:
             build_fmus.build(stale)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from servo_cosim import build_fmus
+from servo_cosim.fmu_src import default_fmu_dir
 from servo_cosim.scenarios.cli import listing
 from servo_cosim.scenarios.cli.common import CommandFailed
 from servo_cosim.scenarios.cli.main import COMMANDS, _parser, main, version
@@ -69,11 +69,11 @@ def test_run_prints_the_fmu_folder_it_uses(tmp_path, capsys):
     assert main(argv + ["--out", str(tmp_path / "default")]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line for line in lines if line.startswith("FMUs: ")] == \
-        [f"FMUs: {Path(build_fmus.DIST)} (built when missing or stale)"]
-    assert main(argv + ["--out", str(tmp_path / "given"), "--fmu-dir", str(build_fmus.DIST)]) == 0
+        [f"FMUs: {default_fmu_dir()} (built when missing or stale)"]
+    assert main(argv + ["--out", str(tmp_path / "given"), "--fmu-dir", str(default_fmu_dir())]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line for line in lines if line.startswith("FMUs: ")] == \
-        [f"FMUs: {Path(build_fmus.DIST)} (used as they are)"]
+        [f"FMUs: {default_fmu_dir()} (used as they are)"]
 
 
 def test_a_missing_fmu_dir_is_refused_naming_the_build_command(tmp_path, capsys):

@@ -20,7 +20,7 @@ import servo_cosim.plant.parameters
 from servo_cosim.common.declarations import meta, range_problem
 from servo_cosim.common.state import Field, StateLayout
 from servo_cosim.common.stribeck import stribeck_level, stribeck_level_and_slope
-from servo_cosim.fmu_src.namespace import SHARED_PACKAGES, relative_imports
+from servo_cosim.fmu_src.namespace import relative_imports
 
 ROOT = Path(__file__).resolve().parent.parent
 LEVELS = (0.015, 0.06, 0.02, 0.08, 0.02, 2.0)
@@ -120,15 +120,25 @@ def test_a_state_layout_names_each_field_once_and_packs_whole_lists():
         LAYOUT.pack({"mode": 3, "x": 1.5, "flags": [True, False, True], "raw": [4, 0.25]})
 
 
-def test_inside_an_fmu_the_imports_of_common_become_relative():
-    source = ("from servo_cosim.common.stribeck import stribeck_level\nfrom common import state\n"
-              "    from servo_cosim.common.state import Field  # indented\nfrom commonplace import x\nfrom .laws import y\n")
-    assert relative_imports(source, SHARED_PACKAGES, 2) == (
-        "from ..common.stribeck import stribeck_level\nfrom ..common import state\n"
-        "    from ..common.state import Field  # indented\nfrom commonplace import x\nfrom .laws import y\n")
-    assert relative_imports("from plant import FrictionJoint\n", ["plant"]) == "from .plant import FrictionJoint\n"
-    with pytest.raises(ValueError, match="imports common with a plain `import`"):
-        relative_imports("import servo_cosim.common.state\n", SHARED_PACKAGES, 2)
+def test_the_cores_import_the_project_relatively():
+    # inside an FMU the cores and common sit in a package of that build's own (fmu_src/namespace.py):
+    # an absolute `from servo_cosim.common import ...` would reach for the host's installation
+    absolute = []
+    for core in ("common", "plant", "controller"):
+        for path in sorted((ROOT / core).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and not node.level and \
+                        node.module.split(".")[0] in ("servo_cosim", "common", "plant", "controller"):
+                    absolute.append(f"{path.relative_to(ROOT)}: from {node.module}")
+    assert absolute == []
+
+
+def test_inside_an_fmu_the_slave_scripts_imports_become_relative():
+    source = "from core_slave import CoreSlave\nfrom servo_cosim.plant import FrictionJoint\nfrom plantx import y\n"
+    assert relative_imports(source, ["core_slave", "plant"]) == (
+        "from .core_slave import CoreSlave\nfrom .plant import FrictionJoint\nfrom plantx import y\n")
+    with pytest.raises(ValueError, match="imports plant with a plain `import`"):
+        relative_imports("import servo_cosim.plant\n", ["core_slave", "plant"])
 
 
 def test_common_imports_only_the_standard_library():

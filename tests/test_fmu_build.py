@@ -10,6 +10,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from servo_cosim import build_fmus
+from servo_cosim.fmu_src import default_fmu_dir
 
 
 @pytest.fixture(scope="session")
@@ -18,7 +19,7 @@ def fmus():
     stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
     if stale:
         build_fmus.build(stale)
-    return {name: build_fmus.DIST / f"{name}.fmu" for name in build_fmus.FMUS}
+    return {name: default_fmu_dir() / f"{name}.fmu" for name in build_fmus.FMUS}
 
 
 @pytest.mark.parametrize("name", list(build_fmus.FMUS))

@@ -1,13 +1,15 @@
 """The project's modules import one way: no cycle, and no import of a layer above.
 
 The layers, bottom to top (``docs/architecture.md#layers``): ``common``
-(what the cores share), ``plant`` and ``controller`` (the physics and control laws), ``fmu_src`` (the slaves),
-``build_fmus``, then the sub-packages of ``scenarios``: ``spec`` (the
-scenario language), ``engine`` (FMU files, the master, the C stepping loop),
-``output`` (files, figures, SSP), ``workflows`` (run, identify, design,
-reference), and ``cli`` (the command line) beside ``api`` (the Python API). Every ``import`` statement counts,
-also one inside a function, so that hiding a cycle in a function does not
-hide it from this test.
+(what the cores share), ``plant`` and ``controller`` (the physics and control
+laws), ``fmu_src`` (the slaves), ``build_fmus``, then the sub-packages of
+``scenarios``: ``language`` (the scenario language), ``engine`` (FMU files, the
+master, the C stepping loop), ``output`` (files, figures, SSP), ``workflows``
+(run, identify, design, reference), and ``cli`` (the command line) beside
+``api`` (the Python API). Every ``import`` statement counts, also one inside a
+function, so that hiding a cycle in a function does not hide it from this test.
+All of them are modules of the one package ``servo_cosim`` (the repository root,
+``pyproject.toml``), imported by that name.
 """
 import ast
 from pathlib import Path
@@ -16,32 +18,35 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("common", "plant", "controller", "fmu_src", "scenarios")
+#: The folders and modules of the package ``servo_cosim``, by the names a module would import bare.
+TOP_LEVEL = PACKAGES + ("build_fmus",)
 
 #: Module prefix -> layer (a module may import its own layer or a lower one).
 LAYERS = {
-    "common": 0,
-    "plant": 1,
-    "controller": 1,
-    "fmu_src": 2,
-    "build_fmus": 3,
-    "scenarios": 4,  # the package itself: the bundled scenarios' folder
+    "servo_cosim.common": 0,
+    "servo_cosim.plant": 1,
+    "servo_cosim.controller": 1,
+    "servo_cosim.fmu_src": 2,
+    "servo_cosim.build_fmus": 3,
+    "servo_cosim.scenarios": 4,  # the package itself: the bundled scenarios' folder
     "servo_cosim.scenarios.language": 4,
     "servo_cosim.scenarios.engine": 5,
     "servo_cosim.scenarios.output": 6,
     "servo_cosim.scenarios.workflows": 7,
     "servo_cosim.scenarios.cli": 8,
     "servo_cosim.scenarios.api": 8,  # the Python API, beside the command line
+    "servo_cosim": 9,  # the root: the version and the API, imported on first use
 }
 #: Inside an FMU the slaves import the bundled support module by its own name.
 ALIASES = {"core_slave": "servo_cosim.fmu_src.core_slave"}
 
 
 def project_modules():
-    """Dotted module name -> path, for every module of the layered packages and ``build_fmus``."""
-    modules = {"build_fmus": ROOT / "build_fmus.py"}
+    """Dotted module name -> path, for every module of the package ``servo_cosim``."""
+    modules = {"servo_cosim": ROOT / "__init__.py", "servo_cosim.build_fmus": ROOT / "build_fmus.py"}
     for package in PACKAGES:
         for path in sorted((ROOT / package).rglob("*.py")):
-            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            parts = ["servo_cosim", *path.relative_to(ROOT).with_suffix("").parts]
             if parts[-1] == "__init__":
                 parts.pop()
             modules[".".join(parts)] = path
@@ -152,7 +157,29 @@ def test_no_module_imports_a_layer_above_its_own(graph):
 
 
 def test_build_fmus_imports_nothing_of_scenarios(graph):
-    assert not [m for m in graph["build_fmus"] if m.startswith("scenarios")]
+    assert not [m for m in graph["servo_cosim.build_fmus"] if m.startswith("servo_cosim.scenarios")]
+
+
+def bare_imports(modules):
+    """``(module, name)`` where a module imports one of ``servo_cosim``'s folders by its bare name."""
+    found = []
+    for module, path in modules.items():
+        for entry in imported_names(module, path):
+            name = entry[0] if isinstance(entry, tuple) else entry
+            if name and name.split(".")[0] in TOP_LEVEL:
+                found.append((module, name))
+    return found
+
+
+def test_every_module_imports_the_package_by_its_one_name():
+    # `import plant` would work from the source tree only, and load a second copy of it
+    assert bare_imports(project_modules()) == []
+
+
+def test_a_bare_import_is_found(tmp_path):
+    (tmp_path / "m.py").write_text("from plant import FrictionJoint\nimport build_fmus\n")
+    assert bare_imports({"servo_cosim.x": tmp_path / "m.py"}) == [("servo_cosim.x", "plant"),
+                                                                   ("servo_cosim.x", "build_fmus")]
 
 
 def test_the_checks_fail_on_a_cycle_and_on_an_upward_import():
@@ -162,7 +189,8 @@ def test_the_checks_fail_on_a_cycle_and_on_an_upward_import():
     assert upward_imports({"servo_cosim.scenarios.language.scenario": {"servo_cosim.scenarios.engine.master"},
                            "servo_cosim.scenarios.engine.master": {"servo_cosim.scenarios.language.scenario"}}) == \
         [("servo_cosim.scenarios.language.scenario", "servo_cosim.scenarios.engine.master")]
-    assert upward_imports({"build_fmus": {"servo_cosim.scenarios.output.results"}}) == [("build_fmus", "servo_cosim.scenarios.output.results")]
+    assert upward_imports({"servo_cosim.build_fmus": {"servo_cosim.scenarios.output.results"}}) == \
+        [("servo_cosim.build_fmus", "servo_cosim.scenarios.output.results")]
 
 
 def test_a_module_outside_every_layer_is_named():
@@ -173,16 +201,16 @@ def test_a_module_outside_every_layer_is_named():
 def test_the_install_takes_every_package_and_its_data():
     """pyproject's package list and package data cover every sub-package, bundled file and C source."""
     import tomllib
-    from setuptools import find_packages
 
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    installed = set(find_packages(str(ROOT), include=config["packages"]["find"]["include"]))
-    on_disk = {".".join(path.parent.relative_to(ROOT).parts) for package in PACKAGES
+    assert config["package-dir"] == {"servo_cosim": "."}
+    on_disk = {".".join(["servo_cosim", *path.parent.relative_to(ROOT).parts]) for package in PACKAGES
                for path in (ROOT / package).rglob("__init__.py")}
-    assert installed == on_disk
+    assert set(config["packages"]) == on_disk | {"servo_cosim"}
     data = config["package-data"]
-    for package, suffixes in (("scenarios", (".toml", ".csv")), ("servo_cosim.scenarios.engine", (".c",)), ("fmu_src", (".c", ".h"))):
-        folder = ROOT.joinpath(*package.split("."))
+    for package, suffixes in (("servo_cosim.scenarios", (".toml", ".csv")), ("servo_cosim.scenarios.engine", (".c",)),
+                              ("servo_cosim.fmu_src", (".c", ".h"))):
+        folder = ROOT.joinpath(*package.split(".")[1:])
         files = {p for p in folder.rglob("*") if p.suffix in suffixes and "__pycache__" not in p.parts}
         covered = {p for pattern in data[package] for p in folder.glob(pattern)}
         assert files and files <= covered, sorted(str(p) for p in files - covered)

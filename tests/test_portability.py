@@ -285,6 +285,16 @@ def test_c_host_without_any_cpython_gets_null_and_one_message(fmus, host, tmp_pa
 OTHER_MINOR = "3.13" if sys.version_info[:2] != (3, 13) else "3.12"
 
 
+def source_path(tmp_path):
+    """A folder for ``PYTHONPATH`` where ``servo_cosim`` is this checkout (the root is the package)."""
+    folder = tmp_path / "source"
+    folder.mkdir(exist_ok=True)
+    link = folder / "servo_cosim"
+    if not link.exists():
+        link.symlink_to(ROOT, target_is_directory=True)
+    return folder
+
+
 @pytest.fixture(scope="module")
 def other_venv():
     """A virtual environment of CPython OTHER_MINOR with this project installed (kept between runs)."""
@@ -312,7 +322,7 @@ def test_fmpy_under_another_minor_version_runs_paper_like_this_one(fmus, other_v
     runs = {}
     for label, python in (("build", sys.executable), ("other", str(other_venv))):
         out = tmp_path / label
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}  # the project's sources, not an installed copy
+        env = {**os.environ, "PYTHONPATH": str(source_path(tmp_path))}  # the project's sources, not an installed copy
         result = subprocess.run([python, "-m", "servo_cosim.scenarios.cli.main", "run", "paper", "--stop-time", "5",
                                  "--runs", "fuzzy_observer", "--fmu-dir", str(fmu_dir), "--no-plots",
                                  "--out", str(out)], capture_output=True, text=True, env=env, timeout=600,

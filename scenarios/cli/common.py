@@ -8,7 +8,7 @@ into one line on stderr and an exit status (:mod:`servo_cosim.scenarios.cli.exit
 import argparse
 from pathlib import Path
 
-from servo_cosim import build_fmus
+from servo_cosim.fmu_src import default_fmu_dir
 from servo_cosim.scenarios.engine.fmus import known_fmus, load_system
 from servo_cosim.scenarios.language.errors import ScenarioError
 
@@ -47,7 +47,7 @@ def add_fmu_dir(parser):
 
 def fmu_folder(fmu_dir):
     """The folder of the servo-cosim FMUs a command uses: ``fmu_dir``, else the default (``dist/``)."""
-    return Path(fmu_dir) if fmu_dir else Path(build_fmus.DIST)
+    return Path(fmu_dir) if fmu_dir else default_fmu_dir()
 
 
 def announce_fmu_folder(fmu_dir, scenario=None, echo=print, how=None):

@@ -9,7 +9,6 @@ failed work :class:`~servo_cosim.scenarios.cli.common.CommandFailed` or an ``OSE
 (``docs/cli.md#exit-status``).
 """
 import argparse
-import importlib.metadata
 import signal
 import sys
 import traceback
@@ -38,11 +37,10 @@ COMMANDS = {
 
 
 def version():
-    """The installed package's version (its metadata), or a sentence saying why there is none."""
-    try:
-        return importlib.metadata.version("servo-cosim")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown (not installed as a package: pip install .)"
+    """The installed package's version (its metadata, ``servo_cosim.__version__``), or why there is none."""
+    import servo_cosim
+
+    return servo_cosim.__version__
 
 
 def _parser():

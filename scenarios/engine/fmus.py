@@ -1,8 +1,8 @@
 """Find, build and unpack the FMUs a scenario names.
 
-``fmu = "FrictionJoint"`` (a model identifier of ``build_fmus.FMUS``) means
-``dist/FrictionJoint.fmu``, built first when it is missing or older than its
-sources (so is the master's C stepping loop, ``dist/libservo_stepping.so``);
+``fmu = "FrictionJoint"`` (a model identifier of ``fmu_src.FMUS``) means
+``dist/FrictionJoint.fmu`` in the current directory, built first when it is missing or
+older than its sources (so is the master's C stepping loop, ``dist/libservo_stepping.so``);
 with an explicit folder (``--fmu-dir``) it means the FMU in that folder, used
 as it is (never built or overwritten there).
 ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
@@ -18,7 +18,7 @@ import tempfile
 
 from fmpy import extract, platform, read_model_description, supported_platforms
 
-from servo_cosim import build_fmus
+from servo_cosim.fmu_src import FMUS, default_fmu_dir
 from servo_cosim.scenarios.engine import stepping
 
 from servo_cosim.scenarios.language.bind import bind
@@ -30,7 +30,7 @@ __all__ = ["known_fmus", "locate", "load_system", "read_fmu", "Unpacked"]
 
 def known_fmus():
     """Model identifiers of the servo-cosim FMUs (``FrictionJoint`` ...)."""
-    return list(build_fmus.FMUS)
+    return list(FMUS)
 
 
 def locate(scenario, fmu_dir=None, build=True, echo=None):
@@ -41,7 +41,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     scenario : servo_cosim.scenarios.language.scenario.Scenario
     fmu_dir : str or pathlib.Path, optional
         Folder of ready-built servo-cosim FMUs, used as they are; default
-        ``build_fmus.DIST`` (``dist/``).
+        ``dist/`` in the current directory (:func:`~servo_cosim.fmu_src.default_fmu_dir`).
     build : bool
         Build a servo-cosim FMU of ``dist/`` that is missing or older than
         its sources (never one of ``fmu_dir``), and the master's C stepping
@@ -60,9 +60,10 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     ScenarioError
         A missing ``.fmu`` file or an unknown FMU name.
     """
-    builder = build_fmus
-    dest = Path(fmu_dir) if fmu_dir is not None else builder.DIST
+    dest = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     build = build and fmu_dir is None  # a folder the user names holds FMUs they built: leave it alone
+    if build:
+        from servo_cosim import build_fmus as builder  # the build: staleness and rebuilding
     if fmu_dir is not None and not dest.is_dir():
         raise ScenarioError(None, "--fmu-dir", f"{dest} is not a folder; give the folder of the FMUs "
                                                f"(`servo-cosim build --fmu-dir DIR` makes one)")
@@ -76,7 +77,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
             if not path.is_file():
                 raise ScenarioError(scenario.path, key, f"FMU file not found: {path.resolve()}")
             paths[name] = path.resolve()
-        elif component.fmu in builder.FMUS:
+        elif component.fmu in FMUS:
             paths[name] = dest / f"{component.fmu}.fmu"
             if build and builder.is_stale(component.fmu, dest):
                 if component.fmu not in stale:
@@ -88,8 +89,8 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                                                         f"(run `{fix}`)")
         else:
             raise ScenarioError(scenario.path, key, f"unknown FMU '{component.fmu}'"
-                                                    f"{closest(component.fmu, builder.FMUS)}; expected one of "
-                                                    f"{', '.join(builder.FMUS)} or a path ending in .fmu")
+                                                    f"{closest(component.fmu, FMUS)}; expected one of "
+                                                    f"{', '.join(FMUS)} or a path ending in .fmu")
     if stale:
         if echo:
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")

@@ -24,7 +24,7 @@ import tempfile
 
 import numpy as np
 
-from servo_cosim import build_fmus
+from servo_cosim.fmu_src import default_fmu_dir
 from servo_cosim.fmu_src.native_layer import NativeLayerError, find_compiler
 from servo_cosim.scenarios.engine.plan import FmiCallFailed
 
@@ -59,8 +59,8 @@ class _Failure(ctypes.Structure):
 
 
 def library_path():
-    """Where the library is built: ``dist/libservo_stepping.so`` of the project (``build_fmus.DIST``)."""
-    return Path(build_fmus.DIST) / "libservo_stepping.so"
+    """Where the library is built: ``libservo_stepping.so`` in the default FMU folder (``dist/`` here)."""
+    return default_fmu_dir() / "libservo_stepping.so"
 
 
 def is_stale(path=None):

@@ -23,7 +23,7 @@ import tempfile
 
 import numpy as np
 
-from servo_cosim.build_fmus import PLAIN_FILE_MODE
+from servo_cosim.fmu_src import PLAIN_FILE_MODE
 from servo_cosim.scenarios.language.errors import ScenarioError
 
 __all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "CsvSink", "write_csv",

@@ -2,6 +2,7 @@
 from pathlib import Path
 
 from servo_cosim import build_fmus
+from servo_cosim.fmu_src import FMUS, default_fmu_dir
 from servo_cosim.scenarios.engine import stepping
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 
@@ -34,15 +35,15 @@ def build_into(dest=None, names=None, params=None):
     build_fmus.NativeLayerError
         The native layer could not be built (e.g. no C compiler; the message names the fix).
     """
-    dest = Path(dest) if dest is not None else Path(build_fmus.DIST)
-    unknown = [name for name in names or () if name not in build_fmus.FMUS]
+    dest = Path(dest) if dest is not None else default_fmu_dir()
+    unknown = [name for name in names or () if name not in FMUS]
     if unknown:
-        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], build_fmus.FMUS)}; "
-                                        f"choose from {', '.join(build_fmus.FMUS)}")
+        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], FMUS)}; "
+                                        f"choose from {', '.join(FMUS)}")
     try:
         built = build_fmus.build(list(names) if names else None, dest, params)
     except ValueError as error:  # a parameter file that is unreadable or refused: names the file and value
         raise ScenarioError(None, None, str(error)) from None
-    if dest.resolve() == Path(build_fmus.DIST).resolve():
+    if dest.resolve() == default_fmu_dir().resolve():
         stepping.build()  # the master's C stepping loop lives in dist/ too
     return built
