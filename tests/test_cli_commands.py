@@ -1,5 +1,6 @@
 """The command table of ``servo-cosim``: one module per subcommand, errors mapped by ``main`` alone,
 ``--version``, and ``--fmu-dir`` with the one line naming the FMU folder."""
+import importlib
 import importlib.metadata
 from pathlib import Path
 
@@ -60,8 +61,14 @@ def test_version_is_the_installed_package_s(capsys, monkeypatch):
 
     def not_installed(name):
         raise importlib.metadata.PackageNotFoundError(name)
+    import servo_cosim
     monkeypatch.setattr(importlib.metadata, "version", not_installed)
-    assert version().startswith("unknown (not installed")
+    try:
+        importlib.reload(servo_cosim)  # the version is read once, when the package is imported
+        assert version().startswith("unknown (not installed")
+    finally:
+        monkeypatch.undo()
+        importlib.reload(servo_cosim)
 
 
 def test_run_prints_the_fmu_folder_it_uses(tmp_path, capsys):
