@@ -100,7 +100,8 @@ def test_a_mistake_raises_a_scenario_error_with_its_fix(call, expected, tmp_path
     with pytest.raises(ScenarioError) as raised:
         call()
     assert expected in str(raised.value)
-    assert not list(tmp_path.iterdir())  # nothing written
+    # nothing written, but the FMUs a check of the names needs, built into the default folder dist/
+    assert [p for p in tmp_path.rglob("*") if p.is_file() and p.relative_to(tmp_path).parts[0] != "dist"] == []
 
 
 def test_a_check_that_fails_names_the_variables(tmp_path):

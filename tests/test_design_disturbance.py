@@ -99,9 +99,9 @@ def test_the_bandwidth_choice_is_the_most_accurate_admissible_one():
 @pytest.mark.slow
 def test_design_chooses_the_bandwidth_by_the_paper_runs_and_writes_it(tmp_path, capsys):
     from servo_cosim.controller.parameter_file import read_parameter_file
-    from servo_cosim.scenarios.cli.design import main
+    from servo_cosim.scenarios.cli.main import main
 
-    common = ["--params", str(COMMITTED), "--no-plots", "--choose-bandwidth", "--bandwidths", "100,400",
+    common = ["design", "--params", str(COMMITTED), "--no-plots", "--choose-bandwidth", "--bandwidths", "100,400",
               "--bandwidth-stop", "0.5"]
     assert main(common + ["--out", str(tmp_path / "a"), "--max-roughness", "1.0"]) == 0
     out = capsys.readouterr().out

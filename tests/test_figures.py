@@ -195,7 +195,7 @@ def _drawing_functions():
     """``module:function`` of every function in ``scenarios/`` that calls ``save_figure``."""
     found = set()
     for path in sorted((ROOT / "scenarios").rglob("*.py")):
-        module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        module = ".".join(["servo_cosim", *path.relative_to(ROOT).with_suffix("").parts])
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.FunctionDef) and node.name != "save_figure" and any(
                     isinstance(call, ast.Call) and getattr(call.func, "id", None) == "save_figure"

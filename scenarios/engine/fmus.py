@@ -2,7 +2,7 @@
 
 ``fmu = "FrictionJoint"`` (a model identifier of ``fmu_src.FMUS``) means
 ``dist/FrictionJoint.fmu`` in the current directory, built first when it is missing or
-older than its sources (so is the master's C stepping loop, ``dist/libservo_stepping.so``);
+older than its sources (so is the master's C stepping loop, in a per-user cache);
 with an explicit folder (``--fmu-dir``) it means the FMU in that folder, used
 as it is (never built or overwritten there).
 ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.

@@ -7,16 +7,17 @@ results. The C loop saves the Python work around the FMI calls of every step
 (ctypes' call machinery, the gather, the status checks, the snapshot row); the
 FMUs and their calls are the same.
 
-The library is compiled with gcc into ``dist/`` next to the FMUs, when the
-FMUs are built into ``dist/`` (``python build_fmus.py``, ``servo-cosim
-build``) and before a run when it is missing or older than its source
-(:func:`ensure_built`, called where stale FMUs are built). The master never compiles: without the library
+The library is compiled with gcc into a per-user cache (:func:`library_path`)
+by ``servo-cosim build`` and before a run when it is missing or older than
+its source (:func:`ensure_built`, called where stale FMUs are built). The master never compiles: without the library
 (no gcc, a failed build) or with a stale one it steps in Python
 (:func:`load` says why).
 
 This module runs in the host process only (standard library, ctypes, numpy).
 """
 import ctypes
+import functools
+import hashlib
 import os
 from pathlib import Path
 import subprocess
@@ -24,7 +25,6 @@ import tempfile
 
 import numpy as np
 
-from servo_cosim.fmu_src import default_fmu_dir
 from servo_cosim.fmu_src.native_layer import NativeLayerError, find_compiler
 from servo_cosim.scenarios.engine.plan import FmiCallFailed
 
@@ -59,8 +59,20 @@ class _Failure(ctypes.Structure):
 
 
 def library_path():
-    """Where the library is built: ``libservo_stepping.so`` in the default FMU folder (``dist/`` here)."""
-    return default_fmu_dir() / "libservo_stepping.so"
+    """Where the library is built: a per-user cache, named for its source.
+
+    ``$XDG_CACHE_HOME/servo-cosim/`` (default ``~/.cache/servo-cosim/``), file
+    ``libservo_stepping-<first 16 hex digits of the sha256 of stepping.c>.so``:
+    never in the installation, never in the user's folders, and two installed
+    versions with different loops never load each other's.
+    """
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "servo-cosim"
+    return cache / f"libservo_stepping-{_source_digest()}.so"
+
+
+@functools.lru_cache(maxsize=None)
+def _source_digest():
+    return hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]
 
 
 def is_stale(path=None):

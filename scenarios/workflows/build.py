@@ -10,7 +10,7 @@ __all__ = ["build_into"]
 
 
 def build_into(dest=None, names=None, params=None):
-    """Build the named FMUs (default all) into ``dest``; into ``dist/`` also the master's C stepping loop.
+    """Build the named FMUs (default all) into ``dest``, and the master's C stepping loop when it is stale.
 
     Parameters
     ----------
@@ -44,6 +44,5 @@ def build_into(dest=None, names=None, params=None):
         built = build_fmus.build(list(names) if names else None, dest, params)
     except ValueError as error:  # a parameter file that is unreadable or refused: names the file and value
         raise ScenarioError(None, None, str(error)) from None
-    if dest.resolve() == default_fmu_dir().resolve():
-        stepping.build()  # the master's C stepping loop lives in dist/ too
+    stepping.ensure_built()  # the master's C stepping loop (a per-user cache; without it runs step in Python)
     return built
