@@ -21,7 +21,9 @@ from functools import partial
 import json
 import math
 import os
+import threading
 from typing import Optional
+import weakref
 
 from pythonfmu import Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
@@ -41,6 +43,12 @@ _HELD_NAMESPACES = []
 def hold_namespace(namespace):
     """Keep one extra reference to a slave module's namespace (see above)."""
     _HELD_NAMESPACES.append(namespace)
+
+
+# The slave each thread constructed last. The native layer takes it on the same thread
+# right after pythonfmu's fmi2Instantiate or fmi2Reset returns (CoreSlave.take_hot_path);
+# weak, so that a slave nobody takes (one built by pythonfmu's builder, or in a test) goes.
+_CONSTRUCTED = weakref.WeakValueDictionary()
 
 
 @dataclass(frozen=True)
@@ -212,16 +220,20 @@ class CoreSlave(Fmi2Slave):
         self._input_setters = {"Real": {}, "Integer": {}, "Boolean": {}, "String": {}}
         self._parameter_setters = {"Real": {}, "Integer": {}, "Boolean": {}, "String": {}}
         self._names = {}
+        self._real_ports = {"input": [], "output": []}  # (value reference, core attribute), for _hot_path
         for spec in variable_specs(self.core_class, self.parameters_class):
             variable = self._fmi_variable(spec)
             self.register_variable(variable)
             vr = variable.value_reference
             self._names[vr] = spec.name
             self._getters[spec.type_name][vr] = variable.getter
+            if spec.type_name == "Real" and spec.causality in self._real_ports:
+                self._real_ports[spec.causality].append((vr, spec.attribute))
             if spec.causality == "input":
                 self._input_setters[spec.type_name][vr] = variable.setter
             elif spec.causality == "parameter":
                 self._parameter_setters[spec.type_name][vr] = variable.setter
+        _CONSTRUCTED[threading.get_ident()] = self
 
     def _fmi_variable(self, spec):
         """Build the pythonfmu variable for ``spec`` with its getter and setter.
@@ -255,6 +267,45 @@ class CoreSlave(Fmi2Slave):
         return variable_type(
             spec.name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
             description=spec.description, getter=getter, setter=setter)
+
+    # -- the native layer's hot path ------------------------------------------
+
+    @staticmethod
+    def take_hot_path():
+        """The hot path of the slave this thread constructed last, for the native layer; None when none.
+
+        The native layer (fmu_src/native/fmi2_layer.c) calls this right after
+        pythonfmu's fmi2Instantiate or fmi2Reset returned, on the same thread,
+        so the slave is the one pythonfmu just made. Each slave is handed out
+        once.
+
+        Returns
+        -------
+        tuple or None
+            ``(core, do_step, log_queue, inputs, outputs)``: the core object,
+            the slave's bound ``do_step``, its pythonfmu log queue (a list),
+            and ``((value reference, attribute), ...)`` of the Real inputs and
+            of the Real outputs. Their FMI accessors are exactly
+            ``setattr(core, attribute, value)`` and ``getattr(core,
+            attribute)`` (see :meth:`_fmi_variable`), so the layer keeps
+            inputs and outputs in C and calls only ``do_step``. None when
+            there is no slave, or when a subclass changes the Real accessors,
+            or an attribute is not a plain instance attribute (reading it could
+            run code, so a value kept in C could differ from it).
+        """
+        slave = _CONSTRUCTED.pop(threading.get_ident(), None)
+        return None if slave is None else slave._hot_path()
+
+    def _hot_path(self):
+        cls = type(self)
+        if cls.get_real is not CoreSlave.get_real or cls.set_real is not CoreSlave.set_real:
+            return None
+        core = self.core
+        inputs, outputs = tuple(self._real_ports["input"]), tuple(self._real_ports["output"])
+        plain = vars(core)
+        if any(name not in plain or hasattr(type(core), name) for _, name in inputs + outputs):
+            return None
+        return core, self.do_step, self.log_queue, inputs, outputs
 
     # -- errors -------------------------------------------------------------
 

@@ -37,11 +37,13 @@ from xml.etree import ElementTree
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
 LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
 RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host at run time
-# the layer's other C files: the FMI 2.0 state machine, the checks of what reaches pythonfmu, the CPython lookup
-LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c", RUNTIME_SOURCE]
+# the layer's other C files: the FMI 2.0 state machine, the checks of what reaches pythonfmu, the CPython
+# lookup, the hot path of a step (inputs and outputs kept in C, one Python call per doStep)
+LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c", RUNTIME_SOURCE,
+               NATIVE_DIR / "hot_path.c"]
 C_SOURCES = [LAYER_SOURCE, *LAYER_PARTS]
 HEADERS = [NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "fmi2_lifecycle.h", NATIVE_DIR / "fmi2_checks.h",
-           NATIVE_DIR / "python_runtime.h"]
+           NATIVE_DIR / "python_runtime.h", NATIVE_DIR / "hot_path.h"]
 SOURCES = [*C_SOURCES, *HEADERS, Path(__file__).resolve()]  # a change makes layered FMUs stale
 # The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
 # the FMUs in a C host under each CPython; the native layer refuses older ones).

@@ -29,6 +29,13 @@
  *    states carry the instance's place in the state machine and its time, in
  *    a header line of their serialized form.
  *
+ * 4. Speed. pythonfmu answers each fmi2SetReal, fmi2GetReal and fmi2DoStep
+ *    with a Python method looked up by name on argument lists built for the
+ *    call. For a servo-cosim slave the layer keeps the Real inputs the host
+ *    sets and the Real outputs it reads in C, and fmi2DoStep makes one Python
+ *    call, the slave's do_step (hot_path.c). What pythonfmu keeps of a step
+ *    (the last successful time, "wants to terminate") is kept here for it.
+ *
  * Everything else is forwarded unchanged, so values are bit-for-bit those of
  * pythonfmu. The FMI requires that one instance is never called from two
  * threads at a time, so the per-instance state needs no lock; the one-time
@@ -49,6 +56,7 @@
 #include "fmi2_abi.h"
 #include "fmi2_checks.h"
 #include "fmi2_lifecycle.h"
+#include "hot_path.h"
 #include "python_runtime.h"
 
 #ifndef LAYER_GUID
@@ -189,6 +197,7 @@ typedef struct {
     fmi2CallbackFunctions host;     /* a copy of the host's callbacks */
     fmi2CallbackFunctions to_inner; /* given to pythonfmu, which keeps the pointer: lives here */
     char *name;
+    char *folder;                   /* the decoded resources folder */
     int logging_on;                 /* the host's loggingOn / fmi2SetDebugLogging */
     size_t n_categories;            /* 0: every category */
     char **categories;
@@ -197,6 +206,12 @@ typedef struct {
     LifecycleState state_before_error; /* the state an fmi2Error interrupted (what a saved state records) */
     double time;                    /* the instance's time: the next doStep starts here */
     char first_error[512];          /* the message that put the instance in Error or Fatal */
+    HotPath *hot;                   /* the slave's hot path (hot_path.h), NULL: every call forwarded */
+    /* pythonfmu's record of the steps, kept here because hot steps bypass it: its
+     * fmi2GetRealStatus(fmi2LastSuccessfulTime) and fmi2GetBooleanStatus(fmi2Terminated) */
+    double last_successful_time;    /* NaN before the first step, as in pythonfmu */
+    int wants_to_terminate;         /* a step returned fmi2Discard */
+    int stepped_here;               /* a hot step ran: the two above answer for pythonfmu */
 } Instance;
 
 static const char *category_of(fmi2Status status)
@@ -364,12 +379,52 @@ static fmi2Status finish(Instance *in, LifecycleCall call, fmi2Status result)
     return result;
 }
 
+/* A Python exception the layer met on pythonfmu's behalf: logged as pythonfmu logs it (no category). */
+static fmi2Status inner_fatal(Instance *in, LifecycleCall call, const char *text)
+{
+    from_inner(in, in->name, fmi2Fatal, NULL, text);
+    return finish(in, call, fmi2Fatal);
+}
+
+/* Does `call` only read the slave's values (so the values kept in C stay right)? */
+static int reads_only(LifecycleCall call)
+{
+    return call == CALL_GetReal || call == CALL_GetInteger || call == CALL_GetBoolean || call == CALL_GetString;
+}
+
+/*
+ * Before a call reaches pythonfmu: the hot path writes the inputs it keeps
+ * into the slave, and forgets its values unless the call only reads. Returns
+ * 1 when the call may go on; 0 when Python raised (*status: fmi2Fatal).
+ */
+static int ready_for_inner(Instance *in, LifecycleCall call, fmi2Status *status)
+{
+    char fatal[2048];
+    if (!in->hot || hot_path_sync(in->hot, reads_only(call), fatal, sizeof fatal) == 0)
+        return 1;
+    *status = inner_fatal(in, call, fatal);
+    return 0;
+}
+
+/* pythonfmu's record of a step that returned `result` (its fmi2DoStep's bookkeeping). */
+static void record_step(Instance *in, double t, double h, fmi2Status result)
+{
+    if (result == fmi2OK) {
+        in->last_successful_time = t + h;
+    } else if (result == fmi2Discard) {
+        in->last_successful_time = t;
+        in->wants_to_terminate = 1;
+    }
+}
+
 static void free_instance(Instance *in)
 {
+    hot_path_release(in->hot);
     for (size_t i = 0; i < in->n_categories; ++i)
         free(in->categories[i]);
     free(in->categories);
     free(in->name);
+    free(in->folder);
     free(in);
 }
 
@@ -563,7 +618,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
 
     Instance *in = calloc(1, sizeof *in);
-    if (!in || !(in->name = strdup(instanceName))) {
+    if (!in || !(in->name = strdup(instanceName)) || !(in->folder = strdup(folder))) {
+        if (in)
+            free(in->name);
         free(in);
         instantiate_failed(functions, instanceName, "fmi2Instantiate: out of memory");
         return NULL;
@@ -571,6 +628,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->host = *functions;
     in->logging_on = loggingOn;
     in->state = STATE_INSTANTIATED;
+    in->last_successful_time = NAN;
     /* pythonfmu logs with our logger and our Instance as environment. Its logging stays on
      * whatever the host asks: the error channel needs every message; to_host filters. */
     in->to_inner.logger = from_inner;
@@ -581,6 +639,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 
     /* the decoded folder, which pythonfmu uses as it is (it only strips "file://" and decodes %20) */
     in->inner = runtime.api.Instantiate(instanceName, fmuType, fmuGUID, folder, &in->to_inner, visible, fmi2True);
+    if (in->inner)
+        in->hot = hot_path_bind(folder, runtime.model_identifier);
     forget_resources_on_sys_path(folder); /* inserted whether or not the slave then loads */
     if (!in->inner) {
         free_instance(in); /* pythonfmu has logged why */
@@ -596,6 +656,8 @@ void fmi2FreeInstance(fmi2Component c)
         return;
     /* After fmi2Fatal pythonfmu has already released its Python objects; freeing its instance
      * would release them again (use after free). Its small C++ object is left behind instead. */
+    hot_path_release(in->hot); /* first: pythonfmu's free may take Python down with it */
+    in->hot = NULL;
     if (in->state != STATE_FATAL) {
         in->worst = fmi2OK;
         runtime.api.FreeInstance(in->inner);
@@ -641,7 +703,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     do {                                                                                           \
         Instance *in = c;                                                                          \
         fmi2Status status_;                                                                        \
-        if (refuse(in, CALL_##name, &status_))                                                     \
+        if (refuse(in, CALL_##name, &status_) || !ready_for_inner(in, CALL_##name, &status_))      \
             return status_;                                                                        \
         return finish(in, CALL_##name, runtime.api.name(in->inner, ##__VA_ARGS__));                \
     } while (0)
@@ -652,7 +714,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, CALL_SetupExperiment, &status))
+    if (refuse(in, CALL_SetupExperiment, &status) || !ready_for_inner(in, CALL_SetupExperiment, &status))
         return status;
     if (!isfinite(startTime))
         return refuse_argument(in, "fmi2SetupExperiment: the start time %g s is not finite; pass a "
@@ -687,17 +749,30 @@ fmi2Status fmi2Reset(fmi2Component c)
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, CALL_Reset, &status))
+    if (refuse(in, CALL_Reset, &status) || !ready_for_inner(in, CALL_Reset, &status))
         return status;
     status = finish(in, CALL_Reset, runtime.api.Reset(in->inner));
-    if (!is_failure(status))
+    /* pythonfmu made a new slave: the hot path of the old one goes */
+    hot_path_release(in->hot);
+    in->hot = NULL;
+    if (!is_failure(status)) {
         in->time = 0.0;
+        in->hot = hot_path_bind(in->folder, runtime.model_identifier);
+    }
     return status;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
 {
-    FORWARD(GetReal, vr, nvr, value);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_GetReal, &status))
+        return status;
+    if (in->hot && hot_path_get_real(in->hot, vr, nvr, value))
+        return finish(in, CALL_GetReal, fmi2OK);
+    if (!ready_for_inner(in, CALL_GetReal, &status))
+        return status;
+    return finish(in, CALL_GetReal, runtime.api.GetReal(in->inner, vr, nvr, value));
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
@@ -717,7 +792,15 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
 {
-    FORWARD(SetReal, vr, nvr, value);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_SetReal, &status))
+        return status;
+    if (in->hot && hot_path_set_real(in->hot, vr, nvr, value))
+        return finish(in, CALL_SetReal, fmi2OK);
+    if (!ready_for_inner(in, CALL_SetReal, &status))
+        return status;
+    return finish(in, CALL_SetReal, runtime.api.SetReal(in->inner, vr, nvr, value));
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -743,7 +826,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, CALL_GetFMUstate, &status))
+    if (refuse(in, CALL_GetFMUstate, &status) || !ready_for_inner(in, CALL_GetFMUstate, &status))
         return status;
     if (!state)
         return refuse_argument(in, "fmi2GetFMUstate: the pointer for the state is NULL");
@@ -776,7 +859,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, CALL_SetFMUstate, &status))
+    if (refuse(in, CALL_SetFMUstate, &status) || !ready_for_inner(in, CALL_SetFMUstate, &status))
         return status;
     LayerState *s = state;
     if (!s || !is_live_state(s))
@@ -794,7 +877,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
     Instance *in = c;
     fmi2Status status;
-    if (refuse(in, CALL_FreeFMUstate, &status))
+    if (refuse(in, CALL_FreeFMUstate, &status) || !ready_for_inner(in, CALL_FreeFMUstate, &status))
         return status;
     if (!state || !*state)
         return fmi2OK; /* FMI 2.0: a NULL state is ignored */
@@ -813,7 +896,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     Instance *in = c;
     fmi2Status status;
     char header[128];
-    if (refuse(in, CALL_SerializedFMUstateSize, &status))
+    if (refuse(in, CALL_SerializedFMUstateSize, &status) || !ready_for_inner(in, CALL_SerializedFMUstateSize, &status))
         return status;
     LayerState *s = state;
     if (!size || !s || !is_live_state(s))
@@ -832,7 +915,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte s
     Instance *in = c;
     fmi2Status status;
     char header[128];
-    if (refuse(in, CALL_SerializeFMUstate, &status))
+    if (refuse(in, CALL_SerializeFMUstate, &status) || !ready_for_inner(in, CALL_SerializeFMUstate, &status))
         return status;
     LayerState *s = state;
     if (!serialized || !s || !is_live_state(s))
@@ -858,7 +941,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serialized[],
     Instance *in = c;
     fmi2Status status;
     char problem[512];
-    if (refuse(in, CALL_DeSerializeFMUstate, &status))
+    if (refuse(in, CALL_DeSerializeFMUstate, &status) || !ready_for_inner(in, CALL_DeSerializeFMUstate, &status))
         return status;
     if (!state || (!serialized && size))
         return refuse_argument(in, "fmi2DeSerializeFMUstate: the %s pointer is NULL", state ? "bytes'" : "state's");
@@ -901,6 +984,29 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 }
 
 /*
+ * fmi2DoStep on the hot path: the status pythonfmu's fmi2DoStep would return,
+ * its messages passed on as pythonfmu passes them (a call of pythonfmu's that
+ * reads no value empties the slave's log queue through pythonfmu's own code),
+ * and its record of the step kept.
+ */
+static fmi2Status hot_step(Instance *in, double t, double h)
+{
+    char fatal[2048];
+    int logged = 0;
+    HotStep step = hot_path_do_step(in->hot, t, h, &logged, fatal, sizeof fatal);
+    in->stepped_here = 1;
+    if (logged)
+        runtime.api.GetReal(in->inner, NULL, 0, NULL);
+    if (step == HOT_STEP_RAISED) {
+        from_inner(in, in->name, fmi2Fatal, NULL, fatal);
+        return fmi2Fatal;
+    }
+    fmi2Status status = step == HOT_STEP_TRUE ? fmi2OK : fmi2Discard;
+    record_step(in, t, h, status);
+    return status;
+}
+
+/*
  * The communication point must be the instance's time: where the last step
  * ended (or the start time). A jump, a NaN, an infinity or a point before the
  * start would make the slave compute at one time and report another.
@@ -918,8 +1024,13 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         return refuse_argument(in, "fmi2DoStep: the communication point %.17g s is not the instance's time "
                                "%.17g s (the end of the last step, or the start time); step from there, or "
                                "restore a saved state with fmi2SetFMUstate", t, in->time);
-    status = finish(in, CALL_DoStep, runtime.api.DoStep(in->inner, t, communicationStepSize,
-                                                       noSetFMUStatePriorToCurrentPoint));
+    if (in->hot) {
+        status = hot_step(in, t, communicationStepSize);
+    } else {
+        status = runtime.api.DoStep(in->inner, t, communicationStepSize, noSetFMUStatePriorToCurrentPoint);
+        record_step(in, t, communicationStepSize, status);
+    }
+    status = finish(in, CALL_DoStep, status);
     if (status == fmi2OK || status == fmi2Warning)
         in->time = t + communicationStepSize;
     return status;
@@ -937,7 +1048,17 @@ fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *va
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
 {
-    FORWARD(GetRealStatus, s, value);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_GetRealStatus, &status))
+        return status;
+    if (in->stepped_here && s == fmi2LastSuccessfulTime) { /* hot steps bypassed pythonfmu's record */
+        *value = in->last_successful_time;
+        return finish(in, CALL_GetRealStatus, fmi2OK);
+    }
+    if (!ready_for_inner(in, CALL_GetRealStatus, &status))
+        return status;
+    return finish(in, CALL_GetRealStatus, runtime.api.GetRealStatus(in->inner, s, value));
 }
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
@@ -947,7 +1068,17 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    FORWARD(GetBooleanStatus, s, value);
+    Instance *in = c;
+    fmi2Status status;
+    if (refuse(in, CALL_GetBooleanStatus, &status))
+        return status;
+    if (in->stepped_here && s == fmi2Terminated) { /* hot steps bypassed pythonfmu's record */
+        *value = in->wants_to_terminate ? fmi2True : fmi2False;
+        return finish(in, CALL_GetBooleanStatus, fmi2OK);
+    }
+    if (!ready_for_inner(in, CALL_GetBooleanStatus, &status))
+        return status;
+    return finish(in, CALL_GetBooleanStatus, runtime.api.GetBooleanStatus(in->inner, s, value));
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
