@@ -38,21 +38,22 @@ its 500-step chunks of the chunk's smallest CPU time across the repetitions
 
 * (b), split between the cores by a pass with a timer around each ``step``;
 * the slaves: the FMUs' Python classes (``fmu_src``, ``CoreSlave``)
-  instantiated in this process and driven through ``set_real`` / ``do_step``
-  / ``get_real`` with fresh argument lists, no FMI: (slaves - cores) is the
-  Python side of the FMI calls;
+  instantiated in this process and driven as the native layer's hot path
+  drives them (``CoreSlave.take_hot_path``: the inputs written as core
+  attributes, ``do_step``, every output read back), no FMI: (slaves - cores)
+  is the Python side of the FMI calls;
 * the FMI calls from Python: the FMUs loaded and instantiated by the master,
   the eight ``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` calls of a step
   made the way the master's Python loop makes them (no ``argtypes``, ctypes
   objects, ``PyDLL``), the outputs written straight where the next
   ``fmi2SetReal`` reads them (no copies, checks or recording): (FMI calls -
-  slaves) is pythonfmu's C++ layer, the native layer and ctypes; a no-op C
+  slaves) is the native layer (its hot path) and ctypes; a no-op C
   function called the same way (:func:`ctypes_floor`) gives the ctypes part;
 * the master's Python loop (``native_loop=False``, timed from its progress
   callbacks): (Python loop - FMI calls) is its bookkeeping (gather, status
   checks, snapshot row);
 * the master's C loop (the default, ``scenarios/engine/native/stepping.c``): (C loop
-  - slaves) is pythonfmu's C++ layer, the native layer and the C loop;
+  - slaves) is the native layer (its hot path) and the C loop;
 * ``Master.run`` as a whole: the rest is instantiation, set-up and freeing.
 
 ``--instructions`` also counts the instructions per step of these layers
@@ -108,6 +109,7 @@ RUN = "fuzzy_observer"
 FULL = 100.0
 CUT = 10.0
 CHUNK = 500  # steps between the CPU stamps of the profile (the master's progress interval)
+A_OVER_B_TARGET = 1.3  # (a) within this factor of (b): the FMI bridge costs at most 30 % over the cores
 
 #: model identifier -> (core class, parameters class)
 CORES = {
@@ -508,7 +510,11 @@ def _vr(system, ref):
 
 
 def make_slaves(system, run):
-    """The FMUs' Python slave classes instantiated in this process, set up as in a run (no FMI)."""
+    """The FMUs' Python slave classes instantiated in this process, set up as in a run (no FMI).
+
+    Returns ``{component: hot path}``: what ``CoreSlave.take_hot_path`` gives the
+    native layer, ``(core, do_step, log queue, inputs, outputs)``.
+    """
     slaves = {}
     for name, component in system.components.items():
         cls = build_fmus.slave_class(component.model_identifier)
@@ -522,38 +528,51 @@ def make_slaves(system, run):
             setter = slave.set_real if kind == "Real" else slave.set_integer
             setter([vr for vr, _ in pairs], [value for _, value in pairs])
         slave.exit_initialization_mode()
-        slaves[name] = slave
+        slaves[name] = cls.take_hot_path()
+        if slaves[name] is None:
+            raise SystemExit(f"{component.model_identifier}: the slave offers the native layer no hot path")
     return slaves
 
 
 def step_slaves(system, slaves, n, h, stamps=None):
-    """``n`` closed-loop steps through the slaves' ``set_real`` / ``do_step`` / ``get_real``.
+    """``n`` closed-loop steps through the slaves as the native layer's hot path drives them.
 
-    The calls and their arguments are those of a master step (fresh lists of
-    value references and values, as pythonfmu's C++ layer builds them).
-    ``stamps`` receives ``(step, cpu time)`` every :data:`CHUNK` steps.
+    Per component: the inputs written as attributes of its core, the slave's
+    ``do_step(t, h)``, every output read back from the core (the layer keeps
+    them all), in the master's order. ``stamps`` receives ``(step, cpu time)``
+    every :data:`CHUNK` steps.
     """
-    vr = lambda *refs: [_vr(system, ref) for ref in refs]
-    c_in = vr("controller.q_ref", "controller.qd_ref", "controller.qdd_ref", "controller.q", "controller.qd")
-    c_out, p_in = vr("controller.tau"), vr("plant.tau")
-    p_out = vr("plant.q_measured", "plant.qd", "plant.q")
-    r_out = vr("reference.q_ref", "reference.qd_ref", "reference.qdd_ref")
-    c, p, r = slaves["controller"], slaves["plant"], slaves["reference"]
-    ref_values, plant_values = r.get_real(list(r_out)), p.get_real(list(p_out))
+    def attributes(name, refs):
+        declared = dict(slaves[name][3] + slaves[name][4])  # value reference -> core attribute
+        return [declared[_vr(system, ref)] for ref in refs]
+    c_in = attributes("controller", ("controller.q_ref", "controller.qd_ref", "controller.qdd_ref",
+                                     "controller.q", "controller.qd"))
+    (c_core, c_step, _, _, c_all), (p_core, p_step, _, _, p_all), (r_core, r_step, _, _, r_all) = (
+        slaves["controller"], slaves["plant"], slaves["reference"])
+    c_all, p_all, r_all = ([attribute for _, attribute in ports] for ports in (c_all, p_all, r_all))
+    c_tau, = attributes("controller", ("controller.tau",))
+    p_tau, = attributes("plant", ("plant.tau",))
+    p_out = attributes("plant", ("plant.q_measured", "plant.qd", "plant.q"))
+    r_out = attributes("reference", ("reference.q_ref", "reference.qd_ref", "reference.qdd_ref"))
+    ref_values = [getattr(r_core, a) for a in r_out]
+    plant_values = [getattr(p_core, a) for a in p_out]
     start = system.experiment.start
     stamp = (stamps if stamps is not None else []).append
     for k0 in range(0, n, CHUNK):
         stamp((k0, time.process_time()))
         for k in range(k0, min(k0 + CHUNK, n)):
             t = start + k * h
-            c.set_real(list(c_in), ref_values + plant_values[:2])
-            c.do_step(t, h)
-            tau = c.get_real(list(c_out))
-            p.set_real(list(p_in), tau)
-            p.do_step(t, h)
-            plant_values = p.get_real(list(p_out))
-            r.do_step(t, h)
-            ref_values = r.get_real(list(r_out))
+            for attribute, value in zip(c_in, ref_values + plant_values[:2]):
+                setattr(c_core, attribute, value)
+            c_step(t, h)
+            c_values = {a: getattr(c_core, a) for a in c_all}
+            setattr(p_core, p_tau, c_values[c_tau])
+            p_step(t, h)
+            p_values = {a: getattr(p_core, a) for a in p_all}
+            plant_values = [p_values[a] for a in p_out]
+            r_step(t, h)
+            r_values = {a: getattr(r_core, a) for a in r_all}
+            ref_values = [r_values[a] for a in r_out]
     stamp((n, time.process_time()))
     return plant_values[2]
 
@@ -745,7 +764,7 @@ void measured_region(void (*body)(void)) { CALLGRIND_TOGGLE_COLLECT; body(); CAL
 #: layer name -> what runs inside the counted region, for ``--instructions``
 INSTRUCTION_LAYERS = {
     "cores": "(b) the cores stepped directly",
-    "slaves": "the slaves' Python classes (set_real / do_step / get_real), no FMI",
+    "slaves": "the slaves' Python classes as the hot path drives them (core attributes, do_step), no FMI",
     "fmi_calls": "the 8 FMI calls from Python (the Python loop's call style)",
     "python_loop": "the master's Python loop (Master.run, native_loop=False)",
     "c_loop": "the master's C loop (Master.run, the default)",
@@ -1145,10 +1164,10 @@ def print_profile(p, label, counts=None):
     row("(b) glue: copying the inputs, recording 3 signals, the loop",
         lambda L: L["cores"] * glue / (sum(net.values()) + glue))
     row("= (b) cores stepped directly", "cores", 0)
-    row("slave wrappers: CoreSlave set_real / do_step / get_real (Python)", lambda L: L["slaves"] - L["cores"])
+    row("slave wrappers: CoreSlave.do_step, inputs and outputs as core attributes", lambda L: L["slaves"] - L["cores"])
     row("= the slaves' Python classes driven directly, no FMI", "slaves", 0)
     print("  the Python loop (native_loop=False):")
-    row("FMI call overhead: pythonfmu's C++ layer, native layer, ctypes (8 calls)",
+    row("FMI call overhead: the native layer's hot path, ctypes (8 calls)",
         lambda L: L["fmi_calls"] - L["slaves"])
     floor = p.get("ctypes_floor_ns")
     if floor:
@@ -1161,7 +1180,7 @@ def print_profile(p, label, counts=None):
         lambda L: L["python_loop"] - L["fmi_calls"])
     row("= the master's Python loop", "python_loop", 0)
     print("  the C loop (the default, scenarios/engine/native/stepping.c):")
-    row("pythonfmu's C++ layer, native layer, C loop (8 calls, no ctypes)", lambda L: L["c_loop"] - L["slaves"])
+    row("the native layer's hot path, C loop (8 calls, no ctypes)", lambda L: L["c_loop"] - L["slaves"])
     row("= (a) the master's C loop", "c_loop", 0)
     row("instantiate, initialize, free (once per run; spread over the cut)",
         lambda L: L["master_run"] - L["c_loop"], counted=False)
@@ -1301,14 +1320,16 @@ def main(argv=None):
 
     cut = out["cut"]
     full_a = out["full"]["a"] if "full" in out else {"wall": 10.0 * cut["a"]["wall"], "cpu": 10.0 * cut["a"]["cpu"]}
-    ratios = out.get("full", cut)
     targets = [
         ("(a) full 100 s run in <= 8 s wall" + ("" if "full" in out else " [10 s cut x 10]"),
          f"{full_a['wall']:.1f} s ({FULL / full_a['wall']:.1f}x rt)", full_a["wall"] <= 8.0),
         ("(a) full 100 s run in <= 8 s, cpu time", f"{full_a['cpu']:.1f} s", full_a["cpu"] <= 8.0),
-        ("(a) <= 2 (b): a/b wall", f"{ratios['a_over_b']['wall']:.2f}", ratios["a_over_b"]["wall"] <= 2.0),
-        ("(a) <= 2 (b): a/b cpu", f"{ratios['a_over_b']['cpu']:.2f}", ratios["a_over_b"]["cpu"] <= 2.0),
     ]
+    for label, ratios in (("10 s cut", cut), ("100 s run", out.get("full"))):
+        for clock in ("wall", "cpu") if ratios else ():
+            value = ratios["a_over_b"][clock]
+            targets.append((f"(a) <= {A_OVER_B_TARGET:g} (b): a/b {clock}, {label}", f"{value:.2f}",
+                            value <= A_OVER_B_TARGET))
     for name in SCIPY_VARIANTS:
         if name in cut["c"]:
             value = cut["c"][name]["c_over_a"]["wall"]

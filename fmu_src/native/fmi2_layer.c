@@ -751,14 +751,13 @@ fmi2Status fmi2Reset(fmi2Component c)
     fmi2Status status;
     if (refuse(in, CALL_Reset, &status) || !ready_for_inner(in, CALL_Reset, &status))
         return status;
-    status = finish(in, CALL_Reset, runtime.api.Reset(in->inner));
-    /* pythonfmu made a new slave: the hot path of the old one goes */
+    fmi2Status result = runtime.api.Reset(in->inner);
+    /* pythonfmu made a new slave (unless it failed fatally): it gets a hot path of its own */
     hot_path_release(in->hot);
-    in->hot = NULL;
-    if (!is_failure(status)) {
+    in->hot = result == fmi2Fatal ? NULL : hot_path_bind(in->folder, runtime.model_identifier);
+    status = finish(in, CALL_Reset, result);
+    if (!is_failure(status))
         in->time = 0.0;
-        in->hot = hot_path_bind(in->folder, runtime.model_identifier);
-    }
     return status;
 }
 

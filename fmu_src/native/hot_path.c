@@ -305,10 +305,14 @@ int hot_path_sync(HotPath *hot, int reads_only, char *fatal, size_t size)
     return result;
 }
 
-/* Read every output from the core (the GIL held); one that cannot be read is left to pythonfmu. */
-static void read_outputs(HotPath *hot)
+/*
+ * Read every kept variable back from the core after a step (the GIL held):
+ * the outputs, and the inputs too, so that a value kept in C is the core's
+ * whatever its step does. One that cannot be read is left to pythonfmu.
+ */
+static void read_values(HotPath *hot)
 {
-    for (size_t i = hot->n_inputs; i < hot->n_slots; ++i) {
+    for (size_t i = 0; i < hot->n_slots; ++i) {
         Slot *s = &hot->slots[i];
         PyObj *number = py.get_attr(hot->core, s->attribute);
         double value = number ? py.float_as_double(number) : -1.0;
@@ -345,7 +349,7 @@ HotStep hot_path_do_step(HotPath *hot, double t, double h, int *logged, char *fa
             if (truth < 0)
                 py.err_clear();
             result = truth ? HOT_STEP_TRUE : HOT_STEP_FALSE; /* pythonfmu: static_cast<bool>(-1) is true */
-            read_outputs(hot);
+            read_values(hot);
         }
     }
     ssize_t queued = py.list_size(hot->log_queue);

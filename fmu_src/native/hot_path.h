@@ -13,8 +13,9 @@
  *   fmi2SetReal  of inputs only:         the values are kept, marked pending;
  *   fmi2DoStep:                           the pending inputs are written into the
  *                                         core (setattr, as the slave's setters do),
- *                                         do_step(t, h) is called, every output is
- *                                         read (getattr, as the slave's getters do);
+ *                                         do_step(t, h) is called, every input and
+ *                                         output is read back (getattr, as the
+ *                                         slave's getters do);
  *   fmi2GetReal  of kept values only:     answered from C.
  *
  * Every other call goes to pythonfmu as before, after hot_path_sync() has
@@ -68,7 +69,7 @@ typedef enum {
 
 /*
  * fmi2DoStep on the hot path: pending inputs written, do_step(t, h) called,
- * the outputs read and kept. *logged is 1 when the slave queued log messages
+ * the inputs and outputs read back and kept. *logged is 1 when the slave queued log messages
  * (the layer has pythonfmu pass them on, as it does after each of its calls).
  */
 HotStep hot_path_do_step(HotPath *hot, double t, double h, int *logged, char *fatal, size_t size);
