@@ -74,8 +74,9 @@ def loop_lines(target, md_inputs, md_outputs, rng):
         lines += [f"getr {vr}" for vr in md_outputs] * rng.choice([1, 1, 2])
         if k == 120:
             lines += ["get 0", "save 0", f"step {(k + 1) * H!r} {H!r}", "set 0"]
-    lines += ["terminate", *(f"getr {vr}" for vr in md_outputs), "reset", *(f"getr {vr}" for vr in md_inputs),
-              "setup 0.0 -", "enter", "exit", f"step 0.0 {H!r}", *(f"getr {vr}" for vr in md_outputs), "free"]
+    lines += ["terminate", *(f"getr {vr}" for vr in md_outputs), "reset", "setup 0.0 -", "enter", "exit",
+              *(f"getr {vr}" for vr in md_inputs + md_outputs), f"step 0.0 {H!r}",
+              *(f"getr {vr}" for vr in md_outputs), "free"]
     return lines
 
 
@@ -94,18 +95,55 @@ def test_a_stepping_host_sees_the_same(targets, extracted_fmus, monkeypatch):
     assert len(steps) > 600 and all(call.status == "OK" for call in steps)
 
 
-def test_random_call_sequences_see_the_same(targets, monkeypatch):
+def stepping_lines(target, ports, rng, n_calls=120):
+    """Random calls of an initialized instance: mostly its inputs, outputs and steps, values of every kind."""
+    location = Path(target.folder, "resources").as_uri()
+    start = ["setup 0.0 -", "enter", "exit"]
+    lines = [f"use {target.index}", f"new r {target.guid} {location}", *start]
+    time, saved = 0.0, None
+    for _ in range(n_calls):
+        kind = rng.random()
+        mistake = rng.random() < 0.03  # a call that puts the instance in the error state (until set 0 or reset)
+        vr = rng.randrange(target.n_variables + 2) if mistake else rng.choice(ports["input"] + ports["output"])
+        if kind < 0.3 and ports["input"]:
+            value = rng.choice(fmi_fuzz.REALS) if mistake else rng.uniform(-1.0, 1.0)
+            lines.append(f"setr {vr if mistake else rng.choice(ports['input'])} {value!r}")
+        elif kind < 0.6:
+            lines.append(f"getr {vr}")
+        elif kind < 0.9:
+            t = time + H if mistake else time
+            lines.append(f"step {t!r} {H!r}")
+            time = t + H if t == time else time
+        elif kind < 0.93:
+            lines += ["get 0", "save 0"]
+            saved = time
+        elif kind < 0.97 and saved is not None:
+            lines.append("set 0")
+            time = saved
+        else:
+            lines += ["reset", *start]
+            time = 0.0
+    return lines + ["free"]
+
+
+def test_random_call_sequences_see_the_same(targets, extracted_fmus, monkeypatch):
     host, found = targets
     rng = random.Random(2028)
     all_states = [s for t in found for s in t.states]
     lines = [f"load {t.name} {t.folder}" for t in found]
-    for number in range(300):
+    for number in range(300):  # the fuzz's cases: call order, locations, damaged states
         target = rng.choice(found)
         lines += [f"case {number}", f"use {target.index}", *fmi_fuzz.case_lines(target, rng, all_states)]
+    for number in range(60):  # the stepping states, where the hot path works
+        target = rng.choice(found)
+        md = extracted_fmus[target.name][0]
+        ports = {c: [v.valueReference for v in md.modelVariables if v.causality == c and v.type == "Real"]
+                 for c in ("input", "output")}
+        lines += [f"case {300 + number}", *stepping_lines(target, ports, rng)]
     hot, cold = both_ways(host, lines, monkeypatch)
     assert hot.stdout == cold.stdout
-    statuses = [call.status for call in hot.calls if call.command in ("step", "getr", "setr")]
-    assert statuses.count("OK") > 500 and "Error" in statuses  # the sequences reach steps and refusals
+    statuses = {command: [call.status for call in hot.by_command(command)] for command in ("step", "getr", "setr")}
+    assert all(s.count("OK") > 500 and "Error" in s for s in statuses.values()), statuses  # both kinds reached
 
 
 # -- in this process (fmpy): the hot path is taken, and its rare answers --------------------------------
@@ -137,8 +175,7 @@ def open_fmu(extracted_fmus, model, name, hot, monkeypatch):
     else:
         monkeypatch.setenv(SWITCH, "0")
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=model, instanceName=name)
-    fmu.instantiate(callbacks=callbacks(), loggingOn=True)
-    monkeypatch.delenv(SWITCH, raising=False)
+    fmu.instantiate(callbacks=callbacks(), loggingOn=True)  # the switch holds until the test ends (fmi2Reset)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
@@ -148,7 +185,9 @@ def open_fmu(extracted_fmus, model, name, hot, monkeypatch):
 
 def slave_named(name):
     """The FMU's Python slave object of instance ``name`` (the host's interpreter runs it)."""
-    found = [o for o in gc.get_objects() if hasattr(o, "take_hot_path") and getattr(o, "instance_name", None) == name]
+    gc.collect()  # a slave that pythonfmu's fmi2Reset replaced, kept only by a cycle (count_accessor_calls)
+    found = [o for o in gc.get_objects()
+             if hasattr(type(o), "take_hot_path") and getattr(o, "instance_name", None) == name]
     assert len(found) == 1
     return found[0]
 
@@ -198,19 +237,20 @@ def test_the_hot_path_keeps_the_steps_calls_out_of_pythons_accessors(extracted_f
         fmu.freeInstance()
 
 
-def test_an_exception_in_do_step_is_fatal_as_pythonfmu_reports_it(extracted_fmus, monkeypatch):
+@pytest.mark.parametrize("log_first", [False, True])
+def test_an_exception_in_do_step_is_fatal_as_pythonfmu_reports_it(extracted_fmus, monkeypatch, log_first):
     seen = {}
     for hot in (True, False):
-        name = f"raises_{hot}"
+        name = f"raises_{hot}_{log_first}"
         fmu, vr = open_fmu(extracted_fmus, "FrictionJoint", name, hot, monkeypatch)
         slave = slave_named(name)
 
         def exploding(h, _slave=slave):
-            _slave.log("about to fail")
+            if log_first:
+                _slave.log("about to fail")
             raise RuntimeError("core exploded")
         slave.core.step = exploding
         fmu.setReal([vr["tau"]], [1.0])
-        MESSAGES.clear()
         status = status_of(fmu.doStep, 0.0, H)
         after = status_of(fmu.getReal, [vr["q"]])
         seen[hot] = (status, after, messages_of(name))
@@ -218,8 +258,12 @@ def test_an_exception_in_do_step_is_fatal_as_pythonfmu_reports_it(extracted_fmus
     assert seen[True] == seen[False]
     status, after, messages = seen[True]
     assert status == 4 and after == 4
-    assert messages[0][2] == "about to fail"
-    assert messages[1][:2] == (4, "") and "RuntimeError('core exploded')" in messages[1][2]
+    if log_first:
+        assert messages[0][2] == "about to fail"
+    fatal = messages[int(log_first)]
+    assert fatal[:2] == (4, "") and fatal[2].startswith("Fatal py exception encountered: [doStep] PyObject_CallMethod")
+    # pythonfmu passes the messages on first, through this host's Python logger, which clears the exception
+    assert fatal[2].endswith("unknown error" if log_first else "RuntimeError('core exploded')")
 
 
 def test_pythonfmus_record_of_the_steps_is_kept(extracted_fmus, monkeypatch):
@@ -231,6 +275,9 @@ def test_pythonfmus_record_of_the_steps_is_kept(extracted_fmus, monkeypatch):
             fmu.doStep(k * H, H)
             record.append((fmu.getRealStatus(2), fmu.getBooleanStatus(3)))
         fmu.reset()  # pythonfmu keeps its record over a reset
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
         record.append((fmu.getRealStatus(2), fmu.getBooleanStatus(3)))
         record.append(status_of(fmu.getRealStatus, 0))  # another kind: pythonfmu answers it
         fmu.freeInstance()

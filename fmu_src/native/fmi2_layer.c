@@ -982,20 +982,22 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     FORWARD(GetRealOutputDerivatives, vr, nvr, order, value);
 }
 
+/* The hot path's messages, into the layer's logger as pythonfmu's would arrive. */
+static void from_hot_path(void *environment, fmi2Status status, const char *category, const char *message)
+{
+    Instance *in = environment;
+    from_inner(in, in->name, status, category, message);
+}
+
 /*
  * fmi2DoStep on the hot path: the status pythonfmu's fmi2DoStep would return,
- * its messages passed on as pythonfmu passes them (a call of pythonfmu's that
- * reads no value empties the slave's log queue through pythonfmu's own code),
- * and its record of the step kept.
+ * its messages passed on as pythonfmu passes them, its record of the step kept.
  */
 static fmi2Status hot_step(Instance *in, double t, double h)
 {
     char fatal[2048];
-    int logged = 0;
-    HotStep step = hot_path_do_step(in->hot, t, h, &logged, fatal, sizeof fatal);
+    HotStep step = hot_path_do_step(in->hot, t, h, from_hot_path, in, fatal, sizeof fatal);
     in->stepped_here = 1;
-    if (logged)
-        runtime.api.GetReal(in->inner, NULL, 0, NULL);
     if (step == HOT_STEP_RAISED) {
         from_inner(in, in->name, fmi2Fatal, NULL, fatal);
         return fmi2Fatal;

@@ -48,6 +48,10 @@ static struct {
     PyObj *(*tuple_get_item)(PyObj *, ssize_t);
     long (*long_as_long)(PyObj *);
     ssize_t (*list_size)(PyObj *);
+    PyObj *(*list_get_item)(PyObj *, ssize_t);
+    int (*list_set_slice)(PyObj *, ssize_t, ssize_t, PyObj *);
+    PyObj *(*as_encoded_string)(PyObj *, const char *, const char *);
+    char *(*bytes_as_string)(PyObj *);
     void (*incref)(PyObj *);
     void (*decref)(PyObj *);
     PyObj *none;
@@ -70,6 +74,9 @@ static void resolve_python(void)
                 && FIND(repr, "PyObject_Repr") && FIND(as_utf8, "PyUnicode_AsUTF8")
                 && FIND(tuple_size, "PyTuple_Size") && FIND(tuple_get_item, "PyTuple_GetItem")
                 && FIND(long_as_long, "PyLong_AsLong") && FIND(list_size, "PyList_Size")
+                && FIND(list_get_item, "PyList_GetItem") && FIND(list_set_slice, "PyList_SetSlice")
+                && FIND(as_encoded_string, "PyUnicode_AsEncodedString")
+                && FIND(bytes_as_string, "PyBytes_AsString")
                 && FIND(incref, "Py_IncRef") && FIND(decref, "Py_DecRef") && FIND(none, "_Py_NoneStruct");
 #undef FIND
     py.found = found;
@@ -326,11 +333,42 @@ static void read_values(HotPath *hot)
     }
 }
 
-HotStep hot_path_do_step(HotPath *hot, double t, double h, int *logged, char *fatal, size_t size)
+/*
+ * Pass the slave's queued log messages on and empty the queue, with the C API
+ * calls of pythonfmu's clearLogBuffer in its order (the GIL held), so a host
+ * gets what pythonfmu would give it, also while an exception is pending
+ * (pythonfmu passes the messages on before it reads the exception).
+ */
+static void pass_on_messages(HotPath *hot, HotLogger logger, void *environment)
+{
+    ssize_t n = py.list_size(hot->log_queue);
+    for (ssize_t i = 0; i < n; ++i) {
+        PyObj *entry = py.list_get_item(hot->log_queue, i);
+        PyObj *text = py.get_attr_string(entry, "msg"), *category = py.get_attr_string(entry, "category");
+        PyObj *status = py.get_attr_string(entry, "status");
+        long level = py.long_as_long(status);
+        PyObj *text_bytes = py.as_encoded_string(text, "utf-8", NULL), *category_bytes = NULL;
+        const char *message = py.bytes_as_string(text_bytes), *name = "";
+        if (category != py.none) {
+            category_bytes = py.as_encoded_string(category, "utf-8", NULL);
+            name = py.bytes_as_string(category_bytes);
+        }
+        logger(environment, (fmi2Status)level, name && name[0] ? name : NULL, message ? message : "");
+        for (PyObj **o = (PyObj *[]){text, category, status, text_bytes, category_bytes}, **end = o + 5; o < end; ++o)
+            if (*o)
+                py.decref(*o);
+    }
+    if (n > 0)
+        py.list_set_slice(hot->log_queue, 0, n, NULL);
+}
+
+HotStep hot_path_do_step(HotPath *hot, double t, double h, HotLogger logger, void *environment, char *fatal,
+                         size_t size)
 {
     HotStep result;
     int gil = py.gil_ensure();
     if (write_pending(hot) != 0) {
+        pass_on_messages(hot, logger, environment);
         exception_text("[setReal] PyObject_CallMethod", fatal, size);
         result = HOT_STEP_RAISED;
     } else {
@@ -341,6 +379,7 @@ HotStep hot_path_do_step(HotPath *hot, double t, double h, int *logged, char *fa
         if (step)
             py.decref(step);
         if (!returned) {
+            pass_on_messages(hot, logger, environment);
             exception_text("[doStep] PyObject_CallMethod", fatal, size);
             result = HOT_STEP_RAISED;
         } else {
@@ -350,10 +389,9 @@ HotStep hot_path_do_step(HotPath *hot, double t, double h, int *logged, char *fa
                 py.err_clear();
             result = truth ? HOT_STEP_TRUE : HOT_STEP_FALSE; /* pythonfmu: static_cast<bool>(-1) is true */
             read_values(hot);
+            pass_on_messages(hot, logger, environment);
         }
     }
-    ssize_t queued = py.list_size(hot->log_queue);
-    *logged = queued > 0;
     py.gil_release(gil);
     return result;
 }

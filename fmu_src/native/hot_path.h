@@ -67,11 +67,15 @@ typedef enum {
     HOT_STEP_RAISED, /* Python raised (pythonfmu: fmi2Fatal); the message pythonfmu logs is in `fatal` */
 } HotStep;
 
+/* Where the messages the slave logs go: as pythonfmu's logger passes them (category NULL for none). */
+typedef void (*HotLogger)(void *environment, fmi2Status status, const char *category, const char *message);
+
 /*
  * fmi2DoStep on the hot path: pending inputs written, do_step(t, h) called,
- * the inputs and outputs read back and kept. *logged is 1 when the slave queued log messages
- * (the layer has pythonfmu pass them on, as it does after each of its calls).
+ * the inputs and outputs read back and kept, the messages the slave queued
+ * passed to `logger` (as pythonfmu does after each of its calls).
  */
-HotStep hot_path_do_step(HotPath *hot, double t, double h, int *logged, char *fatal, size_t size);
+HotStep hot_path_do_step(HotPath *hot, double t, double h, HotLogger logger, void *environment, char *fatal,
+                         size_t size);
 
 #endif
