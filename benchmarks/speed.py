@@ -38,10 +38,10 @@ its 500-step chunks of the chunk's smallest CPU time across the repetitions
 
 * (b), split between the cores by a pass with a timer around each ``step``;
 * the slaves: the FMUs' Python classes (``fmu_src``, ``CoreSlave``)
-  instantiated in this process and driven as the native layer's hot path
-  drives them (``CoreSlave.take_hot_path``: the inputs written as core
-  attributes, ``do_step``, every output read back), no FMI: (slaves - cores)
-  is the Python side of the FMI calls;
+  instantiated in this process, stepped through their ``do_step`` (the one
+  Python call per FMU of the native layer's hot path,
+  ``CoreSlave.take_hot_path``) with the values moved as (b) moves them, no
+  FMI: (slaves - cores) is the Python side of the FMI calls;
 * the FMI calls from Python: the FMUs loaded and instantiated by the master,
   the eight ``fmi2SetReal`` / ``fmi2DoStep`` / ``fmi2GetReal`` calls of a step
   made the way the master's Python loop makes them (no ``argtypes``, ctypes
@@ -535,46 +535,32 @@ def make_slaves(system, run):
 
 
 def step_slaves(system, slaves, n, h, stamps=None):
-    """``n`` closed-loop steps through the slaves as the native layer's hot path drives them.
+    """``n`` closed-loop steps through the slaves' ``do_step``, the values moved as (b) moves them.
 
-    Per component: the inputs written as attributes of its core, the slave's
-    ``do_step(t, h)``, every output read back from the core (the layer keeps
-    them all), in the master's order. ``stamps`` receives ``(step, cpu time)``
-    every :data:`CHUNK` steps.
+    The native layer's hot path keeps a step's inputs and outputs in C and makes
+    one Python call per FMU, the slave's ``do_step`` (``CoreSlave.take_hot_path``):
+    (slaves - cores) is the Python side of the FMI calls. Returns ``q`` at the
+    end. ``stamps`` receives ``(step, cpu time)`` every :data:`CHUNK` steps.
     """
-    def attributes(name, refs):
-        declared = dict(slaves[name][3] + slaves[name][4])  # value reference -> core attribute
-        return [declared[_vr(system, ref)] for ref in refs]
-    c_in = attributes("controller", ("controller.q_ref", "controller.qd_ref", "controller.qdd_ref",
-                                     "controller.q", "controller.qd"))
-    (c_core, c_step, _, _, c_all), (p_core, p_step, _, _, p_all), (r_core, r_step, _, _, r_all) = (
+    (c, c_do_step, *_), (p, p_do_step, *_), (r, r_do_step, *_) = (
         slaves["controller"], slaves["plant"], slaves["reference"])
-    c_all, p_all, r_all = ([attribute for _, attribute in ports] for ports in (c_all, p_all, r_all))
-    c_tau, = attributes("controller", ("controller.tau",))
-    p_tau, = attributes("plant", ("plant.tau",))
-    p_out = attributes("plant", ("plant.q_measured", "plant.qd", "plant.q"))
-    r_out = attributes("reference", ("reference.q_ref", "reference.qd_ref", "reference.qdd_ref"))
-    ref_values = [getattr(r_core, a) for a in r_out]
-    plant_values = [getattr(p_core, a) for a in p_out]
     start = system.experiment.start
     stamp = (stamps if stamps is not None else []).append
     for k0 in range(0, n, CHUNK):
         stamp((k0, time.process_time()))
         for k in range(k0, min(k0 + CHUNK, n)):
             t = start + k * h
-            for attribute, value in zip(c_in, ref_values + plant_values[:2]):
-                setattr(c_core, attribute, value)
-            c_step(t, h)
-            c_values = {a: getattr(c_core, a) for a in c_all}
-            setattr(p_core, p_tau, c_values[c_tau])
-            p_step(t, h)
-            p_values = {a: getattr(p_core, a) for a in p_all}
-            plant_values = [p_values[a] for a in p_out]
-            r_step(t, h)
-            r_values = {a: getattr(r_core, a) for a in r_all}
-            ref_values = [r_values[a] for a in r_out]
+            c.q_ref = r.q_ref
+            c.qd_ref = r.qd_ref
+            c.qdd_ref = r.qdd_ref
+            c.q = p.q_measured
+            c.qd = p.qd
+            c_do_step(t, h)
+            p.tau = c.tau
+            p_do_step(t, h)
+            r_do_step(t, h)
     stamp((n, time.process_time()))
-    return plant_values[2]
+    return p.q
 
 
 class FmiCalls:
@@ -764,7 +750,7 @@ void measured_region(void (*body)(void)) { CALLGRIND_TOGGLE_COLLECT; body(); CAL
 #: layer name -> what runs inside the counted region, for ``--instructions``
 INSTRUCTION_LAYERS = {
     "cores": "(b) the cores stepped directly",
-    "slaves": "the slaves' Python classes as the hot path drives them (core attributes, do_step), no FMI",
+    "slaves": "the slaves' Python classes stepped through do_step (the hot path's one Python call), no FMI",
     "fmi_calls": "the 8 FMI calls from Python (the Python loop's call style)",
     "python_loop": "the master's Python loop (Master.run, native_loop=False)",
     "c_loop": "the master's C loop (Master.run, the default)",
@@ -1164,7 +1150,7 @@ def print_profile(p, label, counts=None):
     row("(b) glue: copying the inputs, recording 3 signals, the loop",
         lambda L: L["cores"] * glue / (sum(net.values()) + glue))
     row("= (b) cores stepped directly", "cores", 0)
-    row("slave wrappers: CoreSlave.do_step, inputs and outputs as core attributes", lambda L: L["slaves"] - L["cores"])
+    row("slave wrappers: CoreSlave.do_step around the cores' step (Python)", lambda L: L["slaves"] - L["cores"])
     row("= the slaves' Python classes driven directly, no FMI", "slaves", 0)
     print("  the Python loop (native_loop=False):")
     row("FMI call overhead: the native layer's hot path, ctypes (8 calls)",
