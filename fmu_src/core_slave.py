@@ -274,7 +274,7 @@ class CoreSlave(Fmi2Slave):
     def take_hot_path():
         """The hot path of the slave this thread constructed last, for the native layer; None when none.
 
-        The native layer (fmu_src/native/fmi2_layer.c) calls this right after
+        The native layer (fmu_src/native/hot_path.c) calls this right after
         pythonfmu's fmi2Instantiate or fmi2Reset returned, on the same thread,
         so the slave is the one pythonfmu just made. Each slave is handed out
         once.
@@ -297,6 +297,7 @@ class CoreSlave(Fmi2Slave):
         return None if slave is None else slave._hot_path()
 
     def _hot_path(self):
+        """This slave's hot path (see :meth:`take_hot_path`), or None when it has none."""
         cls = type(self)
         if cls.get_real is not CoreSlave.get_real or cls.set_real is not CoreSlave.set_real:
             return None
