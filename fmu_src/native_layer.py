@@ -16,7 +16,10 @@ it. The layer
   and keeps the instance in the error state until fmi2Reset;
 * enforces the FMI 2.0 call sequence (``fmi2_lifecycle.c``), checks the GUID
   (the build's is compiled in), the resource location and pythonfmu's binary
-  (``fmi2_checks.c``) before anything reaches pythonfmu.
+  (``fmi2_checks.c``) before anything reaches pythonfmu;
+* keeps the Real inputs a host sets and the Real outputs it reads in C, and
+  makes one Python call per ``fmi2DoStep``, the slave's ``do_step``
+  (``hot_path.c``; ``SERVO_COSIM_HOT_PATH=0`` forwards every call instead).
 
 pythonfmu's Windows DLL (``binaries/win64/``) is removed from the FMU: it would
 bypass the layer, and nothing tests it (``DROPPED_PLATFORMS``).
