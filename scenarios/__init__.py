@@ -9,7 +9,7 @@ of a scenario (in parallel processes when it can), writes one CSV per run and
 ``summary.json``; :mod:`servo_cosim.scenarios.output.metrics` and :mod:`servo_cosim.scenarios.output.plots`
 summarize; :mod:`servo_cosim.scenarios.cli.main` is the command line.
 
-The sub-packages import one way, ``spec`` <- ``engine`` <- ``output`` <-
+The sub-packages import one way, ``language`` <- ``engine`` <- ``output`` <-
 ``workflows`` <- ``cli`` (docs/architecture.md#layers). The bundled
 scenarios are the ``*.toml`` files of ``scenarios/bundled/``.
 """
