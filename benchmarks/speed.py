@@ -861,7 +861,7 @@ def instruction_counts(seconds=2.0):
             print(f"  callgrind: {layer} ...", flush=True)
             command = ["valgrind", "--tool=callgrind", "--collect-atstart=no",
                        f"--callgrind-out-file={os.path.join(folder, layer + '.out')}",
-                       os.path.realpath(sys.executable), os.path.abspath(__file__),
+                       sys.executable, os.path.abspath(__file__),
                        "--count-layer", layer, "--seconds", str(seconds), "--region", library]
             env = dict(os.environ, PYTHONHASHSEED="0")
             done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, env=env)
