@@ -31,8 +31,10 @@ from dataclasses import dataclass
 from typing import Callable, Optional
 
 from ...common.state import Field
+from .. import integrator
 
-__all__ = ["FrictionLaw", "Field", "out_of_range", "needs_coulomb_levels", "bristle_friction", "bristle_deflection"]
+__all__ = ["FrictionLaw", "Field", "out_of_range", "needs_coulomb_levels", "bristle_advance", "bristle_friction",
+           "bristle_deflection"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,12 @@ def needs_coulomb_levels(who):
             if not getattr(p, name) > 0.0:
                 raise out_of_range(name, getattr(p, name), f"{who} needs a Coulomb level > 0 N.m")
     return check
+
+
+def bristle_advance(joint, h, tau_app):
+    """``advance`` of a bristle law (``joint._law.rates``): one state ``z``, kinks at ``joint._kinks``."""
+    (joint._q, joint._v, joint._z, joint._h_sub, joint.n_substeps, joint.n_rejected, _, _) = integrator.bristle_advance(
+        joint._q, joint._v, joint._z, joint._h_sub, h, tau_app, joint._law.rates, joint._p, joint._kinks)
 
 
 def bristle_friction(joint, tau_app):

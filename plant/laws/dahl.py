@@ -2,19 +2,13 @@
 
 Standard library only: this module runs inside the FMU.
 """
-from .. import integrator
 from ..friction import dahl_rates
-from .base import Field, FrictionLaw, bristle_deflection, bristle_friction, needs_coulomb_levels
+from .base import Field, FrictionLaw, bristle_advance, bristle_deflection, bristle_friction, needs_coulomb_levels
 
 
 def start(joint, p):
     joint._z = float(p.z0)
     joint._kinks = (0.0,)  # |v| bends the right-hand side at v = 0
-
-
-def advance(joint, h, tau_app):
-    (joint._q, joint._v, joint._z, joint._h_sub, joint.n_substeps, joint.n_rejected, _, _) = integrator.bristle_advance(
-        joint._q, joint._v, joint._z, joint._h_sub, h, tau_app, dahl_rates, joint._p, joint._kinks)
 
 
 LAW = FrictionLaw(
@@ -25,6 +19,6 @@ LAW = FrictionLaw(
     parameters=("sigma0", "sigma2", "Fc_pos", "Fc_neg", "z0"),
     state=(Field("z"),),
     check=needs_coulomb_levels("Dahl"),
-    start=start, advance=advance, friction=bristle_friction, bristle_state=bristle_deflection,
+    start=start, advance=bristle_advance, friction=bristle_friction, bristle_state=bristle_deflection,
     rates=dahl_rates,
 )

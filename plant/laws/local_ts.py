@@ -5,19 +5,13 @@
 
 Standard library only: this module runs inside the FMU.
 """
-from .. import integrator
 from ..friction import local_ts_rates
-from .base import Field, FrictionLaw, bristle_deflection, bristle_friction
+from .base import Field, FrictionLaw, bristle_advance, bristle_deflection, bristle_friction
 
 
 def start(joint, p):
     joint._z = float(p.z0)
     joint._kinks = tuple(p.ts_rule_velocity[:p.ts_n_rules])  # alpha(v) bends at the rule velocities
-
-
-def advance(joint, h, tau_app):
-    (joint._q, joint._v, joint._z, joint._h_sub, joint.n_substeps, joint.n_rejected, _, _) = integrator.bristle_advance(
-        joint._q, joint._v, joint._z, joint._h_sub, h, tau_app, local_ts_rates, joint._p, joint._kinks)
 
 
 LAW = FrictionLaw(
@@ -27,6 +21,6 @@ LAW = FrictionLaw(
     equations="`z' = alpha(v) z + v`, `F = sigma0 z + d0 v`",
     parameters=("sigma0", "sigma2", "ts_n_rules", "ts_rule_velocity", "ts_rule_alpha", "z0"),
     state=(Field("z"),),
-    start=start, advance=advance, friction=bristle_friction, bristle_state=bristle_deflection,
+    start=start, advance=bristle_advance, friction=bristle_friction, bristle_state=bristle_deflection,
     rates=local_ts_rates,
 )
