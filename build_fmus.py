@@ -256,6 +256,18 @@ def start_values_by_name(name, baked=None):
     return {spec.name: start_value(core, spec) for spec in variables_of(name)}
 
 
+def native_header(name, params=None):
+    """The C header of native FMU ``name``'s variables (``<name>_variables.h``).
+
+    Generated from the same declarations and start values as the pythonfmu FMU
+    (see ``fmu_src/native_fmus/variables.py``); ``params`` as for :func:`start_values`.
+    """
+    from servo_cosim.fmu_src.native_fmus.variables import variables_header
+
+    baked = start_values(name, params)
+    return variables_header(name, variables_of(name), start_values_by_name(name, baked))
+
+
 def annotate_model_description(fmu_path, name, baked=None):
     """Write units, ranges, exact start values and output dependencies into the FMU's model description.
 

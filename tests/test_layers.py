@@ -209,8 +209,12 @@ def test_the_install_takes_every_package_and_its_data():
     assert set(config["packages"]) == on_disk | {"servo_cosim"}
     data = config["package-data"]
     for package, suffixes in (("servo_cosim.scenarios", (".toml", ".csv")), ("servo_cosim.scenarios.engine", (".c",)),
-                              ("servo_cosim.fmu_src", (".c", ".h"))):
+                              ("servo_cosim.fmu_src", (".c", ".h")),
+                              ("servo_cosim.fmu_src.native_fmus", (".c", ".h"))):
         folder = ROOT.joinpath(*package.split(".")[1:])
-        files = {p for p in folder.rglob("*") if p.suffix in suffixes and "__pycache__" not in p.parts}
+        # The files of this package, not of a sub-package with an entry of its own.
+        files = {p for p in folder.rglob("*") if p.suffix in suffixes and "__pycache__" not in p.parts
+                 and not any((folder / q.parts[0] / "__init__.py").exists()
+                             for q in [p.relative_to(folder).parent] if q.parts)}
         covered = {p for pattern in data[package] for p in folder.glob(pattern)}
         assert files and files <= covered, sorted(str(p) for p in files - covered)
