@@ -77,11 +77,10 @@ def test_write_csv_interrupted_mid_way_keeps_the_previous_csv(tmp_path, monkeypa
     write_csv(target, ["time", "a"], np.array([[0.0, 1.0], [1.0, 2.0]]))
     before = target.read_bytes()
 
-    def savetxt_then_stop(handle, data, **options):
-        handle.write("0,1\n1,")  # a row and a half, then Ctrl-C
-        raise KeyboardInterrupt
+    def rows_then_stop(data):
+        raise KeyboardInterrupt  # Ctrl-C after the header went into the temporary file
 
-    monkeypatch.setattr(results.np, "savetxt", savetxt_then_stop)
+    monkeypatch.setattr(results, "csv_rows", rows_then_stop)
     with pytest.raises(KeyboardInterrupt):
         write_csv(target, ["time", "a"], np.zeros((5, 2)))
     assert target.read_bytes() == before and leftovers(tmp_path) == []
@@ -129,7 +128,7 @@ def test_streamed_csv_keeps_its_whole_rows_on_ctrl_c(tmp_path):
         with CsvWriter(target) as csv:
             csv.write(["time", "a"], np.array([[0.0, 1.0], [0.5, 2.0]]))
             temporary = next(tmp_path.glob(".run.csv.*.tmp"))
-            assert temporary.read_text() == "time,a\n0,1\n0.5,2\n"  # flushed: readable while running
+            assert temporary.read_text() == "time,a\n0.0,1.0\n0.5,2.0\n"  # flushed: readable while running
             csv._handle.write("1,3")  # half a row, as if Ctrl-C came in the middle of a block
             raise KeyboardInterrupt
     columns, data = read_csv(target)

@@ -7,6 +7,11 @@ way (an exception, Ctrl-C) leaves the previous file as it was and no
 temporary file behind, so a file at its final name is always whole. This
 guards against interrupted processes, not against power loss (no fsync).
 
+Every number of a result CSV is written in Python's shortest repr (``repr(float)``):
+the fewest digits that read back as the same double, so a CSV read back
+(:func:`read_csv`) holds exactly the values the master computed and two runs
+that agree bit for bit give the same files.
+
 A run's CSV is streamed (:class:`CsvWriter`): whole rows are appended and
 flushed after every block of steps, into the temporary file, which becomes
 ``<run>.csv`` when the run ends, however it ends. If the process is killed
@@ -26,11 +31,27 @@ import numpy as np
 from servo_cosim.fmu_src import PLAIN_FILE_MODE
 from servo_cosim.scenarios.language.errors import ScenarioError
 
-__all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "CsvSink", "write_csv",
+__all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "CsvSink", "csv_rows",
+           "write_csv",
            "read_csv", "write_summary"]
 
-# 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
-CSV_FORMAT = "%.12g"
+
+
+def csv_rows(data):
+    """The CSV text of rows of doubles: each value as its shortest repr, which reads back exactly.
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        Shape ``(rows, columns)``.
+
+    Returns
+    -------
+    str
+        One line per row, values separated by ``,``, each line ending in a
+        newline; NaN as ``nan``, infinities as ``inf`` and ``-inf``.
+    """
+    return "".join(",".join(map(repr, row)) + "\n" for row in np.asarray(data, dtype=float).tolist())
 
 
 def default_output_folder(scenario, option="--out"):
@@ -160,7 +181,7 @@ class CsvWriter:
         text = io.StringIO()
         if self._good == 0:
             text.write(",".join(columns) + "\n")
-        np.savetxt(text, data, delimiter=",", fmt=CSV_FORMAT)
+        text.write(csv_rows(data))
         self._handle.write(text.getvalue())
         self._handle.flush()
         self._good = self._handle.tell()
@@ -223,7 +244,7 @@ def write_csv(path, columns, data):
     """
     with atomic_write(path) as handle:
         handle.write(",".join(columns) + "\n")
-        np.savetxt(handle, data, delimiter=",", fmt=CSV_FORMAT)
+        handle.write(csv_rows(data))
 
 
 def read_csv(path):

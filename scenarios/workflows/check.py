@@ -161,7 +161,8 @@ def compare(trajectory, reference=None, *, rtol=None, atol=None):
         Default :func:`reference_path` of the trajectory's scenario.
     rtol, atol : float, optional
         Override every variable's tolerance (default the ``[check]`` table's);
-        time is always compared to the CSV's 12 significant digits.
+        time is always compared to 12 significant digits (what reference
+        CSVs written before the CSVs carried every digit hold).
 
     Returns
     -------
@@ -198,7 +199,8 @@ def compare(trajectory, reference=None, *, rtol=None, atol=None):
     for index, name in enumerate(columns):
         if name in missing:
             continue
-        # time: the CSV's 12 significant digits (see servo_cosim.scenarios.output.results.CSV_FORMAT), nothing more
+        # time: to 12 significant digits, so that a reference written with 12 digits (before the CSVs held
+        # every digit, servo_cosim.scenarios.output.results.csv_rows) still matches
         run_rtol, run_atol = spec.tolerance(name) if name != "time" else (1e-11, 1e-12)
         if name != "time":
             run_rtol = run_rtol if rtol is None else rtol
