@@ -13,8 +13,8 @@ import signal
 import sys
 import traceback
 
-from servo_cosim.scenarios.cli import (build, check, design, export_container, export_cross_check, export_ssp, identify,
-                           listing, run, sweep)
+from servo_cosim.scenarios.cli import (build, check, compare, design, export_container, export_cross_check, export_ssp,
+                                      identify, listing, plot, run, sweep)
 from servo_cosim.scenarios.cli.common import CommandFailed
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE
 from servo_cosim.scenarios.language.errors import ScenarioError
@@ -33,6 +33,8 @@ COMMANDS = {
     "check": check,
     "design": design,
     "sweep": sweep,
+    "plot": plot,
+    "compare": compare,
 }
 
 
@@ -47,7 +49,8 @@ def _parser():
     parser = argparse.ArgumentParser(
         prog="servo-cosim",
         description="Friction-compensation co-simulation: build the FMUs, list, run, check and export scenarios, "
-                    "run studies, identify the friction model and design the observer gains.")
+                    "run studies, identify the friction model, design the observer gains, plot and compare "
+                    "results.")
     parser.add_argument("--version", action="version", version=f"servo-cosim {version()}")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--debug", action="store_true", help="show tracebacks on errors")

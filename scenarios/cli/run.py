@@ -31,6 +31,8 @@ def add_arguments(parser):
     add_set_option(parser)
     add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--mat", action="store_true",
+                        help="also write each run as <run>.mat, the MAT v4 result Dymola and OMEdit plot")
     parser.add_argument("--verbose", action="store_true", help="print every FMU log message, not only warnings")
 
 
@@ -47,7 +49,7 @@ def run(args):
             print(f"servo-cosim: warning: {scenario.path}: {warning}", file=sys.stderr)
     try:
         outcome = run_scenario(system, out_dir, jobs=args.jobs, runs=runs, plots=not args.no_plots,
-                               forward_level=0 if args.verbose else 1, echo=print, started=started)
+                               mat=args.mat, forward_level=0 if args.verbose else 1, echo=print, started=started)
     except OSError as error:  # e.g. a full disk: the results could not be written
         raise CommandFailed(f"cannot write the results: {error}") from error
     print()
@@ -56,6 +58,8 @@ def run(args):
     for line in _failure_lines(outcome, scenario.path):
         print(line, file=sys.stderr)
     figures = f", {len(outcome.figures)} figures" if outcome.figures else ""
+    mats = sum(1 for e in outcome.summary["runs"] if (out_dir / f"{e['name']}.mat").is_file()) if args.mat else 0
+    figures = (f", {mats} MAT files" if mats else "") + figures
     print(f"wrote {sum(1 for e in outcome.summary['runs'] if e['csv'])} CSV files, summary.json{figures} "
           f"to {out_dir}/ in {time.perf_counter() - started:.1f} s")
     if outcome.interrupted:

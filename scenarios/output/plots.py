@@ -9,10 +9,13 @@ against the controller's estimate [N.m].
 scale: readable with five modes), a close-up of each run's error around the
 first velocity reversal after the transient, and the RMS values.
 The errors are drawn from the full-rate metric signals; torques and friction
-from the recorded (decimated) CSV.
+from the recorded (decimated) CSV. :func:`redraw_figures` draws the same
+figures again from a result folder, all from its CSVs (at their recorded
+rate); :func:`plot_variables` draws named recorded variables of its runs.
 """
 import numpy as np
 
+from servo_cosim.scenarios.language.errors import ScenarioError, closest
 from servo_cosim.scenarios.output.figures import pyplot, save_figure
 from servo_cosim.scenarios.output.metrics import tracking_error
 from servo_cosim.scenarios.output.results import read_csv
@@ -20,7 +23,8 @@ from servo_cosim.scenarios.output.results import read_csv
 #: rad -> mrad, the unit of every error axis.
 MRAD = 1e3
 
-__all__ = ["write_figures", "plot_run", "plot_comparison", "error_scale", "first_reversal"]
+__all__ = ["write_figures", "plot_run", "plot_comparison", "error_scale", "first_reversal", "redraw_figures",
+           "plot_variables"]
 
 
 def _title(entry):
@@ -200,3 +204,119 @@ def write_figures(system, summary, results, out_dir):
         plot_comparison(signal_sets, summary["runs"], path, metrics.transient, metrics.reversal_velocity)
         paths.append(path)
     return paths
+
+
+def _recorded_signals(folder, run):
+    """The metric signals of a run from its CSV (``time``, ``reference``, ``position``, ``reference_velocity``)."""
+    metrics = folder.summary.get("metrics") or {}
+    reference, _, position = (metrics.get("error") or "").partition(" - ")
+    names = {"reference": reference, "position": position, "reference_velocity": metrics.get("reversal_signal")}
+    columns, data = folder.read(run)
+    missing = [name for name in names.values() if name not in columns]
+    if missing:
+        raise ScenarioError(folder.path, run, f"the CSV does not record {', '.join(map(str, missing))}, which the "
+                                              f"figures need; name the variables to plot instead "
+                                              f"(recorded: {', '.join(columns[1:])})")
+    signals = {"time": data[:, 0], **{key: data[:, columns.index(name)] for key, name in names.items()}}
+    return signals, (columns, data)
+
+
+def _folder_torques(folder, entry):
+    """:func:`_torque_columns` from a summary: the controller is the component whose parameters set a ``mode``."""
+    position = ((folder.summary.get("metrics") or {}).get("error") or "").partition(" - ")[2]
+    names = {"friction": f"{position.split('.')[0]}.friction_torque"}
+    controller = next((c for c, values in entry.get("parameters", {}).items() if "mode" in values), None)
+    if controller is not None:
+        names.update({"tau": f"{controller}.tau", "estimate": f"{controller}.friction_estimate"})
+    return names
+
+
+def redraw_figures(folder, out_dir=None, runs=None):
+    """Draw a result folder's figures again from its CSVs: ``<run>.png`` and ``comparison.png``.
+
+    Parameters
+    ----------
+    folder : servo_cosim.scenarios.output.result_folder.ResultFolder
+    out_dir : pathlib.Path, optional
+        Default the folder itself.
+    runs : list of str, optional
+        Default every run with a CSV.
+
+    Returns
+    -------
+    list of pathlib.Path
+
+    Raises
+    ------
+    servo_cosim.scenarios.language.errors.ScenarioError
+        The scenario has no ``[metrics]``, or a CSV lacks a signal the figures need.
+    """
+    metrics = folder.summary.get("metrics")
+    if not metrics:
+        raise ScenarioError(folder.path / "summary.json", "metrics", "the scenario has no [metrics], so no "
+                                                                     "tracking figures; name the variables to plot")
+    out_dir = out_dir or folder.path
+    names = metrics["error"].split(" - ")
+    runs = runs or folder.runs
+    signal_sets, recorded = {}, {}
+    for run in runs:
+        signal_sets[run], recorded[run] = _recorded_signals(folder, run)
+    scale = error_scale(signal_sets, metrics.get("transient") or 0.0)
+    paths = []
+    for run in runs:
+        entry = folder.entry(run)
+        path = out_dir / f"{run}.png"
+        plot_run(signal_sets[run], entry, names, path, scale=scale, recorded=recorded[run],
+                 torques=_folder_torques(folder, entry))
+        paths.append(path)
+    if len(runs) > 1:
+        path = out_dir / "comparison.png"
+        entries = [folder.entry(run) for run in runs]
+        plot_comparison(signal_sets, entries, path, metrics.get("transient") or 0.0, metrics.get("reversal_velocity"))
+        paths.append(path)
+    return paths
+
+
+def plot_variables(folder, variables, path, runs=None):
+    """One panel per named variable against time, every run overlaid, the axes in the variables' units.
+
+    Parameters
+    ----------
+    folder : servo_cosim.scenarios.output.result_folder.ResultFolder
+    variables : list of str
+        ``component.variable`` names the runs' CSVs record.
+    path : pathlib.Path
+    runs : list of str, optional
+        Default every run with a CSV.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    servo_cosim.scenarios.language.errors.ScenarioError
+        A variable no run records (the recorded ones named).
+    """
+    runs = runs or folder.runs
+    recorded = {run: folder.read(run) for run in runs}
+    available = list(dict.fromkeys(c for columns, _ in recorded.values() for c in columns[1:]))
+    for name in variables:
+        if name not in available:
+            raise ScenarioError(folder.path, "VARIABLE", f"no recorded variable '{name}'{closest(name, available)}; "
+                                                         f"recorded: {', '.join(available)}")
+    plt = pyplot()
+    figure, axes = plt.subplots(len(variables), 1, figsize=(10, 2.4 * len(variables) + 0.8), squeeze=False,
+                                sharex=True, layout="constrained")
+    for axis, name in zip(axes[:, 0], variables):
+        for run, (columns, data) in recorded.items():
+            if name in columns:
+                axis.plot(data[:, 0], data[:, columns.index(name)], linewidth=0.8, label=run)
+        axis.set_ylabel(f"{name} [{folder.units.get(name) or '1'}]", fontsize=8)  # "1": no unit declared
+        axis.legend(loc="upper right", fontsize=7)
+        axis.grid(True, linewidth=0.3)
+    axes[-1, 0].set_xlabel("time t [s]")
+    figure.suptitle(f"{folder.scenario}: {', '.join(variables)}", fontsize=11)
+    save_figure(figure, path, dpi=110)
+    plt.close(figure)
+    return path

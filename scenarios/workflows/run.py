@@ -357,7 +357,7 @@ def _pending_runs(system, names, jobs):
 
 
 def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_level=1, echo=None,
-                 progress_stream=None, started=None, keep_rows=False, show_progress=True):
+                 progress_stream=None, started=None, keep_rows=False, show_progress=True, mat=False):
     """Run the runs of a bound scenario (:func:`run_runs`), then write CSVs, ``summary.json`` and figures.
 
     Parameters
@@ -381,6 +381,9 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     keep_rows : bool
         Keep the recorded rows in memory (``Outcome.results[run].data``) and
         write the CSVs after the runs, instead of streaming them.
+    mat : bool
+        Also write each run's ``<run>.mat``, the MAT v4 result Dymola and
+        OpenModelica plot (:func:`~servo_cosim.scenarios.workflows.run_files.write_run_mat`).
 
     Returns
     -------
@@ -414,7 +417,7 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
         progress.update(sum(1.0 if r.complete else r.steps_done / max(r.n_steps, 1) for r in done.results.values()))
     finally:
         progress.close()
-    summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)
+    summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots, mat=mat)
     return Outcome(summary=summary, runs=done, out_dir=out_dir, figures=figures)
 
 

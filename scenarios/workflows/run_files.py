@@ -1,10 +1,13 @@
-"""The files of a scenario's runs: ``<run>.csv`` (and ``<run>.log``), ``summary.json``, the figures.
+"""The files of a scenario's runs: ``<run>.csv`` (and ``<run>.log``, ``<run>.mat``), ``summary.json``, the figures.
 
 Writing only; the runs are :mod:`servo_cosim.scenarios.workflows.run`. Before the runs
 :func:`clear_folder` removes what an earlier run left in the folder; after
 them :func:`write_results` writes every file from the runs' results (the CSVs
 of runs whose rows stayed in memory: a streamed run's CSV is written already,
-by :class:`servo_cosim.scenarios.output.results.CsvSink`).
+by :class:`servo_cosim.scenarios.output.results.CsvSink`). On request each
+run's CSV is also written as ``<run>.mat``, the MAT v4 result that Dymola and
+OpenModelica plot (:mod:`servo_cosim.scenarios.output.mat_results`), from the
+CSV as written, so both files hold the same values.
 """
 import hashlib
 import importlib.metadata
@@ -12,12 +15,17 @@ import json
 from pathlib import Path
 import sys
 
+from servo_cosim.scenarios.output.mat_results import write_mat
 from servo_cosim.scenarios.output.metrics import run_mode
 from servo_cosim.scenarios.output.plots import write_figures
-from servo_cosim.scenarios.output.results import atomic_write, write_csv, write_summary
+from servo_cosim.scenarios.output.results import atomic_write, read_csv, write_csv, write_summary
 from servo_cosim.scenarios.language.scenario import VariableRef
 
-__all__ = ["clear_folder", "remove_earlier_results", "write_results", "summary", "provenance", "recorded_units"]
+__all__ = ["clear_folder", "remove_earlier_results", "write_results", "summary", "provenance", "recorded_units",
+           "write_run_mat", "RUN_SUFFIXES"]
+
+#: The files a run writes into the folder, ``<run><suffix>``.
+RUN_SUFFIXES = (".csv", ".log", ".png", ".mat")
 
 
 def clear_folder(out_dir, names, echo):
@@ -36,7 +44,7 @@ def clear_folder(out_dir, names, echo):
     if removed:
         echo(f"removed the results of an earlier run in {out_dir}/: {', '.join(removed)}")
     for name in names:  # files of an earlier run of the same name would pass for this one's
-        for suffix in (".csv", ".log", ".png"):
+        for suffix in RUN_SUFFIXES:
             (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
             for leftover in out_dir.glob(f".{name}{suffix}.*.tmp"):  # of a process that was killed
                 leftover.unlink(missing_ok=True)
@@ -61,7 +69,7 @@ def remove_earlier_results(out_dir):
     except (OSError, ValueError, KeyError, TypeError):
         return []
     removed = []
-    files = [f"{name}{suffix}" for name in names for suffix in (".csv", ".log", ".png")] + ["comparison.png"]
+    files = [f"{name}{suffix}" for name in names for suffix in RUN_SUFFIXES] + ["comparison.png"]
     for filename in files:
         if "/" in filename or filename.startswith("."):  # a summary.json names files of this folder only
             continue
@@ -169,7 +177,47 @@ def summary(runs, out_dir, origin=None, warnings=None):
     return content
 
 
-def write_results(runs, out_dir, origin=None, warnings=None, plots=True):
+def write_run_mat(system, entry, out_dir):
+    """Write ``<run>.mat`` (:func:`~servo_cosim.scenarios.output.mat_results.write_mat`) from the run's CSV.
+
+    Its series are the CSV's columns with their units; its parameters the
+    run's numeric parameter values (``summary.json``'s ``parameters``), each
+    with its unit.
+
+    Parameters
+    ----------
+    system : servo_cosim.scenarios.language.bind.System
+    entry : dict
+        The run's ``summary.json`` entry (its ``csv``, ``parameters``).
+    out_dir : pathlib.Path
+
+    Returns
+    -------
+    pathlib.Path or None
+        The file written; None for a run without a CSV or without rows.
+    """
+    if not entry.get("csv"):
+        return None
+    columns, data = read_csv(out_dir / entry["csv"])
+    if data.size == 0:
+        return None
+    units, descriptions, parameters = {**recorded_units(system)}, {"time": "Simulation time"}, {}
+    for column in columns[1:]:
+        ref = VariableRef(*column.split(".", 1))
+        descriptions[column] = f"{system.variable(ref).causality} of {ref.component}"
+    for component, values in entry["parameters"].items():
+        for name, value in values.items():
+            if isinstance(value, (bool, int, float)):  # a String parameter has no place in a matrix of doubles
+                ref = VariableRef(component, name)
+                parameters[str(ref)] = value
+                units[str(ref)] = system.variable(ref).unit or ""
+                descriptions[str(ref)] = f"{system.variable(ref).causality} of {component}"
+    path = out_dir / f"{entry['name']}.mat"
+    write_mat(path, columns, data, units, descriptions, parameters)
+    return path
+
+
+def write_results(runs, out_dir, origin=None, warnings=None, plots=True, mat=False):
     """Write the runs' logs, the CSVs not streamed already, ``summary.json`` and (unless interrupted) the figures.
 
     Parameters
@@ -181,6 +229,8 @@ def write_results(runs, out_dir, origin=None, warnings=None, plots=True):
     plots : bool
         Draw the figures of :mod:`servo_cosim.scenarios.output.plots` (for a scenario
         with ``[metrics]``); never after Ctrl-C, which asks for the end.
+    mat : bool
+        Also write each run's ``<run>.mat`` from its CSV (:func:`write_run_mat`).
 
     Returns
     -------
@@ -195,6 +245,9 @@ def write_results(runs, out_dir, origin=None, warnings=None, plots=True):
             with atomic_write(out_dir / f"{name}.log") as handle:
                 handle.write("\n".join(result.log) + "\n")
     content = summary(runs, out_dir, origin, warnings)
+    if mat:
+        for entry in content["runs"]:
+            write_run_mat(runs.system, entry, out_dir)
     write_summary(out_dir / "summary.json", content)
     figures = []
     if plots and runs.system.scenario.metrics is not None and not runs.interrupted:
