@@ -20,6 +20,7 @@ from servo_cosim.scenarios.cli.main import main
 from servo_cosim.scenarios.engine.fmus import load_system
 from servo_cosim.scenarios.engine.master import simulate
 from servo_cosim.scenarios.language.scenario import VariableRef, load
+from servo_cosim.scenarios.output.results import read_csv
 from servo_cosim.scenarios.workflows.container import caveats, export_container
 
 STOP = 0.5  # s: 500 communication steps, the start-up from z0 and the first motion
@@ -45,6 +46,20 @@ def test_the_container_runs_the_masters_run_bit_for_bit(exported):
     assert np.ptp(ours.signals["position"]) > 1e-3  # the joint moves
     np.testing.assert_array_equal(theirs["q"], ours.signals["position"])
     np.testing.assert_array_equal(theirs["q_ref"], ours.signals["reference"])
+
+
+def test_the_container_equals_the_run_csv_bit_for_bit(exported, tmp_path):
+    """The documented agreement, checked from the file: the run's CSV holds every digit."""
+    system, out = exported
+    folder = tmp_path / "run"
+    assert main(["run", "paper", "--runs", "fuzzy_observer", "--stop-time", str(STOP), "--ordering",
+                 system.experiment.ordering, "--out", str(folder), "--no-plots"]) == 0
+    columns, rows = read_csv(folder / "fuzzy_observer.csv")
+    theirs = simulate_fmu(str(out), stop_time=STOP, output=["q", "tau"], output_interval=system.experiment.step)
+    every = system.scenario.decimation  # the CSV keeps every 10th communication point
+    np.testing.assert_array_equal(rows[:, 0], theirs["time"][::every])
+    np.testing.assert_array_equal(rows[:, columns.index("plant.q")], theirs["q"][::every])
+    np.testing.assert_array_equal(rows[:, columns.index("controller.tau")], theirs["tau"][::every])
 
 
 def test_the_container_passes_fmpy_validate(exported):

@@ -23,6 +23,7 @@ from servo_cosim.scenarios.cli.main import main
 from servo_cosim.scenarios.engine.fmus import load_system
 from servo_cosim.scenarios.engine.master import simulate
 from servo_cosim.scenarios.language.scenario import VariableRef, load
+from servo_cosim.scenarios.output.results import read_csv
 from servo_cosim.scenarios.output.ssp import NAMESPACES, OSP_ANNOTATION_TYPE, SSD_NAME, caveats, export_ssp
 
 SCHEMAS = Path(fmpy.__file__).resolve().parent / "ssp" / "schema"
@@ -249,3 +250,14 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     np.testing.assert_array_equal(q_libcosim, q_ours)
     tau_libcosim, tau_ours = np.array(libcosim["values"]["controller.tau"]), ours.data[:, 1]
     np.testing.assert_array_equal(tau_libcosim, tau_ours)
+
+    # the same from the files: the CSV of `servo-cosim run paper --ordering jacobi --clock nanoseconds`
+    # holds every digit, so its rows (every 10th step) are libcosim's values bit for bit
+    out = tmp_path / "run"
+    assert main(["run", "paper", "--runs", "fuzzy_observer", "--stop-time", str(n_steps * 0.001), "--ordering",
+                 "jacobi", "--clock", "nanoseconds", "--out", str(out), "--no-plots"]) == 0
+    columns, rows = read_csv(out / "fuzzy_observer.csv")
+    every = load("paper").decimation  # the CSV keeps every 10th communication point
+    np.testing.assert_array_equal(rows[:, 0], np.array(libcosim["time_ns"][::every]) / 1e9)
+    np.testing.assert_array_equal(rows[:, columns.index("plant.q")], q_libcosim[::every])
+    np.testing.assert_array_equal(rows[:, columns.index("controller.tau")], tau_libcosim[::every])
