@@ -8,6 +8,7 @@
   changed run, 2 for a folder that is no result folder; ``servo-cosim plot`` redraws the
   figures and refuses an unknown variable in one line naming the recorded ones.
 """
+import csv
 import json
 import shutil
 import struct
@@ -172,3 +173,22 @@ def test_plot_an_unknown_variable_names_the_recorded_ones(run_folder, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no recorded variable 'plant.x'" in err
     assert "recorded: reference.q_ref, reference.qd_ref, plant.q" in err and "Traceback" not in err
+
+
+def test_sweep_mat_holds_the_metrics_of_cases_csv(tmp_path):
+    study = tmp_path / "small.toml"
+    study.write_text('scenario = "step"\nruns = ["fuzzy_observer"]\nstop = 0.3\n'
+                     '[[axes]]\nname = "friction"\nvariables = ["plant.Fc_pos"]\nvalues = [0.9, 1.1]\nrelative = true\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(study), "--out", str(out), "--jobs", "1", "--no-plots", "--mat"]) == 0
+    result = read_mat(out / "cases.mat")
+    assert result["aclass"] == ["Atrajectory", "1.1", "", "binTrans"]
+    np.testing.assert_array_equal(result["series"]["time"], [0.0, 0.3])
+    with open(out / "cases.csv", newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 4  # 2 cases x (the baseline pd_only, fuzzy_observer)
+    for row in rows:
+        for metric, unit in (("rms_error", "rad"), ("torque_roughness", "N.m"), ("improvement_over_baseline", "1")):
+            name = f"case{row['case']}.{row['run']}.{metric}"
+            assert result["parameters"][name] == float(row[metric]) and result["units"][name] == unit
+        assert result["parameters"][f"case{row['case']}.friction"] == float(row["friction"])

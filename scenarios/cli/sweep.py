@@ -31,6 +31,8 @@ def add_arguments(parser):
                             "(tcp://host:8786), or local:N to start a local cluster of N worker processes")
     add_fmu_dir(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--mat", action="store_true",
+                        help="also write the metrics of cases.csv as cases.mat, a MAT v4 result Dymola and OMEdit open")
 
 
 def run(args):
@@ -45,12 +47,14 @@ def run(args):
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
     jobs = args.jobs or available_cpus()
-    summary = sweep(prepared, out_dir, jobs=jobs, dask=args.dask, plots=not args.no_plots, echo=print)
+    summary = sweep(prepared, out_dir, jobs=jobs, dask=args.dask, plots=not args.no_plots, echo=print,
+                    mat=args.mat)
     print()
     print(format_cases(out_dir / "cases.csv", prepared))
     print()
     statuses = ", ".join(f"{n} {s}" for s, n in sorted(summary["statuses"].items()))
     figures = f", {len(summary['figures'])} figures" if summary.get("figures") else ""
+    figures = (", cases.mat" if args.mat else "") + figures
     print(f"wrote cases.csv ({statuses}), study.json{figures} to {out_dir}/ in {time.perf_counter() - started:.1f} s")
     if summary["interrupted"]:
         print("servo-cosim: interrupted; the finished cases are kept (run the same command again to resume)",
