@@ -9,6 +9,8 @@ here, not at the end of a user's study. Where each figure is drawn:
 * ``servo-cosim identify``: ``presliding.png``, ``stribeck.png``, ``tests/test_identify.py``;
 * ``servo-cosim design``: ``damping_low_velocity.png``, ``damping_high_velocity.png``,
   ``schedule.png``, ``tests/test_design.py``;
+* ``servo-cosim plot`` and ``compare``: the redrawn run figures, ``plot.png`` and the overlays,
+  ``tests/test_result_files.py``;
 * ``servo-cosim sweep``: ``ratio_conditions.png``, ``ratio_<axis>.png``,
   ``heatmap_<run>.png`` and ``ratio_box.png`` (one study of each shape), here.
 
@@ -48,6 +50,10 @@ DRAWN_BY = {
         "tests/test_figures.py::test_a_study_with_samples_and_three_axes_exits_0_with_its_box_plot",
     "servo_cosim.scenarios.output.study_figures:_conditions_figure":
         "tests/test_figures.py::test_a_study_of_conditions_draws_a_bar_per_condition_and_run",
+    "servo_cosim.scenarios.output.plots:plot_variables":
+        "tests/test_result_files.py::test_plot_redraws_the_figures_and_draws_variables",
+    "servo_cosim.scenarios.output.compare_plot:write_compare_figure":
+        "tests/test_result_files.py::test_compare_a_folder_with_itself_is_equal",
 }
 
 #: The short study of the sweep figures: the bundled ``step`` scenario cut to 0.25 s (the step is at 0.2 s), two runs.
