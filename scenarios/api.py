@@ -154,7 +154,7 @@ def _run_data(result, metrics, units):
 
 
 def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_dir=None, out=None, jobs=1,
-        ordering=None, clock=None, plots=True):
+        ordering=None, clock=None, plots=True, mat=False):
     """Run a scenario's runs and return each run's metrics and trajectories (``servo-cosim run``).
 
     Parameters
@@ -181,6 +181,8 @@ def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_di
         Override the experiment's ordering and clock.
     plots : bool
         With ``out``: draw the figures.
+    mat : bool
+        With ``out``: also write each run's ``<run>.mat``, as ``servo-cosim run --mat``.
 
     Returns
     -------
@@ -207,7 +209,8 @@ def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_di
         check_memory(system, *chosen_runs(system, names, jobs), keep_rows=True)
         done = run_runs(system, names, jobs)
     else:
-        outcome = run_scenario(system, out, jobs=jobs, runs=names, plots=plots, keep_rows=True, show_progress=False)
+        outcome = run_scenario(system, out, jobs=jobs, runs=names, plots=plots, keep_rows=True, show_progress=False,
+                               mat=mat)
         done, summary, figures = outcome.runs, outcome.summary, outcome.figures
     runs_data = {name: _run_data(done.results[name], done.metrics[name], units) for name in done.names}
     return Result(loaded.name, runs_data, summary, Path(out) if out is not None else None, figures)

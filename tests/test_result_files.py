@@ -192,3 +192,15 @@ def test_sweep_mat_holds_the_metrics_of_cases_csv(tmp_path):
             name = f"case{row['case']}.{row['run']}.{metric}"
             assert result["parameters"][name] == float(row[metric]) and result["units"][name] == unit
         assert result["parameters"][f"case{row['case']}.friction"] == float(row["friction"])
+
+
+def test_api_run_with_mat_writes_the_masters_values(tmp_path):
+    import servo_cosim
+
+    result = servo_cosim.run("step", runs="pd_only", stop_time=0.3, out=tmp_path / "api", plots=False, mat=True)
+    run = result["pd_only"]
+    written = read_mat(tmp_path / "api" / "pd_only.mat")
+    np.testing.assert_array_equal(written["series"]["time"], run.time)
+    for name, values in run.trajectories.items():
+        np.testing.assert_array_equal(written["series"][name], values)  # the master's doubles, through the CSV
+        assert written["units"][name] == run.units[name]
