@@ -16,6 +16,7 @@ import struct
 import numpy as np
 import pytest
 
+from servo_cosim.scenarios import BUNDLED_DIR
 from servo_cosim.scenarios.cli.main import main
 from servo_cosim.scenarios.engine.fmus import load_system
 from servo_cosim.scenarios.engine.master import simulate
@@ -204,3 +205,21 @@ def test_api_run_with_mat_writes_the_masters_values(tmp_path):
     for name, values in run.trajectories.items():
         np.testing.assert_array_equal(written["series"][name], values)  # the master's doubles, through the CSV
         assert written["units"][name] == run.units[name]
+
+
+def test_compare_checks_from_the_files_that_jacobi_is_gauss_seidel_with_a_torque_delay(tmp_path, capsys):
+    """docs/timing.md: Gauss-Seidel with ``delay = 1`` on the torque is the Jacobi run, bit for bit."""
+    text = (BUNDLED_DIR / "paper.toml").read_text()
+    torque = 'from = "controller.tau"\nto = "plant.tau"\n'
+    assert torque in text
+    delayed = tmp_path / "delayed" / "paper.toml"  # the same stem: a result of the scenario `paper`
+    delayed.parent.mkdir()
+    delayed.write_text(text.replace(torque, torque + "delay = 1\n"))
+    common = ["--runs", "fuzzy_observer", "--stop-time", "1.0", "--no-plots"]
+    assert main(["run", "paper", "--ordering", "jacobi", "--out", str(tmp_path / "jacobi")] + common) == 0
+    assert main(["run", str(delayed), "--out", str(tmp_path / "gs_delay")] + common) == 0
+    assert main(["run", "paper", "--out", str(tmp_path / "gs")] + common) == 0
+    capsys.readouterr()
+    assert main(["compare", str(tmp_path / "jacobi"), str(tmp_path / "gs_delay"), "--no-plots"]) == 0
+    assert main(["compare", str(tmp_path / "jacobi"), str(tmp_path / "gs"), "--no-plots"]) == 1
+    assert "run fuzzy_observer: controller.tau: largest difference" in capsys.readouterr().err
