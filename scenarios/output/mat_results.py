@@ -30,8 +30,8 @@ the transposed form (``binTrans``) both write by default:
     further row one parameter's value at start and at stop (the same value).
 ``data_2``
     doubles, (1 + recorded variables) x time points: row 1 time [s], each
-    further row one recorded variable; the values are those of the run's
-    CSV, bit for bit.
+    further row one recorded variable; the doubles given, bit for bit (for
+    ``run --mat`` those of the run's CSV).
 
 :func:`read_mat` reads the layout back the way those tools do (for tests and
 for users without them).
