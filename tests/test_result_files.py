@@ -4,7 +4,9 @@
 * ``run --mat`` writes ``<run>.mat`` in the MAT v4 trajectory layout that Dymola and
   OpenModelica plot (the matrices, their order, types and shapes their readers check) and
   its values equal the CSV's exactly.
-* ``servo-cosim compare`` exits 0 for a folder against itself, 1 naming the variable for a
+  ``api.run(mat=True)`` writes the same; ``sweep --mat`` writes the metrics of ``cases.csv``.
+* ``servo-cosim compare`` exits 0 for a folder against itself (and for the Jacobi run
+  against Gauss-Seidel with a one-step torque delay, bit for bit), 1 naming the variable for a
   changed run, 2 for a folder that is no result folder; ``servo-cosim plot`` redraws the
   figures and refuses an unknown variable in one line naming the recorded ones.
 """
