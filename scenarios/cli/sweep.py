@@ -13,6 +13,7 @@ from servo_cosim.scenarios.output.results import check_output_folder
 from servo_cosim.scenarios.language.scenario import load
 from servo_cosim.scenarios.language.study import load_study
 from servo_cosim.scenarios.workflows.run import available_cpus
+from servo_cosim.scenarios.workflows.study_mat import write_cases_mat
 from servo_cosim.scenarios.workflows.sweep import check_dask_address, prepare, sweep
 
 __all__ = ["PARSER", "add_arguments", "run", "format_cases"]
@@ -47,8 +48,9 @@ def run(args):
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
     jobs = args.jobs or available_cpus()
-    summary = sweep(prepared, out_dir, jobs=jobs, dask=args.dask, plots=not args.no_plots, echo=print,
-                    mat=args.mat)
+    summary = sweep(prepared, out_dir, jobs=jobs, dask=args.dask, plots=not args.no_plots, echo=print)
+    if args.mat:
+        write_cases_mat(out_dir / "cases.csv", out_dir / "cases.mat", prepared)
     print()
     print(format_cases(out_dir / "cases.csv", prepared))
     print()

@@ -32,10 +32,7 @@ from pathlib import Path
 import threading
 import time
 
-import numpy as np
-
 from servo_cosim.scenarios.engine.fmus import load_system
-from servo_cosim.scenarios.output.mat_results import write_mat
 from servo_cosim.scenarios.output.metrics import improvement
 from servo_cosim.scenarios.output.progress import Progress
 from servo_cosim.scenarios.output.results import atomic_write
@@ -48,8 +45,7 @@ from servo_cosim.scenarios.workflows import cases as case_module
 from servo_cosim.scenarios.workflows.processes import ProcessDied, ctrl_c_held, ctrl_c_sets, run_in_processes
 from servo_cosim.scenarios.workflows.run import check_memory
 
-__all__ = ["prepare", "sweep", "run_study", "Prepared", "check_dask_address", "CASE_FORMAT", "METRIC_COLUMNS",
-           "METRIC_UNITS", "write_cases_mat"]
+__all__ = ["prepare", "sweep", "run_study", "Prepared", "check_dask_address", "CASE_FORMAT", "METRIC_COLUMNS"]
 
 CASE_FORMAT = "servo-cosim case 1"  # part of every case key: a new format reruns every case
 METRIC_COLUMNS = ("rms_error", "max_error", "reversal_peak_error", "improvement_over_baseline", "torque_roughness")
@@ -317,20 +313,18 @@ def _dask(prepared, todo, done, address, retries=2):
 
 # -- the study --------------------------------------------------------------------------------------
 
-def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=None, mat=False):
+def sweep(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=None):
     """Run the cases of a prepared study not yet in ``out_dir``; write ``cases.csv``, ``study.json``, figures.
-
-    With ``mat``, also ``cases.mat`` (:func:`write_cases_mat`).
 
     Returns
     -------
     dict
         The content of ``study.json`` (``interrupted`` true after Ctrl-C).
     """
-    return run_study(prepared, out_dir, jobs, dask, plots, echo, stream, mat)[0]
+    return run_study(prepared, out_dir, jobs, dask, plots, echo, stream)[0]
 
 
-def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=None, mat=False):
+def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, stream=None):
     """:func:`sweep`, returning also the rows of ``cases.csv`` (as values: numbers, labels, statuses).
 
     Returns
@@ -384,8 +378,6 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
     wall = time.perf_counter() - started
     rows = _rows(prepared, results)
     summary = _write_outputs(prepared, rows, out_dir, wall, interrupted, dask or f"jobs={jobs}")
-    if mat:
-        write_cases_mat(prepared, rows, out_dir / "cases.mat")
     if plots and not interrupted:
         from servo_cosim.scenarios.output.study_figures import write_study_figures
         summary["figures"] = [p.name for p in write_study_figures(prepared, rows, out_dir)]
@@ -412,44 +404,6 @@ def _rows(prepared, results):
                         "message": entry.get("message", ""), "key": task["key"][:16]})
             rows.append(row)
     return rows
-
-
-#: The unit of each metric column of ``cases.csv`` (``"1"``: a ratio).
-METRIC_UNITS = {"rms_error": "rad", "max_error": "rad", "reversal_peak_error": "rad",
-                "improvement_over_baseline": "1", "torque_roughness": "N.m"}
-
-
-def write_cases_mat(prepared, rows, path):
-    """Write the metrics of ``cases.csv`` as a MAT v4 result Dymola and OMEdit open (``cases.mat``).
-
-    A study keeps no trajectories, so every value is a constant (``data_1``;
-    :mod:`servo_cosim.scenarios.output.mat_results`) over the base experiment's
-    time span: ``case<N>.<run>.<metric>`` with its unit (rad, N.m, 1 for the
-    ratio) and ``case<N>.<label>`` for each numeric label of the case. A
-    metric a run did not give (failed, not run) is left out.
-
-    Parameters
-    ----------
-    prepared : Prepared
-    rows : list of dict
-        The rows of ``cases.csv`` (:func:`run_study`).
-    path : pathlib.Path
-    """
-    experiment = prepared.scenario.experiment
-    constants, units, descriptions = {}, {"time": "s"}, {"time": "Simulation time"}
-    labels = {task["index"] + 1: case for task, case in zip(prepared.tasks, prepared.labels)}
-    for case, values in labels.items():
-        for label, value in values.items():
-            if isinstance(value, (bool, int, float)):
-                constants[f"case{case}.{label}"] = value
-                descriptions[f"case{case}.{label}"] = f"case {case}: {label}"
-    for row in rows:
-        for column, unit in METRIC_UNITS.items():
-            if row.get(column) is not None:
-                name = f"case{row['case']}.{row['run']}.{column}"
-                constants[name], units[name] = row[column], unit
-                descriptions[name] = f"case {row['case']}, run {row['run']}: {column}"
-    write_mat(path, ["time"], np.array([[experiment.start], [experiment.stop]]), units, descriptions, constants)
 
 
 def _write_outputs(prepared, rows, out_dir, wall, interrupted, where):
