@@ -225,3 +225,17 @@ def test_compare_checks_from_the_files_that_jacobi_is_gauss_seidel_with_a_torque
     assert main(["compare", str(tmp_path / "jacobi"), str(tmp_path / "gs_delay"), "--no-plots"]) == 0
     assert main(["compare", str(tmp_path / "jacobi"), str(tmp_path / "gs"), "--no-plots"]) == 1
     assert "run fuzzy_observer: controller.tau: largest difference" in capsys.readouterr().err
+
+
+def test_plot_of_csvs_without_the_tracking_signals_says_to_name_variables(run_folder, tmp_path, capsys):
+    copy = tmp_path / "copy"
+    shutil.copytree(run_folder, copy)
+    for run in ("fuzzy_observer", "pd_only"):
+        columns, data = read_csv(copy / f"{run}.csv")
+        keep = [columns.index(name) for name in ("time", "controller.tau")]
+        write_csv(copy / f"{run}.csv", [columns[i] for i in keep], data[:, keep])
+    assert main(["plot", str(copy)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not record reference.q_ref, plant.q, reference.qd_ref" in err
+    assert "name the variables to plot instead (recorded: controller.tau)" in err
+    assert main(["plot", str(copy), "controller.tau", "--out", str(tmp_path / "tau.png")]) == 0
