@@ -24,6 +24,10 @@ also to ``dist/documentation/<name>.html``. The co-simulation master's C
 stepping loop is not an FMU: ``servo-cosim build`` and the runs compile it
 (``scenarios/engine/stepping.py``); this module imports nothing of
 ``scenarios/``, which sits above it.
+
+The TableSource FMU is built once per table (:func:`build_table`), into the folder's
+``tables/`` under a name of the table's content: it carries the table as
+``resources/table.csv`` and its outputs are the table's columns.
 """
 import argparse
 import ast
@@ -39,7 +43,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-from servo_cosim.fmu_src import FMUS, PLAIN_FILE_MODE, default_fmu_dir, documentation
+from servo_cosim.fmu_src import FMUS, PLAIN_FILE_MODE, TABLE_FMUS, default_fmu_dir, documentation
 from servo_cosim.fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VARIABLE, TESTED_PYTHONS, NativeLayerError,
                                   add_native_layer, supported_python)
 from servo_cosim.controller.parameter_file import load_parameter_file
@@ -49,6 +53,10 @@ from servo_cosim.fmu_src.native_layer import SOURCES as NATIVE_SOURCES
 ROOT = Path(__file__).resolve().parent  # the package servo_cosim
 FMU_SRC = ROOT / "fmu_src"
 SUPPORT = FMU_SRC / "core_slave.py"
+#: Every slave this module builds: the FMUs of ``servo-cosim build`` and those built per table.
+SLAVES = {**FMUS, **TABLE_FMUS}
+#: Where a table FMU carries its table (``fmu_src/table_source_slave.py`` reads it from there).
+TABLE_FILE = "table.csv"
 
 
 # The parameter set the controller FMU carries as start values: the identified and designed set that
@@ -72,6 +80,10 @@ BASE_UNITS = {
     "kg.m2": {"kg": 1, "m": 2},
     "s": {"s": 1},
     "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "rad/s3": {"rad": 1, "s": -3},
+    "rad/s4": {"rad": 1, "s": -4},
+    "N.m/s2": {"kg": 1, "m": 2, "s": -4},
     "Hz": {"s": -1},
 }
 
@@ -88,7 +100,7 @@ def sources_of(name):
     -------
     list of pathlib.Path
     """
-    script, package = FMUS[name]
+    script, package = SLAVES[name]
     files = [FMU_SRC / script, SUPPORT, Path(__file__).resolve(), *NATIVE_SOURCES, Path(documentation.__file__),
              FMU_SRC / "namespace.py"]
     for bundled in (package,) + SHARED_PACKAGES:
@@ -119,7 +131,7 @@ def slave_class(name):
     ``sys.modules`` entry of a slave module when an FMU is instantiated in this
     process, so importing it by its plain name is not reliable.
     """
-    script, _ = FMUS[name]
+    script, _ = SLAVES[name]
     sys.path.insert(0, str(FMU_SRC))  # for the slave's own ``import core_slave``
     try:
         spec = importlib.util.spec_from_file_location(f"_servo_cosim_{Path(script).stem}", FMU_SRC / script)
@@ -130,9 +142,29 @@ def slave_class(name):
     return getattr(module, name)
 
 
-def variables_of(name):
-    """FMI variables of FMU ``name``, in value-reference order (see ``core_slave.variable_specs``)."""
+@functools.lru_cache(maxsize=8)
+def bound_class(name, table=None):
+    """The slave class of FMU ``name``; of a table FMU, bound to ``table`` (a table file's text).
+
+    Raises
+    ------
+    ValueError
+        ``table`` given for an FMU of :data:`FMUS`, missing for one of :data:`TABLE_FMUS`, or
+        not a valid table (``signals.TableError``).
+    """
+    if (table is not None) != (name in TABLE_FMUS):
+        raise ValueError(f"{name} is built per table: name it in a scenario with table = \"FILE.csv\""
+                         if name in TABLE_FMUS else f"{name} carries no table")
     cls = slave_class(name)
+    return cls if table is None else cls.for_table(table)
+
+
+def variables_of(name, table=None):
+    """FMI variables of FMU ``name``, in value-reference order (see ``core_slave.variable_specs``).
+
+    ``table``: the table file's text of a table FMU (:data:`TABLE_FMUS`), else None.
+    """
+    cls = bound_class(name, table)
     from core_slave import variable_specs  # importable now: slave_class put fmu_src/ on the path
 
     return variable_specs(cls.core_class, cls.parameters_class)
@@ -221,17 +253,18 @@ def page_path(name, dest=None):
     return (Path(dest) if dest is not None else default_fmu_dir()) / "documentation" / f"{name}.html"
 
 
-def documentation_page(name, baked=None):
+def documentation_page(name, baked=None, table=None):
     """The HTML page of FMU ``name`` (see ``fmu_src/documentation.py``), from its declarations.
 
-    ``baked`` is the parameter set baked in (:func:`start_values`), None for none.
+    ``baked`` is the parameter set baked in (:func:`start_values`), None for none; ``table``
+    the table file's text of a table FMU.
     """
     import pythonfmu
 
-    cls = slave_class(name)
+    cls = bound_class(name, table)
     core = cls.core_class(start_parameters(name, baked))  # what the slave builds, so its start values
-    variables = [(spec, fmi_unit(spec), start_value(core, spec)) for spec in variables_of(name)]
-    script, _ = FMUS[name]
+    variables = [(spec, fmi_unit(spec), start_value(core, spec)) for spec in variables_of(name, table)]
+    script, _ = SLAVES[name]
     slave_doc = ast.get_docstring(ast.parse((FMU_SRC / script).read_text(encoding="utf-8")))
     origin = (baked["source"], baked["sha256"], len(baked["values"])) if baked else None
     return documentation.render_page(name, cls, slave_doc, variables, supported_python(), TESTED_PYTHONS,
@@ -250,10 +283,10 @@ def start_parameters(name, baked=None):
     return parameters
 
 
-def start_values_by_name(name, baked=None):
-    """``{FMI name: start value}`` of FMU ``name`` with the parameter set ``baked`` applied."""
-    core = slave_class(name).core_class(start_parameters(name, baked))
-    return {spec.name: start_value(core, spec) for spec in variables_of(name)}
+def start_values_by_name(name, baked=None, table=None):
+    """``{FMI name: start value}`` of FMU ``name`` with the parameter set ``baked`` applied (``table``: of a table FMU)."""
+    core = bound_class(name, table).core_class(start_parameters(name, baked))
+    return {spec.name: start_value(core, spec) for spec in variables_of(name, table)}
 
 
 def native_header(name, params=None):
@@ -268,7 +301,7 @@ def native_header(name, params=None):
     return variables_header(name, variables_of(name), start_values_by_name(name, baked))
 
 
-def annotate_model_description(fmu_path, name, baked=None):
+def annotate_model_description(fmu_path, name, baked=None, table=None):
     """Write units, ranges, exact start values and output dependencies into the FMU's model description.
 
     Adds ``unit`` to every Real variable and the ``UnitDefinitions`` in base
@@ -285,11 +318,13 @@ def annotate_model_description(fmu_path, name, baked=None):
     fmu_path : pathlib.Path
         The FMU archive, rewritten in place.
     name : str
-        Model identifier, a key of ``FMUS``.
+        Model identifier, a key of ``FMUS`` or ``TABLE_FMUS``.
+    table : str, optional
+        The table file's text of a table FMU.
     """
-    unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name) if fmi_unit(spec)}
-    spec_of = {spec.name: spec for spec in variables_of(name)}
-    start_of = start_values_by_name(name, baked)
+    unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name, table) if fmi_unit(spec)}
+    spec_of = {spec.name: spec for spec in variables_of(name, table)}
+    start_of = start_values_by_name(name, baked, table)
     with zipfile.ZipFile(fmu_path) as archive:
         members = {info.filename: archive.read(info.filename) for info in archive.infolist()}
     root = ElementTree.fromstring(members["modelDescription.xml"])
@@ -353,53 +388,122 @@ def build(names=None, dest=None, params=None):
     list of pathlib.Path
         The FMUs written.
     """
-    from pythonfmu import FmuBuilder
-
     dest = Path(dest) if dest is not None else default_fmu_dir()
     dest.mkdir(parents=True, exist_ok=True)
     names = list(FMUS) if names is None else list(names)
+    per_table = [n for n in names if n in TABLE_FMUS]
+    if per_table:
+        raise ValueError(f"{', '.join(per_table)} is built per table: name it in a scenario with "
+                         f"fmu = \"{per_table[0]}\" and table = \"FILE.csv\"")
     unknown = [n for n in names if n not in FMUS]
     if unknown:
         raise ValueError(f"unknown FMU {', '.join(unknown)}; choose from {', '.join(FMUS)}")
-    if str(FMU_SRC) not in sys.path:
-        sys.path.insert(0, str(FMU_SRC))  # the slave scripts import ``core_slave`` by its own name
     built = []
     for name in names:
-        script, package = FMUS[name]
-        baked = start_values(name, params)
-        with tempfile.TemporaryDirectory(prefix=".build_", dir=dest) as staging:
-            bundle = [Path(shutil.copytree(ROOT / bundled, Path(staging) / "bundle" / bundled,
-                                           ignore=shutil.ignore_patterns("__pycache__", *BUILD_ONLY)))
-                      for bundled in (package,) + SHARED_PACKAGES] + [SUPPORT]
-            if baked:
-                bundle.append(_write_start_values(Path(staging) / "bundle", baked))
-            page = documentation_page(name, baked)
-            pages = Path(staging) / "documentation"  # pythonfmu copies it into the FMU's documentation/
-            pages.mkdir()
-            (pages / Path(documentation.PAGE).name).write_text(page, encoding="utf-8")
-            fmu = FmuBuilder.build_FMU(
-                FMU_SRC / script, dest=staging,
-                project_files=bundle, documentation_folder=pages,
-                needsExecutionTool="true",
-                canHandleVariableCommunicationStepSize="true",
-                canBeInstantiatedOnlyOncePerProcess="false",
-                # true: fmu_src/core_slave.py saves and restores the complete state
-                # (parameters, inputs, the cores' integrator and observer state) as JSON
-                canGetAndSetFMUstate="true",
-                canSerializeFMUstate="true",
-            )
-            annotate_model_description(Path(fmu), name, baked)
-            isolate_python_code(Path(fmu), name, script, package)  # its own package names (fmu_src/namespace.py)
-            # after the annotation, which rewrites the archive (and would drop the
-            # binary's file mode): our native layer becomes the linux64 binary
-            add_native_layer(Path(fmu), name)
-            target = dest / f"{name}.fmu"
-            os.chmod(fmu, PLAIN_FILE_MODE)  # the re-zips go through mkstemp, which makes files private
-            Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
-            page_path(name, dest).parent.mkdir(exist_ok=True)
-            (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))
+        target = dest / f"{name}.fmu"
+        page = _build_one(name, dest, target, start_values(name, params))
+        _write_whole(page_path(name, dest), page)
         built.append(target)
     return built
+
+
+def _write_whole(path, text):
+    """Write ``text`` to ``path`` through a temporary file renamed into place (UTF-8)."""
+    path.parent.mkdir(exist_ok=True)
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(descriptor, "w", encoding="utf-8") as stream:
+        stream.write(text)
+    os.chmod(temporary, PLAIN_FILE_MODE)  # mkstemp makes the file private
+    os.replace(temporary, path)
+
+
+def table_fmu_path(table, dest=None):
+    """Where the table FMU of ``table`` (a table file's text) is built: ``dest/tables/TableSource_<digest>.fmu``.
+
+    The name carries the first 16 hex digits of the SHA-256 of the text, so a table's FMU is
+    built once and found again by its content; ``dest`` defaults to ``dist/`` here.
+    """
+    dest = Path(dest) if dest is not None else default_fmu_dir()
+    name, = TABLE_FMUS
+    return dest / "tables" / f"{name}_{hashlib.sha256(table.encode('utf-8')).hexdigest()[:16]}.fmu"
+
+
+def build_table(table, dest=None, rebuild=False):
+    """The TableSource FMU that carries ``table``, built when missing or older than its sources.
+
+    Parameters
+    ----------
+    table : str
+        The table file's text (checked by ``signals.table_of``); the FMU carries it as
+        ``resources/table.csv`` and its outputs are the table's columns.
+    dest : str or pathlib.Path, optional
+        The FMU folder; the FMU goes to its ``tables/`` (:func:`table_fmu_path`).
+    rebuild : bool
+        Build even when an up-to-date FMU of this table is there.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    ValueError
+        The table is not valid (``signals.TableError``, one line naming row and column).
+    """
+    name, = TABLE_FMUS
+    target = table_fmu_path(table, dest)
+    built = target.stat().st_mtime if target.exists() else None
+    if not rebuild and built is not None and all(source.stat().st_mtime <= built for source in sources_of(name)):
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    _build_one(name, target.parent, target, None, table)
+    return target
+
+
+def _build_one(name, dest, target, baked, table=None):
+    """Build FMU ``name`` in a staging folder of ``dest`` and rename it to ``target``; returns its page.
+
+    ``baked``: the parameter set of :func:`start_values` (None: none); ``table``: the
+    table file's text of a table FMU, carried as ``resources/table.csv``.
+    """
+    from pythonfmu import FmuBuilder
+
+    if str(FMU_SRC) not in sys.path:
+        sys.path.insert(0, str(FMU_SRC))  # the slave scripts import ``core_slave`` by its own name
+    script, package = SLAVES[name]
+    with tempfile.TemporaryDirectory(prefix=".build_", dir=dest) as staging:
+        bundle = [Path(shutil.copytree(ROOT / bundled, Path(staging) / "bundle" / bundled,
+                                       ignore=shutil.ignore_patterns("__pycache__", *BUILD_ONLY)))
+                  for bundled in (package,) + SHARED_PACKAGES] + [SUPPORT]
+        if baked:
+            bundle.append(_write_start_values(Path(staging) / "bundle", baked))
+        if table is not None:
+            carried = Path(staging) / "bundle" / TABLE_FILE
+            carried.write_bytes(table.encode("utf-8"))
+            bundle.append(carried)
+        page = documentation_page(name, baked, table)
+        pages = Path(staging) / "documentation"  # pythonfmu copies it into the FMU's documentation/
+        pages.mkdir()
+        (pages / Path(documentation.PAGE).name).write_text(page, encoding="utf-8")
+        fmu = FmuBuilder.build_FMU(
+            FMU_SRC / script, dest=staging,
+            project_files=bundle, documentation_folder=pages,
+            needsExecutionTool="true",
+            canHandleVariableCommunicationStepSize="true",
+            canBeInstantiatedOnlyOncePerProcess="false",
+            # true: fmu_src/core_slave.py saves and restores the complete state
+            # (parameters, inputs, the cores' integrator and observer state) as JSON
+            canGetAndSetFMUstate="true",
+            canSerializeFMUstate="true",
+        )
+        annotate_model_description(Path(fmu), name, baked, table)
+        isolate_python_code(Path(fmu), name, script, package)  # its own package names (fmu_src/namespace.py)
+        # after the annotation, which rewrites the archive (and would drop the
+        # binary's file mode): our native layer becomes the linux64 binary
+        add_native_layer(Path(fmu), name)
+        os.chmod(fmu, PLAIN_FILE_MODE)  # the re-zips go through mkstemp, which makes files private
+        Path(fmu).replace(target)  # whole-file rename: no half-written FMU in dest
+    return page
 
 
 def main(argv=None):

@@ -24,6 +24,11 @@ FMUS = {
     "FuzzyFrictionController": ("fuzzy_friction_controller_slave.py", "controller"),
     "ReferenceTrajectory": ("reference_trajectory_slave.py", "controller"),
 }
+#: The FMUs built once per table they carry (``build_fmus.build_table``), not by ``servo-cosim build``:
+#: model identifier -> (slave script, core package), as in :data:`FMUS`.
+TABLE_FMUS = {
+    "TableSource": ("table_source_slave.py", "signals"),
+}
 
 
 def default_fmu_dir():
