@@ -452,12 +452,21 @@ def build_table(table, dest=None, rebuild=False):
     """
     name, = TABLE_FMUS
     target = table_fmu_path(table, dest)
-    built = target.stat().st_mtime if target.exists() else None
-    if not rebuild and built is not None and all(source.stat().st_mtime <= built for source in sources_of(name)):
+    if not rebuild and not is_stale_table(table, dest):
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     _build_one(name, target.parent, target, None, table)
     return target
+
+
+def is_stale_table(table, dest=None):
+    """True when the table FMU of ``table`` (:func:`table_fmu_path`) is missing or older than one of its sources."""
+    name, = TABLE_FMUS
+    target = table_fmu_path(table, dest)
+    if not target.exists():
+        return True
+    built = target.stat().st_mtime
+    return any(source.stat().st_mtime > built for source in sources_of(name))
 
 
 def _build_one(name, dest, target, baked, table=None):

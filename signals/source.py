@@ -8,6 +8,7 @@ second time derivatives under the chosen interpolation). At a row's time (within
 :data:`~servo_cosim.signals.table.TIME_TOLERANCE`) the value is the row's value exactly,
 whatever the interpolation. Before the first row and after the last one the
 ``extrapolation`` parameter decides: hold the end row, continue the end slope, or refuse.
+A table of one row is a constant.
 
 A table is bound to the class (:meth:`TableSource.playing`), because the outputs, and so
 the FMU's variables, are the table's columns.
@@ -140,10 +141,8 @@ class TableSource:
         p = self.parameters
         p.validate()
         table = self.TABLE
-        method = METHODS[int(p.interpolation)][1]
-        if method is not METHODS[1][1] and len(table) < 2:
-            raise ValueError(f"TableSource: interpolation = {int(p.interpolation)} needs at least two rows; "
-                             f"the table has one (use interpolation = 1, hold)")
+        # one row is a constant, whatever the interpolation
+        method = METHODS[int(p.interpolation)][1] if len(table) > 1 else METHODS[1][1]
         self._extrapolation = int(p.extrapolation)
         self._methods = [method(table.times, table.values[name]) for name in table.columns]
         self._write(self._outputs(start_time))

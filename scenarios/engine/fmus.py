@@ -6,6 +6,10 @@ older than its sources (so is the master's C stepping loop, in a per-user cache)
 with an explicit folder (``--fmu-dir``) it means the FMU in that folder, used
 as it is (never built or overwritten there).
 ``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
+``fmu = "TableSource"`` with ``table = "x.csv"`` means the TableSource FMU that carries
+that table, ``tables/TableSource_<digest of the table>.fmu`` in the FMU folder: built
+when it is missing or older than its sources; in a folder ``--fmu-dir`` names (or with
+``build=False``) only when it is missing: a file named by its content overwrites nothing else.
 
 Every FMU is checked before any is instantiated: a zip archive with a
 readable FMI 2.0 ``modelDescription.xml``, co-simulation, with a binary for
@@ -18,7 +22,7 @@ import tempfile
 
 from fmpy import extract, platform, read_model_description, supported_platforms
 
-from servo_cosim.fmu_src import FMUS, default_fmu_dir
+from servo_cosim.fmu_src import FMUS, TABLE_FMUS, default_fmu_dir
 from servo_cosim.scenarios.engine import stepping
 
 from servo_cosim.scenarios.language.bind import bind
@@ -62,7 +66,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     """
     dest = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     build = build and fmu_dir is None  # a folder the user names holds FMUs they built: leave it alone
-    if build:
+    if build or any(component.fmu in TABLE_FMUS for component in scenario.components.values()):
         from servo_cosim import build_fmus as builder  # the build: staleness and rebuilding
     if fmu_dir is not None and not dest.is_dir():
         raise ScenarioError(None, "--fmu-dir", f"{dest} is not a folder; give the folder of the FMUs "
@@ -77,6 +81,13 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
             if not path.is_file():
                 raise ScenarioError(scenario.path, key, f"FMU file not found: {path.resolve()}")
             paths[name] = path.resolve()
+        elif component.fmu in TABLE_FMUS:
+            path = builder.table_fmu_path(component.table_text, dest)
+            if not path.is_file() or (build and builder.is_stale_table(component.table_text, dest)):
+                if echo:
+                    echo(f"building {component.fmu} of {component.table} into {path}")
+                builder.build_table(component.table_text, dest, rebuild=True)
+            paths[name] = path
         elif component.fmu in FMUS:
             paths[name] = dest / f"{component.fmu}.fmu"
             if build and builder.is_stale(component.fmu, dest):
@@ -90,7 +101,8 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
         else:
             raise ScenarioError(scenario.path, key, f"unknown FMU '{component.fmu}'"
                                                     f"{closest(component.fmu, FMUS)}; expected one of "
-                                                    f"{', '.join(FMUS)} or a path ending in .fmu")
+                                                    f"{', '.join(FMUS)}, {', '.join(TABLE_FMUS)} (with a table) "
+                                                    f"or a path ending in .fmu")
     if stale:
         if echo:
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")

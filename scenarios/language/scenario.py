@@ -16,6 +16,8 @@ import re
 import tomllib
 
 from servo_cosim.controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
+from servo_cosim.fmu_src import TABLE_FMUS
+from servo_cosim.signals import TableError, table_of
 
 from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
 from servo_cosim.scenarios.language.clock import CLOCKS, whole_nanoseconds
@@ -71,6 +73,8 @@ EXPERIMENT_KEYS = {
 }
 COMPONENT_KEYS = {
     "fmu": 'fmu = "FrictionJoint" (a servo-cosim FMU) or fmu = "path/to/model.fmu"',
+    "table": ('table = "load.csv", the table file a fmu = "TableSource" plays, relative to the scenario '
+              "file's folder (docs/scenarios.md#table-sources)"),
     "parameters": "a table of parameter values, e.g. parameters = { J = 0.001 }",
     "parameters_file": ('parameters_file = "tuned.toml", a file written by `servo-cosim identify` or '
                         '`design`, relative to the scenario file\'s folder; "bundled:parameters/'
@@ -130,6 +134,8 @@ class Component:
     parameters: dict = field(default_factory=dict)
     origins: dict = field(default_factory=dict)
     sample_period: float = None  # [s], the [design] sample_period of its parameters_file (None: none)
+    table: Path = None  # the table file of a TableSource (None: none)
+    table_text: str = None  # its text, checked (what the TableSource FMU is built from)
 
 
 @dataclass
@@ -499,8 +505,33 @@ def _components(check, table):
         explicit = _values(check, body.get("parameters", {}), f"{key}.parameters")
         parameters.update(explicit)
         origins = {k: v for k, v in origins.items() if k not in explicit}
-        components[name] = Component(name, fmu, parameters, origins, sample_period)
+        table_path, table_text = _table(check, body, fmu, key)
+        components[name] = Component(name, fmu, parameters, origins, sample_period, table_path, table_text)
     return components
+
+
+def _table(check, body, fmu, key):
+    """``(path, text)`` of a component's checked table file; ``(None, None)`` for an FMU that plays none."""
+    if fmu not in TABLE_FMUS:
+        if "table" in body:
+            check.fail(f"{key}.table", f"fmu = \"{fmu}\" plays no table; a table file is for "
+                                       f"fmu = \"{next(iter(TABLE_FMUS))}\"")
+        return None, None
+    if "table" not in body:
+        check.fail(f"{key}.table", f"missing; fmu = \"{fmu}\" plays a table: expected {COMPONENT_KEYS['table']}")
+    written = check.string(body["table"], f"{key}.table", COMPONENT_KEYS["table"])
+    base = Path(check.path).parent if check.path is not None else Path.cwd()
+    path = base / written
+    if not path.is_file():
+        check.fail(f"{key}.table", f"no such table file: {path} (a relative path starts at the scenario file's folder)")
+    try:
+        text = path.read_bytes().decode("utf-8")
+        table_of(text)
+    except UnicodeDecodeError as error:
+        check.fail(f"{key}.table", f"{path}: not UTF-8 text ({error.reason} at byte {error.start}); save it as UTF-8 CSV")
+    except TableError as error:
+        check.fail(f"{key}.table", f"{path}: {error}")
+    return path, text
 
 
 #: Prefix of a ``parameters_file`` in the bundled scenarios' folder, e.g. ``"bundled:parameters/identified_default.toml"``.
