@@ -5,7 +5,7 @@ the plant and the controller, beside them: it drives any input of a scenario, th
 torque of the plant, the controller's reference, the motor torque, and belongs to neither.
 
 * :mod:`servo_cosim.signals.table`: the table file (CSV with ``name [unit]`` headers),
-  read and checked, one line naming the row and column of a problem;
+  read and checked, one line naming the row and column of a problem, and written;
 * :mod:`servo_cosim.signals.interpolation`: hold, linear and monotone cubic
   (Fritsch-Carlson) interpolation with first and second derivatives, a registry;
 * :mod:`servo_cosim.signals.source`: :class:`TableSource`, the player, with
@@ -13,7 +13,7 @@ torque of the plant, the controller's reference, the motor torque, and belongs t
 """
 from .interpolation import METHODS
 from .source import EXTRAPOLATIONS, TableParameters, TableSource, table_of
-from .table import TIME_TOLERANCE, UNITS, Table, TableError, parse_table, read_table
+from .table import TIME_TOLERANCE, UNITS, Table, TableError, format_table, parse_table, read_table
 
 __all__ = ["EXTRAPOLATIONS", "METHODS", "TIME_TOLERANCE", "UNITS", "Table", "TableError", "TableParameters",
-           "TableSource", "parse_table", "read_table", "table_of"]
+           "TableSource", "format_table", "parse_table", "read_table", "table_of"]

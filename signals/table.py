@@ -21,7 +21,7 @@ import io
 import math
 import re
 
-__all__ = ["TIME_COLUMN", "TIME_TOLERANCE", "UNITS", "Table", "TableError", "parse_table", "read_table"]
+__all__ = ["TIME_COLUMN", "TIME_TOLERANCE", "UNITS", "Table", "TableError", "format_table", "parse_table", "read_table"]
 
 #: Name and unit of the first column.
 TIME_COLUMN = ("time", "s")
@@ -170,3 +170,26 @@ def _number(cell, row, line, column):
         raise TableError(f"row {row} (line {line}), column {column}: {cell.strip()!r} is not a finite number; "
                          f"fill the gap or drop the row")
     return value
+
+
+def format_table(columns, rows, comments=()):
+    """The text of a table file: comment lines, the header, the rows at full precision.
+
+    Parameters
+    ----------
+    columns : sequence of (str, str)
+        ``(name, unit)`` of every signal column (the time column comes first by itself).
+    rows : iterable of sequence of float
+        ``(time [s], value, ...)``, one value per column; written with ``repr``, so they read
+        back to the same doubles.
+    comments : iterable of str
+        Lines written first, each after ``# ``: what the table is and where it comes from.
+
+    Returns
+    -------
+    str
+    """
+    lines = [f"# {line}" for line in comments]
+    lines.append(", ".join(f"{name} [{unit}]" for name, unit in (TIME_COLUMN,) + tuple(columns)))
+    lines += [", ".join(repr(float(x)) for x in row) for row in rows]
+    return "\n".join(lines) + "\n"
