@@ -124,11 +124,11 @@ def test_the_cores_import_the_project_relatively():
     # inside an FMU the cores and common sit in a package of that build's own (fmu_src/namespace.py):
     # an absolute `from servo_cosim.common import ...` would reach for the host's installation
     absolute = []
-    for core in ("common", "plant", "controller"):
+    for core in ("common", "plant", "controller", "signals"):
         for path in sorted((ROOT / core).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.ImportFrom) and not node.level and \
-                        node.module.split(".")[0] in ("servo_cosim", "common", "plant", "controller"):
+                        node.module.split(".")[0] in ("servo_cosim", "common", "plant", "controller", "signals"):
                     absolute.append(f"{path.relative_to(ROOT)}: from {node.module}")
     assert absolute == []
 

@@ -1,8 +1,8 @@
 """The project's modules import one way: no cycle, and no import of a layer above.
 
 The layers, bottom to top (``docs/architecture.md#layers``): ``common``
-(what the cores share), ``plant`` and ``controller`` (the physics and control
-laws), ``fmu_src`` (the slaves), ``build_fmus``, then the sub-packages of
+(what the cores share), ``plant``, ``controller`` and ``signals`` (the physics,
+the control laws and the table player), ``fmu_src`` (the slaves), ``build_fmus``, then the sub-packages of
 ``scenarios``: ``language`` (the scenario language), ``engine`` (FMU files, the
 master, the C stepping loop), ``output`` (files, figures, SSP), ``workflows``
 (run, identify, design, reference), and ``cli`` (the command line) beside
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("common", "plant", "controller", "fmu_src", "scenarios")
+PACKAGES = ("common", "plant", "controller", "signals", "fmu_src", "scenarios")
 #: The folders and modules of the package ``servo_cosim``, by the names a module would import bare.
 TOP_LEVEL = PACKAGES + ("build_fmus",)
 
@@ -26,6 +26,7 @@ LAYERS = {
     "servo_cosim.common": 0,
     "servo_cosim.plant": 1,
     "servo_cosim.controller": 1,
+    "servo_cosim.signals": 1,
     "servo_cosim.fmu_src": 2,
     "servo_cosim.build_fmus": 3,
     "servo_cosim.scenarios": 4,  # the package itself: the bundled scenarios' folder

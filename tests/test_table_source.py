@@ -6,24 +6,36 @@ ReferenceTrajectory's own outputs at every step played back with hold (bit for b
 q_ref alone at 10 ms, smooth, its derivative outputs as qd_ref and qdd_ref (the tracking
 RMS within 1 % of the paper run's).
 """
+import io
 import math
+from pathlib import Path
 import random
+import subprocess
+import sys
+import zipfile
 
 import numpy as np
 import pytest
-from fmpy import read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 import servo_cosim
 from servo_cosim import build_fmus
 from servo_cosim.controller import ReferenceTrajectory, TrajectoryParameters
+from servo_cosim.fmu_src import native_layer
 from servo_cosim.scenarios import BUNDLED_DIR
 from servo_cosim.scenarios.cli.main import main
+from servo_cosim.scenarios.engine.fmus import load_system
+from servo_cosim.scenarios.engine.master import simulate
 from servo_cosim.scenarios.language.errors import ScenarioError
-from servo_cosim.scenarios.language.scenario import load
+from servo_cosim.scenarios.language.scenario import VariableRef, load
+from servo_cosim.scenarios.language.settings import apply_settings
+from servo_cosim.scenarios.output.ssp import export_ssp
+from servo_cosim.scenarios.workflows.container import export_container
 from servo_cosim.signals import TableError, TableParameters, TableSource, table_of
 from servo_cosim.signals.interpolation import monotone_tangents
 
+ROOT = Path(__file__).resolve().parents[1]
 TABLE = "# a test table\ntime [s], q [rad], tau [N.m]\n0, 0, 0.5\n1, 1, 0.5\n2, 0, 0.25\n3, 1, 0.25\n"
 
 
@@ -321,3 +333,77 @@ def test_q_ref_at_10_ms_smooth_tracks_as_the_paper_run_within_1_percent(tmp_path
     theirs = run("paper", stop)
     assert ours.metrics["rms_error"] == pytest.approx(theirs.metrics["rms_error"], rel=0.01)
     assert ours.metrics["rms_error"] != theirs.metrics["rms_error"]  # it is an interpolation, not the profile
+
+
+# -- the bundled replay, and a table scenario exported ----------------------------------------------
+
+@pytest.fixture(scope="module")
+def recipe():
+    """benchmarks/replay_recording.py, the recipe of the bundled recording."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import replay_recording
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return replay_recording
+
+
+def test_the_bundled_recording_is_what_its_recipe_makes_and_says_it_is_simulated(recipe):
+    text = recipe.RECORDING.read_text(encoding="utf-8")
+    assert text == recipe.recording_text()
+    assert text.startswith("# SIMULATED RECORDING, not a measurement")
+
+
+def test_replaying_the_recorded_torque_gives_the_recorded_runs_position_bit_for_bit(recipe):
+    """The open-loop plant driven by the recorded torque moves exactly as the recorded closed loop's plant did."""
+    scenario = load("paper", stop=recipe.STOP)
+    apply_settings(scenario, list(recipe.NOISE))
+    scenario.record = [VariableRef("plant", "q")]
+    scenario.decimation = 1
+    recorded = simulate(load_system(scenario), recipe.RUN)
+    assert recorded.status == "ok", recorded.message
+    replayed = servo_cosim.run("replay")
+    nominal = replayed["as_recorded"]
+    decimation = load("replay").decimation
+    np.testing.assert_array_equal(nominal["plant.q"], recorded.data[::decimation, recorded.columns.index("plant.q")])
+    # the fit error is the encoder noise (5e-5 rad); another plant fits far worse
+    assert nominal.metrics["rms_error"] == pytest.approx(5e-5, rel=0.05)
+    for other in ("friction_low", "inertia_high"):
+        assert replayed[other].metrics["rms_error"] > 50 * nominal.metrics["rms_error"]
+
+
+def test_a_table_scenario_exports_to_ssp_with_its_table(tmp_path):
+    system = load_system(load("replay"))
+    package = export_ssp(system, tmp_path / "replay.ssp")
+    recording = system.components["recording"].fmu_path
+    with zipfile.ZipFile(package) as archive:
+        carried = archive.read(f"resources/{recording.name}")
+    assert carried == recording.read_bytes()
+    with zipfile.ZipFile(io.BytesIO(carried)) as fmu:
+        assert fmu.read("resources/table.csv") == (BUNDLED_DIR / "replay_recording.csv").read_bytes()
+
+
+def test_a_table_scenario_in_a_container_runs_the_masters_run_bit_for_bit(tmp_path):
+    stop = 0.5
+    system = load_system(load("replay", stop=stop))
+    out = tmp_path / "replay_loop.fmu"
+    export_container(system, out, "as_recorded")
+    assert validate_fmu(str(out)) == []
+    ours = simulate(system, "as_recorded")
+    theirs = simulate_fmu(str(out), stop_time=stop, output=["plant_q", "recording_q"],
+                          output_interval=system.experiment.step)
+    np.testing.assert_array_equal(theirs["plant_q"], ours.signals["position"])
+    np.testing.assert_array_equal(theirs["recording_q"], ours.signals["reference"])
+    assert np.ptp(ours.signals["position"]) > 1e-3
+
+
+def test_the_table_fmus_code_runs_on_every_cpython_it_claims(table_fmu, tmp_path):
+    pytest.importorskip("vermin", reason="vermin is in the test extras: pip install -e '.[test]'")
+    folder = Path(extract(str(table_fmu), str(tmp_path / "extracted")))
+    target = "{}.{}-".format(*native_layer.MIN_PYTHON)
+    result = subprocess.run([sys.executable, "-c", "import sys, vermin; sys.exit(vermin.main())", "--no-tips",
+                             "--violations", f"-t={target}", "--eval-annotations", "--feature", "union-types",
+                             str(folder / "resources")], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "Analyzing" in result.stdout
+    assert (folder / "resources" / "table.csv").read_text() == TABLE
