@@ -10,10 +10,13 @@ the table-driven run, that of the paper run, and their ratio; and for the refere
 itself the largest difference of q_ref, qd_ref and qdd_ref from the profile's at the
 1 ms communication points.
 
-Run ``python benchmarks/table_reference.py`` (the paper's 100 s, every run: a few minutes
-on a loaded 2-core machine) or ``--stop 20 --runs fuzzy_observer``.
+Run ``python benchmarks/table_reference.py`` (the paper's 100 s, every run: about a minute
+on a loaded 2-core machine) or ``--stop 20 --runs fuzzy_observer``; the figures go to
+``benchmarks/results/table_reference.json`` too.
 """
 import argparse
+import json
+import os
 from pathlib import Path
 import sys
 import tempfile
@@ -27,6 +30,7 @@ from servo_cosim.scenarios.language.scenario import load
 from servo_cosim.signals import format_table
 
 STEP = 0.001  # [s], the paper's communication step
+RESULTS = Path(__file__).resolve().parent / "results" / "table_reference.json"
 
 
 def profile_rows(scenario, stop):
@@ -82,13 +86,19 @@ def main(argv=None):
           f"{np.max(np.abs(table_q - exact[:, 1])):.2e} rad, max |qd_ref - profile| "
           f"{np.max(np.abs(table_qd - exact[:, 2])):.2e} rad/s")
     print(f"{'run':<22}{'RMS table [rad]':>17}{'RMS profile [rad]':>19}{'ratio':>9}")
+    record = {"stop": args.stop, "every_ms": args.every, "load_average": os.getloadavg()[0], "runs": {}}
     for name in runs:
         a, b = ours[name], theirs[name]
         if a.status != "ok" or b.status != "ok":
             print(f"{name:<22} failed: {a.message or b.message}")
+            record["runs"][name] = {"failed": a.message or b.message}
             continue
         ra, rb = a.metrics["rms_error"], b.metrics["rms_error"]
         print(f"{name:<22}{ra:>17.4e}{rb:>19.4e}{ra / rb:>9.4f}")
+        record["runs"][name] = {"rms_table": ra, "rms_profile": rb, "ratio": ra / rb}
+    RESULTS.parent.mkdir(exist_ok=True)
+    RESULTS.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    print(f"wrote {RESULTS}")
     return 0
 
 
