@@ -84,7 +84,8 @@ CASES = {
     "unknown FMU name": (
         None, ("fmu = ", 'fmu = "FrictionJiont"  # '),
         ["components.controller.fmu: unknown FMU 'FrictionJiont' (did you mean 'FrictionJoint'?); expected one of "
-         "FrictionJoint, FuzzyFrictionController, ReferenceTrajectory or a path ending in .fmu"]),
+         "FrictionJoint, FuzzyFrictionController, ReferenceTrajectory, TableSource (with a table) or a path ending "
+         "in .fmu"]),
     "unknown baseline": (
         'baseline = "slow"', 'baseline = "pd"',
         ["metrics.baseline: no run named 'pd'; runs: slow, fast"]),

@@ -100,7 +100,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                                                         f"(run `{fix}`)")
         else:
             raise ScenarioError(scenario.path, key, f"unknown FMU '{component.fmu}'"
-                                                    f"{closest(component.fmu, FMUS)}; expected one of "
+                                                    f"{closest(component.fmu, [*FMUS, *TABLE_FMUS])}; expected one of "
                                                     f"{', '.join(FMUS)}, {', '.join(TABLE_FMUS)} (with a table) "
                                                     f"or a path ending in .fmu")
     if stale:
