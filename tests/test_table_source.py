@@ -407,3 +407,34 @@ def test_the_table_fmus_code_runs_on_every_cpython_it_claims(table_fmu, tmp_path
     assert result.returncode == 0, result.stdout + result.stderr
     assert "Analyzing" in result.stdout
     assert (folder / "resources" / "table.csv").read_text() == TABLE
+
+
+def test_the_table_fmu_saves_and_restores_its_state(table_fmu, tmp_path):
+    from fmpy.fmi2 import FMU2Slave
+
+    description = read_model_description(str(table_fmu))
+    vr = {v.name: v.valueReference for v in description.modelVariables}
+    fmu = FMU2Slave(guid=description.guid, unzipDirectory=extract(str(table_fmu), str(tmp_path / "x")),
+                    modelIdentifier=description.coSimulation.modelIdentifier, instanceName="state")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.setInteger([vr["interpolation"]], [3])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        outputs = [vr[name] for name in ("q", "q_der", "q_der2", "tau")]
+        for k in range(5):
+            fmu.doStep(currentCommunicationPoint=0.1 * k, communicationStepSize=0.1)
+        state = fmu.serializeFMUstate(fmu.getFMUstate())
+        for k in range(5, 12):
+            fmu.doStep(currentCommunicationPoint=0.1 * k, communicationStepSize=0.1)
+        later = fmu.getReal(outputs)
+        fmu.setFMUstate(fmu.deSerializeFMUstate(state))
+        assert fmu.getReal(outputs) == pytest.approx(list(player(interpolation=3).evaluate(0.5).values())[:3]
+                                                     + [player(interpolation=3).evaluate(0.5)["tau"]], abs=1e-15)
+        for k in range(5, 12):
+            fmu.doStep(currentCommunicationPoint=0.1 * k, communicationStepSize=0.1)
+        assert fmu.getReal(outputs) == later
+        fmu.terminate()
+    finally:
+        fmu.freeInstance()

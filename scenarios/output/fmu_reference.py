@@ -43,7 +43,12 @@ FMU, also written to `dist/documentation/<name>.html`). The plant and the contro
 described in the [method](method.md), their timing in the [timing contract](timing.md);
 scenarios set parameters by the names below ([scenario files](scenarios.md#components)).
 An array parameter `name[1..n]` is set element by element (`name[3]`) or as a TOML array.
+A scenario's table file gets a fourth, the TableSource FMU, built per table
+([table sources](scenarios.md#table-sources)); its outputs are the table's columns.
 """
+
+#: The table the TableSource section shows its variables for.
+EXAMPLE_TABLE = "time [s], q_ref [rad]\n0.0, 0.0\n"
 
 
 def _start(values):
@@ -52,12 +57,15 @@ def _start(values):
     return repr(values[0]) if len(values) == 1 else "[" + ", ".join(repr(v) for v in values) + "]"
 
 
-def _rows(name):
-    """``(name, causality, type, unit, start, description)`` per variable, arrays collapsed into one row."""
-    cls = build_fmus.slave_class(name)
+def _rows(name, table=None):
+    """``(name, causality, type, unit, start, description)`` per variable, arrays collapsed into one row.
+
+    ``table``: the table file's text of a table FMU (``build_fmus.TABLE_FMUS``).
+    """
+    cls = build_fmus.bound_class(name, table)
     core = cls.core_class(cls.parameters_class())
     rows, arrays = [], {}
-    for spec in build_fmus.variables_of(name):
+    for spec in build_fmus.variables_of(name, table):
         start = build_fmus.start_value(core, spec)
         if spec.index is None:
             rows.append([spec.name, spec.causality, spec.type_name, spec.unit, [start], spec.description])
@@ -75,13 +83,17 @@ def _rows(name):
 def render():
     """The text of ``docs/fmus.md``."""
     parts = [_HEADER]
-    for name, (script, package) in build_fmus.FMUS.items():
+    tables = {name: EXAMPLE_TABLE for name in build_fmus.TABLE_FMUS}
+    for name, (script, package) in build_fmus.SLAVES.items():
         cls = build_fmus.slave_class(name)
         doc = ast.get_docstring(ast.parse((build_fmus.FMU_SRC / script).read_text(encoding="utf-8"))) or ""
         summary = " ".join(doc.split("\n\n")[0].split()).replace("``", "`")
         parts.append(f"## {name}\n\n{cls.description}\n\n{summary} The core is `{package}/`.\n")
+        if name in tables:
+            header = tables[name].splitlines()[0]
+            parts.append(f"Its variables for a table with the header `{header}`:\n")
         parts.append("| variable | causality | type | unit | start | description |\n|---|---|---|---|---|---|")
-        for row in _rows(name):
+        for row in _rows(name, tables.get(name)):
             cells = [f"`{row[0]}`", row[1], row[2], row[3] or "", row[4], row[5]]
             parts.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
         parts.append("")
