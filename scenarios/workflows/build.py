@@ -2,7 +2,7 @@
 from pathlib import Path
 
 from servo_cosim import build_fmus
-from servo_cosim.fmu_src import FMUS, default_fmu_dir
+from servo_cosim.fmu_src import FMUS, TABLE_FMUS, default_fmu_dir
 from servo_cosim.scenarios.engine import stepping
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 
@@ -36,6 +36,11 @@ def build_into(dest=None, names=None, params=None):
         The native layer could not be built (e.g. no C compiler; the message names the fix).
     """
     dest = Path(dest) if dest is not None else default_fmu_dir()
+    per_table = [name for name in names or () if name in TABLE_FMUS]
+    if per_table:
+        raise ScenarioError(None, None, f"{per_table[0]} is built per table: name it in a scenario with "
+                                        f"fmu = \"{per_table[0]}\" and table = \"FILE.csv\", and `servo-cosim run` "
+                                        f"builds it (docs/scenarios.md#table-sources)")
     unknown = [name for name in names or () if name not in FMUS]
     if unknown:
         raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], FMUS)}; "
