@@ -206,6 +206,23 @@ def test_a_scenario_with_a_bad_table_entry_is_one_line(tmp_path, body, table, me
     assert message in str(caught.value) and "\n" not in str(caught.value)
 
 
+def test_a_table_saved_with_a_byte_order_mark_reads_as_without(tmp_path):
+    path = write_scenario(tmp_path, '[components.load]\nfmu = "TableSource"\ntable = "load.csv"\n')
+    (tmp_path / "load.csv").write_bytes(b"\xef\xbb\xbftime [s], tau_load [N.m]\r\n0, 0.01\r\n")
+    assert load(path).components["load"].table_text == "time [s], tau_load [N.m]\r\n0, 0.01\r\n"
+
+
+def test_a_connection_from_a_column_the_table_lacks_names_its_columns(tmp_path):
+    path = write_scenario(tmp_path, '[components.load]\nfmu = "TableSource"\ntable = "load.csv"\n'
+                                    '[components.plant]\nfmu = "FrictionJoint"\n'
+                                    '[[connections]]\nfrom = "load.tau_lod"\nto = "plant.tau_load"\n',
+                          "time [s], tau_load [N.m]\n0, 0.01\n1, 0.02\n")
+    with pytest.raises(ScenarioError) as caught:
+        load_system(load(path))
+    assert ("connections[1].from: TableSource ('load') has no variable 'tau_lod' (did you mean 'tau_load'?); "
+            "its outputs: tau_load, tau_load_der, tau_load_der2") in str(caught.value)
+
+
 def test_the_command_line_refuses_a_bad_table_with_exit_2_and_one_line(tmp_path, capsys):
     path = write_scenario(tmp_path, '[components.load]\nfmu = "TableSource"\ntable = "load.csv"\n',
                           "time [s], tau_load [N.m]\n0, 0.1\n1, nan\n")

@@ -525,7 +525,7 @@ def _table(check, body, fmu, key):
     if not path.is_file():
         check.fail(f"{key}.table", f"no such table file: {path} (a relative path starts at the scenario file's folder)")
     try:
-        text = path.read_bytes().decode("utf-8")
+        text = path.read_bytes().decode("utf-8-sig")  # a spreadsheet's byte-order mark is no part of the header
         table_of(text)
     except UnicodeDecodeError as error:
         check.fail(f"{key}.table", f"{path}: not UTF-8 text ({error.reason} at byte {error.start}); save it as UTF-8 CSV")
