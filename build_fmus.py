@@ -55,8 +55,6 @@ FMU_SRC = ROOT / "fmu_src"
 SUPPORT = FMU_SRC / "core_slave.py"
 #: Every slave this module builds: the FMUs of ``servo-cosim build`` and those built per table.
 SLAVES = {**FMUS, **TABLE_FMUS}
-#: Where a table FMU carries its table (``fmu_src/table_source_slave.py`` reads it from there).
-TABLE_FILE = "table.csv"
 
 
 # The parameter set the controller FMU carries as start values: the identified and designed set that
@@ -487,7 +485,7 @@ def _build_one(name, dest, target, baked, table=None):
         if baked:
             bundle.append(_write_start_values(Path(staging) / "bundle", baked))
         if table is not None:
-            carried = Path(staging) / "bundle" / TABLE_FILE
+            carried = Path(staging) / "bundle" / slave_class(name).table_file  # where the slave reads it
             carried.write_bytes(table.encode("utf-8"))
             bundle.append(carried)
         page = documentation_page(name, baked, table)

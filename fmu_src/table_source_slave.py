@@ -14,9 +14,6 @@ from servo_cosim.signals import TableParameters
 from servo_cosim.signals import TableSource as PlayerCore
 from servo_cosim.signals import table_of
 
-#: The table file in the FMU's ``resources/``.
-TABLE_FILE = "table.csv"
-
 
 class TableSource(CoreSlave):
     """Plays a table: hold, linear or monotone cubic interpolation, with derivative outputs."""
@@ -25,10 +22,11 @@ class TableSource(CoreSlave):
     parameters_class = TableParameters
     description = "Table source: the columns of a table file as outputs, interpolated, with their derivatives"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.001)
+    table_file = "table.csv"  # in the FMU's resources/, where the build puts the table
 
     def __init__(self, **kwargs):
         if self.core_class.TABLE is None:  # the class as pythonfmu finds it: read the table it carries
-            with open(os.path.join(kwargs["resources"], TABLE_FILE), encoding="utf-8", newline="") as stream:
+            with open(os.path.join(kwargs["resources"], self.table_file), encoding="utf-8", newline="") as stream:
                 self.core_class = PlayerCore.playing(table_of(stream.read()))
         super().__init__(**kwargs)
 

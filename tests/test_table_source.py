@@ -32,7 +32,7 @@ from servo_cosim.scenarios.language.scenario import VariableRef, load
 from servo_cosim.scenarios.language.settings import apply_settings
 from servo_cosim.scenarios.output.ssp import export_ssp
 from servo_cosim.scenarios.workflows.container import export_container
-from servo_cosim.signals import TableError, TableParameters, TableSource, table_of
+from servo_cosim.signals import UNITS, TableError, TableParameters, TableSource, table_of
 from servo_cosim.signals.interpolation import monotone_tangents
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -265,6 +265,11 @@ def test_a_table_fmu_is_built_once_per_content(table_fmu):
     assert table_fmu.stat().st_mtime_ns == built  # found again, not rebuilt
     other = build_fmus.table_fmu_path(TABLE.replace("0.25", "0.3"), table_fmu.parent.parent)
     assert other != table_fmu and other.parent == table_fmu.parent
+
+
+def test_every_unit_a_column_may_have_and_its_derivatives_are_defined_for_the_fmu():
+    for unit, derivatives in UNITS.items():
+        assert {unit, *derivatives} <= set(build_fmus.BASE_UNITS)
 
 
 def test_servo_cosim_build_names_the_table_fmu_as_built_per_table(tmp_path):
