@@ -18,7 +18,9 @@ def paper_system():
 def test_every_bundled_scenario_binds_to_the_fmus():
     for name in bundled_scenarios():
         system = load_system(load(name))
-        assert system.scenario.metrics is not None and system.scenario.principal_run == "fuzzy_observer"
+        assert system.scenario.metrics is not None
+        if "controller" in system.scenario.components:  # a closed loop shows the paper's observer first
+            assert system.scenario.principal_run == "fuzzy_observer", name
 
 
 def test_paper_runs_rank_fuzzy_observer_then_fuzzy_model_then_pd(paper_system):
