@@ -41,12 +41,13 @@ NATIVE_DIR = Path(__file__).resolve().parent / "native"
 LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
 RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host at run time
 # the layer's other C files: the FMI 2.0 state machine, the checks of what reaches pythonfmu, the CPython
-# lookup, the hot path of a step (inputs and outputs kept in C, one Python call per doStep)
+# lookup, the hot path of a step (inputs and outputs kept in C, one Python call per doStep), what all
+# servo-cosim FMUs of a process share (the lock that starts Python)
 LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c", RUNTIME_SOURCE,
-               NATIVE_DIR / "hot_path.c"]
+               NATIVE_DIR / "hot_path.c", NATIVE_DIR / "process_shared.c"]
 C_SOURCES = [LAYER_SOURCE, *LAYER_PARTS]
 HEADERS = [NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "fmi2_lifecycle.h", NATIVE_DIR / "fmi2_checks.h",
-           NATIVE_DIR / "python_runtime.h", NATIVE_DIR / "hot_path.h"]
+           NATIVE_DIR / "python_runtime.h", NATIVE_DIR / "hot_path.h", NATIVE_DIR / "process_shared.h"]
 SOURCES = [*C_SOURCES, *HEADERS, Path(__file__).resolve()]  # a change makes layered FMUs stale
 # The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
 # the FMUs in a C host under each CPython; the native layer refuses older ones).

@@ -3,6 +3,7 @@
 Usage::
 
     python tests/fmi_fuzz.py [--cases 50000] [--seed 1] [--batch 2000]
+    python tests/fmi_fuzz.py --threads 3 [--processes 200] [--cases 10] [--seed 1]
 
 Every case instantiates one of the three FMUs (from ``dist/``, rebuilt when
 stale) with a resource location and GUID that are mostly right and sometimes
@@ -17,6 +18,12 @@ ways), then frees the instance. Cases run in batches through
 * no call returns fmi2Fatal and nothing is logged with status Fatal,
 * every fmi2Error (and every NULL from fmi2Instantiate) comes with a message.
 
+With ``--threads N`` every host process is a cold start with N threads
+started together: thread k loads FMU k mod 3 (so different FMUs start their
+Python at the same moment) and runs ``--cases`` cases of its own; each of
+``--processes`` processes draws from its own seed (``--seed`` + its number).
+The same three conditions hold for every thread.
+
 It prints the counts and exits 1 on any violation. The test suite runs a
 few hundred cases (``tests/test_fmi_fuzz.py``).
 """
@@ -26,14 +33,14 @@ import math
 import random
 import sys
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from urllib.parse import quote
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT), str(Path(__file__).resolve().parent)]
 
-from script_host import compile_host, run_script  # noqa: E402
+from script_host import compile_host, run_script, run_threads  # noqa: E402
 
 H = 1e-3
 REALS = [0.0, 0.01, -0.01, 1.0, 1e308, -1e308, 5e-324, math.nan, math.inf, -math.inf]
@@ -180,28 +187,39 @@ class Tally:
         return not (self.signals or self.fatal or self.silent_errors)
 
 
-def fuzz(cases, seed=1, batch=2000, dist=None, report=print):
-    """Run ``cases`` random cases; returns a :class:`Tally`."""
+def prepare(scratch, dist=None):
+    """Compile the host into ``scratch``, extract the FMUs there; returns (host, targets, all sample states)."""
     from servo_cosim import build_fmus
     from servo_cosim.fmu_src import default_fmu_dir
-    from fmpy import extract
+    from fmpy import extract, read_model_description
     dist = Path(dist) if dist else default_fmu_dir()
     if dist == default_fmu_dir():
         stale = [name for name in build_fmus.FMUS if build_fmus.is_stale(name)]
         if stale:
             build_fmus.build(stale)
+    host = compile_host(scratch)
+    targets = []
+    for index, name in enumerate(build_fmus.FMUS):
+        folder = Path(extract(str(dist / f"{name}.fmu"), str(Path(scratch) / name)))
+        md = read_model_description(str(folder))
+        targets.append(Target(index, name, folder, md.guid, len(md.modelVariables)))
+    sample_states(host, targets)
+    return host, targets, [s for t in targets for s in t.states]
+
+
+def summary(tally):
+    """One line of counts."""
+    return (f"{tally.cases} cases: {tally.calls} calls, {dict(sorted(tally.statuses.items()))}, "
+            f"signals {len(tally.signals)}, Fatal {len(tally.fatal)}, Error without message "
+            f"{len(tally.silent_errors)}")
+
+
+def fuzz(cases, seed=1, batch=2000, dist=None, report=print):
+    """Run ``cases`` random cases; returns a :class:`Tally`."""
     rng = random.Random(seed)
     tally = Tally()
     with tempfile.TemporaryDirectory() as scratch:
-        host = compile_host(scratch)
-        targets = []
-        for index, name in enumerate(build_fmus.FMUS):
-            folder = Path(extract(str(dist / f"{name}.fmu"), str(Path(scratch) / name)))
-            from fmpy import read_model_description
-            md = read_model_description(str(folder))
-            targets.append(Target(index, name, folder, md.guid, len(md.modelVariables)))
-        sample_states(host, targets)
-        all_states = [s for t in targets for s in t.states]
+        host, targets, all_states = prepare(scratch, dist)
         done = 0
         while done < cases:
             size = min(batch, cases - done)
@@ -212,10 +230,71 @@ def fuzz(cases, seed=1, batch=2000, dist=None, report=print):
             run = run_script(host, lines, timeout=3600)
             check(run, tally, done // batch)
             done += size
-            report(f"{done} cases: {tally.calls} calls, {dict(sorted(tally.statuses.items()))}, "
-                   f"signals {len(tally.signals)}, Fatal {len(tally.fatal)}, Error without message "
-                   f"{len(tally.silent_errors)}")
+            report(summary(tally))
     return tally
+
+
+def thread_scripts(targets, threads, cases, rng, all_states):
+    """The scripts of one cold-start process: thread k loads FMU k mod 3 and runs ``cases`` cases."""
+    scripts = []
+    for k in range(threads):
+        target = targets[k % len(targets)]
+        lines = [f"load {target.name} {target.folder}"]
+        for number in range(cases):
+            lines += [f"case {k}.{number}", *case_lines(target, rng, all_states)]
+        scripts.append(lines)
+    return scripts
+
+
+def fuzz_threads(processes, threads=3, cases=10, seed=1, dist=None, report=print):
+    """Run ``processes`` cold-start host processes of ``threads`` threads; returns a :class:`Tally`.
+
+    Process p draws its cases from seed ``seed + p``.
+    """
+    tally = Tally()
+    with tempfile.TemporaryDirectory() as scratch:
+        host, targets, all_states = prepare(scratch, dist)
+        for number in range(processes):
+            rng = random.Random(seed + number)
+            scripts = thread_scripts(targets, threads, cases, rng, all_states)
+            code, runs = run_threads(host, scripts, scratch, timeout=3600)
+            for run in runs:
+                check(replace(run, returncode=0), tally, number)
+            if code != 0:  # one process, one signal
+                tally.signals.append((number, "threads", code))
+            if (number + 1) % 10 == 0 or number + 1 == processes:
+                report(f"{number + 1} processes, " + summary(tally))
+    return tally
+
+
+def cold_start_failures(host, targets, runs, threads=3, steps=5, before=None):
+    """How many of ``runs`` cold starts of ``threads`` threads fail (a signal, or an instance not made).
+
+    Thread k loads FMU k mod 3, instantiates it as the threads start together,
+    initializes it and steps it ``steps`` times; the script ``before``, when
+    given, runs on the main thread first (a host that started Python itself,
+    say). Returns (failures, the first failed run's outputs).
+    """
+    failures, first = 0, None
+    with tempfile.TemporaryDirectory() as scratch:
+        for _ in range(runs):
+            scripts = []
+            for k in range(threads):
+                target = targets[k % len(targets)]
+                scripts.append([f"load {target.name} {target.folder}",
+                                f"new t{k} {target.guid} {Path(target.folder, 'resources').as_uri()}",
+                                "setup 0.0 -", "enter", "exit",
+                                *(f"step {n * H!r} {H!r}" for n in range(steps)), "free"])
+            code, thread_runs = run_threads(host, scripts, scratch, timeout=600, before=before)
+            made = all(any(call.command == "new" and call.status == "ok" for call in run.calls)
+                       and all(call.status == "OK" for call in run.by_command("step"))
+                       and len(run.by_command("step")) == steps for run in thread_runs[:threads])
+            made = made and all(call.status == "ok" for run in thread_runs[threads:] for call in run.calls
+                                if call.command in ("libpython", "pystart", "new"))
+            if code != 0 or not made:
+                failures += 1
+                first = first or (code, [run.stdout[-2000:] for run in thread_runs])
+    return failures, first
 
 
 def check(run, tally, batch):
@@ -241,12 +320,19 @@ def check(run, tally, batch):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=50000, help="number of cases (default 50000)")
+    parser.add_argument("--cases", type=int, default=None,
+                        help="number of cases (default 50000; with --threads: per thread, default 10)")
     parser.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     parser.add_argument("--batch", type=int, default=2000, help="cases per host process (default 2000)")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="threads per host process, each starting an FMU cold (default 0: one thread)")
+    parser.add_argument("--processes", type=int, default=200, help="host processes with --threads (default 200)")
     parser.add_argument("--dist", help="folder of the FMUs (default dist/, rebuilt when stale)")
     args = parser.parse_args(argv)
-    tally = fuzz(args.cases, args.seed, args.batch, args.dist)
+    if args.threads:
+        tally = fuzz_threads(args.processes, args.threads, args.cases or 10, args.seed, args.dist)
+    else:
+        tally = fuzz(args.cases or 50000, args.seed, args.batch, args.dist)
     print(f"cases {tally.cases}, calls {tally.calls}, signals {len(tally.signals)}, Fatal {len(tally.fatal)}, "
           f"Error without a message {len(tally.silent_errors)}")
     for label, found in (("signal", tally.signals), ("Fatal", tally.fatal), ("silent", tally.silent_errors)):

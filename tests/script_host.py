@@ -41,7 +41,7 @@ class Run:
 def compile_host(folder):
     """Compile the script host into ``folder``; returns its path (warnings fail)."""
     exe = Path(folder) / "script_host"
-    result = subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"],
+    result = subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-pthread", "-o", str(exe), str(SOURCE), "-ldl"],
                             capture_output=True, text=True)
     if result.returncode != 0 or result.stderr:
         raise RuntimeError(f"the script host does not compile cleanly:\n{result.stderr}")
@@ -80,7 +80,27 @@ def run_script(host, lines, timeout=600):
     return Run(result.returncode, parse(result.stdout), result.stdout)
 
 
-def guid_of(folder):
-    """The GUID in an extracted FMU's modelDescription.xml."""
-    from xml.etree import ElementTree
-    return ElementTree.parse(Path(folder) / "modelDescription.xml").getroot().get("guid")
+def run_threads(host, scripts, folder, timeout=600, before=None):
+    """Run each script (a list of str commands) on a thread of its own in one host process.
+
+    The threads start together; the script ``before``, when given, runs on the
+    main thread first. Returns the host's return code (negative: the signal
+    that ended it) and one :class:`Run` per script (its return code is the
+    host's), in the order of ``scripts``, with the run of ``before`` last when
+    given. The script files and their outputs are written to ``folder``.
+    """
+    def write(name, lines):
+        path = Path(folder) / name
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+    paths = [write(f"thread{k}.script", lines) for k, lines in enumerate(scripts)]
+    first = ["--before", str(write("before.script", before))] if before is not None else []
+    result = subprocess.run([str(host), *first, *map(str, paths)], capture_output=True, text=True,
+                            env=host_environment(), timeout=timeout, errors="replace")
+    runs = []
+    for path in paths + ([Path(first[1])] if first else []):
+        out = Path(f"{path}.out")
+        stdout = out.read_text(errors="replace") if out.exists() else ""
+        runs.append(Run(result.returncode, parse(stdout), stdout))
+    return result.returncode, runs

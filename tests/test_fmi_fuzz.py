@@ -5,6 +5,7 @@ plain C host: no signal, no fmi2Fatal, every fmi2Error with a message.
 """
 import shutil
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -19,3 +20,53 @@ def test_random_calls_through_a_c_host_never_crash_nor_end_fatal(extracted_fmus)
     assert tally.cases == 400 and tally.calls > 4000
     assert tally.signals == [] and tally.fatal == [] and tally.silent_errors == []
     assert tally.statuses.get("OK", 0) > 1000  # the cases reach the stepping states, not only refusals
+
+
+# -- threads: different FMUs starting at the same moment -----------------------------------------------
+@pytest.fixture(scope="module")
+def prepared(extracted_fmus, tmp_path_factory):
+    """(host, targets): the script host and the three FMUs extracted, with sample states."""
+    host, targets, _ = fmi_fuzz.prepare(tmp_path_factory.mktemp("threads"))
+    return host, targets
+
+
+def test_three_fmus_cold_started_on_three_threads_never_crash(prepared):
+    host, targets = prepared
+    failures, first = fmi_fuzz.cold_start_failures(host, targets, 15, threads=3)
+    assert failures == 0, first
+
+
+def test_random_calls_on_threads_from_a_cold_start_never_crash_nor_end_fatal(extracted_fmus):
+    tally = fmi_fuzz.fuzz_threads(8, threads=3, cases=6, seed=27)
+    assert tally.cases == 8 * 3 * 6 and tally.calls > 8 * 3 * 6 * 5
+    assert tally.signals == [] and tally.fatal == [] and tally.silent_errors == []
+    assert tally.statuses.get("OK", 0) > 100
+
+
+def python_of_this_process():
+    """(libpython path, home) of the CPython running the tests."""
+    import sysconfig
+    folder, name = sysconfig.get_config_var("LIBDIR"), sysconfig.get_config_var("INSTSONAME")
+    library = Path(folder, name)
+    if not library.is_file():
+        pytest.skip(f"this CPython has no shared {name} in {folder}")
+    return library, sys.base_prefix
+
+
+def test_threads_cold_start_in_a_c_host_that_started_python_itself(prepared):
+    host, targets = prepared
+    library, home = python_of_this_process()
+    failures, first = fmi_fuzz.cold_start_failures(host, targets, 8, threads=3,
+                                                   before=[f"libpython {library}", f"pystart {home}"])
+    assert failures == 0, first
+
+
+def test_threads_cold_start_after_a_plain_pythonfmu_fmu_started_python(prepared, toy_fmus, tmp_path):
+    from fmpy import extract, read_model_description
+    host, targets = prepared
+    library, _ = python_of_this_process()
+    toy = extract(str(toy_fmus["ToyClock"]), str(tmp_path / "toy"))
+    md = read_model_description(toy)
+    before = [f"libpython {library}", f"load ToyClock {toy}", f"new toy {md.guid} {Path(toy, 'resources').as_uri()}"]
+    failures, first = fmi_fuzz.cold_start_failures(host, targets, 8, threads=3, before=before)
+    assert failures == 0, first

@@ -39,7 +39,9 @@
  * Everything else is forwarded unchanged, so values are bit-for-bit those of
  * pythonfmu. The FMI requires that one instance is never called from two
  * threads at a time, so the per-instance state needs no lock; the one-time
- * loading of the libraries is guarded by pthread_once.
+ * loading of the libraries is guarded by pthread_once, and the start of
+ * Python, which concerns every FMU in the process, by the lock all
+ * servo-cosim FMUs share (process_shared.h; see "Starting Python" below).
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -57,6 +59,7 @@
 #include "fmi2_checks.h"
 #include "fmi2_lifecycle.h"
 #include "hot_path.h"
+#include "process_shared.h"
 #include "python_runtime.h"
 
 #ifndef LAYER_GUID
@@ -183,9 +186,67 @@ static void load_runtime(void)
     runtime.loaded = 1;
 }
 
+/* ================================================================================================
+ * Starting Python: once per process, whichever FMU and thread come first
+ * ============================================================================================== */
+/*
+ * Two things start Python: python_runtime.c names its home (Py_SetPythonHome)
+ * while no interpreter runs, and pythonfmu's first fmi2Instantiate of each
+ * FMU binary starts the interpreter (its PyState calls Py_Initialize when
+ * Py_IsInitialized() says no), under a lock of that binary only. Two
+ * different FMUs doing either at once on two threads initialize Python twice
+ * or move its home while it starts, and the host crashes. So, until Python
+ * runs, both happen under the lock of ProcessShared, which every servo-cosim
+ * FMU of the process shares. Once Python runs (started here, by the host, or
+ * by another FMU), pythonfmu's PyState starts nothing and no lock is taken.
+ */
+static int python_initialized(void)
+{
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    return is_initialized && is_initialized();
+}
+
+/* Does this thread hold the GIL (then Python runs, and was not started by a layer)? */
+static int holds_gil(void)
+{
+    int (*check)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
+    return python_initialized() && check && check();
+}
+
+/*
+ * Take the shared lock unless Python is known to run; returns whether it was
+ * taken. A thread that holds the GIL never waits for it: the holder of the
+ * lock may be waiting for the GIL inside pythonfmu.
+ */
+static int lock_python_start(void)
+{
+    ProcessShared *shared = process_shared();
+    if (__atomic_load_n(&shared->python_ready, __ATOMIC_ACQUIRE) || holds_gil())
+        return 0;
+    pthread_mutex_lock(&shared->lock);
+    return 1;
+}
+
+static void unlock_python_start(int locked)
+{
+    if (!locked)
+        return;
+    ProcessShared *shared = process_shared();
+    if (python_initialized()) /* complete: pythonfmu's PyState returns when Python has started */
+        __atomic_store_n(&shared->python_ready, 1, __ATOMIC_RELEASE);
+    pthread_mutex_unlock(&shared->lock);
+}
+
+static void load_runtime_locked(void)
+{
+    int locked = lock_python_start();
+    load_runtime();
+    unlock_python_start(locked);
+}
+
 static int ensure_runtime(void)
 {
-    pthread_once(&runtime_once, load_runtime);
+    pthread_once(&runtime_once, load_runtime_locked);
     return runtime.loaded;
 }
 
@@ -638,7 +699,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->to_inner.componentEnvironment = in;
 
     /* the decoded folder, which pythonfmu uses as it is (it only strips "file://" and decodes %20) */
+    int locked = lock_python_start(); /* this may be the call that starts Python */
     in->inner = runtime.api.Instantiate(instanceName, fmuType, fmuGUID, folder, &in->to_inner, visible, fmi2True);
+    unlock_python_start(locked);
     if (in->inner)
         in->hot = hot_path_bind(folder, runtime.model_identifier);
     forget_resources_on_sys_path(folder); /* inserted whether or not the slave then loads */

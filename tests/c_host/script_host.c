@@ -9,6 +9,8 @@
  *     use K                     make the K-th loaded FMU (from 0) current; each has its own instance
  *     new NAME GUID LOCATION    fmi2Instantiate (LOCATION taken as is) -> "new ok" / "new null"
  *     free                      fmi2FreeInstance                        -> "free ok"
+ *     drop                      fmi2FreeInstance, but keep the freed handle current (host misuse)
+ *     forge                     make a handle the FMU never issued current (host misuse)
  *     setup START STOP          fmi2SetupExperiment (STOP "-": none)
  *     enter | exit | terminate | reset
  *     step T H                  fmi2DoStep(T, H)
@@ -20,19 +22,30 @@
  *     cycles N NAME GUID LOCATION   N x (fmi2Instantiate, fmi2FreeInstance) -> "cycles ok RSS0 RSS1" (kB)
  *     rss                       -> "rss KB"
  *     case N                    -> "case N" (marks where a fuzz case begins)
+ *     libpython PATH            dlopen a libpython with global symbols, as a host embedding Python does
+ *     pystart HOME              start that Python (home HOME) and release the GIL, as such a host does
  *
  * A call's result line is "<command> <status> messages=<n>", n counting the
  * Error and Fatal messages logged during the call; get calls append the value.
  * Log lines are "log <status> <message>". Real values are parsed by strtod
  * (nan, inf and -inf included).
+ *
+ * With file arguments, `script_host A B ...` runs each script file on a thread
+ * of its own, all started together (a barrier), and writes what a script
+ * prints to its file name + ".out": several FMUs used on several threads of
+ * one process, as FMI 2.0 allows (tests/fmi_fuzz.py --threads). With
+ * `script_host --before FILE A B ...` the script FILE runs on the main
+ * thread first (what the host did before its threads started).
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <limits.h>
+#include <pthread.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <wchar.h>
 
 #include "fmi2_host.h"
 
@@ -52,17 +65,24 @@ typedef struct {
     Status (*deserialize)(Component, const char *, size_t, void **);
 } Api;
 
-/* Up to four FMUs in one process: `load` adds one and makes it current, `use K` picks one. */
+/* Up to four FMUs per script: `load` adds one and makes it current, `use K` picks one. */
 enum { MAX_FMUS = 4 };
-static Api apis[MAX_FMUS];
-static int n_fmus, current;
-#define fmi apis[current]
 
-static int failure_messages; /* Error and Fatal messages since the last command */
+/* What one script works with: its FMUs, their instances and states, where it prints. */
+typedef struct {
+    FILE *in, *out;
+    Api apis[MAX_FMUS];
+    int n_fmus, current;
+    int failure_messages; /* Error and Fatal messages since the last command */
+} Session;
 
+#define fmi session->apis[session->current]
+
+/* The host's logger; the session is the component environment the FMU passes back. */
 static void logger(void *env, const char *instance, Status status, const char *category, const char *message, ...)
 {
-    (void)env, (void)instance, (void)category;
+    (void)instance, (void)category;
+    Session *session = env;
     char text[8192];
     va_list args;
     va_start(args, message);
@@ -71,9 +91,13 @@ static void logger(void *env, const char *instance, Status status, const char *c
     for (char *p = text; *p; ++p)
         if (*p == '\n')
             *p = ' ';
+    if (!session) {
+        printf("log %s (no environment) %s\n", status_name(status), text);
+        return;
+    }
     if (status >= 3)
-        ++failure_messages;
-    printf("log %s %s\n", status_name(status), text);
+        ++session->failure_messages;
+    fprintf(session->out, "log %s %s\n", status_name(status), text);
 }
 
 static long rss_kb(void)
@@ -98,13 +122,13 @@ static void *need(void *library, const char *name)
     return symbol;
 }
 
-static void load(const char *dir, const char *id)
+static void load(Session *session, const char *dir, const char *id)
 {
-    if (n_fmus == MAX_FMUS) {
+    if (session->n_fmus == MAX_FMUS) {
         printf("host: at most %d FMUs\n", MAX_FMUS);
         exit(2);
     }
-    current = n_fmus++;
+    session->current = session->n_fmus++;
     char path[PATH_MAX + 64];
     snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
     void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
@@ -140,20 +164,38 @@ static int slot_of(const char *text)
     return slot >= 0 && slot < 8 ? slot : 0;
 }
 
-int main(void)
+/* What a host that embeds Python does before it loads FMUs (needs `libpython` first). */
+static int start_python(const char *home)
 {
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
-        printf("host: Python is already in this process; the test needs a host without it\n");
-        return 3;
-    }
-    Callbacks callbacks = {logger, calloc, free, NULL, NULL};
+    wchar_t *(*decode)(const char *, size_t *) =
+        (wchar_t * (*)(const char *, size_t *)) dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
+    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(RTLD_DEFAULT, "Py_SetPythonHome");
+    void (*initialize)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "Py_InitializeEx");
+    void *(*save_thread)(void) = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    if (!decode || !set_home || !initialize || !save_thread || !home)
+        return -1;
+    set_home(decode(home, NULL)); /* Python keeps the string */
+    initialize(0);
+    save_thread();
+    return 0;
+}
+
+/* Run the session's script to its end. */
+static void run_session(Session *session)
+{
+    Callbacks callbacks = {logger, calloc, free, NULL, session};
     Component instances[MAX_FMUS] = {0};
     void *all_states[MAX_FMUS][8] = {{0}};
-#define c instances[current]
-#define states all_states[current]
-    static char line[1 << 20], whole[1 << 20];
-    setvbuf(stdout, NULL, _IOLBF, 0);
-    while (fgets(line, sizeof line, stdin)) {
+    static char forged[64]; /* a handle no FMU issued */
+#define c instances[session->current]
+#define states all_states[session->current]
+#define failure_messages session->failure_messages
+#define printf(...) fprintf(session->out, __VA_ARGS__)
+    enum { LINE = 1 << 20 };
+    char *line = malloc(LINE), *whole = malloc(LINE);
+    if (!line || !whole)
+        exit(2);
+    while (fgets(line, LINE, session->in)) {
         line[strcspn(line, "\n")] = '\0';
         strcpy(whole, line);
         char *save = NULL, *command = strtok_r(line, " ", &save);
@@ -164,13 +206,13 @@ int main(void)
         Status s = -1;
         char extra[64] = "";
         if (strcmp(command, "load") == 0) { /* the folder is the rest of the line: it may hold spaces */
-            load(after_words(whole, 2), a ? a : "");
-            printf("load %d\n", current);
+            load(session, after_words(whole, 2), a ? a : "");
+            printf("load %d\n", session->current);
             continue;
         } else if (strcmp(command, "use") == 0) {
             int k = a ? atoi(a) : 0;
-            current = k >= 0 && k < n_fmus ? k : current;
-            printf("use %d\n", current);
+            session->current = k >= 0 && k < session->n_fmus ? k : session->current;
+            printf("use %d\n", session->current);
             continue;
         } else if (strcmp(command, "new") == 0 || strcmp(command, "cycles") == 0) {
             int cycles = strcmp(command, "cycles") == 0;
@@ -198,6 +240,12 @@ int main(void)
         } else if (strcmp(command, "case") == 0) {
             printf("case %s\n", a ? a : "");
             continue;
+        } else if (strcmp(command, "libpython") == 0) {
+            printf("libpython %s\n", a && dlopen(a, RTLD_NOW | RTLD_GLOBAL) ? "ok" : "failed");
+            continue;
+        } else if (strcmp(command, "pystart") == 0) {
+            printf("pystart %s\n", start_python(a) == 0 ? "ok" : "failed");
+            continue;
         } else if (strcmp(command, "rss") == 0) {
             printf("rss %ld\n", rss_kb());
             continue;
@@ -209,6 +257,14 @@ int main(void)
             c = NULL;
             memset(states, 0, sizeof states); /* states outlive the instance in the FMU; not reused */
             printf("free ok\n");
+            continue;
+        } else if (strcmp(command, "drop") == 0) { /* freed, but the handle stays current */
+            fmi.free_instance(c);
+            printf("drop ok\n");
+            continue;
+        } else if (strcmp(command, "forge") == 0) {
+            c = forged;
+            printf("forge ok\n");
             continue;
         } else if (strcmp(command, "setup") == 0) {
             int stop_defined = b && strcmp(b, "-") != 0;
@@ -279,8 +335,78 @@ int main(void)
         }
         printf("%s %s messages=%d%s\n", command, status_name(s), failure_messages, extra);
     }
-    for (current = 0; current < n_fmus; ++current)
-        if (c)
+    for (session->current = 0; session->current < session->n_fmus; ++session->current)
+        if (c && c != (Component)forged)
             fmi.free_instance(c);
+    free(line);
+    free(whole);
+#undef printf
+#undef failure_messages
+#undef states
+#undef c
+}
+
+static pthread_barrier_t start_together;
+
+static void *run_thread(void *session)
+{
+    pthread_barrier_wait(&start_together);
+    run_session(session);
+    return NULL;
+}
+
+int main(int argc, char **argv)
+{
+    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+        printf("host: Python is already in this process; the test needs a host without it\n");
+        return 3;
+    }
+    setvbuf(stdout, NULL, _IOLBF, 0);
+    if (argc < 2) {
+        Session session = {.in = stdin, .out = stdout};
+        run_session(&session);
+        return 0;
+    }
+    int first = 1;
+    if (strcmp(argv[1], "--before") == 0 && argc > 2) {
+        char name[PATH_MAX];
+        snprintf(name, sizeof name, "%s.out", argv[2]);
+        Session before = {.in = fopen(argv[2], "r"), .out = fopen(name, "w")};
+        if (!before.in || !before.out) {
+            printf("host: cannot open %s or %s\n", argv[2], name);
+            return 2;
+        }
+        run_session(&before);
+        fclose(before.in);
+        fclose(before.out);
+        first = 3;
+    }
+    int n = argc - first;
+    if (n < 1)
+        return 0;
+    Session *sessions = calloc((size_t)n, sizeof *sessions);
+    pthread_t *threads = calloc((size_t)n, sizeof *threads);
+    if (!sessions || !threads)
+        return 2;
+    char name[PATH_MAX];
+    for (int i = 0; i < n; ++i) {
+        snprintf(name, sizeof name, "%s.out", argv[i + first]);
+        sessions[i].in = fopen(argv[i + first], "r");
+        sessions[i].out = fopen(name, "w");
+        if (!sessions[i].in || !sessions[i].out) {
+            printf("host: cannot open %s or %s\n", argv[i + first], name);
+            return 2;
+        }
+        setvbuf(sessions[i].out, NULL, _IOLBF, 0);
+    }
+    pthread_barrier_init(&start_together, NULL, (unsigned)n);
+    for (int i = 0; i < n; ++i)
+        if (pthread_create(&threads[i], NULL, run_thread, &sessions[i]) != 0)
+            return 2;
+    for (int i = 0; i < n; ++i) {
+        pthread_join(threads[i], NULL);
+        fclose(sessions[i].in);
+        fclose(sessions[i].out);
+    }
     return 0;
 }

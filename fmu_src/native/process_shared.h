@@ -1,0 +1,39 @@
+/*
+ * What every servo-cosim FMU in one process shares (process_shared.c).
+ *
+ * Each FMU's layer is a library of its own, loaded by the host with
+ * RTLD_LOCAL: its statics, and so its locks, are its own. The few things that
+ * concern the whole process (starting the one Python interpreter, which code
+ * runs under which package name) live in one ProcessShared, that of the
+ * servo-cosim layer loaded first; every copy of the layer finds it at run time.
+ */
+#ifndef SERVO_COSIM_PROCESS_SHARED_H
+#define SERVO_COSIM_PROCESS_SHARED_H
+
+#include <pthread.h>
+
+/*
+ * The exported function that hands out a layer's ProcessShared. The version
+ * in its name is that of the struct's layout: a layout change renames it, so
+ * copies of different layouts never read each other's.
+ */
+#define PROCESS_SHARED_SYMBOL "servo_cosim_process_shared_v1"
+
+/* A package name some FMU's Python code runs under, and the digest of that code. */
+typedef struct CodeClaim {
+    struct CodeClaim *next;
+    char package[256];    /* the entry module named in slavemodule.txt */
+    char digest[17];      /* of the Python sources imported under it (16 hex digits) */
+    char folder[4096];    /* the resources folder they came from */
+} CodeClaim;
+
+typedef struct {
+    pthread_mutex_t lock; /* recursive: guards the fields below and the start of Python */
+    int python_ready;     /* Python runs and pythonfmu may start instances without the lock */
+    CodeClaim *claims;    /* every package name imported so far in this process */
+} ProcessShared;
+
+/* The ProcessShared of this process (found once, then cached). Never NULL. */
+ProcessShared *process_shared(void);
+
+#endif
