@@ -11,7 +11,7 @@ not, makes up to 20 random FMI calls (set-up, steps at right and wrong
 communication points and step sizes, values of every kind incl. NaN and
 infinity, unknown value references, terminate, reset, FMU states: taken,
 restored, freed, serialized, and deserialized from bytes damaged in many
-ways), then frees the instance. Cases run in batches through
+ways; the instance freed while calls go on), then frees the instance. Cases run in batches through
 ``tests/c_host/script_host.c``, one process per batch. The FMUs pass when
 
 * no host process ends by a signal,
@@ -148,6 +148,8 @@ def case_lines(target, rng, all_states):
         elif kind < 0.72:
             vr = rng.randrange(target.n_variables + 2)
             lines.append(f"getr {vr}" if rng.random() < 0.6 else f"geti {vr}")
+        elif kind < 0.73:  # the instance freed, its handle used on (and freed again at the end)
+            lines.append("drop")
         else:
             slot = rng.randrange(3)
             action = rng.choice(["get", "set", "release", "save", "restore", "restore"])

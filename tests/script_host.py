@@ -33,6 +33,7 @@ class Run:
     returncode: int
     calls: list
     stdout: str
+    stderr: str = ""
 
     def by_command(self, command):
         return [call for call in self.calls if call.command == command]
@@ -77,7 +78,7 @@ def run_script(host, lines, timeout=600):
     """
     result = subprocess.run([str(host)], input="\n".join(lines) + "\n", capture_output=True,
                             text=True, env=host_environment(), timeout=timeout, errors="replace")
-    return Run(result.returncode, parse(result.stdout), result.stdout)
+    return Run(result.returncode, parse(result.stdout), result.stdout, result.stderr)
 
 
 def run_threads(host, scripts, folder, timeout=600, before=None):
@@ -104,3 +105,9 @@ def run_threads(host, scripts, folder, timeout=600, before=None):
         stdout = out.read_text(errors="replace") if out.exists() else ""
         runs.append(Run(result.returncode, parse(stdout), stdout))
     return result.returncode, runs
+
+
+def guid_of(folder):
+    """The GUID in an extracted FMU's modelDescription.xml."""
+    from xml.etree import ElementTree
+    return ElementTree.parse(Path(folder) / "modelDescription.xml").getroot().get("guid")

@@ -11,6 +11,9 @@
   run side by side in one process, each running its own code; a broken
   ``core_slave.py`` in one FMU fails that FMU.
 * A damaged pythonfmu binary is refused, not mapped (no SIGBUS).
+* Handles: a freed instance, freed again or called, and a handle the FMU never
+  issued are fmi2Error (with a message through the freed instance's logger,
+  or on stderr), never a crash.
 
 The C host is ``tests/c_host/script_host.c`` (see ``tests/script_host.py``);
 fmpy runs in this process, or in a fresh one where the test is about what a
@@ -306,6 +309,39 @@ def test_a_non_finite_start_time_after_initialization_never_leads_to_fatal(fmus,
         "setup nan -", "set 0", "setup inf -", "set 0", f"step {1 + H!r} {H}"])
     statuses = [call.status for call in run.calls[2:]]
     assert statuses == ["OK", "OK", "OK", "OK", "OK", "Error", "OK", "Error", "OK", "OK"], run.stdout
+
+
+# -- handles a host misuses ---------------------------------------------------------------------------
+FREED_CALLS = ["step 0.001 0.001", "getr 0", "setr 0 1.0", "geti 0", "get 0", "save 0", "terminate", "reset",
+               "setup 0 -"]
+
+
+@pytest.mark.parametrize("name", build_fmus.FMUS)
+def test_a_freed_instance_called_or_freed_again_is_an_error_not_a_crash(fmus, host, name):
+    md, folder = fmus[name]
+    run = run_script(host, load_lines(name, folder) + [
+        f"new a {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -", "enter", "exit", f"step 0 {H}",
+        "drop", *FREED_CALLS, "free", f"new b {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -"])
+    assert run.returncode == 0, run.stdout[-3000:]  # before: SIGSEGV, or glibc's abort on the double free
+    after = run.calls[run.calls.index(run.by_command("drop")[0]) + 1:]
+    refused, freed_again, again, setup = after[:len(FREED_CALLS)], after[-3], after[-2], after[-1]
+    assert [c.status for c in refused] == ["Error"] * len(FREED_CALLS), run.stdout[-3000:]
+    assert all(any("'a' was freed with fmi2FreeInstance already" in t for t in c.texts) for c in refused)
+    assert freed_again.command == "free" and any("freed with fmi2FreeInstance already" in t
+                                                 for t in freed_again.texts), run.stdout[-3000:]
+    assert again.status == "ok" and setup.status == "OK"  # the FMU still works
+
+
+def test_a_handle_the_fmu_never_issued_is_an_error_not_a_crash(fmus, host):
+    lines = []
+    for name, (md, folder) in fmus.items():
+        lines += load_lines(name, folder) + [f"new a {md.guid} {Path(resources(folder)).as_uri()}", "forge",
+                                             *FREED_CALLS, "free"]
+    run = run_script(host, lines)
+    assert run.returncode == 0, run.stdout[-3000:]
+    assert [c.status for c in run.calls if c.command not in ("load", "new", "forge", "free")] == \
+        ["Error"] * len(FREED_CALLS) * len(fmus)
+    assert run.stderr.count("which this FMU did not issue") == (len(FREED_CALLS) + 1) * len(fmus), run.stderr
 
 
 # -- deserialized states through the C host (fmpy: tests/test_fmu_lifecycle.py) ---------------------

@@ -49,6 +49,7 @@
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -253,7 +254,8 @@ static int ensure_runtime(void)
 /* ================================================================================================
  * Instances
  * ============================================================================================== */
-typedef struct {
+typedef struct Instance {
+    struct Instance *next_issued;   /* the next instance in its bucket of the issued handles */
     fmi2Component inner;            /* pythonfmu's instance */
     fmi2CallbackFunctions host;     /* a copy of the host's callbacks */
     fmi2CallbackFunctions to_inner; /* given to pythonfmu, which keeps the pointer: lives here */
@@ -374,6 +376,101 @@ static void enter_state(Instance *in, LifecycleState next)
     in->state = next;
 }
 
+/* ================================================================================================
+ * The handles this FMU issued: a host's fmi2Component is checked before it is read
+ * ============================================================================================== */
+/*
+ * A host may pass a handle it freed, freed twice, or never got from this FMU
+ * (another FMU's, garbage). FMI 2.0 leaves that undefined; reading such a
+ * handle as an Instance crashes the host. Every call therefore looks its
+ * handle up first: among the live instances (a hash set of the pointers, which
+ * are never read for the lookup), then among the last FREED_KEPT freed ones,
+ * whose memory is kept (the name and callbacks only) so that the call can be
+ * refused with a message through the host's logger and no new instance can
+ * take the address meanwhile. Older freed handles and foreign ones are
+ * unknown: refused, with the message on stderr (no logger is known for them).
+ */
+#define ISSUED_BUCKETS 1024 /* a power of 2 */
+#define FREED_KEPT 64
+
+static pthread_mutex_t handles_lock = PTHREAD_MUTEX_INITIALIZER;
+static Instance *issued[ISSUED_BUCKETS];
+static Instance *freed[FREED_KEPT]; /* a ring, oldest first after freed_next */
+static size_t freed_next;
+
+static Instance **bucket_of(const void *handle)
+{
+    uintptr_t key = (uintptr_t)handle >> 4; /* calloc'ed: the low bits are always 0 */
+    return &issued[(key * 0x9E3779B97F4A7C15ull) >> 54 & (ISSUED_BUCKETS - 1)];
+}
+
+static void issue(Instance *in)
+{
+    pthread_mutex_lock(&handles_lock);
+    Instance **bucket = bucket_of(in);
+    in->next_issued = *bucket;
+    *bucket = in;
+    pthread_mutex_unlock(&handles_lock);
+}
+
+typedef enum { HANDLE_LIVE, HANDLE_FREED, HANDLE_UNKNOWN } HandleKind;
+
+static HandleKind kind_of(const void *handle)
+{
+    HandleKind kind = HANDLE_UNKNOWN;
+    pthread_mutex_lock(&handles_lock);
+    for (const Instance *in = *bucket_of(handle); in && kind == HANDLE_UNKNOWN; in = in->next_issued)
+        if (in == handle)
+            kind = HANDLE_LIVE;
+    for (size_t i = 0; i < FREED_KEPT && kind == HANDLE_UNKNOWN; ++i)
+        if (freed[i] && freed[i] == handle)
+            kind = HANDLE_FREED;
+    pthread_mutex_unlock(&handles_lock);
+    return kind;
+}
+
+/* Take a live handle out of the issued ones; it joins the kept freed ones, the oldest of which is returned. */
+static Instance *retire(Instance *in)
+{
+    pthread_mutex_lock(&handles_lock);
+    for (Instance **at = bucket_of(in); *at; at = &(*at)->next_issued) {
+        if (*at == in) {
+            *at = in->next_issued;
+            break;
+        }
+    }
+    Instance *oldest = freed[freed_next];
+    freed[freed_next] = in;
+    freed_next = (freed_next + 1) % FREED_KEPT;
+    pthread_mutex_unlock(&handles_lock);
+    return oldest;
+}
+
+/*
+ * The message for a call with a handle that is not live. A freed instance's
+ * name and logger are still known (its memory is kept while it is among the
+ * last FREED_KEPT freed); the host's logger is called after its instance was
+ * freed only because the host itself went on using the instance.
+ */
+static void refuse_stray(const void *handle, HandleKind kind, const char *call)
+{
+    char text[1024];
+    if (kind == HANDLE_FREED) {
+        const Instance *gone = handle;
+        snprintf(text, sizeof text, "%s: %s: the instance '%s' was freed with fmi2FreeInstance already; "
+                 "its handle is no longer valid and nothing was done (instantiate again)",
+                 runtime.model_identifier, call, gone->name ? gone->name : "");
+        if (gone->host.logger)
+            gone->host.logger(gone->host.componentEnvironment, gone->name ? gone->name : "", fmi2Error,
+                              "logStatusError", "%s", text);
+        return;
+    }
+    snprintf(text, sizeof text, "%s: %s was given the handle %p, which this FMU did not issue (from another "
+             "FMU, freed long ago, or not a handle); nothing was done: pass the fmi2Component that this FMU's "
+             "fmi2Instantiate returned", runtime.model_identifier, call, handle);
+    fprintf(stderr, "%s\n", text);
+}
+
 /*
  * The gate in front of every forwarded call. Returns 1 when the call must not
  * reach pythonfmu (its status is in *status): no instance, a fatal instance,
@@ -387,6 +484,12 @@ static int refuse(Instance *in, LifecycleCall call, fmi2Status *status)
     char why[1024];
     if (!in) {
         *status = fmi2Error; /* nobody to log to */
+        return 1;
+    }
+    HandleKind kind = kind_of(in);
+    if (kind != HANDLE_LIVE) {
+        refuse_stray(in, kind, lifecycle_call_name(call));
+        *status = fmi2Error;
         return 1;
     }
     if (in->state == STATE_FATAL && call != CALL_FreeInstance) {
@@ -478,14 +581,26 @@ static void record_step(Instance *in, double t, double h, fmi2Status result)
     }
 }
 
-static void free_instance(Instance *in)
+/* Everything an instance holds but its name and the host's callbacks. */
+static void release_contents(Instance *in)
 {
     hot_path_release(in->hot);
+    in->hot = NULL;
     for (size_t i = 0; i < in->n_categories; ++i)
         free(in->categories[i]);
     free(in->categories);
-    free(in->name);
+    in->categories = NULL;
+    in->n_categories = 0;
     free(in->folder);
+    in->folder = NULL;
+}
+
+static void free_instance(Instance *in)
+{
+    if (!in)
+        return;
+    release_contents(in);
+    free(in->name);
     free(in);
 }
 
@@ -709,6 +824,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_instance(in); /* pythonfmu has logged why */
         return NULL;
     }
+    issue(in);
     return in;
 }
 
@@ -717,6 +833,11 @@ void fmi2FreeInstance(fmi2Component c)
     Instance *in = c;
     if (!in)
         return;
+    HandleKind kind = kind_of(in);
+    if (kind != HANDLE_LIVE) {
+        refuse_stray(in, kind, "fmi2FreeInstance");
+        return;
+    }
     /* After fmi2Fatal pythonfmu has already released its Python objects; freeing its instance
      * would release them again (use after free). Its small C++ object is left behind instead. */
     hot_path_release(in->hot); /* first: pythonfmu's free may take Python down with it */
@@ -725,7 +846,8 @@ void fmi2FreeInstance(fmi2Component c)
         in->worst = fmi2OK;
         runtime.api.FreeInstance(in->inner);
     }
-    free_instance(in);
+    release_contents(in); /* the name and callbacks stay for refuse_stray */
+    free_instance(retire(in));
 }
 
 /*
