@@ -17,6 +17,12 @@ already; its imports of the shared package (``from servo_cosim.common.stribeck i
 bundled next to it, become relative ones (``from ..common.stribeck import ...``),
 and so do the slave script's imports of the core package and ``core_slave``.
 
+The names cover a build, not what its files hold later: a copy of an FMU
+whose Python files were edited inside the archive keeps the GUID and so the
+names. The native layer tells such a copy from the original by a digest of the
+sources (``fmu_src/native/code_identity.h``) and refuses whichever of the two
+codes comes second in a process.
+
 This module runs at build time only (standard library).
 """
 import re

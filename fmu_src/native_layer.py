@@ -16,7 +16,15 @@ it. The layer
   and keeps the instance in the error state until fmi2Reset;
 * enforces the FMI 2.0 call sequence (``fmi2_lifecycle.c``), checks the GUID
   (the build's is compiled in), the resource location and pythonfmu's binary
-  (``fmi2_checks.c``) before anything reaches pythonfmu;
+  (``fmi2_checks.c``) before anything reaches pythonfmu, and every handle a
+  host passes (a freed or foreign one is an fmi2Error, never a crash);
+* starts Python under one lock that every servo-cosim FMU of the process
+  shares (``process_shared.c``), so that different FMUs instantiated on
+  several threads at once start one interpreter;
+* refuses an instance whose Python code differs from the code the process
+  already runs under the same module name (``code_identity.c``: a digest of
+  the sources, :func:`code_digest`; the build's is compiled in for the
+  message), as a copy of an FMU edited after its build would bring;
 * keeps the Real inputs a host sets and the Real outputs it reads in C, and
   makes one Python call per ``fmi2DoStep``, the slave's ``do_step``
   (``hot_path.c``; ``SERVO_COSIM_HOT_PATH=0`` forwards every call instead).
@@ -42,12 +50,13 @@ LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
 RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host at run time
 # the layer's other C files: the FMI 2.0 state machine, the checks of what reaches pythonfmu, the CPython
 # lookup, the hot path of a step (inputs and outputs kept in C, one Python call per doStep), what all
-# servo-cosim FMUs of a process share (the lock that starts Python)
+# servo-cosim FMUs of a process share (the lock that starts Python), the digest of the Python code
 LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c", RUNTIME_SOURCE,
-               NATIVE_DIR / "hot_path.c", NATIVE_DIR / "process_shared.c"]
+               NATIVE_DIR / "hot_path.c", NATIVE_DIR / "process_shared.c", NATIVE_DIR / "code_identity.c"]
 C_SOURCES = [LAYER_SOURCE, *LAYER_PARTS]
 HEADERS = [NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "fmi2_lifecycle.h", NATIVE_DIR / "fmi2_checks.h",
-           NATIVE_DIR / "python_runtime.h", NATIVE_DIR / "hot_path.h", NATIVE_DIR / "process_shared.h"]
+           NATIVE_DIR / "python_runtime.h", NATIVE_DIR / "hot_path.h", NATIVE_DIR / "process_shared.h",
+           NATIVE_DIR / "code_identity.h"]
 SOURCES = [*C_SOURCES, *HEADERS, Path(__file__).resolve()]  # a change makes layered FMUs stale
 # The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
 # the FMUs in a C host under each CPython; the native layer refuses older ones).
@@ -59,7 +68,8 @@ PYTHON_VARIABLE = "SERVO_COSIM_PYTHON"  # must match PYTHON_RUNTIME_ENV in pytho
 DROPPED_PLATFORMS = ("binaries/win64/",)
 PLATFORM = "linux64"
 INNER_SUFFIX = "_pythonfmu.so"  # must match INNER_SUFFIX in fmi2_layer.c
-VERSION_FILE = "resources/python_version.txt"
+RESOURCES = "resources/"
+VERSION_FILE = RESOURCES + "python_version.txt"
 
 
 class NativeLayerError(RuntimeError):
@@ -102,7 +112,35 @@ def _c_string(text):
     return '"' + "".join(out) + '"'
 
 
-def compile_layer(output, cc=None, guid=""):
+FNV_OFFSET, FNV_PRIME = 0xcbf29ce484222325, 0x100000001b3  # 64-bit FNV-1a, as in code_identity.c
+
+
+def code_digest(sources):
+    """The digest of an FMU's Python sources, as ``code_digest`` in ``fmu_src/native/code_identity.c``.
+
+    Parameters
+    ----------
+    sources : dict
+        Path relative to ``resources/`` ('/'-separated) -> contents (bytes) of
+        every ``*.py`` file there.
+
+    Returns
+    -------
+    str
+        16 hex digits: 64-bit FNV-1a over, for each file in byte order of its
+        path, the path, a NUL byte, its size as 8 little-endian bytes, its
+        contents.
+    """
+    digest = FNV_OFFSET
+    for path in sorted(sources, key=os.fsencode):
+        data = sources[path]
+        for chunk in (os.fsencode(path) + b"\0", len(data).to_bytes(8, "little"), data):
+            for byte in chunk:
+                digest = ((digest ^ byte) * FNV_PRIME) & 0xFFFFFFFFFFFFFFFF
+    return f"{digest:016x}"
+
+
+def compile_layer(output, cc=None, guid="", code=""):
     """Compile the native layer into the shared library ``output``.
 
     Nothing of the build machine goes into the library: the CPython it loads
@@ -118,6 +156,10 @@ def compile_layer(output, cc=None, guid=""):
     guid : str, optional
         The GUID of the FMU build; fmi2Instantiate refuses any other
         (``""``: not checked).
+    code : str, optional
+        The :func:`code_digest` of the build's Python sources, named in the
+        message that refuses a copy with other code under the same module
+        name (``""``: unknown).
 
     Returns
     -------
@@ -135,6 +177,7 @@ def compile_layer(output, cc=None, guid=""):
         compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-fvisibility=hidden", "-pthread",
         f"-DPYTHON_MIN_MINOR={MIN_PYTHON[1]}",
         f"-DLAYER_GUID={_c_string(guid)}",
+        f"-DLAYER_CODE_DIGEST={_c_string(code)}",
         # no file names or build folders in the library (debug info is not emitted either)
         f"-ffile-prefix-map={NATIVE_DIR}=.",
         # nodelete: the layer's exit handler must stay mapped until exit (see fmi2_layer.c)
@@ -187,8 +230,10 @@ def add_native_layer(fmu_path, model_identifier, cc=None):
         raise NativeLayerError(f"{fmu_path} has no {binary}: build it with pythonfmu first")
 
     with tempfile.TemporaryDirectory(prefix="native_layer_") as scratch:
-        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", cc,
-                              guid=root.get("guid", "")).read_bytes()
+        sources = {name[len(RESOURCES):]: data for name, data in members.items()
+                   if name.startswith(RESOURCES) and name.endswith(".py")}
+        layer = compile_layer(Path(scratch) / f"{model_identifier}.so", cc, guid=root.get("guid", ""),
+                              code=code_digest(sources)).read_bytes()
 
     by_name = {info.filename: info for info in infos}
     already_layered = inner in members

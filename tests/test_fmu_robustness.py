@@ -9,7 +9,9 @@
   are fmi2Error with a message naming the call and the state, never fmi2Fatal.
 * Namespaces: two builds of one FMU, and a host with modules of the same names,
   run side by side in one process, each running its own code; a broken
-  ``core_slave.py`` in one FMU fails that FMU.
+  ``core_slave.py`` in one FMU fails that FMU; a copy of an FMU whose Python
+  code was edited in place (same GUID, same module names) is refused next to
+  the other code, in either order, with a message naming both folders.
 * A damaged pythonfmu binary is refused, not mapped (no SIGBUS).
 * Handles: a freed instance, freed again or called, and a handle the FMU never
   issued are fmi2Error (with a message through the freed instance's logger,
@@ -461,6 +463,67 @@ def test_two_builds_of_one_fmu_each_run_their_own_code_through_the_c_host(two_bu
     first, second = q[0::2], q[1::2]
     alone = [run_fmpy([folder])["q"][0] for folder in two_builds]
     assert first == alone[0] and second == alone[1]
+
+
+@pytest.fixture(scope="module")
+def edited_copy(fmus, tmp_path_factory):
+    """(original folder, copy of it, copy with J default 0.002 kg.m2): FrictionJoint, all three with one GUID."""
+    original = fmus["FrictionJoint"][1]
+    root = tmp_path_factory.mktemp("edited")
+    same, edited = (Path(shutil.copytree(original, root / name)) for name in ("same", "edited"))
+    parameters, = edited.glob("resources/**/plant/parameters.py")
+    text = parameters.read_text()
+    assert "_J = 0.001\n" in text
+    parameters.write_text(text.replace("_J = 0.001\n", "_J = 0.002\n"))
+    return Path(original), same, edited
+
+
+@pytest.mark.parametrize("edited_first", [False, True])
+def test_an_edited_copy_under_the_same_guid_is_refused_next_to_the_other_code(edited_copy, host, edited_first):
+    original, same, edited = edited_copy
+    order = [edited, original, same] if edited_first else [original, same, edited]
+    lines = []
+    for k, folder in enumerate(order):
+        lines += load_lines("FrictionJoint", folder) + [f"new i{k} {guid_of(folder)} {Path(resources(folder)).as_uri()}"]
+    run = run_script(host, lines)
+    assert run.returncode == 0, run.stdout
+    outcome = {folder: call for folder, call in zip(order, run.by_command("new"))}
+    refused = [original, same] if edited_first else [edited]  # whichever code came second
+    for folder, call in outcome.items():
+        assert call.status == ("null" if folder in refused else "ok"), run.stdout
+    for folder in refused:
+        text, = outcome[folder].texts
+        assert f"the Python code in {resources(folder)}" in text and f"from {resources(order[0])}" in text, text
+        assert "rebuild the changed FMU with `python build_fmus.py`" in text
+    edited_text = (outcome[edited].texts or outcome[original].texts)[0]
+    assert "edited after the build" in edited_text and "the build's code" in edited_text
+
+
+def test_an_edited_copy_under_the_same_guid_is_refused_through_fmpy(edited_copy, tmp_path):
+    original, _, edited = edited_copy
+    script = textwrap.dedent(f'''
+        from fmpy import read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        for folder in ({str(original)!r}, {str(edited)!r}):
+            md = read_model_description(folder)
+            s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="FrictionJoint", instanceName="j")
+            try:
+                s.instantiate()
+                print("ok")
+            except Exception:
+                print("failed")
+    ''')
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                            cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert [line for line in result.stdout.splitlines() if line in ("ok", "failed")] == ["ok", "failed"]
+    assert "is not the code this process already runs" in result.stdout + result.stderr
+
+
+def test_an_edited_copy_alone_runs_its_own_code(edited_copy, tmp_path):
+    original, _, edited = edited_copy
+    alone = [run_fmpy([folder], tmp_path=tmp_path)["q"][0] for folder in (original, edited)]
+    assert alone[0] != alone[1]  # the edited J default takes effect
 
 
 HOST_MODULES = '''

@@ -3,6 +3,7 @@
 #include <ctype.h>
 #include <elf.h>
 #include <errno.h>
+#include <limits.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -156,5 +157,20 @@ int library_is_complete(const char *path, char *problem, size_t problem_size)
     fclose(stream);
     if (!ok || end > size)
         FAIL("%s is truncated: it has %llu bytes but its headers describe %llu", path, size, end);
+    return 0;
+}
+
+int slave_module_name(const char *folder, char *module, size_t size)
+{
+    char file[PATH_MAX + 32];
+    snprintf(file, sizeof file, "%s/slavemodule.txt", folder);
+    FILE *stream = fopen(file, "r");
+    if (!stream)
+        return -1;
+    char *line = fgets(module, (int)size, stream);
+    fclose(stream);
+    if (!line)
+        return -1;
+    module[strcspn(module, "\n")] = '\0';
     return 0;
 }

@@ -18,6 +18,9 @@
 int resource_folder(const char *location, char *folder, size_t folder_size, char *problem,
                     size_t problem_size);
 
+/* The module named on the first line of folder/slavemodule.txt, as pythonfmu reads it; 0 or -1. */
+int slave_module_name(const char *folder, char *module, size_t size);
+
 /* Is `text` valid UTF-8 (pythonfmu turns it into a Python str)? */
 int is_utf8(const char *text);
 

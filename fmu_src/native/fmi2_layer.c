@@ -56,6 +56,7 @@
 #include <unistd.h>
 #include <wchar.h>
 
+#include "code_identity.h"
 #include "fmi2_abi.h"
 #include "fmi2_checks.h"
 #include "fmi2_lifecycle.h"
@@ -65,6 +66,9 @@
 
 #ifndef LAYER_GUID
 #define LAYER_GUID "" /* the GUID of the build this binary belongs to ("": not checked) */
+#endif
+#ifndef LAYER_CODE_DIGEST
+#define LAYER_CODE_DIGEST "" /* the digest of the build's Python sources (code_identity.h; "": unknown) */
 #endif
 
 #define INNER_SUFFIX "_pythonfmu.so"
@@ -615,6 +619,43 @@ static void instantiate_failed(const fmi2CallbackFunctions *functions, fmi2Strin
         fprintf(stderr, "%s\n", text);
 }
 
+/* How this copy's Python code relates to its build, for a message. */
+static const char *build_relation(const char *digest)
+{
+    if (!LAYER_CODE_DIGEST[0])
+        return "";
+    return strcmp(digest, LAYER_CODE_DIGEST) == 0 ? ", the build's code" : ", edited after the build";
+}
+
+/*
+ * One code per slave module name in the process (code_identity.h): returns 0
+ * when the instance in `folder` may import its module, else -1 with the
+ * message in text. Refused rather than renamed: pythonfmu imports the module
+ * by the name in slavemodule.txt and the layer's hot path finds the slave
+ * class through it, so a second code under that name cannot be told apart
+ * from the first by anything the process looks up.
+ */
+static int claim_code(const char *folder, char *text, size_t size)
+{
+    char module[256], digest[CODE_DIGEST_HEX + 1], other_digest[CODE_DIGEST_HEX + 1], other[PATH_MAX];
+    char problem[PATH_MAX + 128];
+    if (slave_module_name(folder, module, sizeof module) != 0)
+        return 0; /* resource_folder found it; pythonfmu reports a file gone since */
+    if (code_digest(folder, digest, problem, sizeof problem) != 0) {
+        snprintf(text, size, "%s: fmi2Instantiate: %s; extract the FMU again", runtime.model_identifier, problem);
+        return -1;
+    }
+    if (code_claim(module, digest, folder, other, sizeof other, other_digest) == 0)
+        return 0;
+    snprintf(text, size, "%s: fmi2Instantiate: the Python code in %s (digest %s%s) is not the code this process "
+             "already runs under the same module name %s, from %s (digest %s%s); a process imports a module name "
+             "once, so this instance would run the other code. An FMU's Python files were changed without a new "
+             "build: rebuild the changed FMU with `python build_fmus.py` (a build gets a GUID and module names of "
+             "its own), or run it in a process of its own", runtime.model_identifier, folder, digest,
+             build_relation(digest), module, other, other_digest, build_relation(other_digest));
+    return -1;
+}
+
 /*
  * pythonfmu inserts the resources folder at the front of sys.path at every
  * fmi2Instantiate and never takes it out, nor releases its string: a host
@@ -790,6 +831,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     if (!ensure_runtime()) {
         instantiate_failed(functions, instanceName, runtime.problem);
+        return NULL;
+    }
+    if (claim_code(folder, text, sizeof text) != 0) {
+        instantiate_failed(functions, instanceName, text);
         return NULL;
     }
 

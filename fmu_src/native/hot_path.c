@@ -22,6 +22,7 @@
 #include <string.h>
 #include <sys/types.h>
 
+#include "fmi2_checks.h"
 #include "hot_path.h"
 
 typedef void PyObj; /* a PyObject, opaque here */
@@ -105,22 +106,6 @@ static Slot *slot(const HotPath *hot, fmi2ValueReference vr)
     return vr < hot->n_vr && hot->slot_of[vr] >= 0 ? &hot->slots[hot->slot_of[vr]] : NULL;
 }
 
-/* The module named on the first line of folder/slavemodule.txt, as pythonfmu reads it. */
-static int slave_module(const char *folder, char *module, size_t size)
-{
-    char file[4200];
-    snprintf(file, sizeof file, "%s/slavemodule.txt", folder);
-    FILE *stream = fopen(file, "r");
-    if (!stream)
-        return -1;
-    char *line = fgets(module, (int)size, stream);
-    fclose(stream);
-    if (!line)
-        return -1;
-    module[strcspn(module, "\n")] = '\0';
-    return 0;
-}
-
 /* The items of a tuple of `n` entries (n < 0: any length) into items[]; its length, or -1. */
 static ssize_t tuple_items(PyObj *tuple, ssize_t n, PyObj **items, ssize_t capacity)
 {
@@ -187,7 +172,7 @@ HotPath *hot_path_bind(const char *folder, const char *class_name)
 {
     const char *switch_ = getenv(HOT_PATH_ENV);
     char module_name[256];
-    if ((switch_ && strcmp(switch_, "0") == 0) || slave_module(folder, module_name, sizeof module_name) != 0)
+    if ((switch_ && strcmp(switch_, "0") == 0) || slave_module_name(folder, module_name, sizeof module_name) != 0)
         return NULL;
     pthread_once(&py_once, resolve_python);
     if (!py.found)

@@ -19,18 +19,18 @@
  */
 #define PROCESS_SHARED_SYMBOL "servo_cosim_process_shared_v1"
 
-/* A package name some FMU's Python code runs under, and the digest of that code. */
+/* A module name some FMU's Python code is imported under, and the digest of that code (code_identity.h). */
 typedef struct CodeClaim {
     struct CodeClaim *next;
-    char package[256];    /* the entry module named in slavemodule.txt */
-    char digest[17];      /* of the Python sources imported under it (16 hex digits) */
+    char module[256];     /* the slave module named in resources/slavemodule.txt */
+    char digest[17];      /* of the Python sources imported with it (16 hex digits) */
     char folder[4096];    /* the resources folder they came from */
 } CodeClaim;
 
 typedef struct {
     pthread_mutex_t lock; /* recursive: guards the fields below and the start of Python */
     int python_ready;     /* Python runs and pythonfmu may start instances without the lock */
-    CodeClaim *claims;    /* every package name imported so far in this process */
+    CodeClaim *claims;    /* every slave module name instantiated so far in this process */
 } ProcessShared;
 
 /* The ProcessShared of this process (found once, then cached). Never NULL. */
