@@ -10,9 +10,11 @@ k loads FMU k mod 3 (from ``dist/``, rebuilt when stale), instantiates it,
 initializes it and makes five steps. A run fails when the process ends by a
 signal or an exit status other than 0, or a thread's instance was not made
 or a step not OK. It prints the number of failed runs, and the end of the
-first failed run's output.
+first failed run's output; the figures go to ``benchmarks/results/cold_start.json``.
 """
 import argparse
+import json
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -32,7 +34,13 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as scratch:
         host, targets, _ = fmi_fuzz.prepare(scratch, args.dist)
         failures, first = fmi_fuzz.cold_start_failures(host, targets, args.runs, args.threads)
-    print(f"cold starts of {args.threads} threads: {failures} of {args.runs} runs failed")
+    print(f"cold starts of {args.threads} threads: {failures} of {args.runs} runs failed "
+          f"(load average {os.getloadavg()[0]:.1f})")
+    results = ROOT / "benchmarks" / "results"
+    results.mkdir(exist_ok=True)
+    (results / "cold_start.json").write_text(json.dumps(
+        {"runs": args.runs, "threads": args.threads, "failed": failures,
+         "first_failure_status": first[0] if first else None}, indent=2) + "\n")
     if first:
         code, outputs = first
         print(f"first failure: exit status {code}")
