@@ -70,3 +70,45 @@ def test_threads_cold_start_after_a_plain_pythonfmu_fmu_started_python(prepared,
     before = [f"libpython {library}", f"load ToyClock {toy}", f"new toy {md.guid} {Path(toy, 'resources').as_uri()}"]
     failures, first = fmi_fuzz.cold_start_failures(host, targets, 8, threads=3, before=before)
     assert failures == 0, first
+
+
+FMPY_THREADS = '''
+import json, sys, threading
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+folders = json.loads(sys.argv[1])
+start = threading.Barrier(len(folders))
+outcomes = {}
+
+def run(name, folder):
+    md = read_model_description(folder)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=name, instanceName=name)
+    start.wait()
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.exitInitializationMode()
+    for k in range(5):
+        slave.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
+    slave.terminate()
+    slave.freeInstance()
+    outcomes[name] = "ok"
+
+threads = [threading.Thread(target=run, args=item) for item in folders.items()]
+for thread in threads:
+    thread.start()
+for thread in threads:
+    thread.join()
+print(json.dumps(outcomes))
+'''
+
+
+def test_threads_cold_start_in_fmpy(extracted_fmus, tmp_path):
+    import json
+    import subprocess
+    folders = {name: str(folder) for name, (_, folder) in extracted_fmus.items()}
+    for _ in range(3):
+        result = subprocess.run([sys.executable, "-c", FMPY_THREADS, json.dumps(folders)], capture_output=True,
+                                text=True, timeout=300, cwd=tmp_path)
+        assert result.returncode == 0, result.stderr[-3000:]
+        assert json.loads(result.stdout.strip().splitlines()[-1]) == {name: "ok" for name in folders}

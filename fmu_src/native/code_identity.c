@@ -17,7 +17,7 @@
 
 #define FNV_OFFSET 0xcbf29ce484222325ull
 #define FNV_PRIME 0x100000001b3ull
-#define MAX_DEPTH 16 /* folders below resources/ (a symlink loop ends here) */
+#define MAX_DEPTH 16 /* folders below resources/ that are looked into */
 
 static uint64_t fnv(uint64_t hash, const void *bytes, size_t n)
 {
@@ -73,8 +73,8 @@ static int walk(const char *root, const char *relative, int depth, Sources *sour
             continue;
         snprintf(full, sizeof full, "%s/%s", root, path);
         struct stat info;
-        if (stat(full, &info) != 0)
-            continue;
+        if (lstat(full, &info) != 0 || (S_ISLNK(info.st_mode) && (stat(full, &info) != 0 || S_ISDIR(info.st_mode))))
+            continue; /* a symlink is followed to a file, never to a folder (no loops) */
         if (S_ISDIR(info.st_mode) && depth < MAX_DEPTH) {
             size_t n = strlen(path);
             if (n + 1 < sizeof path) {
@@ -146,7 +146,7 @@ int code_claim(const char *module, const char *digest, const char *folder, char 
 {
     ProcessShared *shared = process_shared();
     int result = 0;
-    pthread_mutex_lock(&shared->lock);
+    pthread_mutex_lock(&shared->claims_lock);
     CodeClaim *claim = shared->claims;
     while (claim && strcmp(claim->module, module) != 0)
         claim = claim->next;
@@ -161,6 +161,6 @@ int code_claim(const char *module, const char *digest, const char *folder, char 
         claim->next = shared->claims;
         shared->claims = claim;
     }
-    pthread_mutex_unlock(&shared->lock);
+    pthread_mutex_unlock(&shared->claims_lock);
     return result;
 }

@@ -18,7 +18,8 @@
 #define CODE_DIGEST_HEX 16 /* hex digits of a digest (64-bit FNV-1a) */
 
 /*
- * The digest of every *.py file under the folder `resources` (its path
+ * The digest of every *.py file under the folder `resources` (symlinked
+ * folders and folders deeper than 16 levels are not looked into; its path
  * relative to the folder, '/'-separated, in byte order; for each: the path,
  * a NUL byte, the size as 8 little-endian bytes, the contents). The build
  * computes the same digest (code_digest in fmu_src/native_layer.py).

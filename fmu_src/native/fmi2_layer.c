@@ -211,7 +211,7 @@ static int python_initialized(void)
     return is_initialized && is_initialized();
 }
 
-/* Does this thread hold the GIL (then Python runs, and was not started by a layer)? */
+/* Does this thread hold the GIL (then Python runs, and no start can be under way)? */
 static int holds_gil(void)
 {
     int (*check)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
@@ -419,16 +419,29 @@ static void issue(Instance *in)
 
 typedef enum { HANDLE_LIVE, HANDLE_FREED, HANDLE_UNKNOWN } HandleKind;
 
-static HandleKind kind_of(const void *handle)
+/* What is left of a freed instance for the message: its name and the host's logger. */
+typedef struct {
+    char name[256];
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment environment;
+} Remains;
+
+/* Is `handle` live, freed (then *remains is filled in, under the lock: a free may evict it), or unknown? */
+static HandleKind kind_of(const void *handle, Remains *remains)
 {
     HandleKind kind = HANDLE_UNKNOWN;
     pthread_mutex_lock(&handles_lock);
     for (const Instance *in = *bucket_of(handle); in && kind == HANDLE_UNKNOWN; in = in->next_issued)
         if (in == handle)
             kind = HANDLE_LIVE;
-    for (size_t i = 0; i < FREED_KEPT && kind == HANDLE_UNKNOWN; ++i)
-        if (freed[i] && freed[i] == handle)
+    for (size_t i = 0; i < FREED_KEPT && kind == HANDLE_UNKNOWN; ++i) {
+        if (freed[i] && freed[i] == handle) {
             kind = HANDLE_FREED;
+            snprintf(remains->name, sizeof remains->name, "%s", freed[i]->name ? freed[i]->name : "");
+            remains->logger = freed[i]->host.logger;
+            remains->environment = freed[i]->host.componentEnvironment;
+        }
+    }
     pthread_mutex_unlock(&handles_lock);
     return kind;
 }
@@ -451,28 +464,31 @@ static Instance *retire(Instance *in)
 }
 
 /*
- * The message for a call with a handle that is not live. A freed instance's
- * name and logger are still known (its memory is kept while it is among the
+ * Refuse a call with a handle that is not live; returns 1 then, 0 for a live
+ * one. A freed instance's name and logger are still known (it is among the
  * last FREED_KEPT freed); the host's logger is called after its instance was
  * freed only because the host itself went on using the instance.
  */
-static void refuse_stray(const void *handle, HandleKind kind, const char *call)
+static int refused_stray(const void *handle, const char *call)
 {
+    Remains remains;
+    HandleKind kind = kind_of(handle, &remains);
     char text[1024];
+    if (kind == HANDLE_LIVE)
+        return 0;
     if (kind == HANDLE_FREED) {
-        const Instance *gone = handle;
         snprintf(text, sizeof text, "%s: %s: the instance '%s' was freed with fmi2FreeInstance already; "
                  "its handle is no longer valid and nothing was done (instantiate again)",
-                 runtime.model_identifier, call, gone->name ? gone->name : "");
-        if (gone->host.logger)
-            gone->host.logger(gone->host.componentEnvironment, gone->name ? gone->name : "", fmi2Error,
-                              "logStatusError", "%s", text);
-        return;
+                 runtime.model_identifier, call, remains.name);
+        if (remains.logger)
+            remains.logger(remains.environment, remains.name, fmi2Error, "logStatusError", "%s", text);
+        return 1;
     }
     snprintf(text, sizeof text, "%s: %s was given the handle %p, which this FMU did not issue (from another "
              "FMU, freed long ago, or not a handle); nothing was done: pass the fmi2Component that this FMU's "
              "fmi2Instantiate returned", runtime.model_identifier, call, handle);
     fprintf(stderr, "%s\n", text);
+    return 1;
 }
 
 /*
@@ -490,9 +506,7 @@ static int refuse(Instance *in, LifecycleCall call, fmi2Status *status)
         *status = fmi2Error; /* nobody to log to */
         return 1;
     }
-    HandleKind kind = kind_of(in);
-    if (kind != HANDLE_LIVE) {
-        refuse_stray(in, kind, lifecycle_call_name(call));
+    if (refused_stray(in, lifecycle_call_name(call))) {
         *status = fmi2Error;
         return 1;
     }
@@ -878,11 +892,8 @@ void fmi2FreeInstance(fmi2Component c)
     Instance *in = c;
     if (!in)
         return;
-    HandleKind kind = kind_of(in);
-    if (kind != HANDLE_LIVE) {
-        refuse_stray(in, kind, "fmi2FreeInstance");
+    if (refused_stray(in, "fmi2FreeInstance"))
         return;
-    }
     /* After fmi2Fatal pythonfmu has already released its Python objects; freeing its instance
      * would release them again (use after free). Its small C++ object is left behind instead. */
     hot_path_release(in->hot); /* first: pythonfmu's free may take Python down with it */
@@ -891,7 +902,7 @@ void fmi2FreeInstance(fmi2Component c)
         in->worst = fmi2OK;
         runtime.api.FreeInstance(in->inner);
     }
-    release_contents(in); /* the name and callbacks stay for refuse_stray */
+    release_contents(in); /* the name and callbacks stay for refused_stray */
     free_instance(retire(in));
 }
 

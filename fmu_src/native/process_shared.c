@@ -21,7 +21,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-static ProcessShared own = {PTHREAD_RECURSIVE_MUTEX_INITIALIZER_NP, 0, NULL};
+static ProcessShared own = {PTHREAD_RECURSIVE_MUTEX_INITIALIZER_NP, 0, PTHREAD_MUTEX_INITIALIZER, NULL};
 
 /* Exported (the layer hides everything else): how the other copies reach `own`. */
 __attribute__((visibility("default"))) ProcessShared *servo_cosim_process_shared_v1(void)

@@ -28,9 +28,10 @@ typedef struct CodeClaim {
 } CodeClaim;
 
 typedef struct {
-    pthread_mutex_t lock; /* recursive: guards the fields below and the start of Python */
-    int python_ready;     /* Python runs and pythonfmu may start instances without the lock */
-    CodeClaim *claims;    /* every slave module name instantiated so far in this process */
+    pthread_mutex_t lock;        /* recursive: held while Python starts (python_ready is 0) */
+    int python_ready;            /* Python runs: pythonfmu may start instances without the lock */
+    pthread_mutex_t claims_lock; /* held only to read or add claims (never while Python runs code) */
+    CodeClaim *claims;           /* every slave module name instantiated so far in this process */
 } ProcessShared;
 
 /* The ProcessShared of this process (found once, then cached). Never NULL. */
