@@ -426,6 +426,17 @@ typedef struct {
     fmi2ComponentEnvironment environment;
 } Remains;
 
+/* Is `handle` a live instance of this FMU (the check of every call)? */
+static int is_live(const void *handle)
+{
+    int live = 0;
+    pthread_mutex_lock(&handles_lock);
+    for (const Instance *in = *bucket_of(handle); in && !live; in = in->next_issued)
+        live = in == handle;
+    pthread_mutex_unlock(&handles_lock);
+    return live;
+}
+
 /* Is `handle` live, freed (then *remains is filled in, under the lock: a free may evict it), or unknown? */
 static HandleKind kind_of(const void *handle, Remains *remains)
 {
@@ -464,12 +475,13 @@ static Instance *retire(Instance *in)
 }
 
 /*
- * Refuse a call with a handle that is not live; returns 1 then, 0 for a live
- * one. A freed instance's name and logger are still known (it is among the
- * last FREED_KEPT freed); the host's logger is called after its instance was
- * freed only because the host itself went on using the instance.
+ * The message for a call with a handle that is not live (the slow path of
+ * refused_stray). A freed instance's name and logger are still known (it is
+ * among the last FREED_KEPT freed); the host's logger is called after its
+ * instance was freed only because the host itself went on using the instance.
+ * Returns 0 when the handle turned live meanwhile, else 1.
  */
-static int refused_stray(const void *handle, const char *call)
+static int refuse_stray(const void *handle, const char *call)
 {
     Remains remains;
     HandleKind kind = kind_of(handle, &remains);
@@ -489,6 +501,12 @@ static int refused_stray(const void *handle, const char *call)
              "fmi2Instantiate returned", runtime.model_identifier, call, handle);
     fprintf(stderr, "%s\n", text);
     return 1;
+}
+
+/* Refuse (1, with the message) a call whose handle is not a live instance of this FMU; 0 for a live one. */
+static int refused_stray(const void *handle, const char *call)
+{
+    return is_live(handle) ? 0 : refuse_stray(handle, call);
 }
 
 /*
