@@ -9,8 +9,13 @@
   are fmi2Error with a message naming the call and the state, never fmi2Fatal.
 * Namespaces: two builds of one FMU, and a host with modules of the same names,
   run side by side in one process, each running its own code; a broken
-  ``core_slave.py`` in one FMU fails that FMU.
+  ``core_slave.py`` in one FMU fails that FMU; a copy of an FMU whose Python
+  code was edited in place (same GUID, same module names) is refused next to
+  the other code, in either order, with a message naming both folders.
 * A damaged pythonfmu binary is refused, not mapped (no SIGBUS).
+* Handles: a freed instance, freed again or called, and a handle the FMU never
+  issued are fmi2Error (with a message through the freed instance's logger,
+  or on stderr), never a crash.
 
 The C host is ``tests/c_host/script_host.c`` (see ``tests/script_host.py``);
 fmpy runs in this process, or in a fresh one where the test is about what a
@@ -308,6 +313,39 @@ def test_a_non_finite_start_time_after_initialization_never_leads_to_fatal(fmus,
     assert statuses == ["OK", "OK", "OK", "OK", "OK", "Error", "OK", "Error", "OK", "OK"], run.stdout
 
 
+# -- handles a host misuses ---------------------------------------------------------------------------
+FREED_CALLS = ["step 0.001 0.001", "getr 0", "setr 0 1.0", "geti 0", "get 0", "save 0", "terminate", "reset",
+               "setup 0 -"]
+
+
+@pytest.mark.parametrize("name", build_fmus.FMUS)
+def test_a_freed_instance_called_or_freed_again_is_an_error_not_a_crash(fmus, host, name):
+    md, folder = fmus[name]
+    run = run_script(host, load_lines(name, folder) + [
+        f"new a {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -", "enter", "exit", f"step 0 {H}",
+        "drop", *FREED_CALLS, "free", f"new b {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -"])
+    assert run.returncode == 0, run.stdout[-3000:]  # before: SIGSEGV, or glibc's abort on the double free
+    after = run.calls[run.calls.index(run.by_command("drop")[0]) + 1:]
+    refused, freed_again, again, setup = after[:len(FREED_CALLS)], after[-3], after[-2], after[-1]
+    assert [c.status for c in refused] == ["Error"] * len(FREED_CALLS), run.stdout[-3000:]
+    assert all(any("'a' was freed with fmi2FreeInstance already" in t for t in c.texts) for c in refused)
+    assert freed_again.command == "free" and any("freed with fmi2FreeInstance already" in t
+                                                 for t in freed_again.texts), run.stdout[-3000:]
+    assert again.status == "ok" and setup.status == "OK"  # the FMU still works
+
+
+def test_a_handle_the_fmu_never_issued_is_an_error_not_a_crash(fmus, host):
+    lines = []
+    for name, (md, folder) in fmus.items():
+        lines += load_lines(name, folder) + [f"new a {md.guid} {Path(resources(folder)).as_uri()}", "forge",
+                                             *FREED_CALLS, "free"]
+    run = run_script(host, lines)
+    assert run.returncode == 0, run.stdout[-3000:]
+    assert [c.status for c in run.calls if c.command not in ("load", "new", "forge", "free")] == \
+        ["Error"] * len(FREED_CALLS) * len(fmus)
+    assert run.stderr.count("which this FMU did not issue") == (len(FREED_CALLS) + 1) * len(fmus), run.stderr
+
+
 # -- deserialized states through the C host (fmpy: tests/test_fmu_lifecycle.py) ---------------------
 def test_a_damaged_state_is_refused_through_the_c_host(fmus, host):
     md, folder = fmus["FrictionJoint"]
@@ -425,6 +463,67 @@ def test_two_builds_of_one_fmu_each_run_their_own_code_through_the_c_host(two_bu
     first, second = q[0::2], q[1::2]
     alone = [run_fmpy([folder])["q"][0] for folder in two_builds]
     assert first == alone[0] and second == alone[1]
+
+
+@pytest.fixture(scope="module")
+def edited_copy(fmus, tmp_path_factory):
+    """(original folder, copy of it, copy with J default 0.002 kg.m2): FrictionJoint, all three with one GUID."""
+    original = fmus["FrictionJoint"][1]
+    root = tmp_path_factory.mktemp("edited")
+    same, edited = (Path(shutil.copytree(original, root / name)) for name in ("same", "edited"))
+    parameters, = edited.glob("resources/**/plant/parameters.py")
+    text = parameters.read_text()
+    assert "_J = 0.001\n" in text
+    parameters.write_text(text.replace("_J = 0.001\n", "_J = 0.002\n"))
+    return Path(original), same, edited
+
+
+@pytest.mark.parametrize("edited_first", [False, True])
+def test_an_edited_copy_under_the_same_guid_is_refused_next_to_the_other_code(edited_copy, host, edited_first):
+    original, same, edited = edited_copy
+    order = [edited, original, same] if edited_first else [original, same, edited]
+    lines = []
+    for k, folder in enumerate(order):
+        lines += load_lines("FrictionJoint", folder) + [f"new i{k} {guid_of(folder)} {Path(resources(folder)).as_uri()}"]
+    run = run_script(host, lines)
+    assert run.returncode == 0, run.stdout
+    outcome = {folder: call for folder, call in zip(order, run.by_command("new"))}
+    refused = [original, same] if edited_first else [edited]  # whichever code came second
+    for folder, call in outcome.items():
+        assert call.status == ("null" if folder in refused else "ok"), run.stdout
+    for folder in refused:
+        text, = outcome[folder].texts
+        assert f"the Python code in {resources(folder)}" in text and f"from {resources(order[0])}" in text, text
+        assert "rebuild the changed FMU with `python build_fmus.py`" in text
+    edited_text = (outcome[edited].texts or outcome[original].texts)[0]
+    assert "edited after the build" in edited_text and "the build's code" in edited_text
+
+
+def test_an_edited_copy_under_the_same_guid_is_refused_through_fmpy(edited_copy, tmp_path):
+    original, _, edited = edited_copy
+    script = textwrap.dedent(f'''
+        from fmpy import read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        for folder in ({str(original)!r}, {str(edited)!r}):
+            md = read_model_description(folder)
+            s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier="FrictionJoint", instanceName="j")
+            try:
+                s.instantiate()
+                print("ok")
+            except Exception:
+                print("failed")
+    ''')
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                            cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert [line for line in result.stdout.splitlines() if line in ("ok", "failed")] == ["ok", "failed"]
+    assert "is not the code this process already runs" in result.stdout + result.stderr
+
+
+def test_an_edited_copy_alone_runs_its_own_code(edited_copy, tmp_path):
+    original, _, edited = edited_copy
+    alone = [run_fmpy([folder], tmp_path=tmp_path)["q"][0] for folder in (original, edited)]
+    assert alone[0] != alone[1]  # the edited J default takes effect
 
 
 HOST_MODULES = '''

@@ -39,7 +39,9 @@
  * Everything else is forwarded unchanged, so values are bit-for-bit those of
  * pythonfmu. The FMI requires that one instance is never called from two
  * threads at a time, so the per-instance state needs no lock; the one-time
- * loading of the libraries is guarded by pthread_once.
+ * loading of the libraries is guarded by pthread_once, and the start of
+ * Python, which concerns every FMU in the process, by the lock all
+ * servo-cosim FMUs share (process_shared.h; see "Starting Python" below).
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -47,20 +49,26 @@
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
 #include <wchar.h>
 
+#include "code_identity.h"
 #include "fmi2_abi.h"
 #include "fmi2_checks.h"
 #include "fmi2_lifecycle.h"
 #include "hot_path.h"
+#include "process_shared.h"
 #include "python_runtime.h"
 
 #ifndef LAYER_GUID
 #define LAYER_GUID "" /* the GUID of the build this binary belongs to ("": not checked) */
+#endif
+#ifndef LAYER_CODE_DIGEST
+#define LAYER_CODE_DIGEST "" /* the digest of the build's Python sources (code_identity.h; "": unknown) */
 #endif
 
 #define INNER_SUFFIX "_pythonfmu.so"
@@ -183,16 +191,75 @@ static void load_runtime(void)
     runtime.loaded = 1;
 }
 
+/* ================================================================================================
+ * Starting Python: once per process, whichever FMU and thread come first
+ * ============================================================================================== */
+/*
+ * Two things start Python: python_runtime.c names its home (Py_SetPythonHome)
+ * while no interpreter runs, and pythonfmu's first fmi2Instantiate of each
+ * FMU binary starts the interpreter (its PyState calls Py_Initialize when
+ * Py_IsInitialized() says no), under a lock of that binary only. Two
+ * different FMUs doing either at once on two threads initialize Python twice
+ * or move its home while it starts, and the host crashes. So, until Python
+ * runs, both happen under the lock of ProcessShared, which every servo-cosim
+ * FMU of the process shares. Once Python runs (started here, by the host, or
+ * by another FMU), pythonfmu's PyState starts nothing and no lock is taken.
+ */
+static int python_initialized(void)
+{
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    return is_initialized && is_initialized();
+}
+
+/* Does this thread hold the GIL (then Python runs, and no start can be under way)? */
+static int holds_gil(void)
+{
+    int (*check)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
+    return python_initialized() && check && check();
+}
+
+/*
+ * Take the shared lock unless Python is known to run; returns whether it was
+ * taken. A thread that holds the GIL never waits for it: the holder of the
+ * lock may be waiting for the GIL inside pythonfmu.
+ */
+static int lock_python_start(void)
+{
+    ProcessShared *shared = process_shared();
+    if (__atomic_load_n(&shared->python_ready, __ATOMIC_ACQUIRE) || holds_gil())
+        return 0;
+    pthread_mutex_lock(&shared->lock);
+    return 1;
+}
+
+static void unlock_python_start(int locked)
+{
+    if (!locked)
+        return;
+    ProcessShared *shared = process_shared();
+    if (python_initialized()) /* complete: pythonfmu's PyState returns when Python has started */
+        __atomic_store_n(&shared->python_ready, 1, __ATOMIC_RELEASE);
+    pthread_mutex_unlock(&shared->lock);
+}
+
+static void load_runtime_locked(void)
+{
+    int locked = lock_python_start();
+    load_runtime();
+    unlock_python_start(locked);
+}
+
 static int ensure_runtime(void)
 {
-    pthread_once(&runtime_once, load_runtime);
+    pthread_once(&runtime_once, load_runtime_locked);
     return runtime.loaded;
 }
 
 /* ================================================================================================
  * Instances
  * ============================================================================================== */
-typedef struct {
+typedef struct Instance {
+    struct Instance *next_issued;   /* the next instance in its bucket of the issued handles */
     fmi2Component inner;            /* pythonfmu's instance */
     fmi2CallbackFunctions host;     /* a copy of the host's callbacks */
     fmi2CallbackFunctions to_inner; /* given to pythonfmu, which keeps the pointer: lives here */
@@ -313,6 +380,135 @@ static void enter_state(Instance *in, LifecycleState next)
     in->state = next;
 }
 
+/* ================================================================================================
+ * The handles this FMU issued: a host's fmi2Component is checked before it is read
+ * ============================================================================================== */
+/*
+ * A host may pass a handle it freed, freed twice, or never got from this FMU
+ * (another FMU's, garbage). FMI 2.0 leaves that undefined; reading such a
+ * handle as an Instance crashes the host. Every call therefore looks its
+ * handle up first: among the live instances (a hash set of the pointers, which
+ * are never read for the lookup), then among the last FREED_KEPT freed ones,
+ * whose memory is kept (the name and callbacks only) so that the call can be
+ * refused with a message through the host's logger and no new instance can
+ * take the address meanwhile. Older freed handles and foreign ones are
+ * unknown: refused, with the message on stderr (no logger is known for them).
+ */
+#define ISSUED_BUCKETS 1024 /* a power of 2 */
+#define FREED_KEPT 64
+
+static pthread_mutex_t handles_lock = PTHREAD_MUTEX_INITIALIZER;
+static Instance *issued[ISSUED_BUCKETS];
+static Instance *freed[FREED_KEPT]; /* a ring, oldest first after freed_next */
+static size_t freed_next;
+
+static Instance **bucket_of(const void *handle)
+{
+    uintptr_t key = (uintptr_t)handle >> 4; /* calloc'ed: the low bits are always 0 */
+    return &issued[(key * 0x9E3779B97F4A7C15ull) >> 54 & (ISSUED_BUCKETS - 1)];
+}
+
+static void issue(Instance *in)
+{
+    pthread_mutex_lock(&handles_lock);
+    Instance **bucket = bucket_of(in);
+    in->next_issued = *bucket;
+    *bucket = in;
+    pthread_mutex_unlock(&handles_lock);
+}
+
+typedef enum { HANDLE_LIVE, HANDLE_FREED, HANDLE_UNKNOWN } HandleKind;
+
+/* What is left of a freed instance for the message: its name and the host's logger. */
+typedef struct {
+    char name[256];
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment environment;
+} Remains;
+
+/* Is `handle` a live instance of this FMU (the check of every call)? */
+static int is_live(const void *handle)
+{
+    int live = 0;
+    pthread_mutex_lock(&handles_lock);
+    for (const Instance *in = *bucket_of(handle); in && !live; in = in->next_issued)
+        live = in == handle;
+    pthread_mutex_unlock(&handles_lock);
+    return live;
+}
+
+/* Is `handle` live, freed (then *remains is filled in, under the lock: a free may evict it), or unknown? */
+static HandleKind kind_of(const void *handle, Remains *remains)
+{
+    HandleKind kind = HANDLE_UNKNOWN;
+    pthread_mutex_lock(&handles_lock);
+    for (const Instance *in = *bucket_of(handle); in && kind == HANDLE_UNKNOWN; in = in->next_issued)
+        if (in == handle)
+            kind = HANDLE_LIVE;
+    for (size_t i = 0; i < FREED_KEPT && kind == HANDLE_UNKNOWN; ++i) {
+        if (freed[i] && freed[i] == handle) {
+            kind = HANDLE_FREED;
+            snprintf(remains->name, sizeof remains->name, "%s", freed[i]->name ? freed[i]->name : "");
+            remains->logger = freed[i]->host.logger;
+            remains->environment = freed[i]->host.componentEnvironment;
+        }
+    }
+    pthread_mutex_unlock(&handles_lock);
+    return kind;
+}
+
+/* Take a live handle out of the issued ones; it joins the kept freed ones, the oldest of which is returned. */
+static Instance *retire(Instance *in)
+{
+    pthread_mutex_lock(&handles_lock);
+    for (Instance **at = bucket_of(in); *at; at = &(*at)->next_issued) {
+        if (*at == in) {
+            *at = in->next_issued;
+            break;
+        }
+    }
+    Instance *oldest = freed[freed_next];
+    freed[freed_next] = in;
+    freed_next = (freed_next + 1) % FREED_KEPT;
+    pthread_mutex_unlock(&handles_lock);
+    return oldest;
+}
+
+/*
+ * The message for a call with a handle that is not live (the slow path of
+ * refused_stray). A freed instance's name and logger are still known (it is
+ * among the last FREED_KEPT freed); the host's logger is called after its
+ * instance was freed only because the host itself went on using the instance.
+ * Returns 0 when the handle turned live meanwhile, else 1.
+ */
+static int refuse_stray(const void *handle, const char *call)
+{
+    Remains remains;
+    HandleKind kind = kind_of(handle, &remains);
+    char text[1024];
+    if (kind == HANDLE_LIVE)
+        return 0;
+    if (kind == HANDLE_FREED) {
+        snprintf(text, sizeof text, "%s: %s: the instance '%s' was freed with fmi2FreeInstance already; "
+                 "its handle is no longer valid and nothing was done (instantiate again)",
+                 runtime.model_identifier, call, remains.name);
+        if (remains.logger)
+            remains.logger(remains.environment, remains.name, fmi2Error, "logStatusError", "%s", text);
+        return 1;
+    }
+    snprintf(text, sizeof text, "%s: %s was given the handle %p, which this FMU did not issue (from another "
+             "FMU, freed long ago, or not a handle); nothing was done: pass the fmi2Component that this FMU's "
+             "fmi2Instantiate returned", runtime.model_identifier, call, handle);
+    fprintf(stderr, "%s\n", text);
+    return 1;
+}
+
+/* Refuse (1, with the message) a call whose handle is not a live instance of this FMU; 0 for a live one. */
+static int refused_stray(const void *handle, const char *call)
+{
+    return is_live(handle) ? 0 : refuse_stray(handle, call);
+}
+
 /*
  * The gate in front of every forwarded call. Returns 1 when the call must not
  * reach pythonfmu (its status is in *status): no instance, a fatal instance,
@@ -326,6 +522,10 @@ static int refuse(Instance *in, LifecycleCall call, fmi2Status *status)
     char why[1024];
     if (!in) {
         *status = fmi2Error; /* nobody to log to */
+        return 1;
+    }
+    if (refused_stray(in, lifecycle_call_name(call))) {
+        *status = fmi2Error;
         return 1;
     }
     if (in->state == STATE_FATAL && call != CALL_FreeInstance) {
@@ -417,14 +617,26 @@ static void record_step(Instance *in, double t, double h, fmi2Status result)
     }
 }
 
-static void free_instance(Instance *in)
+/* Everything an instance holds but its name and the host's callbacks. */
+static void release_contents(Instance *in)
 {
     hot_path_release(in->hot);
+    in->hot = NULL;
     for (size_t i = 0; i < in->n_categories; ++i)
         free(in->categories[i]);
     free(in->categories);
-    free(in->name);
+    in->categories = NULL;
+    in->n_categories = 0;
     free(in->folder);
+    in->folder = NULL;
+}
+
+static void free_instance(Instance *in)
+{
+    if (!in)
+        return;
+    release_contents(in);
+    free(in->name);
     free(in);
 }
 
@@ -437,6 +649,43 @@ static void instantiate_failed(const fmi2CallbackFunctions *functions, fmi2Strin
                           "logStatusError", "%s", text);
     else
         fprintf(stderr, "%s\n", text);
+}
+
+/* How this copy's Python code relates to its build, for a message. */
+static const char *build_relation(const char *digest)
+{
+    if (!LAYER_CODE_DIGEST[0])
+        return "";
+    return strcmp(digest, LAYER_CODE_DIGEST) == 0 ? ", the build's code" : ", edited after the build";
+}
+
+/*
+ * One code per slave module name in the process (code_identity.h): returns 0
+ * when the instance in `folder` may import its module, else -1 with the
+ * message in text. Refused rather than renamed: pythonfmu imports the module
+ * by the name in slavemodule.txt and the layer's hot path finds the slave
+ * class through it, so a second code under that name cannot be told apart
+ * from the first by anything the process looks up.
+ */
+static int claim_code(const char *folder, char *text, size_t size)
+{
+    char module[256], digest[CODE_DIGEST_HEX + 1], other_digest[CODE_DIGEST_HEX + 1], other[PATH_MAX];
+    char problem[PATH_MAX + 128];
+    if (slave_module_name(folder, module, sizeof module) != 0)
+        return 0; /* resource_folder found it; pythonfmu reports a file gone since */
+    if (code_digest(folder, digest, problem, sizeof problem) != 0) {
+        snprintf(text, size, "%s: fmi2Instantiate: %s; extract the FMU again", runtime.model_identifier, problem);
+        return -1;
+    }
+    if (code_claim(module, digest, folder, other, sizeof other, other_digest) == 0)
+        return 0;
+    snprintf(text, size, "%s: fmi2Instantiate: the Python code in %s (digest %s%s) is not the code this process "
+             "already runs under the same module name %s, from %s (digest %s%s); a process imports a module name "
+             "once, so this instance would run the other code. An FMU's Python files were changed without a new "
+             "build: rebuild the changed FMU with `python build_fmus.py` (a build gets a GUID and module names of "
+             "its own), or run it in a process of its own", runtime.model_identifier, folder, digest,
+             build_relation(digest), module, other, other_digest, build_relation(other_digest));
+    return -1;
 }
 
 /*
@@ -616,6 +865,10 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         instantiate_failed(functions, instanceName, runtime.problem);
         return NULL;
     }
+    if (claim_code(folder, text, sizeof text) != 0) {
+        instantiate_failed(functions, instanceName, text);
+        return NULL;
+    }
 
     Instance *in = calloc(1, sizeof *in);
     if (!in || !(in->name = strdup(instanceName)) || !(in->folder = strdup(folder))) {
@@ -638,7 +891,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->to_inner.componentEnvironment = in;
 
     /* the decoded folder, which pythonfmu uses as it is (it only strips "file://" and decodes %20) */
+    int locked = lock_python_start(); /* this may be the call that starts Python */
     in->inner = runtime.api.Instantiate(instanceName, fmuType, fmuGUID, folder, &in->to_inner, visible, fmi2True);
+    unlock_python_start(locked);
     if (in->inner)
         in->hot = hot_path_bind(folder, runtime.model_identifier);
     forget_resources_on_sys_path(folder); /* inserted whether or not the slave then loads */
@@ -646,6 +901,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_instance(in); /* pythonfmu has logged why */
         return NULL;
     }
+    issue(in);
     return in;
 }
 
@@ -653,6 +909,8 @@ void fmi2FreeInstance(fmi2Component c)
 {
     Instance *in = c;
     if (!in)
+        return;
+    if (refused_stray(in, "fmi2FreeInstance"))
         return;
     /* After fmi2Fatal pythonfmu has already released its Python objects; freeing its instance
      * would release them again (use after free). Its small C++ object is left behind instead. */
@@ -662,7 +920,8 @@ void fmi2FreeInstance(fmi2Component c)
         in->worst = fmi2OK;
         runtime.api.FreeInstance(in->inner);
     }
-    free_instance(in);
+    release_contents(in); /* the name and callbacks stay for refused_stray */
+    free_instance(retire(in));
 }
 
 /*
