@@ -27,3 +27,10 @@ def test_a_task_whose_process_dies_fails_alone_and_the_others_complete():
 def test_workers_ignore_ctrl_c():  # the parent handles it
     results = run_in_processes(eval, ["__import__('signal').getsignal(__import__('signal').SIGINT)"] * 2, 2)
     assert results == [signal.SIG_IGN, signal.SIG_IGN]
+
+
+def test_a_worker_given_sigterm_asks_its_task_to_stop():
+    # the task signals its own process, then reads the stop request its tasks poll
+    task = ("(__import__('os').kill(__import__('os').getpid(), 15), __import__('time').sleep(0.2), "
+            "__import__('servo_cosim.scenarios.workflows.processes', fromlist=['_']).stop_requested())[2]")
+    assert run_in_processes(eval, [task, "1"], 2) == [True, 1]

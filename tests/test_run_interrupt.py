@@ -241,3 +241,78 @@ def test_a_ctrl_c_during_the_clean_up_still_removes_the_extracted_fmus(toy_scena
     with pytest.raises(KeyboardInterrupt):
         unpacked.close()
     assert not root.exists() and len(calls) == 2
+
+
+def test_sigterm_to_parallel_runs_stops_them_like_ctrl_c_and_exits_143(toy_scenario, tmp_path):
+    # SIGTERM to the parent alone (CI cancellation, timeout, docker stop): the workers must stop too
+    out = tmp_path / "out"
+    process = start(toy_scenario(stop=5000.0), out, "--jobs", "2")
+    try:
+        wait_for(lambda: streamed_rows(out, "slow") > 1 and streamed_rows(out, "fast") > 1, "rows of both runs")
+        os.kill(process.pid, signal.SIGTERM)
+    finally:
+        stdout, stderr = finish(process)
+    assert process.returncode == 143, stderr
+    assert "Traceback" not in stderr and "terminated (SIGTERM): stopping the runs" in stderr
+    summary = check_partial_results(out)  # no .tmp file, every run marked
+    for entry in summary["runs"]:
+        assert entry["status"] == "interrupted" and 0 < entry["steps_done"] < entry["n_steps"]
+    wait_for(lambda: not group_members(process.pid), "the end of every process of the run")
+
+
+def test_sigterm_while_the_workers_start_leaves_no_traceback_and_no_process(toy_scenario, tmp_path):
+    out = tmp_path / "out"
+    process = start(toy_scenario(stop=5000.0), out, "--jobs", "2")
+    try:
+        wait_for(lambda: len(children(process.pid, b"spawn_main")) == 2, "the two worker processes")
+        os.killpg(process.pid, signal.SIGTERM)  # the whole group, as `timeout` does
+    finally:
+        stdout, stderr = finish(process)
+    assert process.returncode == 143, stderr
+    assert "Traceback" not in stderr
+    check_partial_results(out)
+    wait_for(lambda: not group_members(process.pid), "the end of every process of the run")
+
+
+def test_sigterm_before_the_runs_marks_the_summary_interrupted(toy_scenario, tmp_path, monkeypatch):
+    import servo_cosim.scenarios.workflows.run as runner
+    from servo_cosim.scenarios.workflows.processes import Terminated
+
+    def terminated(*args, **kwargs):  # SIGTERM while the FMUs are extracted: no stop request polled yet
+        raise Terminated()
+
+    monkeypatch.setattr(runner, "Unpacked", terminated)
+    out = tmp_path / "out"
+    with pytest.raises(Terminated):
+        run_scenario(load_system(load(toy_scenario())), out, jobs=1, plots=False)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False
+    assert [e["status"] for e in summary["runs"]] == ["interrupted", "interrupted"]
+
+
+def test_workers_exit_when_their_parent_is_killed_outright(toy_scenario, tmp_path):
+    out = tmp_path / "out"
+    process = start(toy_scenario(stop=5000.0), out, "--jobs", "2")
+    try:
+        wait_for(lambda: streamed_rows(out, "slow") > 1 and streamed_rows(out, "fast") > 1, "rows of both runs")
+        workers = children(process.pid, b"spawn_main")
+        assert len(workers) == 2
+        os.kill(process.pid, signal.SIGKILL)  # nothing can be handled: the workers must notice it themselves
+        wait_for(lambda: not group_members(process.pid), "the end of every process of the run")
+    finally:
+        finish(process)
+    assert not list(out.glob(".*.tmp"))  # each worker stopped its run and published its rows
+
+
+def test_ctrl_c_handler_takes_sigterm_as_a_stop_request_and_aborts_on_the_third():
+    from servo_cosim.scenarios.workflows.processes import Terminated, stopped_by
+    requests = []
+    handler_before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(Terminated):
+        with ctrl_c_sets(lambda: requests.append(time.monotonic())) as presses:
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert presses[0] == 1 and len(requests) == 1 and stopped_by() == signal.SIGTERM
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)  # interrupted by the third
+    assert signal.getsignal(signal.SIGTERM) is handler_before

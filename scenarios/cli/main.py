@@ -6,7 +6,9 @@ and ``run(args)``, which returns the exit status of a command that ran.
 A user error raises :class:`~servo_cosim.scenarios.language.errors.ScenarioError` (exit 2),
 failed work :class:`~servo_cosim.scenarios.cli.common.CommandFailed` or an ``OSError`` (exit 1);
 :func:`main` prints either as one line, the traceback only with ``--debug``
-(``docs/cli.md#exit-status``).
+(``docs/cli.md#exit-status``). SIGTERM is handled as Ctrl-C is (a stop
+request while runs run, else an unwinding :class:`~servo_cosim.scenarios.workflows.processes.Terminated`),
+with its own exit status.
 """
 import argparse
 import signal
@@ -16,8 +18,9 @@ import traceback
 from servo_cosim.scenarios.cli import (build, check, design, export_container, export_cross_check, export_ssp, identify,
                            listing, run, sweep)
 from servo_cosim.scenarios.cli.common import CommandFailed
-from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_USAGE
+from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED, EXIT_USAGE
 from servo_cosim.scenarios.language.errors import ScenarioError
+from servo_cosim.scenarios.workflows.processes import Terminated, sigterm_raises, stopped_by
 
 __all__ = ["COMMANDS", "main", "console", "version"]
 
@@ -71,25 +74,33 @@ def main(argv=None):
     """Entry point of the ``servo-cosim`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
     try:
-        return args.handler(args)
+        with sigterm_raises():
+            status = args.handler(args)
     except ScenarioError as error:
         return _error(args, error, EXIT_USAGE)
     except CommandFailed as error:
         return _error(args, error, EXIT_FAILED)
     except OSError as error:  # a file the work needed could not be read or written (a full disk ...)
         return _error(args, f"input/output failed: {error}", EXIT_FAILED)
+    except Terminated:
+        print("servo-cosim: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("servo-cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if status == EXIT_INTERRUPTED and stopped_by() == signal.SIGTERM:
+        return EXIT_TERMINATED  # the stop request the command handled came from SIGTERM
+    return status
 
 
 def console():
     """The ``servo-cosim`` console script: :func:`main`, then exit with its status."""
     status = main()
-    if status == EXIT_INTERRUPTED:
-        # The partial results are written. Further Ctrl-C presses while the interpreter
-        # shuts down (pythonfmu finalizes its Python) are ignored, so the status stays 130.
+    if status in (EXIT_INTERRUPTED, EXIT_TERMINATED):
+        # The partial results are written. Further Ctrl-C presses or SIGTERMs while the interpreter
+        # shuts down (pythonfmu finalizes its Python) are ignored, so the status stays.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     sys.exit(status)
 
 

@@ -1,25 +1,84 @@
-"""Worker processes and Ctrl-C for the workflows that run things in parallel (run, sweep, design).
+"""Worker processes, Ctrl-C and SIGTERM for the workflows that run things in parallel (run, sweep, design).
 
 :func:`run_in_processes` is the one way to run tasks in worker processes:
 *spawn* processes (no fork of a process that holds FMU libraries) started
-with SIGINT held back and ignoring it (the parent handles Ctrl-C), a task
-whose process died (an FMU crashed it) run again alone in a fresh process,
-and every worker killed, never orphaned, when the parent leaves by an
-exception (the abort of Ctrl-C). :func:`ctrl_c_sets` turns Ctrl-C into a
-stop request that the tasks poll.
+with SIGINT and SIGTERM held back, ignoring SIGINT (the parent handles
+Ctrl-C), a task whose process died (an FMU crashed it) run again alone in a
+fresh process, and every worker stopped, never orphaned, when the parent
+leaves by an exception (the abort of Ctrl-C).
+
+Ctrl-C and SIGTERM (a CI job cancelled, ``timeout``, ``docker stop``) are
+one thing: a request to stop. :func:`ctrl_c_sets` turns either into a stop
+request that the tasks poll; outside it, :func:`sigterm_raises` makes
+SIGTERM raise :class:`Terminated`, a KeyboardInterrupt, so that it unwinds
+like Ctrl-C (temporary files removed, summaries marked). :func:`stopped_by`
+tells which signal asked. A worker stops its task the same way when it gets
+SIGTERM itself (its process group was signalled) and, watching its parent's
+pid, when its parent dies, however it died (SIGKILL included): it then asks
+its task to stop (:func:`stop_requested`), waits for it a moment at most and
+exits, so no worker outlives its parent.
 """
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 import multiprocessing
+import os
 import signal
 import sys
 import threading
+import time
 
-__all__ = ["ctrl_c_sets", "ctrl_c_held", "run_in_processes", "ProcessDied", "NOT_STARTED"]
+__all__ = ["ctrl_c_sets", "ctrl_c_held", "sigterm_raises", "stopped_by", "stop_requested", "Terminated",
+           "run_in_processes", "ProcessDied", "NOT_STARTED", "PARENT_CHECK", "STOP_GRACE"]
+
+#: [s] between two checks of a worker that its parent is still alive.
+PARENT_CHECK = 0.2
+#: [s] a worker's task is given to stop after its parent died, or a worker to stop when the pool aborts,
+#: before the process exits or is killed.
+STOP_GRACE = 2.0
+
+#: The signals that ask for a stop: Ctrl-C and a polite kill.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_SIGNAL_TEXT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTERM)"}
+
+_stop_signals = []  # in this process: the signals that asked for a stop, in order
+_worker_stopping = threading.Event()  # in a worker: SIGTERM came, or the parent died
+_worker_busy = threading.Event()  # in a worker: a task runs
 
 #: What :func:`run_in_processes` gives for a task that ``stop`` cancelled before it started.
 NOT_STARTED = None
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where no stop request is polled (:func:`sigterm_raises`): it unwinds like Ctrl-C's abort."""
+
+
+def stopped_by():
+    """The signal (``signal.SIGINT`` or ``signal.SIGTERM``) that last asked this process to stop, or None."""
+    return _stop_signals[-1] if _stop_signals else None
+
+
+def stop_requested():
+    """In a worker of :func:`run_in_processes`: True once it got SIGTERM or its parent died (stop the task)."""
+    return _worker_stopping.is_set()
+
+
+@contextmanager
+def sigterm_raises():
+    """While inside, SIGTERM raises :class:`Terminated` (in the main thread; elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        _stop_signals.append(signum)
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 class ProcessDied:
@@ -31,71 +90,118 @@ class ProcessDied:
 
 @contextmanager
 def ctrl_c_sets(flag):
-    """While inside, Ctrl-C calls ``flag()`` instead of raising; the third one raises KeyboardInterrupt.
+    """While inside, Ctrl-C or SIGTERM calls ``flag()`` instead of raising; the third one raises.
 
-    Yields a one-element list: the number of Ctrl-C presses so far.
+    The third raises KeyboardInterrupt (:class:`Terminated` when it is a
+    SIGTERM). Yields a one-element list: the number of presses (either
+    signal) so far.
     """
     presses = [0]
     if threading.current_thread() is not threading.main_thread():
         yield presses
         return
-    previous = signal.getsignal(signal.SIGINT)
+    previous = {number: signal.getsignal(number) for number in STOP_SIGNALS}
 
     def handler(signum, frame):
         presses[0] += 1
+        _stop_signals.append(signum)
         if presses[0] == 1:
-            print("\ninterrupted: stopping the runs and writing partial results", file=sys.stderr, flush=True)
+            print(f"\n{_SIGNAL_TEXT[signum]}: stopping the runs and writing partial results", file=sys.stderr,
+                  flush=True)
             flag()
         elif presses[0] == 2:
             print("still stopping: each run stops at its next stop check (a fraction of a second); "
                   "Ctrl-C once more to abort without waiting", file=sys.stderr, flush=True)
         else:
-            signal.signal(signal.SIGINT, previous)
-            raise KeyboardInterrupt
+            for number, action in previous.items():
+                signal.signal(number, action)
+            raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
-    signal.signal(signal.SIGINT, handler)
+    for number in STOP_SIGNALS:
+        signal.signal(number, handler)
     try:
         yield presses
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for number, action in previous.items():
+            signal.signal(number, action)
 
 
 @contextmanager
 def ctrl_c_held():
-    """Hold SIGINT back while inside: worker processes started here inherit the mask and never see it.
+    """Hold SIGINT and SIGTERM back while inside: worker processes started here inherit the mask.
 
-    (A worker still importing when a terminal's Ctrl-C reaches the whole
-    process group would otherwise die with a KeyboardInterrupt traceback
-    before its initializer can ignore SIGINT.) A Ctrl-C meanwhile reaches
-    this process's handler on the way out.
+    (A worker still importing when a terminal's Ctrl-C, or a SIGTERM, reaches
+    the whole process group would otherwise die, with a KeyboardInterrupt
+    traceback, before its initializer can handle the signal.) A signal
+    meanwhile reaches this process's handler on the way out.
     """
-    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: the initializer's SIG_IGN must do
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: the initializer's handlers must do
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
     try:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def _start_worker(initializer, initargs):
+def _worker_sigterm(signum, frame):
+    _stop_signals.append(signum)
+    _worker_stopping.set()  # the task stops at its next stop check; the pool then ends this process
+
+
+def _watch_parent(parent):
+    """In a worker: once ``parent`` is gone (however it died), stop the task, give it a moment, exit."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_CHECK)
+    _worker_stopping.set()
+    deadline = time.monotonic() + STOP_GRACE
+    while _worker_busy.is_set() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os._exit(1)  # nobody is left to take a result; the pool's queue would keep this process waiting
+
+
+def _start_worker(parent, initializer, initargs):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # held back by ctrl_c_held until now
+    threading.Thread(target=_watch_parent, args=(parent,), name="watch-parent", daemon=True).start()
     if initializer is not None:
         initializer(*initargs)
 
 
+def _call(function, task):
+    """Run one task in a worker, marked busy so that a worker whose parent died waits for it to stop."""
+    _worker_busy.set()
+    try:
+        return function(task)
+    finally:
+        _worker_busy.clear()
+
+
+def _stop_workers(processes):
+    """SIGTERM every worker (its task stops at its next check), then kill those still alive after the grace."""
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    deadline = time.monotonic() + STOP_GRACE
+    for process in processes:
+        process.join(max(0.0, deadline - time.monotonic()))
+        if process.is_alive():  # busy in an FMU that does not return
+            process.kill()
+
+
 @contextmanager
 def _worker_pool(context, jobs, initializer, initargs):
-    """A pool of worker processes; left by an exception (the abort of Ctrl-C), it kills them, never orphans them."""
+    """A pool of worker processes; left by an exception (the abort of Ctrl-C), it stops them, never orphans them."""
     pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_start_worker,
-                               initargs=(initializer, initargs))
+                               initargs=(os.getpid(), initializer, initargs))
     try:
         yield pool
     except BaseException:
-        # the workers ignore SIGINT and may be busy in an FMU; Python < 3.14 has no public way to stop them
-        for process in list((getattr(pool, "_processes", None) or {}).values()):
-            process.terminate()
+        # Python < 3.14 has no public way to stop the workers
+        _stop_workers(list((getattr(pool, "_processes", None) or {}).values()))
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
@@ -143,7 +249,7 @@ def run_in_processes(function, tasks, jobs, *, initializer=None, initargs=(), do
     jobs = max(1, min(jobs, len(tasks)))
     with _worker_pool(context, jobs, initializer, initargs) as pool:
         with ctrl_c_held():  # submit starts the worker processes
-            futures = {pool.submit(function, task): index for index, task in enumerate(tasks)}
+            futures = {pool.submit(_call, function, task): index for index, task in enumerate(tasks)}
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=interval, return_when=FIRST_COMPLETED)
@@ -173,7 +279,7 @@ def _run_alone(context, function, task, initializer, initargs):
     """One task in a process of its own; a crash of that process fails this task only."""
     with _worker_pool(context, 1, initializer, initargs) as pool:
         with ctrl_c_held():
-            future = pool.submit(function, task)
+            future = pool.submit(_call, function, task)
         try:
             return future.result()
         except BrokenProcessPool:

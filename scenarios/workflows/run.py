@@ -41,7 +41,8 @@ from servo_cosim.scenarios.output.results import CsvSink, write_summary
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 from servo_cosim.scenarios.language.scenario import VariableRef
 from servo_cosim.scenarios.workflows import run_files
-from servo_cosim.scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
+from servo_cosim.scenarios.workflows.processes import (NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes,
+                                                       stop_requested)
 
 __all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario",
            "execute_run", "scenario_warnings", "check_memory"]
@@ -185,14 +186,19 @@ def _init_worker(progress, stop):
     _worker_progress, _worker_stop = progress, stop
 
 
+def _worker_should_stop():
+    """Ctrl-C or SIGTERM reached the parent (the shared flag), or this worker got SIGTERM or lost its parent."""
+    return _worker_stop.is_set() or stop_requested()
+
+
 def _worker_task(task):
     system, run, index, unzip_dirs, forward_level, sink = task
-    if _worker_stop.is_set():  # queued before Ctrl-C, picked up after it
+    if _worker_should_stop():  # queued before Ctrl-C, picked up after it
         return _not_run(system, run, "not started: interrupted")
 
     def progress(fraction):
         _worker_progress[index] = fraction
-    return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_stop.is_set, sink)
+    return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_should_stop, sink)
 
 
 def _not_run(system, run, why, status="interrupted"):
@@ -349,6 +355,22 @@ def _metrics(system, names, results):
     return metrics
 
 
+def _record_abort(system, names, jobs, out_dir, origin, warnings, error):
+    """The runs ended by an exception: no temporary file left, and a summary that says so (if it can be written)."""
+    if isinstance(error, KeyboardInterrupt):
+        why, status = "stopped before the end of the runs (interrupted); no results kept", "interrupted"
+    else:
+        why, status = f"stopped before the end of the runs: {type(error).__name__}: {error}", "failed"
+    run_files.remove_partial_files(out_dir, names)  # of a worker killed while it streamed
+    results = {name: _not_run(system, name, why, status=status) for name in names}
+    try:
+        write_summary(out_dir / "summary.json", run_files.summary(
+            ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, 0.0), out_dir, origin,
+            warnings))
+    except OSError:  # the error being raised says what happened
+        pass
+
+
 def _pending_runs(system, names, jobs):
     """:class:`ScenarioRuns` with every run ``"running"``: the summary written before the runs."""
     results = {name: _not_run(system, name, "not finished (if this stays, servo-cosim was stopped before "
@@ -412,6 +434,9 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
         done = run_runs(system, names, jobs, forward_level, sink=None if keep_rows else CsvSink(out_dir),
                         progress=progress.update)
         progress.update(sum(1.0 if r.complete else r.steps_done / max(r.n_steps, 1) for r in done.results.values()))
+    except (KeyboardInterrupt, Exception) as error:  # the abort of Ctrl-C, SIGTERM before the runs, a failure
+        _record_abort(system, names, jobs, out_dir, origin, warnings, error)
+        raise
     finally:
         progress.close()
     summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)

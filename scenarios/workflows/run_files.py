@@ -17,7 +17,7 @@ from servo_cosim.scenarios.output.plots import write_figures
 from servo_cosim.scenarios.output.results import atomic_write, write_csv, write_summary
 from servo_cosim.scenarios.language.scenario import VariableRef
 
-__all__ = ["clear_folder", "remove_earlier_results", "write_results", "summary", "provenance", "recorded_units"]
+__all__ = ["clear_folder", "remove_partial_files", "remove_earlier_results", "write_results", "summary", "provenance", "recorded_units"]
 
 
 def clear_folder(out_dir, names, echo):
@@ -38,7 +38,14 @@ def clear_folder(out_dir, names, echo):
     for name in names:  # files of an earlier run of the same name would pass for this one's
         for suffix in (".csv", ".log", ".png"):
             (out_dir / f"{name}{suffix}").unlink(missing_ok=True)
-            for leftover in out_dir.glob(f".{name}{suffix}.*.tmp"):  # of a process that was killed
+    remove_partial_files(out_dir, names)
+
+
+def remove_partial_files(out_dir, names):
+    """Remove the temporary files of the runs ``names`` in ``out_dir`` (a process killed while writing leaves them)."""
+    for name in names:
+        for suffix in (".csv", ".log", ".png"):
+            for leftover in Path(out_dir).glob(f".{name}{suffix}.*.tmp"):
                 leftover.unlink(missing_ok=True)
 
 
