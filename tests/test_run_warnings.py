@@ -7,17 +7,22 @@ from servo_cosim.scenarios.cli.main import main
 from servo_cosim.controller.parameters import MODE_PARAMETERS, ignored_in_mode
 
 
-def test_a_run_whose_error_grows_beyond_the_bound_is_diverged_not_ok(toy_scenario, tmp_path, capsys):
-    # a negative gain: y runs away from the reference, e^(5 t); the FMUs all return OK
-    path = toy_scenario(extra="parameters = { controller.gain = -5.0 }")
+def test_a_run_whose_error_grows_beyond_the_bound_stops_there_as_diverged(toy_scenario, tmp_path, capsys):
+    # a negative gain: y runs away from the reference, e^(5 t), 10 rad at about 0.74 s; the FMUs all return OK
+    path = toy_scenario(stop=20.0, extra="parameters = { controller.gain = -5.0 }")
     out = tmp_path / "out"
-    assert main(["run", str(path), "--out", str(out), "--no-plots"]) == 1
+    assert main(["run", str(path), "--out", str(out), "--no-plots", "--jobs", "1"]) == 1
     captured = capsys.readouterr()
     runs = {e["name"]: e for e in json.loads((out / "summary.json").read_text())["runs"]}
     assert runs["slow"]["status"] == "ok" and runs["fast"]["status"] == "diverged"
-    assert "metrics.diverged_error (default) = 10 rad: the loop diverged" in runs["fast"]["message"]
+    fast = runs["fast"]
+    assert ("beyond metrics.diverged_error (default) = 10 rad (error clock.r - plant.y): the loop diverged"
+            in fast["message"])
+    assert 74 <= fast["steps_done"] < fast["n_steps"] == 2000  # stopped soon after the bound, not at the end
+    assert fast["improvement_over_baseline"] is None  # its errors cover the steps it ran only
     assert "run 'fast' diverged: the tracking error reached" in captured.err
-    assert "diverged at step 100/100" in captured.out
+    assert f"diverged at step {fast['steps_done']}/2000" in captured.out
+    assert "* fast: partial (diverged), errors over t = 0 to" in captured.out
 
 
 def test_the_divergence_bound_is_a_scenario_key(toy_scenario, tmp_path):

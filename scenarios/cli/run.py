@@ -72,20 +72,32 @@ def _fmt(value, spec=".3e"):
 
 
 def format_table(summary):
-    """The metrics table printed after ``servo-cosim run`` (errors in rad)."""
+    """The metrics table printed after ``servo-cosim run`` (errors in rad).
+
+    The errors of a partial run (stopped before its last step) cover the
+    steps it ran only: they are marked ``*`` and explained under the table;
+    such a run has no ratio to the baseline.
+    """
     baseline = (summary.get("metrics") or {}).get("baseline") or "baseline"
     header = (f"{'run':20s} {'mode':>5s} {'RMS error':>11s} {'max error':>11s} {'reversal pk':>11s} "
               f"{'RMS(' + baseline + ')/RMS':>18s}  status")
-    lines = [header, "-" * len(header)]
+    lines, notes = [header, "-" * len(header)], []
+    experiment = summary["experiment"]
     for entry in summary["runs"]:
         ratio = entry["improvement_over_baseline"]
         status = ("ok" if entry["status"] == "ok"
                   else f"{entry['status']} at step {entry['steps_done']}/{entry['n_steps']}")
         mode = "-" if entry["mode"] is None else str(entry["mode"])
-        lines.append(f"{entry['name']:20s} {mode:>5s} {_fmt(entry['rms_error']):>11s} "
-                     f"{_fmt(entry['max_error']):>11s} {_fmt(entry['reversal_peak_error']):>11s} "
+        partial = entry["rms_error"] is not None and entry["steps_done"] < entry["n_steps"]
+        mark = "*" if partial else ""
+        if partial:
+            end = experiment["start"] + entry["steps_done"] * experiment["step"]
+            notes.append(f"* {entry['name']}: partial ({entry['status']}), errors over t = {experiment['start']:g} "
+                         f"to {end:.6g} s only ({entry['steps_done']} of {entry['n_steps']} steps); no ratio")
+        lines.append(f"{entry['name']:20s} {mode:>5s} {_fmt(entry['rms_error']) + mark:>11s} "
+                     f"{_fmt(entry['max_error']) + mark:>11s} {_fmt(entry['reversal_peak_error']) + mark:>11s} "
                      f"{_fmt(ratio, '.2f'):>18s}  {status}")
-    return "\n".join(lines)
+    return "\n".join(lines + notes)
 
 
 def selected_runs(scenario, text):

@@ -271,6 +271,12 @@ class _Recorder:
         data[:max(in_rows - first, 0), 1 + np.flatnonzero(self.is_input)] = self.rec_in[first:in_rows]
         return data
 
+    def span(self, times, k0, k1):
+        """The metric signals at ``t_k0 .. t_k1`` (views), keyed as in :class:`RunResult` ``signals``."""
+        signals = {"time": times[k0:k1 + 1]}
+        signals.update({name: self.signals[k0:k1 + 1, i] for i, name in enumerate(self.signal_names)})
+        return signals
+
     def results(self, times, k_done):
         """``(columns, data, signals)`` of the first ``k_done`` steps, ``times`` the t_k [s] (see :class:`RunResult`)."""
         data = self.rows(times, 0, k_done, final=True)
@@ -525,7 +531,7 @@ class Master:
 
     # -- the run ------------------------------------------------------------------------------
 
-    def run(self, progress=None, should_stop=None, chunk=500, rows=None):
+    def run(self, progress=None, should_stop=None, chunk=500, rows=None, watch=None):
         """Initialize, step from start to stop, free the instances.
 
         Parameters
@@ -544,6 +550,12 @@ class Master:
             Called as ``rows(columns, data)`` with the rows finished since the
             last call, after every chunk of steps and once at the end however
             the run ends; the calls' ``data`` stacked are ``RunResult.data``.
+        watch : callable, optional
+            Called after every chunk of steps (and with the steps done before
+            a failing one) with the full-rate metric signals of those steps, a
+            dict of arrays like ``RunResult.signals`` beginning with the last
+            point of the chunk before; a string returned stops the run as
+            "diverged", with that message (e.g. the tracking error beyond a bound).
 
         Returns
         -------
@@ -590,6 +602,7 @@ class Master:
                     recorder.take(k_done, failure.k)  # the steps done before the failing one
                     raise
                 recorder.take(k_done, k_end)
+                diverged = watch(recorder.span(self.times, k_done, k_end)) if watch is not None else None
                 spent = time.perf_counter() - begun
                 # the next chunk lasts about POLL_INTERVAL at this chunk's speed
                 length = max(1, min(chunk, int(POLL_INTERVAL * (k_end - k_done) / spent) if spent > 0 else chunk))
@@ -600,6 +613,9 @@ class Master:
                     rows(columns, block)
                 if progress is not None:
                     progress(k_done / n_steps)
+                if diverged:
+                    status, message = "diverged", f"run '{self.run_name}' diverged: {diverged}"
+                    break
                 if should_stop is not None and should_stop() and k_done < n_steps:
                     status, message = "interrupted", f"stopped at t = {experiment.time(k_done):.6g} s on request"
                     break
@@ -607,7 +623,11 @@ class Master:
             failure = self._failure(failed_call)
             status, message = "failed", f"run '{self.run_name}': {failure.describe()}"
             failed[failure.component] = failed_call.status
-            k_done = failed_call.k if failed_call.k is not None else k_done
+            k_failed = failed_call.k if failed_call.k is not None else k_done
+            diverged = watch(recorder.span(self.times, k_done, k_failed)) if watch and k_failed > k_done else None
+            if diverged:  # the loop diverged first, then an FMU gave up
+                status, message = "diverged", f"run '{self.run_name}' diverged: {diverged}; then {failure.describe()}"
+            k_done = k_failed
         finally:
             freed = self._free(instances, initialized, failed)
             _active_master = previous

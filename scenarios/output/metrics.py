@@ -6,7 +6,7 @@ communication point of the run, not only at the recorded (decimated) rows.
 """
 import numpy as np
 
-__all__ = ["tracking_error", "run_metrics", "improvement", "divergence", "run_mode"]
+__all__ = ["tracking_error", "run_metrics", "improvement", "DivergenceWatch", "divergence", "run_mode"]
 
 
 def tracking_error(signals):
@@ -65,34 +65,68 @@ def improvement(baseline_rms, rms):
     return baseline_rms / rms
 
 
-def divergence(signals, spec):
-    """Why a run's tracking error says its loop diverged, or None.
+class DivergenceWatch:
+    """Watches a run's tracking error, a block of steps at a time, for a loop that diverged.
 
     The bound is ``spec.diverged_error`` [rad], by default the larger of
-    1 rad and 10 times the largest ``|reference|``: far beyond any error of
-    a loop that tracks, and reached by one that has gone unstable. A
-    non-finite error is over any bound.
+    1 rad and 10 times the largest ``|reference|`` so far: far beyond any
+    error of a loop that tracks, and reached by one that has gone unstable.
+    A non-finite error is over any bound. Pass it to
+    :meth:`servo_cosim.scenarios.engine.master.Master.run` as ``watch``: the run
+    stops at the first block whose error goes beyond the bound.
 
-    Returns
-    -------
-    str or None
-        One sentence: the largest error, when, and the bound.
+    Parameters
+    ----------
+    spec : servo_cosim.scenarios.language.scenario.MetricsSpec
     """
-    e = tracking_error(signals)
-    if e.size == 0:
-        return None
-    bound = spec.diverged_error
-    key = "metrics.diverged_error"
-    if bound is None:
-        reference = signals["reference"][np.isfinite(signals["reference"])]
-        bound = max(1.0, 10.0 * float(np.max(np.abs(reference)))) if reference.size else 1.0
-        key += " (default)"
-    size = np.where(np.isfinite(e), np.abs(e), np.inf)
-    if not np.any(size > bound):
-        return None
-    first = int(np.argmax(size > bound))
-    return (f"the tracking error reached {size[first]:.3g} rad at t = {signals['time'][first]:.6g} s, beyond "
-            f"{key} = {bound:.3g} rad: the loop diverged (a step too long for the gains?)")
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.largest_reference = 0.0  # [rad] so far
+
+    def __call__(self, signals):
+        """Why the error of these steps says the loop diverged, or None.
+
+        Parameters
+        ----------
+        signals : dict
+            ``"time"`` [s], ``"reference"`` and ``"position"`` [rad] of
+            consecutive communication points (arrays of one length).
+
+        Returns
+        -------
+        str or None
+            One sentence: the error variable, how large it got, when, and the bound.
+        """
+        e = tracking_error(signals)
+        if e.size == 0:
+            return None
+        spec, key = self.spec, "metrics.diverged_error"
+        if spec.diverged_error is not None:
+            bound = np.full(e.size, spec.diverged_error)
+        else:
+            reference = np.abs(signals["reference"])
+            reference = np.where(np.isfinite(reference), reference, 0.0)
+            so_far = np.maximum.accumulate(np.maximum(reference, self.largest_reference))
+            self.largest_reference = float(so_far[-1])
+            bound = np.maximum(1.0, 10.0 * so_far)
+            key += " (default)"
+        with np.errstate(invalid="ignore"):
+            size = np.where(np.isfinite(e), np.abs(e), np.inf)
+        beyond = size > bound
+        if not beyond.any():
+            return None
+        first = int(np.argmax(beyond))
+        return (f"the tracking error reached {size[first]:.3g} rad at t = {signals['time'][first]:.6g} s, beyond "
+                f"{key} = {bound[first]:.3g} rad (error {spec.reference} - {spec.position}): the loop diverged "
+                f"(a step too long for the gains?)")
+
+
+def divergence(signals, spec):
+    """Why a whole run's tracking error says its loop diverged, or None (see :class:`DivergenceWatch`)."""
+    return DivergenceWatch(spec)(signals)
+
+
 def run_mode(system, run):
     """The value of the scenario's ``metrics.mode`` parameter in ``run`` (None when not declared)."""
     metrics = system.scenario.metrics

@@ -33,6 +33,11 @@ def _title(entry):
     return text
 
 
+def _partial(entry):
+    """The run stopped before its last step (interrupted, diverged, failed): its errors cover part of the time."""
+    return entry.get("steps_done", 0) < entry.get("n_steps", 0)
+
+
 def error_scale(signal_sets, transient=0.0):
     """Half-height [mrad] of the error axes shared by every run: the largest |e| after the transient."""
     largest = 0.0
@@ -135,7 +140,8 @@ def plot_comparison(signal_sets, entries, path, transient=0.0, reversal_velocity
         t, e = signals["time"], MRAD * tracking_error(signals)
         left = figure.add_subplot(grid[row, :2])
         left.plot(t, e, color="black", linewidth=0.5)
-        left.set_ylabel(f"{entry['name']}\ne [mrad]", fontsize=8)
+        partial = f"\n{entry['status']} at {entry['steps_done']}/{entry['n_steps']}" if _partial(entry) else ""
+        left.set_ylabel(f"{entry['name']}{partial}\ne [mrad]", fontsize=8)
         if scale:
             left.set_ylim(-scale, scale)
         left.grid(True, linewidth=0.3)
@@ -154,15 +160,21 @@ def plot_comparison(signal_sets, entries, path, transient=0.0, reversal_velocity
         right.tick_params(labelsize=7)
     bottom = figure.add_subplot(grid[len(shown), :])
     measured = [e for e in entries if e.get("rms_error")]
-    bars = bottom.bar([e["name"] for e in measured], [MRAD * e["rms_error"] for e in measured], color="0.45")
+    bars = bottom.bar([e["name"] + ("\n(partial)" if _partial(e) else "") for e in measured],
+                      [MRAD * e["rms_error"] for e in measured], color=["white" if _partial(e) else "0.45"
+                                                                        for e in measured],
+                      edgecolor="0.45", hatch=[("//" if _partial(e) else None) for e in measured])
     for bar, entry in zip(bars, measured):
         ratio = entry.get("improvement_over_baseline")
-        if ratio is not None:
-            bottom.annotate(f"x{ratio:.1f}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+        label = f"{entry['status']}, {entry['steps_done']}/{entry['n_steps']} steps" if _partial(entry) else (
+            f"x{ratio:.1f}" if ratio is not None else None)
+        if label is not None:
+            bottom.annotate(label, (bar.get_x() + bar.get_width() / 2, bar.get_height()),
                             ha="center", va="bottom", fontsize=8)
     bottom.set_yscale("log")
     bottom.set_ylabel("RMS error [mrad]")
-    bottom.set_title("RMS error per run (label: RMS(baseline) / RMS(run))", fontsize=10)
+    bottom.set_title("RMS error per run (label: RMS(baseline) / RMS(run); hatched: a partial run, its RMS over "
+                     "the steps it ran, no ratio)", fontsize=10)
     bottom.grid(True, axis="y", linewidth=0.3)
     save_figure(figure, path, dpi=110)
     plt.close(figure)

@@ -35,7 +35,7 @@ import time
 from servo_cosim.controller.parameters import ignored_in_mode
 from servo_cosim.scenarios.engine.fmus import Unpacked
 from servo_cosim.scenarios.engine.master import Master, RunResult
-from servo_cosim.scenarios.output.metrics import divergence, improvement, run_metrics
+from servo_cosim.scenarios.output.metrics import DivergenceWatch, improvement, run_metrics
 from servo_cosim.scenarios.output.progress import Progress
 from servo_cosim.scenarios.output.results import CsvSink, write_summary
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
@@ -166,10 +166,12 @@ def execute_run(system, run, unzip_dirs, forward_level=1, progress=None, should_
     """
     forward = _stderr_line if forward_level < 1 else _warnings_line
     master = Master(system, run, unzip_dirs, forward=forward, forward_level=forward_level)
+    spec = system.scenario.metrics
+    watch = DivergenceWatch(spec) if spec is not None else None  # a diverged loop stops at the bound
     if sink is None:
-        return master.run(progress=progress, should_stop=should_stop)
+        return master.run(progress=progress, should_stop=should_stop, watch=watch)
     with sink.open(run) as rows:
-        result = master.run(progress=progress, should_stop=should_stop, rows=rows.write)
+        result = master.run(progress=progress, should_stop=should_stop, rows=rows.write, watch=watch)
         if result.phase == "setup":  # it never stepped: no rows to keep
             rows.discard()
     result.data = None
@@ -316,7 +318,8 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
     Returns
     -------
     ScenarioRuns
-        A run that diverged has the status ``"diverged"``.
+        A run that diverged (:class:`~servo_cosim.scenarios.output.metrics.DivergenceWatch`) stopped
+        there, with the status ``"diverged"``.
     """
     names, jobs = chosen_runs(system, runs, jobs)
     progress = progress or (lambda done: None)
@@ -327,12 +330,6 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
         else:
             results = _run_serial(system, names, unpacked.dirs, forward_level, sink, progress)
     wall_time = time.perf_counter() - started
-    metrics = system.scenario.metrics
-    if metrics is not None:
-        for result in results.values():
-            reason = divergence(result.signals, metrics) if result.status == "ok" else None
-            if reason is not None:
-                result.status, result.message = "diverged", f"run '{result.name}' diverged: {reason}"
     return ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, wall_time)
 
 
@@ -348,11 +345,17 @@ def _metrics(system, names, results):
             metrics[name] = {"rms_error": None, "max_error": None, "reversal_peak_error": None}
         metrics[name]["improvement_over_baseline"] = None
     baseline = spec.baseline if spec is not None else None
-    if baseline in metrics:
+    if baseline in metrics and _whole(results.get(baseline)):
         for name in names:
-            metrics[name]["improvement_over_baseline"] = improvement(metrics[baseline]["rms_error"],
-                                                                     metrics[name]["rms_error"])
+            if _whole(results[name]):  # errors over different windows are no ratio
+                metrics[name]["improvement_over_baseline"] = improvement(metrics[baseline]["rms_error"],
+                                                                         metrics[name]["rms_error"])
     return metrics
+
+
+def _whole(result):
+    """The run ran every step and ended ok: its metrics cover the whole experiment."""
+    return result is not None and result.status == "ok" and result.steps_done == result.n_steps
 
 
 def _record_abort(system, names, jobs, out_dir, origin, warnings, error):
