@@ -62,3 +62,151 @@ def test_a_diverged_run_is_hatched_and_labelled_partial_in_the_comparison(toy_sc
     assert notes[0] == "x1.0" and notes[1].startswith("diverged, ") and notes[1].endswith("/2000 steps")
     errors = [axis.get_ylabel() for axis in drawn["comparison.png"] if axis.get_ylabel().endswith("e [mrad]")]
     assert errors[1].startswith("fast\ndiverged at ")
+
+
+# -- one command per output folder, checked before anything runs ----------------------------------
+
+HOLD = ("import sys, time\n"
+        "from servo_cosim.scenarios.output.results import claim_output_folder\n"
+        "claim = claim_output_folder(sys.argv[1])\n"
+        "claim.__enter__()\n"
+        "print('held', flush=True)\n"
+        "time.sleep(120)\n")
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused_before_it_touches_it(toy_scenario, tmp_path, capsys):
+    import signal
+    import subprocess
+    import sys
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        assert main(["run", str(toy_scenario()), "--out", str(out), "--no-plots"]) == 2
+        err = capsys.readouterr().err
+        assert f"servo-cosim: error: --out: {out} is in use: process {holder.pid} (another servo-cosim command)" in err
+        assert sorted(p.name for p in out.iterdir()) == [".servo-cosim.lock"]  # nothing of the second run
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    # a holder killed outright leaves no lock behind
+    assert main(["run", str(toy_scenario()), "--out", str(out), "--no-plots"]) == 0
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_the_fmus_are_built(toy_scenario, monkeypatch, capsys):
+    import sys
+    import servo_cosim.scenarios.cli.run as run_command
+    if not sys.platform.startswith("linux"):
+        pytest.skip("/proc is Linux's")
+
+    def built(*args, **kwargs):
+        raise AssertionError("the FMUs were built before --out was checked")
+    monkeypatch.setattr(run_command, "bound_system", built)
+    assert main(["run", str(toy_scenario()), "--out", "/proc/servo-cosim-results", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("servo-cosim: error: --out: ")
+    assert "/proc" in err[0] and "give a folder you can write to" in err[0]
+
+
+class _FullDisk:
+    """A file on a disk with ``room`` bytes free: writes beyond fail with ENOSPC, and so does closing it with
+    unwritten data (as a buffered file's flush does)."""
+
+    def __init__(self, handle, room):
+        self.handle, self.room, self.pending = handle, room, False
+
+    def write(self, text):
+        if len(text) > self.room:
+            self.pending = True
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(text)
+        return self.handle.write(text)
+
+    def close(self):
+        self.handle.close()
+        if self.pending:
+            self.pending = False
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    def __getattr__(self, name):
+        return getattr(self.handle, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exception):
+        self.close()
+
+
+def test_a_full_disk_gives_one_line_exit_1_no_hidden_file_and_a_summary_that_says_so(toy_scenario, tmp_path,
+                                                                                     monkeypatch, capsys):
+    import servo_cosim.scenarios.output.results as results
+    real = results._temporary
+
+    def temporary(path, binary):
+        handle, name = real(path, binary)
+        return (_FullDisk(handle, 3000) if path.suffix == ".csv" else handle), name
+    monkeypatch.setattr(results, "_temporary", temporary)
+    out = tmp_path / "out"
+    assert main(["run", str(toy_scenario(stop=100.0)), "--out", str(out), "--jobs", "1", "--no-plots"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["servo-cosim: error: cannot write the results: [Errno 28] No space left on device"]
+    assert not list(out.glob(".*.tmp")) and not list(out.glob("*.csv"))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False
+    assert summary["error"] == "writing the results failed: [Errno 28] No space left on device"
+    assert {entry["status"] for entry in summary["runs"]} == {"failed"}
+
+
+# -- counts out of range: one line, exit 2, never a traceback -------------------------------------
+
+@pytest.mark.parametrize("edit, options, expected", [
+    (("[record]", "[record]\ndecimation = 9223372036854775808"), [],
+     "record.decimation: expected decimation = N, keep every N-th step (1 <= N <= 1000000000); got 9223372036854775808"),
+    (("delay = 0", "delay = 9223372036854775808"), [], "connections[3].delay: expected delay = N"),
+    (("delay = 0", "delay = 101"), [], "got 101, more than the run's 100 steps"),
+    (None, ["--stop-time", "1e300", "--step", "1e-300"],
+     "experiment.stop (--stop-time): (stop - start) / step = inf steps, more than the 1000000000 a run may have"),
+    (None, ["--stop-time", "1e7", "--step", "0.001"], "= 1e+10 steps, more than the 1000000000 a run may have"),
+])
+def test_a_count_out_of_range_is_one_line_and_exit_2(toy_scenario, tmp_path, capsys, edit, options, expected):
+    path = toy_scenario()
+    if edit is not None:
+        assert edit[0] in path.read_text()
+        path.write_text(path.read_text().replace(*edit))
+    assert main(["run", str(path), "--out", str(tmp_path / "out"), "--no-plots", *options]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("servo-cosim: error: ") and expected in err[0], err
+
+
+def test_a_design_grid_too_fine_for_memory_is_refused(tmp_path, capsys):
+    from servo_cosim.scenarios import BUNDLED_DIR
+    params = BUNDLED_DIR / "parameters" / "identified_default.toml"
+    assert main(["design", "--params", str(params), "--points", "99999999999", "--out", str(tmp_path)]) == 2
+    assert "points_per_interval = 99999999999: expected 2..1000000" in capsys.readouterr().err
+
+
+# -- a malformed reference CSV: bad input, not a mismatch ------------------------------------------
+
+@pytest.mark.parametrize("content, why", [
+    ("time,a\n0,1\n0.1,x\n", "could not convert string 'x' to float64"),
+    ("time,a\n0,1\n0.1\n", "the number of columns changed from 2 to 1"),
+    ("", "its header must begin with 'time'"),
+    ("time,a\n", "it has no row of values"),
+    ("time,a,b\n0,1\n", "its header names 3 columns, its rows hold 2 values"),
+    (b"\x89PNG\r\n\x1a\n\xff\xfe", "it is not text"),
+])
+def test_a_malformed_reference_is_one_line_and_exit_2_before_any_run(toy_scenario, tmp_path, monkeypatch, capsys,
+                                                                     content, why):
+    import servo_cosim.scenarios.cli.check as check_command
+    reference = tmp_path / "ref.csv"
+    reference.write_bytes(content if isinstance(content, bytes) else content.encode())
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the scenario ran before its reference was read")
+    monkeypatch.setattr(check_command, "simulate", ran)
+    assert main(["check", str(toy_scenario()), "--reference", str(reference)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(f"servo-cosim: error: --reference: {reference} is not a reference CSV: {why}")
+    assert err[0].endswith("write it again with `servo-cosim check " + str(toy_scenario()) + " --update` (or restore it)")

@@ -364,9 +364,10 @@ def test_a_folder_given_as_scenario(tmp_path, capsys):
 
 def test_a_run_too_long_for_the_memory_is_refused_before_it_starts(toy_scenario, tmp_path, capsys):
     out = tmp_path / "out"
-    status, err = run_cli(capsys, toy_scenario(), "--stop-time", "1e9", "--out", out)  # 1e11 steps
+    # 1e9 steps, the most a run may have: about 320 GB
+    status, err = run_cli(capsys, toy_scenario(), "--stop-time", "1e7", "--out", out)
     assert status == 2 and err.count("\n") == 1 and "Traceback" not in err
-    assert "experiment: 100000000000 steps of 0.01 s need about" in err
+    assert "experiment: 1000000000 steps of 0.01 s need about" in err
     assert "GB of memory for the recorded values; this computer has" in err
     assert not out.exists()
 

@@ -9,7 +9,7 @@ from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from servo_cosim.scenarios.language.errors import ScenarioError
 from servo_cosim.scenarios.language.scenario import load
-from servo_cosim.scenarios.workflows.check import compare, reference_path, simulate, write_reference
+from servo_cosim.scenarios.workflows.check import compare, read_reference, reference_path, simulate, write_reference
 from servo_cosim.scenarios.output.check_plot import write_check_figure
 
 __all__ = ["PARSER", "add_arguments", "run"]
@@ -42,6 +42,8 @@ def run(args):
         raise ScenarioError(scenario.path, "--reference" if given else "check.reference",
                             f"no reference file {reference}; write it with `servo-cosim check "
                             f"{args.scenario}{given} --update`")
+    if not args.update:
+        read_reference(reference, "--reference" if args.reference else "check.reference", args.scenario)  # before any run
     bound_system(scenario, args.fmu_dir)  # stale FMUs built here: a failed build is not a failed check
     trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
     window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"

@@ -5,7 +5,7 @@ import time
 
 from servo_cosim.scenarios.cli.common import CommandFailed, add_fmu_dir, add_set_option, bound_system, positive_int
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
-from servo_cosim.scenarios.output.results import check_output_folder, default_output_folder
+from servo_cosim.scenarios.output.results import claim_output_folder, default_output_folder
 from servo_cosim.scenarios.language.clock import CLOCKS
 from servo_cosim.scenarios.language.periods import period_warning
 from servo_cosim.scenarios.language.scenario import ORDERINGS, load
@@ -40,7 +40,11 @@ def run(args):
     apply_settings(scenario, args.settings)
     runs = selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else default_output_folder(scenario)
-    check_output_folder(out_dir)  # before building or running anything
+    with claim_output_folder(out_dir):  # before building or running anything: writable, and no other run there
+        return _run(args, scenario, runs, out_dir, started)
+
+
+def _run(args, scenario, runs, out_dir, started):
     system = bound_system(scenario, args.fmu_dir)
     for warning in dict.fromkeys(period_warning(system, run) for run in runs or [r.name for r in scenario.runs]):
         if warning:

@@ -23,6 +23,7 @@ from servo_cosim.scenarios.language.errors import ScenarioError, closest, kind_o
 
 __all__ = [
     "ORDERINGS",
+    "MAX_STEPS",
     "VariableRef",
     "Component",
     "Connection",
@@ -37,6 +38,9 @@ __all__ = [
 ]
 
 ORDERINGS = ("gauss-seidel", "jacobi")
+#: The most communication steps a run may have, and so the largest decimation: a billion steps, whose
+#: full-rate metric signals alone would take 32 GB (a larger count is a typing slip, not an experiment).
+MAX_STEPS = 10**9
 
 TOP_KEYS = {
     "description": 'a one-line string, e.g. description = "step response"',
@@ -53,7 +57,7 @@ TOP_KEYS = {
 CHECK_KEYS = {
     "run": 'run = "fuzzy_observer", the run compared with the reference (default: principal_run)',
     "stop": "stop = 2.0, the stop time in s of the compared window (default: experiment.stop)",
-    "decimation": "decimation = 10, every N-th step is compared (default: record.decimation)",
+    "decimation": "decimation = 10, every N-th step is compared (1 <= N <= 1000000000; default: record.decimation)",
     "reference": 'reference = "my_ref.csv", relative to the scenario file (default: <name>_ref.csv beside it)',
     "rtol": "rtol = 1e-6, relative tolerance of every variable",
     "atol": "atol = 1e-9, absolute tolerance of every variable (in its unit)",
@@ -83,7 +87,7 @@ CONNECTION_KEYS = {
 }
 RECORD_KEYS = {
     "variables": 'variables = ["component.variable", ...]',
-    "decimation": "decimation = N, keep every N-th step (N >= 1)",
+    "decimation": "decimation = N, keep every N-th step (1 <= N <= 1000000000)",
 }
 METRICS_KEYS = {
     "reference": 'reference = "reference.q_ref" (reference position output)',
@@ -266,8 +270,9 @@ class Checker:
             self.fail(key, f"expected {form}; got {value!r}, which is not a finite number")
         return float(value)
 
-    def integer(self, value, key, form, minimum):
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+    def integer(self, value, key, form, minimum, maximum=None):
+        if (isinstance(value, bool) or not isinstance(value, int) or value < minimum
+                or (maximum is not None and value > maximum)):
             self.fail(key, f"expected {form}; got {value!r} ({kind_of(value)})")
         return value
 
@@ -379,6 +384,10 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
     experiment = _experiment(check, document["experiment"], stop, step, ordering, clock)
     components = _components(check, document["components"])
     connections = _connections(check, document.get("connections", []), components)
+    for connection in connections:
+        if connection.delay > experiment.n_steps:  # its target would never see its source
+            check.fail(f"{connection.key}.delay", f"expected {CONNECTION_KEYS['delay']}; got {connection.delay!r}, "
+                                                  f"more than the run's {experiment.n_steps} steps")
 
     record_table = check.table(document.get("record", {}), "record", RECORD_KEYS)
     variables = record_table.get("variables", [])
@@ -390,7 +399,7 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
         duplicate = next(str(v) for v in record if record.count(v) > 1)
         check.fail("record.variables", f"'{duplicate}' is listed twice")
     decimation = check.integer(record_table.get("decimation", 1), "record.decimation",
-                               RECORD_KEYS["decimation"], 1)
+                               RECORD_KEYS["decimation"], 1, MAX_STEPS)
 
     runs = _runs(check, document.get("runs"), components)
     run_names = [run.name for run in runs]
@@ -419,7 +428,7 @@ def _check(check, table, components, run_names, principal, experiment, path):
             check.fail("check.stop", f"must be greater than experiment.start = {experiment.start!r} s; got {stop!r}")
     decimation = None
     if "decimation" in table:
-        decimation = check.integer(table["decimation"], "check.decimation", CHECK_KEYS["decimation"], 1)
+        decimation = check.integer(table["decimation"], "check.decimation", CHECK_KEYS["decimation"], 1, MAX_STEPS)
     reference = None
     if "reference" in table:
         reference = path.parent / check.string(table["reference"], "check.reference", CHECK_KEYS["reference"])
@@ -471,6 +480,9 @@ def _experiment(check, table, stop, step, ordering, clock):
         check.fail(step_key, f"{step!r} s is longer than the run (stop - start = {stop - start!r} s); "
                              f"choose a step that divides it")
     n = (stop - start) / step
+    if not n <= MAX_STEPS:  # inf included (stop - start beyond the largest float)
+        check.fail(stop_key, f"(stop - start) / step = {n:.3g} steps, more than the {MAX_STEPS} a run may have; "
+                   f"shorten the run or lengthen the step")
     if abs(n - round(n)) > 1e-9 * max(1.0, n):
         check.fail(stop_key, f"stop - start = {stop - start!r} s is not a whole number of steps of {step!r} s")
     if clock == "nanoseconds":

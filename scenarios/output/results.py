@@ -13,6 +13,7 @@ flushed after every block of steps, into the temporary file, which becomes
 outright, the rows written so far are in ``.<run>.csv.<random>.tmp``.
 """
 from contextlib import contextmanager
+import errno
 import io
 import json
 import math
@@ -21,12 +22,17 @@ from pathlib import Path
 import re
 import tempfile
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: folders are not locked
+    fcntl = None
+
 import numpy as np
 
 from servo_cosim.fmu_src import PLAIN_FILE_MODE
 from servo_cosim.scenarios.language.errors import ScenarioError
 
-__all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvWriter", "CsvSink", "write_csv",
+__all__ = ["default_output_folder", "check_output_folder", "claim_output_folder", "LOCK_FILE", "atomic_write", "CsvWriter", "CsvSink", "write_csv",
            "read_csv", "write_summary"]
 
 # 12 significant digits: 1e-12 rad on a 1 rad position, far below any tolerance used
@@ -81,6 +87,100 @@ def check_output_folder(path, option="--out"):
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ScenarioError(None, option, f"cannot write in {existing} (permission denied); "
                                           f"give a folder you can write to")
+
+
+#: The file in an output folder that a command holds locked while it writes there.
+LOCK_FILE = ".servo-cosim.lock"
+
+_claimed = {}  # folder (resolved) -> [times claimed, its open lock file], in this process
+
+
+@contextmanager
+def claim_output_folder(path, option="--out"):
+    """Own the output folder ``path`` while inside: one command at a time writes there.
+
+    Creates the folder and locks ``.servo-cosim.lock`` in it (``flock``: the
+    lock ends with the process, however it ends, so a killed command never
+    leaves the folder locked), writing this process's id into it; that write
+    is also the proof, before any work, that the folder can be written. A
+    process may claim a folder it holds again (nested claims). Left by an
+    exception, a folder this claim created is removed again if nothing but
+    the lock file is in it (a refused command leaves no folder behind).
+
+    Raises
+    ------
+    servo_cosim.scenarios.language.errors.ScenarioError
+        Another process holds the folder, or it cannot be created or written.
+    """
+    check_output_folder(path, option)
+    path = Path(path)
+    created = [folder for folder in [path, *path.parents] if not folder.exists()]  # deepest first
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        key = path.resolve()
+        if key in _claimed:
+            _claimed[key][0] += 1
+            handle = None
+        else:
+            handle = open(key / LOCK_FILE, "a+", encoding="utf-8")
+    except OSError as error:
+        _remove_created(created)
+        raise ScenarioError(None, option, f"cannot write in {path}: {error.strerror or error}; "
+                                          f"give a folder you can write to") from None
+    if handle is not None:
+        try:
+            _lock(handle, path, option)
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"{os.getpid()}\n")
+            handle.flush()
+        except OSError as error:
+            handle.close()
+            _remove_created(created)
+            raise ScenarioError(None, option, f"cannot write in {path}: {error.strerror or error}; "
+                                              f"give a folder you can write to (with free space)") from None
+        except BaseException:
+            handle.close()
+            raise
+        _claimed[key] = [1, handle]
+    try:
+        yield path
+    except BaseException:
+        if _claimed[key][0] == 1:
+            _remove_created(created)  # while still locked: nobody else can have begun there
+        raise
+    finally:
+        _claimed[key][0] -= 1
+        if _claimed[key][0] == 0:
+            _claimed.pop(key)[1].close()  # the lock goes with the file; the file stays (another may hold it now)
+
+
+def _remove_created(created):
+    """Remove the folders a claim created (deepest first) while they hold no file but the lock file."""
+    for folder in created:
+        try:
+            if {p.name for p in folder.iterdir()} <= {LOCK_FILE}:
+                (folder / LOCK_FILE).unlink(missing_ok=True)
+                folder.rmdir()
+        except OSError:  # not there, or not empty (another's): left alone
+            return
+
+
+def _lock(handle, path, option):
+    """Lock ``handle`` for this process, or say which process holds it."""
+    if fcntl is None:
+        return
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as error:
+        if error.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            raise
+        handle.seek(0)
+        holder = handle.read().strip()
+        handle.close()
+        who = f"process {holder}" if holder.isdigit() else "another process"
+        raise ScenarioError(None, option, f"{path} is in use: {who} (another servo-cosim command) writes its "
+                                          f"results there; wait for it to end or give another folder") from None
 
 
 def _temporary(path, binary):
@@ -167,20 +267,32 @@ class CsvWriter:
         self.rows += len(data)
 
     def close(self):
-        """Publish the rows written so far as ``path`` (a partial last block is cut off)."""
+        """Publish the rows written so far as ``path`` (a partial last block is cut off).
+
+        If that fails (e.g. a full disk), the temporary file is removed and
+        the error raised.
+        """
         if self._handle.closed:
             return
-        self._handle.truncate(self._good)
-        self._handle.close()
-        if self._good == 0:  # not even a header: nothing to publish
-            self._temporary.unlink(missing_ok=True)
-            return
-        os.replace(self._temporary, self.path)
+        try:
+            self._handle.truncate(self._good)
+            self._handle.close()
+            if self._good == 0:  # not even a header: nothing to publish
+                self._temporary.unlink(missing_ok=True)
+                return
+            os.replace(self._temporary, self.path)
+        except BaseException:
+            self.discard()
+            raise
 
     def discard(self):
-        """Remove the temporary file; ``path`` keeps its previous content."""
-        self._handle.close()
-        self._temporary.unlink(missing_ok=True)
+        """Remove the temporary file; ``path`` keeps its previous content. Never fails for a full disk."""
+        try:
+            self._handle.close()  # flushes what is buffered: fails again on a full disk
+        except OSError:
+            pass
+        finally:
+            self._temporary.unlink(missing_ok=True)
 
     def __enter__(self):
         return self

@@ -11,6 +11,7 @@ with the tolerances of ``[check]`` (per variable in ``[check.tolerances]``);
 """
 from dataclasses import dataclass, field
 from pathlib import Path
+import warnings
 
 import numpy as np
 
@@ -22,7 +23,8 @@ from servo_cosim.scenarios.language.scenario import load
 from servo_cosim.scenarios.language.settings import apply_settings
 from servo_cosim.scenarios.workflows.run_files import recorded_units
 
-__all__ = ["Trajectory", "Mismatch", "Comparison", "simulate", "compare", "reference_path", "write_reference"]
+__all__ = ["Trajectory", "Mismatch", "Comparison", "simulate", "compare", "reference_path", "read_reference",
+           "write_reference"]
 
 
 @dataclass
@@ -110,6 +112,47 @@ def reference_path(scenario):
     return Path(scenario.path).parent / f"{scenario.name}_ref.csv"
 
 
+def read_reference(path, key="check.reference", name="NAME"):
+    """The ``(columns, data)`` of a reference CSV, checked: a ``time`` column first, one number per column and row.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+    key : str
+        Where the file was named (``"check.reference"``, ``"--reference"``), for the message.
+    name : str
+        The scenario, for the command in the message.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    servo_cosim.scenarios.language.errors.ScenarioError
+        The file is no CSV that :func:`~servo_cosim.scenarios.output.results.write_csv` writes (the fix:
+        write it again with ``--update``).
+    """
+    def bad(why):
+        return ScenarioError(None, key, f"{path} is not a reference CSV: {why}; write it again with "
+                                        f"`servo-cosim check {name} --update` (or restore it)")
+    try:
+        with warnings.catch_warnings():  # numpy warns of a file without rows: said below
+            warnings.simplefilter("ignore")
+            columns, data = read_csv(path)
+    except UnicodeDecodeError:
+        raise bad("it is not text") from None
+    except ValueError as error:  # numpy: a cell that is no number, rows of different lengths
+        raise bad(str(error).splitlines()[0].split(";")[0].rstrip(".")) from None
+    if not columns or columns[0] != "time":
+        raise bad(f"its header must begin with 'time', not {columns[0] if columns else ''!r}")
+    if len(set(columns)) != len(columns):
+        raise bad("a column name is there twice")
+    if data.size == 0:
+        raise bad("it has no row of values")
+    if data.shape[1] != len(columns):
+        raise bad(f"its header names {len(columns)} columns, its rows hold {data.shape[1]} values")
+    return columns, data
+
+
 def simulate(source, *, settings=None, run=None, stop=None, fmu_dir=None, build=True):
     """Run the checked run of a scenario over its check window and return its recorded rows.
 
@@ -173,10 +216,12 @@ def compare(trajectory, reference=None, *, rtol=None, atol=None):
     ------
     FileNotFoundError
         No reference file (``servo-cosim check --update`` writes it).
+    servo_cosim.scenarios.language.errors.ScenarioError
+        The reference file is malformed (:func:`read_reference`).
     """
     spec = trajectory.scenario.check
     path = Path(reference) if reference is not None else reference_path(trajectory.scenario)
-    columns, data = read_csv(path)
+    columns, data = read_reference(path, name=trajectory.scenario.name)
     comparison = Comparison(path)
     if trajectory.status != "ok":
         comparison.mismatches.append(Mismatch("run", np.nan, np.nan, np.nan, 0, 0,

@@ -43,7 +43,6 @@ _SIGNAL_TEXT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTE
 
 _stop_signals = []  # in this process: the signals that asked for a stop, in order
 _worker_stopping = threading.Event()  # in a worker: SIGTERM came, or the parent died
-_worker_busy = threading.Event()  # in a worker: a task runs
 
 #: What :func:`run_in_processes` gives for a task that ``stop`` cancelled before it started.
 NOT_STARTED = None
@@ -151,13 +150,11 @@ def _worker_sigterm(signum, frame):
 
 
 def _watch_parent(parent):
-    """In a worker: once ``parent`` is gone (however it died), stop the task, give it a moment, exit."""
+    """In a worker: once ``parent`` is gone (however it died), ask the task to stop, give it a moment, exit."""
     while os.getppid() == parent:
         time.sleep(PARENT_CHECK)
     _worker_stopping.set()
-    deadline = time.monotonic() + STOP_GRACE
-    while _worker_busy.is_set() and time.monotonic() < deadline:
-        time.sleep(0.02)
+    time.sleep(STOP_GRACE)  # a task that polls stop_requested ends long before
     os._exit(1)  # nobody is left to take a result; the pool's queue would keep this process waiting
 
 
@@ -169,15 +166,6 @@ def _start_worker(parent, initializer, initargs):
     threading.Thread(target=_watch_parent, args=(parent,), name="watch-parent", daemon=True).start()
     if initializer is not None:
         initializer(*initargs)
-
-
-def _call(function, task):
-    """Run one task in a worker, marked busy so that a worker whose parent died waits for it to stop."""
-    _worker_busy.set()
-    try:
-        return function(task)
-    finally:
-        _worker_busy.clear()
 
 
 def _stop_workers(processes):
@@ -249,7 +237,7 @@ def run_in_processes(function, tasks, jobs, *, initializer=None, initargs=(), do
     jobs = max(1, min(jobs, len(tasks)))
     with _worker_pool(context, jobs, initializer, initargs) as pool:
         with ctrl_c_held():  # submit starts the worker processes
-            futures = {pool.submit(_call, function, task): index for index, task in enumerate(tasks)}
+            futures = {pool.submit(function, task): index for index, task in enumerate(tasks)}
         pending = set(futures)
         while pending:
             finished, pending = wait(pending, timeout=interval, return_when=FIRST_COMPLETED)
@@ -279,7 +267,7 @@ def _run_alone(context, function, task, initializer, initargs):
     """One task in a process of its own; a crash of that process fails this task only."""
     with _worker_pool(context, 1, initializer, initargs) as pool:
         with ctrl_c_held():
-            future = pool.submit(_call, function, task)
+            future = pool.submit(function, task)
         try:
             return future.result()
         except BrokenProcessPool:

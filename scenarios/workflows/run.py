@@ -37,7 +37,7 @@ from servo_cosim.scenarios.engine.fmus import Unpacked
 from servo_cosim.scenarios.engine.master import Master, RunResult
 from servo_cosim.scenarios.output.metrics import DivergenceWatch, improvement, run_metrics
 from servo_cosim.scenarios.output.progress import Progress
-from servo_cosim.scenarios.output.results import CsvSink, write_summary
+from servo_cosim.scenarios.output.results import CsvSink, claim_output_folder, write_summary
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 from servo_cosim.scenarios.language.scenario import VariableRef
 from servo_cosim.scenarios.workflows import run_files
@@ -362,16 +362,14 @@ def _record_abort(system, names, jobs, out_dir, origin, warnings, error):
     """The runs ended by an exception: no temporary file left, and a summary that says so (if it can be written)."""
     if isinstance(error, KeyboardInterrupt):
         why, status = "stopped before the end of the runs (interrupted); no results kept", "interrupted"
+    elif isinstance(error, OSError):
+        why, status = f"writing the results failed: {error}", "failed"
     else:
         why, status = f"stopped before the end of the runs: {type(error).__name__}: {error}", "failed"
     run_files.remove_partial_files(out_dir, names)  # of a worker killed while it streamed
     results = {name: _not_run(system, name, why, status=status) for name in names}
-    try:
-        write_summary(out_dir / "summary.json", run_files.summary(
-            ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, 0.0), out_dir, origin,
-            warnings))
-    except OSError:  # the error being raised says what happened
-        pass
+    runs = ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, 0.0)
+    run_files.record_failure(runs, out_dir, origin, warnings, None if status == "interrupted" else why)
 
 
 def _pending_runs(system, names, jobs):
@@ -418,16 +416,27 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
         before anything is written).
     """
     echo = echo or (lambda line: None)
-    scenario, experiment = system.scenario, system.experiment
     names, jobs = chosen_runs(system, runs, jobs)
     check_memory(system, names, jobs, keep_rows=keep_rows)
-    out_dir = Path(out_dir)
+    with claim_output_folder(out_dir):  # one command at a time writes there
+        return _run_and_write(system, Path(out_dir), names, jobs, plots, forward_level, echo, progress_stream,
+                              started, keep_rows, show_progress)
+
+
+def _run_and_write(system, out_dir, names, jobs, plots, forward_level, echo, progress_stream, started, keep_rows,
+                   show_progress):
+    """:func:`run_scenario` in the folder it holds."""
+    scenario, experiment = system.scenario, system.experiment
     run_files.clear_folder(out_dir, names, echo)
     warnings = scenario_warnings(system, names)
     for line in warnings:
         _stderr_line(f"servo-cosim: warning: {line}")
     origin = run_files.provenance(system)
-    write_summary(out_dir / "summary.json", run_files.summary(_pending_runs(system, names, jobs), out_dir, origin))
+    try:
+        write_summary(out_dir / "summary.json", run_files.summary(_pending_runs(system, names, jobs), out_dir, origin))
+    except OSError:
+        (out_dir / "summary.json").unlink(missing_ok=True)  # an earlier run's summary would pass for this one's
+        raise
     progress = Progress(scenario.name, len(names), "run", stream=progress_stream, started=started, leave=False,
                         delay=1.0, shown=show_progress, fractional=True)
     where = f"in {jobs} parallel processes" if jobs > 1 else "in this process"
@@ -442,7 +451,11 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
         raise
     finally:
         progress.close()
-    summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)
+    try:
+        summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)
+    except OSError as error:  # a full disk, a folder made read-only meanwhile
+        run_files.record_failure(done, out_dir, origin, warnings, f"writing the results failed: {error}")
+        raise
     return Outcome(summary=summary, runs=done, out_dir=out_dir, figures=figures)
 
 

@@ -17,7 +17,8 @@ from servo_cosim.scenarios.output.plots import write_figures
 from servo_cosim.scenarios.output.results import atomic_write, write_csv, write_summary
 from servo_cosim.scenarios.language.scenario import VariableRef
 
-__all__ = ["clear_folder", "remove_partial_files", "remove_earlier_results", "write_results", "summary", "provenance", "recorded_units"]
+__all__ = ["clear_folder", "remove_partial_files", "remove_earlier_results", "write_results", "summary",
+           "record_failure", "provenance", "recorded_units"]
 
 
 def clear_folder(out_dir, names, echo):
@@ -119,7 +120,7 @@ def recorded_units(system):
     return {"time": "s", **{str(ref): system.variable(ref).unit or "" for ref in refs}}
 
 
-def summary(runs, out_dir, origin=None, warnings=None):
+def summary(runs, out_dir, origin=None, warnings=None, error=None):
     """The content of ``summary.json`` (docs/cli.md#run) for runs that ran (or are still running).
 
     Parameters
@@ -131,6 +132,9 @@ def summary(runs, out_dir, origin=None, warnings=None):
         :func:`provenance` (computed when not given).
     warnings : list of str, optional
         The scenario's warnings, written last (left out when None).
+    error : str, optional
+        What stopped the command (e.g. a write that failed): the summary's
+        ``"error"``, and the results are then incomplete.
 
     Returns
     -------
@@ -165,7 +169,7 @@ def summary(runs, out_dir, origin=None, warnings=None):
             "reversal_signal": str(scenario.metrics.reference_velocity),
             "baseline": baseline},
         "settings": {f"{c}.{v}": value for c, values in scenario.settings.items() for v, value in values.items()},
-        "complete": all(e["complete"] for e in entries),
+        "complete": error is None and all(e["complete"] for e in entries),
         "wall_time": round(runs.wall_time, 3),
         "units": recorded_units(system),
         "provenance": origin if origin is not None else provenance(system),
@@ -173,7 +177,21 @@ def summary(runs, out_dir, origin=None, warnings=None):
     }
     if warnings is not None:
         content["warnings"] = warnings
+    if error is not None:
+        content["error"] = error
     return content
+
+
+def record_failure(runs, out_dir, origin, warnings, error):
+    """Replace ``summary.json`` with one whose ``"error"`` says what stopped the command, if it can be written.
+
+    Called as that error is raised: a summary that cannot be written either
+    (the disk still full) is left as it was, ``"running"``.
+    """
+    try:
+        write_summary(Path(out_dir) / "summary.json", summary(runs, Path(out_dir), origin, warnings, error))
+    except OSError:
+        pass
 
 
 def write_results(runs, out_dir, origin=None, warnings=None, plots=True):

@@ -12,6 +12,8 @@ from servo_cosim.controller.parameters import MAX_RULES, ControllerParameters
 PAPER_SIGN_GAIN = (0.0, 0.1, 0.05, 0.01, 0.05, 0.1, 0.0)
 
 CRITERIA = ("max-gain", "max-damping")
+#: The most check-grid points per rule interval: a million (the grid of every interval is held in memory).
+MAX_POINTS = 10**6
 
 
 @dataclass
@@ -56,8 +58,8 @@ class DesignSettings:
         for name in ("min_rate", "sample_period", "bandwidth", "max_gain"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: expected > 0")
-        if not self.points_per_interval >= 2:
-            raise ValueError(f"points_per_interval = {self.points_per_interval!r}: expected >= 2")
+        if not 2 <= self.points_per_interval <= MAX_POINTS:  # beyond, the check grid outgrows the memory
+            raise ValueError(f"points_per_interval = {self.points_per_interval!r}: expected 2..{MAX_POINTS}")
         if self.criterion not in CRITERIA:
             raise ValueError(f"criterion = {self.criterion!r}: expected one of {', '.join(CRITERIA)}")
 
