@@ -316,3 +316,26 @@ def test_ctrl_c_handler_takes_sigterm_as_a_stop_request_and_aborts_on_the_third(
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(1.0)  # interrupted by the third
     assert signal.getsignal(signal.SIGTERM) is handler_before
+
+
+SIGTERM_WHILE_BUILDING = """
+import os, signal, sys, time
+import servo_cosim.scenarios.cli.run as run_command
+from servo_cosim.scenarios.cli.main import main
+
+def building(*args, **kwargs):  # SIGTERM arrives while the FMUs are built: no run has started
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(30)
+run_command.bound_system = building
+sys.exit(main(["run", sys.argv[1], "--out", sys.argv[2], "--no-plots"]))
+"""
+
+
+def test_sigterm_before_any_run_exits_143_without_a_traceback(toy_scenario, tmp_path):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-c", SIGTERM_WHILE_BUILDING, str(toy_scenario()), str(out)],
+                          capture_output=True, text=True, env=env, timeout=PATIENCE)
+    assert done.returncode == 143, done.stderr
+    assert done.stderr.strip().splitlines() == ["servo-cosim: terminated (SIGTERM)"]
+    assert not out.exists()  # the folder it claimed, still empty, is removed again

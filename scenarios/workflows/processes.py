@@ -15,8 +15,8 @@ like Ctrl-C (temporary files removed, summaries marked). :func:`stopped_by`
 tells which signal asked. A worker stops its task the same way when it gets
 SIGTERM itself (its process group was signalled) and, watching its parent's
 pid, when its parent dies, however it died (SIGKILL included): it then asks
-its task to stop (:func:`stop_requested`), waits for it a moment at most and
-exits, so no worker outlives its parent.
+its task to stop (:func:`stop_requested`), gives it :data:`STOP_GRACE` and
+exits, so no worker outlives its parent by more than that.
 """
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool

@@ -15,7 +15,8 @@ extracted once. Workers ignore Ctrl-C; the parent catches it, sets a shared
 stop flag that every master polls, and the interrupted runs return what they
 have, which is written and marked ``"complete": false``.
 
-Ctrl-C while runs execute only ever sets that flag (the master polls it every
+Ctrl-C, or SIGTERM (:mod:`servo_cosim.scenarios.workflows.processes`), while runs
+execute only ever sets that flag (the master polls it every
 500 steps and frees its instances): a KeyboardInterrupt raised inside a
 Python FMU's code would come back as fmi2Fatal and fail the run instead. The
 third Ctrl-C gives up waiting and raises KeyboardInterrupt (for an FMU that
@@ -412,8 +413,13 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     Raises
     ------
     servo_cosim.scenarios.language.errors.ScenarioError
-        The recorded values of the runs would not fit in memory (checked
-        before anything is written).
+        The recorded values of the runs would not fit in memory, or another
+        command holds ``out_dir``, or it cannot be written
+        (:func:`~servo_cosim.scenarios.output.results.claim_output_folder`; both
+        checked before anything is written).
+    OSError
+        Writing the results failed (``summary.json`` then says so in its
+        ``"error"`` if it can still be written; no temporary file is left).
     """
     echo = echo or (lambda line: None)
     names, jobs = chosen_runs(system, runs, jobs)
