@@ -2,8 +2,7 @@
 
 :func:`run_in_processes` is the one way to run tasks in worker processes:
 *spawn* processes (no fork of a process that holds FMU libraries) started
-with SIGINT and SIGTERM held back, ignoring SIGINT (the parent handles
-Ctrl-C), a task whose process died (an FMU crashed it) run again alone in a
+with SIGINT held back and ignoring it (the parent handles Ctrl-C), a task whose process died (an FMU crashed it) run again alone in a
 fresh process, and every worker stopped, never orphaned, when the parent
 leaves by an exception (the abort of Ctrl-C).
 
@@ -127,17 +126,18 @@ def ctrl_c_sets(flag):
 
 @contextmanager
 def ctrl_c_held():
-    """Hold SIGINT and SIGTERM back while inside: worker processes started here inherit the mask.
+    """Hold SIGINT back while inside: worker processes started here inherit the mask and never see it.
 
-    (A worker still importing when a terminal's Ctrl-C, or a SIGTERM, reaches
-    the whole process group would otherwise die, with a KeyboardInterrupt
-    traceback, before its initializer can handle the signal.) A signal
-    meanwhile reaches this process's handler on the way out.
+    (A worker still importing when a terminal's Ctrl-C reaches the whole
+    process group would otherwise die with a KeyboardInterrupt traceback
+    before its initializer can ignore SIGINT; a SIGTERM then ends it
+    quietly, before it took a task.) A Ctrl-C meanwhile reaches this
+    process's handler on the way out.
     """
-    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: the initializer's handlers must do
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: the initializer's SIG_IGN must do
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
@@ -161,8 +161,6 @@ def _watch_parent(parent):
 def _start_worker(parent, initializer, initargs):
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     signal.signal(signal.SIGTERM, _worker_sigterm)
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # held back by ctrl_c_held until now
     threading.Thread(target=_watch_parent, args=(parent,), name="watch-parent", daemon=True).start()
     if initializer is not None:
         initializer(*initargs)
