@@ -295,12 +295,13 @@ def test_workers_exit_when_their_parent_is_killed_outright(toy_scenario, tmp_pat
     process = start(toy_scenario(stop=5000.0), out, "--jobs", "2")
     try:
         wait_for(lambda: streamed_rows(out, "slow") > 1 and streamed_rows(out, "fast") > 1, "rows of both runs")
-        workers = children(process.pid, b"spawn_main")
-        assert len(workers) == 2
+        assert len(children(process.pid, b"spawn_main")) == 2
         os.kill(process.pid, signal.SIGKILL)  # nothing can be handled: the workers must notice it themselves
         wait_for(lambda: not group_members(process.pid), "the end of every process of the run")
     finally:
         finish(process)
+        for orphan in group_members(process.pid):  # a failed test leaves no process behind
+            os.kill(orphan, signal.SIGKILL)
     assert not list(out.glob(".*.tmp"))  # each worker stopped its run and published its rows
 
 
