@@ -210,3 +210,21 @@ def test_a_malformed_reference_is_one_line_and_exit_2_before_any_run(toy_scenari
     assert len(err) == 1, err
     assert err[0].startswith(f"servo-cosim: error: --reference: {reference} is not a reference CSV: {why}")
     assert err[0].endswith("write it again with `servo-cosim check " + str(toy_scenario()) + " --update` (or restore it)")
+
+
+def test_a_streamed_csv_on_a_full_disk_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import numpy as np
+    import servo_cosim.scenarios.output.results as results
+    real = results._temporary
+    monkeypatch.setattr(results, "_temporary", _on_a_full_disk(real, 100))
+    with pytest.raises(OSError):
+        with results.CsvWriter(tmp_path / "run.csv") as rows:
+            rows.write(["time", "x"], np.zeros((100, 2)))
+    assert list(tmp_path.iterdir()) == []
+
+
+def _on_a_full_disk(real, room):
+    def temporary(path, binary):
+        handle, name = real(path, binary)
+        return _FullDisk(handle, room), name
+    return temporary
