@@ -5,6 +5,7 @@ group as ``timeout`` sends it, SIGINT to the group as a terminal's Ctrl-C,
 SIGKILL to the command), prints: the command's exit status and how long it
 took to end after the signal, how many processes of its group are still
 alive ``--after`` seconds after the signal (workers, the resource tracker),
+when the last of them ended (at most 60 s; then they are killed),
 the hidden ``.tmp`` files left in the output folder and what ``summary.json``
 says (``complete``, the runs' statuses). Writes
 ``benchmarks/results/stop_signals.json``.
@@ -23,6 +24,7 @@ import tempfile
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+LONGEST = 60.0  # [s] after the signal: processes still alive then are counted as never ending (and killed)
 WAYS = {  # name -> (signal, to the whole process group)
     "SIGTERM to the command": (signal.SIGTERM, False),
     "SIGTERM to its group": (signal.SIGTERM, True),
@@ -44,11 +46,12 @@ def group_members(group):
     return members
 
 
-def probe(command, way, delay, after, folder):
+def probe(command, way, delay, after, folder, fmu_dir=None):
     number, to_group = WAYS[way]
     out = Path(folder) / way.replace(" ", "_")
+    fmus = ["--fmu-dir", fmu_dir] if fmu_dir else []
     process = subprocess.Popen([sys.executable, "-m", "servo_cosim.scenarios.cli.main", *shlex.split(command),
-                                "--out", str(out), "--no-plots"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                "--out", str(out), "--no-plots", *fmus], cwd=ROOT, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL, start_new_session=True)
     time.sleep(delay)
     (os.killpg if to_group else os.kill)(process.pid, number)
@@ -60,7 +63,11 @@ def probe(command, way, delay, after, folder):
         ended = None
     time.sleep(max(0.0, after - (time.monotonic() - signalled)))
     alive = group_members(process.pid)
-    for pid in alive:  # measured: now clean up
+    while group_members(process.pid) and time.monotonic() - signalled < LONGEST:
+        time.sleep(0.1)
+    left = group_members(process.pid)
+    gone = None if left else round(time.monotonic() - signalled, 1)
+    for pid in left:  # measured: now clean up
         os.kill(pid, signal.SIGKILL)
     if process.poll() is None:
         process.kill()
@@ -71,6 +78,7 @@ def probe(command, way, delay, after, folder):
             summary = json.loads((out / name).read_text())
     statuses = sorted({run.get("status") for run in summary.get("runs", []) if isinstance(run, dict)})
     return {"way": way, "exit": process.returncode, "ended_after_s": ended, "alive_after": len(alive),
+            "all_gone_after_s": gone,
             "tmp_files": len(list(out.rglob(".*.tmp"))), "complete": summary.get("complete"),
             "statuses": statuses or summary.get("statuses")}
 
@@ -81,13 +89,15 @@ def main():
     parser.add_argument("--delay", type=float, default=3.0, help="[s] from the start to the signal")
     parser.add_argument("--after", type=float, default=5.0, help="[s] from the signal to the count")
     parser.add_argument("--ways", default=",".join(WAYS), help="comma-separated, of: " + ", ".join(WAYS))
+    parser.add_argument("--fmu-dir", help="passed on to the command (FMUs used as they are)")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for way in args.ways.split(","):
-            rows.append(probe(args.command, way, args.delay, args.after, folder))
+            rows.append(probe(args.command, way, args.delay, args.after, folder, args.fmu_dir))
             print(f"{way:24s} exit {rows[-1]['exit']!s:>5s}  ended after {rows[-1]['ended_after_s']!s:>5s} s  "
-                  f"alive {args.after:g} s later: {rows[-1]['alive_after']}  .tmp files: {rows[-1]['tmp_files']}  "
+                  f"alive {args.after:g} s later: {rows[-1]['alive_after']}  all gone after "
+                  f"{rows[-1]['all_gone_after_s']!s:>5s} s  .tmp files: {rows[-1]['tmp_files']}  "
                   f"summary complete: {rows[-1]['complete']}  statuses: {rows[-1]['statuses']}", flush=True)
     print(f"(`servo-cosim {args.command}`, signal after {args.delay:g} s; load average "
           f"{os.getloadavg()[0]:.1f})")

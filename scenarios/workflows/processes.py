@@ -14,8 +14,9 @@ like Ctrl-C (temporary files removed, summaries marked). :func:`stopped_by`
 tells which signal asked. A worker stops its task the same way when it gets
 SIGTERM itself (its process group was signalled) and, watching its parent's
 pid, when its parent dies, however it died (SIGKILL included): it then asks
-its task to stop (:func:`stop_requested`), gives it :data:`STOP_GRACE` and
-exits, so no worker outlives its parent by more than that.
+its task to stop (:func:`stop_requested`) and exits, at once when no task
+is :func:`finishing` (nobody is left to take a result), else once that task
+has ended, :data:`STOP_GRACE` at most: no worker outlives its parent by more.
 """
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -27,7 +28,7 @@ import sys
 import threading
 import time
 
-__all__ = ["ctrl_c_sets", "ctrl_c_held", "sigterm_raises", "stopped_by", "stop_requested", "Terminated",
+__all__ = ["ctrl_c_sets", "ctrl_c_held", "sigterm_raises", "stopped_by", "stop_requested", "finishing", "Terminated",
            "run_in_processes", "ProcessDied", "NOT_STARTED", "PARENT_CHECK", "STOP_GRACE"]
 
 #: [s] between two checks of a worker that its parent is still alive.
@@ -42,6 +43,7 @@ _SIGNAL_TEXT = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated (SIGTE
 
 _stop_signals = []  # in this process: the signals that asked for a stop, in order
 _worker_stopping = threading.Event()  # in a worker: SIGTERM came, or the parent died
+_worker_finishing = threading.Event()  # in a worker: a task that stops cleanly (files to publish) runs
 
 #: What :func:`run_in_processes` gives for a task that ``stop`` cancelled before it started.
 NOT_STARTED = None
@@ -59,6 +61,20 @@ def stopped_by():
 def stop_requested():
     """In a worker of :func:`run_in_processes`: True once it got SIGTERM or its parent died (stop the task)."""
     return _worker_stopping.is_set()
+
+
+@contextmanager
+def finishing():
+    """In a worker: the task inside polls :func:`stop_requested` and has files to finish when it stops.
+
+    A worker whose parent died waits for such a task to end
+    (:data:`STOP_GRACE` at most) before it exits; any other task is cut short.
+    """
+    _worker_finishing.set()
+    try:
+        yield
+    finally:
+        _worker_finishing.clear()
 
 
 @contextmanager
@@ -150,11 +166,13 @@ def _worker_sigterm(signum, frame):
 
 
 def _watch_parent(parent):
-    """In a worker: once ``parent`` is gone (however it died), ask the task to stop, give it a moment, exit."""
+    """In a worker: once ``parent`` is gone (however it died), ask the task to stop, let it finish, exit."""
     while os.getppid() == parent:
         time.sleep(PARENT_CHECK)
     _worker_stopping.set()
-    time.sleep(STOP_GRACE)  # a task that polls stop_requested ends long before
+    deadline = time.monotonic() + STOP_GRACE
+    while _worker_finishing.is_set() and time.monotonic() < deadline:
+        time.sleep(0.01)
     os._exit(1)  # nobody is left to take a result; the pool's queue would keep this process waiting
 
 

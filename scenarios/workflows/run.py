@@ -42,8 +42,8 @@ from servo_cosim.scenarios.output.results import CsvSink, claim_output_folder, w
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 from servo_cosim.scenarios.language.scenario import VariableRef
 from servo_cosim.scenarios.workflows import run_files
-from servo_cosim.scenarios.workflows.processes import (NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes,
-                                                       stop_requested)
+from servo_cosim.scenarios.workflows.processes import (NOT_STARTED, ProcessDied, ctrl_c_sets, finishing,
+                                                       run_in_processes, stop_requested)
 
 __all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario",
            "execute_run", "scenario_warnings", "check_memory"]
@@ -201,7 +201,8 @@ def _worker_task(task):
 
     def progress(fraction):
         _worker_progress[index] = fraction
-    return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_should_stop, sink)
+    with finishing():  # its CSV is published when it stops, even if the parent died
+        return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_should_stop, sink)
 
 
 def _not_run(system, run, why, status="interrupted"):
