@@ -299,9 +299,9 @@ def test_workers_exit_when_their_parent_is_killed_outright(toy_scenario, tmp_pat
         os.kill(process.pid, signal.SIGKILL)  # nothing can be handled: the workers must notice it themselves
         wait_for(lambda: not group_members(process.pid), "the end of every process of the run")
     finally:
-        finish(process)
-        for orphan in group_members(process.pid):  # a failed test leaves no process behind
+        for orphan in group_members(process.pid):  # a failed test leaves no process behind (they hold its pipes)
             os.kill(orphan, signal.SIGKILL)
+        finish(process)
     assert not list(out.glob(".*.tmp"))  # each worker stopped its run and published its rows
 
 
