@@ -56,18 +56,20 @@ def probe(command, way, delay, after, folder, fmu_dir=None):
     time.sleep(delay)
     (os.killpg if to_group else os.kill)(process.pid, number)
     signalled = time.monotonic()
-    try:
-        process.wait(timeout=after)
-        ended = round(time.monotonic() - signalled, 2)
-    except subprocess.TimeoutExpired:
-        ended = None
-    time.sleep(max(0.0, after - (time.monotonic() - signalled)))
-    alive = group_members(process.pid)
-    while group_members(process.pid) and time.monotonic() - signalled < LONGEST:
-        time.sleep(0.1)
-    left = group_members(process.pid)
-    gone = None if left else round(time.monotonic() - signalled, 1)
-    for pid in left:  # measured: now clean up
+    ended = gone = alive = None
+    while True:  # every 50 ms: has the command ended, are all its processes gone, how many at `after`
+        now = time.monotonic() - signalled
+        if ended is None and process.poll() is not None:
+            ended = round(now, 2)
+        members = group_members(process.pid)
+        if gone is None and not members:
+            gone = round(now, 2)
+        if alive is None and now >= after:
+            alive = members
+        if alive is not None and (gone is not None or now >= LONGEST):
+            break
+        time.sleep(0.05)
+    for pid in group_members(process.pid):  # measured: now clean up
         os.kill(pid, signal.SIGKILL)
     if process.poll() is None:
         process.kill()
