@@ -430,11 +430,11 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     check_memory(system, names, jobs, keep_rows=keep_rows)
     with claim_output_folder(out_dir):  # one command at a time writes there
         return _run_and_write(system, Path(out_dir), names, jobs, plots, forward_level, echo, progress_stream,
-                              started, keep_rows, show_progress)
+                              started, keep_rows, show_progress, mat)
 
 
 def _run_and_write(system, out_dir, names, jobs, plots, forward_level, echo, progress_stream, started, keep_rows,
-                   show_progress):
+                   show_progress, mat):
     """:func:`run_scenario` in the folder it holds."""
     scenario, experiment = system.scenario, system.experiment
     run_files.clear_folder(out_dir, names, echo)
