@@ -355,8 +355,7 @@ def sweep(study, *, out=None, jobs=1, dask=None, fmu_dir=None, plots=False):
         The study, its scenario, a case value the FMU refuses, a ``dask``
         value that is no address.
     """
-    if dask is not None:
-        sweeping.check_dask_address(dask)
+    sweeping.check_workers(jobs, dask, option="jobs")
     loaded = load_study(study)
     if out is not None:
         check_output_folder(out, option="out")

@@ -295,7 +295,7 @@ def test_a_bad_run_value_of_a_condition_exits_2_naming_it(tmp_path, capsys, runs
     ("scheduler", "'scheduler' is no Dask address (missing port number"),
     ("http://scheduler:8786", "unknown protocol 'http'"),
     ("tcp://:8786", "needs a host and a port"),
-    ("local:0", "expected local:N with N >= 1"),
+    ("local:0", "expected local:N with N from 1 to 256"),
 ])
 def test_a_dask_address_that_is_not_one_fails_at_once(tmp_path, capsys, address, fragment):
     assert main(["sweep", str(study_file(tmp_path)), "--out", str(tmp_path / "out"), "--dask", address]) == 2

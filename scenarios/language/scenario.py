@@ -266,8 +266,9 @@ class Checker:
             self.fail(key, f"expected {form}; got {value!r}, which is not a finite number")
         return float(value)
 
-    def integer(self, value, key, form, minimum):
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+    def integer(self, value, key, form, minimum, maximum=None):
+        if (isinstance(value, bool) or not isinstance(value, int) or value < minimum
+                or (maximum is not None and value > maximum)):
             self.fail(key, f"expected {form}; got {value!r} ({kind_of(value)})")
         return value
 

@@ -47,7 +47,17 @@ from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
 from .errors import ScenarioError, closest, kind_of
 from .scenario import Checker, find_scenario, read_document
 
-__all__ = ["Axis", "SampledVariable", "Study", "load_study", "case_values"]
+__all__ = ["Axis", "SampledVariable", "Study", "load_study", "case_values", "case_count",
+           "MAX_AXIS_VALUES", "MAX_SAMPLES", "MAX_CASES"]
+
+#: The most values an axis (or the conditions) can have.
+MAX_AXIS_VALUES = 100_000
+#: The most random draws per grid point.
+MAX_SAMPLES = 1_000_000
+#: The most cases a study can have (grid points times draws).
+MAX_CASES = 1_000_000
+#: The largest seed of the draws (a 63-bit whole number, exact in JSON readers that use doubles... and ints).
+MAX_SEED = 2**63 - 1
 
 TOP_KEYS = {
     "description": "a string",
@@ -74,8 +84,9 @@ AXIS_KEYS = {
     "range": "range = { start = 0.5, stop = 2.0, num = 4 } (num values, both ends included)",
     "relative": "true: each value multiplies the base value of every variable (default false)",
 }
-RANGE_KEYS = {"start": "a number", "stop": "a number", "num": "a whole number >= 2"}
-SAMPLES_KEYS = {"count": "the number of draws, e.g. count = 20", "seed": "the seed of the draws, e.g. seed = 1",
+RANGE_KEYS = {"start": "a number", "stop": "a number", "num": f"a whole number from 2 to {MAX_AXIS_VALUES}"}
+SAMPLES_KEYS = {"count": f"the number of draws per grid point, 1 to {MAX_SAMPLES}, e.g. count = 20",
+                "seed": f"the seed of the draws, 0 to {MAX_SEED}, e.g. seed = 1",
                 "variables": "an array of tables [[samples.variables]]"}
 SAMPLED_KEYS = {
     "variable": 'the component.variable, e.g. variable = "plant.sigma0"',
@@ -185,6 +196,7 @@ def load_study(source):
             setattr(study, key, check.number(document[key], key, TOP_KEYS[key]))
     if "torque" in document:
         study.torque = _variable(check, document["torque"], "torque")
+    places = []  # (variable, where): each place of the study that sets a variable, in the order written
     axes = document.get("axes", [])
     if not isinstance(axes, list):
         check.fail("axes", f"expected {TOP_KEYS['axes']}; got {kind_of(axes)}")
@@ -197,12 +209,15 @@ def load_study(source):
         if not isinstance(variables, list) or not variables:
             check.fail(f"{key}.variables", f"expected {AXIS_KEYS['variables']}; got {kind_of(variables)}")
         variables = [_variable(check, v, f"{key}.variables[{j + 1}]") for j, v in enumerate(variables)]
+        places.extend((v, f"{key}.variables[{j + 1}]") for j, v in enumerate(variables))
         if ("values" in body) == ("range" in body):
             check.fail(key, "give either values = [...] or range = { start, stop, num }")
         if "values" in body:
             values = body["values"]
             if not isinstance(values, list) or not values:
                 check.fail(f"{key}.values", f"expected {AXIS_KEYS['values']}; got {kind_of(values)}")
+            if len(values) > MAX_AXIS_VALUES:
+                check.fail(f"{key}.values", f"{len(values)} values; an axis has at most {MAX_AXIS_VALUES}")
             for j, value in enumerate(values):
                 if isinstance(value, bool) or not isinstance(value, (int, float, str)):
                     check.fail(f"{key}.values[{j + 1}]", f"expected a number; got {kind_of(value)}")
@@ -210,7 +225,7 @@ def load_study(source):
             spec = check.table(body["range"], f"{key}.range", RANGE_KEYS, required=tuple(RANGE_KEYS))
             start = check.number(spec["start"], f"{key}.range.start", "a number")
             stop = check.number(spec["stop"], f"{key}.range.stop", "a number")
-            num = check.integer(spec["num"], f"{key}.range.num", RANGE_KEYS["num"], 2)
+            num = check.integer(spec["num"], f"{key}.range.num", RANGE_KEYS["num"], 2, MAX_AXIS_VALUES)
             values = [start + (stop - start) * j / (num - 1) for j in range(num)]
         relative = body.get("relative", False)
         if not isinstance(relative, bool):
@@ -220,14 +235,16 @@ def load_study(source):
         name = check.string(body.get("name", ",".join(variables)), f"{key}.name", AXIS_KEYS["name"])
         study.axes.append(Axis(name, variables, list(values), relative))
     if "conditions" in document:
-        study.axes.insert(0, _conditions(check, document["conditions"]))
+        conditions, where = _conditions(check, document["conditions"])
+        study.axes.insert(0, conditions)
+        places[:0] = where.items()
     names = [axis.name for axis in study.axes]
     if len(set(names)) != len(names):
         check.fail("axes", "two axes have the same name; give each its own name")
     if "samples" in document:
         samples = check.table(document["samples"], "samples", SAMPLES_KEYS, required=("count", "variables"))
-        study.sample_count = check.integer(samples["count"], "samples.count", SAMPLES_KEYS["count"], 1)
-        study.seed = check.integer(samples.get("seed", 0), "samples.seed", SAMPLES_KEYS["seed"], 0)
+        study.sample_count = check.integer(samples["count"], "samples.count", SAMPLES_KEYS["count"], 1, MAX_SAMPLES)
+        study.seed = check.integer(samples.get("seed", 0), "samples.seed", SAMPLES_KEYS["seed"], 0, MAX_SEED)
         entries = samples["variables"]
         if not isinstance(entries, list) or not entries:
             check.fail("samples.variables", f"expected {SAMPLES_KEYS['variables']}; got {kind_of(entries)}")
@@ -256,27 +273,68 @@ def load_study(source):
                                               f"in an axis or a condition")
             study.samples.append(SampledVariable(_variable(check, body["variable"], f"{key}.variable"),
                                                  distribution, a, b, relative))
+            places.append((study.samples[-1].variable, f"{key}.variable"))
+    _refuse_twice(check, places)
+    count = case_count(study)
+    if count > MAX_CASES:
+        sizes = " x ".join([str(len(axis.values)) for axis in study.axes]
+                           + ([f"{study.sample_count} draws"] if study.sample_count else []))
+        check.fail("axes" if study.axes else "samples.count",
+                   f"{count} cases ({sizes}); a study has at most {MAX_CASES}: split it into studies "
+                   f"or give fewer values")
     return study
 
 
+def case_count(study):
+    """The number of cases of ``study``: its grid points times its draws per point."""
+    count = max(1, study.sample_count)
+    for axis in study.axes:
+        count *= len(axis.values)
+    return count
+
+
+def _refuse_twice(check, places):
+    """Refuse a variable set in two places of a study (one would silently override the other)."""
+    seen = {}
+    for variable, where in places:
+        if variable in seen:
+            check.fail(where, f"{variable} is set here and in {seen[variable]}; a variable takes its values "
+                              f"from one place of a study: remove one of them")
+        seen[variable] = where
+
+
 def _conditions(check, entries):
-    """The ``[[conditions]]`` as an axis named ``condition`` whose values are the conditions' names."""
+    """The ``[[conditions]]`` as an axis named ``condition`` whose values are the conditions' names.
+
+    Returns
+    -------
+    tuple
+        The axis and ``{variable: where}``: the first place a condition sets each variable
+        (the conditions are one place of the study: each is another value of one axis).
+    """
     if not isinstance(entries, list) or not entries:
         check.fail("conditions", f"expected {TOP_KEYS['conditions']}; got {kind_of(entries)}")
-    conditions, variables = {}, []
+    if len(entries) > MAX_AXIS_VALUES:
+        check.fail("conditions", f"{len(entries)} conditions; a study has at most {MAX_AXIS_VALUES}")
+    conditions, variables, places = {}, [], {}
     for i, body in enumerate(entries):
         key = f"conditions[{i + 1}]"
         check.table(body, key, CONDITION_KEYS, required=("name",))
         name = check.string(body["name"], f"{key}.name", CONDITION_KEYS["name"])
         if name in conditions:
             check.fail(f"{key}.name", f"'{name}' is the name of an earlier condition; give each its own")
-        tables = []
+        tables, own = [], {}  # own: variable -> where this condition sets it
         for part in ("values", "scale"):
             table = body.get(part, {})
             if not isinstance(table, dict):
                 check.fail(f"{key}.{part}", f"expected {CONDITION_KEYS[part]}; got {kind_of(table)}")
             for variable, value in table.items():
                 _variable(check, variable, f"{key}.{part}")
+                if variable in own:
+                    check.fail(f"{key}.{part}.{variable}", f"{variable} is set here and in {own[variable]}; "
+                                                           f"a condition sets a variable once: remove one of them")
+                own[variable] = f"{key}.{part}.{variable}"
+                places.setdefault(variable, own[variable])
                 if part == "scale" and (isinstance(value, bool) or not isinstance(value, (int, float))):
                     check.fail(f"{key}.scale.{variable}", f"expected a number (a factor); got {kind_of(value)}")
                 if variable not in variables:
@@ -292,13 +350,14 @@ def _conditions(check, entries):
                 if _variable(check, variable, f"{key}.runs.{run}") in EXPERIMENT_VARIABLES:
                     check.fail(f"{key}.runs.{run}", f"{variable} is the same for every run of a case; "
                                                     f"set it in the condition's values")
+                places.setdefault(variable, f"{key}.runs.{run}.{variable}")  # it wins over the condition's own
         tables.append({run: dict(table) for run, table in runs.items()})
         conditions[name] = tuple(tables)
-    return Axis("condition", variables, list(conditions), False, conditions)
+    return Axis("condition", variables, list(conditions), False, conditions), places
 
 
 def case_values(study, base_value):
-    """The cases of a study: a list of ``(labels, settings, run_settings)``.
+    """The cases of a study, one at a time: ``(labels, settings, run_settings)`` each (a generator).
 
     ``labels`` maps each axis name (and each sampled variable) to its value as
     written (a relative factor stays a factor), plus ``"sample"`` (its index)
@@ -310,11 +369,11 @@ def case_values(study, base_value):
     Grid points in the order of :func:`itertools.product` (the first axis
     slowest); with samples, ``count`` draws per grid point from one generator
     seeded with ``seed`` (uniform: ``random.uniform``, normal:
-    ``random.gauss``), so the same study gives the same cases.
+    ``random.gauss``), so the same study gives the same cases. The cases are
+    made as they are asked for: a study of a million cases holds one at a time.
     """
     generator = random.Random(study.seed)
-    grids = list(itertools.product(*[axis.values for axis in study.axes])) if study.axes else [()]
-    cases = []
+    grids = itertools.product(*[axis.values for axis in study.axes]) if study.axes else [()]
     for point in grids:
         for sample in range(study.sample_count or 1):
             labels, settings, run_settings = {}, {}, {}
@@ -338,5 +397,4 @@ def case_values(study, base_value):
                         drawn = generator.gauss(entry.a, entry.b)
                     labels[entry.variable] = drawn
                     settings[entry.variable] = drawn * base_value(entry.variable) if entry.relative else drawn
-            cases.append((labels, settings, run_settings))
-    return cases
+            yield labels, settings, run_settings

@@ -39,16 +39,21 @@ class Progress:
     fractional : bool
         The work is done in fractions of a unit (the runs' steps): the
         count is shown with one decimal.
+    every : float, optional
+        [s]: plain lines also this often at least while work gets done, the
+        first when the first unit is done (a long job whose ``1/lines``
+        takes minutes shows from the start that it moves).
     """
 
     def __init__(self, label, total, unit, stream=None, initial=0, started=None, leave=True, delay=0.0,
-                 lines=20, shown=True, fractional=False):
+                 lines=20, shown=True, fractional=False, every=None):
         self.label, self.total, self.unit = label, total, unit
         self.stream = stream if stream is not None else sys.stdout
         self.started = time.perf_counter() if started is None else started
         self.initial, self.done, self.lines = initial, initial, lines
         self.last_tick = int(lines * initial / max(total, 1))  # a line once some work is done
-        self.shown = shown
+        self.shown, self.every = shown, every
+        self.last_line = -math.inf  # with ``every``, the first unit done prints a line
         self.bar, self.printed = None, None
         if shown and getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm  # on a terminal only: a run in a CI log or a worker needs no tqdm
@@ -71,9 +76,20 @@ class Progress:
         if tick != self.last_tick:  # the end is a tick of its own
             self.last_tick = tick
             self._line()
+        elif self.every is not None and time.perf_counter() - self.last_line >= self.every:
+            self._line()
+
+    def skip(self):
+        """Count one unit found done already (resumed work): shown as done, not in the ETA."""
+        self.initial += 1
+        if self.bar is not None:
+            self.bar.update(1)
+            self.done += 1
+            return
+        self.update(self.done + 1)
 
     def _line(self):
-        self.printed = self.done
+        self.printed, self.last_line = self.done, time.perf_counter()
         elapsed = time.perf_counter() - self.started
         ran = self.done - self.initial
         eta = elapsed / ran * (self.total - self.done) if ran > 0 else math.nan

@@ -103,7 +103,7 @@ def write_study_figures(prepared, rows, out_dir):
             ax.set_yscale("log")
             ax.set_ylabel(label)
             ax.grid(True, which="both", alpha=0.3)
-            ax.set_title(f"{prepared.study.name}: {len(prepared.tasks)} cases")
+            ax.set_title(f"{prepared.study.name}: {prepared.count} cases")
             path = out_dir / "ratio_box.png"
             save_figure(figure, path, dpi=110, bbox_inches="tight")
             plt.close(figure)

@@ -102,19 +102,19 @@ def _worker_pool(context, jobs, initializer, initargs):
 
 
 def run_in_processes(function, tasks, jobs, *, initializer=None, initargs=(), done=None, poll=None, stop=None,
-                     interval=0.1):
+                     interval=0.1, window=None):
     """Run ``function(task)`` for every task in ``jobs`` worker processes; return the results in task order.
 
     A worker that dies (an FMU crashed the process) takes the pool and every
     task still in it down: each of those tasks runs again, one by one, in a
     fresh process of its own, so the others complete and the culprit fails
-    on its own (:class:`ProcessDied`).
+    on its own (:class:`ProcessDied`); the tasks after them go on in a new pool.
 
     Parameters
     ----------
     function : callable
         A module-level function (it is pickled by name); runs in a worker.
-    tasks : list
+    tasks : iterable
         Its arguments, one per call (picklable).
     jobs : int
         Worker processes (at most ``len(tasks)`` are started).
@@ -131,41 +131,66 @@ def run_in_processes(function, tasks, jobs, *, initializer=None, initargs=(), do
         (their result is :data:`NOT_STARTED`).
     interval : float
         [s] between the calls of ``poll`` and ``stop``.
+    window : int, optional
+        Read ``tasks`` as they are needed, at most ``window`` in the pool at
+        a time, and keep no results (they go to ``done`` only; None is
+        returned): a long stream of tasks holds ``window`` at a time.
+        Default: every task is sent at once.
 
     Returns
     -------
-    list
-        Per task: ``function``'s return value, :class:`ProcessDied` or :data:`NOT_STARTED`.
+    list or None
+        Per task: ``function``'s return value, :class:`ProcessDied` or :data:`NOT_STARTED`; None with ``window``.
     """
     context = multiprocessing.get_context("spawn")
-    results, broken = [NOT_STARTED] * len(tasks), []
+    if window is None:
+        tasks = list(tasks)
+        results, window = [NOT_STARTED] * len(tasks), max(1, len(tasks))
+        jobs = max(1, min(jobs, len(tasks)))
+    else:
+        results = None
     finish = done or (lambda index, result: None)
-    jobs = max(1, min(jobs, len(tasks)))
-    with _worker_pool(context, jobs, initializer, initargs) as pool:
-        with ctrl_c_held():  # submit starts the worker processes
-            futures = {pool.submit(function, task): index for index, task in enumerate(tasks)}
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=interval, return_when=FIRST_COMPLETED)
-            for future in finished:
-                if future.cancelled():
-                    continue
-                try:
-                    results[futures[future]] = future.result()
-                except BrokenProcessPool:
-                    broken.append(futures[future])
-                else:
-                    finish(futures[future], results[futures[future]])
-            if poll is not None:
-                poll()
-            if stop is not None and stop():
-                for future in pending:
-                    future.cancel()  # those not started yet
-    for index in sorted(broken):
-        if stop is not None and stop():
-            continue
-        results[index] = _run_alone(context, function, tasks[index], initializer, initargs)
-        finish(index, results[index])
+    stopped = stop if stop is not None else (lambda: False)
+    stream = enumerate(tasks)
+    exhausted = False
+    while not exhausted and not stopped():
+        broken, running = [], {}  # (index, task) of the tasks a dead worker took down; future -> (index, task)
+        with _worker_pool(context, jobs, initializer, initargs) as pool:
+            while True:
+                while not broken and len(running) < window and not stopped():
+                    item = next(stream, None)
+                    if item is None:
+                        exhausted = True
+                        break
+                    with ctrl_c_held():  # submit starts the worker processes
+                        running[pool.submit(function, item[1])] = item
+                if not running:
+                    break
+                finished, _ = wait(running, timeout=interval, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    index, task = running.pop(future)
+                    if future.cancelled():
+                        continue
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        broken.append((index, task))
+                        continue
+                    if results is not None:
+                        results[index] = result
+                    finish(index, result)
+                if poll is not None:
+                    poll()
+                if stopped():
+                    for future in running:
+                        future.cancel()  # those not started yet
+        for index, task in sorted(broken, key=lambda item: item[0]):
+            if stopped():
+                continue
+            result = _run_alone(context, function, task, initializer, initargs)
+            if results is not None:
+                results[index] = result
+            finish(index, result)
     return results
 
 
