@@ -60,13 +60,14 @@ def metric_rows(folder):
 def test_cases_are_the_grid_with_relative_values_and_the_baseline_is_added(tmp_path):
     prepared = prepare(load_study(study_file(tmp_path)))
     assert prepared.runs == ["pd_only", "fuzzy_observer"]  # the baseline comes first, always
-    assert len(prepared.tasks) == 8 and len({t["key"] for t in prepared.tasks}) == 8
-    assert prepared.labels[2] == {"friction": 1.0, "noise": 0.0}
-    settings = prepared.tasks[7]["scenario"].settings["plant"]
+    tasks = list(prepared.cases())
+    assert prepared.count == len(tasks) == 8 and len({t["key"] for t in tasks}) == 8
+    assert tasks[2]["labels"] == {"friction": 1.0, "noise": 0.0}
+    settings = tasks[7]["scenario"].settings["plant"]
     assert settings["position_noise_std"] == 1e-5
     assert settings["Fs_neg"] == 1.4 * 0.08 and settings["Fc_pos"] == 1.4 * 0.015
     again = prepare(load_study(study_file(tmp_path)))
-    assert [t["key"] for t in again.tasks] == [t["key"] for t in prepared.tasks]  # keys are content hashes
+    assert [t["key"] for t in again.cases()] == [t["key"] for t in tasks]  # keys are content hashes
 
 
 def test_samples_are_seeded_and_drawn_per_grid_point(tmp_path):
@@ -88,9 +89,9 @@ std = 0.1
 relative = true
 """
     study = load_study(study_file(tmp_path, text=text))
-    cases = case_values(study, lambda name: {"plant.sigma0": 980.0, "plant.J": 0.001}[name])
+    cases = list(case_values(study, lambda name: {"plant.sigma0": 980.0, "plant.J": 0.001}[name]))
     assert len(cases) == 6 and [c[0]["sample"] for c in cases] == [0, 1, 2, 0, 1, 2]
-    assert cases == case_values(study, lambda name: {"plant.sigma0": 980.0, "plant.J": 0.001}[name])
+    assert cases == list(case_values(study, lambda name: {"plant.sigma0": 980.0, "plant.J": 0.001}[name]))
     draws = [c[0]["plant.J"] for c in cases]
     assert len(set(draws)) == 6 and all(0.5 < d < 1.5 for d in draws)
     assert cases[4][1] == {"plant.sigma0": 2.0 * 980.0, "plant.J": draws[4] * 0.001}
@@ -148,7 +149,7 @@ def test_serial_two_processes_and_dask_give_the_same_metrics_bit_for_bit(tmp_pat
     # the same study again: every case is in the folder, none runs
     capsys.readouterr()
     assert main(["sweep", str(path), "--out", str(tmp_path / "serial"), "--jobs", "1", "--no-plots"]) == 0
-    assert "8 already in" in capsys.readouterr().out and metric_rows(tmp_path / "serial") == serial
+    assert "cases: 8 already in" in capsys.readouterr().out and metric_rows(tmp_path / "serial") == serial
 
 
 @pytest.mark.slow
@@ -197,7 +198,7 @@ def test_a_study_interrupted_with_ctrl_c_resumes_with_the_missing_cases_only(tmp
     assert len(rows) == 16 and sum(row["status"] == "not run" for row in rows) == 2 * (8 - finished)
     again = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
-    assert f"{finished} already in {out}/cases, {8 - finished} to run" in again.stdout
+    assert f"cases: {finished} already in {out / 'cases'}, {8 - finished} run\n" in again.stdout
     assert {row["status"] for row in metric_rows(out)} == {"ok"}
 
 
@@ -205,20 +206,20 @@ def test_the_bundled_robustness_study_has_whole_periods_and_its_conditions():
     prepared = prepare(load_study("robustness"))
     assert prepared.warnings == []
     assert prepared.runs == ["pd_only", "fuzzy_observer", "lugre_observer", "fuzzy_observer_eso"]
-    conditions = {labels["condition"]: task["scenario"].settings for labels, task in
-                  zip(prepared.labels, prepared.tasks)}
+    tasks = list(prepared.cases())
+    conditions = {task["labels"]["condition"]: task["scenario"].settings for task in tasks}
     assert len(conditions) == 20 and conditions["nominal"] == {}
     assert conditions["sigma0 x0.5"] == {"plant": {"sigma0": 490.0}}
     # without a velocity sensor each run differentiates the encoder its own way
     assert conditions["encoder 16 bit, qd from encoder"] == {"plant": {"encoder_resolution": 2 * np.pi / 2 ** 16}}
-    for labels, task in zip(prepared.labels, prepared.tasks):
+    for task in tasks:
+        labels = task["labels"]
         sources = {run.name: run.parameters["controller"].get("velocity_source") for run in task["scenario"].runs}
         encoder = labels["condition"].endswith("qd from encoder")
         assert sources["fuzzy_observer_eso"] == (3 if encoder else None)
         assert {sources[run] for run in ("pd_only", "fuzzy_observer", "lugre_observer")} == {2 if encoder else None}
         assert task["settings"] == {k: v for k, v in task["settings"].items() if not k.startswith("experiment.")}
-    experiments = {labels["condition"]: task["scenario"].experiment for labels, task in
-                   zip(prepared.labels, prepared.tasks)}
+    experiments = {task["labels"]["condition"]: task["scenario"].experiment for task in tasks}
     assert (experiments["nominal"].step, experiments["nominal"].stop) == (0.001, 100.0)
     assert (experiments["step 2 ms"].step, experiments["step 2 ms"].stop) == (0.002, 100.0)
     assert (experiments["step 0.5 ms"].step, experiments["step 0.5 ms"].stop) == (0.0005, 100.0)
@@ -230,11 +231,12 @@ def test_a_case_sets_the_experiments_step_and_stop_and_its_key_follows(tmp_path)
     text = SMALL.replace("[[axes]]\nname = \"noise\"", "[[axes]]\nname = \"step\"\nvariables = [\"experiment.step\"]\n"
                          "values = [1.0, 2.0]\nrelative = true\n\n[[axes]]\nname = \"noise\"")
     prepared = prepare(load_study(study_file(tmp_path, text=text)))
-    steps = [task["scenario"].experiment.step for task in prepared.tasks]
+    tasks = list(prepared.cases())
+    steps = [task["scenario"].experiment.step for task in tasks]
     assert steps == [0.001, 0.001, 0.002, 0.002] * 4  # step (relative to the base 1 ms) x noise, per friction
-    assert all(task["scenario"].experiment.stop == 0.4 for task in prepared.tasks)
-    assert all(task["scenario"].settings.get("experiment") is None for task in prepared.tasks)
-    assert len({t["key"] for t in prepared.tasks}) == 16  # the experiment is part of each case's key
+    assert all(task["scenario"].experiment.stop == 0.4 for task in tasks)
+    assert all(task["scenario"].settings.get("experiment") is None for task in tasks)
+    assert len({t["key"] for t in tasks}) == 16  # the experiment is part of each case's key
 
 
 def test_a_stop_time_that_cuts_a_reference_period_is_warned_about(tmp_path, capsys):
@@ -266,7 +268,7 @@ name = "plain"
     path = tmp_path / "per_run.toml"
     path.write_text(text)
     prepared = prepare(load_study(path))
-    both, plain = prepared.tasks
+    both, plain = prepared.cases()
     assert both["scenario"].settings == {"plant": {"sigma0": 490.0}}
     assert both["run_settings"] == {"fuzzy_observer": {"controller.velocity_source": 1, "controller.K": 0.2}}
     runs = {run.name: run.parameters["controller"] for run in both["scenario"].runs}
@@ -310,5 +312,8 @@ def test_a_case_is_bound_once(tmp_path, monkeypatch):
     real_bind = sweeping.bind
     monkeypatch.setattr(sweeping, "bind", lambda *args: calls.append(args) or real_bind(*args))
     prepared = prepare(load_study(study_file(tmp_path)))
-    assert len(calls) == len(prepared.tasks) == 8
-    assert all(task["system"].scenario is task["scenario"] for task in prepared.tasks)  # the task carries it bound
+    assert len(calls) == 1 + 3 + 1  # up front: each value of each axis once (the first point has the first of each)
+    calls.clear()
+    tasks = list(prepared.cases())
+    assert len(calls) == len(tasks) == 8
+    assert all(task["system"].scenario is task["scenario"] for task in tasks)  # the task carries it bound

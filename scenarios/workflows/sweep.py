@@ -583,8 +583,8 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
                 record(_unbound(prepared, index, labels, settings, run_settings), _refused(prepared, error))
                 progress.update(progress.done + 1)
                 continue
-            stored, valid = _stored(cases_dir / f"{task['key']}.json", task)
-            counts["invalid"] += stored is not None and not valid
+            found, stored, valid = _stored(cases_dir / f"{task['key']}.json", task)
+            counts["invalid"] += found and not valid
             if valid:
                 counts["kept"] += 1
                 record(task, stored)
@@ -648,22 +648,22 @@ def _write_summary_alone(out_dir, summary):
 
 
 def _stored(path, task):
-    """``(result, valid)``: the case file of ``task`` and whether it is a finished result of that case.
+    """``(found, result, valid)``: is there a case file for ``task``, its content, and is it a finished result of it.
 
-    ``(None, False)`` when there is no such file. A finished result has the case's key and one
-    entry per run of the case, in order, each ``ok`` or ``failed`` with numbers (or nothing) as metrics.
+    A finished result has the case's key and one entry per run of the case, in order, each
+    ``ok`` or ``failed`` with numbers (or nothing) as metrics.
     """
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        return None, False
+        return False, None, False
     except (OSError, UnicodeDecodeError):  # unreadable: run again (its new result replaces it)
-        return "", False
+        return True, None, False
     try:
         result = json.loads(text)
     except ValueError:
-        return text, False
-    return result, _is_result(result, task)
+        return True, None, False
+    return True, result, _is_result(result, task)
 
 
 def _is_result(result, task):
@@ -680,7 +680,7 @@ def _is_result(result, task):
             value = entry.get(name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
                 return False
-        if entry.get("mode") is not None and not isinstance(entry["mode"], str):
+        if isinstance(entry.get("mode"), bool) or not isinstance(entry.get("mode"), (int, str, type(None))):
             return False
     return True
 
