@@ -10,16 +10,25 @@ Where the cases run (:func:`sweep`, ``executor``):
   single-threaded worker processes. The FMUs' bytes are scattered to every
   worker once; a case is one task (:func:`servo_cosim.scenarios.workflows.cases.run_case`).
 
+A study is a stream: its cases are made, bound and hashed one at a time as
+the workers need them (a few per worker in flight), and each result goes to
+its case file and to ``cases.csv`` as it comes, so a study of a million cases
+holds a few at a time and shows progress from its first case. Before anything
+runs, every value of every axis is bound once (:func:`prepare`).
+
 No case is lost. A worker process that dies takes its case with it: the case
 is run again (Dask retries it on another worker; the local pool retries it in
 a fresh process of its own), and when it fails again it is written to
-``cases.csv`` with the status ``lost`` and why, never left out. Every finished
-case is written at once to ``cases/<key>.json``, where ``key`` is the SHA-256
-of its inputs (the resolved scenario: experiment, connections, metrics, every
-value set in every run, and the FMUs' bytes); a case whose file is there is
+``cases.csv`` with the status ``lost`` and why, never left out. A Dask
+cluster that loses every worker is waited for (:data:`WORKER_WAIT`), its
+cases sent again. Every finished case is written at once to
+``cases/<key>.json``, where ``key`` is the SHA-256 of its inputs (the resolved
+scenario: experiment, connections, metrics, every value set in every run, and
+the FMUs' bytes); a case whose file holds a finished result of that case is
 not run again, so a study interrupted with Ctrl-C (or killed) resumes with the
-missing cases only. ``cases.csv`` and ``study.json`` are rewritten whole at the
-end, also after Ctrl-C (with the missing cases marked ``not run``).
+missing cases only. ``cases.csv`` and ``study.json`` are made whole at the
+end, also after Ctrl-C (with the missing cases marked ``not run``); a write
+that fails stops the sweep with one line (:class:`SweepWriteFailed`).
 """
 import copy
 from dataclasses import asdict, replace
@@ -395,6 +404,7 @@ def _dask(prepared, todo, done, stop, address, retries=2):
     run stay for a resume).
     """
     from distributed import Client, LocalCluster, as_completed
+    from distributed import KilledWorker
     from distributed.client import FutureCancelledError
     cluster = None
     with ctrl_c_held():
@@ -417,11 +427,12 @@ def _dask(prepared, todo, done, stop, address, retries=2):
 
         def scatter():
             _wait_for_workers(client, address)
-            blobs[0] = client.scatter(prepared.blobs, broadcast=True)
+            # new keys each time: a key the cluster lost stays cancelled for this client
+            blobs[0] = client.scatter(prepared.blobs, broadcast=True, hash=False)
 
-        def submit(task):
-            return client.submit(case_module.run_case, task, blobs[0], key=f"case-{task['key'][:16]}-{task['index']}",
-                                 retries=retries, pure=False)
+        def submit(task):  # a key of its own each time: a key the cluster cancelled stays cancelled here
+            key = f"case-{task['key'][:16]}-{task['index']}-{losses.get(task['key'], 0)}"
+            return client.submit(case_module.run_case, task, blobs[0], key=key, retries=retries, pure=False)
         scatter()
         stream = iter(todo)
         futures, completed = {}, as_completed()
@@ -440,14 +451,15 @@ def _dask(prepared, todo, done, stop, address, retries=2):
             task = futures.pop(future)
             try:
                 done(task, future.result())
-            except FutureCancelledError:  # the cluster lost the case (its workers, the FMUs' bytes)
+            except KilledWorker as error:  # the worker died every time it ran the case: the case's own doing
+                done(task, _lost(task, f"{type(error).__name__}: {error}"))
+            except (FutureCancelledError, Exception) as error:  # the cluster lost it (its workers, the FMUs' bytes)
                 losses[task["key"]] = losses.get(task["key"], 0) + 1
                 if losses[task["key"]] > CLUSTER_LOSSES:
-                    done(task, _lost(task, f"the cluster lost it {CLUSTER_LOSSES + 1} times"))
+                    done(task, _lost(task, f"the cluster lost it {CLUSTER_LOSSES + 1} times, the last: "
+                                           f"{type(error).__name__}: {error}"))
                 else:
                     requeued.append(task)
-            except Exception as error:  # KilledWorker: the worker died every time it ran the case
-                done(task, _lost(task, f"{type(error).__name__}: {error}"))
             if requeued and futures:
                 continue  # the other cases in flight go the same way: send again once they are back
             if requeued:
