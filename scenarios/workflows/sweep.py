@@ -39,7 +39,6 @@ import itertools
 import json
 import os
 import tempfile
-import textwrap
 import logging
 from pathlib import Path
 import threading
@@ -752,8 +751,8 @@ class _Outputs:
                                   for k, v in row.items()})
         entry = {"case": task["index"] + 1, "key": task["key"] or None, "labels": task["labels"],
                  "settings": task["settings"], "run_settings": task["run_settings"]}
-        self.cases.write((",\n" if task["index"] else "")
-                         + textwrap.indent(json.dumps(entry, indent=2, default=str), "    "))
+        # one line per case (the C encoder: a million cases take seconds, not minutes)
+        self.cases.write((",\n    " if task["index"] else "    ") + json.dumps(entry, default=str))
         if "system" in task:
             for run in self.prepared.runs:
                 warning = period_warning(task["system"], run)
