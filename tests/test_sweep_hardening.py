@@ -123,7 +123,7 @@ def test_conditions_that_set_the_same_variable_are_values_of_one_axis(tmp_path):
     (axis_range(100001), [], "axes[1].range.num: expected a whole number from 2 to 100000"),
     ('[samples]\ncount = 1000001\n[[samples.variables]]\nvariable = "plant.J"\ndistribution = "normal"\n'
      'mean = 1.0\nstd = 0.1\n', [], "samples.count: expected the number of draws per grid point, 1 to 1000000"),
-    ('[samples]\ncount = 2\nseed = -1\n[[samples.variables]]\nvariable = "plant.J"\ndistribution = "normal"\n'
+    ('[samples]\ncount = 2\nseed = 9223372036854775808\n[[samples.variables]]\nvariable = "plant.J"\ndistribution = "normal"\n'
      'mean = 1.0\nstd = 0.1\n', [], "samples.seed: expected the seed of the draws, 0 to"),
     (axis_range(2000) + '[samples]\ncount = 1000\n[[samples.variables]]\n'
      'variable = "plant.sigma0"\ndistribution = "normal"\nmean = 1.0\nstd = 0.1\n', [],

@@ -615,6 +615,11 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
         interrupted = True
     except ClusterLost as error:
         lost_cluster = str(error)
+    except OSError as error:  # a case's own files (its FMUs written in a worker's temporary folder)
+        fail(error.filename or out_dir, error)
+    except BaseException:  # a bug: no temporary file stays behind
+        outputs.discard()
+        raise
     finally:
         progress.close()
     interrupted = interrupted or (stop.is_set() and not failure)
