@@ -225,11 +225,12 @@ def test_a_large_study_is_checked_per_value_and_made_as_it_runs(tmp_path, monkey
 
 
 def test_progress_shows_from_the_first_case(tmp_path):
-    prepared = prepare(load_study(tiny_study(tmp_path, stop=0.002)))
+    text = TINY.replace("values = [0.8, 1.0, 1.2, 1.4, 1.6, 1.8]", "range = {{ start = 0.5, stop = 2.0, num = 40 }}")
+    prepared = prepare(load_study(tiny_study(tmp_path, stop=0.001, text=text)))
     stream = io.StringIO()
     sweep(prepared, tmp_path / "out", jobs=1, plots=False, stream=stream)
     lines = stream.getvalue().splitlines()
-    assert lines[0].startswith("sweep: 1/6 cases"), lines
+    assert lines[0].startswith("sweep: 1/40 cases"), lines  # not at 2/40, the first 5 %
 
 
 # -- Dask workers that die -------------------------------------------------------------------------
