@@ -15,7 +15,8 @@ extracted once. Workers ignore Ctrl-C; the parent catches it, sets a shared
 stop flag that every master polls, and the interrupted runs return what they
 have, which is written and marked ``"complete": false``.
 
-Ctrl-C while runs execute only ever sets that flag (the master polls it every
+Ctrl-C, or SIGTERM (:mod:`servo_cosim.scenarios.workflows.processes`), while runs
+execute only ever sets that flag (the master polls it every
 500 steps and frees its instances): a KeyboardInterrupt raised inside a
 Python FMU's code would come back as fmi2Fatal and fail the run instead. The
 third Ctrl-C gives up waiting and raises KeyboardInterrupt (for an FMU that
@@ -35,13 +36,14 @@ import time
 from servo_cosim.controller.parameters import ignored_in_mode
 from servo_cosim.scenarios.engine.fmus import Unpacked
 from servo_cosim.scenarios.engine.master import Master, RunResult
-from servo_cosim.scenarios.output.metrics import divergence, improvement, run_metrics
+from servo_cosim.scenarios.output.metrics import DivergenceWatch, improvement, run_metrics
 from servo_cosim.scenarios.output.progress import Progress
-from servo_cosim.scenarios.output.results import CsvSink, write_summary
+from servo_cosim.scenarios.output.results import CsvSink, claim_output_folder, write_summary
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 from servo_cosim.scenarios.language.scenario import VariableRef
 from servo_cosim.scenarios.workflows import run_files
-from servo_cosim.scenarios.workflows.processes import NOT_STARTED, ProcessDied, ctrl_c_sets, run_in_processes
+from servo_cosim.scenarios.workflows.processes import (NOT_STARTED, ProcessDied, ctrl_c_sets, finishing,
+                                                       run_in_processes, stop_requested)
 
 __all__ = ["ScenarioRuns", "Outcome", "available_cpus", "select_runs", "chosen_runs", "run_runs", "run_scenario",
            "execute_run", "scenario_warnings", "check_memory"]
@@ -165,10 +167,12 @@ def execute_run(system, run, unzip_dirs, forward_level=1, progress=None, should_
     """
     forward = _stderr_line if forward_level < 1 else _warnings_line
     master = Master(system, run, unzip_dirs, forward=forward, forward_level=forward_level)
+    spec = system.scenario.metrics
+    watch = DivergenceWatch(spec) if spec is not None else None  # a diverged loop stops at the bound
     if sink is None:
-        return master.run(progress=progress, should_stop=should_stop)
+        return master.run(progress=progress, should_stop=should_stop, watch=watch)
     with sink.open(run) as rows:
-        result = master.run(progress=progress, should_stop=should_stop, rows=rows.write)
+        result = master.run(progress=progress, should_stop=should_stop, rows=rows.write, watch=watch)
         if result.phase == "setup":  # it never stepped: no rows to keep
             rows.discard()
     result.data = None
@@ -185,14 +189,20 @@ def _init_worker(progress, stop):
     _worker_progress, _worker_stop = progress, stop
 
 
+def _worker_should_stop():
+    """Ctrl-C or SIGTERM reached the parent (the shared flag), or this worker got SIGTERM or lost its parent."""
+    return _worker_stop.is_set() or stop_requested()
+
+
 def _worker_task(task):
     system, run, index, unzip_dirs, forward_level, sink = task
-    if _worker_stop.is_set():  # queued before Ctrl-C, picked up after it
+    if _worker_should_stop():  # queued before Ctrl-C, picked up after it
         return _not_run(system, run, "not started: interrupted")
 
     def progress(fraction):
         _worker_progress[index] = fraction
-    return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_stop.is_set, sink)
+    with finishing():  # its CSV is published when it stops, even if the parent died
+        return execute_run(system, run, unzip_dirs, forward_level, progress, _worker_should_stop, sink)
 
 
 def _not_run(system, run, why, status="interrupted"):
@@ -310,7 +320,8 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
     Returns
     -------
     ScenarioRuns
-        A run that diverged has the status ``"diverged"``.
+        A run that diverged (:class:`~servo_cosim.scenarios.output.metrics.DivergenceWatch`) stopped
+        there, with the status ``"diverged"``.
     """
     names, jobs = chosen_runs(system, runs, jobs)
     progress = progress or (lambda done: None)
@@ -321,12 +332,6 @@ def run_runs(system, runs=None, jobs=None, forward_level=1, sink=None, progress=
         else:
             results = _run_serial(system, names, unpacked.dirs, forward_level, sink, progress)
     wall_time = time.perf_counter() - started
-    metrics = system.scenario.metrics
-    if metrics is not None:
-        for result in results.values():
-            reason = divergence(result.signals, metrics) if result.status == "ok" else None
-            if reason is not None:
-                result.status, result.message = "diverged", f"run '{result.name}' diverged: {reason}"
     return ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, wall_time)
 
 
@@ -342,11 +347,31 @@ def _metrics(system, names, results):
             metrics[name] = {"rms_error": None, "max_error": None, "reversal_peak_error": None}
         metrics[name]["improvement_over_baseline"] = None
     baseline = spec.baseline if spec is not None else None
-    if baseline in metrics:
+    if baseline in metrics and _whole(results.get(baseline)):
         for name in names:
-            metrics[name]["improvement_over_baseline"] = improvement(metrics[baseline]["rms_error"],
-                                                                     metrics[name]["rms_error"])
+            if _whole(results[name]):  # errors over different windows are no ratio
+                metrics[name]["improvement_over_baseline"] = improvement(metrics[baseline]["rms_error"],
+                                                                         metrics[name]["rms_error"])
     return metrics
+
+
+def _whole(result):
+    """The run ran every step and ended ok: its metrics cover the whole experiment."""
+    return result is not None and result.status == "ok" and result.steps_done == result.n_steps
+
+
+def _record_abort(system, names, jobs, out_dir, origin, warnings, error):
+    """The runs ended by an exception: no temporary file left, and a summary that says so (if it can be written)."""
+    if isinstance(error, KeyboardInterrupt):
+        why, status = "stopped before the end of the runs (interrupted); no results kept", "interrupted"
+    elif isinstance(error, OSError):
+        why, status = f"writing the results failed: {error}", "failed"
+    else:
+        why, status = f"stopped before the end of the runs: {type(error).__name__}: {error}", "failed"
+    run_files.remove_partial_files(out_dir, names)  # of a worker killed while it streamed
+    results = {name: _not_run(system, name, why, status=status) for name in names}
+    runs = ScenarioRuns(system, names, results, _metrics(system, names, results), jobs, 0.0)
+    run_files.record_failure(runs, out_dir, origin, warnings, None if status == "interrupted" else why)
 
 
 def _pending_runs(system, names, jobs):
@@ -389,20 +414,36 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
     Raises
     ------
     servo_cosim.scenarios.language.errors.ScenarioError
-        The recorded values of the runs would not fit in memory (checked
-        before anything is written).
+        The recorded values of the runs would not fit in memory, or another
+        command holds ``out_dir``, or it cannot be written
+        (:func:`~servo_cosim.scenarios.output.results.claim_output_folder`; both
+        checked before anything is written).
+    OSError
+        Writing the results failed (``summary.json`` then says so in its
+        ``"error"`` if it can still be written; no temporary file is left).
     """
     echo = echo or (lambda line: None)
-    scenario, experiment = system.scenario, system.experiment
     names, jobs = chosen_runs(system, runs, jobs)
     check_memory(system, names, jobs, keep_rows=keep_rows)
-    out_dir = Path(out_dir)
+    with claim_output_folder(out_dir):  # one command at a time writes there
+        return _run_and_write(system, Path(out_dir), names, jobs, plots, forward_level, echo, progress_stream,
+                              started, keep_rows, show_progress)
+
+
+def _run_and_write(system, out_dir, names, jobs, plots, forward_level, echo, progress_stream, started, keep_rows,
+                   show_progress):
+    """:func:`run_scenario` in the folder it holds."""
+    scenario, experiment = system.scenario, system.experiment
     run_files.clear_folder(out_dir, names, echo)
     warnings = scenario_warnings(system, names)
     for line in warnings:
         _stderr_line(f"servo-cosim: warning: {line}")
     origin = run_files.provenance(system)
-    write_summary(out_dir / "summary.json", run_files.summary(_pending_runs(system, names, jobs), out_dir, origin))
+    try:
+        write_summary(out_dir / "summary.json", run_files.summary(_pending_runs(system, names, jobs), out_dir, origin))
+    except OSError:
+        (out_dir / "summary.json").unlink(missing_ok=True)  # an earlier run's summary would pass for this one's
+        raise
     progress = Progress(scenario.name, len(names), "run", stream=progress_stream, started=started, leave=False,
                         delay=1.0, shown=show_progress, fractional=True)
     where = f"in {jobs} parallel processes" if jobs > 1 else "in this process"
@@ -412,9 +453,16 @@ def run_scenario(system, out_dir, jobs=None, runs=None, plots=True, forward_leve
         done = run_runs(system, names, jobs, forward_level, sink=None if keep_rows else CsvSink(out_dir),
                         progress=progress.update)
         progress.update(sum(1.0 if r.complete else r.steps_done / max(r.n_steps, 1) for r in done.results.values()))
+    except (KeyboardInterrupt, Exception) as error:  # the abort of Ctrl-C, SIGTERM before the runs, a failure
+        _record_abort(system, names, jobs, out_dir, origin, warnings, error)
+        raise
     finally:
         progress.close()
-    summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)
+    try:
+        summary, figures = run_files.write_results(done, out_dir, origin, warnings, plots=plots)
+    except OSError as error:  # a full disk, a folder made read-only meanwhile
+        run_files.record_failure(done, out_dir, origin, warnings, f"writing the results failed: {error}")
+        raise
     return Outcome(summary=summary, runs=done, out_dir=out_dir, figures=figures)
 
 
