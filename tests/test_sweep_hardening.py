@@ -297,3 +297,26 @@ def test_a_cluster_with_no_worker_left_fails_in_one_line_and_keeps_the_cases(tmp
     assert len(rows) == 12 and "lost" not in rows and "not run" in rows
     study = json.loads((out / "study.json").read_text())
     assert "has no worker" in study["error"] and not study["complete"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_a_sweep_stopped_by_sigterm_resumes_with_nothing_lost_or_run_twice(tmp_path, jobs):
+    path, out = tiny_study(tmp_path, stop=20.0), tmp_path / "out"  # 6 cases of about 1 s or more each
+    command = [sys.executable, "-m", "servo_cosim.scenarios.cli.main", "sweep", str(path), "--out", str(out),
+               "--jobs", jobs, "--no-plots"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)
+    process.send_signal(signal.SIGTERM)
+    stdout, stderr = process.communicate(timeout=120)
+    finished = {p.name for p in (out / "cases").glob("*.json")}
+    if process.returncode == 0:  # a quick machine: it ended before the signal came
+        pytest.skip("the sweep ended within 3 s")
+    assert process.returncode == 143, stderr
+    assert hidden(out) == [] and statuses(out).count("not run") == 2 * (6 - len(finished))
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"cases: {len(finished)} already in {out / 'cases'}, {6 - len(finished)} run\n" in again.stdout
+    rows = statuses(out)
+    assert rows == ["ok"] * 12  # every case once, each of its two runs once
+    assert finished <= {p.name for p in (out / "cases").glob("*.json")} and len(list((out / "cases").glob("*.json"))) == 6
