@@ -112,7 +112,7 @@ relative = true
     ('scenario = "step"\n[[conditions]]\nname = "odd step"\nvalues = { "experiment.step" = -0.001 }\n',
      "case 1 (condition = odd step)"),
     ('scenario = "step"\n[[conditions]]\nname = "tiny step"\nvalues = { "experiment.step" = 1.5e-10 }\n',
-     "case 1 (condition = tiny step): 20000000000 steps of 1.5e-10 s need about"),
+     "case 1 (condition = tiny step): (stop - start) / step = 2e+10 steps, more than the 1000000000 a run may have"),
 ])
 def test_a_bad_study_exits_2_naming_the_key(tmp_path, capsys, text, fragment):
     path = tmp_path / "bad.toml"
