@@ -56,7 +56,7 @@ MAX_AXIS_VALUES = 100_000
 MAX_SAMPLES = 1_000_000
 #: The most cases a study can have (grid points times draws).
 MAX_CASES = 1_000_000
-#: The largest seed of the draws (a 63-bit whole number, exact in JSON readers that use doubles... and ints).
+#: The largest seed of the draws: the largest TOML integer (a signed 64-bit number).
 MAX_SEED = 2**63 - 1
 
 TOP_KEYS = {
