@@ -182,6 +182,31 @@ def test_a_study_summary_that_cannot_be_written_is_one_line_too(tmp_path, capsys
     assert hidden(out) == [] and len(list((out / "cases").glob("*.json"))) == 6
 
 
+class FullAtClose:
+    """A file whose buffered rest the disk refuses when it is closed (what a full disk does to buffered writes)."""
+
+    def __init__(self, handle):
+        self.handle, self.name = handle, handle.name
+
+    def write(self, text):
+        return self.handle.write(text)
+
+    def close(self):
+        self.handle.close()
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def test_a_disk_that_fills_while_the_rows_are_buffered_is_one_line_and_no_file_stays(tmp_path, capsys, monkeypatch):
+    real = sweeping.tempfile.NamedTemporaryFile
+    monkeypatch.setattr(sweeping.tempfile, "NamedTemporaryFile", lambda *a, **k: FullAtClose(real(*a, **k)))
+    out = tmp_path / "out"
+    assert main(["sweep", str(tiny_study(tmp_path)), "--out", str(out), "--jobs", "1", "--no-plots"]) == 1
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and f"cannot write {out / 'cases.csv'}: No space left on device" in err
+    assert hidden(out) == [] and not (out / "cases.csv").exists()
+    assert json.loads((out / "study.json").read_text())["error"].startswith(f"cannot write {out / 'cases.csv'}")
+
+
 def test_a_cases_folder_that_cannot_be_made_is_one_line(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()

@@ -638,6 +638,7 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
             outputs.write_study(summary)
     except OSError as write_error:
         summary["error"] = _write_error(getattr(write_error, "filename", None) or out_dir, write_error)
+        outputs.discard()  # their room first: study.json may fit then
         _write_summary_alone(out_dir, summary)
         raise SweepWriteFailed(write_error.errno, summary["error"]) from None
     finally:
@@ -776,8 +777,11 @@ class _Outputs:
     def close(self, summary):
         """Make ``cases.csv`` of the rows and write ``study.json`` (:meth:`write_study`)."""
         self.finish()
-        self.csv.close()
-        self.cases.close()
+        for handle, name in ((self.csv, "cases.csv"), (self.cases, "study.json")):
+            try:
+                handle.close()  # writes the buffered rest: a full disk may refuse it only now
+            except OSError as error:
+                raise OSError(error.errno, error.strerror, str(self.out_dir / name)) from None
         summary["statuses"] = dict(self.statuses)
         summary["warnings"] = self.warning_lines()
         summary["complete"] = summary["complete"] and set(self.statuses) <= {"ok"}
@@ -806,10 +810,13 @@ class _Outputs:
         return lines
 
     def discard(self):
-        """Remove the temporary files (nothing of them is published)."""
+        """Remove the temporary files (nothing of them is published), also when their last block cannot be written."""
         for handle in (self.csv, self.cases):
             if handle is not None:
-                handle.close()
+                try:
+                    handle.close()
+                except OSError:  # a full disk refuses the buffered rest: the file goes anyway
+                    pass
                 Path(handle.name).unlink(missing_ok=True)
 
 
