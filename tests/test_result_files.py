@@ -24,7 +24,7 @@ from servo_cosim.scenarios.engine.fmus import load_system
 from servo_cosim.scenarios.engine.master import simulate
 from servo_cosim.scenarios.language.scenario import load
 from servo_cosim.scenarios.output.mat_results import read_mat, write_mat
-from servo_cosim.scenarios.output.results import read_csv, write_csv
+from servo_cosim.scenarios.output.results import LOCK_FILE, read_csv, write_csv
 
 STOP = "0.4"  # s of the step scenario: the step at 0.2 s and the joint's answer
 
@@ -124,7 +124,8 @@ def test_compare_a_folder_with_itself_is_equal(run_folder, tmp_path, capsys):
     assert main(["compare", str(run_folder), str(run_folder), "--out", str(tmp_path / "fig")]) == 0
     out = capsys.readouterr().out
     assert "compare step: equal" in out and "DIFFERS" not in out
-    assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == ["fuzzy_observer.png", "pd_only.png"]
+    # the figures and the lock by which compare held the folder while it drew them
+    assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == [LOCK_FILE, "fuzzy_observer.png", "pd_only.png"]
 
 
 def test_compare_names_the_variable_of_a_changed_run(run_folder, tmp_path, capsys):
@@ -165,7 +166,7 @@ def test_compare_refuses_a_folder_that_is_no_result(run_folder, tmp_path, capsys
 
 def test_plot_redraws_the_figures_and_draws_variables(run_folder, tmp_path, capsys):
     assert main(["plot", str(run_folder), "--out", str(tmp_path)]) == 0
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["comparison.png", "fuzzy_observer.png", "pd_only.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [LOCK_FILE, "comparison.png", "fuzzy_observer.png", "pd_only.png"]
     figure = tmp_path / "q.png"
     assert main(["plot", str(run_folder), "plant.q", "controller.tau", "--out", str(figure)]) == 0
     assert figure.read_bytes().startswith(b"\x89PNG")
@@ -239,3 +240,31 @@ def test_plot_of_csvs_without_the_tracking_signals_says_to_name_variables(run_fo
     assert err.count("\n") == 1 and "does not record reference.q_ref, plant.q, reference.qd_ref" in err
     assert "name the variables to plot instead (recorded: controller.tau)" in err
     assert main(["plot", str(copy), "controller.tau", "--out", str(tmp_path / "tau.png")]) == 0
+
+
+def test_plot_and_compare_wait_for_no_run_they_would_write_beside(run_folder, tmp_path, capsys):
+    """A folder another command holds (a run still writing it) is refused by plot and compare alike."""
+    import signal
+    import subprocess
+    import sys
+    hold = ("import sys, time\n"
+            "from servo_cosim.scenarios.output.results import claim_output_folder\n"
+            "claim = claim_output_folder(sys.argv[1])\n"
+            "claim.__enter__()\n"
+            "print('held', flush=True)\n"
+            "time.sleep(120)\n")
+    folder = tmp_path / "held"
+    shutil.copytree(run_folder, folder)
+    figures = tmp_path / "fig"
+    holders = [subprocess.Popen([sys.executable, "-c", hold, str(path)], stdout=subprocess.PIPE, text=True)
+               for path in (folder, figures)]
+    try:
+        assert all(holder.stdout.readline() == "held\n" for holder in holders)
+        assert main(["plot", str(folder)]) == 2
+        assert "is in use" in capsys.readouterr().err
+        assert main(["compare", str(run_folder), str(run_folder), "--out", str(figures)]) == 2
+        assert "is in use" in capsys.readouterr().err
+    finally:
+        for holder in holders:
+            holder.send_signal(signal.SIGKILL)
+            holder.wait()

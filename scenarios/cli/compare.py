@@ -9,6 +9,7 @@ from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from servo_cosim.scenarios.language.errors import ScenarioError
 from servo_cosim.scenarios.output.compare_plot import write_compare_figure
 from servo_cosim.scenarios.output.result_folder import open_result_folder
+from servo_cosim.scenarios.output.results import claim_output_folder
 from servo_cosim.scenarios.workflows.compare import compare_folders
 
 __all__ = ["PARSER", "add_arguments", "run", "format_differences"]
@@ -38,7 +39,8 @@ def run(args):
     print(format_differences(comparison))
     if not args.no_plots and comparison.runs:
         out = Path(args.out) if args.out else Path("results") / a.scenario / "compare"
-        paths = [write_compare_figure(comparison, name, out / f"{name}.png") for name in comparison.runs]
+        with claim_output_folder(out):  # one command at a time writes there
+            paths = [write_compare_figure(comparison, name, out / f"{name}.png") for name in comparison.runs]
         print(f"drew A and B overlaid: {len(paths)} figure{'s' * (len(paths) > 1)} in {out}/")
     tolerance = f"rtol {args.rtol:g}, atol {args.atol:g}"
     if comparison.ok:

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
 from servo_cosim.scenarios.output.plots import plot_variables, redraw_figures
+from servo_cosim.scenarios.output.results import claim_output_folder
 from servo_cosim.scenarios.output.result_folder import open_result_folder
 
 __all__ = ["PARSER", "add_arguments", "run"]
@@ -27,9 +28,12 @@ def run(args):
     folder = open_result_folder(args.results)
     runs = folder.check_runs([n.strip() for n in args.runs.split(",") if n.strip()] if args.runs else None)
     if args.variables:
-        path = plot_variables(folder, args.variables, Path(args.out) if args.out else folder.path / "plot.png", runs)
+        target = Path(args.out) if args.out else folder.path / "plot.png"
+        with claim_output_folder(target.parent, "--out" if args.out else "RESULTS"):  # not while a run writes there
+            path = plot_variables(folder, args.variables, target, runs)
         print(f"drew {', '.join(args.variables)} of {len(runs)} run{'s' * (len(runs) > 1)}: {path}")
         return EXIT_OK
-    paths = redraw_figures(folder, Path(args.out) if args.out else None, runs)
+    with claim_output_folder(Path(args.out) if args.out else folder.path, "--out" if args.out else "RESULTS"):
+        paths = redraw_figures(folder, Path(args.out) if args.out else None, runs)
     print(f"redrew {len(paths)} figures from the CSVs in {paths[0].parent}/")
     return EXIT_OK
