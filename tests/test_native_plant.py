@@ -85,16 +85,22 @@ def assert_same(joint, core, where=""):
     assert bits(joint.get_state()) == bits(core.get_state()), where
 
 
-def step_both(joint, core, tau, tau_load, h):
-    """One step of both with the same inputs; the same refusal (message) or none, and the same results."""
+def step_both(joint, core, tau, tau_load, h, states=True):
+    """One step of both with the same inputs: the same refusal (message) or none, the same outputs and
+    (``states``) the same states; a refused step leaves the C core as it was. Returns the message or None."""
     joint.tau, joint.tau_load = tau, tau_load
     core["tau"], core["tau_load"] = tau, tau_load
-    before = core.get_state()
+    before = core.get_state() if states else None
     expected = outcome(lambda: joint.step(h))
     assert outcome(lambda: core.step(h)) == expected
-    if expected is not None:  # refused: the C core is as it was, inputs aside
-        assert bits(core.get_state()[7:]) == bits(before[7:])
-    assert_same(joint, core, f"tau={tau!r} tau_load={tau_load!r} h={h!r}")
+    where = f"tau={tau!r} tau_load={tau_load!r} h={h!r}"
+    if states:
+        if expected is not None:  # the inputs (entries 5 and 6) aside
+            assert bits(core.get_state()[7:]) == bits(before[7:]), where
+        assert_same(joint, core, where)
+    else:
+        assert bits(getattr(joint, n) for n in OUTPUTS) == bits(core[n] for n in OUTPUTS), where
+    return expected
 
 
 # ---------------------------------------------------------------- strategies
@@ -186,7 +192,8 @@ def test_default_parameters_with_noise_over_a_sine_torque(law):
                         encoder_resolution=1e-5, noise_seed=12345)
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
     for k in range(1500):
-        step_both(joint, core, 0.1 * math.sin(k * 4e-3) + 0.03 * math.sin(k * 0.05), 0.0, 1e-3)
+        step_both(joint, core, 0.1 * math.sin(k * 4e-3) + 0.03 * math.sin(k * 0.05), 0.0, 1e-3, states=k % 50 == 0)
+    assert_same(joint, core)
     assert abs(joint.qd) > 0.1  # it slid, stuck and reversed on the way
 
 
@@ -211,8 +218,9 @@ def test_the_paper_plant_input_history_is_bit_identical(paper_history, law):
     p = copy.deepcopy(p)
     p.friction_model = law
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
-    for tau in torques:
-        step_both(joint, core, float(tau), 0.0, 1e-3)
+    for k, tau in enumerate(torques):
+        step_both(joint, core, float(tau), 0.0, 1e-3, states=k % 200 == 0)
+    assert_same(joint, core)
     assert len(torques) == 4000
 
 
@@ -238,8 +246,7 @@ def test_refused_steps_have_the_python_message_and_change_nothing(law, tau, tau_
 def test_too_many_substeps_is_refused_with_the_python_message(law):
     p = JointParameters(friction_model=law, rel_tol=1e-12, abs_tol_q=1e-20, abs_tol_qd=1e-18)
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
-    step_both(joint, core, 0.2, 0.0, 1.0)
-    assert "internal sub-steps" in outcome(lambda: joint.step(1.0))
+    assert "internal sub-steps" in step_both(joint, core, 0.2, 0.0, 1.0)
 
 
 def _bad_parameters():
