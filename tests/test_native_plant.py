@@ -262,7 +262,8 @@ def _bad_parameters():
              {"Fs_pos": 0.01, "sigma0": 0.0}, {("ts_rule_velocity", 3): math.nan},
              {("ts_rule_velocity", 4): -0.2}, {("ts_rule_velocity", 7): 0.2}, {("ts_rule_alpha", 2): 1.0},
              {("gms_stiffness", 2): 0.0}, {("gms_fraction", 1): -0.1}, {("gms_fraction", 4): 0.3},
-             {("gms_fraction", 8): math.nan}, {("gms_fraction", 5): 1.0}, {"gms_n_elements": 3}]
+             {("gms_fraction", 8): math.nan}, {("gms_fraction", 5): 1.0}, {"gms_n_elements": 3},
+             {"encoder_resolution": 5e-324, "q0": 1.0}]  # valid, but the first reading has no integer
     yield from ((LUGRE, case) for case in cases)
     for law in LAWS:  # the laws that divide by g(v) need a Coulomb level
         yield law, {"Fc_pos": 0.0, "Fs_pos": 0.0}
@@ -287,6 +288,24 @@ def test_refused_parameters_have_the_python_message(law, edits):
         assert bits(core.get_state()) == bits(before)  # a refused reset keeps the core as it was
     else:  # accepted (a law that needs no Coulomb level): the same start
         assert_same(FrictionJoint(copy.deepcopy(p)), core)
+
+
+@pytest.mark.parametrize("law", [STATIC, LUGRE])
+def test_a_reading_that_fails_after_the_step_fails_alike(law):
+    """The readings come after the step is committed: both cores raise, and both have moved."""
+    p = JointParameters(friction_model=law, encoder_resolution=5e-324)
+    joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
+    joint.tau = core["tau"] = 0.2
+    expected = outcome(lambda: joint.step(1e-3))
+    assert expected == "cannot convert float infinity to integer"
+    assert outcome(lambda: core.step(1e-3)) == expected
+    assert joint.q > 0.0
+    assert_same(joint, core)
+
+
+def test_no_state_before_the_first_reset():
+    core = NativeCore("FrictionJoint", SOURCES)
+    assert core.get_state() == ()
 
 
 def _bad_states(law, state):

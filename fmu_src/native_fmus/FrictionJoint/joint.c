@@ -134,12 +134,16 @@ static int joint_step(void *instance, double h, char *message, size_t size)
 static size_t joint_state_length(const void *instance)
 {
     const FrictionJointCore *core = instance;
+    if (!core->ready)
+        return 0; /* no state before the first reset */
     return 2 + N_COMMON + core->law->state_length(&core->p) + SENSING_STATE_LENGTH;
 }
 
 static void joint_get_state(const void *instance, double *state)
 {
     const FrictionJointCore *core = instance;
+    if (!core->ready)
+        return;
     double *x = state;
     *x++ = STATE_VERSION;
     *x++ = core->law->number;
@@ -188,7 +192,7 @@ typedef struct {
     size_t count;
 } StateField;
 
-static int refuse(char *message, size_t size, const char *format, ...) __attribute__((format(printf, 3, 4)));
+static int refuse(char *message, size_t size, const char *format, ...) PRINTF_FORMAT(3, 4);
 static int refuse(char *message, size_t size, const char *format, ...)
 {
     va_list arguments;

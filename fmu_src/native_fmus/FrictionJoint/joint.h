@@ -31,9 +31,14 @@ typedef struct {
     size_t size;
 } Failure;
 
+#if defined(__GNUC__)
+#define PRINTF_FORMAT(f, a) __attribute__((format(printf, f, a)))
+#else
+#define PRINTF_FORMAT(f, a)
+#endif
+
 /* Raise: write the message (printf format) and jump to the Failure's setjmp. */
-_Noreturn void joint_fail(Failure *failure, const char *format, ...)
-    __attribute__((format(printf, 2, 3)));
+_Noreturn void joint_fail(Failure *failure, const char *format, ...) PRINTF_FORMAT(2, 3);
 
 /* repr(x) of a Python float into buffer (at least 32 chars); returns buffer. */
 const char *repr(double x, char *buffer);
