@@ -191,10 +191,12 @@ def test_default_parameters_with_noise_over_a_sine_torque(law):
     p = JointParameters(friction_model=law, position_noise_std=1e-6, velocity_noise_std=1e-4,
                         encoder_resolution=1e-5, noise_seed=12345)
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
-    for k in range(1500):
-        step_both(joint, core, 0.1 * math.sin(k * 4e-3) + 0.03 * math.sin(k * 0.05), 0.0, 1e-3, states=k % 50 == 0)
+    velocities = []
+    for k in range(800):
+        step_both(joint, core, 0.1 * math.sin(k * 8e-3) + 0.03 * math.sin(k * 0.05), 0.0, 1e-3, states=k % 50 == 0)
+        velocities.append(joint.qd)
     assert_same(joint, core)
-    assert abs(joint.qd) > 0.1  # it slid, stuck and reversed on the way
+    assert max(velocities) > 0.1 and min(velocities) < -0.1  # it slid both ways
 
 
 def _paper_history():
