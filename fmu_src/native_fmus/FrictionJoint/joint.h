@@ -31,7 +31,9 @@ typedef struct {
     size_t size;
 } Failure;
 
-#if defined(__GNUC__)
+#if defined(__MINGW32__) /* MinGW's C99 printf (__USE_MINGW_ANSI_STDIO): %zu */
+#define PRINTF_FORMAT(f, a) __attribute__((format(gnu_printf, f, a)))
+#elif defined(__GNUC__)
 #define PRINTF_FORMAT(f, a) __attribute__((format(printf, f, a)))
 #else
 #define PRINTF_FORMAT(f, a)
