@@ -110,3 +110,7 @@ class NativeCore:
         """Restore ``get_state()``'s values; ValueError with the core's message when it refuses."""
         values = (ctypes.c_double * len(state))(*state)
         self._call(self._model.set_state, values, ctypes.c_size_t(len(state)))
+
+    def call(self, function, *args):
+        """Call the library's own entry point ``function(core, *args)`` (ctypes arguments), e.g. a start time."""
+        return getattr(self._library, function)(ctypes.c_void_p(self._address), *args)
