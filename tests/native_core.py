@@ -39,7 +39,8 @@ class _Model(ctypes.Structure):
                 ("state_length", ctypes.CFUNCTYPE(ctypes.c_size_t, ctypes.c_void_p)),
                 ("get_state", ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double))),
                 ("set_state", ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double),
-                                               ctypes.c_size_t, ctypes.c_char_p, ctypes.c_size_t))]
+                                               ctypes.c_size_t, ctypes.c_char_p, ctypes.c_size_t)),
+                ("set_start_time", ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double))]
 
 
 def compile_core(model, sources, params=None):
@@ -111,6 +112,8 @@ class NativeCore:
         values = (ctypes.c_double * len(state))(*state)
         self._call(self._model.set_state, values, ctypes.c_size_t(len(state)))
 
-    def call(self, function, *args):
-        """Call the library's own entry point ``function(core, *args)`` (ctypes arguments), e.g. a start time."""
-        return getattr(self._library, function)(ctypes.c_void_p(self._address), *args)
+    def set_start_time(self, start_time):
+        """The start time [s] of the next reset, for a model that takes one (ValueError for one that does not)."""
+        if not self._model.set_start_time:
+            raise ValueError(f"{self._model.identifier.decode()} takes no start time")
+        self._model.set_start_time(self._address, ctypes.c_double(start_time))

@@ -188,3 +188,106 @@ def test_a_saved_state_continues_identically(mode, parameters, random, cut):
         step_all([py2, c2, c3], apply_sample([c2, c3, _PythonCore(py2)], sample))
         assert_same(c2, py2)
         assert bits(c3.get_state()) == bits(c2.get_state())
+
+
+def refusal(core, call, *args):
+    """``core.call(*args)`` (native or Python): None, or the message of its refusal."""
+    try:
+        getattr(core, call)(*args)
+    except (ValueError, FloatingPointError, OverflowError, ZeroDivisionError) as error:
+        return str(error)
+    return None
+
+
+def _with(index, value, size=15, base=0.0):
+    values = [base] * size
+    values[index] = value
+    return values
+
+
+INVALID = [
+    {"mode": 0}, {"mode": 6}, {"J": 0.0}, {"J": -1.0}, {"J": math.nan}, {"K": math.inf}, {"lambda_": 0.0},
+    {"sigma0": -math.inf}, {"d0": -1e-9}, {"n_rules": 1}, {"n_rules": 16}, {"sigma1": -0.1}, {"sigma2": math.nan},
+    {"Fc_pos": 0.0}, {"Fs_pos": math.inf}, {"Fc_neg": -0.02}, {"vs": 0.0}, {"stribeck_exponent": 0.0},
+    {"lugre_gain": math.nan}, {"tau_max": -1.0}, {"velocity_source": 0}, {"velocity_source": 4},
+    {"velocity_filter_cutoff": 0.0}, {"z_hat0": math.inf}, {"observer_discretization": 3},
+    {"disturbance_observer": 2}, {"disturbance_observer": -1}, {"disturbance_bandwidth": 0.0},
+    {"rule_velocity": _with(9, math.nan)}, {"rule_alpha": _with(14, math.inf)}, {"rule_gain": _with(0, -math.inf)},
+    {"rule_velocity": [-1.0, -0.2, -0.2, 0.0, 0.002, 0.2, 1.0] + [0.0] * 8},
+    {"rule_velocity": [-1.0, -0.2, -0.002, 0.0, 0.002, 0.2, 0.1] + [0.0] * 8},
+    {"rule_alpha": [-1.0, 0.0, 1e-300] + [0.0] * 12},
+    {"velocity_source": 3, "disturbance_observer": 0},
+    {"Fs_pos": 0.01}, {"Fs_neg": 0.0199},
+    {"J": math.nan, "mode": 0},  # the first offending field in field order: finiteness before ranges
+    {"d0": -1.0, "K": 0.0},
+]
+
+
+@pytest.mark.parametrize("changes", INVALID, ids=lambda changes: ",".join(changes))
+def test_invalid_parameters_are_refused_with_pythons_message(changes):
+    parameters = ControllerParameters(**changes)
+    py, c = python(parameters), native(parameters)
+    message = refusal(py, "reset")
+    assert message and message.startswith("ControllerParameters: ")
+    assert refusal(c, "reset") == message
+    assert refusal(c, "step", 1e-3) == refusal(py, "step", 1e-3) == message  # the first step resets
+    valid = native(ControllerParameters())
+    valid.reset()
+    assert refusal(c, "set_state", valid.get_state()) == message
+
+
+def test_the_parameters_read_at_reset_hold_until_the_next():
+    """Parameters written after a reset change nothing until the next (the FMI layer writes them any time)."""
+    parameters = ControllerParameters(mode=5, velocity_source=2, disturbance_observer=1)
+    py, c = python(parameters), native(parameters)
+    py.reset()
+    c.reset()
+    for core in (c, _PythonCore(py)):
+        core["q_ref"], core["qd_ref"], core["q"] = 0.01, 0.1, 0.0
+    py.parameters.J, py.parameters.mode, py.parameters.K = 1.0, 1, 5.0
+    c["J"], c["mode"], c["K"] = 1.0, 1, 5.0
+    for _ in range(5):
+        step_all([py, c], 1e-3)
+        assert_same(c, py)
+    py.reset()
+    c.reset()
+    step_all([py, c], 1e-3)
+    assert_same(c, py)
+    assert len(c.get_state()) == 2 + 19 + 1  # now mode 1's state
+
+
+def test_a_step_before_any_reset_resets_first():
+    parameters = ControllerParameters(mode=3, velocity_source=2)
+    py, c = python(parameters), native(parameters)
+    for core in (c, _PythonCore(py)):
+        core["q_ref"], core["q"] = 0.02, 0.01
+    step_all([py, c], 1e-3)
+    assert_same(c, py)
+
+
+def test_invalid_states_are_refused_with_pythons_message():
+    parameters = ControllerParameters(mode=3, disturbance_observer=1)
+    py, c = python(parameters), native(parameters)
+    py.reset()
+    c.reset()
+    step_all([py, c], 1e-3)
+    good = list(c.get_state())
+    other_mode = native(ControllerParameters(mode=1))
+    other_mode.reset()
+    flags = [2 + 13, 2 + 14]  # filter_started, eso_started
+    states = [[], [3.0], [2.0] + good[1:], [3.5] + good[1:], [math.nan] + good[1:], list(other_mode.get_state()),
+              good[:2], good[:10], good[:-1]]
+    states += [good[:i] + [x] + good[i + 1:] for i in flags for x in (0.5, -1.0, math.nan, math.inf)]
+    for state in states:
+        message = refusal(py, "set_state", unflatten(state, layout(parameters)))
+        assert message and refusal(c, "set_state", state) == message, state
+        assert_same(c, py)  # unchanged
+    assert refusal(c, "set_state", good + [0.0]) == (
+        "a FuzzyFrictionController state of mode 3 has 25 values, not 24: it is not a state of this mode and "
+        "layout version")
+    for i in flags:  # -0.0 and 1.0 are false and true
+        for x in (-0.0, 1.0):
+            state = good[:i] + [x] + good[i + 1:]
+            assert refusal(py, "set_state", unflatten(state, layout(parameters))) is None
+            assert refusal(c, "set_state", state) is None
+            assert_same(c, py)

@@ -6,7 +6,6 @@ past their end): after the reset and after every step the outputs and the saved 
 carry Python's messages and leave both cores alike; a saved state continues identically
 in either core; invalid parameters and states are refused with Python's messages.
 """
-import ctypes
 import math
 import random as _random
 
@@ -31,7 +30,7 @@ ERRORS = (ValueError, FloatingPointError, OverflowError, ZeroDivisionError)
 def native(parameters, start_time=0.0):
     core = NativeCore(MODEL, SOURCES)
     set_parameters(core, MODEL, parameters)
-    core.call("ReferenceTrajectory_set_start_time", ctypes.c_double(start_time))
+    core.set_start_time(start_time)
     return core
 
 
@@ -188,3 +187,13 @@ def test_invalid_states_are_refused_with_pythons_message():
         assert_same(c, py)
     longer = outcome(c, "set_state", good + [0.0])
     assert longer == "a ReferenceTrajectory state has 8 values, not 7: it is not a state of this layout version"
+
+
+def test_without_a_start_time_the_reset_starts_at_zero():
+    parameters = TrajectoryParameters(profile=2)
+    c, py = NativeCore(MODEL, SOURCES), ReferenceTrajectory(parameters)
+    set_parameters(c, MODEL, parameters)
+    c.reset()
+    py.reset()
+    assert_same(c, py)
+    assert c.get_state()[1] == 0.0

@@ -284,7 +284,7 @@ static void init(void *core)
     c->v = ReferenceTrajectory_START;
 }
 
-void ReferenceTrajectory_set_start_time(void *core, double start_time)
+static void set_start_time(void *core, double start_time)
 {
     ((Core *)core)->start_time = start_time;
 }
@@ -400,4 +400,5 @@ const NativeModel ReferenceTrajectory_MODEL = {
     .state_length = state_length,
     .get_state = get_state,
     .set_state = set_state,
+    .set_start_time = set_start_time,
 };

@@ -13,7 +13,7 @@
 
 typedef struct {
     ReferenceTrajectoryVariables v; /* first: the FMI layer addresses variables from here */
-    /* The time the next reset starts at [s] (Python's reset(start_time)); 0 after init. */
+    /* The time the next reset starts at [s] (Python's reset(start_time)): set_start_time; 0 after init. */
     double start_time;
     int configured;
     /* _configure(): what evaluate reads, fixed at reset */
@@ -26,9 +26,6 @@ typedef struct {
     /* the state: the time the outputs belong to and its compensated-summation carry */
     double time, carry;
 } ReferenceTrajectoryCore;
-
-/* Set the start time [s] of the next reset (the FMU's experiment start time). */
-void ReferenceTrajectory_set_start_time(void *core, double start_time);
 
 extern const NativeModel ReferenceTrajectory_MODEL;
 

@@ -34,6 +34,10 @@ typedef struct {
     void (*get_state)(const void *core, double *state);
     /* core.set_state(): restore what get_state wrote (same parameters); checked, unchanged on refusal. */
     int (*set_state)(void *core, const double *state, size_t length, char *message, size_t size);
+    /* Optional (NULL when the model does not use it): the experiment's start time [s] that the next
+     * reset starts at, for a core whose Python reset takes it (ReferenceTrajectory.reset(start_time));
+     * the layer calls it before every reset. */
+    void (*set_start_time)(void *core, double start_time);
 } NativeModel;
 
 #endif
