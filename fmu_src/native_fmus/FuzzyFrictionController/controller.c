@@ -144,7 +144,7 @@ static int step(void *core, double h, char *message, size_t size)
         if (filter_started) {
             if (c->h_prev > 0.0) { /* laws.ramp_filter_step */
                 double y = wc * c->h_prev, em1, weight;
-                if (py_expm1(-y, &em1, message, size) != 0 || ffc_ramp_weight(-y, &weight, message, size) != 0)
+                if (pynum_expm1(-y, &em1, message, size) != 0 || ffc_ramp_weight(-y, &weight, message, size) != 0)
                     return -1;
                 filter_x = filter_x + em1 * (filter_x - c->q_prev) + (q - c->q_prev) * y * weight;
             }
@@ -182,7 +182,7 @@ static int step(void *core, double h, char *message, size_t size)
         if (h != c->eso_gain_step && ffc_eso_gains(c->eso_bandwidth, h, c->J, eso_gain, message, size) != 0)
             return -1;
         ffc_eso_predict(eso_state, tau, friction, h, c->J, eso_next);
-        double total = py_sum(eso_next, 3);
+        double total = pynum_sum(eso_next, 3);
         if (!(-INFINITY < total && total < INFINITY)) {
             py_float_repr(eso_state[2], a, sizeof a);
             py_float_repr(q, b, sizeof b);
@@ -270,9 +270,9 @@ static int state_problem(const FfcMode *mode, const double *state, size_t length
     if (!version_ok || !mode_ok) {
         char version[40] = "None", number[40] = "None";
         if (length > 0)
-            py_number_repr(state[0], version, sizeof version);
+            pynum_number_repr(state[0], version, sizeof version);
         if (length > 1)
-            py_number_repr(state[1], number, sizeof number);
+            pynum_number_repr(state[1], number, sizeof number);
         snprintf(message, size, "not a state of this " OWNER " (state_of '" OWNER "', version %d, mode %d): it has "
                  "state_of '" OWNER "', version %s, mode %s", STATE_VERSION, mode->number, version, number);
         return -1;

@@ -5,12 +5,12 @@
 int ffc_eso_gains(double bandwidth, double h, double J, double gain[3], char *message, size_t size)
 {
     double em1;
-    if (py_expm1(-bandwidth * h, &em1, message, size) != 0)
+    if (pynum_expm1(-bandwidth * h, &em1, message, size) != 0)
         return -1;
     double c = -em1; /* 1 - p without cancellation */
     double p = 1.0 - c;
     double l_d;
-    if (py_divide(J * c * c * c, h * h, &l_d, message, size) != 0)
+    if (pynum_divide(J * c * c * c, h * h, &l_d, message, size) != 0)
         return -1;
     gain[0] = 1.0 - p * p * p;
     gain[1] = (3.0 * c * c - 1.5 * c * c * c) / h;

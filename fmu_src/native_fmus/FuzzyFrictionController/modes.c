@@ -17,7 +17,7 @@ int ffc_ramp_weight(double x, double *weight, char *message, size_t size)
         return 0;
     }
     double em1;
-    if (py_expm1(x, &em1, message, size) != 0)
+    if (pynum_expm1(x, &em1, message, size) != 0)
         return -1;
     *weight = (em1 - x) / (x * x);
     return 0;
@@ -33,7 +33,7 @@ static int advance(const FfcCompensation *c, const double *state, double a, doub
         z += ramp_gain * (u - u_prev); /* the previous step, for an input linear between samples */
     double x = a * h, em1 = 0.0, phi = h;
     if (x != 0.0) {
-        if (py_expm1(x, &em1, message, size) != 0)
+        if (pynum_expm1(x, &em1, message, size) != 0)
             return -1;
         phi = em1 / a;
     }
@@ -77,12 +77,12 @@ static int stribeck_level(const FfcCompensation *c, double v, double *level, cha
 {
     double power, decay;
     if (v >= 0.0) {
-        if (py_pow(v * c->inv_vs, c->delta, &power, message, size) != 0 || py_exp(-power, &decay, message, size) != 0)
+        if (pynum_pow(v * c->inv_vs, c->delta, &power, message, size) != 0 || pynum_exp(-power, &decay, message, size) != 0)
             return -1;
         *level = c->Fc_pos + c->dF_pos * decay;
         return 0;
     }
-    if (py_pow(-v * c->inv_vs, c->delta, &power, message, size) != 0 || py_exp(-power, &decay, message, size) != 0)
+    if (pynum_pow(-v * c->inv_vs, c->delta, &power, message, size) != 0 || pynum_exp(-power, &decay, message, size) != 0)
         return -1;
     *level = c->Fc_neg + c->dF_neg * decay;
     return 0;
@@ -142,7 +142,7 @@ static int fuzzy_compensation(const FfcCompensation *c, const double *state, dou
 {
     (void)qd_ref;
     int n = c->n_rules;
-    long k = (long)py_bisect_right(c->rule_velocity, v, 0, (size_t)n) - 1;
+    long k = (long)pynum_bisect_right(c->rule_velocity, v, 0, (size_t)n) - 1;
     double a, gain;
     if (k < 0) {
         a = c->rule_alpha[0];

@@ -111,8 +111,8 @@ static int paper_profile(double t, double amplitude, double frequency, double en
     double a = TWO_PI * frequency;
     double b = a / envelope_ratio;
     double sa, ca, sb, cb;
-    if (py_sin(a * t, &sa, message, size) != 0 || py_cos(a * t, &ca, message, size) != 0
-        || py_sin(b * t, &sb, message, size) != 0 || py_cos(b * t, &cb, message, size) != 0)
+    if (pynum_sin(a * t, &sa, message, size) != 0 || pynum_cos(a * t, &ca, message, size) != 0
+        || pynum_sin(b * t, &sb, message, size) != 0 || pynum_cos(b * t, &cb, message, size) != 0)
         return -1;
     out[0] = amplitude * sa * sb;
     out[1] = amplitude * (a * ca * sb + b * sa * cb);
@@ -125,10 +125,10 @@ static int sine_profile(double t, double amplitude, double frequency, double out
 {
     double a = TWO_PI * frequency;
     double s, c;
-    if (py_sin(a * t, &s, message, size) != 0)
+    if (pynum_sin(a * t, &s, message, size) != 0)
         return -1;
     out[0] = amplitude * s;
-    if (py_cos(a * t, &c, message, size) != 0)
+    if (pynum_cos(a * t, &c, message, size) != 0)
         return -1;
     out[1] = amplitude * a * c;
     out[2] = -amplitude * a * a * s;
@@ -138,7 +138,7 @@ static int sine_profile(double t, double amplitude, double frequency, double out
 /* triangle_wave: 0 rising, peak amplitude at period / 4. */
 static double triangle_wave(double t, double amplitude, double period)
 {
-    double phase = py_modulo(t / period, 1.0);
+    double phase = pynum_modulo(t / period, 1.0);
     if (phase < 0.25)
         return 4.0 * amplitude * phase;
     if (phase < 0.75)
@@ -170,7 +170,7 @@ static int evaluate(const Core *c, double t, double out[4], char *message, size_
         double segments = t / c->duration;
         long long k;
         if (!isfinite(segments))
-            return py_int(segments, &k, message, size); /* int() refuses it */
+            return pynum_int(segments, &k, message, size); /* int() refuses it */
         /* int(segments), capped at the return to rest (a quotient beyond it is capped without converting) */
         k = segments >= c->n_segments + 1.0 ? c->n_segments : (long long)segments;
         if (k > c->n_segments)
@@ -253,7 +253,7 @@ static int finite_outputs(const Core *c, double t, double out[4], char *message,
 {
     if (evaluate(c, t, out, message, size) != 0)
         return -1;
-    double total = py_sum(out, 4);
+    double total = pynum_sum(out, 4);
     if (-INFINITY < total && total < INFINITY)
         return 0;
     char time[40], values[4][40], used[900];
@@ -358,7 +358,7 @@ static int set_state(void *core, const double *state, size_t length, char *messa
     if (length == 0 || state[0] != STATE_VERSION) {
         char version[40] = "None";
         if (length > 0)
-            py_number_repr(state[0], version, sizeof version);
+            pynum_number_repr(state[0], version, sizeof version);
         snprintf(message, size, "not a state of this ReferenceTrajectory (state_of 'ReferenceTrajectory', version %d): "
                  "it has state_of 'ReferenceTrajectory', version %s", STATE_VERSION, version);
         return -1;

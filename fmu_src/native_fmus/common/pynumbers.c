@@ -25,27 +25,27 @@ static int math_1(double (*function)(double), double x, int can_overflow, double
     return 0;
 }
 
-int py_exp(double x, double *result, char *message, size_t size)
+int pynum_exp(double x, double *result, char *message, size_t size)
 {
     return math_1(exp, x, 1, result, message, size);
 }
 
-int py_expm1(double x, double *result, char *message, size_t size)
+int pynum_expm1(double x, double *result, char *message, size_t size)
 {
     return math_1(expm1, x, 1, result, message, size);
 }
 
-int py_sin(double x, double *result, char *message, size_t size)
+int pynum_sin(double x, double *result, char *message, size_t size)
 {
     return math_1(sin, x, 0, result, message, size);
 }
 
-int py_cos(double x, double *result, char *message, size_t size)
+int pynum_cos(double x, double *result, char *message, size_t size)
 {
     return math_1(cos, x, 0, result, message, size);
 }
 
-int py_pow(double x, double y, double *result, char *message, size_t size)
+int pynum_pow(double x, double y, double *result, char *message, size_t size)
 {
     /* float_pow's special cases before the C library's pow */
     if (y == 0.0) {
@@ -82,7 +82,7 @@ int py_pow(double x, double y, double *result, char *message, size_t size)
     return 0;
 }
 
-int py_divide(double x, double y, double *result, char *message, size_t size)
+int pynum_divide(double x, double y, double *result, char *message, size_t size)
 {
     if (y == 0.0)
         return refuse("float division by zero", message, size);
@@ -90,7 +90,7 @@ int py_divide(double x, double y, double *result, char *message, size_t size)
     return 0;
 }
 
-double py_modulo(double x, double y)
+double pynum_modulo(double x, double y)
 {
     double mod = fmod(x, y);
     if (mod) {
@@ -102,7 +102,7 @@ double py_modulo(double x, double y)
     return mod;
 }
 
-int py_int(double x, long long *result, char *message, size_t size)
+int pynum_int(double x, long long *result, char *message, size_t size)
 {
     if (isnan(x))
         return refuse("cannot convert float NaN to integer", message, size);
@@ -112,7 +112,7 @@ int py_int(double x, long long *result, char *message, size_t size)
     return 0;
 }
 
-double py_sum(const double *values, size_t n)
+double pynum_sum(const double *values, size_t n)
 {
     if (n == 0)
         return 0.0;
@@ -122,7 +122,7 @@ double py_sum(const double *values, size_t n)
     return total;
 }
 
-size_t py_bisect_right(const double *a, double x, size_t lo, size_t hi)
+size_t pynum_bisect_right(const double *a, double x, size_t lo, size_t hi)
 {
     while (lo < hi) {
         size_t mid = (lo + hi) / 2;
@@ -134,7 +134,7 @@ size_t py_bisect_right(const double *a, double x, size_t lo, size_t hi)
     return lo;
 }
 
-void py_number_repr(double x, char *out, size_t size)
+void pynum_number_repr(double x, char *out, size_t size)
 {
     if (x == floor(x) && fabs(x) < 9007199254740992.0)
         snprintf(out, size, "%lld", (long long)x);

@@ -15,31 +15,31 @@
 #define PY_MATH_PI 3.141592653589793
 
 /* math.exp(x), math.expm1(x), math.sin(x), math.cos(x): the C library's, with math's refusals. */
-int py_exp(double x, double *result, char *message, size_t size);
-int py_expm1(double x, double *result, char *message, size_t size);
-int py_sin(double x, double *result, char *message, size_t size);
-int py_cos(double x, double *result, char *message, size_t size);
+int pynum_exp(double x, double *result, char *message, size_t size);
+int pynum_expm1(double x, double *result, char *message, size_t size);
+int pynum_sin(double x, double *result, char *message, size_t size);
+int pynum_cos(double x, double *result, char *message, size_t size);
 
 /* x ** y of two floats (float.__pow__). */
-int py_pow(double x, double y, double *result, char *message, size_t size);
+int pynum_pow(double x, double y, double *result, char *message, size_t size);
 
 /* x / y of two floats: ZeroDivisionError when y == 0. */
-int py_divide(double x, double y, double *result, char *message, size_t size);
+int pynum_divide(double x, double y, double *result, char *message, size_t size);
 
 /* x % y of two floats, y != 0 (the sign of y, as Python's). */
-double py_modulo(double x, double y);
+double pynum_modulo(double x, double y);
 
 /* int(x) of a float into a long long: ValueError for nan, OverflowError for inf; x within range. */
-int py_int(double x, long long *result, char *message, size_t size);
+int pynum_int(double x, long long *result, char *message, size_t size);
 
 /* sum(values) of floats: from the int 0, left to right (CPython 3.11's float loop). */
-double py_sum(const double *values, size_t n);
+double pynum_sum(const double *values, size_t n);
 
 /* bisect.bisect_right(a, x, lo, hi) with Python's comparisons (x < a[mid]). */
-size_t py_bisect_right(const double *a, double x, size_t lo, size_t hi);
+size_t pynum_bisect_right(const double *a, double x, size_t lo, size_t hi);
 
 /* repr(x) of a number saved as a double that a state may hold as an int: "3" for an
  * integral value of magnitude below 2**53, repr of the float otherwise. */
-void py_number_repr(double x, char *out, size_t size);
+void pynum_number_repr(double x, char *out, size_t size);
 
 #endif
