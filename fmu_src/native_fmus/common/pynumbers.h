@@ -32,7 +32,9 @@ double pynum_modulo(double x, double y);
 /* int(x) of a float into a long long: ValueError for nan, OverflowError for inf; x within range. */
 int pynum_int(double x, long long *result, char *message, size_t size);
 
-/* sum(values) of floats: from the int 0, left to right (CPython 3.11's float loop). */
+/* sum(values) of floats: from the int 0, left to right (CPython 3.11's float loop; 3.12's compensated
+ * sum has the same running total, and differs in the last bits only, which the cores' finiteness checks
+ * see only for a total at the very edge of overflow). */
 double pynum_sum(const double *values, size_t n);
 
 /* bisect.bisect_right(a, x, lo, hi) with Python's comparisons (x < a[mid]). */
