@@ -42,19 +42,19 @@ def layout(parameters):
     return FuzzyFrictionController._state_layout(MODES[int(parameters.mode)])
 
 
-def positive(low, high):
+def real(low, high):
     return st.floats(low, high, allow_nan=False, allow_infinity=False)
 
 
 @st.composite
 def rule_base(draw):
     n = draw(st.integers(2, 15))
-    velocity = sorted(set(draw(st.lists(positive(-2.0, 2.0), min_size=n, max_size=n))))
+    velocity = sorted(set(draw(st.lists(real(-2.0, 2.0), min_size=n, max_size=n))))
     while len(velocity) < n:
         velocity.append(velocity[-1] + 0.5)
-    alpha = draw(st.lists(st.one_of(st.just(0.0), positive(-7e4, 0.0)), min_size=n, max_size=n))
-    gain = draw(st.lists(st.one_of(st.just(0.0), positive(0.0, 30.0)), min_size=n, max_size=n))
-    pad = [draw(positive(-1e3, 1e3)) for _ in range(15 - n)]  # ignored entries: any finite value
+    alpha = draw(st.lists(st.one_of(st.just(0.0), real(-7e4, 0.0)), min_size=n, max_size=n))
+    gain = draw(st.lists(st.one_of(st.just(0.0), real(0.0, 30.0)), min_size=n, max_size=n))
+    pad = [draw(real(-1e3, 1e3)) for _ in range(15 - n)]  # ignored entries: any finite value
     return n, velocity + pad, alpha + pad, gain + pad
 
 
@@ -65,22 +65,22 @@ def controller_parameters(draw, mode=None, velocity_source=None):
     mode = draw(st.sampled_from(sorted(MODES))) if mode is None else mode
     velocity_source = draw(st.integers(1, 3)) if velocity_source is None else velocity_source
     eso = 1 if velocity_source == 3 else draw(st.integers(0, 1))
-    Fc_pos, Fc_neg = draw(positive(1e-4, 0.1)), draw(positive(1e-4, 0.1))
+    Fc_pos, Fc_neg = draw(real(1e-4, 0.1)), draw(real(1e-4, 0.1))
     return ControllerParameters(
         mode=mode,
-        J=draw(positive(1e-4, 0.1)), K=draw(positive(1e-3, 10.0)), lambda_=draw(positive(1.0, 200.0)),
-        sigma0=draw(positive(10.0, 1e4)), d0=draw(positive(0.0, 0.5)),
+        J=draw(real(1e-4, 0.1)), K=draw(real(1e-3, 10.0)), lambda_=draw(real(1.0, 200.0)),
+        sigma0=draw(real(10.0, 1e4)), d0=draw(real(0.0, 0.5)),
         n_rules=n, rule_velocity=velocity, rule_alpha=alpha, rule_gain=gain,
-        sigma1=draw(positive(0.0, 2.0)), sigma2=draw(positive(0.0, 0.5)),
-        Fc_pos=Fc_pos, Fs_pos=Fc_pos + draw(positive(0.0, 0.1)),
-        Fc_neg=Fc_neg, Fs_neg=Fc_neg + draw(positive(0.0, 0.1)),
-        vs=draw(positive(1e-3, 0.5)), stribeck_exponent=draw(positive(0.3, 3.0)),
-        lugre_gain=draw(positive(-0.01, 0.05)),
-        tau_max=draw(st.one_of(st.just(0.0), positive(1e-3, 1.0))),
+        sigma1=draw(real(0.0, 2.0)), sigma2=draw(real(0.0, 0.5)),
+        Fc_pos=Fc_pos, Fs_pos=Fc_pos + draw(real(0.0, 0.1)),
+        Fc_neg=Fc_neg, Fs_neg=Fc_neg + draw(real(0.0, 0.1)),
+        vs=draw(real(1e-3, 0.5)), stribeck_exponent=draw(real(0.3, 3.0)),
+        lugre_gain=draw(real(-0.01, 0.05)),
+        tau_max=draw(st.one_of(st.just(0.0), real(1e-3, 1.0))),
         velocity_source=velocity_source,
-        velocity_filter_cutoff=draw(positive(1.0, 1e3)), z_hat0=draw(positive(-1e-4, 1e-4)),
+        velocity_filter_cutoff=draw(real(1.0, 1e3)), z_hat0=draw(real(-1e-4, 1e-4)),
         observer_discretization=draw(st.integers(1, 2)), disturbance_observer=eso,
-        disturbance_bandwidth=draw(positive(1.0, 2e3)))
+        disturbance_bandwidth=draw(real(1.0, 2e3)))
 
 
 SEEDS = st.integers(0, 2 ** 32 - 1).map(_random.Random)  # the samples of a run come from its seed
