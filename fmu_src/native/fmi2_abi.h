@@ -61,8 +61,13 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
-/* Exported with default visibility; the layer is compiled with -fvisibility=hidden. */
+/* Exported with default visibility; the layer is compiled with -fvisibility=hidden
+ * (a Windows DLL exports what is marked dllexport). */
+#ifdef _WIN32
+#define FMI2_EXPORT __declspec(dllexport)
+#else
 #define FMI2_EXPORT __attribute__((visibility("default")))
+#endif
 
 /* ---- functions common to model exchange and co-simulation ---- */
 FMI2_EXPORT const char *fmi2GetTypesPlatform(void);

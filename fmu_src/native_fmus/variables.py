@@ -18,26 +18,16 @@ and its start values into a C header. For the model ``FrictionJoint`` it declare
 Start values are written as ``repr`` of the Python float, which a C compiler reads
 back to the same double.
 """
+from pathlib import Path
+
 __all__ = ["variables_header", "c_name"]
 
 _C_TYPES = {"Real": "double", "Integer": "int"}
 _CAUSALITY = {"parameter": "CAUSALITY_PARAMETER", "input": "CAUSALITY_INPUT", "output": "CAUSALITY_OUTPUT"}
 _STRUCT = {"parameter": "parameters", "input": "inputs", "output": "outputs"}
 
-VARIABLE_INFO = """\
-#ifndef SERVO_COSIM_VARIABLE_INFO
-#define SERVO_COSIM_VARIABLE_INFO
-typedef enum { TYPE_REAL, TYPE_INTEGER } VariableType;
-typedef enum { CAUSALITY_PARAMETER, CAUSALITY_INPUT, CAUSALITY_OUTPUT } VariableCausality;
-/* One FMI scalar variable: value reference = position in the model's table. */
-typedef struct {
-    const char *name;
-    VariableType type;
-    VariableCausality causality;
-    size_t offset; /* of the value in the model's Variables struct */
-} VariableInfo;
-#endif
-"""
+# The VariableInfo type, shared with the FMI layer (common/fmi2_native.c), which includes the file itself.
+VARIABLE_INFO = (Path(__file__).resolve().parent / "common" / "variable_info.h").read_text(encoding="utf-8")
 
 
 def c_name(attribute):
