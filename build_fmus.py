@@ -35,6 +35,7 @@ import importlib.util
 import os
 import sys
 import tempfile
+import uuid
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree
@@ -45,6 +46,8 @@ from servo_cosim.fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VAR
 from servo_cosim.controller.parameter_file import load_parameter_file
 from servo_cosim.fmu_src.namespace import SHARED_PACKAGES, isolate_python_code
 from servo_cosim.fmu_src.native_layer import SOURCES as NATIVE_SOURCES
+from servo_cosim.fmu_src.native_fmus import toolchains
+from servo_cosim.fmu_src.native_fmus.toolchains import NativeToolchainError
 
 ROOT = Path(__file__).resolve().parent  # the package servo_cosim
 FMU_SRC = ROOT / "fmu_src"
@@ -73,6 +76,18 @@ BASE_UNITS = {
     "s": {"s": 1},
     "1/s": {"s": -1},
     "Hz": {"s": -1},
+}
+
+
+# The co-simulation capabilities of every FMU (the native FMUs need no execution tool).
+MODEL_OPTIONS = {
+    "needsExecutionTool": "true",
+    "canHandleVariableCommunicationStepSize": "true",
+    "canBeInstantiatedOnlyOncePerProcess": "false",
+    # true: fmu_src/core_slave.py saves and restores the complete state
+    # (parameters, inputs, the cores' integrator and observer state) as JSON
+    "canGetAndSetFMUstate": "true",
+    "canSerializeFMUstate": "true",
 }
 
 
@@ -287,12 +302,24 @@ def annotate_model_description(fmu_path, name, baked=None):
     name : str
         Model identifier, a key of ``FMUS``.
     """
-    unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name) if fmi_unit(spec)}
-    spec_of = {spec.name: spec for spec in variables_of(name)}
-    start_of = start_values_by_name(name, baked)
     with zipfile.ZipFile(fmu_path) as archive:
         members = {info.filename: archive.read(info.filename) for info in archive.infolist()}
     root = ElementTree.fromstring(members["modelDescription.xml"])
+    annotate(root, name, baked)
+    members["modelDescription.xml"] = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
+    with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for member, data in members.items():
+            archive.writestr(member, data)
+
+
+def annotate(root, name, baked=None):
+    """Units, ranges, exact start values and output dependencies in a model description's tree ``root``.
+
+    What :func:`annotate_model_description` writes, for the pythonfmu FMU and the native FMU alike.
+    """
+    unit_of = {spec.name: fmi_unit(spec) for spec in variables_of(name) if fmi_unit(spec)}
+    spec_of = {spec.name: spec for spec in variables_of(name)}
+    start_of = start_values_by_name(name, baked)
     used = set()
     for variable in root.iter("ScalarVariable"):
         unit = unit_of.get(variable.get("name"))
@@ -316,10 +343,6 @@ def annotate_model_description(fmu_path, name, baked=None):
     for unknown in root.find("ModelStructure").find("Outputs"):
         unknown.set("dependencies", "")
     ElementTree.indent(root)
-    members["modelDescription.xml"] = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
-    with zipfile.ZipFile(fmu_path, "w", zipfile.ZIP_DEFLATED) as archive:
-        for member, data in members.items():
-            archive.writestr(member, data)
 
 
 def _write_range(variable, spec):
@@ -379,15 +402,7 @@ def build(names=None, dest=None, params=None):
             (pages / Path(documentation.PAGE).name).write_text(page, encoding="utf-8")
             fmu = FmuBuilder.build_FMU(
                 FMU_SRC / script, dest=staging,
-                project_files=bundle, documentation_folder=pages,
-                needsExecutionTool="true",
-                canHandleVariableCommunicationStepSize="true",
-                canBeInstantiatedOnlyOncePerProcess="false",
-                # true: fmu_src/core_slave.py saves and restores the complete state
-                # (parameters, inputs, the cores' integrator and observer state) as JSON
-                canGetAndSetFMUstate="true",
-                canSerializeFMUstate="true",
-            )
+                project_files=bundle, documentation_folder=pages, **MODEL_OPTIONS)
             annotate_model_description(Path(fmu), name, baked)
             isolate_python_code(Path(fmu), name, script, package)  # its own package names (fmu_src/namespace.py)
             # after the annotation, which rewrites the archive (and would drop the
@@ -400,6 +415,161 @@ def build(names=None, dest=None, params=None):
             (pages / Path(documentation.PAGE).name).replace(page_path(name, dest))
         built.append(target)
     return built
+
+
+# ==================================================================================================
+# The native FMUs: the same variables in C, no Python (fmu_src/native_fmus/)
+# ==================================================================================================
+NATIVE_FOLDER = "native"  # the native FMUs' folder inside the FMU folder: dist/native/
+NATIVE_GENERATOR = "servo-cosim native FMU build"  # generationTool of their modelDescription.xml
+
+
+def native_fmu_dir(dest=None):
+    """Where the native FMUs are built and found: ``<FMU folder>/native`` (default ``dist/native``)."""
+    return (Path(dest) if dest is not None else default_fmu_dir()) / NATIVE_FOLDER
+
+
+def has_native_core(name):
+    """Does FMU ``name`` have a C core (``fmu_src/native_fmus/<name>/*.c``)?"""
+    return bool(toolchains.model_sources(name))
+
+
+def native_sources_of(name):
+    """Files whose change makes the native FMU ``name`` stale: its C files and the declarations."""
+    return [*toolchains.source_files(name), *(f for f in sources_of(name) if f not in NATIVE_SOURCES)]
+
+
+def is_native_stale(name, dest):
+    """True when the native FMU ``dest/<name>.fmu`` is missing or older than one of its sources."""
+    fmu = Path(dest) / f"{name}.fmu"
+    if not fmu.exists():
+        return True
+    built = fmu.stat().st_mtime
+    return any(source.stat().st_mtime > built for source in native_sources_of(name))
+
+
+def native_model_description(name, baked, guid, platforms):
+    """The native FMU's ``modelDescription.xml``: the pythonfmu FMU's variables, its own GUID, no Python.
+
+    The same code path as the pythonfmu FMU's (the slave's ``to_xml``, then :func:`annotate`), so
+    the variables, value references, units, ranges and start values are the same; the
+    capabilities differ only in ``needsExecutionTool="false"``.
+
+    Returns
+    -------
+    bytes
+    """
+    cls = slave_class(name)
+    with tempfile.TemporaryDirectory(prefix="native_description_") as folder:
+        if baked:
+            _write_start_values(folder, baked)
+        slave = cls(instance_name="modelDescription", resources=folder)
+        root = slave.to_xml({**MODEL_OPTIONS, "needsExecutionTool": "false"})
+    root.set("guid", guid)
+    root.set("generationTool", NATIVE_GENERATOR)
+    root.set("description", f"{root.get('description')} (native C, no Python)")
+    annotate(root, name, baked)
+    sources = ElementTree.Element("SourceFiles")
+    for file in _native_sources(name):
+        if file.suffix == ".c":
+            ElementTree.SubElement(sources, "File", name=file.name)
+    co_simulation = root.find("CoSimulation")
+    co_simulation.append(sources)
+    ElementTree.indent(root)
+    return ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _native_sources(name):
+    """The C files and headers shipped in ``sources/`` (all in one folder, as FMI 2.0 lays them out)."""
+    return [f for f in toolchains.source_files(name) if f.suffix in (".c", ".h")]
+
+
+def build_native(names=None, dest=None, params=None, platforms=None):
+    """Build the native FMUs (all with a C core by default) into ``dest`` (default ``dist/native``).
+
+    Each ``<name>.fmu`` holds ``binaries/<platform>/<name>.so|.dll`` compiled from the C core,
+    the FMI layer (``fmu_src/native_fmus/common``) and a generated glue file, with the
+    variables header of :func:`native_header` (the parameter file ``params`` baked in as for
+    :func:`build`); ``modelDescription.xml`` (:func:`native_model_description`),
+    ``documentation/index.html`` and the C files in ``sources/``.
+
+    Parameters
+    ----------
+    names : iterable of str, optional
+    dest : str or pathlib.Path, optional
+        Output folder, created when missing; default :func:`native_fmu_dir`.
+    params : str or pathlib.Path, optional
+        Parameter file baked into the controller (see :func:`start_values`).
+    platforms : iterable of str, optional
+        FMI platforms (``toolchains.PLATFORMS``: linux64 and win64 by default).
+
+    Returns
+    -------
+    list of pathlib.Path
+
+    Raises
+    ------
+    ValueError
+        An unknown FMU or platform, an FMU without a C core, a bad parameter file.
+    NativeToolchainError
+        A compiler is missing or failed: nothing is written.
+    """
+    dest = Path(dest) if dest is not None else native_fmu_dir()
+    names = [n for n in FMUS if has_native_core(n)] if names is None else list(names)
+    unknown = [n for n in names if n not in FMUS]
+    if unknown:
+        raise ValueError(f"unknown FMU {', '.join(unknown)}; choose from {', '.join(FMUS)}")
+    missing = [n for n in names if not has_native_core(n)]
+    if missing or not names:
+        raise ValueError(f"no native C core for {', '.join(missing) or 'any FMU'} yet "
+                         f"(fmu_src/native_fmus/<model>/*.c); build the pythonfmu FMUs with `servo-cosim build`")
+    platforms = list(toolchains.PLATFORMS if platforms is None else platforms)
+    wrong = [p for p in platforms if p not in toolchains.TOOLCHAINS]
+    if wrong or not platforms:
+        raise ValueError(f"unknown platform {', '.join(wrong) or '(none given)'}; choose from "
+                         f"{', '.join(toolchains.TOOLCHAINS)}")
+    for platform in platforms:  # every compiler before anything is built: no half build
+        toolchains.TOOLCHAINS[platform].command()
+    dest.mkdir(parents=True, exist_ok=True)
+    built = []
+    for name in names:
+        baked = start_values(name, params)
+        header = native_header(name, params)
+        code = hashlib.sha256(header.encode() + "".join(sorted(platforms)).encode()
+                              + b"".join(f.read_bytes() for f in _native_sources(name)))
+        guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"servo-cosim-native:{name}:{code.hexdigest()}"))
+        with tempfile.TemporaryDirectory(prefix=".build_native_", dir=dest) as staging:
+            generated = Path(staging)
+            (generated / f"{name}_variables.h").write_text(header, encoding="utf-8")
+            (generated / f"{name}_glue.c").write_text(toolchains.glue_source(name, guid), encoding="utf-8")
+            members = {"modelDescription.xml": native_model_description(name, baked, guid, platforms),
+                       "documentation/index.html": native_documentation_page(name, baked, platforms).encode()}
+            for platform in platforms:
+                toolchain = toolchains.TOOLCHAINS[platform]
+                binary = generated / f"{name}{toolchain.extension}"
+                toolchains.compile_binary(platform, name, generated, binary)
+                members[f"binaries/{platform}/{binary.name}"] = binary.read_bytes()
+            for file in [*_native_sources(name), generated / f"{name}_variables.h", generated / f"{name}_glue.c"]:
+                members[f"sources/{file.name}"] = file.read_bytes()
+            fmu = generated / f"{name}.fmu"
+            with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
+                archive.writestr(zipfile.ZipInfo("resources/"), b"")  # nothing to read; hosts expect the folder
+                for member, data in members.items():
+                    archive.writestr(member, data)
+            os.chmod(fmu, PLAIN_FILE_MODE)
+            target = dest / f"{name}.fmu"
+            fmu.replace(target)  # whole-file rename: no half-written FMU in dest
+        built.append(target)
+    return built
+
+
+def native_documentation_page(name, baked, platforms):
+    """The HTML page of the native FMU ``name`` (see ``fmu_src/documentation.py``)."""
+    cls = slave_class(name)
+    core = cls.core_class(start_parameters(name, baked))
+    variables = [(spec, fmi_unit(spec), start_value(core, spec)) for spec in variables_of(name)]
+    origin = (baked["source"], baked["sha256"], len(baked["values"])) if baked else None
+    return documentation.render_native_page(name, cls, variables, platforms, start_values=origin)
 
 
 def main(argv=None):

@@ -206,6 +206,15 @@ def render_page(model_name, slave_class, slave_doc, variables, supported, tested
         "</table>",
         "<h2>Start values</h2>",
         *_start_values_paragraph(start_values),
+        *_variables_table(variables),
+        "</body>", "</html>", "",
+    ]
+    return "\n".join(lines)
+
+
+def _variables_table(variables):
+    """Every variable with its unit, start value and range, as an HTML section."""
+    lines = [
         "<h2>Variables</h2>",
         "<p>min and max are the range the FMU checks at <code>fmi2ExitInitializationMode</code>, also "
         "written into <code>modelDescription.xml</code>. FMI's <code>min</code> is inclusive: a lower "
@@ -222,5 +231,70 @@ def render_page(model_name, slave_class, slave_doc, variables, supported, tested
         cells = (spec.name, spec.causality, spec.type_name, unit, _value(start), low, _value(spec.maximum),
                  spec.description)
         lines.append("<tr>" + "".join(f"<td>{html.escape(cell)}</td>" for cell in cells) + "</tr>")
-    lines += ["</tbody>", "</table>", "</body>", "</html>", ""]
+    return lines + ["</tbody>", "</table>"]
+
+
+def render_native_page(model_name, slave_class, variables, platforms, start_values=None):
+    """The documentation page of one native FMU (the C core, no Python).
+
+    Parameters
+    ----------
+    model_name, slave_class, variables, start_values
+        As for :func:`render_page`: the pythonfmu FMU's slave class (its description and
+        default experiment) and variables, which the native FMU has too.
+    platforms : sequence of str
+        The FMI platforms of its binaries, e.g. ``["linux64", "win64"]``.
+
+    Returns
+    -------
+    str
+        The HTML page.
+    """
+    experiment = slave_class.default_experiment
+    binaries = ", ".join(f"<code>binaries/{html.escape(p)}/{html.escape(model_name)}."
+                         f"{'dll' if p.startswith('win') else 'so'}</code>" for p in platforms)
+    lines = [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        f"<title>{html.escape(model_name)}: servo-cosim native FMU</title>",
+        f"<style>{_STYLE}</style>",
+        "</head>",
+        "<body>",
+        f"<h1>{html.escape(model_name)} (native)</h1>",
+        f'<p class="lead">{_inline(slave_class.description)}</p>',
+        "<h2>What it is</h2>",
+        "<p>The native build of servo-cosim's FMU of the same name: an FMI 2.0 co-simulation FMU whose "
+        "core is C code that computes what the Python core computes, operation by operation, "
+        '<strong id="no-python">with no Python</strong>: the binary needs only the C runtime of its '
+        "platform (<code>needsExecutionTool=\"false\"</code>). It has the same variables, value "
+        "references, units, ranges and start values as the pythonfmu FMU, so a scenario or a tool "
+        "connects either one the same way.</p>",
+        f'<p>Binaries: <span id="platforms">{binaries}</span>, compiled with '
+        "<code>-O2 -ffp-contract=off -fno-fast-math</code>; the C files are in <code>sources/</code>.</p>",
+        "<h2>Ports and timing</h2>",
+        *_ports_table(variables),
+        "<p>No output depends directly on an input: a new input value changes the outputs only at the "
+        "next <code>fmi2DoStep</code>.</p>",
+        "<h2>Errors and saved states</h2>",
+        "<p>A mistake of the host is answered with <code>fmi2Error</code> and a logged message (sent even "
+        "with logging off): a call out of the FMI 2.0 order, a wrong value reference, a parameter set "
+        "after <code>fmi2ExitInitializationMode</code>, invalid parameters, a refused step (the instance "
+        "is then left as it was). After an error the instance refuses further changes until "
+        "<code>fmi2Reset</code> or <code>fmi2SetFMUstate</code>.</p>",
+        "<p><code>canGetAndSetFMUstate</code> and <code>canSerializeFMUstate</code> are true. The "
+        "serialized form is a checked binary layout (a header with a version, the model and the sizes, "
+        "a checksum), read back by the native FMU of the same build and platform byte order only.</p>",
+        "<h2>Default experiment</h2>",
+        '<table id="default-experiment">',
+        "<thead><tr><th>start time [s]</th><th>stop time [s]</th><th>step size [s]</th></tr></thead>",
+        f"<tbody><tr><td>{_value(experiment.start_time)}</td><td>{_value(experiment.stop_time)}</td>"
+        f'<td id="step-size">{_value(experiment.step_size)}</td></tr></tbody>',
+        "</table>",
+        "<h2>Start values</h2>",
+        *_start_values_paragraph(start_values),
+        *_variables_table(variables),
+        "</body>", "</html>", "",
+    ]
     return "\n".join(lines)
