@@ -470,7 +470,7 @@ def native_model_description(name, baked, guid, platforms):
     root.set("description", f"{root.get('description')} (native C, no Python)")
     annotate(root, name, baked)
     sources = ElementTree.Element("SourceFiles")
-    for file in _native_sources(name):
+    for file in [*_native_sources(name), Path(f"{name}_glue.c")]:
         if file.suffix == ".c":
             ElementTree.SubElement(sources, "File", name=file.name)
     co_simulation = root.find("CoSimulation")

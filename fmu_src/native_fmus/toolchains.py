@@ -101,7 +101,7 @@ def glue_source(name, guid):
             f'const char NATIVE_GUID[] = "{guid}";\n')
 
 
-def compile_binary(platform, name, generated, output):
+def compile_binary(platform, name, generated, output, core=None):
     """Compile model ``name``'s binary for ``platform`` into ``output``.
 
     Parameters
@@ -114,6 +114,8 @@ def compile_binary(platform, name, generated, output):
         Folder with the generated ``<name>_variables.h`` and ``<name>_glue.c``.
     output : pathlib.Path
         The binary to write.
+    core : pathlib.Path, optional
+        The folder of the core's C files (default ``fmu_src/native_fmus/<name>``; a test model's elsewhere).
 
     Raises
     ------
@@ -121,8 +123,9 @@ def compile_binary(platform, name, generated, output):
         The compiler is missing, or it failed (its first error lines in the message).
     """
     toolchain = TOOLCHAINS[platform]
-    includes = ["-I", str(generated), "-I", str(NATIVE_FMUS / name), "-I", str(COMMON), "-I", str(SHARED)]
-    sources = [*model_sources(name), *LAYER_SOURCES, Path(generated) / f"{name}_glue.c"]
+    core = Path(core) if core is not None else NATIVE_FMUS / name
+    includes = ["-I", str(generated), "-I", str(core), "-I", str(COMMON), "-I", str(SHARED)]
+    sources = [*sorted(core.glob("*.c")), *LAYER_SOURCES, Path(generated) / f"{name}_glue.c"]
     command = [toolchain.command(), *CFLAGS, *toolchain.flags, *includes, "-o", str(output),
                *map(str, sources), *toolchain.libraries]
     done = subprocess.run(command, capture_output=True, text=True)
