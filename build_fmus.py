@@ -46,7 +46,7 @@ from servo_cosim.fmu_src.native_layer import (INNER_SUFFIX, PLATFORM, PYTHON_VAR
 from servo_cosim.controller.parameter_file import load_parameter_file
 from servo_cosim.fmu_src.namespace import SHARED_PACKAGES, isolate_python_code
 from servo_cosim.fmu_src.native_layer import SOURCES as NATIVE_SOURCES
-from servo_cosim.fmu_src.native_fmus import toolchains
+from servo_cosim.fmu_src.native_fmus import NATIVE_FOLDER, toolchains
 from servo_cosim.fmu_src.native_fmus.toolchains import NativeToolchainError
 
 ROOT = Path(__file__).resolve().parent  # the package servo_cosim
@@ -420,7 +420,6 @@ def build(names=None, dest=None, params=None):
 # ==================================================================================================
 # The native FMUs: the same variables in C, no Python (fmu_src/native_fmus/)
 # ==================================================================================================
-NATIVE_FOLDER = "native"  # the native FMUs' folder inside the FMU folder: dist/native/
 NATIVE_GENERATOR = "servo-cosim native FMU build"  # generationTool of their modelDescription.xml
 
 

@@ -5,7 +5,7 @@ Argument parsing and printing only; the work is :mod:`servo_cosim.scenarios.work
 from pathlib import Path
 import sys
 
-from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system
+from servo_cosim.scenarios.cli.common import add_fmu_dir, add_native, bound_system
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from servo_cosim.scenarios.language.errors import ScenarioError
 from servo_cosim.scenarios.language.scenario import load
@@ -29,10 +29,11 @@ def add_arguments(parser):
                         help="where a failed check draws the run against its reference band "
                              "(default results/<name>/check/)")
     add_fmu_dir(parser)
+    add_native(parser)
 
 
 def run(args):
-    scenario = load(args.scenario)  # errors in the file before any run
+    scenario = load(args.scenario, native=args.native)  # errors in the file before any run
     for option, value in (("--rtol", args.rtol), ("--atol", args.atol)):
         if value is not None and not value >= 0.0:
             raise ScenarioError(None, option, f"expected a tolerance >= 0; got {value!r}")
@@ -43,7 +44,7 @@ def run(args):
                             f"no reference file {reference}; write it with `servo-cosim check "
                             f"{args.scenario}{given} --update`")
     bound_system(scenario, args.fmu_dir)  # stale FMUs built here: a failed build is not a failed check
-    trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir)
+    trajectory = simulate(scenario.path, fmu_dir=args.fmu_dir, native=args.native)
     window = (f"run {trajectory.run}, {trajectory.scenario.experiment.start:g}-"
               f"{trajectory.scenario.experiment.stop:g} s, every {trajectory.scenario.decimation} steps")
     if args.update:

@@ -12,8 +12,8 @@ from servo_cosim.fmu_src import default_fmu_dir
 from servo_cosim.scenarios.engine.fmus import known_fmus, load_system
 from servo_cosim.scenarios.language.errors import ScenarioError
 
-__all__ = ["CommandFailed", "positive_int", "add_set_option", "add_fmu_dir", "fmu_folder", "announce_fmu_folder",
-           "bound_system"]
+__all__ = ["CommandFailed", "positive_int", "add_set_option", "add_fmu_dir", "add_native", "fmu_folder",
+           "announce_fmu_folder", "bound_system"]
 
 
 class CommandFailed(Exception):
@@ -45,6 +45,13 @@ def add_fmu_dir(parser):
                              "(default dist/ in the current directory, built when stale)")
 
 
+def add_native(parser):
+    """``--native``: the native builds of the servo-cosim FMUs (``<FMU folder>/native``, C, no Python)."""
+    parser.add_argument("--native", action="store_true",
+                        help="use the native FMUs (C, no Python) of <FMU folder>/native/ (default dist/native/, "
+                             "built when stale like the others; docs/native.md)")
+
+
 def fmu_folder(fmu_dir):
     """The folder of the servo-cosim FMUs a command uses: ``fmu_dir``, else the default (``dist/``)."""
     return Path(fmu_dir) if fmu_dir else default_fmu_dir()
@@ -58,7 +65,8 @@ def announce_fmu_folder(fmu_dir, scenario=None, echo=print, how=None):
     if scenario is not None and not any(c.fmu in known_fmus() for c in scenario.components.values()):
         return
     how = how or ("used as they are" if fmu_dir else "built when missing or stale")
-    echo(f"FMUs: {fmu_folder(fmu_dir)} ({how})")
+    native = scenario is not None and any(c.native for c in scenario.components.values())
+    echo(f"FMUs: {fmu_folder(fmu_dir)}{' (native ones in native/)' if native else ''} ({how})")
 
 
 def bound_system(scenario, fmu_dir, echo=print):

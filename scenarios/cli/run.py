@@ -3,7 +3,8 @@ from pathlib import Path
 import sys
 import time
 
-from servo_cosim.scenarios.cli.common import CommandFailed, add_fmu_dir, add_set_option, bound_system, positive_int
+from servo_cosim.scenarios.cli.common import (CommandFailed, add_fmu_dir, add_native, add_set_option, bound_system,
+                                              positive_int)
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 from servo_cosim.scenarios.output.results import check_output_folder, default_output_folder
 from servo_cosim.scenarios.language.clock import CLOCKS
@@ -30,13 +31,15 @@ def add_arguments(parser):
     parser.add_argument("--runs", metavar="NAME[,NAME...]", help="run only these runs")
     add_set_option(parser)
     add_fmu_dir(parser)
+    add_native(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.add_argument("--verbose", action="store_true", help="print every FMU log message, not only warnings")
 
 
 def run(args):
     started = time.perf_counter()
-    scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock)
+    scenario = load(args.scenario, stop=args.stop_time, step=args.step, ordering=args.ordering, clock=args.clock,
+                    native=args.native)
     apply_settings(scenario, args.settings)
     runs = selected_runs(scenario, args.runs)
     out_dir = Path(args.out) if args.out else default_output_folder(scenario)

@@ -5,7 +5,9 @@
 older than its sources (so is the master's C stepping loop, in a per-user cache);
 with an explicit folder (``--fmu-dir``) it means the FMU in that folder, used
 as it is (never built or overwritten there).
-``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file.
+``fmu = "path/to/x.fmu"`` is a file, relative to the scenario file. A component with
+``native = true`` (or every one, with ``--native``) takes the native build of its FMU from
+``native/`` in that folder (``dist/native/FrictionJoint.fmu``), built the same way.
 
 Every FMU is checked before any is instantiated: a zip archive with a
 readable FMI 2.0 ``modelDescription.xml``, co-simulation, with a binary for
@@ -19,6 +21,7 @@ import tempfile
 from fmpy import extract, platform, read_model_description, supported_platforms
 
 from servo_cosim.fmu_src import FMUS, default_fmu_dir
+from servo_cosim.fmu_src.native_fmus import NATIVE_FOLDER
 from servo_cosim.scenarios.engine import stepping
 
 from servo_cosim.scenarios.language.bind import bind
@@ -67,7 +70,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     if fmu_dir is not None and not dest.is_dir():
         raise ScenarioError(None, "--fmu-dir", f"{dest} is not a folder; give the folder of the FMUs "
                                                f"(`servo-cosim build --fmu-dir DIR` makes one)")
-    paths, stale = {}, []
+    paths, stale, stale_native = {}, [], []
     for name, component in scenario.components.items():
         key = f"components.{name}.fmu"
         if component.fmu.endswith(".fmu"):
@@ -78,13 +81,17 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                 raise ScenarioError(scenario.path, key, f"FMU file not found: {path.resolve()}")
             paths[name] = path.resolve()
         elif component.fmu in FMUS:
-            paths[name] = dest / f"{component.fmu}.fmu"
-            if build and builder.is_stale(component.fmu, dest):
-                if component.fmu not in stale:
-                    stale.append(component.fmu)
+            folder = dest / NATIVE_FOLDER if component.native else dest
+            paths[name] = folder / f"{component.fmu}.fmu"
+            waiting = stale_native if component.native else stale
+            is_stale = builder.is_native_stale if component.native else builder.is_stale
+            if build and is_stale(component.fmu, folder):
+                if component.fmu not in waiting:
+                    waiting.append(component.fmu)
             elif not paths[name].is_file():
                 where = f"--fmu-dir {fmu_dir}: " if fmu_dir is not None else ""
-                fix = f"servo-cosim build --fmu-dir {dest}" if fmu_dir is not None else "servo-cosim build"
+                fix = (f"servo-cosim build{' --native' * component.native}"
+                       f"{f' --fmu-dir {dest}' if fmu_dir is not None else ''}")
                 raise ScenarioError(scenario.path, key, f"{where}FMU file not found: {paths[name]} "
                                                         f"(run `{fix}`)")
         else:
@@ -95,6 +102,11 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
         if echo:
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")
         builder.build(stale, dest)
+    if stale_native:
+        if echo:
+            echo(f"building the native {', '.join(stale_native)} into {dest / NATIVE_FOLDER} (missing or older "
+                 f"than their sources)")
+        builder.build_native(stale_native, dest / NATIVE_FOLDER)
     if build:
         stepping.ensure_built(echo)  # the master's C loop; without it runs step in Python
     return paths

@@ -17,6 +17,7 @@ import tomllib
 
 from servo_cosim.controller.parameter_file import CONTROLLER_TABLE, load_parameter_file, read_parameter_file
 
+from servo_cosim.fmu_src import FMUS
 from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
 from servo_cosim.scenarios.language.clock import CLOCKS, whole_nanoseconds
 from servo_cosim.scenarios.language.errors import ScenarioError, closest, kind_of
@@ -34,6 +35,7 @@ __all__ = [
     "Checker",
     "find_scenario",
     "load",
+    "use_native",
 ]
 
 ORDERINGS = ("gauss-seidel", "jacobi")
@@ -72,6 +74,8 @@ EXPERIMENT_KEYS = {
 COMPONENT_KEYS = {
     "fmu": 'fmu = "FrictionJoint" (a servo-cosim FMU) or fmu = "path/to/model.fmu"',
     "parameters": "a table of parameter values, e.g. parameters = { J = 0.001 }",
+    "native": ('native = true, the native build of this servo-cosim FMU (C, no Python; '
+               'dist/native/<FMU>.fmu, see docs/native.md); default false'),
     "parameters_file": ('parameters_file = "tuned.toml", a file written by `servo-cosim identify` or '
                         '`design`, relative to the scenario file\'s folder; "bundled:parameters/'
                         'identified_default.toml" for a file of the bundled scenarios\' folder'),
@@ -130,6 +134,7 @@ class Component:
     parameters: dict = field(default_factory=dict)
     origins: dict = field(default_factory=dict)
     sample_period: float = None  # [s], the [design] sample_period of its parameters_file (None: none)
+    native: bool = False  # the native build of a servo-cosim FMU (dist/native/), not the pythonfmu one
 
 
 @dataclass
@@ -346,7 +351,7 @@ def read_document(path):
                                         f"{error})") from None
 
 
-def load(source, *, stop=None, step=None, ordering=None, clock=None):
+def load(source, *, stop=None, step=None, ordering=None, clock=None, native=False):
     """Read and check a scenario file (everything that needs no FMU).
 
     Parameters
@@ -359,6 +364,8 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
         Override the ordering, one of :data:`ORDERINGS`.
     clock : str, optional
         Override the clock, one of :data:`CLOCKS`.
+    native : bool
+        Every servo-cosim FMU in its native build (:func:`use_native`), whatever the file says.
 
     Returns
     -------
@@ -401,10 +408,11 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
         check.fail("principal_run", f"no run named '{principal}'{closest(principal, run_names)}; "
                                     f"runs: {', '.join(run_names)}")
     checks = _check(check, document.get("check", {}), components, run_names, principal, experiment, path)
-    return Scenario(name=path.stem, path=path, description=description, experiment=experiment,
-                    components=components, connections=connections, record=record,
-                    decimation=decimation, metrics=metrics, runs=runs, principal_run=principal,
-                    check=checks, text=text)
+    scenario = Scenario(name=path.stem, path=path, description=description, experiment=experiment,
+                        components=components, connections=connections, record=record,
+                        decimation=decimation, metrics=metrics, runs=runs, principal_run=principal,
+                        check=checks, text=text)
+    return use_native(scenario) if native else scenario
 
 
 def _check(check, table, components, run_names, principal, experiment, path):
@@ -499,8 +507,22 @@ def _components(check, table):
         explicit = _values(check, body.get("parameters", {}), f"{key}.parameters")
         parameters.update(explicit)
         origins = {k: v for k, v in origins.items() if k not in explicit}
-        components[name] = Component(name, fmu, parameters, origins, sample_period)
+        native = body.get("native", False)
+        if not isinstance(native, bool):
+            check.fail(f"{key}.native", f"expected {COMPONENT_KEYS['native']}; got {native!r} ({kind_of(native)})")
+        if native and fmu not in FMUS:
+            check.fail(f"{key}.native", f"native = true names the native build of a servo-cosim FMU "
+                                        f"({', '.join(FMUS)}); fmu = {fmu!r} is not one")
+        components[name] = Component(name, fmu, parameters, origins, sample_period, native)
     return components
+
+
+def use_native(scenario):
+    """Every servo-cosim FMU of ``scenario`` in its native build (``--native``); returns the scenario."""
+    for component in scenario.components.values():
+        if component.fmu in FMUS:
+            component.native = True
+    return scenario
 
 
 #: Prefix of a ``parameters_file`` in the bundled scenarios' folder, e.g. ``"bundled:parameters/identified_default.toml"``.

@@ -6,7 +6,7 @@ from servo_cosim.fmu_src import FMUS, default_fmu_dir
 from servo_cosim.scenarios.engine import stepping
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 
-__all__ = ["build_into"]
+__all__ = ["build_into", "build_native_into"]
 
 
 def build_into(dest=None, names=None, params=None):
@@ -46,3 +46,25 @@ def build_into(dest=None, names=None, params=None):
         raise ScenarioError(None, None, str(error)) from None
     stepping.ensure_built()  # the master's C stepping loop (a per-user cache; without it runs step in Python)
     return built
+
+
+def build_native_into(dest=None, names=None, params=None, platforms=None):
+    """Build the native FMUs (default every one with a C core) into ``dest`` (default ``dist/native``).
+
+    Parameters as for :func:`build_into`; ``platforms``: FMI platforms (default linux64 and win64).
+
+    Raises
+    ------
+    servo_cosim.scenarios.language.errors.ScenarioError
+        An unknown FMU name, an FMU without a C core, a refused parameter file.
+    build_fmus.NativeToolchainError
+        A compiler is missing (the message names the package) or failed; nothing is written.
+    """
+    unknown = [name for name in names or () if name not in FMUS]
+    if unknown:
+        raise ScenarioError(None, None, f"unknown FMU '{unknown[0]}'{closest(unknown[0], FMUS)}; "
+                                        f"choose from {', '.join(FMUS)}")
+    try:
+        return build_fmus.build_native(list(names) if names else None, dest, params, platforms)
+    except ValueError as error:
+        raise ScenarioError(None, None, str(error)) from None

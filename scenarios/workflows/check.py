@@ -110,7 +110,7 @@ def reference_path(scenario):
     return Path(scenario.path).parent / f"{scenario.name}_ref.csv"
 
 
-def simulate(source, *, settings=None, run=None, stop=None, fmu_dir=None, build=True):
+def simulate(source, *, settings=None, run=None, stop=None, fmu_dir=None, build=True, native=False):
     """Run the checked run of a scenario over its check window and return its recorded rows.
 
     Parameters
@@ -126,6 +126,8 @@ def simulate(source, *, settings=None, run=None, stop=None, fmu_dir=None, build=
         Stop time [s]; default ``[check] stop``, else the experiment's.
     fmu_dir : str or pathlib.Path, optional
         Folder of the servo-cosim FMUs (default ``dist/``, built when stale).
+    native : bool
+        Every servo-cosim FMU in its native build (``<fmu_dir>/native``).
 
     Returns
     -------
@@ -133,7 +135,8 @@ def simulate(source, *, settings=None, run=None, stop=None, fmu_dir=None, build=
         Also when the run failed (``status`` says so; the rows up to the failure).
     """
     scenario = load(source)
-    scenario = apply_settings(load(source, stop=stop if stop is not None else scenario.check.stop), settings)
+    scenario = apply_settings(load(source, stop=stop if stop is not None else scenario.check.stop, native=native),
+                              settings)
     run = run or scenario.check.run
     if scenario.check.decimation is not None:
         scenario.decimation = scenario.check.decimation
