@@ -269,7 +269,7 @@ def render_native_page(model_name, slave_class, variables, platforms, start_valu
         "core is C code that computes what the Python core computes, operation by operation, "
         '<strong id="no-python">with no Python</strong>: the binary needs only the C runtime of its '
         "platform (<code>needsExecutionTool=\"false\"</code>). It has the same variables, value "
-        "references, units, ranges and start values as the pythonfmu FMU, so a scenario or a tool "
+        "references, units, ranges and start values as the Python-based FMU, so a scenario or a tool "
         "connects either one the same way.</p>",
         f'<p>Binaries: <span id="platforms">{binaries}</span>, compiled with '
         "<code>-O2 -ffp-contract=off -fno-fast-math</code>; the C files are in <code>sources/</code>.</p>",

@@ -84,8 +84,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
             folder = dest / NATIVE_FOLDER if component.native else dest
             paths[name] = folder / f"{component.fmu}.fmu"
             waiting = stale_native if component.native else stale
-            is_stale = builder.is_native_stale if component.native else builder.is_stale
-            if build and is_stale(component.fmu, folder):
+            if build and (builder.is_native_stale if component.native else builder.is_stale)(component.fmu, folder):
                 if component.fmu not in waiting:
                     waiting.append(component.fmu)
             elif not paths[name].is_file():
