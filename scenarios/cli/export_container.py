@@ -2,7 +2,7 @@
 (``docs/cli.md#export-container``)."""
 import argparse
 
-from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system
+from servo_cosim.scenarios.cli.common import add_fmu_dir, add_native, bound_system
 from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
 from servo_cosim.scenarios.language.scenario import load
 from servo_cosim.scenarios.workflows import container
@@ -26,10 +26,11 @@ def add_arguments(parser):
     parser.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
     parser.add_argument("--out", required=True, metavar="FILE.fmu", help="the FMU to write (replaced atomically)")
     add_fmu_dir(parser)
+    add_native(parser)
 
 
 def run(args):
-    scenario = load(args.scenario)
+    scenario = load(args.scenario, native=args.native)
     run_name = container.check_request(scenario, args.run, args.out)  # before any FMU is built
     system = bound_system(scenario, args.fmu_dir)
     rules = container.export_container(system, args.out, run_name)

@@ -1,7 +1,7 @@
 """``servo-cosim export-ssp``: one run of a scenario as an SSP 1.0 package (``docs/cli.md#export-ssp``)."""
 import argparse
 
-from servo_cosim.scenarios.cli.common import add_fmu_dir, add_set_option, bound_system
+from servo_cosim.scenarios.cli.common import add_fmu_dir, add_native, add_set_option, bound_system
 from servo_cosim.scenarios.cli.exit_codes import EXIT_OK
 from servo_cosim.scenarios.output.ssp import caveats, check_request, export_ssp
 from servo_cosim.scenarios.language.scenario import load
@@ -30,11 +30,12 @@ def add_arguments(parser):
     parser.add_argument("--run", metavar="RUN", help="the run to export (default: the scenario's principal run)")
     parser.add_argument("--out", required=True, metavar="FILE.ssp", help="the package to write (replaced atomically)")
     add_fmu_dir(parser)
+    add_native(parser)
     add_set_option(parser)
 
 
 def run(args):
-    scenario = apply_settings(load(args.scenario), args.settings)
+    scenario = apply_settings(load(args.scenario, native=args.native), args.settings)
     run_name = check_request(scenario, args.run, args.out)  # before any FMU is built
     system = bound_system(scenario, args.fmu_dir)
     out = export_ssp(system, args.out, run_name)

@@ -7,7 +7,7 @@ from pathlib import Path
 import sys
 import time
 
-from servo_cosim.scenarios.cli.common import add_fmu_dir, bound_system, positive_int
+from servo_cosim.scenarios.cli.common import add_fmu_dir, add_native, bound_system, positive_int
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
 from servo_cosim.scenarios.output.results import check_output_folder
 from servo_cosim.scenarios.language.scenario import load
@@ -30,6 +30,7 @@ def add_arguments(parser):
                        help="run the cases on a Dask distributed cluster: its scheduler's address "
                             "(tcp://host:8786), or local:N to start a local cluster of N worker processes")
     add_fmu_dir(parser)
+    add_native(parser)
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
 
 
@@ -40,8 +41,9 @@ def run(args):
     check_output_folder(out_dir)
     if args.dask:
         check_dask_address(args.dask)  # before anything is built or bound
-    bound_system(load(study.scenario, stop=study.stop, step=study.step), args.fmu_dir)  # builds stale FMUs
-    prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print)
+    bound_system(load(study.scenario, stop=study.stop, step=study.step, native=args.native),
+                 args.fmu_dir)  # builds stale FMUs
+    prepared = prepare(study, fmu_dir=args.fmu_dir, echo=print, native=args.native)
     for warning in prepared.warnings:
         print(f"servo-cosim: warning: {prepared.scenario.path}: {warning}", file=sys.stderr)
     jobs = args.jobs or available_cpus()

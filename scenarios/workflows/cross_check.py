@@ -34,7 +34,7 @@ import shutil
 import zipfile
 
 import numpy as np
-from fmpy import platform as fmpy_platform, read_model_description, simulate_fmu
+from fmpy import platform as fmpy_platform, read_model_description, simulate_fmu, supported_platforms
 
 from servo_cosim.scenarios.engine.fmus import load_system
 from servo_cosim.scenarios.engine.master import simulate
@@ -85,9 +85,9 @@ class CrossCheckFolder:
     notes: list = field(default_factory=list)
 
 
-def folder_of(out, model):
-    """``out/fmus/2.0/cs/<platform>/servo-cosim/<version>/<model>``."""
-    return Path(out) / "fmus" / "2.0" / "cs" / fmpy_platform / TOOL / metadata.version(TOOL) / model
+def folder_of(out, model, platform=fmpy_platform):
+    """``out/fmus/2.0/cs/<platform>/servo-cosim/<version>/<model>`` (default: this platform)."""
+    return Path(out) / "fmus" / "2.0" / "cs" / platform / TOOL / metadata.version(TOOL) / model
 
 
 def _start(md, name):
@@ -128,13 +128,13 @@ class Experiment:
     expected: tuple = None
 
 
-def experiments(echo=None, fmu_dir=None):
+def experiments(echo=None, fmu_dir=None, native=False):
     """The three experiments: model -> :class:`Experiment`.
 
     The FMUs are those of the bundled ``paper`` scenario (``dist/``, built when stale, or
-    those of ``fmu_dir``, used as they are).
+    those of ``fmu_dir``, used as they are; with ``native`` their native builds in ``native/``).
     """
-    scenario = load(SOURCE_SCENARIO, stop=CONTROLLER_WINDOW)
+    scenario = load(SOURCE_SCENARIO, stop=CONTROLLER_WINDOW, native=native)
     by_model = {}
     system = load_system(scenario, fmu_dir=fmu_dir, echo=echo)
     for name, component in system.components.items():
@@ -212,8 +212,11 @@ def _csv(table):
 
 
 def _python_needed(fmu):
-    """The CPython versions the FMU states it runs on (``resources/python_version.txt``, e.g. ``3.10+``)."""
+    """The CPython versions the FMU states it runs on (``resources/python_version.txt``, e.g. ``3.10``);
+    None for a native FMU, which runs no Python."""
     with zipfile.ZipFile(fmu) as archive:
+        if "resources/python_version.txt" not in archive.namelist():
+            return None
         return archive.read("resources/python_version.txt").decode().strip().rstrip("+")
 
 
@@ -243,18 +246,23 @@ def _readme(model, md, inputs, outputs, options, notes, python):
               "- the reference outputs were computed by this FMU through fmpy's `simulate_fmu` "
               "(co-simulation; fmpy interpolates the input table linearly, which at the communication "
               "points gives the tabulated values up to round-off)", "",
-              "## What the host needs", "",
-              f"The FMU runs Python code (pythonfmu): the host needs CPython {python} (newer is fine) with "
-              f"its shared library (`libpython3.x.so`) on {fmpy_platform}, the platform of the binary. The "
-              f"Python code inside the FMU uses the standard library only. Several of these FMUs share the "
-              f"host's one interpreter; each carries its own module names.", ""]
+              "## What the host needs", ""]
+    if python is None:
+        lines += ["Nothing but the platform's C runtime: the FMU is servo-cosim's native build, C code that "
+                  "computes what the Python core computes, with no Python.", ""]
+    else:
+        lines += [f"The FMU runs Python code (pythonfmu): the host needs CPython {python} (newer is fine) with "
+                  f"its shared library (`libpython3.x.so`) on {fmpy_platform}, the platform of the binary. The "
+                  f"Python code inside the FMU uses the standard library only. Several of these FMUs share the "
+                  f"host's one interpreter; each carries its own module names.", ""]
     return "\n".join(lines)
 
 
-def export_cross_check(out, echo=None, fmu_dir=None):
-    """Write one cross-check folder per FMU under ``out``; return the :class:`CrossCheckFolder` list.
+def export_cross_check(out, echo=None, fmu_dir=None, native=False):
+    """Write one cross-check folder per FMU and platform of its binaries under ``out``; return the folders.
 
-    ``fmu_dir``: the folder of ready-built FMUs (default ``dist/``, built when stale).
+    ``fmu_dir``: the folder of ready-built FMUs (default ``dist/``, built when stale);
+    ``native``: their native builds (``native/`` there), with a folder for win64 too.
 
     Raises
     ------
@@ -262,7 +270,7 @@ def export_cross_check(out, echo=None, fmu_dir=None):
         ``out`` cannot be written; a CSV would exceed the rules' 1 MB.
     """
     folders = []
-    for model, experiment in experiments(echo, fmu_dir).items():
+    for model, experiment in experiments(echo, fmu_dir, native).items():
         fmu, table, options, notes = experiment.fmu, experiment.table, experiment.options, experiment.notes
         md = read_model_description(str(fmu), validate=False)
         outputs = _outputs(md)
@@ -272,29 +280,39 @@ def export_cross_check(out, echo=None, fmu_dir=None):
             deviation = float(np.max(np.abs(reference[name] - values)))
             notes.append(f"{name} here and {name} of the servo-cosim master's closed-loop run differ by at most "
                          f"{deviation:.3g} at the {len(values)} communication points")
-        path = folder_of(out, model)
-        files = {f"{model}_ref.csv": _csv(reference),
-                 f"{model}_ref.opt": "".join(f"{k},{v!r}\n" for k, v in options.items()),
-                 "ReadMe.md": _readme(model, md, list(table.dtype.names[1:]) if table is not None else [],
-                                      outputs, options, notes, _python_needed(fmu))}
-        if table is not None:
-            files[f"{model}_in.csv"] = _csv(table)
-        for name, text in files.items():
-            if name.endswith(".csv") and len(text.encode()) > MAX_CSV_BYTES:
-                raise ScenarioError(None, "--out", f"{name} would be {len(text.encode())} bytes, over the "
-                                                   f"cross-check rules' {MAX_CSV_BYTES} bytes")
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-            with atomic_write(path / f"{model}.fmu", binary=True) as stream, open(fmu, "rb") as source:
-                shutil.copyfileobj(source, stream)
-            for name, text in files.items():
-                with atomic_write(path / name) as stream:
-                    stream.write(text)
-        except OSError as error:
-            raise ScenarioError(None, "--out", f"cannot write '{path}': {error.strerror or error}") from None
-        folders.append(CrossCheckFolder(model, path, list(table.dtype.names[1:]) if table is not None else [],
-                                        outputs, options, notes))
+        for platform in supported_platforms(str(fmu)):
+            path = folder_of(out, model, platform)
+            here = notes if platform == fmpy_platform else notes + [
+                f"the reference outputs were computed with the FMU's {fmpy_platform} binary; its {platform} "
+                f"binary is built from the same C code (servo-cosim's tests run it under Wine against the "
+                f"{fmpy_platform} binary, bit for bit)"]
+            files = {f"{model}_ref.csv": _csv(reference),
+                     f"{model}_ref.opt": "".join(f"{k},{v!r}\n" for k, v in options.items()),
+                     "ReadMe.md": _readme(model, md, list(table.dtype.names[1:]) if table is not None else [],
+                                          outputs, options, here, _python_needed(fmu))}
+            if table is not None:
+                files[f"{model}_in.csv"] = _csv(table)
+            _write_folder(path, model, fmu, files)
+            folders.append(CrossCheckFolder(model, path, list(table.dtype.names[1:]) if table is not None else [],
+                                            outputs, options, here))
     return folders
+
+
+def _write_folder(path, model, fmu, files):
+    """The FMU and the ``files`` (name -> text) into the folder ``path``, each file whole."""
+    for name, text in files.items():
+        if name.endswith(".csv") and len(text.encode()) > MAX_CSV_BYTES:
+            raise ScenarioError(None, "--out", f"{name} would be {len(text.encode())} bytes, over the "
+                                               f"cross-check rules' {MAX_CSV_BYTES} bytes")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path / f"{model}.fmu", binary=True) as stream, open(fmu, "rb") as source:
+            shutil.copyfileobj(source, stream)
+        for name, text in files.items():
+            with atomic_write(path / name) as stream:
+                stream.write(text)
+    except OSError as error:
+        raise ScenarioError(None, "--out", f"cannot write '{path}': {error.strerror or error}") from None
 
 
 def reproduce(folder):

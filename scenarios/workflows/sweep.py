@@ -59,8 +59,10 @@ class Prepared:
         self.tasks, self.labels, self.blobs, self.warnings = tasks, labels, blobs, warnings
 
 
-def prepare(study, fmu_dir=None, echo=None):
+def prepare(study, fmu_dir=None, echo=None, native=False):
     """Load the base scenario, bind every case (checking every value) and hash it.
+
+    ``native``: every servo-cosim FMU in its native build (``<fmu_dir>/native``).
 
     Raises
     ------
@@ -68,7 +70,7 @@ def prepare(study, fmu_dir=None, echo=None):
         The base scenario, an unknown run, a case value the FMU refuses
         (named with its case and variable).
     """
-    scenario = load(study.scenario, stop=study.stop, step=study.step)
+    scenario = load(study.scenario, stop=study.stop, step=study.step, native=native)
     names = [run.name for run in scenario.runs]
     runs = list(study.runs) if study.runs else names
     for name in runs:
@@ -89,7 +91,7 @@ def prepare(study, fmu_dir=None, echo=None):
 
     def variant(stop, step):
         if (stop, step) not in variants:
-            loaded = load(study.scenario, stop=stop, step=step)  # checks the experiment as a file would
+            loaded = load(study.scenario, stop=stop, step=step, native=native)  # checks it as a file would
             loaded.record, loaded.decimation = [torque], 1
             variants[(stop, step)] = loaded
         return variants[(stop, step)]
