@@ -480,7 +480,8 @@ def native_model_description(name, baked, guid, platforms):
 
 def _native_sources(name):
     """The C files and headers shipped in ``sources/`` (all in one folder, as FMI 2.0 lays them out)."""
-    return [f for f in toolchains.source_files(name) if f.suffix in (".c", ".h")]
+    sources, headers = toolchains.c_files(toolchains.NATIVE_FMUS / name)
+    return [*sources, *headers]
 
 
 def build_native(names=None, dest=None, params=None, platforms=None):

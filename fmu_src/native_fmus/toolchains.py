@@ -9,12 +9,13 @@ operation (the same bits on the same C library).
 This module runs at build time only (standard library and the compilers).
 """
 from dataclasses import dataclass
+import re
 import shutil
 import subprocess
 from pathlib import Path
 
 __all__ = ["CFLAGS", "TOOLCHAINS", "PLATFORMS", "Toolchain", "NativeToolchainError", "LAYER_SOURCES",
-           "model_sources", "source_files", "glue_source", "compile_binary"]
+           "model_sources", "c_files", "source_files", "glue_source", "compile_binary"]
 
 NATIVE_FMUS = Path(__file__).resolve().parent
 COMMON = NATIVE_FMUS / "common"
@@ -24,9 +25,10 @@ SHARED = NATIVE_FMUS.parent / "native"
 #: What every native binary is compiled with.
 CFLAGS = ["-O2", "-std=c11", "-ffp-contract=off", "-fno-fast-math", "-Wall"]
 
-#: The C files linked into every native FMU's binary: the FMI layer and what the cores share.
-LAYER_SOURCES = [*sorted(COMMON.glob("*.c")), SHARED / "fmi2_lifecycle.c"]
-_LAYER_HEADERS = [*sorted(COMMON.glob("*.h")), SHARED / "fmi2_abi.h", SHARED / "fmi2_lifecycle.h"]
+#: The FMI layer's C files, linked into every native FMU's binary; a shared C file of common/ is linked
+#: when a file of the binary includes its header (``pymath.h``: ``pymath.c``), see :func:`c_files`.
+LAYER_SOURCES = [COMMON / "fmi2_native.c", SHARED / "fmi2_lifecycle.c"]
+_INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"', re.MULTILINE)
 
 
 class NativeToolchainError(Exception):
@@ -86,10 +88,35 @@ def model_sources(name):
     return sorted((NATIVE_FMUS / name).glob("*.c"))
 
 
+def c_files(core):
+    """The C files and headers of a binary whose core is the folder ``core``: ``(sources, headers)``.
+
+    The core's C files and the layer's, then every shared C file of ``common/`` whose header one
+    of them includes, transitively. Each core links what it uses and nothing else, so two
+    cores may keep helpers of the same name apart. The generated headers are not listed.
+    """
+    folders = [Path(core), COMMON, SHARED]
+    sources = [*sorted(Path(core).glob("*.c")), *LAYER_SOURCES]
+    headers = []
+    queue = list(sources) + sorted(Path(core).glob("*.h"))
+    while queue:
+        for included in _INCLUDE.findall(queue.pop().read_text(encoding="utf-8")):
+            header = next((folder / included for folder in folders if (folder / included).is_file()), None)
+            if header is None or header in headers:
+                continue  # a generated header, or seen
+            headers.append(header)
+            queue.append(header)
+            source = header.with_suffix(".c")
+            if source.parent == COMMON and source.is_file() and source not in sources:
+                sources.append(source)
+                queue.append(source)
+    return sources, sorted(headers, key=lambda h: (h.parent != Path(core), str(h)))
+
+
 def source_files(name):
     """Every C file and header model ``name``'s binary is compiled from (its staleness sources)."""
-    return [*model_sources(name), *sorted((NATIVE_FMUS / name).glob("*.h")), *LAYER_SOURCES, *_LAYER_HEADERS,
-            Path(__file__).resolve()]
+    return [*sorted(COMMON.glob("*.[ch]")), *sorted((NATIVE_FMUS / name).glob("*.[ch]")), *LAYER_SOURCES,
+            SHARED / "fmi2_abi.h", SHARED / "fmi2_lifecycle.h", Path(__file__).resolve()]
 
 
 def glue_source(name, guid):
@@ -125,7 +152,7 @@ def compile_binary(platform, name, generated, output, core=None):
     toolchain = TOOLCHAINS[platform]
     core = Path(core) if core is not None else NATIVE_FMUS / name
     includes = ["-I", str(generated), "-I", str(core), "-I", str(COMMON), "-I", str(SHARED)]
-    sources = [*sorted(core.glob("*.c")), *LAYER_SOURCES, Path(generated) / f"{name}_glue.c"]
+    sources = [*c_files(core)[0], Path(generated) / f"{name}_glue.c"]
     command = [toolchain.command(), *CFLAGS, *toolchain.flags, *includes, "-o", str(output),
                *map(str, sources), *toolchain.libraries]
     done = subprocess.run(command, capture_output=True, text=True)

@@ -389,6 +389,8 @@ FMI2_EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     char message[MESSAGE_SIZE] = "";
     if (refuse(in, CALL_ExitInitializationMode, &status))
         return status;
+    if (in->model->set_start_time)
+        in->model->set_start_time(in->core, in->start_time);
     if (in->model->reset(in->core, message, sizeof message) != 0) {
         slave_refuses(in, CALL_ExitInitializationMode, "%s. Set a valid value, then fmi2Reset and initialize again",
                       message);
@@ -635,6 +637,8 @@ static int restore(Instance *in, const NativeState *s, char *problem, size_t siz
     memcpy(in->core, s->variables, in->model->variables_size);
     int failed = 0;
     if (is_initialized(s->state)) {
+        if (in->model->set_start_time)
+            in->model->set_start_time(in->core, s->start_time);
         failed = in->model->reset(in->core, message, sizeof message) != 0
                  || in->model->set_state(in->core, s->core_state, s->core_length, message, sizeof message) != 0;
         memcpy(in->core, s->variables, in->model->variables_size); /* the inputs and outputs as they were */
