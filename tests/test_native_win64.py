@@ -2,10 +2,12 @@
 
 The closed-loop host ``tests/c_host/loop_host.c`` is one source for both platforms: built
 with gcc it loads ``binaries/linux64/*.so``, built with MinGW-w64 it loads
-``binaries/win64/*.dll`` under Wine. Both run the same loop and their rows are compared
-bit for bit (Wine's C runtime has its math functions from musl, whose exp/log/pow are
-glibc's code: the same bits are expected, and measured here). Skipped, with the reason,
-without MinGW-w64 or Wine.
+``binaries/win64/*.dll`` under Wine. Both run the same loop and their rows are compared.
+Arithmetic alone gives the same bits on both (the test model); the C library's math
+functions do not: Wine's sin and cos differ from glibc's in the last bit at a few points
+of the reference, and the friction law's functions too, which the closed loop then carries
+on (measured over the paper's first 2 s: q within 1.3e-8 rad, tau within 5.7e-7 N.m).
+Skipped, with the reason, without MinGW-w64 or Wine.
 """
 import os
 import shutil
@@ -94,7 +96,8 @@ def _native_fmus_built(dest):
     return build_fmus.build_native(None, dest)
 
 
-def test_the_native_closed_loop_runs_under_wine_bit_for_bit_as_on_linux(tmp_path, hosts, wine_env):
+def test_the_native_closed_loop_runs_under_wine_as_on_linux_up_to_the_c_librarys_last_bits(tmp_path, hosts,
+                                                                                            wine_env):
     built = _native_fmus_built(tmp_path / "native")
     fmus, md = [], {}
     for path in built:
@@ -117,4 +120,9 @@ def test_the_native_closed_loop_runs_under_wine_bit_for_bit_as_on_linux(tmp_path
                        [(plant, "q"), (plant, "qd"), (ctrl, "tau"), (ctrl, "z_hat"), (ref, "q_ref")])
     linux = run_loop(hosts, wine_env, "linux64", 1e-3, 2000, fmus, text, outputs)
     assert any(row[1] != 0.0 for row in linux)  # the joint moved
-    assert run_loop(hosts, wine_env, "win64", 1e-3, 2000, fmus, text, outputs) == linux
+    wine = run_loop(hosts, wine_env, "win64", 1e-3, 2000, fmus, text, outputs)
+    assert [row[0] for row in wine] == [row[0] for row in linux]
+    worst = [max(abs(w[j] - l[j]) for w, l in zip(wine, linux)) for j in range(1, 6)]
+    q, qd, tau, z_hat, q_ref = worst
+    assert q < 1e-7 and tau < 1e-5 and z_hat < 1e-8 and q_ref <= 2 ** -52, worst  # [rad], [N.m], [rad], [rad]
+    assert sum(w == l for w, l in zip(wine, linux)) > 100  # the first steps to the bit

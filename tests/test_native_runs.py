@@ -1,0 +1,112 @@
+"""The native FMUs in the project's own runs: the same CSV files, byte for byte, as the pythonfmu FMUs.
+
+Every bundled scenario is run with the pythonfmu FMUs and with ``--native`` over its first
+half second and the CSV files are compared byte for byte; ``check NAME --native`` passes
+against the reference CSVs; the container of native FMUs runs in a plain C host (no
+Python anywhere) and under Wine. Skipped until every FMU has its native core.
+"""
+import os
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from servo_cosim import build_fmus
+from servo_cosim.fmu_src import FMUS
+from servo_cosim.scenarios import bundled_scenarios
+from servo_cosim.scenarios.cli.main import main
+
+HOST = Path(__file__).resolve().parent / "c_host" / "loop_host.c"
+MISSING = [name for name in FMUS if not build_fmus.has_native_core(name)]
+pytestmark = pytest.mark.skipif(bool(MISSING), reason=f"no native C core yet for {', '.join(MISSING)}")
+STOP = "0.5"  # [s] of every run compared
+
+
+@pytest.mark.parametrize("name", bundled_scenarios())
+def test_a_native_run_writes_the_same_csv_files_byte_for_byte(name, tmp_path, capsys):
+    for how, extra in (("python", []), ("native", ["--native"])):
+        assert main(["run", name, "--stop-time", STOP, "--jobs", "1", "--no-plots", "--out", str(tmp_path / how),
+                     *extra]) == 0, capsys.readouterr().err
+    written = sorted(p.name for p in (tmp_path / "python").glob("*.csv"))
+    assert written and written == sorted(p.name for p in (tmp_path / "native").glob("*.csv"))
+    for csv in written:
+        assert (tmp_path / "native" / csv).read_bytes() == (tmp_path / "python" / csv).read_bytes(), csv
+
+
+@pytest.mark.parametrize("name", bundled_scenarios())
+def test_check_passes_with_the_native_fmus(name, capsys):
+    assert main(["check", name, "--native"]) == 0, capsys.readouterr().err
+    assert "(native ones in native/)" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def container(tmp_path_factory):
+    """The paper's fuzzy_observer loop as a container of native FMUs, extracted: (folder, GUID, run CSV)."""
+    folder = tmp_path_factory.mktemp("native_container")
+    assert main(["export-container", "paper", "--native", "--out", str(folder / "loop.fmu")]) == 0
+    assert main(["run", "paper", "--native", "--runs", "fuzzy_observer", "--stop-time", "1", "--jobs", "1",
+                 "--no-plots", "--out", str(folder / "run")]) == 0
+    with zipfile.ZipFile(folder / "loop.fmu") as archive:
+        archive.extractall(folder / "loop")
+        text = archive.read("modelDescription.xml").decode()
+    guid = text.split('guid="', 1)[1].split('"', 1)[0]
+    vr = {name: int(text.split(f'name="{name}" valueReference="', 1)[1].split('"', 1)[0]) for name in ("q", "q_ref")}
+    return folder / "loop", guid, vr, folder / "run" / "fuzzy_observer.csv"
+
+
+def test_the_native_container_holds_no_python(container):
+    folder = container[0]
+    binaries = [p for p in folder.rglob("*.so")]
+    assert len(binaries) == 4  # the container's and its three FMUs'
+    assert not list(folder.rglob("*.py")) and not list(folder.rglob("python_version.txt"))
+    for binary in binaries:
+        needed = subprocess.run(["readelf", "-d", str(binary)], capture_output=True, text=True, check=True).stdout
+        assert "python" not in needed.lower(), binary
+
+
+def _host_rows(folder, guid, vr, command_prefix, directory, env=None, n=1000):
+    arguments = [*command_prefix, "0.001", str(n), "1", "loop", directory, guid, "", f"0:{vr['q']},0:{vr['q_ref']}"]
+    done = subprocess.run(arguments, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return [[float(x) for x in line.split(",")] for line in done.stdout.splitlines()]
+
+
+def test_the_native_container_runs_the_loop_in_a_plain_c_host(container, tmp_path):
+    folder, guid, vr, csv = container
+    host = tmp_path / "loop_host"
+    subprocess.run(["gcc", "-O2", "-o", str(host), str(HOST), "-ldl"], check=True)
+    rows = _host_rows(folder, guid, vr, [str(host)], str(folder))
+    header, *lines = csv.read_text().splitlines()
+    columns = header.split(",")
+    recorded = {round(float(line.split(",")[0]), 9): line.split(",") for line in lines}
+    compared = 0
+    for t, q, q_ref in rows:  # the CSV holds every 10th step with 12 significant digits
+        if round(t, 9) in recorded:
+            line = recorded[round(t, 9)]
+            assert float(line[columns.index("plant.q")]) == float(f"{q:.12g}"), t
+            assert float(line[columns.index("reference.q_ref")]) == float(f"{q_ref:.12g}"), t
+            compared += 1
+    assert compared == 101
+
+
+@pytest.mark.skipif(not (shutil.which("x86_64-w64-mingw32-gcc") and shutil.which("wine")),
+                    reason="MinGW-w64 or Wine is not installed (apt-get install gcc-mingw-w64-x86-64 wine64 wine)")
+def test_the_native_container_runs_under_wine_as_on_linux_up_to_the_c_librarys_last_bits(container, tmp_path):
+    folder, guid, vr, _ = container
+    linux, windows = tmp_path / "loop_host", tmp_path / "loop_host.exe"
+    subprocess.run(["gcc", "-O2", "-o", str(linux), str(HOST), "-ldl"], check=True)
+    subprocess.run(["x86_64-w64-mingw32-gcc", "-O2", "-D__USE_MINGW_ANSI_STDIO=1", "-static-libgcc", "-o",
+                    str(windows), str(HOST)], check=True)
+    env = dict(os.environ, WINEPREFIX=str(Path(tempfile.gettempdir()) / f"servo-cosim-wine-{os.getuid()}"),
+               WINEDEBUG="-all", WINEDLLOVERRIDES="winedbg.exe=d")
+    try:
+        under_wine = _host_rows(folder, guid, vr, ["wine", str(windows)], "Z:" + str(folder).replace("/", "\\"), env)
+    finally:
+        subprocess.run(["wineserver", "-k"], env=env, capture_output=True)
+    on_linux = _host_rows(folder, guid, vr, [str(linux)], str(folder))
+    # Wine's sin, cos, exp ... differ from glibc's in the last bit at some arguments (test_native_win64.py)
+    assert max(abs(w[1] - l[1]) for w, l in zip(under_wine, on_linux)) < 1e-7  # q [rad]
+    assert max(abs(w[2] - l[2]) for w, l in zip(under_wine, on_linux)) <= 2 ** -52  # q_ref [rad]
