@@ -110,3 +110,17 @@ def test_the_native_container_runs_under_wine_as_on_linux_up_to_the_c_librarys_l
     # Wine's sin, cos, exp ... differ from glibc's in the last bit at some arguments (test_native_win64.py)
     assert max(abs(w[1] - l[1]) for w, l in zip(under_wine, on_linux)) < 1e-7  # q [rad]
     assert max(abs(w[2] - l[2]) for w, l in zip(under_wine, on_linux)) <= 2 ** -52  # q_ref [rad]
+
+
+def test_the_cross_check_folders_of_the_native_fmus_include_win64(tmp_path, capsys):
+    assert main(["export-cross-check", "--native", "--out", str(tmp_path)]) == 0, capsys.readouterr().err
+    for model in FMUS:
+        [linux] = list(tmp_path.glob(f"fmus/2.0/cs/linux64/servo-cosim/*/{model}"))
+        [windows] = list(tmp_path.glob(f"fmus/2.0/cs/win64/servo-cosim/*/{model}"))
+        for name in (f"{model}.fmu", f"{model}_ref.csv", f"{model}_ref.opt"):
+            assert (windows / name).read_bytes() == (linux / name).read_bytes(), name
+        with zipfile.ZipFile(linux / f"{model}.fmu") as archive:
+            assert archive.read("modelDescription.xml").count(b'needsExecutionTool="false"') == 1
+        readme = (windows / "ReadMe.md").read_text()
+        assert "Nothing but the platform's C runtime" in readme and "computed with the FMU's linux64 binary" in readme
+        assert "CPython" not in (linux / "ReadMe.md").read_text()
