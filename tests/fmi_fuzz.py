@@ -5,7 +5,7 @@ Usage::
     python tests/fmi_fuzz.py [--cases 50000] [--seed 1] [--batch 2000]
 
 Every case instantiates one of the three FMUs (from ``dist/``, rebuilt when
-stale) with a resource location and GUID that are mostly right and sometimes
+stale, or the folder ``--dist`` names: ``--dist dist/native`` fuzzes the native FMUs) with a resource location and GUID that are mostly right and sometimes
 not, makes up to 20 random FMI calls (set-up, steps at right and wrong
 communication points and step sizes, values of every kind incl. NaN and
 infinity, unknown value references, terminate, reset, FMU states: taken,
@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 import random
+import struct
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ from script_host import compile_host, run_script  # noqa: E402
 H = 1e-3
 REALS = [0.0, 0.01, -0.01, 1.0, 1e308, -1e308, 5e-324, math.nan, math.inf, -math.inf]
 INTEGERS = [0, 1, 2, 3, 5, -1, 2**31 - 1, -2**31]
+NATIVE_STATE_MAGIC = b"SCNATIVE"  # a native FMU's serialized state (fmu_src/native_fmus/common/fmi2_native.c)
 JSON_VALUES = [10**30, 2**40, 2**31, -2**31 - 1, math.nan, math.inf, -1, 0, 1.5, "x", None, [], {}, True, False,
                [1.0] * 3, "NaN"]
 
@@ -65,8 +67,37 @@ def locations(folder, rng):
     return rng.choice(good) if rng.random() < 0.9 else rng.choice(bad)
 
 
+def _native_damaged(data, rng, others):
+    """A native FMU's serialized state (a binary layout) with one random kind of damage.
+
+    A field overwritten gets its checksum recomputed, so the damage reaches the checks behind it.
+    """
+    kind = rng.randrange(5)
+    if kind == 0:  # cut
+        return data[:rng.randrange(len(data))]
+    if kind == 1:  # bytes flipped
+        array = bytearray(data)
+        for _ in range(rng.randint(1, 8)):
+            array[rng.randrange(len(array))] = rng.randrange(256)
+        return bytes(array)
+    if kind == 2:  # a state of another FMU
+        return rng.choice(others) if others else data
+    if kind == 3:  # one 8-byte field (header, variable or core state) replaced, the checksum made right
+        array = bytearray(data[:-8])
+        offset = 8 * rng.randrange(len(array) // 8)
+        value = rng.choice(REALS + [float(i) for i in INTEGERS])
+        array[offset:offset + 8] = struct.pack("<d", value) if rng.random() < 0.7 else rng.randbytes(8)
+        checksum = 0xcbf29ce484222325
+        for byte in array:
+            checksum = ((checksum ^ byte) * 0x100000001b3) % 2**64
+        return bytes(array) + struct.pack("<Q", checksum)
+    return data  # intact
+
+
 def damaged(data, rng, others):
     """Serialized state bytes with one random kind of damage."""
+    if data.startswith(NATIVE_STATE_MAGIC):
+        return _native_damaged(data, rng, others)
     header, _, body = data.partition(b"\n")
     kind = rng.randrange(9)
     if kind == 0:  # a JSON value replaced, at the top or one level down

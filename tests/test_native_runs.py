@@ -124,3 +124,16 @@ def test_the_cross_check_folders_of_the_native_fmus_include_win64(tmp_path, caps
         readme = (windows / "ReadMe.md").read_text()
         assert "Nothing but the platform's C runtime" in readme and "computed with the FMU's linux64 binary" in readme
         assert "CPython" not in (linux / "ReadMe.md").read_text()
+
+
+def test_random_calls_to_the_native_fmus_never_crash_nor_end_fatal():
+    import fmi_fuzz
+
+    dest = build_fmus.native_fmu_dir()
+    stale = [name for name in FMUS if build_fmus.is_native_stale(name, dest)]
+    if stale:
+        build_fmus.build_native(stale, dest)
+    tally = fmi_fuzz.fuzz(600, seed=25, batch=300, dist=dest, report=lambda line: None)
+    assert tally.cases == 600 and tally.calls > 6000
+    assert tally.signals == [] and tally.fatal == [] and tally.silent_errors == []
+    assert tally.statuses.get("OK", 0) > 1500  # the cases reach the stepping states, not only refusals

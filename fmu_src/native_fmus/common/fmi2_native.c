@@ -57,7 +57,10 @@ typedef struct NativeState {
     size_t core_length;
 } NativeState;
 
+#define INSTANCE_TAG 0x5343494e53543031ull /* "SCINST01": marks a live instance of this layer */
+
 typedef struct {
+    uint64_t tag;
     const NativeModel *model;
     void *core; /* model->core_size bytes, starting with the <Model>Variables */
     fmi2CallbackFunctions host;
@@ -146,7 +149,7 @@ static void enter_state(Instance *in, LifecycleState next)
 static int refuse(Instance *in, LifecycleCall call, fmi2Status *status)
 {
     char why[1024];
-    if (!in || !in->model) {
+    if (!in || in->tag != INSTANCE_TAG) { /* NULL, freed, or not an instance of this layer */
         *status = fmi2Error; /* nobody to log to */
         return 1;
     }
@@ -225,6 +228,7 @@ static void free_instance(Instance *in)
     free(in->categories);
     free(in->name);
     free(in->core);
+    in->tag = 0;
     in->model = NULL;
     free(in);
 }
@@ -304,6 +308,7 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
         return NULL;
     }
     memcpy(in->name, instanceName, name_size);
+    in->tag = INSTANCE_TAG;
     in->model = NATIVE_MODEL;
     in->host = *functions;
     in->logging_on = loggingOn;
@@ -315,7 +320,7 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
 FMI2_EXPORT void fmi2FreeInstance(fmi2Component c)
 {
     Instance *in = c;
-    if (in && in->model)
+    if (in && in->tag == INSTANCE_TAG)
         free_instance(in);
 }
 
