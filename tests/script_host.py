@@ -38,11 +38,16 @@ class Run:
         return [call for call in self.calls if call.command == command]
 
 
-def compile_host(folder):
-    """Compile the script host into ``folder``; returns its path (warnings fail)."""
-    exe = Path(folder) / "script_host"
-    result = subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"],
-                            capture_output=True, text=True)
+def compile_host(folder, platform="linux64"):
+    """Compile the script host into ``folder`` for ``platform`` (linux64, or win64 with MinGW-w64); warnings fail."""
+    if platform == "win64":
+        exe = Path(folder) / "script_host.exe"
+        command = ["x86_64-w64-mingw32-gcc", "-O2", "-Wall", "-Wextra", "-D__USE_MINGW_ANSI_STDIO=1",
+                   "-static-libgcc", "-o", str(exe), str(SOURCE)]
+    else:
+        exe = Path(folder) / "script_host"
+        command = ["gcc", "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"]
+    result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0 or result.stderr:
         raise RuntimeError(f"the script host does not compile cleanly:\n{result.stderr}")
     return exe
@@ -70,13 +75,16 @@ def parse(stdout):
     return calls
 
 
-def run_script(host, lines, timeout=600):
+def run_script(host, lines, timeout=600, wine=None):
     """Run ``lines`` (str commands) through ``host``; returns a :class:`Run`.
 
-    A negative return code is the signal that ended the host.
+    A negative return code is the signal that ended the host. ``wine``: the environment to run a
+    win64 host in under Wine (``WINEPREFIX``...), None for a host of this platform.
     """
-    result = subprocess.run([str(host)], input="\n".join(lines) + "\n", capture_output=True,
-                            text=True, env=host_environment(), timeout=timeout, errors="replace")
+    command = ["wine", str(host)] if wine is not None else [str(host)]
+    result = subprocess.run(command, input="\n".join(lines) + "\n", capture_output=True,
+                            text=True, env=wine if wine is not None else host_environment(), timeout=timeout,
+                            errors="replace")
     return Run(result.returncode, parse(result.stdout), result.stdout)
 
 

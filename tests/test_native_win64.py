@@ -126,3 +126,46 @@ def test_the_native_closed_loop_runs_under_wine_as_on_linux_up_to_the_c_librarys
     q, qd, tau, z_hat, q_ref = worst
     assert q < 1e-7 and tau < 1e-5 and z_hat < 1e-8 and q_ref <= 2 ** -52, worst  # [rad], [N.m], [rad], [rad]
     assert sum(w == l for w, l in zip(wine, linux)) > 100  # the first steps to the bit
+
+
+@pytest.fixture(scope="module")
+def native_fmus(tmp_path_factory):
+    """The three native FMUs, extracted: {name: (folder, GUID, {variable: value reference})}."""
+    folder = tmp_path_factory.mktemp("native_fmus")
+    out = {}
+    for path in _native_fmus_built(folder / "built"):
+        target = folder / path.stem
+        with zipfile.ZipFile(path) as archive:
+            archive.extractall(target)
+        description = read_model_description(str(target / "modelDescription.xml"))
+        out[path.stem] = (target, description.guid, {v.name: v.valueReference for v in description.modelVariables})
+    return out
+
+
+def test_the_fuzz_harness_host_drives_every_native_dll_under_wine_as_on_linux(native_fmus, tmp_path, wine_env):
+    from script_host import compile_host, run_script
+
+    hosts = {p: compile_host(tmp_path, p) for p in ("linux64", "win64")}
+    outputs = {"FrictionJoint": "q", "FuzzyFrictionController": "tau", "ReferenceTrajectory": "q_ref"}
+    for name, (folder, guid, vr) in native_fmus.items():
+        def script(folder_text, location):
+            return [f"load {name} {folder_text}", f"new {name} {guid} {location}", "setup 0 -", "enter", "exit",
+                    "step 0 0.001", "step 0.001 0.001", f"getr {vr[outputs[name]]}", "get 0", "save 0",
+                    "step 0.5 0.001",  # not the instance's time: refused
+                    "set 0", "step 0.002 0.001", f"getr {vr[outputs[name]]}", "terminate", "free"]
+        windows = "Z:" + str(folder).replace("/", "\\")
+        linux = run_script(hosts["linux64"], script(folder, (folder / "resources").as_uri()))
+        wine = run_script(hosts["win64"], script(windows, f"file:///Z:{folder}/resources"), wine=wine_env)
+        assert wine.returncode == linux.returncode == 0, wine.stdout[-2000:]
+        assert [(c.command, c.status) for c in wine.calls] == [(c.command, c.status) for c in linux.calls]
+        assert [c.status for c in linux.calls if c.command == "step"] == ["OK", "OK", "Error", "OK"]
+        refused = [c for c in wine.calls if c.command == "step" and c.status == "Error"][0]
+        assert "communication point 0.5 s is not the instance's time 0.002 s" in refused.texts[0]
+        # the serialized state of the DLL restores in the linux64 binary: one layout on both platforms
+        saved = next(c for c in wine.calls if c.command == "save").rest.split(" ", 1)[1]
+        restored = run_script(hosts["linux64"], [f"load {name} {folder}",
+                                                 f"new {name} {guid} {(folder / 'resources').as_uri()}",
+                                                 f"restore 0 {saved}", "set 0", f"getr {vr[outputs[name]]}"])
+        assert [c.status for c in restored.calls[1:]] == ["ok", "OK", "OK", "OK"], restored.stdout[-2000:]
+        value_after_two_steps = next(c for c in wine.calls if c.command == "getr").rest
+        assert restored.calls[-1].rest == value_after_two_steps

@@ -27,12 +27,34 @@
  * (nan, inf and -inf included).
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
 #include <limits.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+
+/* One source for linux64 and, built with MinGW-w64, win64 (run under Wine for the native FMUs). */
+#ifdef _WIN32
+#include <windows.h>
+#define PLATFORM_PATH "%s\\binaries\\win64\\%s.dll"
+static void *open_library(const char *path) { return (void *)LoadLibraryA(path); }
+static void *find_symbol(void *library, const char *name) { return (void *)GetProcAddress((HMODULE)library, name); }
+static const char *load_error(void)
+{
+    static char text[40];
+    snprintf(text, sizeof text, "Windows error %lu", (unsigned long)GetLastError());
+    return text;
+}
+static int python_in_process(void) { return 0; }
+#define strtok_r strtok_s
+#else
+#include <dlfcn.h>
+#define PLATFORM_PATH "%s/binaries/linux64/%s.so"
+static void *open_library(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+static void *find_symbol(void *library, const char *name) { return dlsym(library, name); }
+static const char *load_error(void) { return dlerror(); }
+static int python_in_process(void) { return dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL; }
+#endif
 
 #include "fmi2_host.h"
 
@@ -79,7 +101,7 @@ static void logger(void *env, const char *instance, Status status, const char *c
 static long rss_kb(void)
 {
     long pages = 0, resident = 0;
-    FILE *statm = fopen("/proc/self/statm", "r");
+    FILE *statm = fopen("/proc/self/statm", "r"); /* none on Windows: 0 */
     if (statm) {
         if (fscanf(statm, "%ld %ld", &pages, &resident) != 2)
             resident = 0;
@@ -90,7 +112,7 @@ static long rss_kb(void)
 
 static void *need(void *library, const char *name)
 {
-    void *symbol = dlsym(library, name);
+    void *symbol = find_symbol(library, name);
     if (!symbol) {
         printf("host: the FMU binary has no %s\n", name);
         exit(2);
@@ -106,10 +128,10 @@ static void load(const char *dir, const char *id)
     }
     current = n_fmus++;
     char path[PATH_MAX + 64];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
-    void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    snprintf(path, sizeof path, PLATFORM_PATH, dir, id);
+    void *library = open_library(path);
     if (!library) {
-        printf("host: cannot load %s: %s\n", path, dlerror());
+        printf("host: cannot load %s: %s\n", path, load_error());
         exit(2);
     }
 #define NEED(field, name) *(void **)&fmi.field = need(library, name)
@@ -142,7 +164,7 @@ static int slot_of(const char *text)
 
 int main(void)
 {
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+    if (python_in_process()) {
         printf("host: Python is already in this process; the test needs a host without it\n");
         return 3;
     }
