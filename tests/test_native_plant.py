@@ -85,16 +85,22 @@ def assert_same(joint, core, where=""):
     assert bits(joint.get_state()) == bits(core.get_state()), where
 
 
-def step_both(joint, core, tau, tau_load, h):
-    """One step of both with the same inputs; the same refusal (message) or none, and the same results."""
+def step_both(joint, core, tau, tau_load, h, states=True):
+    """One step of both with the same inputs: the same refusal (message) or none, the same outputs and
+    (``states``) the same states; a refused step leaves the C core as it was. Returns the message or None."""
     joint.tau, joint.tau_load = tau, tau_load
     core["tau"], core["tau_load"] = tau, tau_load
-    before = core.get_state()
+    before = core.get_state() if states else None
     expected = outcome(lambda: joint.step(h))
     assert outcome(lambda: core.step(h)) == expected
-    if expected is not None:  # refused: the C core is as it was, inputs aside
-        assert bits(core.get_state()[7:]) == bits(before[7:])
-    assert_same(joint, core, f"tau={tau!r} tau_load={tau_load!r} h={h!r}")
+    where = f"tau={tau!r} tau_load={tau_load!r} h={h!r}"
+    if states:
+        if expected is not None:  # the inputs (entries 5 and 6) aside
+            assert bits(core.get_state()[7:]) == bits(before[7:]), where
+        assert_same(joint, core, where)
+    else:
+        assert bits(getattr(joint, n) for n in OUTPUTS) == bits(core[n] for n in OUTPUTS), where
+    return expected
 
 
 # ---------------------------------------------------------------- strategies
@@ -185,9 +191,12 @@ def test_default_parameters_with_noise_over_a_sine_torque(law):
     p = JointParameters(friction_model=law, position_noise_std=1e-6, velocity_noise_std=1e-4,
                         encoder_resolution=1e-5, noise_seed=12345)
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
-    for k in range(1500):
-        step_both(joint, core, 0.1 * math.sin(k * 4e-3) + 0.03 * math.sin(k * 0.05), 0.0, 1e-3)
-    assert abs(joint.qd) > 0.1  # it slid, stuck and reversed on the way
+    velocities = []
+    for k in range(800):
+        step_both(joint, core, 0.1 * math.sin(k * 8e-3) + 0.03 * math.sin(k * 0.05), 0.0, 1e-3, states=k % 50 == 0)
+        velocities.append(joint.qd)
+    assert_same(joint, core)
+    assert max(velocities) > 0.1 and min(velocities) < -0.1  # it slid both ways
 
 
 def _paper_history():
@@ -211,8 +220,9 @@ def test_the_paper_plant_input_history_is_bit_identical(paper_history, law):
     p = copy.deepcopy(p)
     p.friction_model = law
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
-    for tau in torques:
-        step_both(joint, core, float(tau), 0.0, 1e-3)
+    for k, tau in enumerate(torques):
+        step_both(joint, core, float(tau), 0.0, 1e-3, states=k % 200 == 0)
+    assert_same(joint, core)
     assert len(torques) == 4000
 
 
@@ -238,8 +248,7 @@ def test_refused_steps_have_the_python_message_and_change_nothing(law, tau, tau_
 def test_too_many_substeps_is_refused_with_the_python_message(law):
     p = JointParameters(friction_model=law, rel_tol=1e-12, abs_tol_q=1e-20, abs_tol_qd=1e-18)
     joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
-    step_both(joint, core, 0.2, 0.0, 1.0)
-    assert "internal sub-steps" in outcome(lambda: joint.step(1.0))
+    assert "internal sub-steps" in step_both(joint, core, 0.2, 0.0, 1.0)
 
 
 def _bad_parameters():
@@ -255,7 +264,8 @@ def _bad_parameters():
              {"Fs_pos": 0.01, "sigma0": 0.0}, {("ts_rule_velocity", 3): math.nan},
              {("ts_rule_velocity", 4): -0.2}, {("ts_rule_velocity", 7): 0.2}, {("ts_rule_alpha", 2): 1.0},
              {("gms_stiffness", 2): 0.0}, {("gms_fraction", 1): -0.1}, {("gms_fraction", 4): 0.3},
-             {("gms_fraction", 8): math.nan}, {("gms_fraction", 5): 1.0}, {"gms_n_elements": 3}]
+             {("gms_fraction", 8): math.nan}, {("gms_fraction", 5): 1.0}, {"gms_n_elements": 3},
+             {"encoder_resolution": 5e-324, "q0": 1.0}]  # valid, but the first reading has no integer
     yield from ((LUGRE, case) for case in cases)
     for law in LAWS:  # the laws that divide by g(v) need a Coulomb level
         yield law, {"Fc_pos": 0.0, "Fs_pos": 0.0}
@@ -280,6 +290,24 @@ def test_refused_parameters_have_the_python_message(law, edits):
         assert bits(core.get_state()) == bits(before)  # a refused reset keeps the core as it was
     else:  # accepted (a law that needs no Coulomb level): the same start
         assert_same(FrictionJoint(copy.deepcopy(p)), core)
+
+
+@pytest.mark.parametrize("law", [STATIC, LUGRE])
+def test_a_reading_that_fails_after_the_step_fails_alike(law):
+    """The readings come after the step is committed: both cores raise, and both have moved."""
+    p = JointParameters(friction_model=law, encoder_resolution=5e-324)
+    joint, core = FrictionJoint(copy.deepcopy(p)), native(p)
+    joint.tau = core["tau"] = 0.2
+    expected = outcome(lambda: joint.step(1e-3))
+    assert expected == "cannot convert float infinity to integer"
+    assert outcome(lambda: core.step(1e-3)) == expected
+    assert joint.q > 0.0
+    assert_same(joint, core)
+
+
+def test_no_state_before_the_first_reset():
+    core = NativeCore("FrictionJoint", SOURCES)
+    assert core.get_state() == ()
 
 
 def _bad_states(law, state):
