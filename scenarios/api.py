@@ -30,7 +30,8 @@ from servo_cosim.scenarios.language.scenario import load
 from servo_cosim.scenarios.language.settings import apply_settings, format_value
 from servo_cosim.scenarios.language.study import load_study
 from servo_cosim.scenarios.workflows import check as checking, sweep as sweeping
-from servo_cosim.scenarios.workflows.build import build_into
+from servo_cosim.fmu_src.native_fmus import NATIVE_FOLDER
+from servo_cosim.scenarios.workflows.build import build_into, build_native_into
 from servo_cosim.scenarios.workflows.run import check_memory, chosen_runs, run_runs, run_scenario, select_runs
 from servo_cosim.scenarios.workflows.run_files import recorded_units
 
@@ -154,7 +155,7 @@ def _run_data(result, metrics, units):
 
 
 def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_dir=None, out=None, jobs=1,
-        ordering=None, clock=None, plots=True):
+        ordering=None, clock=None, plots=True, native=False):
     """Run a scenario's runs and return each run's metrics and trajectories (``servo-cosim run``).
 
     Parameters
@@ -181,6 +182,8 @@ def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_di
         Override the experiment's ordering and clock.
     plots : bool
         With ``out``: draw the figures.
+    native : bool
+        Every servo-cosim FMU in its native build (``native/`` in the FMU folder; ``--native``).
 
     Returns
     -------
@@ -195,7 +198,7 @@ def run(scenario, *, runs=None, stop_time=None, step=None, settings=None, fmu_di
         ``out`` that is no writable folder, recorded values that would not
         fit in memory.
     """
-    loaded = load(scenario, stop=stop_time, step=step, ordering=ordering, clock=clock)
+    loaded = load(scenario, stop=stop_time, step=step, ordering=ordering, clock=clock, native=native)
     apply_settings(loaded, _settings_texts(settings))
     names = _run_names(loaded, runs)
     if out is not None:
@@ -246,7 +249,7 @@ class Verdict:
         return "\n".join(self.mismatches) if self.mismatches else "ok"
 
 
-def check(scenario, reference=None, *, rtol=None, atol=None, settings=None, fmu_dir=None):
+def check(scenario, reference=None, *, rtol=None, atol=None, settings=None, fmu_dir=None, native=False):
     """Run a scenario's checked run and compare it with a reference CSV (``servo-cosim check``).
 
     The run, window and tolerances are the scenario's ``[check]`` table's
@@ -265,6 +268,8 @@ def check(scenario, reference=None, *, rtol=None, atol=None, settings=None, fmu_
     settings : dict, optional
         ``{"component.variable": value}``, as for :func:`run`.
     fmu_dir : str or pathlib.Path, optional
+        As for :func:`run`.
+    native : bool
         As for :func:`run`.
 
     Returns
@@ -285,7 +290,7 @@ def check(scenario, reference=None, *, rtol=None, atol=None, settings=None, fmu_
         fix = (f"give the path of an existing reference CSV" if reference is not None else
                f"write one with `servo-cosim check {scenario} --update`")
         raise ScenarioError(loaded.path, "reference", f"no reference file {path}; {fix}")
-    trajectory = checking.simulate(loaded.path, settings=_settings_texts(settings), fmu_dir=fmu_dir)
+    trajectory = checking.simulate(loaded.path, settings=_settings_texts(settings), fmu_dir=fmu_dir, native=native)
     comparison = checking.compare(trajectory, path, rtol=rtol, atol=atol)
     system = load_system(trajectory.scenario, fmu_dir=fmu_dir, build=False)
     columns = trajectory.columns
@@ -367,7 +372,7 @@ def sweep(study, *, out=None, jobs=1, dask=None, fmu_dir=None, plots=False):
     return StudyResult(rows=rows, summary=summary, out=Path(out) if out is not None else None)
 
 
-def build(fmu_dir, names=None, params=None):
+def build(fmu_dir, names=None, params=None, native=False, platforms=None):
     """Build the servo-cosim FMUs into ``fmu_dir`` (``servo-cosim build``); return their paths.
 
     Parameters
@@ -381,6 +386,11 @@ def build(fmu_dir, names=None, params=None):
     params : str or pathlib.Path, optional
         A parameter file (from ``identify`` or ``design``) baked into the
         controller FMU as its start values.
+    native : bool
+        Build the native FMUs (C, no Python) into ``native/`` in ``fmu_dir``
+        (``servo-cosim build --native``), where ``run(..., native=True)`` finds them.
+    platforms : list of str, optional
+        With ``native``: the FMI platforms (default ``["linux64", "win64"]``).
 
     Returns
     -------
@@ -390,5 +400,9 @@ def build(fmu_dir, names=None, params=None):
     ------
     ScenarioError
         An unknown FMU name, a parameter file that is unreadable or refused.
+    NativeToolchainError
+        With ``native``: a compiler is missing (the message names the package) or failed.
     """
+    if native:
+        return build_native_into(Path(fmu_dir) / NATIVE_FOLDER, names, params, platforms)
     return build_into(fmu_dir, names, params)

@@ -6,6 +6,7 @@ tool and nothing of pythonfmu; the binaries need no Python; a missing compiler s
 build with the fix named, never a half build.
 """
 import dataclasses
+import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -82,6 +83,10 @@ def test_the_native_fmus_validate_and_need_no_python(built, tmp_path):
     paths, platforms = built
     for path in paths:
         assert validate_fmu(str(path)) == [], path
+        if shutil.which("fmutool"):  # fmu-manipulation-toolbox's conformity and semantic checks
+            checked = subprocess.run(["fmutool", "-input", str(path), "-check"], capture_output=True, text=True)
+            assert "No semantic error" in checked.stdout + checked.stderr, checked.stdout + checked.stderr
+            assert "compliant with FMI-2.0" in checked.stdout + checked.stderr
         with zipfile.ZipFile(path) as archive:
             archive.extractall(tmp_path / path.stem)
             names = archive.namelist()
