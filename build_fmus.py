@@ -24,6 +24,11 @@ also to ``dist/documentation/<name>.html``. The co-simulation master's C
 stepping loop is not an FMU: ``servo-cosim build`` and the runs compile it
 (``scenarios/engine/stepping.py``); this module imports nothing of
 ``scenarios/``, which sits above it.
+
+:func:`build_native` builds the native FMUs into ``dist/native/``: the same variables
+(the model description by the same code, :func:`native_model_description`), C cores of
+``fmu_src/native_fmus/<name>/`` with the FMI layer of ``fmu_src/native_fmus/common/``,
+compiled for linux64 and win64 (``fmu_src/native_fmus/toolchains.py``); no Python inside.
 """
 import argparse
 import ast
