@@ -137,3 +137,60 @@ def test_random_calls_to_the_native_fmus_never_crash_nor_end_fatal():
     assert tally.cases == 600 and tally.calls > 6000
     assert tally.signals == [] and tally.fatal == [] and tally.silent_errors == []
     assert tally.statuses.get("OK", 0) > 1500  # the cases reach the stepping states, not only refusals
+
+
+@pytest.fixture(scope="module")
+def native_extracted(tmp_path_factory):
+    """The native FMUs of dist/native (built when stale), extracted: name -> (model description, folder)."""
+    from fmpy import extract, read_model_description
+
+    dest = build_fmus.native_fmu_dir()
+    stale = [name for name in FMUS if build_fmus.is_native_stale(name, dest)]
+    if stale:
+        build_fmus.build_native(stale, dest)
+    return {name: (read_model_description(str(dest / f"{name}.fmu")),
+                   extract(str(dest / f"{name}.fmu"), str(tmp_path_factory.mktemp(name)))) for name in FMUS}
+
+
+MISTAKES = {  # FMU -> (parameters that exitInitializationMode refuses, a step size doStep refuses, a parameter)
+    "FrictionJoint": ({"J": -1.0}, 0.0, "sigma0"),
+    "FuzzyFrictionController": ({"lambda": 0.0}, -1e-3, "K"),
+    "ReferenceTrajectory": ({"frequency": -0.1}, float("nan"), "amplitude"),
+}
+
+
+def _answers(fmus, name):
+    """The outcomes and messages (instance name taken out) of the same mistakes made to FMU ``name``."""
+    from fmi_driver import Driver
+
+    md, folder = fmus[name]
+    bad_parameters, bad_step, parameter = MISTAKES[name]
+    answers = []
+
+    def record(driver, outcome_messages):
+        outcome, messages = outcome_messages[:2]
+        answers.append((outcome, [m.replace(f"'{driver.instance_name}'", "'NAME'") for m in messages]))
+
+    driver = Driver(md, folder, "mistakes")
+    try:
+        record(driver, driver.start(bad_parameters))
+        driver.ok("reset")
+        record(driver, driver.start({}))
+        record(driver, driver.call("doStep", 0.0, bad_step))
+        driver.ok("reset")
+        driver.start({})
+        record(driver, driver.call(*driver.setter(parameter, 1.0)))
+        driver.ok("reset")
+        driver.start({})
+        record(driver, driver.call("getReal", [10_000]))
+        record(driver, driver.call("doStep", 0.0, 1e-3))  # in the error state
+    finally:
+        driver.slave.freeInstance()
+    return answers
+
+
+@pytest.mark.parametrize("name", list(FMUS))
+def test_the_native_fmus_answer_mistakes_with_the_python_fmus_messages(name, extracted_fmus, native_extracted):
+    python, native = _answers(extracted_fmus, name), _answers(native_extracted, name)
+    assert [outcome for outcome, _ in python] == ["error", "ok", "error", "error", "error", "error"]
+    assert native == python
