@@ -374,3 +374,20 @@ def test_the_win64_dll_needs_only_the_c_runtime(tmp_path):
     imported = sorted(line.split(":")[1].strip() for line in table.splitlines() if "DLL Name" in line)
     assert imported == ["KERNEL32.dll", "msvcrt.dll"]
     assert table.count("fmi2") >= 34
+
+
+def test_a_state_updated_in_place_takes_another_length(driver):
+    started(driver, n_terms=2)
+    _, t = _run(driver, [0.5])
+    state = driver.ok("getFMUstate")
+    driver.ok("reset")
+    started(driver, n_terms=4, gain=3.0)
+    _, t = _run(driver, [0.25, 0.25])
+    pointer = ctypes.c_void_p(state.value)
+    driver.ok("fmi2GetFMUstate", driver.slave.component, ctypes.byref(pointer))
+    assert pointer.value == state.value
+    after, _ = _run(driver, [1.0], t=t)
+    driver.ok("setFMUstate", state)
+    assert driver.ok("getInteger", [N_TERMS]) == [4] and _run(driver, [1.0], t=t)[0] == after
+    # the header, the variables (56 bytes: 32 of parameters, 8 of inputs, 16 of outputs), 4 core values, the checksum
+    assert len(driver.ok("serializeFMUstate", state)) == 128 + 56 + 4 * 8 + 8

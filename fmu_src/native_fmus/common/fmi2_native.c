@@ -671,9 +671,14 @@ FMI2_EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
                                "pass NULL to get a new state");
     LifecycleState where = in->state == STATE_ERROR ? in->state_before_error : in->state;
     size_t length = is_initialized(where) ? in->model->state_length(in->core) : 0;
-    if (s && s->core_length != length) { /* another length (e.g. other parameters): a fresh one */
-        drop_state(in, s);
-        s = NULL;
+    if (s && s->core_length != length) { /* another length (other parameters): the same state, resized */
+        double *resized = length ? realloc(s->core_state, length * sizeof(double)) : NULL;
+        if (length && !resized)
+            return refuse_argument(in, "fmi2GetFMUstate: out of memory");
+        if (!length)
+            free(s->core_state);
+        s->core_state = resized;
+        s->core_length = length;
     }
     if (!s && !(s = new_state(in, length)))
         return refuse_argument(in, "fmi2GetFMUstate: out of memory");
