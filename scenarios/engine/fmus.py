@@ -10,6 +10,9 @@ as it is (never built or overwritten there).
 that table, ``tables/TableSource_<digest of the table>.fmu`` in the FMU folder: built
 when it is missing or older than its sources; in a folder ``--fmu-dir`` names (or with
 ``build=False``) only when it is missing: a file named by its content overwrites nothing else.
+A component with ``native = true`` (or every one, with ``--native``) takes the native build
+of its FMU from ``native/`` in that folder (``dist/native/FrictionJoint.fmu``), built the
+same way.
 
 Every FMU is checked before any is instantiated: a zip archive with a
 readable FMI 2.0 ``modelDescription.xml``, co-simulation, with a binary for
@@ -23,6 +26,7 @@ import tempfile
 from fmpy import extract, platform, read_model_description, supported_platforms
 
 from servo_cosim.fmu_src import FMUS, TABLE_FMUS, default_fmu_dir
+from servo_cosim.fmu_src.native_fmus import NATIVE_FOLDER
 from servo_cosim.scenarios.engine import stepping
 
 from servo_cosim.scenarios.language.bind import bind
@@ -71,7 +75,7 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
     if fmu_dir is not None and not dest.is_dir():
         raise ScenarioError(None, "--fmu-dir", f"{dest} is not a folder; give the folder of the FMUs "
                                                f"(`servo-cosim build --fmu-dir DIR` makes one)")
-    paths, stale = {}, []
+    paths, stale, stale_native = {}, [], []
     for name, component in scenario.components.items():
         key = f"components.{name}.fmu"
         if component.fmu.endswith(".fmu"):
@@ -89,13 +93,16 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
                 builder.build_table(component.table_text, dest, rebuild=True)
             paths[name] = path
         elif component.fmu in FMUS:
-            paths[name] = dest / f"{component.fmu}.fmu"
-            if build and builder.is_stale(component.fmu, dest):
-                if component.fmu not in stale:
-                    stale.append(component.fmu)
+            folder = dest / NATIVE_FOLDER if component.native else dest
+            paths[name] = folder / f"{component.fmu}.fmu"
+            waiting = stale_native if component.native else stale
+            if build and (builder.is_native_stale if component.native else builder.is_stale)(component.fmu, folder):
+                if component.fmu not in waiting:
+                    waiting.append(component.fmu)
             elif not paths[name].is_file():
                 where = f"--fmu-dir {fmu_dir}: " if fmu_dir is not None else ""
-                fix = f"servo-cosim build --fmu-dir {dest}" if fmu_dir is not None else "servo-cosim build"
+                fix = (f"servo-cosim build{' --native' * component.native}"
+                       f"{f' --fmu-dir {dest}' if fmu_dir is not None else ''}")
                 raise ScenarioError(scenario.path, key, f"{where}FMU file not found: {paths[name]} "
                                                         f"(run `{fix}`)")
         else:
@@ -107,6 +114,11 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
         if echo:
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")
         builder.build(stale, dest)
+    if stale_native:
+        if echo:
+            echo(f"building the native {', '.join(stale_native)} into {dest / NATIVE_FOLDER} (missing or older "
+                 f"than their sources)")
+        builder.build_native(stale_native, dest / NATIVE_FOLDER)
     if build:
         stepping.ensure_built(echo)  # the master's C loop; without it runs step in Python
     return paths

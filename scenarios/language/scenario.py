@@ -19,6 +19,7 @@ from servo_cosim.controller.parameter_file import CONTROLLER_TABLE, load_paramet
 from servo_cosim.fmu_src import TABLE_FMUS
 from servo_cosim.signals import TableError, table_of
 
+from servo_cosim.fmu_src import FMUS
 from servo_cosim.scenarios import BUNDLED_DIR, bundled_scenarios
 from servo_cosim.scenarios.language.clock import CLOCKS, whole_nanoseconds
 from servo_cosim.scenarios.language.errors import ScenarioError, closest, kind_of
@@ -37,6 +38,7 @@ __all__ = [
     "Checker",
     "find_scenario",
     "load",
+    "use_native",
 ]
 
 ORDERINGS = ("gauss-seidel", "jacobi")
@@ -80,6 +82,8 @@ COMPONENT_KEYS = {
     "table": ('table = "load.csv", the table file a fmu = "TableSource" plays, relative to the scenario '
               "file's folder (docs/scenarios.md#table-sources)"),
     "parameters": "a table of parameter values, e.g. parameters = { J = 0.001 }",
+    "native": ('native = true, the native build of this servo-cosim FMU (C, no Python; '
+               'dist/native/<FMU>.fmu, see docs/native.md); default false'),
     "parameters_file": ('parameters_file = "tuned.toml", a file written by `servo-cosim identify` or '
                         '`design`, relative to the scenario file\'s folder; "bundled:parameters/'
                         'identified_default.toml" for a file of the bundled scenarios\' folder'),
@@ -140,6 +144,7 @@ class Component:
     sample_period: float = None  # [s], the [design] sample_period of its parameters_file (None: none)
     table: Path = None  # the table file of a TableSource (None: none)
     table_text: str = None  # its text, checked (what the TableSource FMU is built from)
+    native: bool = False  # the native build of a servo-cosim FMU (dist/native/), not the pythonfmu one
 
 
 @dataclass
@@ -357,7 +362,7 @@ def read_document(path):
                                         f"{error})") from None
 
 
-def load(source, *, stop=None, step=None, ordering=None, clock=None):
+def load(source, *, stop=None, step=None, ordering=None, clock=None, native=False):
     """Read and check a scenario file (everything that needs no FMU).
 
     Parameters
@@ -370,6 +375,8 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
         Override the ordering, one of :data:`ORDERINGS`.
     clock : str, optional
         Override the clock, one of :data:`CLOCKS`.
+    native : bool
+        Every servo-cosim FMU in its native build (:func:`use_native`), whatever the file says.
 
     Returns
     -------
@@ -416,10 +423,11 @@ def load(source, *, stop=None, step=None, ordering=None, clock=None):
         check.fail("principal_run", f"no run named '{principal}'{closest(principal, run_names)}; "
                                     f"runs: {', '.join(run_names)}")
     checks = _check(check, document.get("check", {}), components, run_names, principal, experiment, path)
-    return Scenario(name=path.stem, path=path, description=description, experiment=experiment,
-                    components=components, connections=connections, record=record,
-                    decimation=decimation, metrics=metrics, runs=runs, principal_run=principal,
-                    check=checks, text=text)
+    scenario = Scenario(name=path.stem, path=path, description=description, experiment=experiment,
+                        components=components, connections=connections, record=record,
+                        decimation=decimation, metrics=metrics, runs=runs, principal_run=principal,
+                        check=checks, text=text)
+    return use_native(scenario) if native else scenario
 
 
 def _check(check, table, components, run_names, principal, experiment, path):
@@ -518,7 +526,13 @@ def _components(check, table):
         parameters.update(explicit)
         origins = {k: v for k, v in origins.items() if k not in explicit}
         table_path, table_text = _table(check, body, fmu, key)
-        components[name] = Component(name, fmu, parameters, origins, sample_period, table_path, table_text)
+        native = body.get("native", False)
+        if not isinstance(native, bool):
+            check.fail(f"{key}.native", f"expected {COMPONENT_KEYS['native']}; got {native!r} ({kind_of(native)})")
+        if native and fmu not in FMUS:
+            check.fail(f"{key}.native", f"native = true names the native build of a servo-cosim FMU "
+                                        f"({', '.join(FMUS)}); fmu = {fmu!r} is not one")
+        components[name] = Component(name, fmu, parameters, origins, sample_period, table_path, table_text, native)
     return components
 
 
@@ -544,6 +558,14 @@ def _table(check, body, fmu, key):
     except TableError as error:
         check.fail(f"{key}.table", f"{path}: {error}")
     return path, text
+
+
+def use_native(scenario):
+    """Every servo-cosim FMU of ``scenario`` in its native build (``--native``); returns the scenario."""
+    for component in scenario.components.values():
+        if component.fmu in FMUS:
+            component.native = True
+    return scenario
 
 
 #: Prefix of a ``parameters_file`` in the bundled scenarios' folder, e.g. ``"bundled:parameters/identified_default.toml"``.

@@ -101,7 +101,7 @@ class Prepared:
         return (self.task(*values) for values in self.values())
 
 
-def prepare(study, fmu_dir=None, echo=None):
+def prepare(study, fmu_dir=None, echo=None, native=False):
     """Load the base scenario and the FMUs; check the study's values; make its cases on demand.
 
     The cases are made, bound and hashed one at a time as they run
@@ -111,13 +111,15 @@ def prepare(study, fmu_dir=None, echo=None):
     the FMU refuses fails here, before anything runs (a random draw the FMU
     refuses fails its own case when it comes).
 
+    ``native``: every servo-cosim FMU in its native build (``<fmu_dir>/native``).
+
     Raises
     ------
     ScenarioError
         The base scenario, an unknown run, a case value the FMU refuses
         (named with its case and variable).
     """
-    scenario = load(study.scenario, stop=study.stop, step=study.step)
+    scenario = load(study.scenario, stop=study.stop, step=study.step, native=native)
     names = [run.name for run in scenario.runs]
     runs = list(study.runs) if study.runs else names
     for name in runs:
@@ -142,7 +144,7 @@ def prepare(study, fmu_dir=None, echo=None):
         blobs[digests[name]] = data
     descriptions = {name: case_module._fmu(digests[name], blobs)[2] for name in system.components}
     paths = {name: component.fmu_path for name, component in system.components.items()}
-    make_task = _CaseMaker(study, scenario, system, runs, digests, paths, descriptions)
+    make_task = _CaseMaker(study, scenario, system, runs, digests, paths, descriptions, native)
     warned = {}  # warning -> the axis values it concerns
     probes = list(_probe_points(study))
     for point in probes:
@@ -159,15 +161,16 @@ def prepare(study, fmu_dir=None, echo=None):
 class _CaseMaker:
     """Binds and hashes one case of a study (callable: ``(index, labels, settings, run_settings)`` -> task)."""
 
-    def __init__(self, study, scenario, system, runs, digests, paths, descriptions):
+    def __init__(self, study, scenario, system, runs, digests, paths, descriptions, native=False):
         self.study, self.scenario, self.system, self.runs = study, scenario, system, runs
+        self.native = native  # every servo-cosim FMU in its native build
         self.digests, self.paths, self.descriptions = digests, paths, descriptions
         self.variants = {(study.stop, study.step): scenario}  # the base scenario by (stop, step) of its experiment
 
     def variant(self, stop, step):
         """The base scenario with the experiment's stop and step [s], loaded (and checked) once."""
         if (stop, step) not in self.variants:
-            loaded = load(self.study.scenario, stop=stop, step=step)  # checks the experiment as a file would
+            loaded = load(self.study.scenario, stop=stop, step=step, native=self.native)  # checked as a file would be
             loaded.record, loaded.decimation = self.scenario.record, 1
             self.variants[(stop, step)] = loaded
         return self.variants[(stop, step)]

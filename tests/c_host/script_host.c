@@ -38,7 +38,6 @@
  * thread first (what the host did before its threads started).
  */
 #define _GNU_SOURCE
-#include <dlfcn.h>
 #include <limits.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -46,6 +45,33 @@
 #include <stdlib.h>
 #include <string.h>
 #include <wchar.h>
+
+/* One source for linux64 and, built with MinGW-w64, win64 (run under Wine for the native FMUs). */
+#ifdef _WIN32
+#include <windows.h>
+#define PLATFORM_PATH "%s\\binaries\\win64\\%s.dll"
+static void *open_library(const char *path) { return (void *)LoadLibraryA(path); }
+static void *find_symbol(void *library, const char *name) { return (void *)GetProcAddress((HMODULE)library, name); }
+static const char *load_error(void)
+{
+    static char text[40];
+    snprintf(text, sizeof text, "Windows error %lu", (unsigned long)GetLastError());
+    return text;
+}
+static int python_in_process(void) { return 0; }
+static void *global_symbol(const char *name) { (void)name; return NULL; } /* no Python here */
+static void *open_global(const char *path) { (void)path; return NULL; }
+#define strtok_r strtok_s
+#else
+#include <dlfcn.h>
+#define PLATFORM_PATH "%s/binaries/linux64/%s.so"
+static void *open_library(const char *path) { return dlopen(path, RTLD_NOW | RTLD_LOCAL); }
+static void *find_symbol(void *library, const char *name) { return dlsym(library, name); }
+static const char *load_error(void) { return dlerror(); }
+static int python_in_process(void) { return dlsym(RTLD_DEFAULT, "Py_IsInitialized") != NULL; }
+static void *global_symbol(const char *name) { return dlsym(RTLD_DEFAULT, name); }
+static void *open_global(const char *path) { return dlopen(path, RTLD_NOW | RTLD_GLOBAL); }
+#endif
 
 #include "fmi2_host.h"
 
@@ -114,7 +140,7 @@ static long rss_kb(void)
 
 static void *need(void *library, const char *name)
 {
-    void *symbol = dlsym(library, name);
+    void *symbol = find_symbol(library, name);
     if (!symbol) {
         printf("host: the FMU binary has no %s\n", name);
         exit(2);
@@ -130,10 +156,10 @@ static void load(Session *session, const char *dir, const char *id)
     }
     session->current = session->n_fmus++;
     char path[PATH_MAX + 64];
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
-    void *library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    snprintf(path, sizeof path, PLATFORM_PATH, dir, id);
+    void *library = open_library(path);
     if (!library) {
-        printf("host: cannot load %s: %s\n", path, dlerror());
+        printf("host: cannot load %s: %s\n", path, load_error());
         exit(2);
     }
 #define NEED(field, name) *(void **)&fmi.field = need(library, name)
@@ -168,10 +194,10 @@ static int slot_of(const char *text)
 static int start_python(const char *home)
 {
     wchar_t *(*decode)(const char *, size_t *) =
-        (wchar_t * (*)(const char *, size_t *)) dlsym(RTLD_DEFAULT, "Py_DecodeLocale");
-    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))dlsym(RTLD_DEFAULT, "Py_SetPythonHome");
-    void (*initialize)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "Py_InitializeEx");
-    void *(*save_thread)(void) = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+        (wchar_t * (*)(const char *, size_t *)) global_symbol("Py_DecodeLocale");
+    void (*set_home)(const wchar_t *) = (void (*)(const wchar_t *))global_symbol("Py_SetPythonHome");
+    void (*initialize)(int) = (void (*)(int))global_symbol("Py_InitializeEx");
+    void *(*save_thread)(void) = (void *(*)(void))global_symbol("PyEval_SaveThread");
     if (!decode || !set_home || !initialize || !save_thread || !home)
         return -1;
     set_home(decode(home, NULL)); /* Python keeps the string */
@@ -241,7 +267,7 @@ static void run_session(Session *session)
             printf("case %s\n", a ? a : "");
             continue;
         } else if (strcmp(command, "libpython") == 0) {
-            printf("libpython %s\n", a && dlopen(a, RTLD_NOW | RTLD_GLOBAL) ? "ok" : "failed");
+            printf("libpython %s\n", a && open_global(a) ? "ok" : "failed");
             continue;
         } else if (strcmp(command, "pystart") == 0) {
             printf("pystart %s\n", start_python(a) == 0 ? "ok" : "failed");
@@ -357,7 +383,7 @@ static void *run_thread(void *session)
 
 int main(int argc, char **argv)
 {
-    if (dlsym(RTLD_DEFAULT, "Py_IsInitialized")) {
+    if (python_in_process()) {
         printf("host: Python is already in this process; the test needs a host without it\n");
         return 3;
     }
