@@ -20,6 +20,7 @@ import pytest
 
 from servo_cosim.scenarios.cli.main import main
 from servo_cosim.scenarios.language.study import load_study
+from servo_cosim.scenarios.output.results import LOCK_FILE
 import servo_cosim.scenarios.workflows.sweep as sweeping
 from servo_cosim.scenarios.workflows.sweep import prepare, sweep
 
@@ -48,8 +49,8 @@ def statuses(folder):
 
 
 def hidden(folder):
-    """The temporary files left in the output folder and its cases."""
-    return sorted(p.name for p in [*folder.glob(".*"), *(folder / "cases").glob(".*")])
+    """The temporary files left in the output folder and its cases (not the lock by which a sweep holds it)."""
+    return sorted(p.name for p in [*folder.glob(".*"), *(folder / "cases").glob(".*")] if p.name != LOCK_FILE)
 
 
 # -- resume ------------------------------------------------------------------------------------------
@@ -345,3 +346,36 @@ def test_a_sweep_stopped_by_sigterm_resumes_with_nothing_lost_or_run_twice(tmp_p
     rows = statuses(out)
     assert rows == ["ok"] * 12  # every case once, each of its two runs once
     assert finished <= {p.name for p in (out / "cases").glob("*.json")} and len(list((out / "cases").glob("*.json"))) == 6
+
+
+# -- one command per output folder -------------------------------------------------------------------
+
+HOLD = ("import sys, time\n"
+        "from servo_cosim.scenarios.output.results import claim_output_folder\n"
+        "claim = claim_output_folder(sys.argv[1])\n"
+        "claim.__enter__()\n"
+        "print('held', flush=True)\n"
+        "time.sleep(120)\n")
+
+
+def test_a_sweep_into_a_folder_another_command_holds_is_refused_and_changes_nothing(tmp_path, capsys):
+    path, out = tiny_study(tmp_path), tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        assert main(["sweep", str(path), "--out", str(out), "--jobs", "1", "--no-plots"]) == 2
+        assert f"{out} is in use: process {holder.pid}" in capsys.readouterr().err
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]  # nothing of the sweep
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+
+
+def test_the_temporary_files_of_a_killed_sweep_are_removed_by_the_next(tmp_path):
+    path, out = tiny_study(tmp_path), tmp_path / "out"
+    (out / "cases").mkdir(parents=True)
+    leftovers = [out / ".cases.csv.abc123.tmp", out / ".study.json.def456.tmp", out / "cases" / ".x.json.g7.tmp"]
+    for leftover in leftovers:
+        leftover.write_text("half")
+    assert main(["sweep", str(path), "--out", str(out), "--jobs", "1", "--no-plots"]) == 0
+    assert hidden(out) == [] and set(statuses(out)) == {"ok"}

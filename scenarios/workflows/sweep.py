@@ -48,7 +48,7 @@ from servo_cosim.fmu_src import PLAIN_FILE_MODE
 from servo_cosim.scenarios.engine.fmus import load_system
 from servo_cosim.scenarios.output.metrics import improvement
 from servo_cosim.scenarios.output.progress import Progress
-from servo_cosim.scenarios.output.results import atomic_write
+from servo_cosim.scenarios.output.results import atomic_write, claim_output_folder
 from servo_cosim.scenarios.language.bind import bind
 from servo_cosim.scenarios.language.errors import ScenarioError, closest
 from servo_cosim.scenarios.language.periods import period_warning
@@ -546,7 +546,23 @@ def run_study(prepared, out_dir, jobs=1, dask=None, plots=True, echo=None, strea
     """
     echo = echo or (lambda line: None)
     check_workers(jobs, dask)
-    out_dir = Path(out_dir)
+    with claim_output_folder(out_dir):  # one command at a time writes there
+        return _run_study_held(prepared, Path(out_dir), jobs, dask, plots, echo, stream, rows)
+
+
+def _remove_leftovers(out_dir):
+    """Remove the temporary files (``.<file>.*.tmp``) a killed sweep left in ``out_dir`` and its ``cases/``.
+
+    Safe only while the folder is held: no other command can be writing them.
+    """
+    for folder in (out_dir, out_dir / "cases"):
+        for leftover in folder.glob(".*.tmp"):
+            leftover.unlink(missing_ok=True)
+
+
+def _run_study_held(prepared, out_dir, jobs, dask, plots, echo, stream, rows):
+    """:func:`run_study` in the folder it holds."""
+    _remove_leftovers(out_dir)
     cases_dir = out_dir / "cases"
     try:
         cases_dir.mkdir(parents=True, exist_ok=True)
