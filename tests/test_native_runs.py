@@ -83,11 +83,11 @@ def test_the_native_container_runs_the_loop_in_a_plain_c_host(container, tmp_pat
     columns = header.split(",")
     recorded = {round(float(line.split(",")[0]), 9): line.split(",") for line in lines}
     compared = 0
-    for t, q, q_ref in rows:  # the CSV holds every 10th step with 12 significant digits
+    for t, q, q_ref in rows:  # the CSV holds every 10th step, each value exactly (as the host prints it)
         if round(t, 9) in recorded:
             line = recorded[round(t, 9)]
-            assert float(line[columns.index("plant.q")]) == float(f"{q:.12g}"), t
-            assert float(line[columns.index("reference.q_ref")]) == float(f"{q_ref:.12g}"), t
+            assert float(line[columns.index("plant.q")]) == q, t
+            assert float(line[columns.index("reference.q_ref")]) == q_ref, t
             compared += 1
     assert compared == 101
 
@@ -194,3 +194,27 @@ def test_the_native_fmus_answer_mistakes_with_the_python_fmus_messages(name, ext
     python, native = _answers(extracted_fmus, name), _answers(native_extracted, name)
     assert [outcome for outcome, _ in python] == ["error", "ok", "error", "error", "error", "error"]
     assert native == python
+
+
+FREED_CALLS = ["step 0.001 0.001", "getr 0", "setr 0 1.0", "geti 0", "get 0", "save 0", "terminate", "reset",
+               "setup 0 -"]
+
+
+@pytest.mark.parametrize("name", list(FMUS))
+def test_a_freed_native_instance_called_or_freed_again_is_an_error_with_a_message(native_extracted, name,
+                                                                                   tmp_path):
+    from script_host import compile_host, run_script
+
+    md, folder = native_extracted[name]
+    location = (Path(folder) / "resources").as_uri()
+    run = run_script(compile_host(tmp_path), [f"load {name} {folder}",
+        f"new a {md.guid} {location}", "setup 0 -", "enter", "exit", "step 0 0.001",
+        "drop", *FREED_CALLS, "free", f"new b {md.guid} {location}", "setup 0 -"])
+    assert run.returncode == 0, run.stdout[-3000:]
+    after = run.calls[run.calls.index(run.by_command("drop")[0]) + 1:]
+    refused, freed_again, again, setup = after[:len(FREED_CALLS)], after[-3], after[-2], after[-1]
+    assert [c.status for c in refused] == ["Error"] * len(FREED_CALLS), run.stdout[-3000:]
+    assert all(any("'a' was freed with fmi2FreeInstance already" in t for t in c.texts) for c in refused)
+    assert freed_again.command == "free" and any("freed with fmi2FreeInstance already" in t
+                                                 for t in freed_again.texts), run.stdout[-3000:]
+    assert again.status == "ok" and setup.status == "OK"  # the FMU still works

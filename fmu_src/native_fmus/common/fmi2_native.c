@@ -19,6 +19,7 @@
  * No mutable global state: everything lives in the Instance (and its states).
  */
 #include <math.h>
+#include <stdatomic.h>
 #include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -58,6 +59,7 @@ typedef struct NativeState {
 } NativeState;
 
 #define INSTANCE_TAG 0x5343494e53543031ull /* "SCINST01": marks a live instance of this layer */
+#define FREED_TAG 0x5343465245454431ull    /* "SCFREED1": an instance fmi2FreeInstance ended, kept a while */
 
 typedef struct {
     uint64_t tag;
@@ -149,7 +151,14 @@ static void enter_state(Instance *in, LifecycleState next)
 static int refuse(Instance *in, LifecycleCall call, fmi2Status *status)
 {
     char why[1024];
-    if (!in || in->tag != INSTANCE_TAG) { /* NULL, freed, or not an instance of this layer */
+    if (in && in->tag == FREED_TAG) { /* freed lately: its logger is still known */
+        layer_log(in, fmi2Error, "%s: %s: the instance '%s' was freed with fmi2FreeInstance already; its handle "
+                  "is no longer valid and nothing was done (instantiate again)", NATIVE_MODEL->identifier,
+                  lifecycle_call_name(call), in->name);
+        *status = fmi2Error;
+        return 1;
+    }
+    if (!in || in->tag != INSTANCE_TAG) { /* NULL, or not an instance of this layer */
         *status = fmi2Error; /* nobody to log to */
         return 1;
     }
@@ -216,6 +225,32 @@ static void free_state(NativeState *s)
     free(s);
 }
 
+/*
+ * The one process-wide state of this layer: the last KEPT_FREED instances fmi2FreeInstance ended,
+ * their core and states already freed, kept so that a host that calls one again (or frees it
+ * twice) gets fmi2Error with a logged message instead of a read of freed memory. The oldest is
+ * released when a newer one comes; a spin lock of C11 atomics guards the ring (instances may be
+ * freed on different threads; no thread library is needed on any platform).
+ */
+#define KEPT_FREED 64
+static Instance *kept_freed[KEPT_FREED];
+static size_t kept_next;
+static atomic_flag kept_lock = ATOMIC_FLAG_INIT;
+
+static void keep_freed(Instance *in)
+{
+    while (atomic_flag_test_and_set_explicit(&kept_lock, memory_order_acquire))
+        ;
+    Instance *oldest = kept_freed[kept_next];
+    kept_freed[kept_next] = in;
+    kept_next = (kept_next + 1) % KEPT_FREED;
+    atomic_flag_clear_explicit(&kept_lock, memory_order_release);
+    if (oldest) {
+        free(oldest->name);
+        free(oldest);
+    }
+}
+
 static void free_instance(Instance *in)
 {
     while (in->states) {
@@ -226,11 +261,13 @@ static void free_instance(Instance *in)
     for (size_t i = 0; i < in->n_categories; ++i)
         free(in->categories[i]);
     free(in->categories);
-    free(in->name);
+    in->categories = NULL;
+    in->n_categories = 0;
     free(in->core);
-    in->tag = 0;
+    in->core = NULL;
+    in->tag = FREED_TAG; /* its name and logger stay: a later call on it is answered, not a crash */
     in->model = NULL;
-    free(in);
+    keep_freed(in);
 }
 
 static void instantiate_failed(const fmi2CallbackFunctions *functions, fmi2String instanceName, const char *text)
@@ -320,7 +357,11 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
 FMI2_EXPORT void fmi2FreeInstance(fmi2Component c)
 {
     Instance *in = c;
-    if (in && in->tag == INSTANCE_TAG)
+    if (in && in->tag == FREED_TAG)
+        layer_log(in, fmi2Error, "%s: fmi2FreeInstance: the instance '%s' was freed with fmi2FreeInstance "
+                  "already; its handle is no longer valid and nothing was done (instantiate again)",
+                  NATIVE_MODEL->identifier, in->name);
+    else if (in && in->tag == INSTANCE_TAG)
         free_instance(in);
 }
 
