@@ -33,6 +33,29 @@ __all__ = ["default_output_folder", "check_output_folder", "atomic_write", "CsvW
 CSV_FORMAT = "%.12g"
 
 
+def csv_rows(data):
+    """The text of rows of recorded values: ``CSV_FORMAT`` per value, commas, one line per row.
+
+    The bytes ``numpy.savetxt(..., delimiter=",", fmt=CSV_FORMAT)`` writes, formatted in one
+    ``%`` operation over all the values rather than one per row (a fast run's CSV otherwise
+    costs as much as its steps).
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        Shape ``(rows, columns)``; NaN is written as ``nan``.
+
+    Returns
+    -------
+    str
+    """
+    data = np.asarray(data, dtype=float)
+    if data.size == 0:
+        return ""
+    line = ",".join([CSV_FORMAT] * data.shape[1]) + "\n"
+    return (line * data.shape[0]) % tuple(data.ravel().tolist())
+
+
 def default_output_folder(scenario, option="--out"):
     """``results/<scenario name>``, for a name that is a plain folder name; else a ScenarioError.
 
@@ -160,7 +183,7 @@ class CsvWriter:
         text = io.StringIO()
         if self._good == 0:
             text.write(",".join(columns) + "\n")
-        np.savetxt(text, data, delimiter=",", fmt=CSV_FORMAT)
+        text.write(csv_rows(data))
         self._handle.write(text.getvalue())
         self._handle.flush()
         self._good = self._handle.tell()
@@ -223,7 +246,7 @@ def write_csv(path, columns, data):
     """
     with atomic_write(path) as handle:
         handle.write(",".join(columns) + "\n")
-        np.savetxt(handle, data, delimiter=",", fmt=CSV_FORMAT)
+        handle.write(csv_rows(data))
 
 
 def read_csv(path):
