@@ -52,6 +52,10 @@ __all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate",
 
 #: Target wall time of one chunk of steps [s]: progress reports and stop checks come this often.
 POLL_INTERVAL = 0.05
+#: Most steps in one chunk by default: a buffer of this many snapshots of the store. Fast FMUs (the
+#: native ones step the paper loop in about 1 us) spend a tenth less time between chunks than
+#: with 500, and POLL_INTERVAL still bounds a chunk's time.
+CHUNK = 5000
 #: Steps in the first chunk, before the speed is known.
 _FIRST_CHUNK = 10
 
@@ -525,7 +529,7 @@ class Master:
 
     # -- the run ------------------------------------------------------------------------------
 
-    def run(self, progress=None, should_stop=None, chunk=500, rows=None):
+    def run(self, progress=None, should_stop=None, chunk=CHUNK, rows=None):
         """Initialize, step from start to stop, free the instances.
 
         Parameters
