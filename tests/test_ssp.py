@@ -5,6 +5,7 @@ independent C++ master, fixed-step Jacobi) in a separate process
 (``tests/libcosim_host.py``) and compares ``plant.q`` with the servo-cosim
 master's Jacobi run of the same run at every communication point.
 """
+import io
 import json
 import os
 from pathlib import Path
@@ -204,8 +205,21 @@ def test_cli_user_errors_exit_2_with_one_line_and_leave_the_old_file(tmp_path, c
 
 # -- (c) the paper system in libcosim -------------------------------------------------------------
 
-def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path):
+@pytest.fixture(scope="module")
+def paper_native_ssp(tmp_path_factory):
+    """``servo-cosim export-ssp paper --native``: the principal run with the native FMUs (C, no Python)."""
+    out = tmp_path_factory.mktemp("ssp") / "paper_native.ssp"
+    assert main(["export-ssp", "paper", "--native", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("native", [False, True], ids=["python", "native"])
+def test_paper_package_in_libcosim_equals_the_jacobi_master(request, tmp_path, native):
     """libcosim and servo-cosim's Jacobi master agree on plant.q bit for bit at all 5001 points of 5 s.
+
+    So they do with the native FMUs (``export-ssp paper --native``, each
+    master running the native FMUs): the package holds them, and libcosim
+    loads their linux64 binaries with no Python in them.
 
     Initialization differs in form, not in effect: libcosim sets the
     parameters before fmi2EnterInitializationMode and passes outputs to
@@ -221,6 +235,12 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     """
     pytest.importorskip("libcosimpy", reason="libcosimpy (the libcosim cross-check) is not installed: "
                                              "pip install -e \".[test]\" on linux x86_64 or win64")
+    paper_ssp = request.getfixturevalue("paper_native_ssp" if native else "paper_ssp")
+    fmus = {name: data for name, data in members(paper_ssp).items() if name.endswith(".fmu")}
+    assert len(fmus) == 3
+    for data in fmus.values():  # the native builds, and only they, need no execution tool
+        with zipfile.ZipFile(io.BytesIO(data)) as fmu:
+            assert fmu.read("modelDescription.xml").count(b'needsExecutionTool="false"') == native
     n_steps = 5000  # 5 s at the package's 1 ms step
     out = tmp_path / "libcosim.json"
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # the FMUs bring their own code
@@ -231,7 +251,7 @@ def test_paper_package_in_libcosim_equals_the_jacobi_master(paper_ssp, tmp_path)
     assert "[warning]" not in log and "[error]" not in log, log  # every parameter of the package was set
     libcosim = json.loads(out.read_text())
 
-    scenario = load("paper", stop=n_steps * 0.001, ordering="jacobi", clock="nanoseconds")
+    scenario = load("paper", stop=n_steps * 0.001, ordering="jacobi", clock="nanoseconds", native=native)
     scenario.record, scenario.decimation = [VariableRef("controller", "tau")], 1
     system = load_system(scenario)
     assert scenario.metrics.position == VariableRef("plant", "q")  # signals["position"] is plant.q
