@@ -1,4 +1,5 @@
 """Output files are whole or absent: a writer stopped half way leaves the previous file and no temporary file."""
+import io
 import os
 from pathlib import Path
 import re
@@ -77,11 +78,10 @@ def test_write_csv_interrupted_mid_way_keeps_the_previous_csv(tmp_path, monkeypa
     write_csv(target, ["time", "a"], np.array([[0.0, 1.0], [1.0, 2.0]]))
     before = target.read_bytes()
 
-    def savetxt_then_stop(handle, data, **options):
-        handle.write("0,1\n1,")  # a row and a half, then Ctrl-C
-        raise KeyboardInterrupt
+    def rows_then_stop(data):
+        raise KeyboardInterrupt  # Ctrl-C while the rows are formatted, the header already written
 
-    monkeypatch.setattr(results.np, "savetxt", savetxt_then_stop)
+    monkeypatch.setattr(results, "csv_rows", rows_then_stop)
     with pytest.raises(KeyboardInterrupt):
         write_csv(target, ["time", "a"], np.zeros((5, 2)))
     assert target.read_bytes() == before and leftovers(tmp_path) == []
@@ -188,3 +188,14 @@ def test_every_output_file_goes_through_the_helper():
             if raw.search(line):
                 offenders.append(f"{path.name}:{number}: {line.strip()}")
     assert offenders == []
+
+
+def test_csv_rows_are_the_bytes_numpy_savetxt_writes():
+    # every magnitude of a double, signed zeros, NaN and infinities, shapes down to one value and no rows
+    rng = np.random.default_rng(7)
+    for shape in [(0, 3), (1, 1), (9, 11), (300, 4)]:
+        data = rng.standard_normal(shape) * 10.0 ** rng.integers(-320, 308, shape)
+        data.flat[:4] = [np.nan, np.inf, -np.inf, -0.0][:data.size]
+        expected = io.StringIO()
+        np.savetxt(expected, data, delimiter=",", fmt=results.CSV_FORMAT)
+        assert results.csv_rows(data) == expected.getvalue(), shape
