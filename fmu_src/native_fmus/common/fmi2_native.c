@@ -433,7 +433,8 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunication
     (void)noSetFMUStatePriorToCurrentPoint;
     Instance *in = c;
     fmi2Status status;
-    char message[MESSAGE_SIZE] = "", t_text[40];
+    char message[MESSAGE_SIZE], t_text[40];
+    message[0] = '\0'; /* not the whole buffer: this runs at every step */
     if (refuse(in, CALL_DoStep, &status))
         return status;
     double t = currentCommunicationPoint, tolerance = 1e-9 * fmax(1.0, fabs(in->time));
