@@ -127,6 +127,21 @@ def test_the_command_line_reports_a_missing_compiler_in_one_line(tmp_path, monke
     assert len(error) == 1 and "no-such-mingw-gcc is not installed" in error[0]
 
 
+@needs_a_core
+def test_a_run_builds_what_this_machine_can_and_says_what_it_left_out(tmp_path, monkeypatch):
+    """On a machine without MinGW, `run --native` builds the linux64 binaries (`build --native` would refuse)."""
+    absent = dataclasses.replace(toolchains.TOOLCHAINS["win64"], compiler="no-such-mingw-gcc")
+    monkeypatch.setitem(toolchains.TOOLCHAINS, "win64", absent)
+    monkeypatch.chdir(tmp_path)  # dist/ here: built on demand (a folder --fmu-dir names never is)
+    said = []
+    paths = locate(load("step", native=True), echo=said.append)
+    native = [Path(p) for p in paths.values() if Path(p).parent.name == "native"]
+    assert native and all(p.is_file() for p in native)
+    with zipfile.ZipFile(native[0]) as archive:
+        assert [n for n in archive.namelist() if n.startswith("binaries/")] == [f"binaries/linux64/{native[0].stem}.so"]
+    assert any("without a win64 binary: no-such-mingw-gcc is not installed" in line for line in said), said
+
+
 def test_platform_without_native_is_a_usage_error(capsys):
     assert main(["build", "--platform", "linux64"]) == 2
     assert "add --native" in capsys.readouterr().err

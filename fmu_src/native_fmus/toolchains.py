@@ -14,7 +14,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-__all__ = ["CFLAGS", "TOOLCHAINS", "PLATFORMS", "Toolchain", "NativeToolchainError", "LAYER_SOURCES",
+__all__ = ["CFLAGS", "TOOLCHAINS", "PLATFORMS", "installed_platforms", "Toolchain", "NativeToolchainError", "LAYER_SOURCES",
            "model_sources", "c_files", "source_files", "glue_source", "compile_binary"]
 
 NATIVE_FMUS = Path(__file__).resolve().parent
@@ -81,6 +81,18 @@ TOOLCHAINS = {
 }
 #: The platforms a native FMU is built for unless the user names fewer.
 PLATFORMS = tuple(TOOLCHAINS)
+
+
+def installed_platforms():
+    """The platforms of :data:`PLATFORMS` whose compiler is installed here, and those left out.
+
+    Returns
+    -------
+    tuple
+        ``(installed, missing)``, two lists of platform names.
+    """
+    installed = [p for p in PLATFORMS if shutil.which(TOOLCHAINS[p].compiler)]
+    return installed, [p for p in PLATFORMS if p not in installed]
 
 
 def model_sources(name):

@@ -26,7 +26,7 @@ import tempfile
 from fmpy import extract, platform, read_model_description, supported_platforms
 
 from servo_cosim.fmu_src import FMUS, TABLE_FMUS, default_fmu_dir
-from servo_cosim.fmu_src.native_fmus import NATIVE_FOLDER
+from servo_cosim.fmu_src.native_fmus import NATIVE_FOLDER, toolchains
 from servo_cosim.scenarios.engine import stepping
 
 from servo_cosim.scenarios.language.bind import bind
@@ -115,10 +115,17 @@ def locate(scenario, fmu_dir=None, build=True, echo=None):
             echo(f"building {', '.join(stale)} into {dest} (missing or older than their sources)")
         builder.build(stale, dest)
     if stale_native:
+        # Built on demand for a run: for the platforms whose compiler is here (this one at least, or the
+        # build names the missing compiler); `servo-cosim build --native` insists on every platform.
+        installed, missing = toolchains.installed_platforms()
         if echo:
             echo(f"building the native {', '.join(stale_native)} into {dest / NATIVE_FOLDER} (missing or older "
                  f"than their sources)")
-        builder.build_native(stale_native, dest / NATIVE_FOLDER)
+            for platform in missing if installed else []:
+                toolchain = toolchains.TOOLCHAINS[platform]
+                echo(f"  without a {platform} binary: {toolchain.compiler} is not installed (apt-get install "
+                     f"{toolchain.package}; then `servo-cosim build --native` builds every platform)")
+        builder.build_native(stale_native, dest / NATIVE_FOLDER, platforms=installed or None)
     if build:
         stepping.ensure_built(echo)  # the master's C loop; without it runs step in Python
     return paths
