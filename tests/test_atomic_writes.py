@@ -1,4 +1,5 @@
 """Output files are whole or absent: a writer stopped half way leaves the previous file and no temporary file."""
+import io
 import os
 from pathlib import Path
 import re
@@ -78,7 +79,7 @@ def test_write_csv_interrupted_mid_way_keeps_the_previous_csv(tmp_path, monkeypa
     before = target.read_bytes()
 
     def rows_then_stop(data):
-        raise KeyboardInterrupt  # Ctrl-C after the header went into the temporary file
+        raise KeyboardInterrupt  # Ctrl-C while the rows are formatted, the header already written
 
     monkeypatch.setattr(results, "csv_rows", rows_then_stop)
     with pytest.raises(KeyboardInterrupt):
@@ -187,3 +188,15 @@ def test_every_output_file_goes_through_the_helper():
             if raw.search(line):
                 offenders.append(f"{path.name}:{number}: {line.strip()}")
     assert offenders == []
+
+
+def test_csv_rows_write_each_value_as_its_repr_and_read_back_exactly():
+    # every magnitude of a double, signed zeros, NaN and infinities, shapes down to one value and no rows
+    rng = np.random.default_rng(7)
+    for shape in [(0, 3), (1, 1), (9, 11), (300, 4)]:
+        data = rng.standard_normal(shape) * 10.0 ** rng.integers(-320, 308, shape)
+        data.flat[:4] = [np.nan, np.inf, -np.inf, -0.0][:data.size]
+        text = results.csv_rows(data)
+        assert text == "".join(",".join(map(repr, row)) + "\n" for row in data.tolist()), shape
+        back = np.array([[float(x) for x in line.split(",")] for line in text.splitlines()]).reshape(shape)
+        assert back.tobytes() == data.tobytes(), shape  # bit for bit, the sign of zero and NaN included

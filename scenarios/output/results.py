@@ -57,7 +57,12 @@ def csv_rows(data):
         One line per row, values separated by ``,``, each line ending in a
         newline; NaN as ``nan``, infinities as ``inf`` and ``-inf``.
     """
-    return "".join(",".join(map(repr, row)) + "\n" for row in np.asarray(data, dtype=float).tolist())
+    data = np.asarray(data, dtype=float)
+    if data.size == 0:
+        return ""
+    # one % operation over all the values: a fast run's CSV otherwise costs as much as its steps
+    line = ",".join(["%r"] * data.shape[1]) + "\n"
+    return (line * data.shape[0]) % tuple(data.ravel().tolist())
 
 
 def default_output_folder(scenario, option="--out"):
