@@ -244,27 +244,12 @@ def test_plot_of_csvs_without_the_tracking_signals_says_to_name_variables(run_fo
 
 def test_plot_and_compare_wait_for_no_run_they_would_write_beside(run_folder, tmp_path, capsys):
     """A folder another command holds (a run still writing it) is refused by plot and compare alike."""
-    import signal
-    import subprocess
-    import sys
-    hold = ("import sys, time\n"
-            "from servo_cosim.scenarios.output.results import claim_output_folder\n"
-            "claim = claim_output_folder(sys.argv[1])\n"
-            "claim.__enter__()\n"
-            "print('held', flush=True)\n"
-            "time.sleep(120)\n")
-    folder = tmp_path / "held"
+    from folder_holder import held_by_another_process
+
+    folder, figures = tmp_path / "held", tmp_path / "fig"
     shutil.copytree(run_folder, folder)
-    figures = tmp_path / "fig"
-    holders = [subprocess.Popen([sys.executable, "-c", hold, str(path)], stdout=subprocess.PIPE, text=True)
-               for path in (folder, figures)]
-    try:
-        assert all(holder.stdout.readline() == "held\n" for holder in holders)
+    with held_by_another_process(folder, figures):
         assert main(["plot", str(folder)]) == 2
         assert "is in use" in capsys.readouterr().err
         assert main(["compare", str(run_folder), str(run_folder), "--out", str(figures)]) == 2
         assert "is in use" in capsys.readouterr().err
-    finally:
-        for holder in holders:
-            holder.send_signal(signal.SIGKILL)
-            holder.wait()

@@ -66,29 +66,15 @@ def test_a_diverged_run_is_hatched_and_labelled_partial_in_the_comparison(toy_sc
 
 # -- one command per output folder, checked before anything runs ----------------------------------
 
-HOLD = ("import sys, time\n"
-        "from servo_cosim.scenarios.output.results import claim_output_folder\n"
-        "claim = claim_output_folder(sys.argv[1])\n"
-        "claim.__enter__()\n"
-        "print('held', flush=True)\n"
-        "time.sleep(120)\n")
-
-
 def test_a_second_run_into_a_folder_in_use_is_refused_before_it_touches_it(toy_scenario, tmp_path, capsys):
-    import signal
-    import subprocess
-    import sys
+    from folder_holder import held_by_another_process
+
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline() == "held\n"
+    with held_by_another_process(out) as [pid]:
         assert main(["run", str(toy_scenario()), "--out", str(out), "--no-plots"]) == 2
         err = capsys.readouterr().err
-        assert f"servo-cosim: error: --out: {out} is in use: process {holder.pid} (another servo-cosim command)" in err
+        assert f"servo-cosim: error: --out: {out} is in use: process {pid} (another servo-cosim command)" in err
         assert sorted(p.name for p in out.iterdir()) == [".servo-cosim.lock"]  # nothing of the second run
-    finally:
-        holder.send_signal(signal.SIGKILL)
-        holder.wait()
     # a holder killed outright leaves no lock behind
     assert main(["run", str(toy_scenario()), "--out", str(out), "--no-plots"]) == 0
 

@@ -350,25 +350,14 @@ def test_a_sweep_stopped_by_sigterm_resumes_with_nothing_lost_or_run_twice(tmp_p
 
 # -- one command per output folder -------------------------------------------------------------------
 
-HOLD = ("import sys, time\n"
-        "from servo_cosim.scenarios.output.results import claim_output_folder\n"
-        "claim = claim_output_folder(sys.argv[1])\n"
-        "claim.__enter__()\n"
-        "print('held', flush=True)\n"
-        "time.sleep(120)\n")
-
-
 def test_a_sweep_into_a_folder_another_command_holds_is_refused_and_changes_nothing(tmp_path, capsys):
+    from folder_holder import held_by_another_process
+
     path, out = tiny_study(tmp_path), tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out)], stdout=subprocess.PIPE, text=True)
-    try:
-        assert holder.stdout.readline() == "held\n"
+    with held_by_another_process(out) as [pid]:
         assert main(["sweep", str(path), "--out", str(out), "--jobs", "1", "--no-plots"]) == 2
-        assert f"{out} is in use: process {holder.pid}" in capsys.readouterr().err
+        assert f"{out} is in use: process {pid}" in capsys.readouterr().err
         assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]  # nothing of the sweep
-    finally:
-        holder.send_signal(signal.SIGKILL)
-        holder.wait()
 
 
 def test_the_temporary_files_of_a_killed_sweep_are_removed_by_the_next(tmp_path):
