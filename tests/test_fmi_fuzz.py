@@ -79,10 +79,12 @@ from fmpy.fmi2 import FMU2Slave
 folders = json.loads(sys.argv[1])
 start = threading.Barrier(len(folders))
 outcomes = {}
+# read here, not on the threads: lxml's schema parsing (fmpy validates the model description) is
+# not thread-safe, and the test is about the FMUs' start-up, not the host's XML
+guids = {name: read_model_description(folder).guid for name, folder in folders.items()}
 
 def run(name, folder):
-    md = read_model_description(folder)
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=name, instanceName=name)
+    slave = FMU2Slave(guid=guids[name], unzipDirectory=folder, modelIdentifier=name, instanceName=name)
     start.wait()
     slave.instantiate()
     slave.setupExperiment(startTime=0.0)
@@ -111,4 +113,5 @@ def test_threads_cold_start_in_fmpy(extracted_fmus, tmp_path):
         result = subprocess.run([sys.executable, "-c", FMPY_THREADS, json.dumps(folders)], capture_output=True,
                                 text=True, timeout=300, cwd=tmp_path)
         assert result.returncode == 0, result.stderr[-3000:]
-        assert json.loads(result.stdout.strip().splitlines()[-1]) == {name: "ok" for name in folders}
+        assert json.loads(result.stdout.strip().splitlines()[-1]) == {name: "ok" for name in folders}, \
+            result.stderr[-3000:]

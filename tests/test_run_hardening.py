@@ -44,7 +44,12 @@ def test_a_partial_baseline_gives_no_run_a_ratio(toy_scenario, tmp_path, monkeyp
         None, None]
 
 
-def test_a_diverged_run_is_hatched_and_labelled_partial_in_the_comparison(toy_scenario, tmp_path, monkeypatch):
+@pytest.mark.parametrize("fast_fmus", [False, True])
+def test_a_diverged_run_is_hatched_and_labelled_partial_in_the_comparison(toy_scenario, tmp_path, monkeypatch,
+                                                                          fast_fmus):
+    if fast_fmus:  # chunks as long as they may be (the native FMUs step this fast): the bound still stops the run
+        from servo_cosim.scenarios.engine import master
+        monkeypatch.setattr(master, "POLL_INTERVAL", 1e9)
     drawn, save = {}, plots.save_figure
 
     def record(figure, path, **options):

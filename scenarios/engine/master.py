@@ -56,6 +56,9 @@ POLL_INTERVAL = 0.05
 #: native ones step the paper loop in about 1 us) spend a tenth less time between chunks than
 #: with 500, and POLL_INTERVAL still bounds a chunk's time.
 CHUNK = 5000
+#: Most steps in one chunk while a divergence bound is watched (``watch``): a diverged run stops
+#: within this many steps of crossing its bound, whatever the FMUs' speed.
+WATCHED_CHUNK = 500
 #: Steps in the first chunk, before the speed is known.
 _FIRST_CHUNK = 10
 
@@ -560,6 +563,7 @@ class Master:
             dict of arrays like ``RunResult.signals`` beginning with the last
             point of the chunk before; a string returned stops the run as
             "diverged", with that message (e.g. the tracking error beyond a bound).
+            While watched, a chunk has at most ``WATCHED_CHUNK`` steps.
 
         Returns
         -------
@@ -571,7 +575,7 @@ class Master:
         global _active_master
         experiment = self.system.experiment
         n_steps = experiment.n_steps
-        chunk = max(1, int(chunk))
+        chunk = max(1, int(chunk) if watch is None else min(int(chunk), WATCHED_CHUNK))
         started, started_cpu = time.perf_counter(), time.process_time()
         self._layout()
         recorder = _Recorder(self, n_steps, self.system.scenario.decimation, chunk)
