@@ -11,7 +11,7 @@
 
 /*
  * Decode an FMI 2.0 resource location (a file URI: file:///p, file:/p,
- * file://localhost/p, percent-encoded) into the absolute folder path `folder`,
+ * file://localhost/p, percent-encoded; resource_uri.h) into the absolute folder path `folder`,
  * and check that the folder holds slavemodule.txt and the slave module it
  * names, in a form pythonfmu reads as it is.
  */
@@ -20,9 +20,6 @@ int resource_folder(const char *location, char *folder, size_t folder_size, char
 
 /* The module named on the first line of folder/slavemodule.txt, as pythonfmu reads it; 0 or -1. */
 int slave_module_name(const char *folder, char *module, size_t size);
-
-/* Is `text` valid UTF-8 (pythonfmu turns it into a Python str)? */
-int is_utf8(const char *text);
 
 /*
  * Is the ELF shared library at `path` complete: is every byte its program and

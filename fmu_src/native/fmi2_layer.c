@@ -63,6 +63,7 @@
 #include "hot_path.h"
 #include "process_shared.h"
 #include "python_runtime.h"
+#include "resource_uri.h"
 
 #ifndef LAYER_GUID
 #define LAYER_GUID "" /* the GUID of the build this binary belongs to ("": not checked) */
@@ -850,7 +851,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         instantiate_failed(functions, instanceName, text);
         return NULL;
     }
-    if (!is_utf8(instanceName)) {
+    if (!uri_is_utf8(instanceName)) {
         snprintf(text, sizeof text, "%s: the instance name is not valid UTF-8; pass a UTF-8 name",
                  runtime.model_identifier);
         instantiate_failed(functions, "", text);

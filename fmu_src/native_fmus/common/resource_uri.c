@@ -43,7 +43,7 @@ int uri_is_utf8(const char *text)
 
 #define FAIL(...) return snprintf(problem, problem_size, __VA_ARGS__), -1
 
-int uri_resource_folder(const char *location, char *folder, size_t folder_size, char *problem,
+int uri_decode_location(const char *location, char *folder, size_t folder_size, char *problem,
                         size_t problem_size)
 {
     if (!starts_with_nocase(location, "file:"))
@@ -84,6 +84,15 @@ int uri_resource_folder(const char *location, char *folder, size_t folder_size, 
     while (n > 1 && folder[n - 1] == '/') /* file:///x/resources/ */
         --n;
     folder[n] = '\0';
+    return 0;
+}
+
+int uri_resource_folder(const char *location, char *folder, size_t folder_size, char *problem,
+                        size_t problem_size)
+{
+    if (uri_decode_location(location, folder, folder_size, problem, problem_size) != 0)
+        return -1;
+    size_t n = strlen(folder);
     /* /C:/path is the drive path C:/path */
     if (n >= 3 && isalpha((unsigned char)folder[1]) && folder[2] == ':')
         memmove(folder, folder + 1, n);
