@@ -26,7 +26,8 @@ from servo_cosim.plant import DAHL, GMS, LOCAL_TS, LUGRE, STATIC, FrictionJoint,
 from servo_cosim.plant.joint import state_layout
 
 SOURCES = ["FrictionJoint/joint.c", "FrictionJoint/laws.c", "FrictionJoint/friction.c", "FrictionJoint/integrator.c",
-           "FrictionJoint/parameters.c", "common/pyfloat.c", "common/pyrandom.c", "common/pymath.c"]
+           "FrictionJoint/parameters.c", "common/pyfloat.c", "common/pyrandom.c", "common/pymath.c",
+           "common/pynumbers.c"]
 OUTPUTS = ("q", "qd", "qdd", "friction_torque", "bristle_state", "q_measured", "qd_measured")
 LAWS = (STATIC, DAHL, LUGRE, LOCAL_TS, GMS)
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

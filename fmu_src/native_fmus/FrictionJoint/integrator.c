@@ -46,14 +46,6 @@
 #define EVENT_MAX_BISECTIONS 40
 #define MAX_EVENTS_PER_STEP 10000
 
-/* a / b of Python floats: ZeroDivisionError when b is 0. */
-static double py_div(double a, double b, Failure *failure)
-{
-    if (b == 0.0)
-        joint_fail(failure, "float division by zero");
-    return a / b;
-}
-
 /* ERR_FLOOR ** PI_MEMORY with the run-time pow() (volatile: no compile-time rounding). */
 static double err_floor_memory(void)
 {

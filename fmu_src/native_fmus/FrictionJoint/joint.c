@@ -5,13 +5,13 @@
  */
 #include "joint.h"
 
-#include <errno.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "pyfloat.h"
+#include "pynumbers.h"
 
 #define FIRST_SUBSTEP 1e-4 /* [s] first sub-step after reset */
 #define N_COMMON 7         /* q, qd, h_sub, tau, tau_load, qdd, friction_torque */
@@ -33,11 +33,17 @@ const char *repr(double x, char *buffer)
 
 double py_pow(double x, double y, Failure *failure)
 {
-    if (x == 0.0 && y < 0.0)
-        joint_fail(failure, "0.0 cannot be raised to a negative power");
-    double r = pow(x, y);
-    if (isinf(r) && isfinite(x) && isfinite(y))
-        joint_fail(failure, "(%d, '%s')", ERANGE, "Numerical result out of range");
+    double r;
+    if (pynum_pow(x, y, &r, failure->message, failure->size) != 0)
+        longjmp(failure->jump, 1);
+    return r;
+}
+
+double py_div(double a, double b, Failure *failure)
+{
+    double r;
+    if (pynum_divide(a, b, &r, failure->message, failure->size) != 0)
+        longjmp(failure->jump, 1);
     return r;
 }
 

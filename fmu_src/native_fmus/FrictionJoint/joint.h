@@ -45,8 +45,9 @@ _Noreturn void joint_fail(Failure *failure, const char *format, ...) PRINTF_FORM
 /* repr(x) of a Python float into buffer (at least 32 chars); returns buffer. */
 const char *repr(double x, char *buffer);
 
-/* x ** y of Python floats (x >= 0 here): pow() raising OverflowError as Python does. */
+/* x ** y and x / y of Python floats (common/pynumbers.h), raising through the Failure. */
 double py_pow(double x, double y, Failure *failure);
+double py_div(double x, double y, Failure *failure);
 
 /* What the joint's integration changes: its internal state (plant.FrictionJoint's _q, _v, ...). */
 typedef struct {
