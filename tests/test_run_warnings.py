@@ -19,6 +19,8 @@ def test_a_run_whose_error_grows_beyond_the_bound_stops_there_as_diverged(toy_sc
     assert ("beyond metrics.diverged_error (default) = 10 rad (error clock.r - plant.y): the loop diverged"
             in fast["message"])
     assert 74 <= fast["steps_done"] < fast["n_steps"] == 2000  # stopped soon after the bound, not at the end
+    # the record ends at the first point beyond the bound (steps of 10 ms), whatever the length of the chunks
+    assert f"at t = {fast['steps_done'] * 0.01:.6g} s, beyond" in fast["message"]
     assert fast["improvement_over_baseline"] is None  # its errors cover the steps it ran only
     assert "run 'fast' diverged: the tracking error reached" in captured.err
     assert f"diverged at step {fast['steps_done']}/2000" in captured.out

@@ -45,7 +45,7 @@ from servo_cosim.scenarios.engine.fmus import Unpacked
 from servo_cosim.scenarios.language.clock import CLOCKS, whole_nanoseconds
 from servo_cosim.scenarios.language.scenario import VariableRef
 
-__all__ = ["STATUS_NAMES", "RunResult", "Master", "simulate",
+__all__ = ["STATUS_NAMES", "RunResult", "Diverged", "Master", "simulate",
            "communication_grid"]
 
 
@@ -56,9 +56,6 @@ POLL_INTERVAL = 0.05
 #: native ones step the paper loop in about 1 us) spend a tenth less time between chunks than
 #: with 500, and POLL_INTERVAL still bounds a chunk's time.
 CHUNK = 5000
-#: Most steps in one chunk while a divergence bound is watched (``watch``): a diverged run stops
-#: within this many steps of crossing its bound, whatever the FMUs' speed.
-WATCHED_CHUNK = 500
 #: Steps in the first chunk, before the speed is known.
 _FIRST_CHUNK = 10
 
@@ -290,6 +287,27 @@ class _Recorder:
         signals = {"time": times[:k_done + 1].copy()}
         signals.update({name: self.signals[:k_done + 1, i] for i, name in enumerate(self.signal_names)})
         return ["time"] + self.names, data, signals
+
+
+@dataclass(frozen=True)
+class Diverged:
+    """What a run's ``watch`` found: why the run diverged, and where.
+
+    Attributes
+    ----------
+    message : str
+        One sentence: what went beyond which bound, and when.
+    index : int
+        The first point beyond the bound, counted in the signals the watch
+        was given (0: their first point, the last one of the chunk before).
+    """
+
+    message: str
+    index: int
+
+    def steps_kept(self, k_first):
+        """Steps a run keeps when the watched signals began at step ``k_first``: through the point beyond the bound."""
+        return k_first + max(self.index, 1)
 
 
 class Master:
@@ -561,9 +579,11 @@ class Master:
             Called after every chunk of steps (and with the steps done before
             a failing one) with the full-rate metric signals of those steps, a
             dict of arrays like ``RunResult.signals`` beginning with the last
-            point of the chunk before; a string returned stops the run as
-            "diverged", with that message (e.g. the tracking error beyond a bound).
-            While watched, a chunk has at most ``WATCHED_CHUNK`` steps.
+            point of the chunk before. A :class:`Diverged` returned stops the
+            run as "diverged", with its message (e.g. the tracking error beyond
+            a bound), and the run's record ends at the point it names: the
+            steps of the chunk after that point are not kept, however long the
+            chunk.
 
         Returns
         -------
@@ -575,7 +595,7 @@ class Master:
         global _active_master
         experiment = self.system.experiment
         n_steps = experiment.n_steps
-        chunk = max(1, int(chunk) if watch is None else min(int(chunk), WATCHED_CHUNK))
+        chunk = max(1, int(chunk))
         started, started_cpu = time.perf_counter(), time.process_time()
         self._layout()
         recorder = _Recorder(self, n_steps, self.system.scenario.decimation, chunk)
@@ -614,7 +634,7 @@ class Master:
                 spent = time.perf_counter() - begun
                 # the next chunk lasts about POLL_INTERVAL at this chunk's speed
                 length = max(1, min(chunk, int(POLL_INTERVAL * (k_end - k_done) / spent) if spent > 0 else chunk))
-                k_done = k_end
+                k_done = diverged.steps_kept(k_done) if diverged else k_end
                 if rows is not None:
                     block = recorder.rows(self.times, sent, k_done, final=False)
                     sent += len(block)
@@ -622,7 +642,7 @@ class Master:
                 if progress is not None:
                     progress(k_done / n_steps)
                 if diverged:
-                    status, message = "diverged", f"run '{self.run_name}' diverged: {diverged}"
+                    status, message = "diverged", f"run '{self.run_name}' diverged: {diverged.message}"
                     break
                 if should_stop is not None and should_stop() and k_done < n_steps:
                     status, message = "interrupted", f"stopped at t = {experiment.time(k_done):.6g} s on request"
@@ -634,8 +654,9 @@ class Master:
             k_failed = failed_call.k if failed_call.k is not None else k_done
             diverged = watch(recorder.span(self.times, k_done, k_failed)) if watch and k_failed > k_done else None
             if diverged:  # the loop diverged first, then an FMU gave up
-                status, message = "diverged", f"run '{self.run_name}' diverged: {diverged}; then {failure.describe()}"
-            k_done = k_failed
+                status = "diverged"
+                message = f"run '{self.run_name}' diverged: {diverged.message}; then {failure.describe()}"
+            k_done = diverged.steps_kept(k_done) if diverged else k_failed
         finally:
             freed = self._free(instances, initialized, failed)
             _active_master = previous

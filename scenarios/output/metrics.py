@@ -6,6 +6,8 @@ communication point of the run, not only at the recorded (decimated) rows.
 """
 import numpy as np
 
+from servo_cosim.scenarios.engine.master import Diverged
+
 __all__ = ["tracking_error", "run_metrics", "improvement", "DivergenceWatch", "divergence", "run_mode"]
 
 
@@ -73,7 +75,7 @@ class DivergenceWatch:
     error of a loop that tracks, and reached by one that has gone unstable.
     A non-finite error is over any bound. Pass it to
     :meth:`servo_cosim.scenarios.engine.master.Master.run` as ``watch``: the run
-    stops at the first block whose error goes beyond the bound.
+    stops, and its record ends, at the first point whose error is beyond the bound.
 
     Parameters
     ----------
@@ -95,8 +97,9 @@ class DivergenceWatch:
 
         Returns
         -------
-        str or None
-            One sentence: the error variable, how large it got, when, and the bound.
+        servo_cosim.scenarios.engine.master.Diverged or None
+            Its message: one sentence, the error variable, how large it got,
+            when, and the bound; its index: the first point beyond the bound.
         """
         e = tracking_error(signals)
         if e.size == 0:
@@ -117,14 +120,15 @@ class DivergenceWatch:
         if not beyond.any():
             return None
         first = int(np.argmax(beyond))
-        return (f"the tracking error reached {size[first]:.3g} rad at t = {signals['time'][first]:.6g} s, beyond "
-                f"{key} = {bound[first]:.3g} rad (error {spec.reference} - {spec.position}): the loop diverged "
-                f"(a step too long for the gains?)")
+        return Diverged(f"the tracking error reached {size[first]:.3g} rad at t = {signals['time'][first]:.6g} s, "
+                        f"beyond {key} = {bound[first]:.3g} rad (error {spec.reference} - {spec.position}): the loop "
+                        f"diverged (a step too long for the gains?)", first)
 
 
 def divergence(signals, spec):
     """Why a whole run's tracking error says its loop diverged, or None (see :class:`DivergenceWatch`)."""
-    return DivergenceWatch(spec)(signals)
+    found = DivergenceWatch(spec)(signals)
+    return found.message if found else None
 
 
 def run_mode(system, run):
