@@ -42,10 +42,8 @@ def main(argv=None):
         {"runs": args.runs, "threads": args.threads, "failed": failures,
          "first_failure_status": first[0] if first else None}, indent=2) + "\n")
     if first:
-        code, outputs = first
-        print(f"first failure: exit status {code}")
-        for k, output in enumerate(outputs):
-            print(f"--- thread {k}:\n{output}")
+        code, report = first
+        print(f"first failure: exit status {code}\n{report}")
 
 
 if __name__ == "__main__":

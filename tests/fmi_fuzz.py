@@ -306,7 +306,9 @@ def cold_start_failures(host, targets, runs, threads=3, steps=5, before=None):
     Thread k loads FMU k mod 3, instantiates it as the threads start together,
     initializes it and steps it ``steps`` times; the script ``before``, when
     given, runs on the main thread first (a host that started Python itself,
-    say). Returns (failures, the first failed run's outputs).
+    say). Returns (failures, None or (the host's return code, a report of
+    the first failed run: the host's stderr and the whole output of each
+    script that failed)).
     """
     failures, first = 0, None
     with tempfile.TemporaryDirectory() as scratch:
@@ -319,14 +321,18 @@ def cold_start_failures(host, targets, runs, threads=3, steps=5, before=None):
                                 "setup 0.0 -", "enter", "exit",
                                 *(f"step {n * H!r} {H!r}" for n in range(steps)), "free"])
             code, thread_runs = run_threads(host, scripts, scratch, timeout=600, before=before)
-            made = all(any(call.command == "new" and call.status == "ok" for call in run.calls)
-                       and all(call.status == "OK" for call in run.by_command("step"))
-                       and len(run.by_command("step")) == steps for run in thread_runs[:threads])
-            made = made and all(call.status == "ok" for run in thread_runs[threads:] for call in run.calls
-                                if call.command in ("libpython", "pystart", "new"))
-            if code != 0 or not made:
+            failed = {f"thread {k}": run for k, run in enumerate(thread_runs[:threads])
+                      if not (any(call.command == "new" and call.status == "ok" for call in run.calls)
+                              and all(call.status == "OK" for call in run.by_command("step"))
+                              and len(run.by_command("step")) == steps)}
+            failed.update({"before": run for run in thread_runs[threads:]
+                           if any(call.status != "ok" for call in run.calls
+                                  if call.command in ("libpython", "pystart", "new"))})
+            if code != 0 or failed:
                 failures += 1
-                first = first or (code, [run.stdout[-2000:] for run in thread_runs])
+                first = first or (code, "\n".join([f"host stderr: {thread_runs[0].stderr[-3000:]}",
+                                                    *(f"--- {name}:\n{run.stdout[-6000:]}"
+                                                      for name, run in failed.items())]))
     return failures, first
 
 

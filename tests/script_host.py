@@ -94,8 +94,8 @@ def run_threads(host, scripts, folder, timeout=600, before=None):
 
     The threads start together; the script ``before``, when given, runs on the
     main thread first. Returns the host's return code (negative: the signal
-    that ended it) and one :class:`Run` per script (its return code is the
-    host's), in the order of ``scripts``, with the run of ``before`` last when
+    that ended it) and one :class:`Run` per script (its return code and
+    stderr are the host's), in the order of ``scripts``, with the run of ``before`` last when
     given. The script files and their outputs are written to ``folder``.
     """
     def write(name, lines):
@@ -111,7 +111,7 @@ def run_threads(host, scripts, folder, timeout=600, before=None):
     for path in paths + ([Path(first[1])] if first else []):
         out = Path(f"{path}.out")
         stdout = out.read_text(errors="replace") if out.exists() else ""
-        runs.append(Run(result.returncode, parse(stdout), stdout))
+        runs.append(Run(result.returncode, parse(stdout), stdout, result.stderr))
     return result.returncode, runs
 
 
