@@ -612,6 +612,28 @@ def test_a_truncated_pythonfmu_binary_is_refused_not_mapped(truncated, host, tmp
     assert result.returncode == 0 and "is truncated" in result.stdout, (result.stdout, result.stderr)
 
 
+def test_the_resources_entry_leaves_sys_path_by_a_new_list_never_by_a_change_in_place(fmus):
+    """An import on another thread may be walking sys.path while an FMU instantiates.
+
+    Taking the FMU's entry out of the walked list in place would shift the
+    entries after it, and the walk would skip one (a standard module then
+    "not found", 1 in about 150 cold starts of three FMUs on three threads).
+    """
+    from fmpy.fmi2 import FMU2Slave
+    md, folder = fmus["ReferenceTrajectory"]
+    walked = sys.path  # the list an import on another thread is walking
+    before = list(walked)
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="walked")
+    slave.instantiate()
+    try:
+        assert sys.path == before  # the entry pythonfmu put in front is gone from sys.path ...
+        assert walked is not sys.path and walked[1:] == before  # ... and the walked list has kept it
+        assert Path(walked[0]).resolve() == Path(folder, "resources").resolve()
+    finally:
+        slave.freeInstance()
+
+
 # -- memory per instance --------------------------------------------------------------------------------
 def test_nothing_is_kept_per_instance_in_fmpy_and_the_c_host(fmus, host):
     """2 000 instantiate/free cycles grow the resident memory by less than 200 kB (100 B per cycle).

@@ -695,31 +695,49 @@ static int claim_code(const char *folder, char *text, size_t size)
  * that instantiates 10 000 times has a sys.path of 10 000 entries, searched
  * by every later import, and the FMU's folder shadows the host's own modules.
  * The FMU's code is imported by then (its package keeps its own __path__), so
- * the entry pythonfmu just inserted is removed and its string released.
+ * the entry pythonfmu inserted is removed and its string released.
+ *
+ * sys.path is replaced by a copy without the entry, never changed in place:
+ * an import on another thread may be walking the list, and an entry taken
+ * out of it in place would shift the rest under that walk, which then skips
+ * one (a standard module, say: "No module named 'cmath'"). The first entry
+ * with the folder's text is the one to take: pythonfmu put its own at the
+ * front, and only another instantiation of the same folder puts one before it
+ * (a string pythonfmu holds one reference to as well).
  */
 static void forget_resources_on_sys_path(const char *folder)
 {
     int (*gil_ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
     void (*gil_release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
     void *(*sys_get)(const char *) = (void *(*)(const char *))dlsym(RTLD_DEFAULT, "PySys_GetObject");
+    int (*sys_set)(const char *, void *) = (int (*)(const char *, void *))dlsym(RTLD_DEFAULT, "PySys_SetObject");
+    long (*list_size)(void *) = (long (*)(void *))dlsym(RTLD_DEFAULT, "PyList_Size");
     void *(*list_item)(void *, long) = (void *(*)(void *, long))dlsym(RTLD_DEFAULT, "PyList_GetItem");
+    void *(*list_slice)(void *, long, long) = (void *(*)(void *, long, long))dlsym(RTLD_DEFAULT, "PyList_GetSlice");
     const char *(*as_utf8)(void *) = (const char *(*)(void *))dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
     int (*delete_item)(void *, long) = (int (*)(void *, long))dlsym(RTLD_DEFAULT, "PySequence_DelItem");
-    void (*incref)(void *) = (void (*)(void *))dlsym(RTLD_DEFAULT, "Py_IncRef");
     void (*decref)(void *) = (void (*)(void *))dlsym(RTLD_DEFAULT, "Py_DecRef");
     void (*clear_error)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Clear");
-    if (!gil_ensure || !gil_release || !sys_get || !list_item || !as_utf8 || !delete_item || !incref || !decref
-        || !clear_error)
+    if (!gil_ensure || !gil_release || !sys_get || !sys_set || !list_size || !list_item || !list_slice || !as_utf8
+        || !delete_item || !decref || !clear_error)
         return;
     int gil = gil_ensure();
     void *path = sys_get("path"); /* borrowed */
-    void *first = path ? list_item(path, 0) : NULL;
-    const char *text = first ? as_utf8(first) : NULL;
-    if (text && strcmp(text, folder) == 0) {
-        incref(first); /* keep it alive across the deletion, then drop the list's and pythonfmu's references */
-        if (delete_item(path, 0) == 0)
-            decref(first);
-        decref(first);
+    long n = path ? list_size(path) : -1; /* -1: not a list (a host's own object): left alone */
+    long at = -1;
+    for (long i = 0; i < n && at < 0; ++i) {
+        const char *text = as_utf8(list_item(path, i)); /* NULL for an entry that is not a str */
+        if (text && strcmp(text, folder) == 0)
+            at = i;
+        clear_error();
+    }
+    if (at >= 0) {
+        void *entry = list_item(path, at); /* alive: pythonfmu's reference, whatever becomes of the list */
+        void *copy = list_slice(path, 0, n);
+        if (copy && delete_item(copy, at) == 0 && sys_set("path", copy) == 0)
+            decref(entry); /* pythonfmu's; the old list drops its own when it goes */
+        if (copy)
+            decref(copy);
     }
     clear_error();
     gil_release(gil);
