@@ -36,6 +36,16 @@ def test_a_partial_run_gets_no_ratio_and_is_marked_in_the_table(toy_scenario, tm
             f"steps); no ratio") in captured
 
 
+def test_a_stop_request_is_told_by_the_signals_of_this_command_not_of_an_earlier_one(toy_scenario, tmp_path,
+                                                                                       monkeypatch):
+    import signal
+    from servo_cosim.scenarios.workflows import processes
+    monkeypatch.setattr(processes, "_stop_signals", [signal.SIGTERM])  # an earlier command in this process
+    _stop_run_early(monkeypatch, "fast")  # a stop request polled, no signal: Ctrl-C's status
+    out = tmp_path / "out"
+    assert main(["run", str(toy_scenario(stop=100.0)), "--out", str(out), "--jobs", "1", "--no-plots"]) == 130
+
+
 def test_a_partial_baseline_gives_no_run_a_ratio(toy_scenario, tmp_path, monkeypatch):
     _stop_run_early(monkeypatch, "slow")
     out = tmp_path / "out"

@@ -200,10 +200,11 @@ def test_streamed_rows_stack_up_to_the_recorded_data(toy_scenario, extra, status
     system = load_system(load(path))
     blocks = []
     with Unpacked(system) as unpacked:
-        result = Master(system, "fast", unpacked.dirs).run(chunk=7, rows=lambda columns, data: blocks.append(data))
-    assert result.status == status
+        streamed = Master(system, "fast", unpacked.dirs).run(chunk=7, rows=lambda columns, data: blocks.append(data))
+        kept = Master(system, "fast", unpacked.dirs).run(chunk=7)
+    assert streamed.status == kept.status == status and streamed.data is None
     assert len(blocks) > 3 and all(np.isfinite(block).all() for block in blocks[:-1])  # finished rows only
-    assert np.array_equal(np.vstack(blocks), result.data, equal_nan=True)
+    assert np.array_equal(np.vstack(blocks), kept.data, equal_nan=True)
 
 
 def test_an_earlier_summary_is_replaced_before_the_runs(toy_scenario, tmp_path, monkeypatch):

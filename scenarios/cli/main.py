@@ -20,7 +20,7 @@ from servo_cosim.scenarios.cli import (build, check, compare, design, export_con
 from servo_cosim.scenarios.cli.common import CommandFailed
 from servo_cosim.scenarios.cli.exit_codes import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED, EXIT_USAGE
 from servo_cosim.scenarios.language.errors import ScenarioError
-from servo_cosim.scenarios.workflows.processes import Terminated, sigterm_raises, stopped_by
+from servo_cosim.scenarios.workflows.processes import Terminated, sigterm_raises, stop_signals_so_far, stopped_by
 
 __all__ = ["COMMANDS", "main", "console", "version"]
 
@@ -76,6 +76,7 @@ def _error(args, text, status):
 def main(argv=None):
     """Entry point of the ``servo-cosim`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
+    signals_before = stop_signals_so_far()  # an earlier command in this process may have had its own
     try:
         with sigterm_raises():
             status = args.handler(args)
@@ -91,7 +92,7 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("servo-cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if status == EXIT_INTERRUPTED and stopped_by() == signal.SIGTERM:
+    if status == EXIT_INTERRUPTED and stopped_by(since=signals_before) == signal.SIGTERM:
         return EXIT_TERMINATED  # the stop request the command handled came from SIGTERM
     return status
 

@@ -140,15 +140,17 @@ class RunResult:
     name : str
         Run name.
     status : str
-        ``"ok"``, ``"failed"`` (an FMU failed; see ``message``) or
+        ``"ok"``, ``"failed"`` (an FMU failed; see ``message``),
+        ``"diverged"`` (see ``watch`` of :meth:`Master.run`) or
         ``"interrupted"`` (stopped on request, e.g. Ctrl-C).
     message : str
         Empty when ok; otherwise one line: the run, then ``failure.describe()``
         (or why it stopped).
     columns : list of str
         ``"time"`` then the recorded ``component.variable`` names.
-    data : numpy.ndarray
+    data : numpy.ndarray or None
         Recorded rows (decimated), shape ``(rows, len(columns))``; time [s].
+        None when the rows were streamed (``rows`` of :meth:`Master.run`).
     signals : dict
         Full-rate metric signals (``"time"``, ``"reference"``, ``"position"``,
         ``"reference_velocity"``) as numpy arrays, up to the last step done.
@@ -281,9 +283,12 @@ class _Recorder:
         signals.update({name: self.signals[k0:k1 + 1, i] for i, name in enumerate(self.signal_names)})
         return signals
 
-    def results(self, times, k_done):
-        """``(columns, data, signals)`` of the first ``k_done`` steps, ``times`` the t_k [s] (see :class:`RunResult`)."""
-        data = self.rows(times, 0, k_done, final=True)
+    def results(self, times, k_done, first=0):
+        """``(columns, data, signals)`` of the first ``k_done`` steps, ``times`` the t_k [s] (see :class:`RunResult`).
+
+        ``data`` holds the rows from row ``first`` on.
+        """
+        data = self.rows(times, first, k_done, final=True)
         signals = {"time": times[:k_done + 1].copy()}
         signals.update({name: self.signals[:k_done + 1, i] for i, name in enumerate(self.signal_names)})
         return ["time"] + self.names, data, signals
@@ -574,7 +579,8 @@ class Master:
         rows : callable, optional
             Called as ``rows(columns, data)`` with the rows finished since the
             last call, after every chunk of steps and once at the end however
-            the run ends; the calls' ``data`` stacked are ``RunResult.data``.
+            the run ends; the calls' ``data`` stacked are the recorded rows
+            (``RunResult.data`` is then None).
         watch : callable, optional
             Called after every chunk of steps (and with the steps done before
             a failing one) with the full-rate metric signals of those steps, a
@@ -660,9 +666,10 @@ class Master:
         finally:
             freed = self._free(instances, initialized, failed)
             _active_master = previous
-        columns, data, signals = recorder.results(self.times, k_done)
+        columns, data, signals = recorder.results(self.times, k_done, first=sent)
         if rows is not None:
-            rows(columns, data[sent:])
+            rows(columns, data)
+            data = None
         return RunResult(name=self.run_name, status=status, message=message, columns=columns, data=data,
                          signals=signals, steps_done=k_done, n_steps=n_steps,
                          wall_time=time.perf_counter() - started, cpu_time=time.process_time() - started_cpu,

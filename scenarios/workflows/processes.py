@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 
-__all__ = ["ctrl_c_sets", "ctrl_c_held", "sigterm_raises", "stopped_by", "stop_requested", "finishing", "Terminated",
+__all__ = ["ctrl_c_sets", "ctrl_c_held", "sigterm_raises", "stop_signals_so_far", "stopped_by", "stop_requested", "finishing", "Terminated",
            "run_in_processes", "ProcessDied", "NOT_STARTED", "PARENT_CHECK", "STOP_GRACE"]
 
 #: [s] between two checks of a worker that its parent is still alive.
@@ -53,9 +53,18 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where no stop request is polled (:func:`sigterm_raises`): it unwinds like Ctrl-C's abort."""
 
 
-def stopped_by():
-    """The signal (``signal.SIGINT`` or ``signal.SIGTERM``) that last asked this process to stop, or None."""
-    return _stop_signals[-1] if _stop_signals else None
+def stop_signals_so_far():
+    """How many stop signals this process has had: pass it to :func:`stopped_by` as ``since``."""
+    return len(_stop_signals)
+
+
+def stopped_by(since=0):
+    """The signal (``signal.SIGINT`` or ``signal.SIGTERM``) that last asked this process to stop, or None.
+
+    ``since``: count only the signals after the first ``since`` ones (those
+    of an earlier command run in the same process).
+    """
+    return _stop_signals[-1] if len(_stop_signals) > since else None
 
 
 def stop_requested():

@@ -175,7 +175,6 @@ def execute_run(system, run, unzip_dirs, forward_level=1, progress=None, should_
         result = master.run(progress=progress, should_stop=should_stop, rows=rows.write, watch=watch)
         if result.phase == "setup":  # it never stepped: no rows to keep
             rows.discard()
-    result.data = None
     return result
 
 
