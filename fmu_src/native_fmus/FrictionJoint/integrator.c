@@ -175,6 +175,12 @@ void bristle_constants(const FrictionJointParameters *p, double *c)
     c[K_RATE_N] = p->sigma0 / fc_n;
     for (int k = 1; k <= 4; k++)
         c[K_Q1 + k - 1] = w[k] / t[1];
+    double pw[5];
+    p_weights_of(pw);
+    c[K_P1] = pw[1];
+    c[K_P2] = pw[2];
+    c[K_P4] = pw[4];
+    c[K_ERR_FLOOR_MEMORY] = err_floor_memory();
 }
 
 /* The Stribeck-term exponent x = (|v| / vs)^delta of the LuGre kernel. */
@@ -192,12 +198,10 @@ void lugre_advance(JointState *s, double h, double tau_app, const double *c, Fai
                  delta = c[K_DELTA], rtol = c[K_RTOL], atol_v = c[K_ATOL_V], atol_z = c[K_ATOL_Z],
                  v_cut = c[K_V_CUT], s0_J = c[K_S0_J], s1_J = c[K_S1_J], s2_J = c[K_S2_J], rate_p = c[K_RATE_P],
                  rate_n = c[K_RATE_N], q1 = c[K_Q1], q2 = c[K_Q2], q3 = c[K_Q3], q4 = c[K_Q4];
-    double pw[5];
-    p_weights_of(pw);
     const double inv_gamma = 1.0 / GAMMA, a21 = A21, a31 = A31, a32 = A32, c21 = C21, c31 = C31, c32 = C32,
                  c41 = C41, c42 = C42, c43 = C43, m1 = M1, m2 = M2, m3 = M3, m4 = M4, mh1 = M1 - E1,
-                 mh2 = M2 - E2, mh3 = M3 - E3, p1 = pw[1], p2 = pw[2], p4 = pw[4];
-    const double err_floor_mem = err_floor_memory();
+                 mh2 = M2 - E2, mh3 = M3 - E3, p1 = c[K_P1], p2 = c[K_P2], p4 = c[K_P4];
+    const double err_floor_mem = c[K_ERR_FLOOR_MEMORY];
     const int square = delta == 2.0;
     const double inv_vs2 = inv_vs * inv_vs;
     const double tau_J = tau_app * inv_J;

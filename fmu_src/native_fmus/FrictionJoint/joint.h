@@ -65,11 +65,15 @@ typedef struct {
     long n_rejected;  /* rejected ones */
 } JointState;
 
-/* The floats of plant.integrator.bristle_constants, in its order. */
+/*
+ * The floats of plant.integrator.bristle_constants, in its order, then what
+ * the Python module computes once at import (the P weights, ERR_FLOOR **
+ * PI_MEMORY): here once per reset, not at every step.
+ */
 enum {
     K_INV_J, K_S0, K_S1, K_S2, K_FC_P, K_DFS_P, K_FC_N, K_DFS_N, K_INV_VS, K_DELTA,
     K_RTOL, K_ATOL_Q, K_ATOL_V, K_ATOL_Z, K_V_CUT, K_S0_J, K_S1_J, K_S2_J, K_RATE_P, K_RATE_N,
-    K_Q1, K_Q2, K_Q3, K_Q4, K_COUNT
+    K_Q1, K_Q2, K_Q3, K_Q4, K_P1, K_P2, K_P4, K_ERR_FLOOR_MEMORY, K_COUNT
 };
 
 struct FrictionLaw;
