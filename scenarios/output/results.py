@@ -35,16 +35,21 @@ except ImportError:  # not POSIX: folders are not locked
 import numpy as np
 
 from servo_cosim.fmu_src import PLAIN_FILE_MODE
+from servo_cosim.scenarios.engine import stepping
 from servo_cosim.scenarios.language.errors import ScenarioError
 
 __all__ = ["default_output_folder", "check_output_folder", "claim_output_folder", "LOCK_FILE", "atomic_write",
-           "CsvWriter", "CsvSink", "csv_rows", "write_csv",
+           "CsvWriter", "CsvSink", "csv_rows", "repr_rows", "write_csv",
            "read_csv", "write_summary"]
 
 
 
 def csv_rows(data):
     """The CSV text of rows of doubles: each value as its shortest repr, which reads back exactly.
+
+    Written by the master's C library when it is built
+    (:func:`servo_cosim.scenarios.engine.stepping.csv_text`, some 20 times
+    faster), else by :func:`repr_rows`: the same text either way.
 
     Parameters
     ----------
@@ -57,12 +62,28 @@ def csv_rows(data):
         One line per row, values separated by ``,``, each line ending in a
         newline; NaN as ``nan``, infinities as ``inf`` and ``-inf``.
     """
-    data = np.asarray(data, dtype=float)
+    data = np.ascontiguousarray(data, dtype=np.float64)
     if data.size == 0:
         return ""
+    text = stepping.csv_text(data)
+    return repr_rows(data) if text is None else text
+
+
+def repr_rows(data):
+    """:func:`csv_rows` in Python: ``repr`` of each value (the definition of the text).
+
+    Parameters
+    ----------
+    data : numpy.ndarray
+        Shape ``(rows, columns)``, not empty.
+
+    Returns
+    -------
+    str
+    """
     # one % operation over all the values: a fast run's CSV otherwise costs as much as its steps
     line = ",".join(["%r"] * data.shape[1]) + "\n"
-    return (line * data.shape[0]) % tuple(data.ravel().tolist())
+    return (line * data.shape[0]) % tuple(np.asarray(data, dtype=float).ravel().tolist())
 
 
 def default_output_folder(scenario, option="--out"):

@@ -28,9 +28,13 @@
  * pythonfmu one). It does no arithmetic on the values it moves.
  */
 #include <stddef.h>
+#include <stdint.h>
 #include <string.h>
 
-#define SERVO_STEPPING_ABI 2 /* scenarios/stepping.py checks it: change it with the structures */
+/* SERVO_POW5, SERVO_POW5_INV and the integer logarithms SERVO_LOG10_POW2, SERVO_LOG10_POW5 and
+ * SERVO_POW5_BITS come before this file: stepping.py generates them (repr_tables) when it compiles it. */
+
+#define SERVO_STEPPING_ABI 3 /* scenarios/stepping.py checks it: change it with the structures */
 
 typedef int (*values_fn)(void *instance, const unsigned int *vr, size_t n, double *values);
 typedef int (*do_step_fn)(void *instance, double t, double h, int no_state_reset);
@@ -152,4 +156,235 @@ long servo_step(Loop *loop, long k0, long k1, double *snapshots, Failure *failur
         memcpy(snapshots + (size_t)(k - k0) * loop->n_store, loop->store, loop->n_store * sizeof(double));
     }
     return k1;
+}
+
+/*
+ * ---- The CSV text of doubles, each value as Python's repr(float) writes it ----
+ *
+ * repr gives the shortest decimal that reads back as the same double and, of
+ * several such, the one nearest the double (ties to an even last digit).
+ * Here that decimal is found the way Ryu does it (Ulf Adams, PLDI 2018): the
+ * double v = m2 * 2^e2 has a rounding interval, the reals that read back as v
+ * (halfway to each neighbour; its ends belong to it when m2 is even, as
+ * round-to-even reads them). Scaled by 4, the interval's lower end, v and its
+ * upper end are mm, mv and mp, integers. They are divided by a power of ten
+ * 10^e10, chosen so the three quotients vm, vr, vp are below 2^64 and still
+ * far enough apart, through one multiplication by a 128-bit power of five
+ * (or its inverse) and a shift; the tables are exact to their 125 bits, enough
+ * for the quotients to be exact floors. Then decimal digits are removed from
+ * all three while vp and vm still differ in what remains: the shortest
+ * decimal in the interval. Whether the removed digits of vm and vr were all
+ * zero is followed exactly, for the interval's ends and for ties.
+ */
+
+typedef unsigned __int128 uint128;
+
+/* floor(m * multiplier / 2^shift), multiplier = {low 64 bits, high 64 bits}, 64 <= shift < 192 */
+static inline uint64_t multiply_shift(uint64_t m, const uint64_t multiplier[2], int32_t shift)
+{
+    uint128 low = (uint128)m * multiplier[0];
+    uint128 high = (uint128)m * multiplier[1];
+    return (uint64_t)((high + (low >> 64)) >> (shift - 64));
+}
+
+static inline int multiple_of_power_of_5(uint64_t value, uint32_t p)
+{
+    uint32_t count = 0;
+    while (value % 5 == 0 && count < p) {
+        value /= 5;
+        ++count;
+    }
+    return count >= p;
+}
+
+static inline int multiple_of_power_of_2(uint64_t value, uint32_t p)
+{
+    return p < 64 && (value & ((UINT64_C(1) << p) - 1)) == 0;
+}
+
+/* The shortest nearest decimal of a finite nonzero double: *digits * 10^*exponent. */
+static void shortest_decimal(uint64_t fraction, uint32_t biased_exponent, uint64_t *digits, int32_t *exponent)
+{
+    uint64_t m2;
+    int32_t e2; /* v = m2 * 2^e2 * 4: the two extra bits hold the interval's ends */
+    if (biased_exponent == 0) {
+        m2 = fraction;
+        e2 = 1 - 1075 - 2;
+    } else {
+        m2 = fraction | (UINT64_C(1) << 52);
+        e2 = (int32_t)biased_exponent - 1075 - 2;
+    }
+    const int even = (m2 & 1) == 0; /* round-to-even reads the interval's ends as v */
+    /* the lower neighbour is nearer (a quarter step) above a power of two, except the smallest */
+    const uint32_t lower_half = fraction != 0 || biased_exponent <= 1;
+    const uint64_t mv = 4 * m2, mp = mv + 2, mm = mv - 1 - lower_half;
+
+    uint64_t vr, vp, vm;
+    int32_t e10;
+    int vm_zeros = 0, vr_zeros = 0; /* the digits of vm, vr below 10^e10 are all zero */
+    if (e2 >= 0) {
+        /* divide by 10^q: multiply by 2^e2 / 5^q (the inverse table), one digit more than needed */
+        const uint32_t q = SERVO_LOG10_POW2(e2) - (e2 > 3);
+        const int32_t shift = -e2 + (int32_t)q + (int32_t)SERVO_POW5_BITS((int32_t)q) - 1 + SERVO_POW5_INV_WIDTH;
+        e10 = (int32_t)q;
+        vr = multiply_shift(mv, SERVO_POW5_INV[q], shift);
+        vp = multiply_shift(mp, SERVO_POW5_INV[q], shift);
+        vm = multiply_shift(mm, SERVO_POW5_INV[q], shift);
+        /* exact quotients: 10^q divides x * 2^e2 iff 5^q divides x, possible only while 5^q < 2^55 */
+        if (q <= 23) {
+            vr_zeros = multiple_of_power_of_5(mv, q);
+            if (even)
+                vm_zeros = multiple_of_power_of_5(mm, q);
+            else
+                vp -= (uint64_t)multiple_of_power_of_5(mp, q); /* the excluded upper end itself */
+        }
+    } else {
+        /* divide by 10^(q + e2): multiply by 5^(-e2 - q) and shift by q */
+        const uint32_t q = SERVO_LOG10_POW5(-e2) - (-e2 > 1);
+        const int32_t i = -e2 - (int32_t)q;
+        const int32_t shift = (int32_t)q - ((int32_t)SERVO_POW5_BITS(i) - SERVO_POW5_WIDTH);
+        e10 = (int32_t)q + e2;
+        vr = multiply_shift(mv, SERVO_POW5[i], shift);
+        vp = multiply_shift(mp, SERVO_POW5[i], shift);
+        vm = multiply_shift(mm, SERVO_POW5[i], shift);
+        /* exact quotients: 2^q divides x * 5^i iff it divides x */
+        vr_zeros = multiple_of_power_of_2(mv, q);
+        if (even)
+            vm_zeros = multiple_of_power_of_2(mm, q);
+        else
+            vp -= (uint64_t)multiple_of_power_of_2(mp, q);
+    }
+
+    int32_t removed = 0;
+    uint32_t last = 0; /* the last digit removed from vr */
+    uint64_t output;
+    if (vm_zeros || vr_zeros) {
+        while (vp / 10 > vm / 10) {
+            vm_zeros &= vm % 10 == 0;
+            vr_zeros &= last == 0;
+            last = (uint32_t)(vr % 10);
+            vr /= 10, vp /= 10, vm /= 10, ++removed;
+        }
+        if (vm_zeros) { /* the lower end itself is in the interval: its trailing zeros can go too */
+            while (vm % 10 == 0) {
+                vr_zeros &= last == 0;
+                last = (uint32_t)(vr % 10);
+                vr /= 10, vp /= 10, vm /= 10, ++removed;
+            }
+        }
+        if (vr_zeros && last == 5 && vr % 2 == 0)
+            last = 4; /* exactly halfway: to the even digit */
+        output = vr + ((vr == vm && (!even || !vm_zeros)) || last >= 5);
+    } else {
+        /* the common case: no exact end and no tie; two digits at a time while both can go */
+        int round_up = 0;
+        while (vp / 100 > vm / 100) {
+            round_up = vr % 100 >= 50;
+            vr /= 100, vp /= 100, vm /= 100, removed += 2;
+        }
+        while (vp / 10 > vm / 10) {
+            round_up = vr % 10 >= 5;
+            vr /= 10, vp /= 10, vm /= 10, ++removed;
+        }
+        output = vr + (vr == vm || round_up);
+    }
+    *digits = output;
+    *exponent = e10 + removed;
+}
+
+#define SERVO_REPR_MAX 24 /* -1.2345678901234567e-308; stepping.py allows one more per value */
+
+/* repr(value) at text (at most SERVO_REPR_MAX characters); returns the end of what it wrote. */
+static char *write_repr(double value, char *text)
+{
+    uint64_t bits;
+    memcpy(&bits, &value, sizeof bits);
+    const uint64_t fraction = bits & ((UINT64_C(1) << 52) - 1);
+    const uint32_t biased_exponent = (uint32_t)(bits >> 52) & 0x7ff;
+    if (biased_exponent == 0x7ff && fraction) { /* every NaN, whatever its sign: nan */
+        memcpy(text, "nan", 3);
+        return text + 3;
+    }
+    if (bits >> 63)
+        *text++ = '-';
+    if (biased_exponent == 0x7ff) {
+        memcpy(text, "inf", 3);
+        return text + 3;
+    }
+    if (biased_exponent == 0 && fraction == 0) {
+        memcpy(text, "0.0", 3);
+        return text + 3;
+    }
+    uint64_t digits;
+    int32_t exponent;
+    shortest_decimal(fraction, biased_exponent, &digits, &exponent);
+    char buffer[20], *end = buffer + sizeof buffer, *first = end;
+    do {
+        *--first = (char)('0' + digits % 10);
+        digits /= 10;
+    } while (digits);
+    const int32_t n = (int32_t)(end - first);
+    const int32_t point = exponent + n; /* value = 0.d1..dn * 10^point */
+    if (point <= -4 || point > 16) { /* d1.d2..dne+XX, as repr switches to it */
+        *text++ = first[0];
+        if (n > 1) {
+            *text++ = '.';
+            memcpy(text, first + 1, (size_t)(n - 1));
+            text += n - 1;
+        }
+        int32_t e = point - 1;
+        *text++ = 'e';
+        *text++ = e < 0 ? '-' : '+';
+        e = e < 0 ? -e : e;
+        if (e >= 100) {
+            *text++ = (char)('0' + e / 100);
+            e %= 100;
+        }
+        *text++ = (char)('0' + e / 10);
+        *text++ = (char)('0' + e % 10);
+    } else if (point <= 0) { /* 0.000ddd */
+        *text++ = '0';
+        *text++ = '.';
+        memset(text, '0', (size_t)-point);
+        text += -point;
+        memcpy(text, first, (size_t)n);
+        text += n;
+    } else if (point >= n) { /* an integer: ddd000.0 */
+        memcpy(text, first, (size_t)n);
+        text += n;
+        memset(text, '0', (size_t)(point - n));
+        text += point - n;
+        *text++ = '.';
+        *text++ = '0';
+    } else { /* ddd.ddd */
+        memcpy(text, first, (size_t)point);
+        text += point;
+        *text++ = '.';
+        memcpy(text, first + point, (size_t)(n - point));
+        text += n - point;
+    }
+    return text;
+}
+
+/*
+ * The CSV text of rows x columns doubles (row after row): each value as
+ * repr(float) writes it, ',' between the values of a row, '\n' after each row.
+ * Returns the number of bytes written, or -1 (nothing written) when capacity
+ * is below rows * columns * (SERVO_REPR_MAX + 1).
+ */
+long servo_csv_rows(const double *values, size_t rows, size_t columns, char *text, size_t capacity)
+{
+    if (columns == 0 || rows == 0)
+        return 0;
+    if (capacity / (SERVO_REPR_MAX + 1) / columns < rows)
+        return -1;
+    char *start = text;
+    for (size_t r = 0; r < rows; ++r) {
+        const double *row = values + r * columns;
+        for (size_t c = 0; c < columns; ++c) {
+            text = write_repr(row[c], text);
+            *text++ = c + 1 < columns ? ',' : '\n';
+        }
+    }
+    return (long)(text - start);
 }
