@@ -113,7 +113,7 @@ def _check_logarithms():
 
 @functools.lru_cache(maxsize=None)
 def repr_tables():
-    """The C text of ``servo_csv_rows``' tables of powers of five, from exact integers.
+    """The C text of ``servo_csv_rows``' tables of powers of five (from exact integers), ten and digit pairs.
 
     For every biased exponent of a double, the indices stepping.c's
     ``shortest_decimal`` takes: ``q`` of the inverse table (exponents
@@ -146,6 +146,10 @@ def repr_tables():
 #define SERVO_LOG10_POW2(e) ((uint32_t)(((uint64_t)(e) * {LOG10_POW2[0]}u) >> {LOG10_POW2[1]}))
 #define SERVO_LOG10_POW5(e) ((uint32_t)(((uint64_t)(e) * {LOG10_POW5[0]}u) >> {LOG10_POW5[1]}))
 #define SERVO_POW5_BITS(e) ((uint32_t)(((uint64_t)(e) * {LOG2_POW5[0]}u) >> {LOG2_POW5[1]}) + 1)
+#define SERVO_DIGIT_PAIRS "{"".join(f"{n:02d}" for n in range(100))}" /* 00 01 .. 99 */
+
+/* 10^k, k = 0 .. 19 */
+static const uint64_t SERVO_POW10[20] = {{{", ".join(f"UINT64_C({10 ** k})" for k in range(20))}}};
 
 /* {{low, high}} 64-bit halves: the top {POW5_WIDTH} bits of 5^i */
 static const uint64_t SERVO_POW5[{power_count}][2] = {{

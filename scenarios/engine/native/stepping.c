@@ -31,8 +31,8 @@
 #include <stdint.h>
 #include <string.h>
 
-/* SERVO_POW5, SERVO_POW5_INV and the integer logarithms SERVO_LOG10_POW2, SERVO_LOG10_POW5 and
- * SERVO_POW5_BITS come before this file: stepping.py generates them (repr_tables) when it compiles it. */
+/* SERVO_POW5, SERVO_POW5_INV, the integer logarithms SERVO_LOG10_POW2, SERVO_LOG10_POW5 and
+ * SERVO_POW5_BITS and SERVO_DIGIT_PAIRS come before this file: stepping.py generates them (repr_tables) when it compiles it. */
 
 #define SERVO_STEPPING_ABI 3 /* scenarios/stepping.py checks it: change it with the structures */
 
@@ -292,6 +292,34 @@ static void shortest_decimal(uint64_t fraction, uint32_t biased_exponent, uint64
     *exponent = e10 + removed;
 }
 
+/* The decimal digits of value, written to end just before `end`; returns the first. */
+static char *write_digits(uint64_t value, char *end)
+{
+    while (value >= 100000000) { /* eight digits in 32-bit arithmetic: two halves, two pairs each */
+        const uint32_t eight = (uint32_t)(value % 100000000);
+        const uint32_t high = eight / 10000, low = eight % 10000;
+        value /= 100000000;
+        memcpy(end - 2, SERVO_DIGIT_PAIRS + 2 * (low % 100), 2);
+        memcpy(end - 4, SERVO_DIGIT_PAIRS + 2 * (low / 100), 2);
+        memcpy(end - 6, SERVO_DIGIT_PAIRS + 2 * (high % 100), 2);
+        memcpy(end - 8, SERVO_DIGIT_PAIRS + 2 * (high / 100), 2);
+        end -= 8;
+    }
+    uint32_t rest = (uint32_t)value;
+    while (rest >= 100) {
+        end -= 2;
+        memcpy(end, SERVO_DIGIT_PAIRS + 2 * (rest % 100), 2);
+        rest /= 100;
+    }
+    if (rest >= 10) {
+        end -= 2;
+        memcpy(end, SERVO_DIGIT_PAIRS + 2 * rest, 2);
+    } else {
+        *--end = (char)('0' + rest);
+    }
+    return end;
+}
+
 #define SERVO_REPR_MAX 24 /* -1.2345678901234567e-308; stepping.py allows one more per value */
 
 /* repr(value) at text (at most SERVO_REPR_MAX characters); returns the end of what it wrote. */
@@ -318,19 +346,18 @@ static char *write_repr(double value, char *text)
     uint64_t digits;
     int32_t exponent;
     shortest_decimal(fraction, biased_exponent, &digits, &exponent);
-    char buffer[20], *end = buffer + sizeof buffer, *first = end;
-    do {
-        *--first = (char)('0' + digits % 10);
-        digits /= 10;
-    } while (digits);
-    const int32_t n = (int32_t)(end - first);
+    int32_t n = 17; /* the number of digits: at most 17 (Ryu's bound, as repr's) */
+    while (n > 1 && digits < SERVO_POW10[n - 1])
+        --n;
     const int32_t point = exponent + n; /* value = 0.d1..dn * 10^point */
     if (point <= -4 || point > 16) { /* d1.d2..dne+XX, as repr switches to it */
-        *text++ = first[0];
+        write_digits(digits, text + 1 + n);
+        text[0] = text[1];
         if (n > 1) {
-            *text++ = '.';
-            memcpy(text, first + 1, (size_t)(n - 1));
-            text += n - 1;
+            text[1] = '.';
+            text += 1 + n;
+        } else {
+            text += 1;
         }
         int32_t e = point - 1;
         *text++ = 'e';
@@ -340,28 +367,26 @@ static char *write_repr(double value, char *text)
             *text++ = (char)('0' + e / 100);
             e %= 100;
         }
-        *text++ = (char)('0' + e / 10);
-        *text++ = (char)('0' + e % 10);
-    } else if (point <= 0) { /* 0.000ddd */
-        *text++ = '0';
-        *text++ = '.';
-        memset(text, '0', (size_t)-point);
-        text += -point;
-        memcpy(text, first, (size_t)n);
+        memcpy(text, SERVO_DIGIT_PAIRS + 2 * e, 2);
+        text += 2;
+    } else if (point <= 0) { /* 0.000ddd; the zeros not needed are overwritten by the digits */
+        memcpy(text, "0.000", 5);
+        text += 2 - point;
+        write_digits(digits, text + n);
         text += n;
     } else if (point >= n) { /* an integer: ddd000.0 */
-        memcpy(text, first, (size_t)n);
+        write_digits(digits, text + n);
         text += n;
-        memset(text, '0', (size_t)(point - n));
-        text += point - n;
-        *text++ = '.';
-        *text++ = '0';
-    } else { /* ddd.ddd */
-        memcpy(text, first, (size_t)point);
-        text += point;
-        *text++ = '.';
-        memcpy(text, first + point, (size_t)(n - point));
-        text += n - point;
+        for (int32_t k = n; k < point; ++k)
+            *text++ = '0';
+        memcpy(text, ".0", 2);
+        text += 2;
+    } else { /* ddd.ddd: the digits one place right, then the integer part back over them */
+        write_digits(digits, text + 1 + n);
+        for (int32_t k = 0; k < point; ++k)
+            text[k] = text[k + 1];
+        text[point] = '.';
+        text += 1 + n;
     }
     return text;
 }
