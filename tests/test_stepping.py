@@ -208,6 +208,7 @@ def private_library(tmp_path, monkeypatch):
 def test_a_missing_library_makes_the_master_step_in_python_until_it_is_built(toy_scenario, private_library):
     system = load_system(load(toy_scenario()), build=False)  # build=True would build the library
     assert stepping.load(True) == (None, f"{stepping.library_path()} is missing (built with the FMUs)")
+    assert stepping.csv_text(np.zeros((1, 1))) is None  # csv_rows writes the text with repr then
     with Unpacked(system) as unpacked:
         result = Master(system, "fast", unpacked.dirs).run()
         assert result.status == "ok" and result.stepping == "Python"
@@ -215,6 +216,7 @@ def test_a_missing_library_makes_the_master_step_in_python_until_it_is_built(toy
         rebuilt = Master(system, "fast", unpacked.dirs).run()
     assert rebuilt.stepping == "C"
     assert_same(rebuilt, result)
+    assert stepping.csv_text(np.array([[0.1, -2.0]])) == "0.1,-2.0\n"
 
 
 def test_a_stale_or_foreign_library_is_not_used(private_library, monkeypatch):
@@ -226,6 +228,7 @@ def test_a_stale_or_foreign_library_is_not_used(private_library, monkeypatch):
     assert stepping.is_stale()
     function, why = stepping.load(True)
     assert function is None and "is older than stepping.c" in why
+    assert stepping.csv_text(np.zeros((1, 1))) is None
     # a library of another ABI version
     private_library.write_text(private_library.read_text().replace(f"#define SERVO_STEPPING_ABI {stepping.ABI}",
                                                                    "#define SERVO_STEPPING_ABI 99"))

@@ -193,7 +193,8 @@ def build(path=None, cc=None):
     handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     os.close(handle)
     # the compiler reads the tables, then stepping.c (its own name and lines kept for the messages)
-    unit = f'{repr_tables()}\n#line 1 "{SOURCE}"\n{SOURCE.read_text()}'
+    name = str(SOURCE).replace("\\", "\\\\").replace('"', '\\"')
+    unit = f'{repr_tables()}\n#line 1 "{name}"\n{SOURCE.read_text()}'
     command = [compiler, "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-o", temporary, "-x", "c", "-"]
     try:
         result = subprocess.run(command, input=unit, capture_output=True, text=True)

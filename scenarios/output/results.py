@@ -48,8 +48,8 @@ def csv_rows(data):
     """The CSV text of rows of doubles: each value as its shortest repr, which reads back exactly.
 
     Written by the master's C library when it is built
-    (:func:`servo_cosim.scenarios.engine.stepping.csv_text`, some 20 times
-    faster), else by :func:`repr_rows`: the same text either way.
+    (:func:`servo_cosim.scenarios.engine.stepping.csv_text`, much faster),
+    else by :func:`repr_rows`: the same text either way.
 
     Parameters
     ----------
