@@ -235,7 +235,7 @@ def ensure_built(echo=None):
     return True
 
 
-_loaded = {}
+_loaded = {}  # keeps_gil -> (servo_step, None); "csv_rows" -> servo_csv_rows (loaded through ctypes.CDLL)
 
 
 def load(keeps_gil):

@@ -26,13 +26,19 @@
  * No Python API is used, so the loop runs with or without the GIL (the
  * Python side calls it through ctypes.PyDLL only when every FMU is a
  * pythonfmu one). It does no arithmetic on the values it moves.
+ *
+ * The same library writes the result CSVs' text (servo_csv_rows, at the end):
+ * each double as Python's repr(float) writes it.
  */
 #include <stddef.h>
 #include <stdint.h>
 #include <string.h>
 
-/* SERVO_POW5, SERVO_POW5_INV, the integer logarithms SERVO_LOG10_POW2, SERVO_LOG10_POW5 and
- * SERVO_POW5_BITS and SERVO_DIGIT_PAIRS come before this file: stepping.py generates them (repr_tables) when it compiles it. */
+/*
+ * The tables of servo_csv_rows (SERVO_POW5, SERVO_POW5_INV, SERVO_POW10, SERVO_DIGIT_PAIRS) and
+ * its integer logarithms (SERVO_LOG10_POW2, SERVO_LOG10_POW5, SERVO_POW5_BITS) come before this
+ * file: stepping.py generates them from exact integers (repr_tables) when it compiles it.
+ */
 
 #define SERVO_STEPPING_ABI 3 /* scenarios/stepping.py checks it: change it with the structures */
 
@@ -206,7 +212,7 @@ static inline int multiple_of_power_of_2(uint64_t value, uint32_t p)
 static void shortest_decimal(uint64_t fraction, uint32_t biased_exponent, uint64_t *digits, int32_t *exponent)
 {
     uint64_t m2;
-    int32_t e2; /* v = m2 * 2^e2 * 4: the two extra bits hold the interval's ends */
+    int32_t e2; /* v = mv * 2^e2 with mv = 4 m2: two more bits for the interval's ends */
     if (biased_exponent == 0) {
         m2 = fraction;
         e2 = 1 - 1075 - 2;
@@ -215,7 +221,8 @@ static void shortest_decimal(uint64_t fraction, uint32_t biased_exponent, uint64
         e2 = (int32_t)biased_exponent - 1075 - 2;
     }
     const int even = (m2 & 1) == 0; /* round-to-even reads the interval's ends as v */
-    /* the lower neighbour is nearer (a quarter step) above a power of two, except the smallest */
+    /* the lower end is half a step below v; a quarter step at a power of two (fraction 0), whose
+     * lower neighbour is half as far, except at the smallest normal exponent (same step below) */
     const uint32_t lower_half = fraction != 0 || biased_exponent <= 1;
     const uint64_t mv = 4 * m2, mp = mv + 2, mm = mv - 1 - lower_half;
 
@@ -292,7 +299,7 @@ static void shortest_decimal(uint64_t fraction, uint32_t biased_exponent, uint64
     *exponent = e10 + removed;
 }
 
-/* The decimal digits of value, written to end just before `end`; returns the first. */
+/* The decimal digits of value, the last one just before `end`; returns where the first is. */
 static char *write_digits(uint64_t value, char *end)
 {
     while (value >= 100000000) { /* eight digits in 32-bit arithmetic: two halves, two pairs each */
