@@ -113,6 +113,20 @@ TOY_SOURCES = {
 
 
 @pytest.fixture(scope="session")
+def native_extracted(tmp_path_factory):
+    """The native FMUs of dist/native (built when stale), extracted: name -> (model description, folder)."""
+    from servo_cosim import build_fmus
+    from fmpy import extract, read_model_description
+
+    dest = build_fmus.native_fmu_dir()
+    stale = [name for name in build_fmus.FMUS if build_fmus.is_native_stale(name, dest)]
+    if stale:
+        build_fmus.build_native(stale, dest)
+    return {name: (read_model_description(str(dest / f"{name}.fmu")),
+                   extract(str(dest / f"{name}.fmu"), str(tmp_path_factory.mktemp(name)))) for name in build_fmus.FMUS}
+
+
+@pytest.fixture(scope="session")
 def extracted_fmus(tmp_path_factory):
     """servo-cosim FMU name -> (model description, extracted folder), rebuilding stale FMUs."""
     from servo_cosim import build_fmus

@@ -318,9 +318,10 @@ FREED_CALLS = ["step 0.001 0.001", "getr 0", "setr 0 1.0", "geti 0", "get 0", "s
                "setup 0 -"]
 
 
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
 @pytest.mark.parametrize("name", build_fmus.FMUS)
-def test_a_freed_instance_called_or_freed_again_is_an_error_not_a_crash(fmus, host, name):
-    md, folder = fmus[name]
+def test_a_freed_instance_called_or_freed_again_is_an_error_not_a_crash(request, host, name, kind):
+    md, folder = request.getfixturevalue("fmus" if kind == "pythonfmu" else "native_extracted")[name]
     run = run_script(host, load_lines(name, folder) + [
         f"new a {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -", "enter", "exit", f"step 0 {H}",
         "drop", *FREED_CALLS, "free", f"new b {md.guid} {Path(resources(folder)).as_uri()}", "setup 0 -"])

@@ -139,19 +139,6 @@ def test_random_calls_to_the_native_fmus_never_crash_nor_end_fatal():
     assert tally.statuses.get("OK", 0) > 1500  # the cases reach the stepping states, not only refusals
 
 
-@pytest.fixture(scope="module")
-def native_extracted(tmp_path_factory):
-    """The native FMUs of dist/native (built when stale), extracted: name -> (model description, folder)."""
-    from fmpy import extract, read_model_description
-
-    dest = build_fmus.native_fmu_dir()
-    stale = [name for name in FMUS if build_fmus.is_native_stale(name, dest)]
-    if stale:
-        build_fmus.build_native(stale, dest)
-    return {name: (read_model_description(str(dest / f"{name}.fmu")),
-                   extract(str(dest / f"{name}.fmu"), str(tmp_path_factory.mktemp(name)))) for name in FMUS}
-
-
 MISTAKES = {  # FMU -> (parameters that exitInitializationMode refuses, a step size doStep refuses, a parameter)
     "FrictionJoint": ({"J": -1.0}, 0.0, "sigma0"),
     "FuzzyFrictionController": ({"lambda": 0.0}, -1e-3, "K"),
@@ -196,25 +183,3 @@ def test_the_native_fmus_answer_mistakes_with_the_python_fmus_messages(name, ext
     assert native == python
 
 
-FREED_CALLS = ["step 0.001 0.001", "getr 0", "setr 0 1.0", "geti 0", "get 0", "save 0", "terminate", "reset",
-               "setup 0 -"]
-
-
-@pytest.mark.parametrize("name", list(FMUS))
-def test_a_freed_native_instance_called_or_freed_again_is_an_error_with_a_message(native_extracted, name,
-                                                                                   tmp_path):
-    from script_host import compile_host, run_script
-
-    md, folder = native_extracted[name]
-    location = (Path(folder) / "resources").as_uri()
-    run = run_script(compile_host(tmp_path), [f"load {name} {folder}",
-        f"new a {md.guid} {location}", "setup 0 -", "enter", "exit", "step 0 0.001",
-        "drop", *FREED_CALLS, "free", f"new b {md.guid} {location}", "setup 0 -"])
-    assert run.returncode == 0, run.stdout[-3000:]
-    after = run.calls[run.calls.index(run.by_command("drop")[0]) + 1:]
-    refused, freed_again, again, setup = after[:len(FREED_CALLS)], after[-3], after[-2], after[-1]
-    assert [c.status for c in refused] == ["Error"] * len(FREED_CALLS), run.stdout[-3000:]
-    assert all(any("'a' was freed with fmi2FreeInstance already" in t for t in c.texts) for c in refused)
-    assert freed_again.command == "free" and any("freed with fmi2FreeInstance already" in t
-                                                 for t in freed_again.texts), run.stdout[-3000:]
-    assert again.status == "ok" and setup.status == "OK"  # the FMU still works
