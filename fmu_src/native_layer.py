@@ -46,7 +46,8 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
-# C shared with the native FMUs: the decoding of a resource location (a file URI) and the UTF-8 check
+# C shared with the native FMUs: the decoding of a resource location (a file URI) and the UTF-8 check,
+# and what reaches the host's logger and when
 SHARED_C_DIR = Path(__file__).resolve().parent / "native_fmus" / "common"
 LAYER_SOURCE = NATIVE_DIR / "fmi2_layer.c"
 RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host at run time
@@ -55,12 +56,13 @@ RUNTIME_SOURCE = NATIVE_DIR / "python_runtime.c"  # finds a CPython on the host 
 # servo-cosim FMUs of a process share (the lock that starts Python), the digest of the Python code
 LAYER_PARTS = [NATIVE_DIR / "fmi2_lifecycle.c", NATIVE_DIR / "fmi2_checks.c", RUNTIME_SOURCE,
                NATIVE_DIR / "hot_path.c", NATIVE_DIR / "process_shared.c", NATIVE_DIR / "code_identity.c",
-               SHARED_C_DIR / "resource_uri.c"]
+               SHARED_C_DIR / "resource_uri.c", SHARED_C_DIR / "host_log.c"]
 C_SOURCES = [LAYER_SOURCE, *LAYER_PARTS]
 HEADERS = [NATIVE_DIR / "fmi2_abi.h", NATIVE_DIR / "fmi2_lifecycle.h", NATIVE_DIR / "fmi2_checks.h",
            NATIVE_DIR / "python_runtime.h", NATIVE_DIR / "hot_path.h", NATIVE_DIR / "process_shared.h",
-           NATIVE_DIR / "code_identity.h", SHARED_C_DIR / "resource_uri.h"]
-SOURCES = [*C_SOURCES, *HEADERS, Path(__file__).resolve()]  # a change makes layered FMUs stale
+           NATIVE_DIR / "code_identity.h", SHARED_C_DIR / "resource_uri.h", SHARED_C_DIR / "host_log.h"]
+SOURCES = [*C_SOURCES, *HEADERS, Path(__file__).resolve()]
+INCLUDES = [f"-I{SHARED_C_DIR}", f"-I{NATIVE_DIR}"]  # the shared headers include fmi2_abi.h  # a change makes layered FMUs stale
 # The oldest CPython the Python code inside the FMUs runs on (checked with vermin and by running
 # the FMUs in a C host under each CPython; the native layer refuses older ones).
 MIN_PYTHON = (3, 10)
@@ -182,7 +184,7 @@ def compile_layer(output, cc=None, guid="", code=""):
         f"-DLAYER_GUID={_c_string(guid)}",
         f"-DLAYER_CODE_DIGEST={_c_string(code)}",
         # no file names or build folders in the library (debug info is not emitted either)
-        f"-ffile-prefix-map={NATIVE_DIR}=.", f"-ffile-prefix-map={SHARED_C_DIR}=.", f"-I{SHARED_C_DIR}",
+        f"-ffile-prefix-map={NATIVE_DIR}=.", f"-ffile-prefix-map={SHARED_C_DIR}=.", *INCLUDES,
         # nodelete: the layer's exit handler must stay mapped until exit (see fmi2_layer.c)
         "-Wl,-z,nodelete", "-o", str(output), *map(str, C_SOURCES), "-lm", "-ldl",
     ]

@@ -251,8 +251,7 @@ def initialize(fmu, gain=1.0, action=0.0, u=1.0):
 def test_layer_compiles_without_warnings(tmp_path):
     library = native_layer.compile_layer(tmp_path / "layer.so")
     command = ["gcc", "-fsyntax-only", "-Wall", "-Wextra", "-Wshadow", "-Wconversion", "-Werror",
-               f"-I{native_layer.SHARED_C_DIR}",
-               *map(str, native_layer.C_SOURCES)]
+               *native_layer.INCLUDES, *map(str, native_layer.C_SOURCES)]
     result = subprocess.run(command, capture_output=True, text=True)
     assert result.returncode == 0 and result.stderr == "", result.stderr
     assert library.stat().st_size > 0

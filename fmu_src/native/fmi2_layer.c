@@ -60,6 +60,7 @@
 #include "fmi2_abi.h"
 #include "fmi2_checks.h"
 #include "fmi2_lifecycle.h"
+#include "host_log.h"
 #include "hot_path.h"
 #include "process_shared.h"
 #include "python_runtime.h"
@@ -266,9 +267,7 @@ typedef struct Instance {
     fmi2CallbackFunctions to_inner; /* given to pythonfmu, which keeps the pointer: lives here */
     char *name;
     char *folder;                   /* the decoded resources folder */
-    int logging_on;                 /* the host's loggingOn / fmi2SetDebugLogging */
-    size_t n_categories;            /* 0: every category */
-    char **categories;
+    HostLogFilter log;              /* the host's loggingOn / fmi2SetDebugLogging */
     fmi2Status worst;               /* worst status pythonfmu logged during the current call */
     LifecycleState state;           /* where the instance is in the FMI 2.0 state machine */
     LifecycleState state_before_error; /* the state an fmi2Error interrupted (what a saved state records) */
@@ -282,48 +281,12 @@ typedef struct Instance {
     int stepped_here;               /* a hot step ran: the two above answer for pythonfmu */
 } Instance;
 
-static const char *category_of(fmi2Status status)
-{
-    switch (status) {
-    case fmi2Warning: return "logStatusWarning";
-    case fmi2Discard: return "logStatusDiscard";
-    case fmi2Error: return "logStatusError";
-    case fmi2Fatal: return "logStatusFatal";
-    default: return "logAll";
-    }
-}
-
-static int is_failure(fmi2Status status)
-{
-    return status == fmi2Error || status == fmi2Fatal;
-}
-
-/*
- * Does the host want this message? Error and Fatal always go through: FMI 2.0
- * defines both statuses as "the logger was called with the explanation", so a
- * host that switched debug logging off must still learn why a call failed.
- * Everything else follows loggingOn and the categories of fmi2SetDebugLogging.
- */
-static int host_wants(const Instance *in, fmi2Status status, const char *category)
-{
-    if (is_failure(status))
-        return 1;
-    if (!in->logging_on)
-        return 0;
-    if (in->n_categories == 0)
-        return 1;
-    for (size_t i = 0; i < in->n_categories; ++i)
-        if (strcmp(in->categories[i], category) == 0)
-            return 1;
-    return 0;
-}
-
 /* Pass finished text to the host as "%s", so a '%' in a message is never read as a conversion. */
 static void to_host(const Instance *in, fmi2Status status, const char *category, const char *text)
 {
     if (!category)
         category = "";
-    if (in->host.logger && host_wants(in, status, category))
+    if (in->host.logger && host_log_wants(&in->log, status, category))
         in->host.logger(in->host.componentEnvironment, in->name, status, category, "%s", text);
 }
 
@@ -342,9 +305,9 @@ __attribute__((format(printf, 3, 4))) static void layer_log(Instance *in, fmi2St
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
-    if (is_failure(status))
+    if (host_log_is_failure(status))
         remember_failure(in, text);
-    to_host(in, status, category_of(status), text);
+    to_host(in, status, host_log_category(status), text);
 }
 
 /*
@@ -363,8 +326,8 @@ static void from_inner(fmi2ComponentEnvironment environment, fmi2String instance
         return;
     if (!message)
         message = "";
-    if (is_failure(status)) {
-        if (!is_failure(in->worst) || status > in->worst)
+    if (host_log_is_failure(status)) {
+        if (!host_log_is_failure(in->worst) || status > in->worst)
             in->worst = status;
         remember_failure(in, message);
     }
@@ -570,7 +533,7 @@ __attribute__((format(printf, 2, 3))) static fmi2Status refuse_argument(Instance
  */
 static fmi2Status finish(Instance *in, LifecycleCall call, fmi2Status result)
 {
-    if (is_failure(in->worst) && !is_failure(result))
+    if (host_log_is_failure(in->worst) && !host_log_is_failure(result))
         result = fmi2Error;
     if (result == fmi2Fatal)
         remember_failure(in, "pythonfmu returned fmi2Fatal");
@@ -623,11 +586,7 @@ static void release_contents(Instance *in)
 {
     hot_path_release(in->hot);
     in->hot = NULL;
-    for (size_t i = 0; i < in->n_categories; ++i)
-        free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
+    host_log_clear(&in->log);
     free(in->folder);
     in->folder = NULL;
 }
@@ -642,16 +601,6 @@ static void free_instance(Instance *in)
 }
 
 /* Tell the host why fmi2Instantiate returns NULL, before an Instance exists. */
-static void instantiate_failed(const fmi2CallbackFunctions *functions, fmi2String instanceName,
-                               const char *text)
-{
-    if (functions && functions->logger)
-        functions->logger(functions->componentEnvironment, instanceName ? instanceName : "", fmi2Error,
-                          "logStatusError", "%s", text);
-    else
-        fprintf(stderr, "%s\n", text);
-}
-
 /* How this copy's Python code relates to its build, for a message. */
 static const char *build_relation(const char *digest)
 {
@@ -852,13 +801,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (!functions || !instanceName || !fmuGUID || !fmuResourceLocation) {
         snprintf(text, sizeof text, "%s: fmi2Instantiate needs an instance name, a GUID, a resource "
                  "location and the callback functions; one of them is NULL", runtime.model_identifier);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (fmuType != fmi2CoSimulation) {
         snprintf(text, sizeof text, "%s is a co-simulation FMU: instantiate it with fmi2CoSimulation",
                  runtime.model_identifier);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (LAYER_GUID[0] && strcmp(fmuGUID, LAYER_GUID) != 0) {
@@ -866,26 +815,26 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
                  "belongs to the build with GUID '%s': the modelDescription.xml the host read is not the "
                  "one this binary was built with (edited, or from another build). Use the FMU as built, "
                  "or rebuild it with `python build_fmus.py`", runtime.model_identifier, fmuGUID, LAYER_GUID);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (!uri_is_utf8(instanceName)) {
         snprintf(text, sizeof text, "%s: the instance name is not valid UTF-8; pass a UTF-8 name",
                  runtime.model_identifier);
-        instantiate_failed(functions, "", text);
+        host_log_instantiate_failed(functions, "", text);
         return NULL;
     }
     if (resource_folder(fmuResourceLocation, folder, sizeof folder, problem, sizeof problem) != 0) {
         snprintf(text, sizeof text, "%s: fmi2Instantiate: %s", runtime.model_identifier, problem);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (!ensure_runtime()) {
-        instantiate_failed(functions, instanceName, runtime.problem);
+        host_log_instantiate_failed(functions, instanceName, runtime.problem);
         return NULL;
     }
     if (claim_code(folder, text, sizeof text) != 0) {
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
 
@@ -894,11 +843,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         if (in)
             free(in->name);
         free(in);
-        instantiate_failed(functions, instanceName, "fmi2Instantiate: out of memory");
+        host_log_instantiate_failed(functions, instanceName, "fmi2Instantiate: out of memory");
         return NULL;
     }
     in->host = *functions;
-    in->logging_on = loggingOn;
+    in->log.logging_on = loggingOn;
     in->state = STATE_INSTANTIATED;
     in->last_successful_time = NAN;
     /* pythonfmu logs with our logger and our Instance as environment. Its logging stays on
@@ -956,23 +905,8 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
         return status;
     if (nCategories > 0 && !categories)
         return refuse_argument(in, "fmi2SetDebugLogging: %zu categories announced but none given", nCategories);
-    char **copy = nCategories ? calloc(nCategories, sizeof *copy) : NULL;
-    if (nCategories && !copy)
+    if (host_log_set(&in->log, loggingOn, nCategories, categories) != 0)
         return refuse_argument(in, "fmi2SetDebugLogging: out of memory");
-    for (size_t i = 0; i < nCategories; ++i) {
-        if (!(copy[i] = strdup(categories[i] ? categories[i] : ""))) {
-            while (i--)
-                free(copy[i]);
-            free(copy);
-            return refuse_argument(in, "fmi2SetDebugLogging: out of memory");
-        }
-    }
-    for (size_t i = 0; i < in->n_categories; ++i)
-        free(in->categories[i]);
-    free(in->categories);
-    in->categories = copy;
-    in->n_categories = nCategories;
-    in->logging_on = loggingOn;
     return fmi2OK;
 }
 
@@ -1003,7 +937,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
                                isfinite(stopTime) ? "before the start time" : "not finite", startTime);
     status = finish(in, CALL_SetupExperiment, runtime.api.SetupExperiment(in->inner, toleranceDefined, tolerance,
                                                                          startTime, stopTimeDefined, stopTime));
-    if (!is_failure(status))
+    if (!host_log_is_failure(status))
         in->time = startTime;
     return status;
 }
@@ -1034,7 +968,7 @@ fmi2Status fmi2Reset(fmi2Component c)
     hot_path_release(in->hot);
     in->hot = result == fmi2Fatal ? NULL : hot_path_bind(in->folder, runtime.model_identifier);
     status = finish(in, CALL_Reset, result);
-    if (!is_failure(status))
+    if (!host_log_is_failure(status))
         in->time = 0.0;
     return status;
 }
@@ -1117,7 +1051,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
     LayerState *target = s ? s : fresh;
     fmi2FMUstate previous = target->inner, taken = NULL;
     status = finish(in, CALL_GetFMUstate, runtime.api.GetFMUstate(in->inner, &taken));
-    if (is_failure(status)) {
+    if (host_log_is_failure(status)) {
         if (fresh)
             drop_state(fresh);
         return status;
@@ -1143,7 +1077,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
         return refuse_argument(in, "fmi2SetFMUstate: the state is not a live state of this FMU (NULL, freed, "
                                "or from another FMU); nothing was changed");
     status = finish(in, CALL_SetFMUstate, runtime.api.SetFMUstate(in->inner, s->inner));
-    if (!is_failure(status)) {
+    if (!host_log_is_failure(status)) {
         enter_state(in, s->state);
         in->time = s->time;
     }
@@ -1182,7 +1116,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_
     size_t inner_size = 0;
     status = finish(in, CALL_SerializedFMUstateSize, runtime.api.SerializedFMUstateSize(in->inner, s->inner,
                                                                                        &inner_size));
-    if (!is_failure(status))
+    if (!host_log_is_failure(status))
         *size = state_header(s, header, sizeof header) + inner_size;
     return status;
 }
@@ -1201,7 +1135,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte s
     size_t inner_size = 0, length = state_header(s, header, sizeof header);
     status = finish(in, CALL_SerializeFMUstate, runtime.api.SerializedFMUstateSize(in->inner, s->inner,
                                                                                   &inner_size));
-    if (is_failure(status))
+    if (host_log_is_failure(status))
         return status;
     if (size != length + inner_size) /* pythonfmu would copy `size` bytes, past the end of its own */
         return refuse_argument(in, "fmi2SerializeFMUstate: a buffer of %zu bytes for a state of %zu bytes; "
@@ -1231,7 +1165,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serialized[],
         return refuse_argument(in, "fmi2DeSerializeFMUstate: out of memory");
     status = finish(in, CALL_DeSerializeFMUstate,
                     runtime.api.DeSerializeFMUstate(in->inner, serialized + length, size - length, &s->inner));
-    if (is_failure(status)) {
+    if (host_log_is_failure(status)) {
         drop_state(s);
         return status;
     }

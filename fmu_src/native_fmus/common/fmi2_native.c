@@ -29,6 +29,7 @@
 #include "fmi2_abi.h"
 #include "fmi2_lifecycle.h"
 #include "fmi2_native.h"
+#include "host_log.h"
 #include "model.h"
 #include "pyfloat.h"
 #include "resource_uri.h"
@@ -67,9 +68,7 @@ typedef struct {
     void *core; /* model->core_size bytes, starting with the <Model>Variables */
     fmi2CallbackFunctions host;
     char *name;
-    int logging_on;
-    size_t n_categories; /* 0: every category */
-    char **categories;
+    HostLogFilter log; /* loggingOn and the categories of fmi2SetDebugLogging */
     LifecycleState state;
     LifecycleState state_before_error; /* the state an fmi2Error interrupted (what a saved state records) */
     double time;                       /* the next doStep starts here */
@@ -92,37 +91,6 @@ static void *value_at(const Instance *in, const VariableInfo *info)
 /* ================================================================================================
  * Logging and the error state
  * ============================================================================================== */
-static const char *category_of(fmi2Status status)
-{
-    switch (status) {
-    case fmi2Warning: return "logStatusWarning";
-    case fmi2Discard: return "logStatusDiscard";
-    case fmi2Error: return "logStatusError";
-    case fmi2Fatal: return "logStatusFatal";
-    default: return "logAll";
-    }
-}
-
-static int is_failure(fmi2Status status)
-{
-    return status == fmi2Error || status == fmi2Fatal;
-}
-
-/* Error and Fatal always reach the host; the rest follows loggingOn and the categories. */
-static int host_wants(const Instance *in, fmi2Status status, const char *category)
-{
-    if (is_failure(status))
-        return 1;
-    if (!in->logging_on)
-        return 0;
-    if (in->n_categories == 0)
-        return 1;
-    for (size_t i = 0; i < in->n_categories; ++i)
-        if (strcmp(in->categories[i], category) == 0)
-            return 1;
-    return 0;
-}
-
 FORMAT(3, 4) static void layer_log(Instance *in, fmi2Status status, const char *format,
                                                             ...)
 {
@@ -131,10 +99,10 @@ FORMAT(3, 4) static void layer_log(Instance *in, fmi2Status status, const char *
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
-    if (is_failure(status) && !in->first_error[0])
+    if (host_log_is_failure(status) && !in->first_error[0])
         snprintf(in->first_error, sizeof in->first_error, "%.511s", text);
-    const char *category = category_of(status);
-    if (in->host.logger && host_wants(in, status, category)) /* as "%s": a '%' in the text stays text */
+    const char *category = host_log_category(status);
+    if (in->host.logger && host_log_wants(&in->log, status, category)) /* as "%s": a '%' in the text stays text */
         in->host.logger(in->host.componentEnvironment, in->name, status, category, "%s", text);
 }
 
@@ -258,25 +226,12 @@ static void free_instance(Instance *in)
         free_state(in->states);
         in->states = next;
     }
-    for (size_t i = 0; i < in->n_categories; ++i)
-        free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
+    host_log_clear(&in->log);
     free(in->core);
     in->core = NULL;
     in->tag = FREED_TAG; /* its name and logger stay: a later call on it is answered, not a crash */
     in->model = NULL;
     keep_freed(in);
-}
-
-static void instantiate_failed(const fmi2CallbackFunctions *functions, fmi2String instanceName, const char *text)
-{
-    if (functions && functions->logger)
-        functions->logger(functions->componentEnvironment, instanceName ? instanceName : "", fmi2Error,
-                          "logStatusError", "%s", text);
-    else
-        fprintf(stderr, "%s\n", text);
 }
 
 /* The constructor's work (also fmi2Reset's): the core at its start values, time 0. */
@@ -309,12 +264,12 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     if (!functions || !instanceName || !fmuGUID || !fmuResourceLocation) {
         snprintf(text, sizeof text, "%s: fmi2Instantiate needs an instance name, a GUID, a resource "
                  "location and the callback functions; one of them is NULL", id);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (fmuType != fmi2CoSimulation) {
         snprintf(text, sizeof text, "%s is a co-simulation FMU: instantiate it with fmi2CoSimulation", id);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (NATIVE_GUID[0] && strcmp(fmuGUID, NATIVE_GUID) != 0) {
@@ -322,17 +277,17 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
                  "belongs to the build with GUID '%s': the modelDescription.xml the host read is not the "
                  "one this binary was built with (edited, or from another build). Use the FMU as built, "
                  "or rebuild it with `servo-cosim build --native`", id, fmuGUID, NATIVE_GUID);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     if (!uri_is_utf8(instanceName)) {
         snprintf(text, sizeof text, "%s: the instance name is not valid UTF-8; pass a UTF-8 name", id);
-        instantiate_failed(functions, "", text);
+        host_log_instantiate_failed(functions, "", text);
         return NULL;
     }
     if (uri_resource_folder(fmuResourceLocation, folder, sizeof folder, problem, sizeof problem) != 0) {
         snprintf(text, sizeof text, "%s: fmi2Instantiate: %s", id, problem);
-        instantiate_failed(functions, instanceName, text);
+        host_log_instantiate_failed(functions, instanceName, text);
         return NULL;
     }
     Instance *in = calloc(1, sizeof *in);
@@ -341,14 +296,14 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
         if (in)
             free(in->name);
         free(in);
-        instantiate_failed(functions, instanceName, "fmi2Instantiate: out of memory");
+        host_log_instantiate_failed(functions, instanceName, "fmi2Instantiate: out of memory");
         return NULL;
     }
     memcpy(in->name, instanceName, name_size);
     in->tag = INSTANCE_TAG;
     in->model = NATIVE_MODEL;
     in->host = *functions;
-    in->logging_on = loggingOn;
+    in->log.logging_on = loggingOn;
     in->state = STATE_INSTANTIATED;
     start_over(in);
     return in;
@@ -374,25 +329,8 @@ FMI2_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingO
         return status;
     if (nCategories > 0 && !categories)
         return refuse_argument(in, "fmi2SetDebugLogging: %zu categories announced but none given", nCategories);
-    char **copy = nCategories ? calloc(nCategories, sizeof *copy) : NULL;
-    if (nCategories && !copy)
+    if (host_log_set(&in->log, loggingOn, nCategories, categories) != 0)
         return refuse_argument(in, "fmi2SetDebugLogging: out of memory");
-    for (size_t i = 0; i < nCategories; ++i) {
-        const char *category = categories[i] ? categories[i] : "";
-        if (!(copy[i] = malloc(strlen(category) + 1))) {
-            while (i--)
-                free(copy[i]);
-            free(copy);
-            return refuse_argument(in, "fmi2SetDebugLogging: out of memory");
-        }
-        strcpy(copy[i], category);
-    }
-    for (size_t i = 0; i < in->n_categories; ++i)
-        free(in->categories[i]);
-    free(in->categories);
-    in->categories = copy;
-    in->n_categories = nCategories;
-    in->logging_on = loggingOn;
     return fmi2OK;
 }
 
