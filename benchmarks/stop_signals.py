@@ -24,6 +24,9 @@ import tempfile
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+from process_table import group_members  # noqa: E402
+
 LONGEST = 60.0  # [s] after the signal: processes still alive then are counted as never ending (and killed)
 WAYS = {  # name -> (signal, to the whole process group)
     "SIGTERM to the command": (signal.SIGTERM, False),
@@ -31,19 +34,6 @@ WAYS = {  # name -> (signal, to the whole process group)
     "SIGINT to its group": (signal.SIGINT, True),
     "SIGKILL to the command": (signal.SIGKILL, False),
 }
-
-
-def group_members(group):
-    """Live (not zombie) processes of a process group (Linux: /proc)."""
-    members = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == group and fields[0] != "Z":
-            members.append(int(stat.parent.name))
-    return members
 
 
 def probe(command, way, delay, after, folder, fmu_dir=None):

@@ -21,6 +21,8 @@ from servo_cosim.scenarios.workflows.processes import ctrl_c_sets
 from servo_cosim.scenarios.workflows.run import run_scenario
 from servo_cosim.scenarios.language.scenario import load
 
+from process_table import children, group_members
+
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc, sends POSIX signals")
 PATIENCE = 120.0  # s: the longest any wait below may take on a very loaded machine
@@ -48,32 +50,6 @@ def streamed_rows(out, run):
         except FileNotFoundError:  # renamed into place meanwhile
             return 0
     return 0
-
-
-def group_members(group):
-    """Live (not zombie) processes of a process group."""
-    members = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[2]) == group and fields[0] != "Z":  # fields: state, ppid, pgrp, ...
-            members.append(int(stat.parent.name))
-    return members
-
-
-def children(pid, marker):
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            command = (stat.parent / "cmdline").read_bytes()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and marker in command:
-            found.append(int(stat.parent.name))
-    return found
 
 
 def finish(process):
