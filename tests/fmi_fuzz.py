@@ -74,6 +74,19 @@ def locations(folder, rng):
     return rng.choice(good) if rng.random() < 0.9 else rng.choice(bad)
 
 
+def _cut(data, rng):
+    """``data`` cut short at a random place."""
+    return data[:rng.randrange(len(data))]
+
+
+def _flipped(data, rng):
+    """``data`` with 1 to 8 random bytes overwritten."""
+    array = bytearray(data)
+    for _ in range(rng.randint(1, 8)):
+        array[rng.randrange(len(array))] = rng.randrange(256)
+    return bytes(array)
+
+
 def _native_damaged(data, rng, others):
     """A native FMU's serialized state (a binary layout) with one random kind of damage.
 
@@ -81,12 +94,9 @@ def _native_damaged(data, rng, others):
     """
     kind = rng.randrange(5)
     if kind == 0:  # cut
-        return data[:rng.randrange(len(data))]
+        return _cut(data, rng)
     if kind == 1:  # bytes flipped
-        array = bytearray(data)
-        for _ in range(rng.randint(1, 8)):
-            array[rng.randrange(len(array))] = rng.randrange(256)
-        return bytes(array)
+        return _flipped(data, rng)
     if kind == 2:  # a state of another FMU
         return rng.choice(others) if others else data
     if kind == 3:  # one 8-byte field (header, variable or core state) replaced, the checksum made right
@@ -122,12 +132,9 @@ def damaged(data, rng, others):
         state.update(initialized=rng.random() < 0.5, terminated=rng.random() < 0.5)
         return header + b"\n" + json.dumps(state).encode()
     if kind == 2:  # cut
-        return data[:rng.randrange(len(data))]
+        return _cut(data, rng)
     if kind == 3:  # bytes flipped
-        array = bytearray(data)
-        for _ in range(rng.randint(1, 8)):
-            array[rng.randrange(len(array))] = rng.randrange(256)
-        return bytes(array)
+        return _flipped(data, rng)
     if kind == 4:  # another header
         return rng.choice([b"servo-cosim layer state 1 7 0x0p+0", b"servo-cosim layer state 1 2 nan",
                            b"servo-cosim layer state 1 2 inf", b"servo-cosim layer state 1 0 0x1p+0 x",
